@@ -1,0 +1,136 @@
+"""The interface both plants share: :class:`State`, :class:`Plant` and input validation.
+
+A plant advances N vehicles by one control tick (1 / control_hz s, internal physics substeps)
+per :meth:`Plant.step`. Positions are world NED [m], velocities world NED [m/s], Euler angles ZYX
+[rad], body rates FRD [rad/s], motor factors in [0, 1] in PX4 quad-x order.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+__all__ = ["MOTOR_CLIP_TOLERANCE", "Plant", "State", "check_motor_command", "check_state_array"]
+
+MOTOR_CLIP_TOLERANCE = 0.05
+"""Motor commands within this distance outside [0, 1] are clipped; farther ones are an error."""
+
+
+@dataclass(frozen=True)
+class State:
+    """Truth state of N vehicles at time ``t``.
+
+    Attributes:
+        t: simulation time, s.
+        pos: CM position, world NED, m, (N, 3).
+        vel: CM velocity, world NED, m/s, (N, 3).
+        euler: ZYX Euler angles (roll, pitch, yaw), rad, (N, 3).
+        rates: body angular rates (p, q, r), FRD, rad/s, (N, 3).
+        motors: motor factors actually applied (after PWM latch and motor lag), [0, 1], (N, 4).
+            This is what the paper's A30 calls the measured factors u_r.
+        payload_pos: payload ball position, world NED, m, (N, 3), or None without payload.
+        payload_vel: payload ball velocity, world NED, m/s, (N, 3), or None without payload.
+    """
+
+    t: float
+    pos: np.ndarray
+    vel: np.ndarray
+    euler: np.ndarray
+    rates: np.ndarray
+    motors: np.ndarray
+    payload_pos: np.ndarray | None = None
+    payload_vel: np.ndarray | None = None
+
+    @property
+    def n(self) -> int:
+        """Number of vehicles."""
+        return self.pos.shape[0]
+
+    def is_finite(self) -> np.ndarray:
+        """Per-vehicle flag: every truth component finite, (N,) bool."""
+        parts = [self.pos, self.vel, self.euler, self.rates, self.motors]
+        return np.logical_and.reduce([np.isfinite(p).all(axis=1) for p in parts])
+
+    def select(self, idx: np.ndarray | slice | int) -> State:
+        """The state of a subset of vehicles (keeps the leading axis)."""
+        idx = np.atleast_1d(np.arange(self.n)[idx])
+
+        def pick(a: np.ndarray | None) -> np.ndarray | None:
+            return None if a is None else a[idx].copy()
+
+        return State(self.t, pick(self.pos), pick(self.vel), pick(self.euler), pick(self.rates),
+                     pick(self.motors), pick(self.payload_pos), pick(self.payload_vel))
+
+
+@runtime_checkable
+class Plant(Protocol):
+    """N simulated vehicles advanced one control tick at a time."""
+
+    n: int
+    dt: float  # control tick, s
+
+    def reset(self, seed: int | None = None, pos: np.ndarray | None = None,
+              euler: np.ndarray | None = None, motors: np.ndarray | None = None) -> State:
+        """Restart every vehicle at rest: pos (N,3) NED m, euler (N,3) rad, motors (N,4)
+        initial motor factors (default 0). Default pose: landed at the chamber centre."""
+        ...
+
+    def step(self, motors: np.ndarray) -> State:
+        """Advance one control tick with motor commands (N, 4) in [0, 1]."""
+        ...
+
+    @property
+    def state(self) -> State:
+        """The current truth state."""
+        ...
+
+    def set_external_wrench(self, force_ned: np.ndarray | None = None,
+                            torque_frd: np.ndarray | None = None) -> None:
+        """Apply an extra force (N, 3) [N, world NED, at the CM] and torque (N, 3) [N m, body
+        FRD] from now on, until changed; None clears it."""
+        ...
+
+
+def check_motor_command(motors: np.ndarray, n: int) -> np.ndarray:
+    """Validate motor commands; return them as a float (n, 4) array clipped to [0, 1].
+
+    Raises ValueError on a wrong shape, a NaN or infinite entry, or an entry farther than
+    MOTOR_CLIP_TOLERANCE outside [0, 1] (never silently wrapped or clipped from far away).
+    """
+    arr = np.asarray(motors, dtype=float)
+    if arr.shape == (4,) and n == 1:
+        arr = arr[None, :]
+    if arr.shape != (n, 4):
+        raise ValueError(f"motor commands must have shape ({n}, 4), got {arr.shape}")
+    if not np.isfinite(arr).all():
+        bad = np.argwhere(~np.isfinite(arr))[0]
+        raise ValueError(
+            f"motor command [{bad[0]}, {bad[1]}] = {arr[tuple(bad)]!r} is not finite; "
+            "allowed: finite values in [0, 1]"
+        )
+    lo, hi = -MOTOR_CLIP_TOLERANCE, 1.0 + MOTOR_CLIP_TOLERANCE
+    out = (arr < lo) | (arr > hi)
+    if out.any():
+        bad = np.argwhere(out)[0]
+        raise ValueError(
+            f"motor command [{bad[0]}, {bad[1]}] = {arr[tuple(bad)]!r} is outside [0, 1] "
+            f"(values within {MOTOR_CLIP_TOLERANCE} of the range are clipped)"
+        )
+    return np.clip(arr, 0.0, 1.0)
+
+
+def check_state_array(name: str, value: np.ndarray | None, n: int, width: int,
+                      default: np.ndarray) -> np.ndarray:
+    """Broadcast ``value`` (None, (width,) or (n, width)) to a finite float (n, width) array."""
+    if value is None:
+        return np.broadcast_to(np.asarray(default, dtype=float), (n, width)).copy()
+    arr = np.asarray(value, dtype=float)
+    if arr.shape == (width,):
+        arr = np.broadcast_to(arr, (n, width))
+    if arr.shape != (n, width):
+        raise ValueError(f"{name} must have shape ({width},) or ({n}, {width}), got {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{name} contains a non-finite value: {arr[~np.isfinite(arr)][0]!r}")
+    return arr.copy()

@@ -1,0 +1,1 @@
+"""The world around the vehicle: wind fields, aerodynamic loads, payloads, sensors, scenarios."""

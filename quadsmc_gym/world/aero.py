@@ -1,0 +1,39 @@
+"""Aerodynamic loads the plants apply: drag on airspeed and rotational drag.
+
+The plants' translational drag acts on the *airspeed* ``v_air = v - wind``:
+``F = -1/2 rho CdA |v_air| v_air`` (world NED, N), with the drag area ``CdA =
+VehicleParams.drag_area`` (calibration documented there). The controller's K1 term of eq. 1 is a
+model term on ground velocity and is not used here (paper-notes.md). Rotational drag is the
+paper's ``-K2 w|w|`` per body axis (N m, FRD).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["AIR_DENSITY", "drag_force", "rotational_drag"]
+
+AIR_DENSITY = 1.204
+"""Air density at 20 degC, sea level, kg/m^3."""
+
+
+def drag_force(vel_air: np.ndarray, drag_area: float | np.ndarray,
+               rho: float = AIR_DENSITY) -> np.ndarray:
+    """Quadratic drag (N, 3) [N, world NED] on airspeed ``vel_air`` (N, 3) [m/s].
+
+    ``drag_area`` is Cd*A [m^2], scalar or per vehicle (N,).
+    """
+    v = np.asarray(vel_air, dtype=float)
+    cda = np.asarray(drag_area, dtype=float)
+    if cda.ndim == 1:
+        cda = cda[:, None]
+    return -0.5 * rho * cda * np.linalg.norm(v, axis=-1, keepdims=True) * v
+
+
+def rotational_drag(rates: np.ndarray, k2: float | np.ndarray) -> np.ndarray:
+    """Rotational drag torque (N, 3) [N m, body FRD] on body rates (N, 3) [rad/s]: -K2 w|w|."""
+    w = np.asarray(rates, dtype=float)
+    k = np.asarray(k2, dtype=float)
+    if k.ndim == 1:
+        k = k[:, None]
+    return -k * w * np.abs(w)
