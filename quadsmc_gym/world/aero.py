@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["AIR_DENSITY", "drag_force", "rotational_drag"]
+__all__ = ["AIR_DENSITY", "drag_force", "ground_effect_factor", "rotational_drag"]
 
 AIR_DENSITY = 1.204
 """Air density at 20 degC, sea level, kg/m^3."""
@@ -37,3 +37,21 @@ def rotational_drag(rates: np.ndarray, k2: float | np.ndarray) -> np.ndarray:
     if k.ndim == 1:
         k = k[:, None]
     return -k * w * np.abs(w)
+
+
+def ground_effect_factor(rotor_height: np.ndarray, rotor_radius: float = 0.127,
+                         max_factor: float = 1.5) -> np.ndarray:
+    """Thrust multiplier in ground effect (Cheeseman & Bennett 1955), (N,).
+
+    ``T_IGE / T_OGE = 1 / (1 - (R / (4 h))^2)`` for a rotor of radius ``R`` [m] at height ``h`` [m]
+    above the floor; capped at ``max_factor`` where the formula diverges (h < R / 4 / sqrt(1 -
+    1/max)). A 10-inch S500 propeller has R = 0.127 m: +0.6 % at 1 m, +7 % at 0.25 m.
+    """
+    h = np.asarray(rotor_height, dtype=float)
+    if not np.isfinite(h).all():
+        raise ValueError(f"rotor height contains a non-finite value: {h[~np.isfinite(h)][0]!r}")
+    if rotor_radius <= 0 or max_factor < 1:
+        raise ValueError(f"need rotor_radius > 0 and max_factor >= 1, got {rotor_radius}, {max_factor}")
+    ratio_sq = (rotor_radius / (4.0 * np.maximum(h, 1e-6))) ** 2
+    inv_max = 1.0 / max_factor
+    return 1.0 / np.maximum(1.0 - ratio_sq, inv_max)
