@@ -45,7 +45,8 @@ def ground_effect_factor(rotor_height: np.ndarray, rotor_radius: float = 0.127,
 
     ``T_IGE / T_OGE = 1 / (1 - (R / (4 h))^2)`` for a rotor of radius ``R`` [m] at height ``h`` [m]
     above the floor; capped at ``max_factor`` where the formula diverges (h < R / 4 / sqrt(1 -
-    1/max)). A 10-inch S500 propeller has R = 0.127 m: +0.6 % at 1 m, +7 % at 0.25 m.
+    1/max)). A 10-inch S500 propeller has R = 0.127 m: +0.1 % at 1 m, +1.6 % at 0.25 m,
+    +11 % at 0.1 m.
     """
     h = np.asarray(rotor_height, dtype=float)
     if not np.isfinite(h).all():
