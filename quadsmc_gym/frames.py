@@ -55,7 +55,7 @@ def rotmat_from_euler(euler: np.ndarray) -> np.ndarray:
     cr, sr = np.cos(e[..., 0]), np.sin(e[..., 0])
     cp, sp = np.cos(e[..., 1]), np.sin(e[..., 1])
     cy, sy = np.cos(e[..., 2]), np.sin(e[..., 2])
-    r = np.empty(e.shape[:-1] + (3, 3))
+    r = np.empty((*e.shape[:-1], 3, 3))
     r[..., 0, 0] = cp * cy
     r[..., 0, 1] = sr * sp * cy - cr * sy
     r[..., 0, 2] = cr * sp * cy + sr * sy
@@ -87,13 +87,17 @@ def _quat_from_rotmat(r: np.ndarray) -> np.ndarray:
     # Shepperd's method, vectorised: pick the largest of the four candidates per element.
     cand = np.stack([tr, r[..., 0, 0], r[..., 1, 1], r[..., 2, 2]], axis=-1)
     k = np.argmax(cand, axis=-1)
-    q = np.empty(r.shape[:-2] + (4,))
+    q = np.empty((*r.shape[:-2], 4))
     w = np.sqrt(np.maximum(1.0 + tr, 0.0)) / 2.0
     x = np.sqrt(np.maximum(1.0 + r[..., 0, 0] - r[..., 1, 1] - r[..., 2, 2], 0.0)) / 2.0
     y = np.sqrt(np.maximum(1.0 - r[..., 0, 0] + r[..., 1, 1] - r[..., 2, 2], 0.0)) / 2.0
     z = np.sqrt(np.maximum(1.0 - r[..., 0, 0] - r[..., 1, 1] + r[..., 2, 2], 0.0)) / 2.0
-    d21, d02, d10 = r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0], r[..., 1, 0] - r[..., 0, 1]
-    s01, s02, s12 = r[..., 0, 1] + r[..., 1, 0], r[..., 0, 2] + r[..., 2, 0], r[..., 1, 2] + r[..., 2, 1]
+    d21 = r[..., 2, 1] - r[..., 1, 2]
+    d02 = r[..., 0, 2] - r[..., 2, 0]
+    d10 = r[..., 1, 0] - r[..., 0, 1]
+    s01 = r[..., 0, 1] + r[..., 1, 0]
+    s02 = r[..., 0, 2] + r[..., 2, 0]
+    s12 = r[..., 1, 2] + r[..., 2, 1]
     with np.errstate(divide="ignore", invalid="ignore"):
         q0 = np.stack([w, d21 / (4 * w), d02 / (4 * w), d10 / (4 * w)], axis=-1)
         q1 = np.stack([d21 / (4 * x), x, s01 / (4 * x), s02 / (4 * x)], axis=-1)
@@ -109,7 +113,7 @@ def _rotmat_from_quat(q: np.ndarray) -> np.ndarray:
     q = np.asarray(q, dtype=float)
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    r = np.empty(q.shape[:-1] + (3, 3))
+    r = np.empty((*q.shape[:-1], 3, 3))
     r[..., 0, 0] = 1 - 2 * (y * y + z * z)
     r[..., 0, 1] = 2 * (x * y - w * z)
     r[..., 0, 2] = 2 * (x * z + w * y)
@@ -148,7 +152,7 @@ def euler_rate_matrix(euler: np.ndarray) -> np.ndarray:
     e = np.asarray(euler, dtype=float)
     sr, cr = np.sin(e[..., 0]), np.cos(e[..., 0])
     tp, cp = np.tan(e[..., 1]), np.cos(e[..., 1])
-    w = np.zeros(e.shape[:-1] + (3, 3))
+    w = np.zeros((*e.shape[:-1], 3, 3))
     w[..., 0, 0] = 1.0
     w[..., 0, 1] = sr * tp
     w[..., 0, 2] = cr * tp

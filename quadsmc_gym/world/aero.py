@@ -52,7 +52,8 @@ def ground_effect_factor(rotor_height: np.ndarray, rotor_radius: float = 0.127,
     if not np.isfinite(h).all():
         raise ValueError(f"rotor height contains a non-finite value: {h[~np.isfinite(h)][0]!r}")
     if rotor_radius <= 0 or max_factor < 1:
-        raise ValueError(f"need rotor_radius > 0 and max_factor >= 1, got {rotor_radius}, {max_factor}")
+        raise ValueError(
+            f"need rotor_radius > 0 and max_factor >= 1, got {rotor_radius}, {max_factor}")
     ratio_sq = (rotor_radius / (4.0 * np.maximum(h, 1e-6))) ** 2
     inv_max = 1.0 / max_factor
     return 1.0 / np.maximum(1.0 - ratio_sq, inv_max)

@@ -70,5 +70,5 @@ def payload_from_name(name: str | Payload | None, vehicle: VehicleParams = S500)
         a = vehicle.arm_offset
         # right-rear leg (under motor 4): x aft, y right, foot at the floor when landed
         return Payload(attach_frd=(-a, a, gear), name="offset")
-    raise ValueError(f"unknown payload {name!r}; allowed: None, {', '.join(map(repr, PAYLOAD_NAMES))}"
-                     " or a Payload instance")
+    allowed = ", ".join(map(repr, PAYLOAD_NAMES))
+    raise ValueError(f"unknown payload {name!r}; allowed: None, {allowed} or a Payload instance")
