@@ -78,10 +78,16 @@ class VehicleParams:
     pwm_rate_hz: float = _p(400.0, "Hz", "section 1", "rate at which the ESC latches a new PWM")
     control_hz: float = _p(250.0, "Hz", "section 1", "flight-control loop rate")
     drag_area: float = _p(
-        0.0110, "m^2", "calibrated (world issue)",
-        "aerodynamic drag area Cd*A of the airframe on airspeed, F = -1/2 rho Cd A |v_air| v_air. "
-        "Placeholder until the fan calibration (paper Fig. 22: about 0.54 N at the hover point of "
-        "a fan of up to 9 m/s) fixes it: 0.54 / (0.5 * 1.204 * 9^2) = 0.0111 m^2.",
+        0.0110, "m^2", "calibrated: paper sec. 4.1, 4.3.1, Fig. 22",
+        "effective drag area Cd*A of the airframe on airspeed, F = -1/2 rho Cd A |v_air| v_air "
+        "(world.aero.drag_force). Calibrated so that the default fan (world.fan.FanJet: 9 m/s "
+        "at the hover point, sec. 4.1) pushes a vehicle held still there with the paper's "
+        "observer reading, about 0.5 N in -X and 0.2 N in -Y (sec. 4.3.1, Fig. 22: 0.54 N from "
+        "the north-east at about 21 deg): Cd A = 0.5385 N / (0.5 * 1.204 kg/m^3 * (9 m/s)^2) = "
+        "0.0110 m^2, giving 0.536 N = (-0.501, -0.192) N along the 21.0 deg jet axis "
+        "(tests/test_world_calibration.py). It is an effective area: the S500's frontal area with "
+        "propellers (about 0.05 m^2 at Cd ~ 1) would read 2.4 N; the jet (half-speed radius "
+        "0.11 m) covers only part of the 0.5 m airframe, and the observer reads the mean force.",
     )
     rotor_z: float = _p(
         -0.040, "m", "assumption (S500 geometry)", "rotor plane above the CM (body z, FRD)"

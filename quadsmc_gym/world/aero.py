@@ -21,10 +21,17 @@ def drag_force(vel_air: np.ndarray, drag_area: float | np.ndarray,
                rho: float = AIR_DENSITY) -> np.ndarray:
     """Quadratic drag (N, 3) [N, world NED] on airspeed ``vel_air`` (N, 3) [m/s].
 
-    ``drag_area`` is Cd*A [m^2], scalar or per vehicle (N,).
+    ``drag_area`` is Cd*A [m^2], scalar or per vehicle (N,), finite and >= 0 (else ValueError).
+    The force points along the wind relative to the vehicle, ``-v_air`` (a still vehicle in a
+    wind ``w`` feels ``+1/2 rho CdA |w| w``: downwind).
     """
     v = np.asarray(vel_air, dtype=float)
     cda = np.asarray(drag_area, dtype=float)
+    if not (np.isfinite(cda).all() and (cda >= 0).all()):
+        bad = cda[~(np.isfinite(cda) & (cda >= 0))].ravel()[0]
+        raise ValueError(f"drag_area = {bad!r} m^2 must be finite and >= 0")
+    if v.shape[-1:] != (3,):
+        raise ValueError(f"vel_air must have shape (N, 3), got {v.shape}")
     if cda.ndim == 1:
         cda = cda[:, None]
     return -0.5 * rho * cda * np.linalg.norm(v, axis=-1, keepdims=True) * v
@@ -41,12 +48,20 @@ def rotational_drag(rates: np.ndarray, k2: float | np.ndarray) -> np.ndarray:
 
 def ground_effect_factor(rotor_height: np.ndarray, rotor_radius: float = 0.127,
                          max_factor: float = 1.5) -> np.ndarray:
-    """Thrust multiplier in ground effect (Cheeseman & Bennett 1955), (N,).
+    """Thrust multiplier in ground effect (Cheeseman & Bennett 1955), same shape as the input.
 
     ``T_IGE / T_OGE = 1 / (1 - (R / (4 h))^2)`` for a rotor of radius ``R`` [m] at height ``h`` [m]
-    above the floor; capped at ``max_factor`` where the formula diverges (h < R / 4 / sqrt(1 -
-    1/max)). A 10-inch S500 propeller has R = 0.127 m: +0.1 % at 1 m, +1.6 % at 0.25 m,
-    +11 % at 0.1 m.
+    above the floor, at constant power (the image-source model of the rotor wake, Cheeseman &
+    Bennett, ARC R&M 3021, 1955; Leishman, *Principles of Helicopter Aerodynamics*, 2006,
+    sec. 5.5). ``rotor_height`` may be per vehicle (N,) or per rotor (N, 4): pass the rotor-hub
+    heights (altitude of the CM minus ``rotor_z``, about 0.16 m for the S500 standing on its
+    gear, +4 %). The formula is fitted for h / R >= 0.5; nearer the floor it diverges and is
+    capped at ``max_factor`` (reached at h = R / (4 sqrt(1 - 1/max)), 5.5 cm for the defaults).
+    A 10-inch S500 propeller has R = 0.127 m: +0.1 % at 1 m, +1.6 % at 0.25 m, +11 % at 0.1 m.
+    Measurements on quadrotors (Sanchez-Cuevas, Heredia & Ollero 2017, Int. J. Aerosp. Eng.,
+    doi:10.1155/2017/1823056) show a somewhat larger increase than this single-rotor law because
+    neighbouring wakes interact; the single-rotor law is kept as the documented baseline.
+    Non-finite heights raise ValueError; heights at or below the floor give ``max_factor``.
     """
     h = np.asarray(rotor_height, dtype=float)
     if not np.isfinite(h).all():

@@ -1,0 +1,149 @@
+"""The paper's five flight conditions (section 4.1, Fig. 11) as named, frozen scenarios.
+
+A :class:`Scenario` composes a payload (None, ``"cm"`` or ``"offset"``), a wind-field factory
+(called once per episode for a fresh, independently seeded field), a sensor configuration and an
+optional domain randomisation. The registry holds:
+
+==============  =========  ===========================================================
+name            payload    air
+==============  =========  ===========================================================
+nominal         none       room turbulence + downwash recirculation (the paper: "the
+                           diffused turbulent airflow within the small testing field")
+weight_cm       cm         as nominal
+weight_offset   offset     as nominal
+wind            none       the fan jet (9 m/s at the hover point) + room and jet turbulence
+wind_weight     cm         as wind
+==============  =========  ===========================================================
+
+Every scenario uses the VIO + IMU sensor model (:data:`~quadsmc_gym.world.sensors.VIO_IMU`).
+Users add their own with :func:`register_scenario`. This module imports nothing from ``plant``
+beyond the ``State`` type the sensors use.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from quadsmc_gym.vehicle import S500, VehicleParams
+from quadsmc_gym.world.fan import FanJet
+from quadsmc_gym.world.payload import PAYLOAD_NAMES, Payload, payload_from_name
+from quadsmc_gym.world.randomization import DomainRandomization
+from quadsmc_gym.world.sensors import VIO_IMU, SensorConfig, SensorModel
+from quadsmc_gym.world.turbulence import ChamberTurbulence
+from quadsmc_gym.world.wind import WindField
+
+__all__ = ["SCENARIO_NAMES", "Scenario", "fan_wind", "get_scenario", "list_scenarios",
+           "register_scenario", "room_air"]
+
+
+def room_air() -> WindField:
+    """The nominal chamber air: :class:`ChamberTurbulence` with its defaults (no fan)."""
+    return ChamberTurbulence()
+
+
+def fan_wind() -> WindField:
+    """The wind scenario's air: the default :class:`FanJet` + chamber turbulence with the jet's
+    own turbulence."""
+    fan = FanJet()
+    return fan + ChamberTurbulence(jet=fan)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A named flight condition.
+
+    Attributes:
+        name: registry key.
+        payload: None, ``"cm"`` or ``"offset"`` (paper section 4.1).
+        wind: factory returning a fresh :class:`WindField` per episode (module-level functions
+            keep scenarios picklable for worker processes).
+        sensors: the state-estimate configuration.
+        randomization: per-episode parameter draws, or None (off, the default).
+        description: one line for listings.
+    """
+
+    name: str
+    payload: str | None = None
+    wind: Callable[[], WindField] = field(default=room_air)
+    sensors: SensorConfig = VIO_IMU
+    randomization: DomainRandomization | None = None
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError(f"Scenario.name must be a non-empty string, got {self.name!r}")
+        if self.payload is not None and self.payload not in PAYLOAD_NAMES:
+            raise ValueError(f"Scenario.payload = {self.payload!r}; allowed: None, "
+                             f"{', '.join(map(repr, PAYLOAD_NAMES))}")
+        if not callable(self.wind):
+            raise ValueError(f"Scenario.wind must be a callable returning a WindField, got "
+                             f"{self.wind!r}")
+        if not isinstance(self.sensors, SensorConfig):
+            raise ValueError(f"Scenario.sensors must be a SensorConfig, got {self.sensors!r}")
+        if self.randomization is not None and not isinstance(self.randomization,
+                                                             DomainRandomization):
+            raise ValueError("Scenario.randomization must be a DomainRandomization or None")
+
+    def make_wind(self) -> WindField:
+        """A fresh wind field for one episode (call its ``reset(n, seed)`` before use)."""
+        w = self.wind()
+        if not isinstance(w, WindField):
+            raise ValueError(f"scenario {self.name!r}: wind factory returned {w!r}, not a "
+                             "WindField")
+        return w
+
+    def make_sensors(self) -> SensorModel:
+        """A fresh sensor model (call its ``reset(n, seed)`` before use)."""
+        return SensorModel(self.sensors)
+
+    def make_payload(self, vehicle: VehicleParams = S500) -> Payload | None:
+        """The payload, or None."""
+        return payload_from_name(self.payload, vehicle)
+
+
+_REGISTRY: dict[str, Scenario] = {}
+
+
+def register_scenario(scenario: Scenario, overwrite: bool = False) -> Scenario:
+    """Add ``scenario`` under its name; an existing name needs ``overwrite=True``."""
+    if not isinstance(scenario, Scenario):
+        raise ValueError(f"register_scenario needs a Scenario, got {scenario!r}")
+    if scenario.name in _REGISTRY and not overwrite:
+        raise ValueError(f"scenario {scenario.name!r} is already registered; pass "
+                         "overwrite=True to replace it")
+    _REGISTRY[scenario.name] = scenario
+    return scenario
+
+
+def get_scenario(name: str | Scenario) -> Scenario:
+    """The registered scenario ``name`` (a Scenario passes through); unknown names raise
+    ValueError listing the known ones."""
+    if isinstance(name, Scenario):
+        return name
+    try:
+        return _REGISTRY[name]
+    except (KeyError, TypeError):
+        raise ValueError(f"unknown scenario {name!r}; known: {', '.join(list_scenarios())}") \
+            from None
+
+
+def list_scenarios() -> list[str]:
+    """Names of the registered scenarios, in registration order."""
+    return list(_REGISTRY)
+
+
+for _s in (
+    Scenario("nominal", None, room_air, description="no added disturbance; room turbulence"),
+    Scenario("weight_cm", "cm", room_air,
+             description="131.7 g ball on 0.35 m string under the CM"),
+    Scenario("weight_offset", "offset", room_air,
+             description="131.7 g ball on 0.35 m string under the right-rear leg"),
+    Scenario("wind", None, fan_wind,
+             description="fan jet, 9 m/s at the hover point from the north-east"),
+    Scenario("wind_weight", "cm", fan_wind, description="fan jet + ball under the CM"),
+):
+    register_scenario(_s)
+
+SCENARIO_NAMES = tuple(list_scenarios())
+"""The paper's five scenarios, in the paper's order."""

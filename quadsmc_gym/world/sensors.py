@@ -1,0 +1,253 @@
+"""The state estimate the controller sees: truth + VIO/IMU-like noise, a 30 Hz low-pass, latency.
+
+The paper's vehicle estimates its state with PX4's EKF from a visual-inertial odometry (VIO)
+system and three IMUs, "with a cutoff frequency of 30 Hz for the IMU/GYRO sensor" (sections 1
+and 4.1), at the 250 Hz control rate. :class:`SensorModel` reproduces the effect of that chain on
+what the controller reads, not its internals. Per call (once per control tick, ``sample_hz``):
+
+1. noise: white Gaussian noise on every channel, plus a slow position drift (a first-order
+   Gauss-Markov bias, the VIO drift);
+2. low-pass: a second-order Butterworth filter at ``cutoff_hz`` sampled at ``sample_hz`` (the
+   bilinear transform with pre-warping, -3 dB exactly at the cutoff: the form of PX4's
+   ``LowPassFilter2p`` behind ``IMU_GYRO_CUTOFF``) on the channels in ``filtered``; by default the
+   body rates (the gyro path the paper names), the velocity (integrated accelerometer, whose
+   ``IMU_ACCEL_CUTOFF`` is also 30 Hz) and the Euler angles (integrated gyro). The position is not
+   filtered (the VIO fix enters the EKF unfiltered). Angles are unwrapped before filtering and
+   wrapped back to [-pi, pi] after. The filter starts in steady state at the first sample (no
+   start-up transient);
+3. latency: the estimate is delayed by ``latency_ticks`` control ticks (a ring buffer; until it
+   has filled, the oldest estimate is repeated).
+
+Default noise levels (:data:`VIO_IMU`, per 250 Hz sample, before filtering; 1 sigma per axis):
+
+* position 3 mm white + 5 mm drift with a 10 s correlation time: the jitter and slow drift of a
+  VIO pose (e.g. Intel RealSense T265: millimetre jitter at rest, drift about 1 % of the distance
+  travelled) fused by the EKF;
+* velocity 0.02 m/s: an EKF velocity from VIO + accelerometer;
+* attitude 0.2 deg (0.0035 rad): typical EKF roll/pitch/yaw accuracy of a PX4 vehicle with
+  external vision yaw (0.1-0.5 deg);
+* gyro 0.02 rad/s (1.1 deg/s): an MPU/ICM-class MEMS gyro with the frame's motor vibration (the
+  noise density alone, about 0.005 deg/s/sqrt(Hz), would be 0.06 deg/s); the 30 Hz filter leaves
+  about 0.55 of it (:meth:`SensorModel.noise_gain`).
+
+The latency default is one tick (4 ms) for the estimator-to-controller hand-over; the 30 Hz
+filter adds its own group delay (about 7 ms at low frequency). The motor factors (the measured
+``u_r`` of A30) pass through unchanged: the flight controller knows what it commanded. The
+estimate's ``payload_pos`` / ``payload_vel`` are None: no sensor sees the payload; truth stays
+with the caller (the plant's ``state``) for metrics.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from quadsmc_gym.plant.base import State
+
+__all__ = ["CHANNELS", "IDEAL", "VIO_IMU", "SensorConfig", "SensorModel", "butterworth2"]
+
+CHANNELS = ("pos", "vel", "euler", "rates")
+
+
+def butterworth2(cutoff_hz: float, sample_hz: float) -> tuple[np.ndarray, np.ndarray]:
+    """Second-order Butterworth low-pass, bilinear with pre-warping: (b (3,), a (3,)), a[0] = 1."""
+    if not (0.0 < cutoff_hz < 0.5 * sample_hz):
+        raise ValueError(f"cutoff_hz = {cutoff_hz!r} must be in (0, sample_hz / 2 = "
+                         f"{0.5 * sample_hz})")
+    k = math.tan(math.pi * cutoff_hz / sample_hz)
+    s2 = math.sqrt(2.0)
+    norm = 1.0 / (1.0 + s2 * k + k * k)
+    b0 = k * k * norm
+    b = np.array([b0, 2.0 * b0, b0])
+    a = np.array([1.0, 2.0 * (k * k - 1.0) * norm, (1.0 - s2 * k + k * k) * norm])
+    return b, a
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """Noise, filter and latency of the state estimate (see the module docstring).
+
+    Attributes:
+        pos_std: white position noise, m.
+        pos_drift_std: stationary std of the position drift, m.
+        pos_drift_tau: correlation time of the position drift, s.
+        vel_std: velocity noise, m/s.
+        euler_std: Euler-angle noise, rad.
+        rates_std: body-rate (gyro) noise, rad/s.
+        cutoff_hz: low-pass cutoff, Hz, or None for no filter (paper: 30 Hz).
+        sample_hz: rate of :meth:`SensorModel.measure` calls, Hz (the 250 Hz control rate).
+        filtered: channels passed through the low-pass, a subset of ``CHANNELS``.
+        latency_ticks: delay of the estimate, control ticks (>= 0).
+    """
+
+    pos_std: float = 0.003
+    pos_drift_std: float = 0.005
+    pos_drift_tau: float = 10.0
+    vel_std: float = 0.02
+    euler_std: float = math.radians(0.2)
+    rates_std: float = 0.02
+    cutoff_hz: float | None = 30.0
+    sample_hz: float = 250.0
+    filtered: tuple[str, ...] = ("vel", "euler", "rates")
+    latency_ticks: int = 1
+
+    def __post_init__(self) -> None:
+        for k in ("pos_std", "pos_drift_std", "vel_std", "euler_std", "rates_std"):
+            v = getattr(self, k)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"SensorConfig.{k} = {v!r} must be finite and >= 0")
+        for k in ("pos_drift_tau", "sample_hz"):
+            v = getattr(self, k)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"SensorConfig.{k} = {v!r} must be finite and > 0")
+        if self.cutoff_hz is not None:
+            butterworth2(self.cutoff_hz, self.sample_hz)  # validates the range
+        bad = [c for c in self.filtered if c not in CHANNELS]
+        if bad:
+            raise ValueError(f"SensorConfig.filtered has unknown channels {bad}; allowed: "
+                             f"{', '.join(CHANNELS)}")
+        if not isinstance(self.latency_ticks, (int, np.integer)) or self.latency_ticks < 0:
+            raise ValueError(f"SensorConfig.latency_ticks = {self.latency_ticks!r} must be an "
+                             "integer >= 0")
+
+    def scaled(self, factor: float) -> SensorConfig:
+        """The same configuration with every noise level multiplied by ``factor`` (>= 0)."""
+        if not (math.isfinite(factor) and factor >= 0):
+            raise ValueError(f"noise scale factor = {factor!r} must be finite and >= 0")
+        return replace(self, pos_std=self.pos_std * factor,
+                       pos_drift_std=self.pos_drift_std * factor, vel_std=self.vel_std * factor,
+                       euler_std=self.euler_std * factor, rates_std=self.rates_std * factor)
+
+    @property
+    def is_ideal(self) -> bool:
+        """True when the estimate equals the truth (no noise, no filter, no latency)."""
+        return (self.pos_std == self.pos_drift_std == self.vel_std == self.euler_std
+                == self.rates_std == 0.0 and (self.cutoff_hz is None or not self.filtered)
+                and self.latency_ticks == 0)
+
+
+VIO_IMU = SensorConfig()
+"""The default estimate: VIO + IMU noise, 30 Hz filter, one tick of latency."""
+
+IDEAL = SensorConfig(pos_std=0.0, pos_drift_std=0.0, vel_std=0.0, euler_std=0.0, rates_std=0.0,
+                     cutoff_hz=None, filtered=(), latency_ticks=0)
+"""Perfect state knowledge: the estimate is the truth."""
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    """Angles to [-pi, pi]; values already there are returned unchanged."""
+    return np.where(np.abs(a) > np.pi, (a + np.pi) % (2.0 * np.pi) - np.pi, a)
+
+
+class SensorModel:
+    """Stateful estimate generator for N vehicles: ``reset(n, seed)``, ``measure(truth)``."""
+
+    def __init__(self, config: SensorConfig = VIO_IMU) -> None:
+        if not isinstance(config, SensorConfig):
+            raise ValueError(f"config must be a SensorConfig, got {config!r}")
+        self.config = config
+        self.n: int | None = None
+        self._rng: np.random.Generator | None = None
+        if config.cutoff_hz is not None:
+            self._b, self._a = butterworth2(config.cutoff_hz, config.sample_hz)
+        self._drift_a = math.exp(-1.0 / (config.sample_hz * config.pos_drift_tau))
+
+    @classmethod
+    def ideal(cls) -> SensorModel:
+        """A model whose estimate is the truth."""
+        return cls(IDEAL)
+
+    def noise_gain(self, channel: str) -> float:
+        """Output / input std of white noise through this channel's filter (1 if unfiltered)."""
+        if channel not in CHANNELS:
+            raise ValueError(f"unknown channel {channel!r}; allowed: {', '.join(CHANNELS)}")
+        if self.config.cutoff_hz is None or channel not in self.config.filtered:
+            return 1.0
+        # impulse response energy of the biquad
+        h = np.zeros(4000)
+        x = np.zeros(4000)
+        x[0] = 1.0
+        b, a = self._b, self._a
+        for k in range(4000):
+            h[k] = (b[0] * x[k] + (b[1] * x[k - 1] if k >= 1 else 0.0)
+                    + (b[2] * x[k - 2] if k >= 2 else 0.0)
+                    - (a[1] * h[k - 1] if k >= 1 else 0.0) - (a[2] * h[k - 2] if k >= 2 else 0.0))
+        return float(np.sqrt(np.sum(h * h)))
+
+    def reset(self, n: int, seed: int | np.random.Generator | None = None,
+              noise_scale: np.ndarray | None = None) -> None:
+        """Restart noise streams, filters and the latency buffer for ``n`` vehicles.
+
+        ``noise_scale`` (N,) multiplies every noise level per vehicle (domain randomisation,
+        :mod:`quadsmc_gym.world.randomization`); None: 1.
+        """
+        if not isinstance(n, (int, np.integer)) or n < 1:
+            raise ValueError(f"n = {n!r} must be a positive integer")
+        if noise_scale is None:
+            scale = np.ones(int(n))
+        else:
+            scale = np.asarray(noise_scale, dtype=float)
+            if scale.shape != (n,) or not (np.isfinite(scale).all() and (scale >= 0).all()):
+                raise ValueError(f"noise_scale must be a finite (n,) = ({n},) array >= 0, got "
+                                 f"{noise_scale!r}")
+        self.n = int(n)
+        self._scale = scale[:, None]
+        self._rng = np.random.default_rng(seed)
+        c = self.config
+        self._drift = c.pos_drift_std * self._scale * self._rng.standard_normal((self.n, 3))
+        self._filt: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        self._euler_prev: np.ndarray | None = None
+        self._euler_unwrapped: np.ndarray | None = None
+        self._buffer: collections.deque[tuple[np.ndarray, ...]] = collections.deque(
+            maxlen=c.latency_ticks + 1)
+
+    def _lowpass(self, name: str, x: np.ndarray) -> np.ndarray:
+        b, a = self._b, self._a
+        if name not in self._filt:  # steady state at the first sample
+            self._filt[name] = ((1.0 - b[0]) * x, (b[2] - a[2]) * x)
+        z1, z2 = self._filt[name]
+        y = b[0] * x + z1
+        self._filt[name] = (b[1] * x - a[1] * y + z2, b[2] * x - a[2] * y)
+        return y
+
+    def measure(self, state: State) -> State:
+        """The estimate of ``state`` (truth) the controller sees: a new :class:`State`."""
+        if self._rng is None or self.n is None:
+            raise RuntimeError("SensorModel.measure called before reset(n, seed)")
+        if state.n != self.n:
+            raise ValueError(f"state has {state.n} vehicles, the sensor model was reset for "
+                             f"n = {self.n}")
+        c = self.config
+        rng = self._rng
+        shape = (self.n, 3)
+        chans: dict[str, np.ndarray] = {}
+        k = self._scale
+
+        def noise(std: float) -> np.ndarray | float:
+            return k * std * rng.standard_normal(shape) if std > 0 else 0.0
+
+        if c.pos_drift_std > 0:
+            a = self._drift_a
+            self._drift = a * self._drift + math.sqrt(1 - a * a) * noise(c.pos_drift_std)
+        chans["pos"] = np.asarray(state.pos, dtype=float) + self._drift + noise(c.pos_std)
+        chans["vel"] = np.asarray(state.vel, dtype=float) + noise(c.vel_std)
+        euler = np.asarray(state.euler, dtype=float) + noise(c.euler_std)
+        chans["rates"] = np.asarray(state.rates, dtype=float) + noise(c.rates_std)
+        # unwrap the angles so that the filter never sees a 2 pi jump
+        if self._euler_prev is None or self._euler_unwrapped is None:
+            unwrapped = euler.copy()
+        else:
+            unwrapped = self._euler_unwrapped + _wrap(euler - self._euler_prev)
+        self._euler_prev, self._euler_unwrapped = euler, unwrapped
+        chans["euler"] = unwrapped
+        if c.cutoff_hz is not None:
+            for name in c.filtered:
+                chans[name] = self._lowpass(name, chans[name])
+        chans["euler"] = _wrap(chans["euler"])
+        self._buffer.append(tuple(chans[k] for k in CHANNELS))
+        pos, vel, eul, rates = self._buffer[0]
+        return State(t=state.t, pos=pos.copy(), vel=vel.copy(), euler=eul.copy(),
+                     rates=rates.copy(), motors=np.array(state.motors, dtype=float, copy=True))

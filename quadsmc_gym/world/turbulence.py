@@ -1,0 +1,230 @@
+"""Turbulence and recirculation in the closed chamber (paper section 4.1).
+
+:class:`ChamberTurbulence` is the air the vehicle meets in the 2.15 x 2.20 x 2.30 m box besides
+the fan's mean jet: a random, band-limited velocity plus a steady recirculation of the vehicle's
+own downwash. Per vehicle (every vehicle of a batch flies in its own chamber):
+
+``w(t, p) = m(p) + sigma_room(p) xi_room(t) + sigma_jet(p) xi_jet(t)``
+
+**Random part.** ``xi_room`` and ``xi_jet`` are independent unit-variance Ornstein-Uhlenbeck
+(first-order Gauss-Markov) processes, one per vehicle per axis: the first-order shaping filter of
+the Dryden longitudinal spectrum (MIL-F-8785C; Hoblit 1988, *Gust Loads on Aircraft*) applied to
+every axis. With time constant ``tau`` the one-sided power spectral density of each component is
+``S(f) = 4 sigma^2 tau / (1 + (2 pi f tau)^2)`` (m^2/s^2 per Hz), flat up to the corner frequency
+``f_c = 1 / (2 pi tau)``; ``tau = L / V`` with ``L`` the integral length scale and ``V`` the speed
+that convects the eddies past the vehicle (Taylor's frozen-turbulence hypothesis, as in Dryden).
+A hovering vehicle has no airspeed of its own, so ``V`` is the local mean-flow speed with a floor
+``min_convection_speed`` (the room's circulation speed). The update is the exact discretisation
+``xi <- a xi + sqrt(1 - a^2) n, a = exp(-dt / tau), n ~ N(0, 1)``, with ``dt`` the time since the
+previous call: the statistics do not depend on the caller's step. Within one episode ``t`` must be
+non-decreasing; a second call at the same ``t`` returns the same sample.
+
+* Room turbulence: ``sigma_room(p) = sigma (1 + wall_gain exp(-d_wall / wall_scale) +
+  low_gain max(0, 1 - h / low_altitude))`` with ``d_wall`` the distance to the nearest side wall or
+  the ceiling and ``h`` the altitude: the intensity grows near the walls and below 1 m, where the
+  paper (section 4.1) says the turbulent inertial forces dominate; it doubles at a wall and at the
+  floor with the default gains. Length scale ``length_scale`` = 0.5 m, about a quarter of the
+  chamber's span (the paper's UAV/cage length ratio is 0.25: the eddies the box supports are of
+  the vehicle's size).
+* Jet turbulence (when ``jet`` is given): ``sigma_jet = jet_intensity |U_jet(p)|``; 0.12 is the
+  axial turbulence intensity on the centreline of a round jet near the end of its potential core
+  (x / D = 4-6; it rises to about 0.25 far downstream: Hussein, Capp & George 1994, JFM 258;
+  Pope 2000, Fig. 5.8), ``L_jet = jet_length_scale`` (0.1 m, about the jet's half-width at the
+  hover point) and ``V = |U_jet|``: at 9 m/s the corner is at 14 Hz.
+
+**Recirculation** ``m(p)`` (``recirculation=True``). In a closed box the vehicle's downwash, the
+volume flux ``Q = A_disk v_h`` of its four rotor disks (``v_h = sqrt(T / (2 rho A_disk))``, 5.1 m/s
+for the S500 at hover), hits the floor, spreads to the walls and comes back up along them: by
+continuity an upward wall layer of thickness ``b = recirculation_layer`` carries ``Q`` over the
+chamber's perimeter ``P``, so ``m = -e_z U_rec exp(-d_side / b)`` with ``U_rec = Q / (P b)``
+(0.39 m/s for the S500, 0.3 m layer). The floor outwash spreads radially from beneath the vehicle
+itself, so its mean at the vehicle's own centre vanishes; what the vehicle feels of its own wake
+near the floor is the re-ingested turbulence (the ``low_gain`` term) and the ground effect on
+thrust (:func:`quadsmc_gym.world.aero.ground_effect_factor`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from quadsmc_gym.vehicle import S500
+from quadsmc_gym.world.aero import AIR_DENSITY
+from quadsmc_gym.world.chamber import CHAMBER, Chamber
+from quadsmc_gym.world.fan import FanJet
+from quadsmc_gym.world.wind import WindField, check_pos, check_time
+
+__all__ = ["ChamberTurbulence", "OrnsteinUhlenbeck", "induced_velocity"]
+
+
+def induced_velocity(thrust: float, rotor_radius: float = 0.127, n_rotors: int = 4,
+                     rho: float = AIR_DENSITY) -> float:
+    """Momentum-theory hover induced velocity v_h = sqrt(T / (2 rho A)), m/s, A = n pi R^2."""
+    if not (math.isfinite(thrust) and thrust >= 0):
+        raise ValueError(f"thrust = {thrust!r} must be finite and >= 0 N")
+    if not (math.isfinite(rotor_radius) and rotor_radius > 0) or n_rotors < 1:
+        raise ValueError(f"need rotor_radius > 0 and n_rotors >= 1, got {rotor_radius}, "
+                         f"{n_rotors}")
+    return math.sqrt(thrust / (2.0 * rho * n_rotors * math.pi * rotor_radius**2))
+
+
+class OrnsteinUhlenbeck:
+    """Unit-variance OU processes, shape (N, 3), advanced exactly over any step.
+
+    ``advance(dt, tau)`` maps xi to ``a xi + sqrt(1 - a^2) n`` with ``a = exp(-dt / tau)``: the
+    exact transition of ``d xi = -xi / tau dt + sqrt(2 / tau) dW``, stationary N(0, 1).
+    """
+
+    def __init__(self, n: int, rng: np.random.Generator) -> None:
+        self.rng = rng
+        self.xi = rng.standard_normal((n, 3))  # start in the stationary distribution
+
+    def advance(self, dt: float, tau: np.ndarray) -> np.ndarray:
+        """Advance by ``dt`` [s] with time constants ``tau`` (N,) [s]; return xi (N, 3)."""
+        a = np.exp(-dt / np.asarray(tau, dtype=float))[:, None]
+        noise = self.rng.standard_normal(self.xi.shape)
+        self.xi = a * self.xi + np.sqrt(np.maximum(1.0 - a * a, 0.0)) * noise
+        return self.xi
+
+
+def _positive(owner: str, name: str, v: float, allow_zero: bool = True) -> None:
+    ok = math.isfinite(v) and (v >= 0 if allow_zero else v > 0)
+    if not ok:
+        raise ValueError(f"{owner}.{name} = {v!r} must be finite and {'>=' if allow_zero else '>'}"
+                         " 0")
+
+
+@dataclass(eq=False)
+class ChamberTurbulence(WindField):
+    """Room turbulence, fan-jet turbulence and downwash recirculation (see the module doc).
+
+    Attributes:
+        sigma: room turbulence rms per axis at the chamber centre above 1 m, m/s.
+        length_scale: room integral length scale L, m.
+        min_convection_speed: floor of the eddy convection speed V (tau = L / V), m/s.
+        wall_gain: extra relative intensity at a side wall or the ceiling (1: doubled).
+        wall_scale: e-folding distance of the wall increase, m.
+        low_gain: extra relative intensity at the floor (1: doubled), decreasing linearly to 0 at
+            ``low_altitude``.
+        low_altitude: altitude below which the intensity grows, m (paper: 1 m).
+        jet: the fan whose mean jet carries turbulence, or None.
+        jet_intensity: jet turbulence rms / local mean jet speed.
+        jet_length_scale: jet integral length scale, m.
+        recirculation: add the downwash recirculation mean flow.
+        hover_thrust: thrust whose downwash recirculates, N (default: the S500's weight).
+        rotor_radius: propeller radius, m (10-inch propeller).
+        recirculation_layer: thickness b of the upward wall layer, m.
+        chamber: the room.
+    """
+
+    sigma: float = 0.25
+    length_scale: float = 0.5
+    min_convection_speed: float = 0.5
+    wall_gain: float = 1.0
+    wall_scale: float = 0.3
+    low_gain: float = 1.0
+    low_altitude: float = 1.0
+    jet: FanJet | None = None
+    jet_intensity: float = 0.12
+    jet_length_scale: float = 0.1
+    recirculation: bool = True
+    hover_thrust: float = S500.weight
+    rotor_radius: float = 0.127
+    recirculation_layer: float = 0.3
+    chamber: Chamber = CHAMBER
+    _n: int | None = field(default=None, init=False, repr=False)
+    _room: OrnsteinUhlenbeck | None = field(default=None, init=False, repr=False)
+    _jet: OrnsteinUhlenbeck | None = field(default=None, init=False, repr=False)
+    _t_last: float | None = field(default=None, init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        o = "ChamberTurbulence"
+        for name in ("sigma", "wall_gain", "low_gain", "jet_intensity", "hover_thrust"):
+            _positive(o, name, getattr(self, name))
+        for name in ("length_scale", "min_convection_speed", "wall_scale", "low_altitude",
+                     "jet_length_scale", "rotor_radius", "recirculation_layer"):
+            _positive(o, name, getattr(self, name), allow_zero=False)
+        if self.jet is not None and not isinstance(self.jet, FanJet):
+            raise ValueError(f"{o}.jet must be a FanJet or None, got {self.jet!r}")
+
+    # ------------------------------------------------------------------ deterministic parts
+    @property
+    def recirculation_speed(self) -> float:
+        """U_rec = A_disk v_h / (P b): upward speed at a side wall, m/s."""
+        vh = induced_velocity(self.hover_thrust, self.rotor_radius)
+        q = 4.0 * math.pi * self.rotor_radius**2 * vh
+        perimeter = 2.0 * (self.chamber.length_x + self.chamber.width_y)
+        return q / (perimeter * self.recirculation_layer)
+
+    def mean_flow(self, pos: np.ndarray) -> np.ndarray:
+        """Recirculation mean flow m(p) (N, 3), NED m/s (zero if recirculation is off)."""
+        p = check_pos(pos)
+        out = np.zeros_like(p)
+        if self.recirculation:
+            d = np.maximum(self.chamber.side_wall_distance(p), 0.0)
+            out[:, 2] = -self.recirculation_speed * np.exp(-d / self.recirculation_layer)
+        return out
+
+    def room_intensity(self, pos: np.ndarray) -> np.ndarray:
+        """sigma_room(p), m/s rms per axis, (N,)."""
+        p = check_pos(pos)
+        dist = self.chamber.surface_distances(p)
+        d_wall = np.maximum(np.min(dist[:, [0, 1, 2, 3, 5]], axis=1), 0.0)  # sides + ceiling
+        h = np.maximum(self.chamber.altitude(p), 0.0)
+        low = np.maximum(1.0 - h / self.low_altitude, 0.0)
+        return self.sigma * (1.0 + self.wall_gain * np.exp(-d_wall / self.wall_scale)
+                             + self.low_gain * low)
+
+    def _jet_speed(self, t: float, p: np.ndarray) -> np.ndarray:
+        if self.jet is None:
+            return np.zeros(p.shape[0])
+        return np.linalg.norm(self.jet.velocity(t, p), axis=1)
+
+    def jet_intensity_at(self, t: float, pos: np.ndarray) -> np.ndarray:
+        """sigma_jet(p), m/s rms per axis, (N,)."""
+        return self.jet_intensity * self._jet_speed(check_time(t), check_pos(pos))
+
+    def room_time_constant(self, pos: np.ndarray) -> np.ndarray:
+        """tau_room = L / max(V_min, |m(p)|), s, (N,)."""
+        v = np.linalg.norm(self.mean_flow(pos), axis=1)
+        return self.length_scale / np.maximum(v, self.min_convection_speed)
+
+    def jet_time_constant(self, t: float, pos: np.ndarray) -> np.ndarray:
+        """tau_jet = L_jet / max(V_min, |U_jet(p)|), s, (N,)."""
+        v = self._jet_speed(check_time(t), check_pos(pos))
+        return self.jet_length_scale / np.maximum(v, self.min_convection_speed)
+
+    # ------------------------------------------------------------------ WindField
+    def reset(self, n: int, seed: int | np.random.Generator | None = None) -> None:
+        if not isinstance(n, (int, np.integer)) or n < 1:
+            raise ValueError(f"n = {n!r} must be a positive integer")
+        room_rng, jet_rng = np.random.default_rng(seed).spawn(2)
+        self._n = int(n)
+        self._room = OrnsteinUhlenbeck(self._n, room_rng)
+        self._jet = OrnsteinUhlenbeck(self._n, jet_rng)
+        self._t_last = None
+
+    def velocity(self, t: float, pos: np.ndarray) -> np.ndarray:
+        t = check_time(t)
+        p = check_pos(pos)
+        if self._room is None or self._jet is None:
+            raise RuntimeError("ChamberTurbulence.velocity called before reset(n, seed)")
+        if p.shape[0] != self._n:
+            raise ValueError(f"positions have {p.shape[0]} rows, the field was reset for "
+                             f"n = {self._n}")
+        if self._t_last is not None:
+            dt = t - self._t_last
+            if dt < 0.0:
+                raise ValueError(f"time went backwards: t = {t} after {self._t_last}; t must be "
+                                 "non-decreasing between resets")
+            if dt > 0.0:
+                self._room.advance(dt, self.room_time_constant(p))
+                if self.jet is not None:
+                    self._jet.advance(dt, self.jet_time_constant(t, p))
+        self._t_last = t
+        out = self.mean_flow(p) + self.room_intensity(p)[:, None] * self._room.xi
+        if self.jet is not None:
+            out += self.jet_intensity_at(t, p)[:, None] * self._jet.xi
+        return out
