@@ -1,0 +1,234 @@
+"""The controller protocol, the observation it reads, and a wrapper for learned policies.
+
+Every controller (SMC, PID, a policy) satisfies :class:`Controller`:
+
+* ``reset(n=1)`` -- forget all internal state, prepare for n vehicles;
+* ``act(obs) -> motors`` -- one 250 Hz tick: an :class:`Observation` in, motor factors (N, 4)
+  in [0, 1] out (PX4 quad-x order), never NaN;
+* ``status() -> dict[str, np.ndarray]`` -- what the last tick computed (sliding variables,
+  observer estimates in N and N m, mixer saturation flags, PWM), arrays with a leading N axis.
+
+Bad input: an observation with a wrong shape raises ValueError; a NaN or infinite entry for a
+vehicle is not an error -- that vehicle gets idle motors and ``status()["bad_obs"]`` is True for
+it, and its internal state (filters, integrators, observer) is left as it was.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from quadsmc_gym.plant.base import State
+from quadsmc_gym.trajectories import Reference
+from quadsmc_gym.vehicle import S500, VehicleParams
+
+__all__ = ["Controller", "ObsArrays", "Observation", "PolicyController", "unpack_observation"]
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What a controller sees at one tick.
+
+    Attributes:
+        state: the state *estimate* (a :class:`~quadsmc_gym.plant.base.State`, NED/FRD).
+        ref: the reference to track (:class:`~quadsmc_gym.trajectories.Reference`); a reference
+            with n = 1 is broadcast to every vehicle.
+        motors: measured motor factors (N, 4) in [0, 1] (the observer's u_r, A30); None takes
+            ``state.motors``.
+    """
+
+    state: State
+    ref: Reference
+    motors: np.ndarray | None = None
+
+    @property
+    def n(self) -> int:
+        return self.state.n
+
+
+@dataclass(frozen=True)
+class ObsArrays:
+    """An observation validated into plain arrays, non-finite rows replaced by safe values.
+
+    Attributes: t (s); pos, vel, euler, rates (N, 3); motors (N, 4); ref_pos, ref_vel, ref_acc
+    (N, 3); ref_yaw, ref_yaw_rate, ref_yaw_acc (N,); ok (N,) bool, False where the vehicle's
+    observation held a non-finite value (its arrays were replaced by a hover at the origin).
+    """
+
+    t: float
+    pos: np.ndarray
+    vel: np.ndarray
+    euler: np.ndarray
+    rates: np.ndarray
+    motors: np.ndarray
+    ref_pos: np.ndarray
+    ref_vel: np.ndarray
+    ref_acc: np.ndarray
+    ref_yaw: np.ndarray
+    ref_yaw_rate: np.ndarray
+    ref_yaw_acc: np.ndarray
+    ok: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return self.pos.shape[0]
+
+
+def _arr(name: str, value: Any, shape: tuple[int, ...], n: int, allow_one: bool) -> np.ndarray:
+    if value is None:
+        raise ValueError(f"observation field {name} is missing (None)")
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"observation field {name} is not numeric: {exc}") from exc
+    full = (n, *shape)
+    if a.shape == full:
+        return a
+    if allow_one and a.shape == (1, *shape):
+        return np.broadcast_to(a, full)
+    raise ValueError(f"observation field {name} must have shape {full}, got {a.shape}")
+
+
+def unpack_observation(obs: Observation, n: int | None = None) -> ObsArrays:
+    """Validate an observation (shapes -> ValueError) and sanitise non-finite rows.
+
+    Args:
+        obs: the observation.
+        n: the number of vehicles the controller was reset for (None: take obs.state.n).
+    """
+    if not isinstance(obs, Observation):
+        raise ValueError(f"act() takes an Observation, got {type(obs).__name__}")
+    st, ref = obs.state, obs.ref
+    if not isinstance(st, State):
+        raise ValueError(f"Observation.state must be a State, got {type(st).__name__}")
+    if not isinstance(ref, Reference):
+        raise ValueError(f"Observation.ref must be a Reference, got {type(ref).__name__}")
+    pos = np.asarray(st.pos, dtype=float)
+    if pos.ndim != 2 or pos.shape[1] != 3:
+        raise ValueError(f"state.pos must have shape (N, 3), got {pos.shape}")
+    nn = pos.shape[0]
+    if n is not None and nn != n:
+        raise ValueError(f"observation has {nn} vehicles, the controller was reset for {n}")
+    vel = _arr("state.vel", st.vel, (3,), nn, False)
+    eul = _arr("state.euler", st.euler, (3,), nn, False)
+    rates = _arr("state.rates", st.rates, (3,), nn, False)
+    motors = _arr("motors", st.motors if obs.motors is None else obs.motors, (4,), nn, False)
+    r_pos = _arr("ref.pos", ref.pos, (3,), nn, True)
+    r_vel = _arr("ref.vel", ref.vel, (3,), nn, True)
+    r_acc = _arr("ref.acc", ref.acc, (3,), nn, True)
+    r_yaw = _arr("ref.yaw", ref.yaw, (), nn, True)
+    r_yr = _arr("ref.yaw_rate", ref.yaw_rate, (), nn, True)
+    r_ya = _arr("ref.yaw_acc", ref.yaw_acc, (), nn, True)
+    try:
+        t = float(st.t)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"state.t = {st.t!r} is not a number") from exc
+    ok = (np.isfinite(pos).all(1) & np.isfinite(vel).all(1) & np.isfinite(eul).all(1)
+          & np.isfinite(rates).all(1) & np.isfinite(motors).all(1) & np.isfinite(r_pos).all(1)
+          & np.isfinite(r_vel).all(1) & np.isfinite(r_acc).all(1) & np.isfinite(r_yaw)
+          & np.isfinite(r_yr) & np.isfinite(r_ya))
+    if not np.isfinite(t):
+        ok = np.zeros(nn, dtype=bool)
+        t = 0.0
+    if not ok.all():
+        bad = ~ok
+
+        def clean(a: np.ndarray, fill: float = 0.0) -> np.ndarray:
+            a = np.array(a, dtype=float)
+            a[bad] = fill
+            return a
+
+        pos, vel, eul, rates = clean(pos), clean(vel), clean(eul), clean(rates)
+        motors = clean(motors, S500.hover_throttle)
+        r_pos, r_vel, r_acc = clean(r_pos), clean(r_vel), clean(r_acc)
+        r_yaw, r_yr, r_ya = clean(r_yaw), clean(r_yr), clean(r_ya)
+        # a clean hover: the reference equals the state
+    return ObsArrays(t, pos, vel, eul, rates, np.clip(motors, 0.0, 1.0), np.asarray(r_pos),
+                     np.asarray(r_vel), np.asarray(r_acc), np.asarray(r_yaw), np.asarray(r_yr),
+                     np.asarray(r_ya), ok)
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """The protocol every controller satisfies (module docstring)."""
+
+    def reset(self, n: int = 1) -> None:
+        """Forget all internal state; prepare for n vehicles."""
+        ...
+
+    def act(self, obs: Observation) -> np.ndarray:
+        """One control tick: motor factors (N, 4) in [0, 1]."""
+        ...
+
+    def status(self) -> dict[str, np.ndarray]:
+        """Arrays (leading axis N) describing the last tick."""
+        ...
+
+
+class PolicyController:
+    """Wrap a learned policy (any callable, or an SB3-like model with ``predict``) as a
+    :class:`Controller` whose action is the four motor factors.
+
+    Args:
+        policy: ``policy(x) -> motors`` or ``model.predict(x, deterministic=True) -> (motors,
+            state)`` with x the flat observation (N, D) of :meth:`features`.
+        features: obs -> (N, D) array; default :meth:`default_features` (errors to the
+            reference, velocity, Euler angles, rates, motor factors: D = 19).
+        action_scale: ``"unit"`` (the policy outputs motors in [0, 1]) or ``"symmetric"`` (in
+            [-1, 1], mapped to [0, 1] as SB3 policies with a Box(-1, 1) space do).
+        vehicle: for the idle factor of bad rows.
+    """
+
+    def __init__(self, policy: Any, features: Callable[[ObsArrays], np.ndarray] | None = None,
+                 action_scale: str = "unit", vehicle: VehicleParams = S500) -> None:
+        if not (callable(policy) or hasattr(policy, "predict")):
+            raise ValueError("policy must be callable or have a predict() method")
+        if action_scale not in ("unit", "symmetric"):
+            raise ValueError(f"action_scale = {action_scale!r}; allowed: 'unit', 'symmetric'")
+        self.policy = policy
+        self.features = features or self.default_features
+        self.action_scale = action_scale
+        self.vehicle = vehicle
+        self.n: int | None = None
+        self._status: dict[str, np.ndarray] = {}
+
+    @staticmethod
+    def default_features(o: ObsArrays) -> np.ndarray:
+        """(N, 19): pos - ref_pos, vel - ref_vel, euler with yaw error, rates, motors."""
+        yaw_err = (o.euler[:, 2] - o.ref_yaw + np.pi) % (2 * np.pi) - np.pi
+        eul = np.column_stack([o.euler[:, :2], yaw_err])
+        return np.concatenate([o.pos - o.ref_pos, o.vel - o.ref_vel, eul, o.rates, o.motors],
+                              axis=1)
+
+    def reset(self, n: int = 1) -> None:
+        self.n = int(n)
+        self._status = {}
+
+    def act(self, obs: Observation) -> np.ndarray:
+        if self.n is None:
+            self.reset(obs.n)
+        o = unpack_observation(obs, self.n)
+        x = np.asarray(self.features(o), dtype=float)
+        if hasattr(self.policy, "predict"):
+            out = self.policy.predict(x, deterministic=True)
+            act = out[0] if isinstance(out, tuple) else out
+        else:
+            act = self.policy(x)
+        a = np.asarray(act, dtype=float).reshape(o.n, -1) if np.size(act) == 4 * o.n \
+            else np.asarray(act, dtype=float)
+        if a.shape != (o.n, 4):
+            raise ValueError(f"policy returned shape {a.shape}, expected ({o.n}, 4)")
+        if self.action_scale == "symmetric":
+            a = 0.5 * (a + 1.0)
+        finite = np.isfinite(a).all(axis=1)
+        ok = o.ok & finite
+        idle = self.vehicle.idle_factor
+        motors = np.where(ok[:, None], np.clip(np.nan_to_num(a, nan=idle), 0.0, 1.0), idle)
+        self._status = {"motors": motors, "bad_obs": ~o.ok, "bad_action": ~finite}
+        return motors
+
+    def status(self) -> dict[str, np.ndarray]:
+        return dict(self._status)

@@ -1,0 +1,205 @@
+"""Control-signal mixers (paper section 3.2): normalised signals -> motor factors -> PWM.
+
+Input ``tau`` (N, 4) = (tau_T, tau_R, tau_P, tau_Y) in the units of eq. 3 (tau_T in [0, 1], the
+others in [-1, 1]); output motor factors (N, 4) in [lower, 1], PX4 quad-x order. The only
+allocation is :attr:`VehicleParams.unmix_matrix` (the inverse of eq. 3, derived in vehicle.py):
+its columns are the motor patterns of thrust (1, 1, 1, 1), roll (-1, 1, 1, -1), pitch
+(1, -1, 1, -1) and yaw (1, 1, -1, -1). The paper's eq. 14 (+-0.707 entries, roll/pitch signs
+flipped) is PX4's legacy mixer in PX4's own units; it is *not* used here.
+
+* ``"simple"`` (Figure 5): clamp |tau_R|, |tau_P| <= 0.05, |tau_Y| <= 0.2, tau_T in [0, 1],
+  unmix, clip every motor to [lower, 1]. No desaturation.
+* ``"improved"`` (Figure 6), our reading of the figure and text:
+
+  1. clamp tau_T to [0, 1] and tau_R, tau_P, tau_Y to [-1, 1];
+  2. mix roll and pitch, rp = tau_R c_R + tau_P c_P; if its spread max(rp) - min(rp) exceeds the
+     motor range (1 - lower), scale roll and pitch down together (direction kept);
+  3. shift the thrust to the value closest to tau_T that keeps every motor in range
+     ("unsaturate the thrust": boost when a motor would go below the floor, cut when one would
+     exceed 1);
+  4. mix yaw separately: reduce |tau_Y| to the largest value that fits the remaining headroom,
+     letting the thrust move by at most ``yaw_thrust_shift`` to make room (yaw has the lowest
+     priority: position before heading, section 3.2);
+  5. re-adjust the thrust: the value closest to the requested one that keeps every motor in range
+     with the final roll, pitch and yaw.
+
+  A wrench that is feasible as given is reproduced exactly; roll and pitch are reduced only when
+  they cannot fit even with zero yaw.
+
+``lower`` is the idle floor: the controllers pass :attr:`VehicleParams.idle_factor` so that an
+armed motor never drops below the idle PWM (``pwm_idle_us``, section 3.2's "idle-speed terms").
+PWM = pwm_min + (pwm_max - pwm_min) v, in us.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from quadsmc_gym.vehicle import S500, VehicleParams
+
+__all__ = ["MIXER_KINDS", "SIMPLE_LIMITS", "MixResult", "Mixer", "mix_improved", "mix_simple",
+           "to_pwm"]
+
+MIXER_KINDS = ("simple", "improved")
+SIMPLE_LIMITS = np.array([[0.0, -0.05, -0.05, -0.2], [1.0, 0.05, 0.05, 0.2]])
+"""Figure 5 clamps: row 0 lower, row 1 upper bounds of (tau_T, tau_R, tau_P, tau_Y)."""
+_FULL_LIMITS = np.array([[0.0, -1.0, -1.0, -1.0], [1.0, 1.0, 1.0, 1.0]])
+_TOL = 1e-12
+
+
+@dataclass(frozen=True)
+class MixResult:
+    """Output of a mixer for N vehicles.
+
+    Attributes:
+        motors: motor factors (N, 4) in [lower, 1].
+        tau: the normalised signals actually produced, mix_matrix @ motors, (N, 4).
+        sat_pos: (N, 4) bool per channel (T, R, P, Y): the produced signal is below the request
+            (the request was positive-saturated); for integrator anti-windup.
+        sat_neg: (N, 4) bool: the produced signal is above the request (negative saturation).
+        rp_scaled: (N,) bool, roll/pitch scaled down (improved) or clamped (simple).
+        thrust_shifted: (N,) bool, thrust moved away from the request.
+        yaw_reduced: (N,) bool, yaw reduced (improved) or clamped (simple).
+        motor_clipped: (N,) bool, a motor was clipped after unmixing (simple mixer only).
+    """
+
+    motors: np.ndarray
+    tau: np.ndarray
+    sat_pos: np.ndarray
+    sat_neg: np.ndarray
+    rp_scaled: np.ndarray
+    thrust_shifted: np.ndarray
+    yaw_reduced: np.ndarray
+    motor_clipped: np.ndarray
+
+
+def _check_tau(tau: np.ndarray) -> np.ndarray:
+    t = np.asarray(tau, dtype=float)
+    if t.ndim != 2 or t.shape[1] != 4:
+        raise ValueError(
+            f"tau must have shape (N, 4) = (tau_T, tau_R, tau_P, tau_Y), got {t.shape}")
+    if not np.isfinite(t).all():
+        raise ValueError("tau contains a non-finite value")
+    return t
+
+
+def _patterns(vehicle: VehicleParams) -> np.ndarray:
+    u = np.asarray(vehicle.unmix_matrix)
+    ct = u[:, 0]
+    if not np.allclose(ct, ct[0]) or ct[0] <= 0:
+        raise ValueError("the mixers assume a uniform thrust column in unmix_matrix (quad-x)")
+    return u
+
+
+def _result(vehicle: VehicleParams, v: np.ndarray, req: np.ndarray, rp_scaled: np.ndarray,
+            thrust_shifted: np.ndarray, yaw_reduced: np.ndarray,
+            motor_clipped: np.ndarray) -> MixResult:
+    produced = v @ np.asarray(vehicle.mix_matrix).T
+    tol = 1e-9
+    return MixResult(v, produced, produced < req - tol, produced > req + tol, rp_scaled,
+                     thrust_shifted, yaw_reduced, motor_clipped)
+
+
+def mix_simple(tau: np.ndarray, vehicle: VehicleParams = S500, lower: float = 0.0) -> MixResult:
+    """Figure 5 mixer: fixed clamps, unmix, clip motors to [lower, 1]. tau (N, 4)."""
+    t = _check_tau(tau)
+    u = _patterns(vehicle)
+    tc = np.clip(t, SIMPLE_LIMITS[0], SIMPLE_LIMITS[1])
+    raw = tc @ u.T
+    v = np.clip(raw, lower, 1.0)
+    clipped = (np.abs(raw - v) > _TOL).any(axis=1)
+    chan = np.abs(tc - t) > _TOL
+    return _result(vehicle, v, t, chan[:, 1] | chan[:, 2], chan[:, 0], chan[:, 3], clipped)
+
+
+def mix_improved(tau: np.ndarray, vehicle: VehicleParams = S500, lower: float = 0.0,
+                 yaw_thrust_shift: float = 0.0) -> MixResult:
+    """Figure 6 desaturating mixer (module docstring). tau (N, 4) -> motors in [lower, 1]."""
+    t = _check_tau(tau)
+    if not 0.0 <= lower < 1.0:
+        raise ValueError(f"lower = {lower!r} must be in [0, 1)")
+    if yaw_thrust_shift < 0:
+        raise ValueError(f"yaw_thrust_shift = {yaw_thrust_shift!r} must be >= 0")
+    u = _patterns(vehicle)
+    ct = u[0, 0]
+    c_r, c_p, c_y = u[:, 1], u[:, 2], u[:, 3]
+    width = 1.0 - lower
+    tc = np.clip(t, _FULL_LIMITS[0], _FULL_LIMITS[1])
+    thr, roll, pitch, yaw = tc[:, 0] * ct, tc[:, 1], tc[:, 2], tc[:, 3]
+
+    # 2. roll/pitch first; scale them down only if they cannot fit at any thrust
+    rp = roll[:, None] * c_r + pitch[:, None] * c_p
+    spread = rp.max(axis=1) - rp.min(axis=1)
+    rp_scaled = spread > width + _TOL
+    scale = np.where(rp_scaled, width / np.maximum(spread, _TOL), 1.0)
+    rp = rp * scale[:, None]
+
+    # 3. thrust unsaturation: the thrust closest to the request that keeps rp in range
+    t_lo = lower - rp.min(axis=1)
+    t_hi = 1.0 - rp.max(axis=1)
+    thr1 = np.clip(thr, t_lo, np.maximum(t_hi, t_lo))
+
+    # 4. yaw in the remaining headroom; thrust may move by yaw_thrust_shift to make room.
+    # Work with |yaw| and the yaw pattern signed by sign(yaw): motors with s = +1 rise.
+    sgn = np.where(yaw >= 0.0, 1.0, -1.0)
+    s = sgn[:, None] * c_y
+    up = s > 0
+    big = 1e9
+    a_up = np.where(up, rp, -big).max(axis=1)    # the rising motor closest to the top
+    b_dn = np.where(~up, rp, big).min(axis=1)    # the falling motor closest to the floor
+    # headroom for |yaw| at thrust T: min(1 - T - a_up, T + b_dn - lower); best T in between
+    t_star = 0.5 * (1.0 - a_up - b_dn + lower)
+    lo_t = np.maximum(thr1 - yaw_thrust_shift, t_lo)
+    hi_t = np.minimum(thr1 + yaw_thrust_shift, np.maximum(t_hi, t_lo))
+    t_best = np.clip(t_star, lo_t, np.maximum(hi_t, lo_t))
+    room = np.maximum(np.minimum(1.0 - t_best - a_up, t_best + b_dn - lower), 0.0)
+    yaw_abs = np.minimum(np.abs(yaw), room)
+    yaw_reduced = yaw_abs < np.abs(yaw) - _TOL
+    yaw1 = sgn * yaw_abs
+
+    # 5. thrust re-adjusted for the final roll, pitch and yaw
+    v0 = rp + yaw1[:, None] * c_y
+    t2_lo = lower - v0.min(axis=1)
+    t2_hi = 1.0 - v0.max(axis=1)
+    thr2 = np.clip(thr1, t2_lo, np.maximum(t2_hi, t2_lo))
+    v = np.clip(thr2[:, None] + v0, lower, 1.0)
+    thrust_shifted = np.abs(thr2 - thr) > _TOL
+    return _result(vehicle, v, t, rp_scaled, thrust_shifted, yaw_reduced,
+                   np.zeros(len(v), dtype=bool))
+
+
+def to_pwm(motors: np.ndarray, vehicle: VehicleParams = S500) -> np.ndarray:
+    """Motor factors (N, 4) in [0, 1] -> PWM pulse widths (N, 4), us."""
+    m = np.asarray(motors, dtype=float)
+    return vehicle.pwm_min_us + (vehicle.pwm_max_us - vehicle.pwm_min_us) * m
+
+
+class Mixer:
+    """A configured mixer: ``Mixer("improved")(tau) -> MixResult`` with the idle floor.
+
+    Args:
+        kind: ``"simple"`` (Figure 5) or ``"improved"`` (Figure 6).
+        vehicle: the vehicle whose allocation (unmix_matrix) and PWM range are used.
+        idle: floor armed motors at :attr:`VehicleParams.idle_factor` (default True).
+        yaw_thrust_shift: improved mixer only, the largest thrust change made to fit yaw.
+    """
+
+    def __init__(self, kind: str = "improved", vehicle: VehicleParams = S500, idle: bool = True,
+                 yaw_thrust_shift: float = 0.0) -> None:
+        if kind not in MIXER_KINDS:
+            raise ValueError(f"mixer = {kind!r}; allowed: {MIXER_KINDS}")
+        self.kind = kind
+        self.vehicle = vehicle
+        self.lower = float(vehicle.idle_factor) if idle else 0.0
+        self.yaw_thrust_shift = float(yaw_thrust_shift)
+
+    def __call__(self, tau: np.ndarray) -> MixResult:
+        if self.kind == "simple":
+            return mix_simple(tau, self.vehicle, self.lower)
+        return mix_improved(tau, self.vehicle, self.lower, self.yaw_thrust_shift)
+
+    def pwm(self, motors: np.ndarray) -> np.ndarray:
+        """PWM (N, 4), us, of motor factors (N, 4)."""
+        return to_pwm(motors, self.vehicle)
