@@ -87,7 +87,7 @@ class VehicleParams:
         "0.0110 m^2, giving 0.536 N = (-0.501, -0.192) N along the 21.0 deg jet axis "
         "(tests/test_world_calibration.py). It is an effective area: the S500's frontal area with "
         "propellers (about 0.05 m^2 at Cd ~ 1) would read 2.4 N; the jet (half-speed radius "
-        "0.11 m) covers only part of the 0.5 m airframe, and the observer reads the mean force.",
+        "0.12 m) covers only part of the 0.5 m airframe, and the observer reads the mean force.",
     )
     rotor_z: float = _p(
         -0.040, "m", "assumption (S500 geometry)", "rotor plane above the CM (body z, FRD)"

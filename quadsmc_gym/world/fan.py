@@ -6,8 +6,10 @@ with a uniform exit speed ``U0`` along the unit axis ``e`` towards ``target``. F
 distance ``x = (p - p0) . e`` and radial distance ``r`` from the axis:
 
 * zone of flow establishment, ``0 <= x < x_c = K D`` (the potential core, ``K = 6.2``): a core of
-  radius ``r_c = D/2 (1 - x / x_c)`` keeps ``U0``; outside it a Gaussian shear layer,
-  ``U = U0 exp(-(r - r_c)^2 / (2 sigma^2))``;
+  radius ``r_c(x)`` keeps ``U0``; outside it a Gaussian shear layer,
+  ``U = U0 exp(-(r - r_c)^2 / (2 sigma^2))``. Albertson et al. shrink ``r_c`` linearly from
+  ``D/2`` to 0; here ``r_c`` is the radius that conserves the momentum flux exactly (it is
+  within 0.02 D of the linear one, see :meth:`FanJet.core_radius`);
 * zone of established flow, ``x >= x_c``: centreline decay ``U_c = U0 x_c / x`` (the 1/x law,
   ``U_c / U0 = K D / x``) and a Gaussian profile ``U = U_c exp(-r^2 / (2 sigma^2))``;
 * in both zones the Gaussian width spreads linearly, ``sigma = C x`` with ``C = 0.081``.
@@ -35,7 +37,7 @@ approximately 21 degrees"), 0.964 m downstream of the nozzle. The fan is an 8-in
 air circulator; the hover point is then inside its potential core (x / D = 4.8 < 6.2), so the
 speed there equals the exit speed, 9 m/s ("the maximum wind speed at the position of the UAV was
 9 m/s", section 4.1). The speed falls off within about 0.1 m to the side of the axis (half-speed
-radius 0.11 m at the hover point): as the paper says, the wind felt depends on the position.
+radius 0.12 m at the hover point): as the paper says, the wind felt depends on the position.
 """
 
 from __future__ import annotations
@@ -156,9 +158,19 @@ class FanJet(WindField):
         return np.maximum(self.spread_rate * np.asarray(x, dtype=float), 0.02 * self.diameter)
 
     def core_radius(self, x: np.ndarray | float) -> np.ndarray:
-        """Radius of the potential core r_c(x) = D/2 (1 - x / x_c), 0 beyond, m."""
+        """Radius of the potential core r_c(x), m (0 from the end of the core on).
+
+        Chosen so that the momentum flux of the core plus its Gaussian shear layer equals the
+        nozzle's: ``r_c^2 + sqrt(pi) sigma r_c + sigma^2 = D^2 / 4``, i.e. ``r_c = (sqrt(D^2 -
+        (4 - pi) sigma^2) - sqrt(pi) sigma) / 2``: D/2 at the nozzle, shrinking almost linearly
+        to 0 at x = 0.99 x_c (Albertson et al. 1950 draw it linear).
+        """
         x = np.asarray(x, dtype=float)
-        return 0.5 * self.diameter * np.clip(1.0 - x / self.core_length, 0.0, 1.0)
+        d = self.diameter
+        sig = self.gaussian_width(x)
+        disc = np.maximum(d * d - (4.0 - math.pi) * sig * sig, 0.0)
+        rc = 0.5 * (np.sqrt(disc) - math.sqrt(math.pi) * sig)
+        return np.where(x >= self.core_length, 0.0, np.clip(rc, 0.0, 0.5 * d))
 
     def half_width(self, x: np.ndarray | float) -> np.ndarray:
         """Radius where the speed is half the centreline speed, m."""
@@ -169,7 +181,8 @@ class FanJet(WindField):
         x = np.asarray(x, dtype=float)
         excess = np.maximum(np.asarray(r, dtype=float) - self.core_radius(x), 0.0)
         sig = self.gaussian_width(x)
-        return self.centreline_ratio(x) * np.exp(-0.5 * (excess / sig) ** 2)
+        arg = np.minimum(0.5 * (excess / sig) ** 2, 300.0)  # no underflow far outside the jet
+        return self.centreline_ratio(x) * np.exp(-arg)
 
     def switch(self, t: float) -> float:
         """On/off envelope in [0, 1] at time t (linear spin-up/down over ramp_time)."""

@@ -34,7 +34,7 @@ from quadsmc_gym.world.turbulence import ChamberTurbulence
 from quadsmc_gym.world.wind import WindField
 
 __all__ = ["SCENARIO_NAMES", "Scenario", "fan_wind", "get_scenario", "list_scenarios",
-           "register_scenario", "room_air"]
+           "register_scenario", "room_air", "unregister_scenario"]
 
 
 def room_air() -> WindField:
@@ -116,6 +116,15 @@ def register_scenario(scenario: Scenario, overwrite: bool = False) -> Scenario:
     return scenario
 
 
+def unregister_scenario(name: str) -> None:
+    """Remove a user scenario; the paper's five cannot be removed."""
+    if name in SCENARIO_NAMES:
+        raise ValueError(f"scenario {name!r} is one of the paper's and cannot be removed")
+    if name not in _REGISTRY:
+        raise ValueError(f"unknown scenario {name!r}; known: {', '.join(list_scenarios())}")
+    del _REGISTRY[name]
+
+
 def get_scenario(name: str | Scenario) -> Scenario:
     """The registered scenario ``name`` (a Scenario passes through); unknown names raise
     ValueError listing the known ones."""
@@ -132,6 +141,8 @@ def list_scenarios() -> list[str]:
     """Names of the registered scenarios, in registration order."""
     return list(_REGISTRY)
 
+
+SCENARIO_NAMES: tuple[str, ...] = ()
 
 for _s in (
     Scenario("nominal", None, room_air, description="no added disturbance; room turbulence"),

@@ -27,8 +27,11 @@ Default noise levels (:data:`VIO_IMU`, per 250 Hz sample, before filtering; 1 si
 * attitude 0.2 deg (0.0035 rad): typical EKF roll/pitch/yaw accuracy of a PX4 vehicle with
   external vision yaw (0.1-0.5 deg);
 * gyro 0.02 rad/s (1.1 deg/s): an MPU/ICM-class MEMS gyro with the frame's motor vibration (the
-  noise density alone, about 0.005 deg/s/sqrt(Hz), would be 0.06 deg/s); the 30 Hz filter leaves
-  about 0.55 of it (:meth:`SensorModel.noise_gain`).
+  noise density alone, about 0.005 deg/s/sqrt(Hz), would be 0.06 deg/s).
+
+The 30 Hz two-pole filter passes 0.50 of white noise sampled at 250 Hz
+(:meth:`SensorModel.noise_gain`), so the controller reads 0.010 m/s, 0.10 deg and 0.58 deg/s rms
+on the filtered channels, and 5.8 mm on the position (tests/test_world_sensors.py).
 
 The latency default is one tick (4 ms) for the estimator-to-controller hand-over; the 30 Hz
 filter adds its own group delay (about 7 ms at low frequency). The motor factors (the measured

@@ -214,17 +214,21 @@ class ChamberTurbulence(WindField):
         if p.shape[0] != self._n:
             raise ValueError(f"positions have {p.shape[0]} rows, the field was reset for "
                              f"n = {self._n}")
+        mean = self.mean_flow(p)
+        u_jet = self._jet_speed(t, p) if self.jet is not None else None
         if self._t_last is not None:
             dt = t - self._t_last
             if dt < 0.0:
                 raise ValueError(f"time went backwards: t = {t} after {self._t_last}; t must be "
                                  "non-decreasing between resets")
             if dt > 0.0:
-                self._room.advance(dt, self.room_time_constant(p))
-                if self.jet is not None:
-                    self._jet.advance(dt, self.jet_time_constant(t, p))
+                v_room = np.maximum(np.linalg.norm(mean, axis=1), self.min_convection_speed)
+                self._room.advance(dt, self.length_scale / v_room)
+                if u_jet is not None:
+                    v_jet = np.maximum(u_jet, self.min_convection_speed)
+                    self._jet.advance(dt, self.jet_length_scale / v_jet)
         self._t_last = t
-        out = self.mean_flow(p) + self.room_intensity(p)[:, None] * self._room.xi
-        if self.jet is not None:
-            out += self.jet_intensity_at(t, p)[:, None] * self._jet.xi
+        out = mean + self.room_intensity(p)[:, None] * self._room.xi
+        if u_jet is not None:
+            out += (self.jet_intensity * u_jet)[:, None] * self._jet.xi
         return out

@@ -1,0 +1,138 @@
+"""Scenario registry and domain randomisation."""
+
+import dataclasses
+import pickle
+
+import numpy as np
+import pytest
+
+from quadsmc_gym.vehicle import S500, VehicleParams
+from quadsmc_gym.world.chamber import HOVER_POINT
+from quadsmc_gym.world.fan import FanJet
+from quadsmc_gym.world.randomization import NO_RANDOMIZATION, DomainRandomization
+from quadsmc_gym.world.scenarios import (
+    SCENARIO_NAMES,
+    Scenario,
+    get_scenario,
+    list_scenarios,
+    register_scenario,
+    unregister_scenario,
+)
+from quadsmc_gym.world.sensors import VIO_IMU, SensorModel
+from quadsmc_gym.world.turbulence import ChamberTurbulence
+from quadsmc_gym.world.wind import Constant, SumField
+
+
+def test_the_papers_five_scenarios():
+    assert SCENARIO_NAMES == ("nominal", "weight_cm", "weight_offset", "wind", "wind_weight")
+    payloads = {n: get_scenario(n).payload for n in SCENARIO_NAMES}
+    assert payloads == {"nominal": None, "weight_cm": "cm", "weight_offset": "offset",
+                        "wind": None, "wind_weight": "cm"}
+    for name in SCENARIO_NAMES:
+        sc = get_scenario(name)
+        assert sc.sensors == VIO_IMU and sc.randomization is None
+        w = sc.make_wind()
+        fans = [f for f in getattr(w, "fields", (w,)) if isinstance(f, FanJet)]
+        assert bool(fans) == name.startswith("wind")
+        # nominal still has room turbulence (the paper: "diffused turbulent airflow")
+        assert any(isinstance(f, ChamberTurbulence) for f in getattr(w, "fields", (w,)))
+        assert isinstance(sc.make_sensors(), SensorModel)
+    assert get_scenario("weight_offset").make_payload().attach_frd[0] < 0  # right-rear leg
+    assert get_scenario("nominal").make_payload() is None
+
+
+def test_fresh_field_per_episode():
+    sc = get_scenario("wind")
+    a, b = sc.make_wind(), sc.make_wind()
+    assert a is not b and a.fields[1] is not b.fields[1]
+    pos = np.tile(HOVER_POINT, (2, 1))
+    a.reset(2, 3)
+    b.reset(2, 3)
+    np.testing.assert_array_equal(a.velocity(0.0, pos), b.velocity(0.0, pos))
+
+
+def test_scenarios_are_frozen_and_picklable():
+    sc = get_scenario("wind")
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        sc.payload = "cm"
+    assert pickle.loads(pickle.dumps(sc)) == sc
+
+
+def test_unknown_name_lists_the_known_ones():
+    with pytest.raises(ValueError) as err:
+        get_scenario("windy")
+    for name in SCENARIO_NAMES:
+        assert name in str(err.value)
+
+
+def _steady_gust() -> Constant:
+    return Constant((-2.0, 0.0, 0.0))
+
+
+def test_register_refuses_duplicates_unless_overwrite():
+    sc = Scenario("test_gusty", None, _steady_gust, description="user scenario")
+    try:
+        register_scenario(sc)
+        assert get_scenario("test_gusty") is sc and "test_gusty" in list_scenarios()
+        with pytest.raises(ValueError, match="already registered"):
+            register_scenario(Scenario("test_gusty", "cm", _steady_gust))
+        sc2 = register_scenario(Scenario("test_gusty", "cm", _steady_gust), overwrite=True)
+        assert get_scenario("test_gusty") is sc2
+        with pytest.raises(ValueError, match="already registered"):
+            register_scenario(Scenario("nominal"))
+    finally:
+        unregister_scenario("test_gusty")
+    assert "test_gusty" not in list_scenarios()
+    with pytest.raises(ValueError):
+        unregister_scenario("nominal")
+
+
+@pytest.mark.parametrize("kwargs", [dict(name=""), dict(name="x", payload="tail"),
+                                    dict(name="x", wind=Constant()),
+                                    dict(name="x", sensors="vio")])
+def test_bad_scenarios_raise(kwargs):
+    with pytest.raises(ValueError):
+        Scenario(**kwargs)
+
+
+def test_wind_factory_must_return_a_field():
+    with pytest.raises(ValueError, match="WindField"):
+        Scenario("bad", wind=lambda: 3.0).make_wind()
+    assert isinstance(get_scenario("wind").make_wind(), SumField)
+
+
+def test_randomization_draws_within_documented_ranges():
+    dr = DomainRandomization()
+    draw = dr.sample(500, 7)
+    assert len(draw.vehicles) == 500 and all(isinstance(v, VehicleParams) for v in draw.vehicles)
+    arr = {k: np.array([getattr(v, k) for v in draw.vehicles])
+           for k in ("m", "Jx", "Jz", "Tmax", "Qmax", "motor_tau", "drag_area")}
+    assert np.all(np.abs(arr["m"] / S500.m - 1) <= 0.05)
+    assert np.all(np.abs(arr["Jx"] / S500.Jx - 1) <= 0.10)
+    assert np.all(np.abs(arr["Tmax"] / S500.Tmax - 1) <= 0.05)
+    np.testing.assert_allclose(arr["Qmax"] / S500.Qmax, arr["Tmax"] / S500.Tmax)
+    assert np.all((arr["motor_tau"] >= 0.02) & (arr["motor_tau"] <= 0.05))
+    assert np.all(np.abs(arr["drag_area"] / S500.drag_area - 1) <= 0.30)
+    assert np.all((draw.noise_scale >= 0.5) & (draw.noise_scale <= 2.0))
+    # 500 uniform draws spread over the range (not stuck at the centre): std of U(-a, a) is
+    # a / sqrt(3); 10 % tolerance is > 3 standard errors (~3 % for n = 500)
+    assert np.std(arr["drag_area"] / S500.drag_area) == pytest.approx(0.30 / 3**0.5, rel=0.1)
+    # other parameters untouched
+    assert all(v.l == S500.l and v.K1 == S500.K1 for v in draw.vehicles)
+
+
+def test_randomization_is_seeded_and_off_means_base():
+    a, b, c = (DomainRandomization().sample(4, s) for s in (1, 1, 2))
+    assert a.vehicles == b.vehicles and a.vehicles != c.vehicles
+    np.testing.assert_array_equal(a.noise_scale, b.noise_scale)
+    none = NO_RANDOMIZATION.sample(3, 0)
+    assert all(v == S500 for v in none.vehicles)
+    np.testing.assert_array_equal(none.noise_scale, 1.0)
+
+
+@pytest.mark.parametrize("kwargs", [dict(mass_rel=-0.1), dict(drag_area_rel=1.0),
+                                    dict(motor_tau_range=(0.05, 0.02)),
+                                    dict(noise_scale_range=(0.0, 1.0))])
+def test_bad_randomization_ranges_raise(kwargs):
+    with pytest.raises(ValueError):
+        DomainRandomization(**kwargs)
