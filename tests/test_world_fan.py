@@ -139,3 +139,15 @@ def test_bad_positions_and_times_raise():
         fan.velocity(0.0, np.zeros(3))
     with pytest.raises(ValueError, match="time"):
         fan.velocity(float("nan"), HOVER)
+
+
+def test_plot_script_writes_a_png(tmp_path):
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "experiments" / "plot_fan_field.py"
+    spec = importlib.util.spec_from_file_location("plot_fan_field", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    out = mod.main(["--out", str(tmp_path / "f.png"), "--resolution", "0.05"])
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

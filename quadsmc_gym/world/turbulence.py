@@ -17,7 +17,9 @@ A hovering vehicle has no airspeed of its own, so ``V`` is the local mean-flow s
 ``min_convection_speed`` (the room's circulation speed). The update is the exact discretisation
 ``xi <- a xi + sqrt(1 - a^2) n, a = exp(-dt / tau), n ~ N(0, 1)``, with ``dt`` the time since the
 previous call: the statistics do not depend on the caller's step. Within one episode ``t`` must be
-non-decreasing; a second call at the same ``t`` returns the same sample.
+non-decreasing; a second call at the same ``t`` reuses the same random state, so it returns the
+same sample at the same positions, and a consistent one elsewhere (e.g. a plant may ask for the
+wind at the payload ball after asking at the CM: same ``xi``, the local intensity and mean there).
 
 * Room turbulence: ``sigma_room(p) = sigma (1 + wall_gain exp(-d_wall / wall_scale) +
   low_gain max(0, 1 - h / low_altitude))`` with ``d_wall`` the distance to the nearest side wall or
