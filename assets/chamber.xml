@@ -56,11 +56,11 @@
          about 21 deg, Figure 22). Its body x axis is the blowing direction, aimed at the hover
          point (0, 0, 1) m. Drawing only: the flow is quadsmc_gym.world.wind's business. -->
     <body name="fan" pos="0.9 -0.345 1.0" quat="0.18200808 0 0 0.98329703">
-      <geom name="fan_housing" class="fan_visual" type="cylinder" size="0.15 0.04" zaxis="1 0 0"/>
+      <geom name="fan_housing" class="fan_visual" type="cylinder" size="0.10 0.04" zaxis="1 0 0"/>
       <geom name="fan_hub" class="fan_visual" type="cylinder" size="0.04 0.05" zaxis="1 0 0"
             rgba="0.1 0.1 0.1 1"/>
       <geom name="fan_stand" class="fan_visual" type="capsule" size="0.015" fromto="0 0 0 0 0 -0.98"/>
-      <geom name="fan_foot" class="fan_visual" type="cylinder" size="0.12 0.01" pos="0 0 -0.99"/>
+      <geom name="fan_foot" class="fan_visual" type="cylinder" size="0.10 0.01" pos="0 0 -0.99"/>
       <site name="fan_outlet" pos="0.04 0 0" size="0.01" group="4"/>
     </body>
 

@@ -40,6 +40,11 @@ STRING_MODELS = ("tendon", "rod")
 """Allowed ``string`` arguments: a slack-capable tendon, or a rigid massless rod."""
 
 _SITE_MATCH_TOL = 1e-9  # m: an existing vehicle site this close to the attach point is reused
+# The string's limit: constant impedance 0.95 and a 20 ms time constant (MuJoCo's default
+# stiffness): a static stretch of (1 - d) invweight0 m g tc^2, about 0.3 mm under the ball, and
+# about 8 mm on a snap (../shared/design/mujoco-notes.md).
+_STRING_SOLREF = (0.02, 1.0)
+_STRING_SOLIMP = (0.95, 0.95, 0.001, 0.5, 2.0)
 
 
 def contact_penetration(solref: np.ndarray, solimp: np.ndarray, g: float,
@@ -119,15 +124,21 @@ def _apply_payload(spec: mujoco.MjSpec, payload: Payload, string: str) -> None:
     anchor = _anchor_site(spec, attach_flu)
     i_ball = 0.4 * payload.mass * payload.radius**2  # solid sphere, kg m^2
     if string == "tendon":
-        ball = spec.worldbody.add_body(name=names.PAYLOAD_BODY, pos=[0.0, 0.0, payload.radius])
+        # qpos0 (where mj_setConst evaluates tendon_invweight0): hanging under the landed anchor
+        anchor0 = np.asarray(spec.body(names.VEHICLE_BODY).pos) + attach_flu
+        ball = spec.worldbody.add_body(name=names.PAYLOAD_BODY,
+                                       pos=(anchor0 - [0.0, 0.0, payload.length]).tolist())
         ball.add_freejoint(name=names.PAYLOAD_JOINT)
         ball.explicitinertial = True
         ball.mass = payload.mass
+        ball.ipos = [0.0, 0.0, 0.0]
+        ball.iquat = [1.0, 0.0, 0.0, 0.0]
         ball.inertia = [i_ball] * 3
         _ball_geom(ball, payload, [0.0, 0.0, 0.0])
         tendon = spec.add_tendon(name=names.PAYLOAD_TENDON, limited=True,
                                  range=[0.0, payload.length], width=0.0015,
-                                 rgba=[0.9, 0.9, 0.8, 1])
+                                 rgba=[0.9, 0.9, 0.8, 1], solref_limit=list(_STRING_SOLREF),
+                                 solimp_limit=list(_STRING_SOLIMP))
         tendon.wrap_site(anchor)
         tendon.wrap_site(names.PAYLOAD_SITE)
     else:  # rod
@@ -137,6 +148,7 @@ def _apply_payload(spec: mujoco.MjSpec, payload: Payload, string: str) -> None:
         ball.explicitinertial = True
         ball.mass = payload.mass
         ball.ipos = [0.0, 0.0, -payload.length]
+        ball.iquat = [1.0, 0.0, 0.0, 0.0]
         ball.inertia = [i_ball] * 3
         _ball_geom(ball, payload, [0.0, 0.0, -payload.length])
         ball.add_geom(name=names.PAYLOAD_ROD_GEOM, type=mujoco.mjtGeom.mjGEOM_CAPSULE,

@@ -1,0 +1,576 @@
+"""The MuJoCo plant: N S500s in the closed chamber (assets/chamber.xml), one 250 Hz tick per step.
+
+Physics per control tick (``dt = 1 / control_hz`` = 4 ms), ``n_substeps`` MuJoCo steps of
+``physics_dt`` (default 2 ms, explicit Euler):
+
+* **Rotors**: one ``motor`` actuator per rotor site, gear ``(0, 0, 1, 0, 0, -spin Qmax/Tmax)`` in
+  the site (body FLU) frame, so ``ctrl = Tmax u`` gives thrust ``Tmax u`` along body up and the
+  reaction torque ``Qmax u`` (FRD sign ``+spin``). ``u`` comes from the shared
+  :class:`~quadsmc_gym.plant.motors.MotorModel` *every substep* (``latched`` -> ``advance`` ->
+  write ctrl -> ``mj_step``), so the motor dynamics equal the analytic plant's exactly.
+* **Drag** on airspeed ``v - wind`` (:func:`~quadsmc_gym.world.aero.drag_force`, the vehicle's
+  ``drag_area``), rotational drag ``-K2 w|w|`` (:func:`~quadsmc_gym.world.aero.rotational_drag`)
+  and the external force/torque hooks, evaluated once per tick at the tick's start and held over
+  its substeps. They are written to ``qfrc_applied`` of the vehicle's free joint: its first three
+  components are a world-frame force at the body origin (= the CM) and its last three a torque in
+  the body's own FLU frame (the free joint's angular velocity is body-frame), which is exactly
+  ``xfrc_applied`` with the torque rotated to the world, without the rotation. The wind comes
+  from the :class:`~quadsmc_gym.world.wind.WindField` at the CM once per tick
+  (:attr:`MujocoPlant.last_wind`). The payload ball feels its own drag (``Payload.drag_area``) on
+  its airspeed, with the wind taken at the vehicle's CM, through its body's ``xfrc_applied``.
+* **Ground effect** (``ground_effect=True``): thrust times
+  :func:`~quadsmc_gym.world.aero.ground_effect_factor` of the rotor-hub height
+  ``-(z + R_33 rotor_z)``, one factor per vehicle per tick (as the analytic plant); the yaw
+  reaction torque is not scaled (the actuator scales it with ctrl; ``qfrc_applied`` takes the
+  excess back each substep).
+* **Payload** (:mod:`quadsmc_gym.plant.mujoco_scene`): ``string="tendon"`` (default) a free ball
+  on a spatial tendon limited to ``[0, length]`` -- pulls only when taut, can rest on the floor
+  and go slack; ``string="rod"`` a ball joint with a massless rigid link.
+* **Contacts**: floor, walls and ceiling collide with the landing gear, frame and ball.
+
+N = 1 steps one ``MjData`` with ``mj_step``; N > 1 steps a ``mujoco.batch.Batch`` whose qpos,
+qvel, ctrl, qfrc_applied and xfrc_applied are bound as live ``(N, ...)`` views. Only qpos and
+qvel are read back (derived fields of a Batch lag one substep). All frame conversions go through
+:mod:`quadsmc_gym.frames`: MuJoCo's world is z-up (x north, y west) with FLU bodies.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+
+import mujoco
+import numpy as np
+
+from quadsmc_gym import mjcf_names as names
+from quadsmc_gym.frames import (
+    FLIP,
+    euler_from_rotmat,
+    mj_quat_from_euler,
+    ned_to_mj,
+    rotmat_from_euler,
+    rotmat_from_mj_quat,
+)
+from quadsmc_gym.plant.base import State, check_motor_command, check_state_array
+from quadsmc_gym.plant.motors import MotorModel
+from quadsmc_gym.plant.mujoco_scene import STRING_MODELS, build_model, scene_info
+from quadsmc_gym.vehicle import S500, VehicleParams
+from quadsmc_gym.world.aero import drag_force, ground_effect_factor, rotational_drag
+from quadsmc_gym.world.payload import Payload, payload_from_name
+from quadsmc_gym.world.wind import WindField
+
+__all__ = ["CHAMBER_HALF_X", "CHAMBER_HALF_Y", "CHAMBER_HEIGHT", "MujocoPlant"]
+
+CHAMBER_HALF_X = 1.075
+"""Half the chamber's inside length along north, m (paper: 2.15 m; assets/chamber.xml)."""
+CHAMBER_HALF_Y = 1.10
+"""Half the chamber's inside width along east, m (paper: 2.20 m)."""
+CHAMBER_HEIGHT = 2.30
+"""Chamber floor to ceiling, m (paper: 2.30 m)."""
+
+_FLOOR_EPS = 1e-9  # m: tolerance on "at or above the landed height"
+_BALL_SHIFT_MARGIN = 0.002  # m: gap between a resting ball and the foot it lies beside
+# Vehicle parameters the model's geometry (not per-vehicle arrays) fixes: equal for all vehicles.
+_SHARED_FIELDS = ("cm_height_landed", "control_hz", "pwm_rate_hz")
+
+
+def _matvec(r: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Batched r @ v: (N, 3, 3), (N, 3) -> (N, 3)."""
+    return (r * v[:, None, :]).sum(axis=2)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Batched cross product (N, 3) x (N, 3) (np.cross is slow on small arrays)."""
+    return np.column_stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
+                            a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                            a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]])
+
+
+def _check_n(n: int) -> int:
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"n = {n!r} must be an integer >= 1")
+    return int(n)
+
+
+class MujocoPlant:
+    """N S500 quadcopters in MuJoCo, advanced one 250 Hz control tick per :meth:`step`.
+
+    Args:
+        n: number of vehicles (each its own simulation: they do not collide with each other).
+        payload: None, ``"cm"``, ``"offset"`` or a :class:`~quadsmc_gym.world.payload.Payload`.
+        vehicle: parameters of every vehicle (see :meth:`set_vehicles` for per-vehicle ones).
+        wind: a :class:`~quadsmc_gym.world.wind.WindField` or None (still air).
+        ground_effect: scale thrust by the ground-effect factor of the rotor-hub height.
+        physics_dt: MuJoCo timestep, s; must divide the control tick ``1 / vehicle.control_hz``.
+        pwm_rate_hz: ESC latch rate, Hz (default ``vehicle.pwm_rate_hz``; 0: no latch).
+        string: ``"tendon"`` (slack-capable string, default) or ``"rod"`` (rigid link).
+        nthread: worker threads of the Batch for n > 1 (0: all CPUs).
+
+    Attributes:
+        n, dt (control tick, s), physics_dt (s), n_substeps, wind, payload (the Payload or None),
+        string, motors (the MotorModel), model (the MjModel; per-vehicle values of a Batch are
+        in :meth:`get_model`).
+    """
+
+    def __init__(self, n: int = 1, payload: str | Payload | None = None,
+                 vehicle: VehicleParams = S500, wind: WindField | None = None,
+                 ground_effect: bool = False, physics_dt: float = 0.002,
+                 pwm_rate_hz: float | None = None, *, string: str = "tendon",
+                 nthread: int = 0) -> None:
+        self.n = _check_n(n)
+        if not isinstance(vehicle, VehicleParams):
+            raise ValueError(f"vehicle must be a VehicleParams, got {type(vehicle).__name__}")
+        if wind is not None and not isinstance(wind, WindField):
+            raise ValueError(f"wind must be a WindField or None, got {type(wind).__name__}")
+        if string not in STRING_MODELS:
+            raise ValueError(f"unknown string model {string!r}; allowed: "
+                             f"{', '.join(STRING_MODELS)}")
+        self.dt = 1.0 / vehicle.control_hz
+        if not (isinstance(physics_dt, (int, float)) and math.isfinite(physics_dt)
+                and 0.0 < physics_dt <= self.dt):
+            raise ValueError(f"physics_dt = {physics_dt!r} must be in (0, {self.dt}] s")
+        n_sub = round(self.dt / physics_dt)
+        if abs(n_sub * physics_dt - self.dt) > 1e-9 * self.dt:
+            raise ValueError(f"physics_dt = {physics_dt!r} s must divide the control tick "
+                             f"{self.dt} s (e.g. 0.004, 0.002, 0.001)")
+        if pwm_rate_hz is not None and not (math.isfinite(pwm_rate_hz) and pwm_rate_hz >= 0):
+            raise ValueError(f"pwm_rate_hz = {pwm_rate_hz!r} must be finite and >= 0 (0: no "
+                             "latch) or None (the vehicle's)")
+        if isinstance(nthread, bool) or not isinstance(nthread, (int, np.integer)) or nthread < 0:
+            raise ValueError(f"nthread = {nthread!r} must be an integer >= 0 (0: all CPUs)")
+        self.physics_dt = float(physics_dt)
+        self.n_substeps = int(n_sub)
+        self.vehicle = vehicle
+        self.wind = wind
+        self.ground_effect = bool(ground_effect)
+        self.pwm_rate_hz = vehicle.pwm_rate_hz if pwm_rate_hz is None else float(pwm_rate_hz)
+        self.string = string
+        self.nthread = int(nthread)
+        self._payload_arg = payload
+        self.payload: Payload | None = payload_from_name(payload, vehicle)  # validates now
+        self._vehicles: list[VehicleParams] = [vehicle] * self.n
+        self._pending: list[VehicleParams] | None = None
+        self._ext_force = np.zeros((self.n, 3))
+        self._ext_torque = np.zeros((self.n, 3))
+        self._build(vehicle)
+        self._apply_vehicles(rebuild=False)
+        self.reset()
+
+    # ------------------------------------------------------------------ model and bindings
+    def _build(self, base: VehicleParams) -> None:
+        """Compile the scene for ``base`` and bind the (N, ...) views of the state."""
+        self._base = base
+        model = build_model(base, self._payload_arg, self.string)
+        model.opt.timestep = self.physics_dt
+        self.model = model
+        self._info = scene_info(model, None if self.payload is None else self.string)
+        n = self.n
+        if n == 1:
+            self._batch = None
+            self._data = mujoco.MjData(model)
+            d = self._data
+            self._qpos = d.qpos.reshape(1, -1)
+            self._qvel = d.qvel.reshape(1, -1)
+            self._ctrl = d.ctrl.reshape(1, -1)
+            self._qfrc = d.qfrc_applied.reshape(1, -1)
+            self._xfrc = d.xfrc_applied.reshape(1, model.nbody, 6)
+            for view, field in ((self._qpos, d.qpos), (self._qvel, d.qvel),
+                                (self._ctrl, d.ctrl), (self._qfrc, d.qfrc_applied),
+                                (self._xfrc, d.xfrc_applied)):
+                if not np.shares_memory(view, field):  # must write through to MjData
+                    raise RuntimeError("MjData field reshape made a copy")
+        else:
+            from mujoco.batch import Batch
+
+            self._data = None
+            self._batch = Batch(model, n, self.nthread)
+            b = self._batch
+            self._qpos = b.bind("qpos")
+            self._qvel = b.bind("qvel")
+            self._ctrl = b.bind("ctrl")
+            self._qfrc = b.bind("qfrc_applied")
+            self._xfrc = b.bind("xfrc_applied")
+        i = self._info
+        self._sl_p = slice(i.vehicle_qpos, i.vehicle_qpos + 3)
+        self._sl_q = slice(i.vehicle_qpos + 3, i.vehicle_qpos + 7)
+        self._sl_v = slice(i.vehicle_dof, i.vehicle_dof + 3)
+        self._sl_w = slice(i.vehicle_dof + 3, i.vehicle_dof + 6)
+        self._wz = i.vehicle_dof + 5  # body FLU z torque dof
+        self._act = list(i.actuators)
+        if self._act != list(range(i.actuators[0], i.actuators[0] + 4)):
+            raise ValueError("rotor actuators must be consecutive in the model")
+        self._sl_u = slice(i.actuators[0], i.actuators[0] + 4)
+
+    def set_vehicles(self, vehicles: Sequence[VehicleParams]) -> None:
+        """Per-vehicle parameters (domain randomisation): a list of N VehicleParams.
+
+        Takes effect at the next :meth:`reset`. Mass, inertia, g, Tmax, Qmax, K2, motor_tau,
+        drag_area, l and rotor_z may differ between vehicles (the rotor sites and the payload
+        anchor move; the drawn arms and the landing gear keep the first vehicle's geometry);
+        ``cm_height_landed``, ``control_hz`` and ``pwm_rate_hz`` must be equal for all.
+        """
+        vs = list(vehicles)
+        if len(vs) != self.n:
+            raise ValueError(f"set_vehicles needs {self.n} VehicleParams, got {len(vs)}")
+        for i, v in enumerate(vs):
+            if not isinstance(v, VehicleParams):
+                raise ValueError(f"vehicles[{i}] must be a VehicleParams, got {type(v).__name__}")
+            for f in _SHARED_FIELDS:
+                if getattr(v, f) != getattr(vs[0], f):
+                    raise ValueError(f"vehicles[{i}].{f} = {getattr(v, f)!r} differs from "
+                                     f"vehicles[0].{f} = {getattr(vs[0], f)!r}; it must be "
+                                     "equal for every vehicle of one plant")
+        if vs[0].control_hz != self._base.control_hz:
+            raise ValueError(f"control_hz = {vs[0].control_hz} differs from the plant's "
+                             f"{self._base.control_hz} Hz")
+        self._pending = vs
+
+    @property
+    def vehicles(self) -> list[VehicleParams]:
+        """The per-vehicle parameters in force (list of N)."""
+        return list(self._vehicles)
+
+    def _apply_vehicles(self, rebuild: bool) -> None:
+        """Write the per-vehicle parameters into the model (or the Batch) and numpy arrays.
+
+        ``rebuild`` recompiles the scene for vehicle 0 first (a fresh model: no stale
+        per-vehicle values); the other vehicles' differences are then expanded in the Batch.
+        """
+        vs = self._vehicles
+        if rebuild:
+            self._build(vs[0])
+        n = self.n
+
+        def col(name: str) -> np.ndarray:
+            return np.array([getattr(v, name) for v in vs], dtype=float)
+
+        self._tmax = col("Tmax")
+        self._qmax = col("Qmax")
+        self._k2 = col("K2")
+        self._cda = col("drag_area")
+        self._g = col("g")
+        self._rotor_z = col("rotor_z")
+        self._h_landed = col("cm_height_landed")
+        self._spin = np.array([v.motor_spin for v in vs])  # (N, 4)
+        self.motors = MotorModel(n, col("motor_tau"), self.pwm_rate_hz)
+        pls = [payload_from_name(self._payload_arg, v) for v in vs]
+        if self.payload is not None:
+            self._attach = np.array([p.attach for p in pls])  # (N, 3) body FRD, m
+            self._p_cda = np.array([p.drag_area for p in pls])
+            self._p_len = np.array([p.length for p in pls])
+            self._p_radius = np.array([p.radius for p in pls])
+            self._p_mass = np.array([p.mass for p in pls])
+        if n == 1 or all(v == vs[0] for v in vs):
+            return  # the model compiled for vehicle 0 is every vehicle's
+        m = self.model
+        i = self._info
+        rotor_sites = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, s)
+                       for s in names.ROTOR_SITES]
+        # (MjModel field, index into its per-simulation row, (N, ...) values)
+        fields: list[tuple[str, tuple, np.ndarray]] = [
+            ("body_mass", (i.vehicle_body,), col("m")),
+            ("body_inertia", (i.vehicle_body,), np.array([v.inertia for v in vs])),
+            ("opt.gravity", (), np.column_stack([np.zeros(n), np.zeros(n), -self._g])),
+            ("actuator_gear", (self._sl_u, 5), -(self._spin * (self._qmax / self._tmax)[:, None])),
+            ("site_pos", (rotor_sites,),
+             ned_to_mj(np.array([v.motor_positions_frd for v in vs]))),
+        ]
+        if self.payload is not None:
+            if self.string == "tendon":
+                fields.append(("site_pos", (i.anchor_site,), ned_to_mj(self._attach)))
+            else:
+                fields.append(("body_pos", (i.payload_body,), ned_to_mj(self._attach)))
+        b = self._batch
+        for field, idx, arr in fields:
+            if (arr == arr[0]).all():
+                continue  # equal to vehicle 0, i.e. to the model
+            b.expand(field)[(slice(None), *idx)] = arr
+        b.set_const()  # body_invweight0, tendon_invweight0, ... follow the new masses
+
+    def set_external_wrench(self, force_ned: np.ndarray | None = None,
+                            torque_frd: np.ndarray | None = None) -> None:
+        """Extra force (N, 3) [N, world NED, at the CM] and torque (N, 3) [N m, body FRD], held
+        until changed; None clears that part. A (3,) array applies to every vehicle."""
+        self._ext_force = check_state_array("force_ned", force_ned, self.n, 3, np.zeros(3))
+        self._ext_torque = check_state_array("torque_frd", torque_frd, self.n, 3, np.zeros(3))
+
+    # ------------------------------------------------------------------ reset / state
+    def reset(self, seed: int | None = None, pos: np.ndarray | None = None,
+              euler: np.ndarray | None = None, motors: np.ndarray | None = None, *,
+              vel: np.ndarray | None = None, rates: np.ndarray | None = None) -> State:
+        """Restart every vehicle; returns the initial State.
+
+        Args:
+            seed: seeds the wind field (the plant itself draws nothing).
+            pos: CM positions (N, 3) or (3,), world NED, m; default landed at the floor centre
+                ``(0, 0, -cm_height_landed)``, where the landing gear stands still. Below the
+                landed height or outside the chamber is an error.
+            euler: ZYX Euler angles (N, 3) or (3,), rad; default level, yaw 0.
+            motors: initial motor factors (N, 4) or (4,) in [0, 1] (the motor lag and the PWM
+                latch start there); default 0.
+            vel: initial CM velocities (N, 3), world NED, m/s (default 0).
+            rates: initial body rates (N, 3), FRD, rad/s (default 0).
+
+        The payload ball starts at rest: hanging (string taut at its static stretch) below its
+        anchor when there is room above the floor, else lying on the floor under the anchor
+        (beside the foot for the offset payload; the rod variant lays its ball on the floor at
+        the rod's length, pointing away from the vehicle).
+        """
+        if self._pending is not None:
+            self._vehicles = self._pending
+            self._pending = None
+            self._apply_vehicles(rebuild=True)
+        n = self.n
+        p0 = check_state_array("pos", pos, n, 3, np.zeros(3))
+        if pos is None:
+            p0[:, 2] = -self._h_landed
+        below = p0[:, 2] > -self._h_landed + _FLOOR_EPS
+        if below.any():
+            k = int(np.argmax(below))
+            raise ValueError(f"pos[{k}] z = {p0[k, 2]!r} m is below the landed height; allowed: "
+                             f"z <= -cm_height_landed = {-self._h_landed[k]!r} (NED, z down)")
+        lim = np.array([CHAMBER_HALF_X, CHAMBER_HALF_Y])
+        outside = (np.abs(p0[:, :2]) >= lim).any(axis=1) | (p0[:, 2] <= -CHAMBER_HEIGHT)
+        if outside.any():
+            k = int(np.argmax(outside))
+            raise ValueError(f"pos[{k}] = {p0[k].tolist()} m is outside the chamber; allowed: "
+                             f"|x| < {CHAMBER_HALF_X}, |y| < {CHAMBER_HALF_Y}, "
+                             f"-{CHAMBER_HEIGHT} < z (NED)")
+        e0 = check_state_array("euler", euler, n, 3, np.zeros(3))
+        v0 = check_state_array("vel", vel, n, 3, np.zeros(3))
+        w0 = check_state_array("rates", rates, n, 3, np.zeros(3))
+        u0 = np.zeros((n, 4)) if motors is None else check_motor_command(motors, n)
+
+        if self._batch is None:
+            mujoco.mj_resetData(self.model, self._data)
+        else:
+            self._batch.reset(stage=mujoco.mjtStage.mjSTAGE_NONE)
+        qpos, qvel = self._qpos, self._qvel
+        qpos[:, self._sl_p] = ned_to_mj(p0)
+        qpos[:, self._sl_q] = mj_quat_from_euler(e0)
+        qvel[:, self._sl_v] = ned_to_mj(v0)
+        qvel[:, self._sl_w] = ned_to_mj(w0)
+        if self.payload is not None:
+            self._init_ball(p0, e0)
+        self._ctrl[...] = 0.0
+        self._qfrc[...] = 0.0
+        self._xfrc[...] = 0.0
+        self.motors.reset(u0)
+        self._tick = 0
+        if self.wind is not None:
+            self.wind.reset(n, seed)
+        self._wind = np.zeros((n, 3))
+        if self._batch is None:
+            mujoco.mj_forward(self.model, self._data)
+        self._state = self._make_state()
+        return self._state
+
+    def _anchor_world(self, p0: np.ndarray, e0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Payload anchor (N, 3) world NED and the rotations body FRD -> NED (N, 3, 3)."""
+        r = rotmat_from_euler(e0)
+        return p0 + np.einsum("nij,nj->ni", r, self._attach), r
+
+    def _init_ball(self, p0: np.ndarray, e0: np.ndarray) -> None:
+        """Place each payload ball at rest, hanging if there is room, else on the floor."""
+        anchor, r = self._anchor_world(p0, e0)
+        rest_z = -(self._p_radius - self._info.ball_penetration)  # NED z of a resting ball
+        i = self._info
+        if self.string == "tendon":
+            stretch = self._string_stretch()
+            hang = anchor.copy()
+            hang[:, 2] += self._p_len + stretch
+            floor = anchor.copy()
+            floor[:, 2] = rest_z
+            # lying under an anchor that sits on a foot: roll it beside the foot (cosmetic: the
+            # ball does not collide with the vehicle)
+            out = anchor[:, :2] - p0[:, :2]
+            norm = np.linalg.norm(out, axis=1, keepdims=True)
+            foot_r = float(self.model.geom_size[mujoco.mj_name2id(
+                self.model, mujoco.mjtObj.mjOBJ_GEOM, names.FOOT_GEOMS[0]), 0])
+            shift = self._p_radius + foot_r + _BALL_SHIFT_MARGIN
+            floor[:, :2] += np.where(norm > 1e-6, out / np.maximum(norm, 1e-12), 0.0) * \
+                shift[:, None]
+            ball = np.where((hang[:, 2] <= rest_z)[:, None], hang, floor)
+            self._qpos[:, i.payload_qpos:i.payload_qpos + 3] = ned_to_mj(ball)
+            self._qpos[:, i.payload_qpos + 3:i.payload_qpos + 7] = [1.0, 0.0, 0.0, 0.0]
+            self._qvel[:, i.payload_dof:i.payload_dof + 6] = 0.0
+        else:
+            length = self._p_len
+            drop = rest_z - anchor[:, 2]  # >= length: room to hang
+            hangs = drop >= length
+            horiz = np.sqrt(np.maximum(length**2 - np.minimum(drop, length) ** 2, 0.0))
+            out = anchor[:, :2] - p0[:, :2]
+            norm = np.linalg.norm(out, axis=1, keepdims=True)
+            aft = -r[:, :2, 0]  # body -x in the world when the anchor is on the centre line
+            aft = aft / np.maximum(np.linalg.norm(aft, axis=1, keepdims=True), 1e-12)
+            direction = np.where(norm > 1e-6, out / np.maximum(norm, 1e-12), aft)
+            d_world = np.zeros_like(anchor)
+            d_world[:, :2] = direction * horiz[:, None]
+            d_world[:, 2] = np.where(hangs, length, drop)
+            d_world /= length[:, None]
+            # joint rotation taking the rod's rest direction (FLU (0,0,-1)) onto d (body FLU)
+            d_body = ned_to_mj(np.einsum("nji,nj->ni", r, d_world))
+            q = np.column_stack([1.0 - d_body[:, 2], d_body[:, 1], -d_body[:, 0],
+                                 np.zeros(self.n)])
+            q /= np.linalg.norm(q, axis=1, keepdims=True)
+            self._qpos[:, i.payload_qpos:i.payload_qpos + 4] = q
+            self._qvel[:, i.payload_dof:i.payload_dof + 3] = 0.0
+
+    def _string_stretch(self) -> np.ndarray:
+        """Static stretch of the taut string under the hanging ball, m, (N,).
+
+        For the constant-impedance limit: (1 - d) invweight0 m_ball g tc^2 zeta^2 (the soft
+        constraint's steady state; mujoco_scene.contact_penetration has the same form).
+        """
+        m = self.model
+        t = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TENDON, names.PAYLOAD_TENDON)
+        tc, zeta = m.tendon_solref_lim[t]
+        d = m.tendon_solimp_lim[t, 0]
+        inv_w = np.full(self.n, m.tendon_invweight0[t])
+        if self._batch is not None:
+            per_sim = self._batch.expanded("tendon_invweight0")
+            if per_sim is not None:
+                inv_w = np.asarray(per_sim)[:, t]
+        return (1.0 - d) * inv_w * self._p_mass * self._g * tc * tc * zeta * zeta
+
+    @property
+    def t(self) -> float:
+        """Simulation time, s."""
+        return self._tick * self.dt
+
+    @property
+    def state(self) -> State:
+        """The current truth State."""
+        return self._state
+
+    @property
+    def last_wind(self) -> np.ndarray:
+        """Wind velocity at each CM used over the last tick, (N, 3), world NED, m/s."""
+        return self._wind.copy()
+
+    def _make_state(self) -> State:
+        """The State from qpos/qvel (derived MuJoCo fields are not used: a Batch's lag)."""
+        qpos, qvel = self._qpos, self._qvel
+        rot = rotmat_from_mj_quat(qpos[:, self._sl_q])  # body FRD -> world NED, (N, 3, 3)
+        pos = qpos[:, self._sl_p] * FLIP
+        vel = qvel[:, self._sl_v] * FLIP
+        rates = qvel[:, self._sl_w] * FLIP
+        bp = bv = None
+        if self.payload is not None:
+            i = self._info
+            if self.string == "tendon":
+                bp = qpos[:, i.payload_qpos:i.payload_qpos + 3] * FLIP
+                bv = qvel[:, i.payload_dof:i.payload_dof + 3] * FLIP
+            else:
+                # rod, in NED/FRD: ball = p + R (a + R_j (0, 0, L)); R_j is the ball joint's
+                # rotation (child -> vehicle body), its qvel the relative rate in the child frame
+                rj = rotmat_from_mj_quat(qpos[:, i.payload_qpos:i.payload_qpos + 4])
+                rod_child = np.zeros((self.n, 3))
+                rod_child[:, 2] = self._p_len
+                rel = self._attach + _matvec(rj, rod_child)  # ball - CM, body FRD
+                bp = pos + _matvec(rot, rel)
+                w_j = qvel[:, i.payload_dof:i.payload_dof + 3] * FLIP
+                v_rel = _cross(rates, rel) + _matvec(rj, _cross(w_j, rod_child))
+                bv = vel + _matvec(rot, v_rel)
+        return State(t=self.t, pos=pos, vel=vel, euler=euler_from_rotmat(rot), rates=rates,
+                     motors=self.motors.u.copy(), payload_pos=bp, payload_vel=bv)
+
+    # ------------------------------------------------------------------ stepping
+    def _update_wind(self, pos_ned: np.ndarray) -> None:
+        if self.wind is None:
+            return
+        w = np.asarray(self.wind.velocity(self.t, pos_ned), dtype=float)
+        if w.shape != (self.n, 3) or not np.isfinite(w).all():
+            raise ValueError(f"wind field returned shape {w.shape} or non-finite values; need "
+                             f"finite ({self.n}, 3) m/s")
+        self._wind = w
+
+    def step(self, motors: np.ndarray) -> State:
+        """Advance one control tick with motor commands (N, 4) in [0, 1]; returns the State."""
+        cmd = check_motor_command(motors, self.n)
+        st = self._state  # the tick's start (qpos/qvel are only changed by reset and step)
+        self._update_wind(st.pos)
+        wind = self._wind
+        # loads held over the tick: world-frame force at the CM, body FLU torque (free joint)
+        force = drag_force(st.vel - wind, self._cda)
+        force += self._ext_force
+        torque = rotational_drag(st.rates, self._k2)
+        torque += self._ext_torque
+        d = self._info.vehicle_dof
+        self._qfrc[:, d:d + 3] = force * FLIP
+        self._qfrc[:, d + 3:d + 6] = torque * FLIP
+        if self.payload is not None:
+            self._xfrc[:, self._info.payload_body, 0:3] = \
+                drag_force(st.payload_vel - wind, self._p_cda) * FLIP
+        scale = self._tmax
+        if self.ground_effect:
+            e = st.euler
+            r33 = np.cos(e[:, 0]) * np.cos(e[:, 1])  # body z . world z
+            ge = ground_effect_factor(-(st.pos[:, 2] + r33 * self._rotor_z))
+            scale = scale * ge
+            tz_base = torque[:, 2] * FLIP[2]
+            yaw_excess = (ge - 1.0) * self._qmax  # per unit of sum(spin u)
+        t_tick = self.t
+        h = self.physics_dt
+        mm = self.motors
+        ctrl = self._ctrl
+        sl_u = self._sl_u
+        for k in range(self.n_substeps):
+            u = mm.advance(mm.latched(cmd, t_tick, t_tick + k * h), h)
+            ctrl[:, sl_u] = u * scale[:, None]
+            if self.ground_effect:
+                # the actuator turned -spin Qmax ge u about FLU z; keep -spin Qmax u
+                self._qfrc[:, self._wz] = tz_base + yaw_excess * (u * self._spin).sum(axis=1)
+            if self._batch is None:
+                mujoco.mj_step(self.model, self._data)
+            else:
+                self._batch.step()
+        mm.end_tick(cmd)
+        self._tick += 1
+        self._state = self._make_state()
+        return self._state
+
+    # ------------------------------------------------------------------ renderer / analysis
+    def get_model(self, i: int = 0) -> mujoco.MjModel:
+        """Vehicle ``i``'s MjModel (with its per-vehicle values); for n = 1 the live model."""
+        self._check_index(i)
+        if self._batch is None:
+            return self.model
+        return self._batch.get_model(i)
+
+    def get_data(self, i: int = 0) -> mujoco.MjData:
+        """An MjData of vehicle ``i`` with derived fields (xpos, contacts, ...) computed.
+
+        For n = 1 this is the plant's own live MjData (mj_forward is run on it first; do not
+        write its state unless you mean to); for n > 1 a fresh copy from the Batch.
+        """
+        self._check_index(i)
+        if self._batch is None:
+            mujoco.mj_forward(self.model, self._data)
+            return self._data
+        data = self._batch.get_data(i)
+        mujoco.mj_forward(self._batch.get_model(i), data)
+        return data
+
+    def _check_index(self, i: int) -> None:
+        if isinstance(i, bool) or not isinstance(i, (int, np.integer)) or not 0 <= i < self.n:
+            raise ValueError(f"vehicle index {i!r} must be an integer in [0, {self.n})")
+
+    def describe(self) -> dict[str, object]:
+        """Configuration summary (for logs and benchmark JSON)."""
+        return {
+            "plant": "mujoco",
+            "mujoco_version": mujoco.__version__,
+            "n": self.n,
+            "dt_s": self.dt,
+            "physics_dt_s": self.physics_dt,
+            "substeps": self.n_substeps,
+            "integrator": mujoco.mjtIntegrator(self.model.opt.integrator).name,
+            "stepper": "mj_step" if self._batch is None else "mujoco.batch.Batch",
+            "payload": None if self.payload is None else dataclasses.asdict(self.payload),
+            "string": self.string if self.payload is not None else None,
+            "ground_effect": self.ground_effect,
+            "wind": None if self.wind is None else type(self.wind).__name__,
+            "pwm_rate_hz": self.pwm_rate_hz,
+        }
