@@ -555,9 +555,9 @@ class AnalyticPlant:
             b = self._b3a
             np.add(k1[_VEL], k2[_VEL], out=b)
             b += k3[_VEL]
-            b *= h / 3.0  # (h^2/6)(a1+a2+a3) = (h/2) * (h/3)(...)
+            b *= h / 6.0
             b += X[_VEL]
-            b *= h
+            b *= h  # h v0 + (h^2 / 6)(a1 + a2 + a3)
             X[_POS] += b
         K2 += K3
         K2 *= 2.0
