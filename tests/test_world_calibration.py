@@ -92,21 +92,30 @@ def test_ground_effect_cheeseman_bennett():
         ground_effect_factor(np.array([np.nan]))
 
 
-def test_passive_vehicle_drifts_downwind_in_the_fan():
+def _plant_class(name):
+    if name == "analytic":
+        from quadsmc_gym.plant.analytic import AnalyticPlant
+        return AnalyticPlant
+    from quadsmc_gym.plant.mujoco_plant import MujocoPlant
+    return MujocoPlant
+
+
+@pytest.mark.parametrize("plant_name", ["analytic", "mujoco"])
+def test_passive_vehicle_drifts_downwind_in_the_fan(plant_name):
     # motors off at the hover point, weight cancelled by an external vertical force (held on a
     # frictionless vertical guide), released: it drifts along the jet axis, away from the fan.
-    from quadsmc_gym.plant.analytic import AnalyticPlant
-
     fan = FanJet()
-    plant = AnalyticPlant(n=1, wind=fan)
+    plant = _plant_class(plant_name)(n=1, wind=fan)
     plant.reset(seed=0, pos=HOVER[0])
     plant.set_external_wrench(force_ned=np.array([0.0, 0.0, -S500.m * S500.g]))
     for _ in range(125):  # 0.5 s
         state = plant.step(np.zeros((1, 4)))
+    # the plant feels the fan's wind at its CM (evaluated once per tick, at most a tick old)
+    np.testing.assert_allclose(plant.last_wind, fan.velocity(state.t, state.pos), rtol=1e-3)
     d = state.pos[0] - HOVER[0]
     cos = d @ fan.axis / np.linalg.norm(d)
     a = 0.5 * AIR_DENSITY * S500.drag_area * 81.0 / S500.m
-    print(f"passive drift after 0.5 s: {d} m (0.5 a t^2 = {0.5 * a * 0.25:.4f} m)")
+    print(f"{plant_name}: passive drift after 0.5 s: {d} m (0.5 a t^2 = {0.5 * a * 0.25:.4f} m)")
     assert cos > 0.999                       # downwind, along the jet axis
     # the airspeed falls as it picks up speed: slightly less than 1/2 a t^2 (within 5 %)
     assert np.linalg.norm(d) == pytest.approx(0.5 * a * 0.25, rel=0.05)
