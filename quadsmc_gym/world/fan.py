@@ -44,10 +44,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
-from quadsmc_gym.world.chamber import CHAMBER, SURFACE_NORMALS, Chamber
+from quadsmc_gym.world.chamber import CHAMBER, Chamber
 from quadsmc_gym.world.wind import WindField, check_pos, check_time
 
 __all__ = ["CORE_LENGTH_RATIO", "SPREAD_RATE", "FanJet"]
@@ -117,11 +118,13 @@ class FanJet(WindField):
             raise ValueError(f"FanJet.position {self.position} is outside the chamber")
 
     # ------------------------------------------------------------------ geometry
-    @property
+    @cached_property
     def axis(self) -> np.ndarray:
         """Unit jet direction e (3,), world NED (the direction the air moves)."""
         d = np.subtract(self.target, self.position).astype(float)
-        return d / np.linalg.norm(d)
+        e = d / np.linalg.norm(d)
+        e.setflags(write=False)
+        return e
 
     @property
     def target_distance(self) -> float:
@@ -203,11 +206,10 @@ class FanJet(WindField):
         if self.chamber is not None:
             d = self.chamber.surface_distances(p)                       # (N, 6)
             damp = np.tanh(np.maximum(d, 0.0) / self.wall_layer)        # 0 on / beyond a wall
-            for k in range(6):
-                n = SURFACE_NORMALS[k]
-                vn = v @ n
-                v = v - ((1.0 - damp[:, k]) * vn)[:, None] * n
-            v[~self.chamber.contains(p)] = 0.0
+            # surfaces come in opposite pairs along x, y, z (SURFACE_NORMALS): the normal
+            # component along each axis is scaled by both of its walls' factors
+            v *= damp[:, 0::2] * damp[:, 1::2]
+            v[np.min(d, axis=1) < 0.0] = 0.0                            # outside the chamber
         return v
 
     def velocity(self, t: float, pos: np.ndarray) -> np.ndarray:
