@@ -297,18 +297,20 @@ class GainSet:
         return {}
 
     # ------------------------------------------------------------------ (de)serialisation
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready dict: format version, kind, gains (lists), dependent gains, vehicle."""
+    def to_dict(self, include_vehicle: bool = True) -> dict[str, Any]:
+        """JSON-ready dict: format version, kind, gains (lists), units and -- with
+        ``include_vehicle`` -- the vehicle and the dependent gains it implies (checked on load).
+        Without it the set is vehicle-neutral and loads onto the current S500."""
         d: dict[str, Any] = {"format_version": FORMAT_VERSION, "kind": self.KIND,
                              "gains": {f.name: np.asarray(getattr(self, f.name)).tolist()
                                        for f in self.gain_fields()}}
         dep = self.dependent_equalities()
-        if dep:
+        if dep and include_vehicle:
             d["dependent"] = {k: np.asarray(getattr(self, k)).tolist() for k in dep}
             d["equalities"] = dep
         d["units"] = {f.name: f.metadata["unit"] for f in self.gain_fields()}
         veh = getattr(self, "vehicle", None)
-        if isinstance(veh, VehicleParams):
+        if isinstance(veh, VehicleParams) and include_vehicle:
             d["vehicle"] = dataclasses.asdict(veh)
         return d
 
@@ -344,11 +346,11 @@ class GainSet:
                                  f"{dep[k]} (it must be {want.tolist()})")
         return out
 
-    def save(self, path: str | os.PathLike) -> Path:
-        """Write the set as JSON, atomically (temporary file + rename). Returns the path."""
+    def save(self, path: str | os.PathLike, include_vehicle: bool = True) -> Path:
+        """Write the set as JSON (:meth:`to_dict`), atomically (temporary file + rename)."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        text = json.dumps(self.to_dict(), indent=2)
+        text = json.dumps(self.to_dict(include_vehicle), indent=2)
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
         try:
             with os.fdopen(fd, "w") as fh:
@@ -500,6 +502,10 @@ RATE_SCALE = ALPHA_X500 / ALPHA_S500
 """PX4 rate gain -> S500 rate gain factor per axis (about 0.43, 0.46, 0.66)."""
 
 
+XY_VEL_P_S500 = 2.5
+"""MPC_XY_VEL_P_ACC used by default (PX4: 1.8); see :class:`PIDGains`."""
+
+
 def _px4_rate(prefix: str) -> np.ndarray:
     vals = [PX4_DEFAULTS[f"MC_{ax}RATE_{prefix}"] for ax in ("ROLL", "PITCH", "YAW")]
     return np.array(vals) * RATE_SCALE
@@ -518,16 +524,21 @@ class PIDGains(GainSet):
     are in physical units and carry over unchanged (the hover thrust is the S500's own,
     :attr:`VehicleParams.hover_throttle`, PX4's MPC_THR_HOVER); the rate gains, which map to a
     normalised torque, are scaled by :data:`RATE_SCALE` so that the rate loops of the S500 have
-    the loop gain they have on PX4's reference X500. Two departures from the scaled defaults,
-    tuned in this project's closed loop (documented in pid.py): none at present.
+    the loop gain they have on PX4's reference X500. One departure, tuned in this project's
+    closed loop: MPC_XY_VEL_P_ACC 1.8 -> 2.5 (:data:`XY_VEL_P_S500`). PX4 feeds its position
+    loop through a jerk-limited trajectory generator; the paper's step tests (and the PSO cost)
+    apply raw steps, under which the default leaves a 13 % overshoot and an integrator tail that
+    is still 3.5 % off after 5 s (a 0.5 m X step on the analytic plant); 2.5 gives 4.5 % and
+    settles (2 %) in 2.5 s, with the other PX4 gains unchanged.
     """
 
     KIND: ClassVar[str] = "pid"
 
     xy_p: np.ndarray = gain(PX4_DEFAULTS["MPC_XY_P"], 0.05, 5.0, "1/s",
                             "MPC_XY_P: horizontal position P", "PID: xy_p > 0")
-    xy_vel_p: np.ndarray = gain(PX4_DEFAULTS["MPC_XY_VEL_P_ACC"], 0.1, 10.0, "1/s",
-                                "MPC_XY_VEL_P_ACC: horizontal velocity P", "PID: xy_vel_p > 0")
+    xy_vel_p: np.ndarray = gain(XY_VEL_P_S500, 0.1, 10.0, "1/s",
+                                "MPC_XY_VEL_P_ACC: horizontal velocity P (PX4 1.8, see above)",
+                                "PID: xy_vel_p > 0")
     xy_vel_i: np.ndarray = gain(PX4_DEFAULTS["MPC_XY_VEL_I_ACC"], 0.0, 5.0, "1/s^2",
                                 "MPC_XY_VEL_I_ACC: horizontal velocity I", "PID: xy_vel_i >= 0",
                                 scale="lin")

@@ -33,6 +33,7 @@ PWM = pwm_min + (pwm_max - pwm_min) v, in us.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -85,6 +86,7 @@ def _check_tau(tau: np.ndarray) -> np.ndarray:
     return t
 
 
+@functools.lru_cache(maxsize=64)
 def _patterns(vehicle: VehicleParams) -> np.ndarray:
     u = np.asarray(vehicle.unmix_matrix)
     ct = u[:, 0]
@@ -96,7 +98,7 @@ def _patterns(vehicle: VehicleParams) -> np.ndarray:
 def _result(vehicle: VehicleParams, v: np.ndarray, req: np.ndarray, rp_scaled: np.ndarray,
             thrust_shifted: np.ndarray, yaw_reduced: np.ndarray,
             motor_clipped: np.ndarray) -> MixResult:
-    produced = v @ np.asarray(vehicle.mix_matrix).T
+    produced = v @ vehicle.mix_matrix.T
     tol = 1e-9
     return MixResult(v, produced, produced < req - tol, produced > req + tol, rp_scaled,
                      thrust_shifted, yaw_reduced, motor_clipped)

@@ -38,7 +38,17 @@ import numpy as np
 from quadsmc_gym.frames import rotmat_from_euler
 from quadsmc_gym.vehicle import S500, VehicleParams
 
-__all__ = ["DisturbanceObserver", "model_accelerations"]
+__all__ = ["DisturbanceObserver", "gyroscopic", "model_accelerations"]
+
+
+def gyroscopic(w: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """w x (J w) for body rates w (N, 3) and a diagonal inertia j (3,), N m."""
+    p, q, r = w[:, 0], w[:, 1], w[:, 2]
+    out = np.empty_like(w)
+    out[:, 0] = q * r * (j[2] - j[1])
+    out[:, 1] = p * r * (j[0] - j[2])
+    out[:, 2] = p * q * (j[1] - j[0])
+    return out
 
 
 def model_accelerations(vel: np.ndarray, euler: np.ndarray, rates: np.ndarray,
@@ -61,8 +71,7 @@ def model_accelerations(vel: np.ndarray, euler: np.ndarray, rates: np.ndarray,
     v_dot = -(gam[0] * tau_r[:, :1] / veh.m) * z_body - (veh.K1 / veh.m) * vel * np.abs(vel)
     v_dot[:, 2] += veh.g
     j = np.asarray(veh.inertia)
-    jw = rates * j
-    w_dot = (gam[1:] * tau_r[:, 1:] - np.cross(rates, jw) - veh.K2 * rates * np.abs(rates)) / j
+    w_dot = (gam[1:] * tau_r[:, 1:] - gyroscopic(rates, j) - veh.K2 * rates * np.abs(rates)) / j
     return v_dot, w_dot
 
 

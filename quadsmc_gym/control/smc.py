@@ -66,7 +66,7 @@ from quadsmc_gym.control.base import ObsArrays, Observation, unpack_observation
 from quadsmc_gym.control.filters import SetpointFilter
 from quadsmc_gym.control.gains import SMCGains
 from quadsmc_gym.control.mixer import Mixer
-from quadsmc_gym.control.observer import DisturbanceObserver
+from quadsmc_gym.control.observer import DisturbanceObserver, gyroscopic
 from quadsmc_gym.frames import euler_rate_matrix, wrap_angle
 from quadsmc_gym.vehicle import VehicleParams
 
@@ -181,11 +181,22 @@ class SMCController:
         n = int(n)
         if n < 1:
             raise ValueError(f"n = {n} must be >= 1")
-        self._g = self.gains.broadcast(n)
+        g = self.gains.broadcast(n)
+        self._g = g
         self.n = n
         self._filter.reset(n)
-        self.observer = DisturbanceObserver(self._g["k_f"], self._g["k_t"], self.dt, self.vehicle)
+        self.observer = DisturbanceObserver(g["k_f"], g["k_t"], self.dt, self.vehicle)
         self.observer.reset(n)
+        # per-vehicle gain matrices, built once per reset
+        veh = self.vehicle
+        gam = np.asarray(veh.channel_effectiveness)
+        j = np.asarray(veh.inertia)
+        self._a_p = np.concatenate([g["a1"], g["a2"][:, None]], axis=1)          # (n, 3)
+        self._a_a = np.concatenate([g["a3"], g["a4"][:, None]], axis=1)          # (n, 3)
+        # E1 of the attitude surfaces in rad/s^2: k5 Gamma / J (roll, pitch), k7 Gamma_Y / Jz
+        self._e1_a = np.concatenate([g["k5"], g["k7"][:, None]], axis=1) * (gam[1:] / j)
+        self._inv_eps = 1.0 / np.asarray(g["eps"])                               # (n, 6)
+        self._k4 = g["a2"] * veh.m / gam[0]                                      # A12
         self._status = {}
 
     def act(self, obs: Observation) -> np.ndarray:
@@ -194,106 +205,118 @@ class SMCController:
         return self._act(o)
 
     def status(self) -> dict[str, np.ndarray]:
-        """The last tick's internals (arrays, leading N): see :meth:`_act` for the keys."""
+        """The last tick's internals, arrays with a leading N axis.
+
+        Keys: ``s``, ``e``, ``e_dot``, ``sat`` (N, 6) per surface (x, y, z, roll, pitch, yaw;
+        m/s, m, m/s, 1 / rad/s, rad, rad/s); ``k1_eff`` (N, 2), ``k3_eff`` (N,) the variable
+        reaching gains; ``att_des``, ``att_des_rate``, ``att_des_acc`` (N, 3) the filtered
+        attitude setpoint and its derivatives (rad, rad/s, rad/s^2; yaw from the reference);
+        ``att_des_raw`` (N, 2) A8's unfiltered roll/pitch setpoint; ``tilt_limited`` (N,);
+        ``force_est`` (N, 3) N world NED, ``torque_est`` (N, 3) N m body FRD (observer);
+        ``dob_gate`` (N,) the compensation gate in [0, 1]; ``tau_cmd`` (N, 4) the signals sent to
+        the mixer, ``tau`` (N, 4) those produced; ``motors`` (N, 4), ``pwm`` (N, 4) us; mixer
+        flags ``sat_pos``, ``sat_neg`` (N, 4), ``rp_scaled``, ``thrust_shifted``,
+        ``yaw_reduced``, ``motor_clipped`` (N,); ``bad_obs`` (N,).
+        """
         return dict(self._status)
 
     # ------------------------------------------------------------------ the law
     def _act(self, o: ObsArrays) -> np.ndarray:
-        veh, g, ok = self.vehicle, self._g, o.ok
-        gam = np.asarray(veh.channel_effectiveness)
-        j = np.asarray(veh.inertia)
+        veh, g, ok, n = self.vehicle, self._g, o.ok, o.n
+        gam = veh.channel_effectiveness
+        j = veh.inertia
         m = veh.m
+        sw = self.switching
 
-        # --- observer (A30-A39) and its gate
+        # --- observer (A30-A39) and its ground gate
         if self.use_observer:
             d_f, d_t = self.observer.update(o.vel, o.euler, o.rates, o.motors, active=ok)
             height = -o.pos[:, 2] - veh.cm_height_landed
-            gate = np.clip((height - GATE_H0) / GATE_RAMP, 0.0, 1.0)
+            gate = np.minimum(np.maximum((height - GATE_H0) / GATE_RAMP, 0.0), 1.0)
+            df_c = d_f * gate[:, None]
+            dt_c = d_t * gate[:, None]
         else:
-            d_f = d_t = np.zeros((o.n, 3))
-            gate = np.zeros(o.n)
-        df_c = d_f * gate[:, None]
-        dt_c = d_t * gate[:, None]
+            gate = np.zeros(n)
+            df_c = dt_c = np.zeros((n, 3))
 
         # --- translational errors and sliding variables (NED)
         e_p = o.pos - o.ref_pos
         ed_p = o.vel - o.ref_vel
-        a_p = np.column_stack([g["a1"], g["a2"]])
-        s_p = a_p * e_p + ed_p
-        sat_p = saturation(s_p / g["eps"][:, :3], self.switching)
+        s_p = self._a_p * e_p + ed_p
+        sat_p = saturation(s_p * self._inv_eps[:, :3], sw)
         vel = o.vel
         drag = veh.K1 * vel * np.abs(vel)
 
         # --- Z (A13 + A39)
-        phi, theta, psi = o.euler[:, 0], o.euler[:, 1], o.euler[:, 2]
-        cc = np.maximum(np.cos(phi) * np.cos(theta), COS_FLOOR)
+        cphi = np.cos(o.euler[:, 0])
+        ctheta = np.cos(o.euler[:, 1])
+        psi = o.euler[:, 2]
+        cc = np.maximum(cphi * ctheta, COS_FLOOR)
         k3p = np.maximum(g["k3"], g["b3"] * np.abs(e_p[:, 2]) + g["b4"] * np.abs(ed_p[:, 2]))
-        k4 = g["a2"] * m / gam[0]
-        tau_t = (k3p * sat_p[:, 2] + k4 * ed_p[:, 2] / cc
-                 + (m * veh.g - m * o.ref_acc[:, 2] - drag[:, 2] + m * df_c[:, 2])
-                 / (gam[0] * cc))
+        tau_t = (k3p * sat_p[:, 2] + self._k4 * ed_p[:, 2] / cc
+                 + (m * (veh.g - o.ref_acc[:, 2] + df_c[:, 2]) - drag[:, 2]) / (gam[0] * cc))
 
         # --- X, Y (A6, A7 + A39), divided by the commanded thrust
-        tau_div = np.clip(tau_t, TAU_T_FLOOR_FRACTION * veh.hover_throttle, 1.0)
+        tau_div = np.minimum(np.maximum(tau_t, TAU_T_FLOOR_FRACTION * veh.hover_throttle), 1.0)
         k1p = np.maximum(g["k1"], g["b1"][:, None] * np.abs(e_p[:, :2])
                          + g["b2"][:, None] * np.abs(ed_p[:, :2]))
         acc_xy = (k1p * sat_p[:, :2] + g["a1"] * ed_p[:, :2] + g["c"] * s_p[:, :2]
                   - o.ref_acc[:, :2] + df_c[:, :2])
         u12 = (m * acc_xy - drag[:, :2]) / (gam[0] * tau_div[:, None])
         # tilt limit: |(u1, u2)| <= sin(tilt_max), direction kept
-        norm = np.linalg.norm(u12, axis=1)
+        norm = np.sqrt(u12[:, 0] ** 2 + u12[:, 1] ** 2)
         tilt_limited = norm > self.sin_tilt_max
         shrink = np.where(tilt_limited, self.sin_tilt_max / np.maximum(norm, 1e-12), 1.0)
         u12 = u12 * shrink[:, None]
-        # A8
+        # A8, arguments clipped to the arcsin domain
         sps, cps = np.sin(psi), np.cos(psi)
-        phi_raw = np.arcsin(np.clip(u12[:, 0] * sps - u12[:, 1] * cps, -1.0, 1.0))
-        theta_raw = np.arcsin(np.clip((u12[:, 0] * cps + u12[:, 1] * sps) / np.cos(phi_raw),
+        raw = np.empty((n, 2))
+        raw[:, 0] = np.arcsin(np.clip(u12[:, 0] * sps - u12[:, 1] * cps, -1.0, 1.0))
+        raw[:, 1] = np.arcsin(np.clip((u12[:, 0] * cps + u12[:, 1] * sps) / np.cos(raw[:, 0]),
                                       -1.0, 1.0))
-        att_x, att_xd, att_xdd = self._filter.update(np.column_stack([phi_raw, theta_raw]),
-                                                     active=ok)
+        att_x, att_xd, att_xdd = self._filter.update(raw, active=ok)
 
         # --- attitude (A14-A29 as one closed-form solve + A39)
-        eta_des = np.column_stack([att_x, o.ref_yaw])
-        eta_des_d = np.column_stack([att_xd, o.ref_yaw_rate])
-        eta_des_dd = np.column_stack([att_xdd, o.ref_yaw_acc])
+        eta_des = np.empty((n, 3))
+        eta_des_d = np.empty((n, 3))
+        eta_des_dd = np.empty((n, 3))
+        eta_des[:, :2], eta_des[:, 2] = att_x, o.ref_yaw
+        eta_des_d[:, :2], eta_des_d[:, 2] = att_xd, o.ref_yaw_rate
+        eta_des_dd[:, :2], eta_des_dd[:, 2] = att_xdd, o.ref_yaw_acc
         w = o.rates
         wm = euler_rate_matrix(o.euler)
         eta_d = np.einsum("nij,nj->ni", wm, w)
         e_a = o.euler - eta_des
         e_a[:, 2] = wrap_angle(e_a[:, 2])
         ed_a = eta_d - eta_des_d
-        a_a = np.column_stack([g["a3"], g["a4"]])
-        s_a = a_a * e_a + ed_a
-        sat_a = saturation(s_a / g["eps"][:, 3:], self.switching)
-        k_reach = np.column_stack([g["k5"], g["k7"]])
-        target = eta_des_dd - (gam[1:] / j) * k_reach * sat_a - a_a * ed_a
-        jw = w * j
-        body = (-np.cross(w, jw) - veh.K2 * w * np.abs(w)) / j
+        s_a = self._a_a * e_a + ed_a
+        sat_a = saturation(s_a * self._inv_eps[:, 3:], sw)
+        target = eta_des_dd - self._e1_a * sat_a - self._a_a * ed_a
+        body = (-gyroscopic(w, j) - veh.K2 * w * np.abs(w)) / j
         b = (target - np.einsum("nij,nj->ni", _euler_rate_matrix_dot(o.euler, eta_d), w)
              - np.einsum("nij,nj->ni", wm, body))
-        tau_att = (j / gam[1:]) * np.einsum("nij,nj->ni", inverse_euler_rate_matrix(o.euler), b)
-        tau_att = tau_att - (j / gam[1:]) * dt_c
+        tau_cmd = np.empty((n, 4))
+        tau_cmd[:, 0] = tau_t
+        tau_cmd[:, 1:] = (j / gam[1:]) * (
+            np.einsum("nij,nj->ni", inverse_euler_rate_matrix(o.euler), b) - dt_c)
 
         # --- mixer and PWM
-        tau_cmd = np.column_stack([tau_t, tau_att])
-        tau_cmd = np.where(ok[:, None], tau_cmd, 0.0)
+        tau_cmd[~ok] = 0.0
         res = self.mixer(tau_cmd)
-        idle = self.mixer.lower
-        motors = np.where(ok[:, None], res.motors, idle)
+        motors = res.motors
+        if not ok.all():
+            motors = np.where(ok[:, None], motors, self.mixer.lower)
 
-        s_all = np.column_stack([s_p, s_a])
-        e_all = np.column_stack([e_p, e_a])
-        ed_all = np.column_stack([ed_p, ed_a])
         self._status = {
-            "s": s_all, "e": e_all, "e_dot": ed_all,
-            "sat": np.column_stack([sat_p, sat_a]),
+            "s": np.concatenate([s_p, s_a], axis=1),
+            "e": np.concatenate([e_p, e_a], axis=1),
+            "e_dot": np.concatenate([ed_p, ed_a], axis=1),
+            "sat": np.concatenate([sat_p, sat_a], axis=1),
             "k1_eff": k1p, "k3_eff": k3p,
             "att_des": eta_des, "att_des_rate": eta_des_d, "att_des_acc": eta_des_dd,
-            "att_des_raw": np.column_stack([phi_raw, theta_raw]),
-            "tilt_limited": tilt_limited,
-            "force_est": self.observer.force if self.use_observer else np.zeros((o.n, 3)),
-            "torque_est": self.observer.torque if self.use_observer else np.zeros((o.n, 3)),
+            "att_des_raw": raw, "tilt_limited": tilt_limited,
+            "force_est": self.observer.force if self.use_observer else np.zeros((n, 3)),
+            "torque_est": self.observer.torque if self.use_observer else np.zeros((n, 3)),
             "dob_gate": gate,
             "tau_cmd": tau_cmd, "tau": res.tau,
             "motors": motors, "pwm": self.mixer.pwm(motors),
