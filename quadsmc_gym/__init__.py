@@ -3,10 +3,18 @@
 MuJoCo and analytic plants of the S500, the paper's controllers, Gymnasium environments, PSO
 tuning and the paper's experiments. Conventions: world NED, body FRD, ZYX Euler angles, PX4
 quad-x motor order (see :mod:`quadsmc_gym.vehicle` and :mod:`quadsmc_gym.frames`).
+
+``import quadsmc_gym`` registers the Gymnasium ids ``quadsmc_gym/S500Hover-v0``,
+``S500Rectangle-v0``, ``S500Figure8-v0``, ``S500Step-v0`` and ``S500GainTuning-v0``.
 """
 
+from quadsmc_gym.envs.registration import ENV_IDS, register_envs
+from quadsmc_gym.flightlog import FlightLog, rollout
 from quadsmc_gym.vehicle import S500, VehicleParams
 
 __version__ = "0.1.0"
 
-__all__ = ["S500", "VehicleParams", "__version__"]
+register_envs()
+
+
+__all__ = ["ENV_IDS", "S500", "FlightLog", "VehicleParams", "__version__", "rollout"]

@@ -1,0 +1,460 @@
+"""The S500 flight task as a Gymnasium environment (one vehicle).
+
+See :class:`S500FlightEnv` for the documentation tables (action and observation spaces, reward,
+starting state, episode end, arguments, version history).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from quadsmc_gym.control.base import Observation
+from quadsmc_gym.frames import wrap_angle
+from quadsmc_gym.plant.base import State
+from quadsmc_gym.trajectories import TRAJECTORY_NAMES, Reference, Trajectory, make_trajectory
+from quadsmc_gym.vehicle import S500, VehicleParams
+from quadsmc_gym.world.chamber import CHAMBER
+from quadsmc_gym.world.randomization import DomainRandomization
+from quadsmc_gym.world.scenarios import Scenario, get_scenario
+from quadsmc_gym.world.sensors import SensorConfig, SensorModel
+
+__all__ = ["BACKENDS", "RewardWeights", "S500FlightEnv", "make_plant", "observation_from_dict"]
+
+BACKENDS = ("mujoco", "analytic")
+ACTION_TYPES = ("motors", "pwm")
+STATE_KEYS = ("pos", "vel", "euler", "rates")
+REF_KEYS = ("pos", "vel", "acc", "yaw", "yaw_rate", "yaw_acc")
+
+
+@dataclass(frozen=True)
+class RewardWeights:
+    """Weights of the reward terms (per control tick; see :class:`S500FlightEnv`).
+
+    Attributes:
+        position: per metre of position error (truth vs reference).
+        attitude: per radian of attitude error (roll, pitch vs level; yaw vs reference).
+        effort: per unit of sum over motors of (v - hover throttle)^2.
+        crash: one-off penalty on the tick the episode terminates.
+    """
+
+    position: float = 1.0
+    attitude: float = 0.1
+    effort: float = 0.01
+    crash: float = 100.0
+
+    def __post_init__(self) -> None:
+        for k in ("position", "attitude", "effort", "crash"):
+            v = getattr(self, k)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"RewardWeights.{k} = {v!r} must be finite and >= 0")
+
+
+def make_plant(backend: str, n: int, scenario: Scenario, vehicle: VehicleParams,
+               physics_dt: float, ground_effect: bool) -> Any:
+    """The plant of ``backend`` for ``n`` vehicles in ``scenario`` (its payload and a fresh wind
+    field)."""
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; allowed: {', '.join(BACKENDS)}")
+    kw = dict(n=n, payload=scenario.make_payload(vehicle), vehicle=vehicle,
+              wind=scenario.make_wind(), ground_effect=ground_effect, physics_dt=physics_dt)
+    if backend == "mujoco":
+        from quadsmc_gym.plant.mujoco_plant import MujocoPlant
+
+        return MujocoPlant(**kw)
+    from quadsmc_gym.plant.analytic import AnalyticPlant
+
+    return AnalyticPlant(**kw, payload_model="pendulum" if kw["payload"] is not None
+                         else "quasistatic")
+
+
+def observation_from_dict(obs: dict[str, np.ndarray], t: float) -> Observation:
+    """The :class:`~quadsmc_gym.control.base.Observation` a controller reads, from an env's
+    observation dict (single env: arrays without the vehicle axis; vector env: with it)."""
+    st = np.atleast_2d(np.asarray(obs["state"], dtype=float))
+    rf = np.atleast_2d(np.asarray(obs["reference"], dtype=float))
+    mo = np.atleast_2d(np.asarray(obs["motors"], dtype=float))
+    state = State(t=t, pos=st[:, 0:3], vel=st[:, 3:6], euler=st[:, 6:9], rates=st[:, 9:12],
+                  motors=mo)
+    ref = Reference(t=t, pos=rf[:, 0:3], vel=rf[:, 3:6], acc=rf[:, 6:9], yaw=rf[:, 9],
+                    yaw_rate=rf[:, 10], yaw_acc=rf[:, 11])
+    return Observation(state=state, ref=ref, motors=mo)
+
+
+def _state_vector(s: State) -> np.ndarray:
+    return np.concatenate([s.pos, s.vel, s.euler, s.rates], axis=1)
+
+
+def _ref_vector(r: Reference) -> np.ndarray:
+    return np.concatenate([r.pos, r.vel, r.acc, r.yaw[:, None], r.yaw_rate[:, None],
+                           r.yaw_acc[:, None]], axis=1)
+
+
+def crash_reasons(truth: State, ref: Reference, vehicle: VehicleParams,
+                  tilt_limit: float, wall_margin: float) -> np.ndarray:
+    """Per-vehicle termination reason ('' if none), (N,) object array.
+
+    * ``nan``: a non-finite truth state;
+    * ``tilt``: |roll| or |pitch| beyond ``tilt_limit`` rad;
+    * ``wall``: the CM within ``wall_margin`` m of a wall or the ceiling;
+    * ``floor``: back on the floor (CM within 2 cm of its landed height) while the reference
+      is above 0.3 m altitude, i.e. while it should be flying.
+    """
+    n = truth.n
+    out = np.full(n, "", dtype=object)
+    finite = truth.is_finite()
+    pos = np.where(finite[:, None], truth.pos, 0.0)
+    eul = np.where(finite[:, None], truth.euler, 0.0)
+    altitude_ref = -ref.pos[:, 2]
+    floor = (pos[:, 2] > -(vehicle.cm_height_landed + 0.02)) & (altitude_ref > 0.3)
+    d = CHAMBER.surface_distances(pos)  # walls N, S, E, W, floor, ceiling
+    wall = np.delete(d, 4, axis=1).min(axis=1) < wall_margin
+    tilt = (np.abs(eul[:, 0]) > tilt_limit) | (np.abs(eul[:, 1]) > tilt_limit)
+    out[floor] = "floor"
+    out[wall] = "wall"
+    out[tilt] = "tilt"
+    out[~finite] = "nan"
+    return out
+
+
+def reward_terms(truth: State, ref: Reference, motors: np.ndarray, crashed: np.ndarray,
+                 w: RewardWeights, vehicle: VehicleParams) -> dict[str, np.ndarray]:
+    """The named reward terms (N,) of one tick; their sum is the reward."""
+    finite = truth.is_finite()
+    pos = np.where(finite[:, None], truth.pos, ref.pos)
+    eul = np.where(finite[:, None], truth.euler, 0.0)
+    e_pos = np.linalg.norm(pos - ref.pos, axis=1)
+    e_att = np.sqrt(eul[:, 0] ** 2 + eul[:, 1] ** 2 + wrap_angle(eul[:, 2] - ref.yaw) ** 2)
+    u = np.nan_to_num(motors, nan=0.0)
+    effort = np.sum((u - vehicle.hover_throttle) ** 2, axis=1)
+    return {
+        "position": -w.position * e_pos,
+        "attitude": -w.attitude * e_att,
+        "effort": -w.effort * effort,
+        "crash": -w.crash * crashed.astype(float),
+    }
+
+
+class S500FlightEnv(gym.Env):
+    r"""Fly the paper's S500 along one of its trajectories, in one of its scenarios.
+
+    The "policy" gives the four motor commands every 250 Hz control tick; the paper's SMC + DOB
+    (:class:`quadsmc_gym.control.SMCController`), the PX4-style PID or an RL agent can fly it
+    (:func:`quadsmc_gym.rollout`). Every flight takes off from the floor to 1 m at 0.1 m/s, flies
+    the manoeuvre and lands at 0.1 m/s (:mod:`quadsmc_gym.trajectories`).
+
+    ## Action space
+
+    ``Box(0, 1, (4,), float64)``: normalised motor commands v_i (thrust ``Tmax v_i``, anti-torque
+    ``Qmax v_i``), PX4 quad-x order. With ``action_type="pwm"``: ``Box(1000, 2000, (4,))``
+    microseconds, mapped linearly to [0, 1].
+
+    | index | motor | position (body FRD) | spin (seen from above) |
+    |---|---|---|---|
+    | 0 | 1 | front-right | CCW |
+    | 1 | 2 | rear-left | CCW |
+    | 2 | 3 | front-left | CW |
+    | 3 | 4 | rear-right | CW |
+
+    Commands within 0.05 of [0, 1] are clipped; a NaN/inf command or one farther outside ends
+    the episode (``terminated``, ``info["termination"] = "invalid_action"``) without stepping.
+
+    ## Observation space
+
+    ``Dict`` of three ``Box`` (float64):
+
+    | key | index | meaning | frame | unit |
+    |---|---|---|---|---|
+    | state (estimate) | 0-2 | position x, y, z | world NED | m |
+    | | 3-5 | velocity | world NED | m/s |
+    | | 6-8 | roll, pitch, yaw (ZYX) | | rad |
+    | | 9-11 | body rates p, q, r | body FRD | rad/s |
+    | reference | 0-2 | position | world NED | m |
+    | | 3-5 | velocity | world NED | m/s |
+    | | 6-8 | acceleration | world NED | m/s^2 |
+    | | 9, 10, 11 | yaw, yaw rate, yaw acceleration | | rad, rad/s, rad/s^2 |
+    | motors | 0-3 | measured motor factors (what the ESCs apply) | PX4 order | [0, 1] |
+
+    The state is the *estimate* of the scenario's sensor model (VIO + IMU noise, 30 Hz
+    low-pass, latency); the truth is in ``info["truth"]``. :class:`FlatObservation` flattens the
+    dict to a vector of 28 for agents that want one.
+
+    ## Rewards
+
+    Per tick, the sum of the named terms (each in ``info["reward_terms"]``), weights
+    :class:`RewardWeights`: ``position = -1.0 |p - p_ref|`` (m), ``attitude = -0.1 |(roll,
+    pitch, yaw - yaw_ref)|`` (rad), ``effort = -0.01 sum_i (v_i - v_hover)^2``, ``crash = -100``
+    on the terminating tick.
+
+    ## Starting state
+
+    At rest on the landing gear at the floor centre, ``(0, 0, -0.12)`` NED, level, yaw 0, motors
+    0 (the trajectory's start). With ``domain_randomization`` the vehicle parameters and noise
+    levels are drawn per episode from :class:`~quadsmc_gym.world.randomization.DomainRandomization`.
+
+    ## Episode end
+
+    Termination on a crash: non-finite state, |roll| or |pitch| > ``tilt_limit_deg``, the CM
+    within 0.30 m of a wall or the ceiling, back on the floor while it should fly, or an invalid
+    action (``info["termination"]`` names it). Truncation at the end of the trajectory (the
+    registered ``max_episode_steps``, and the env itself at ``t >= duration``).
+
+    ## Arguments
+
+    | argument | default | meaning |
+    |---|---|---|
+    | task | ``"hover"`` | ``hover``, ``rectangle``, ``figure8`` or ``step`` |
+    | axis | ``None`` | step axis ``x``, ``y``, ``z``, ``yaw`` (``task="step"`` only) |
+    | scenario | ``"nominal"`` | a registered name (``nominal``, ``weight_cm``, ``weight_offset``, ``wind``, ``wind_weight``) or a :class:`~quadsmc_gym.world.scenarios.Scenario` |
+    | backend | ``"mujoco"`` | ``mujoco`` (MJCF scene, swinging payload) or ``analytic`` (eq. 1) |
+    | render_mode | ``None`` | ``rgb_array`` or ``human`` |
+    | domain_randomization | ``False`` | True, or a ``DomainRandomization`` |
+    | control_hz | 250 | control rate, Hz |
+    | sensor | ``None`` | ``"ideal"``, a ``SensorConfig``, or a dict of ``SensorConfig`` fields to change |
+    | action_type | ``"motors"`` | ``motors`` ([0, 1]) or ``pwm`` (us) |
+    | trajectory_kwargs | ``None`` | extra arguments of the trajectory builder |
+    | reward_weights | ``None`` | a :class:`RewardWeights` |
+    | tilt_limit_deg | 60 | crash tilt, deg |
+    | physics_dt | 0.002 | physics substep, s |
+    | ground_effect | True | thrust gain near the floor |
+    | render_size | (480, 640) | frame height, width in pixels |
+
+    ## Version history
+
+    * v0: initial release.
+    """
+
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 50}
+
+    def __init__(self, task: str = "hover", scenario: str | Scenario = "nominal",
+                 backend: str = "mujoco", render_mode: str | None = None,
+                 domain_randomization: bool | DomainRandomization = False,
+                 control_hz: float = 250.0, sensor: str | SensorConfig | dict | None = None,
+                 action_type: str = "motors", axis: str | None = None,
+                 trajectory_kwargs: dict | None = None,
+                 reward_weights: RewardWeights | None = None, tilt_limit_deg: float = 60.0,
+                 physics_dt: float = 0.002, ground_effect: bool = True,
+                 render_size: tuple[int, int] = (480, 640)) -> None:
+        super().__init__()
+        if task not in TRAJECTORY_NAMES:
+            raise ValueError(f"unknown task {task!r}; allowed: {', '.join(TRAJECTORY_NAMES)}")
+        if backend not in BACKENDS:
+            raise ValueError(f"unknown backend {backend!r}; allowed: {', '.join(BACKENDS)}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"unknown render_mode {render_mode!r}; allowed: None, "
+                             f"{', '.join(self.metadata['render_modes'])}")
+        if action_type not in ACTION_TYPES:
+            raise ValueError(f"unknown action_type {action_type!r}; allowed: "
+                             f"{', '.join(ACTION_TYPES)}")
+        if not (math.isfinite(control_hz) and control_hz > 0):
+            raise ValueError(f"control_hz = {control_hz!r} must be finite and > 0")
+        if not (math.isfinite(tilt_limit_deg) and 0 < tilt_limit_deg < 90):
+            raise ValueError(f"tilt_limit_deg = {tilt_limit_deg!r} must be in (0, 90)")
+        traj_kw = dict(trajectory_kwargs or {})
+        if task == "step":
+            traj_kw["axis"] = "x" if axis is None else axis
+        elif axis is not None:
+            raise ValueError(f"axis = {axis!r} is only for task='step' (got task={task!r})")
+        self.task = task
+        self.axis = traj_kw.get("axis")
+        self.scenario = get_scenario(scenario)
+        self.backend = backend
+        self.render_mode = render_mode
+        self.action_type = action_type
+        self.control_hz = float(control_hz)
+        self.vehicle = S500.replace(control_hz=self.control_hz)
+        self.trajectory: Trajectory = make_trajectory(task, vehicle=self.vehicle, **traj_kw)
+        self.reward_weights = reward_weights or RewardWeights()
+        self.tilt_limit = math.radians(tilt_limit_deg)
+        self.wall_margin = 0.30
+        self.render_size = tuple(int(x) for x in render_size)
+        if isinstance(domain_randomization, DomainRandomization):
+            self.randomization: DomainRandomization | None = domain_randomization
+        elif domain_randomization is True:
+            self.randomization = self.scenario.randomization or DomainRandomization()
+        elif domain_randomization is False:
+            self.randomization = self.scenario.randomization
+        else:
+            raise ValueError(f"domain_randomization = {domain_randomization!r}; allowed: True, "
+                             "False or a DomainRandomization")
+        self.sensor_config = _sensor_config(self.scenario.sensors, sensor)
+        self._init_kwargs = dict(task=task, scenario=scenario, backend=backend,
+                                 render_mode=render_mode,
+                                 domain_randomization=domain_randomization,
+                                 control_hz=control_hz, sensor=sensor, action_type=action_type,
+                                 axis=axis, trajectory_kwargs=trajectory_kwargs,
+                                 reward_weights=reward_weights, tilt_limit_deg=tilt_limit_deg,
+                                 physics_dt=physics_dt, ground_effect=ground_effect,
+                                 render_size=render_size)
+        self.plant = make_plant(backend, 1, self.scenario, self.vehicle, physics_dt,
+                                ground_effect)
+        self.sensors = SensorModel(self.sensor_config)
+        self.max_steps = math.ceil(self.trajectory.duration * self.control_hz - 1e-9)
+
+        if action_type == "pwm":
+            self.action_space = spaces.Box(self.vehicle.pwm_min_us, self.vehicle.pwm_max_us,
+                                           (4,), np.float64)
+        else:
+            self.action_space = spaces.Box(0.0, 1.0, (4,), np.float64)
+        self.observation_space = spaces.Dict({
+            "state": spaces.Box(-np.inf, np.inf, (12,), np.float64),
+            "reference": spaces.Box(-np.inf, np.inf, (12,), np.float64),
+            "motors": spaces.Box(0.0, 1.0, (4,), np.float64),
+        })
+        self._renderer: Any = None
+        self._steps = 0
+        self._truth: State | None = None
+        self._estimate: State | None = None
+        self._ref: Reference | None = None
+
+    # ------------------------------------------------------------------ gymnasium API
+    def reset(self, *, seed: int | None = None,
+              options: dict[str, Any] | None = None) -> tuple[dict, dict]:
+        super().reset(seed=seed)
+        seeds = self.np_random.integers(0, 2**63 - 1, size=3)
+        if self.randomization is not None:
+            draw = self.randomization.sample(1, int(seeds[2]), base=self.vehicle)
+            self.plant.set_vehicles(draw.vehicles)
+            noise_scale = draw.noise_scale
+        else:
+            noise_scale = None
+        ref0 = self.trajectory(0.0)
+        self._truth = self.plant.reset(seed=int(seeds[0]), pos=ref0.pos, euler=np.array(
+            [[0.0, 0.0, float(ref0.yaw[0])]]))
+        self.sensors.reset(1, int(seeds[1]), noise_scale=noise_scale)
+        self._steps = 0
+        self._estimate = self.sensors.measure(self._truth)
+        self._ref = ref0
+        info = self._info(np.zeros(4), {}, "")
+        return self._obs(), info
+
+    def step(self, action: np.ndarray) -> tuple[dict, float, bool, bool, dict]:
+        if self._truth is None:
+            raise RuntimeError("call reset() before step()")
+        motors, problem = self._motors_from_action(action)
+        if problem:
+            terms = {k: 0.0 for k in ("position", "attitude", "effort")}
+            terms["crash"] = -self.reward_weights.crash
+            info = self._info(np.zeros(4), terms, "invalid_action")
+            info["invalid_action"] = problem
+            return self._obs(), float(sum(terms.values())), True, False, info
+        self._truth = self.plant.step(motors[None, :])
+        self._steps += 1
+        t = self._steps / self.control_hz
+        self._ref = self.trajectory(t)
+        self._estimate = self.sensors.measure(self._truth)
+        reason = crash_reasons(self._truth, self._ref, self.vehicle, self.tilt_limit,
+                               self.wall_margin)[0]
+        terms_arr = reward_terms(self._truth, self._ref, motors[None, :],
+                                 np.array([reason != ""]), self.reward_weights, self.vehicle)
+        terms = {k: float(v[0]) for k, v in terms_arr.items()}
+        reward = float(sum(terms.values()))
+        terminated = reason != ""
+        truncated = (not terminated) and self._steps >= self.max_steps
+        if self.render_mode == "human":
+            self.render()
+        return self._obs(), reward, terminated, truncated, self._info(motors, terms, reason)
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode to make()")
+            return None
+        from quadsmc_gym.envs.render import SceneRenderer
+
+        if self._renderer is None:
+            self._renderer = SceneRenderer(self.plant, self.render_size,
+                                           payload=self.scenario.payload)
+        frame = self._renderer.render(self._truth, camera="chase")
+        if self.render_mode == "human":
+            self._renderer.show(frame)
+            return None
+        return frame
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # ------------------------------------------------------------------ helpers
+    @property
+    def t(self) -> float:
+        """Time since reset, s."""
+        return self._steps / self.control_hz
+
+    @property
+    def controller_observation(self) -> Observation:
+        """The current observation as a controller's :class:`Observation` (full precision)."""
+        assert self._estimate is not None and self._ref is not None
+        return Observation(state=self._estimate, ref=self._ref, motors=self._estimate.motors)
+
+    def _motors_from_action(self, action: Any) -> tuple[np.ndarray, str]:
+        try:
+            a = np.asarray(action, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            return np.zeros(4), f"action {action!r} is not numeric"
+        if a.shape != (4,):
+            raise ValueError(f"action must have shape (4,), got {np.shape(action)}")
+        if self.action_type == "pwm":
+            v = self.vehicle
+            a = (a - v.pwm_min_us) / (v.pwm_max_us - v.pwm_min_us)
+        if not np.isfinite(a).all():
+            return np.zeros(4), f"non-finite action {np.asarray(action).tolist()}"
+        tol = 0.05
+        if (a < -tol).any() or (a > 1 + tol).any():
+            return np.zeros(4), (f"action {np.asarray(action).tolist()} outside the action "
+                                 f"space (beyond the clipping tolerance {tol})")
+        return np.clip(a, 0.0, 1.0), ""
+
+    def _obs(self) -> dict[str, np.ndarray]:
+        assert self._estimate is not None and self._ref is not None
+        est = self._estimate
+        state = np.nan_to_num(_state_vector(est)[0], nan=0.0, posinf=1e6, neginf=-1e6)
+        return {
+            "state": state,
+            "reference": _ref_vector(self._ref)[0].astype(np.float64),
+            "motors": np.clip(np.nan_to_num(est.motors[0], nan=0.0), 0.0, 1.0),
+        }
+
+    def _info(self, motors: np.ndarray, terms: dict[str, float], reason: str) -> dict[str, Any]:
+        assert self._truth is not None and self._ref is not None
+        tr = self._truth
+        info: dict[str, Any] = {
+            "t": self.t,
+            "truth": {k: getattr(tr, k)[0].copy() for k in STATE_KEYS},
+            "reference": {k: np.asarray(getattr(self._ref, k))[0].copy() for k in REF_KEYS},
+            "motors_commanded": np.asarray(motors, dtype=float).copy(),
+            "motors_applied": tr.motors[0].copy(),
+            "wind": np.asarray(self.plant.last_wind)[0].copy(),
+            "payload_pos": None if tr.payload_pos is None else tr.payload_pos[0].copy(),
+            "payload_vel": None if tr.payload_vel is None else tr.payload_vel[0].copy(),
+            "reward_terms": terms,
+            "termination": reason,
+        }
+        return info
+
+
+def _sensor_config(base: SensorConfig, sensor: str | SensorConfig | dict | None) -> SensorConfig:
+    import dataclasses
+
+    if sensor is None:
+        return base
+    if isinstance(sensor, SensorConfig):
+        return sensor
+    if sensor == "ideal":
+        from quadsmc_gym.world.sensors import IDEAL
+
+        return IDEAL
+    if isinstance(sensor, dict):
+        names = {f.name for f in dataclasses.fields(SensorConfig)}
+        unknown = set(sensor) - names
+        if unknown:
+            raise ValueError(f"unknown sensor option(s) {sorted(unknown)}; allowed: "
+                             f"{sorted(names)}")
+        return dataclasses.replace(base, **sensor)
+    raise ValueError(f"sensor = {sensor!r}; allowed: None, 'ideal', a SensorConfig or a dict of "
+                     "SensorConfig fields")
