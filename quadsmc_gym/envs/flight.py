@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -210,12 +210,12 @@ class S500FlightEnv(gym.Env):
     |---|---|---|
     | task | ``"hover"`` | ``hover``, ``rectangle``, ``figure8`` or ``step`` |
     | axis | ``None`` | step axis ``x``, ``y``, ``z``, ``yaw`` (``task="step"`` only) |
-    | scenario | ``"nominal"`` | a registered name (``nominal``, ``weight_cm``, ``weight_offset``, ``wind``, ``wind_weight``) or a :class:`~quadsmc_gym.world.scenarios.Scenario` |
+    | scenario | ``"nominal"`` | a registered name or a ``Scenario`` (below) |
     | backend | ``"mujoco"`` | ``mujoco`` (MJCF scene, swinging payload) or ``analytic`` (eq. 1) |
     | render_mode | ``None`` | ``rgb_array`` or ``human`` |
     | domain_randomization | ``False`` | True, or a ``DomainRandomization`` |
     | control_hz | 250 | control rate, Hz |
-    | sensor | ``None`` | ``"ideal"``, a ``SensorConfig``, or a dict of ``SensorConfig`` fields to change |
+    | sensor | ``None`` | ``"ideal"``, a ``SensorConfig`` or a dict of its fields |
     | action_type | ``"motors"`` | ``motors`` ([0, 1]) or ``pwm`` (us) |
     | trajectory_kwargs | ``None`` | extra arguments of the trajectory builder |
     | reward_weights | ``None`` | a :class:`RewardWeights` |
@@ -224,12 +224,15 @@ class S500FlightEnv(gym.Env):
     | ground_effect | True | thrust gain near the floor |
     | render_size | (480, 640) | frame height, width in pixels |
 
+    Scenarios (:mod:`quadsmc_gym.world.scenarios`): ``nominal``, ``weight_cm``,
+    ``weight_offset``, ``wind``, ``wind_weight`` and any registered with ``register_scenario``.
+
     ## Version history
 
     * v0: initial release.
     """
 
-    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 50}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "human"], "render_fps": 50}
 
     def __init__(self, task: str = "hover", scenario: str | Scenario = "nominal",
                  backend: str = "mujoco", render_mode: str | None = None,
