@@ -1,6 +1,6 @@
 """The MJCF assets: they load from the installed location, every number equals
-quadsmc_gym.vehicle.S500, every element is named (once, in quadsmc_gym.mjcf_names), the chamber has the paper's size, and
-the rotor actuators push and twist the way eq. 1 / eq. 3 say."""
+quadsmc_gym.vehicle.S500, every element is named (once, in quadsmc_gym.mjcf_names), the chamber
+has the paper's size, and the rotor actuators push and twist the way eq. 1 / eq. 3 say."""
 
 from __future__ import annotations
 
