@@ -14,17 +14,18 @@ flipped) is PX4's legacy mixer in PX4's own units; it is *not* used here.
   1. clamp tau_T to [0, 1] and tau_R, tau_P, tau_Y to [-1, 1];
   2. mix roll and pitch, rp = tau_R c_R + tau_P c_P; if its spread max(rp) - min(rp) exceeds the
      motor range (1 - lower), scale roll and pitch down together (direction kept);
-  3. shift the thrust to the value closest to tau_T that keeps every motor in range
-     ("unsaturate the thrust": boost when a motor would go below the floor, cut when one would
-     exceed 1);
-  4. mix yaw separately: reduce |tau_Y| to the largest value that fits the remaining headroom,
-     letting the thrust move by at most ``yaw_thrust_shift`` to make room (yaw has the lowest
-     priority: position before heading, section 3.2);
-  5. re-adjust the thrust: the value closest to the requested one that keeps every motor in range
-     with the final roll, pitch and yaw.
+  3. unsaturate the thrust: move it to the value closest to tau_T at which the roll/pitch pattern
+     fits in the motor range together with *some* yaw between zero and the request (boost when a
+     motor would go below the floor, cut when one would exceed 1);
+  4. mix yaw separately and reduce |tau_Y| (sign kept) to the largest value that fits the
+     headroom left at that thrust -- yaw has the lowest priority: position before heading
+     (section 3.2);
+  5. (thrust re-adjusted) step 3 already chose the thrust knowing how much yaw can follow, so
+     the thrust is never moved *for* yaw: a saturated yaw costs heading, never altitude.
 
-  A wrench that is feasible as given is reproduced exactly; roll and pitch are reduced only when
-  they cannot fit even with zero yaw.
+  Priorities: roll/pitch > thrust > yaw. A wrench that is feasible as given is reproduced
+  exactly; roll and pitch are reduced only when they cannot fit even with zero yaw; the result
+  is continuous in the request (no jump at the edge of the feasible set).
 
 ``lower`` is the idle floor: the controllers pass :attr:`VehicleParams.idle_factor` so that an
 armed motor never drops below the idle PWM (``pwm_idle_us``, section 3.2's "idle-speed terms").
@@ -116,14 +117,12 @@ def mix_simple(tau: np.ndarray, vehicle: VehicleParams = S500, lower: float = 0.
     return _result(vehicle, v, t, chan[:, 1] | chan[:, 2], chan[:, 0], chan[:, 3], clipped)
 
 
-def mix_improved(tau: np.ndarray, vehicle: VehicleParams = S500, lower: float = 0.0,
-                 yaw_thrust_shift: float = 0.0) -> MixResult:
+def mix_improved(tau: np.ndarray, vehicle: VehicleParams = S500,
+                 lower: float = 0.0) -> MixResult:
     """Figure 6 desaturating mixer (module docstring). tau (N, 4) -> motors in [lower, 1]."""
     t = _check_tau(tau)
     if not 0.0 <= lower < 1.0:
         raise ValueError(f"lower = {lower!r} must be in [0, 1)")
-    if yaw_thrust_shift < 0:
-        raise ValueError(f"yaw_thrust_shift = {yaw_thrust_shift!r} must be >= 0")
     u = _patterns(vehicle)
     ct = u[0, 0]
     c_r, c_p, c_y = u[:, 1], u[:, 2], u[:, 3]
@@ -131,42 +130,40 @@ def mix_improved(tau: np.ndarray, vehicle: VehicleParams = S500, lower: float = 
     tc = np.clip(t, _FULL_LIMITS[0], _FULL_LIMITS[1])
     thr, roll, pitch, yaw = tc[:, 0] * ct, tc[:, 1], tc[:, 2], tc[:, 3]
 
-    # 2. roll/pitch first; scale them down only if they cannot fit at any thrust
+    # 1-2. roll/pitch first; scaled down (direction kept) only if they fit at no thrust
     rp = roll[:, None] * c_r + pitch[:, None] * c_p
     spread = rp.max(axis=1) - rp.min(axis=1)
     rp_scaled = spread > width + _TOL
     scale = np.where(rp_scaled, width / np.maximum(spread, _TOL), 1.0)
     rp = rp * scale[:, None]
 
-    # 3. thrust unsaturation: the thrust closest to the request that keeps rp in range
-    t_lo = lower - rp.min(axis=1)
-    t_hi = 1.0 - rp.max(axis=1)
-    thr1 = np.clip(thr, t_lo, np.maximum(t_hi, t_lo))
-
-    # 4. yaw in the remaining headroom; thrust may move by yaw_thrust_shift to make room.
-    # Work with |yaw| and the yaw pattern signed by sign(yaw): motors with s = +1 rise.
+    # 3-5. thrust and yaw. Write the yaw as y * s, y = |yaw| scaled down to y' in [0, |yaw|]
+    # (never beyond the request, never reversed), s = sign(yaw) * c_y = +1 on the motors the
+    # yaw raises. Split the motors by s: a_up / A_up = min / max of rp over the rising ones,
+    # a_dn / A_dn over the falling ones. Motor limits lower <= T + rp_i + y s_i <= 1 give
+    #   y <= T - lower + a_dn,  y <= 1 - A_up - T,  y >= lower - a_up - T,  y >= T - 1 + A_dn.
     sgn = np.where(yaw >= 0.0, 1.0, -1.0)
-    s = sgn[:, None] * c_y
-    up = s > 0
+    up = (sgn[:, None] * c_y) > 0
     big = 1e9
-    a_up = np.where(up, rp, -big).max(axis=1)    # the rising motor closest to the top
-    b_dn = np.where(~up, rp, big).min(axis=1)    # the falling motor closest to the floor
-    # headroom for |yaw| at thrust T: min(1 - T - a_up, T + b_dn - lower); best T in between
-    t_star = 0.5 * (1.0 - a_up - b_dn + lower)
-    lo_t = np.maximum(thr1 - yaw_thrust_shift, t_lo)
-    hi_t = np.minimum(thr1 + yaw_thrust_shift, np.maximum(t_hi, t_lo))
-    t_best = np.clip(t_star, lo_t, np.maximum(hi_t, lo_t))
-    room = np.maximum(np.minimum(1.0 - t_best - a_up, t_best + b_dn - lower), 0.0)
-    yaw_abs = np.minimum(np.abs(yaw), room)
-    yaw_reduced = yaw_abs < np.abs(yaw) - _TOL
-    yaw1 = sgn * yaw_abs
-
-    # 5. thrust re-adjusted for the final roll, pitch and yaw
-    v0 = rp + yaw1[:, None] * c_y
-    t2_lo = lower - v0.min(axis=1)
-    t2_hi = 1.0 - v0.max(axis=1)
-    thr2 = np.clip(thr1, t2_lo, np.maximum(t2_hi, t2_lo))
-    v = np.clip(thr2[:, None] + v0, lower, 1.0)
+    a_up = np.where(up, rp, big).min(axis=1)
+    big_up = np.where(up, rp, -big).max(axis=1)
+    a_dn = np.where(~up, rp, big).min(axis=1)
+    big_dn = np.where(~up, rp, -big).max(axis=1)
+    y_req = np.abs(yaw)
+    # largest yaw for which roll/pitch still fit at *some* thrust (spread <= width)
+    y_fit = np.clip(0.5 * (width - big_up + a_dn), 0.0, y_req)
+    # the thrusts reachable with some y in [0, y_fit]: [t_min, t_max]
+    y1 = np.clip(0.5 * (a_dn - a_up), 0.0, y_fit)
+    t_min = np.maximum(lower - a_up - y1, lower - a_dn + y1)
+    y2 = np.clip(0.5 * (big_dn - big_up), 0.0, y_fit)
+    t_max = np.minimum(1.0 - big_up - y2, 1.0 - big_dn + y2)
+    # thrust before yaw: the reachable thrust closest to the request ("thrust unsaturated");
+    # then the largest yaw that fits at that thrust ("yaw reduced to the headroom")
+    thr2 = np.clip(thr, t_min, np.maximum(t_max, t_min))
+    y = np.clip(np.minimum.reduce([y_req, thr2 - lower + a_dn, 1.0 - big_up - thr2]), 0.0, None)
+    yaw_reduced = y < y_req - _TOL
+    yaw1 = sgn * y
+    v = np.clip(thr2[:, None] + rp + yaw1[:, None] * c_y, lower, 1.0)
     thrust_shifted = np.abs(thr2 - thr) > _TOL
     return _result(vehicle, v, t, rp_scaled, thrust_shifted, yaw_reduced,
                    np.zeros(len(v), dtype=bool))
@@ -185,22 +182,20 @@ class Mixer:
         kind: ``"simple"`` (Figure 5) or ``"improved"`` (Figure 6).
         vehicle: the vehicle whose allocation (unmix_matrix) and PWM range are used.
         idle: floor armed motors at :attr:`VehicleParams.idle_factor` (default True).
-        yaw_thrust_shift: improved mixer only, the largest thrust change made to fit yaw.
     """
 
-    def __init__(self, kind: str = "improved", vehicle: VehicleParams = S500, idle: bool = True,
-                 yaw_thrust_shift: float = 0.0) -> None:
+    def __init__(self, kind: str = "improved", vehicle: VehicleParams = S500,
+                 idle: bool = True) -> None:
         if kind not in MIXER_KINDS:
             raise ValueError(f"mixer = {kind!r}; allowed: {MIXER_KINDS}")
         self.kind = kind
         self.vehicle = vehicle
         self.lower = float(vehicle.idle_factor) if idle else 0.0
-        self.yaw_thrust_shift = float(yaw_thrust_shift)
 
     def __call__(self, tau: np.ndarray) -> MixResult:
         if self.kind == "simple":
             return mix_simple(tau, self.vehicle, self.lower)
-        return mix_improved(tau, self.vehicle, self.lower, self.yaw_thrust_shift)
+        return mix_improved(tau, self.vehicle, self.lower)
 
     def pwm(self, motors: np.ndarray) -> np.ndarray:
         """PWM (N, 4), us, of motor factors (N, 4)."""
