@@ -31,6 +31,11 @@ ACTION_TYPES = ("motors", "pwm")
 STATE_KEYS = ("pos", "vel", "euler", "rates")
 REF_KEYS = ("pos", "vel", "acc", "yaw", "yaw_rate", "yaw_acc")
 
+# Observation bounds (finite, so that agents can normalise): far outside anything a flight in
+# the 2.15 x 2.20 x 2.30 m chamber reaches; observations are clipped into them.
+STATE_HIGH = np.array([5.0] * 3 + [30.0] * 3 + [np.pi] * 3 + [100.0] * 3)
+REF_HIGH = np.array([5.0] * 3 + [10.0] * 3 + [50.0] * 3 + [4 * np.pi, 20.0, 200.0])
+
 
 @dataclass(frozen=True)
 class RewardWeights:
@@ -166,7 +171,9 @@ class S500FlightEnv(gym.Env):
 
     ## Observation space
 
-    ``Dict`` of three ``Box`` (float64):
+    ``Dict`` of three ``Box`` (float64), clipped to finite bounds far outside any flight in the
+    chamber (position 5 m, velocity 30 m/s, angle pi, rate 100 rad/s; see ``STATE_HIGH``,
+    ``REF_HIGH``):
 
     | key | index | meaning | frame | unit |
     |---|---|---|---|---|
@@ -242,8 +249,15 @@ class S500FlightEnv(gym.Env):
                  trajectory_kwargs: dict | None = None,
                  reward_weights: RewardWeights | None = None, tilt_limit_deg: float = 60.0,
                  physics_dt: float = 0.002, ground_effect: bool = True,
-                 render_size: tuple[int, int] = (480, 640)) -> None:
+                 render_size: tuple[int, int] = (480, 640), **unknown: Any) -> None:
         super().__init__()
+        if unknown:
+            import inspect
+
+            allowed = [p for p in inspect.signature(S500FlightEnv.__init__).parameters
+                       if p not in ("self", "unknown")]
+            raise ValueError(f"unknown argument(s) {sorted(unknown)}; allowed: "
+                             f"{', '.join(allowed)}")
         if task not in TRAJECTORY_NAMES:
             raise ValueError(f"unknown task {task!r}; allowed: {', '.join(TRAJECTORY_NAMES)}")
         if backend not in BACKENDS:
@@ -305,8 +319,8 @@ class S500FlightEnv(gym.Env):
         else:
             self.action_space = spaces.Box(0.0, 1.0, (4,), np.float64)
         self.observation_space = spaces.Dict({
-            "state": spaces.Box(-np.inf, np.inf, (12,), np.float64),
-            "reference": spaces.Box(-np.inf, np.inf, (12,), np.float64),
+            "state": spaces.Box(-STATE_HIGH, STATE_HIGH, dtype=np.float64),
+            "reference": spaces.Box(-REF_HIGH, REF_HIGH, dtype=np.float64),
             "motors": spaces.Box(0.0, 1.0, (4,), np.float64),
         })
         self._renderer: Any = None
@@ -383,6 +397,16 @@ class S500FlightEnv(gym.Env):
             self._renderer.close()
             self._renderer = None
 
+    # ------------------------------------------------------------------ pickling
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickle (and ``copy.deepcopy``) by constructor arguments: the copy is a fresh env
+        with every kwarg of this one; call ``reset(seed=...)`` on it (the simulation state,
+        renderer and RNG are not carried)."""
+        return {"init_kwargs": self._init_kwargs}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__init__(**state["init_kwargs"])  # type: ignore[misc]
+
     # ------------------------------------------------------------------ helpers
     @property
     def t(self) -> float:
@@ -416,10 +440,10 @@ class S500FlightEnv(gym.Env):
     def _obs(self) -> dict[str, np.ndarray]:
         assert self._estimate is not None and self._ref is not None
         est = self._estimate
-        state = np.nan_to_num(_state_vector(est)[0], nan=0.0, posinf=1e6, neginf=-1e6)
+        state = np.clip(np.nan_to_num(_state_vector(est)[0], nan=0.0), -STATE_HIGH, STATE_HIGH)
         return {
             "state": state,
-            "reference": _ref_vector(self._ref)[0].astype(np.float64),
+            "reference": np.clip(_ref_vector(self._ref)[0], -REF_HIGH, REF_HIGH),
             "motors": np.clip(np.nan_to_num(est.motors[0], nan=0.0), 0.0, 1.0),
         }
 
