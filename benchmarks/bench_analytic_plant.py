@@ -59,6 +59,8 @@ def make_plant(n: int, config: str) -> AnalyticPlant:
         kw["payload"] = "offset"
     elif config == "payload_pendulum":
         kw.update(payload="offset", payload_model="pendulum")
+    elif config == "physics_dt_4ms":
+        kw["physics_dt"] = 0.004
     elif config != "default":
         raise ValueError(config)
     plant = AnalyticPlant(n=n, **kw)
@@ -134,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         cases = [("default", n) for n in (1, 50, 1024, 10000)]
         cases += [(c, 1024) for c in ("paper_drag", "wind", "payload_quasistatic",
-                                      "payload_pendulum")]
+                                      "payload_pendulum", "physics_dt_4ms")]
         min_time, repeats = 1.0, 3
     results = [time_plant(n, c, min_time, repeats) for c, n in cases]
     doc: dict[str, Any] = {

@@ -87,6 +87,8 @@ _NX_PEND = 24
 
 _CYC1 = np.array([1, 2, 0])  # (y, z, x): used for cross products component-wise
 _CYC2 = np.array([2, 0, 1])  # (z, x, y)
+_ROW2_CYC1 = np.array([11, 14, 8])  # rows of (R21, R22, R20) in the state block
+_ROW2_CYC2 = np.array([14, 8, 11])  # rows of (R22, R20, R21)
 _ORTHO_EVERY = 8  # ticks between Gram-Schmidt passes on R (RK4 drifts ~1e-16 per tick)
 _FLOOR_EPS = 1e-9  # m: tolerance on "at or below the floor height"
 
@@ -107,6 +109,9 @@ class AnalyticPlant:
         wind: a :class:`~quadsmc_gym.world.wind.WindField` or None (still air).
         ground_effect: scale thrust by the ground-effect factor of the rotor-hub height.
         physics_dt: RK4 substep, s; must divide the control tick ``1 / vehicle.control_hz``.
+            0.004 (one substep per tick) is about twice as fast and still accurate (RK4 error
+            ~1e-8 over 0.5 s of tumbling flight), but samples the 400 Hz PWM latch only at the
+            tick start, so a new command then waits a whole tick instead of 0-2.5 ms.
         pwm_rate_hz: ESC latch rate, Hz (default ``vehicle.pwm_rate_hz``; 0 or None: no latch).
         drag: ``"airspeed"`` (drag area on vel - wind) or ``"paper"`` (eq. 1's K1 on ground vel).
         payload_model: ``"quasistatic"`` (hanging weight, no swing) or ``"pendulum"``.
@@ -478,21 +483,20 @@ class AnalyticPlant:
                 self._rhs_pendulum(X, K)
             else:
                 # R^T e_z (row 2 of R) in body FRD is X[8], X[11], X[14]; torque W a x (R^T e_z)
-                r20, r21, r22 = X[8], X[11], X[14]
-                np.multiply(self._qs_c1, (r22, r20, r21), out=b3a)
+                np.take(X, _ROW2_CYC2, axis=0, out=b3a)  # (r22, r20, r21)
+                b3a *= self._qs_c1
                 wd += b3a
-                np.multiply(self._qs_c2, (r21, r22, r20), out=b3a)
+                np.take(X, _ROW2_CYC1, axis=0, out=b3a)  # (r21, r22, r20)
+                b3a *= self._qs_c2
                 wd -= b3a
 
     def _rhs_pendulum(self, X: np.ndarray, K: np.ndarray) -> None:
         """Ball on an elastic tension-only string: ball states and the reaction on the body."""
-        R = self._rot(X)
-        w = X[_W]
+        C = X[_ROT].reshape(3, 3, self.n)  # C[j] = column j of R
         a = self._attach
-        a_world = np.einsum("ijn,jn->in", R, a)
-        w_x_a = self._attach_cross(w)
-        a_pos = X[_POS] + a_world
-        a_vel = X[_VEL] + np.einsum("ijn,jn->in", R, w_x_a)
+        wxa = self._attach_cross(X[_W])  # w x a, body FRD
+        a_pos = X[_POS] + C[0] * a[0] + C[1] * a[1] + C[2] * a[2]
+        a_vel = X[_VEL] + C[0] * wxa[0] + C[1] * wxa[1] + C[2] * wxa[2]
         d = X[_BPOS] - a_pos
         dist = np.sqrt(np.einsum("in,in->n", d, d))
         e = d / np.maximum(dist, 1e-9)
@@ -501,17 +505,17 @@ class AnalyticPlant:
         # tension per unit ball mass, m/s^2; zero while slack, never pushes
         ten = np.maximum(self._k_over_mp * stretch + self._c_over_mp * sdot, 0.0)
         ten *= stretch > 0.0
-        K[_BPOS] = X[_BVEL]
+        np.copyto(K[_BPOS], X[_BVEL])
         bacc = K[_BVEL]
         np.multiply(e, -ten, out=bacc)
         bacc[2] += self._g
         va = X[_BVEL] - self._wind_t
         bacc -= va * (np.sqrt(np.einsum("in,in->n", va, va)) * self._p_drag_c)
-        # reaction on the vehicle: + m_p ten e at the attach point
-        f = e * (ten * self._mp)  # world NED, N
+        # reaction on the vehicle: + m_p ten e (world NED) at the attach point
+        f = e * (ten * self._mp)
         K[_VEL] += f / self._m
-        f_body = np.einsum("jin,jn->in", R, f)  # R^T f
-        K[_W] += np.cross(a.T, f_body.T).T / self._J
+        fb = np.einsum("jin,in->jn", C, f)  # R^T f, body FRD
+        K[_W] += (self._a_cyc1 * fb[_CYC2] - self._a_cyc2 * fb[_CYC1]) / self._J
 
     def _attach_cross(self, w: np.ndarray) -> np.ndarray:
         """w x a (3, N), body FRD."""
