@@ -176,7 +176,7 @@ class PolicyController:
         policy: ``policy(x) -> motors`` or ``model.predict(x, deterministic=True) -> (motors,
             state)`` with x the flat observation (N, D) of :meth:`features`.
         features: obs -> (N, D) array; default :meth:`default_features` (errors to the
-            reference, velocity, Euler angles, rates, motor factors: D = 19).
+            reference, velocity, Euler angles, rates, motor factors: D = 16).
         action_scale: ``"unit"`` (the policy outputs motors in [0, 1]) or ``"symmetric"`` (in
             [-1, 1], mapped to [0, 1] as SB3 policies with a Box(-1, 1) space do).
         vehicle: for the idle factor of bad rows.
@@ -197,7 +197,7 @@ class PolicyController:
 
     @staticmethod
     def default_features(o: ObsArrays) -> np.ndarray:
-        """(N, 19): pos - ref_pos, vel - ref_vel, euler with yaw error, rates, motors."""
+        """(N, 16): pos - ref_pos, vel - ref_vel, euler with yaw error, rates, motors."""
         yaw_err = (o.euler[:, 2] - o.ref_yaw + np.pi) % (2 * np.pi) - np.pi
         eul = np.column_stack([o.euler[:, :2], yaw_err])
         return np.concatenate([o.pos - o.ref_pos, o.vel - o.ref_vel, eul, o.rates, o.motors],
