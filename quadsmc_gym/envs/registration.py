@@ -39,5 +39,4 @@ def register_envs() -> None:
         )
     if "quadsmc_gym/S500GainTuning-v0" not in gym.registry:
         gym.register(id="quadsmc_gym/S500GainTuning-v0",
-                     entry_point="quadsmc_gym.tune.gym_env:GainTuningEnv",
-                     max_episode_steps=1)
+                     entry_point="quadsmc_gym.tune.gym_env:GainTuningEnv")
