@@ -211,6 +211,37 @@ def test_ball_hangs_still_at_reset_when_there_is_room():
     assert np.abs(s.payload_pos - s0.payload_pos).max() < 1e-5
 
 
+@pytest.mark.parametrize("amp_deg", [10.0, 30.0])
+def test_tendon_string_swings_like_a_pendulum(amp_deg):
+    """Vehicle held still (weight compensated, state restored every substep), ball released at
+    10 and 30 deg: the swing period equals the pendulum's T0 (1 + th^2/16 + 11 th^4/3072),
+    T0 = 2 pi sqrt(L / g) = 1.1868 s, within 0.5 % (2 ms sampling of a 6 s record and the
+    0.2 mm static stretch are ~0.1 %). The paper's figure-eight swings are 30-45 deg."""
+    p = MujocoPlant(payload="cm")
+    p.reset(pos=[0.0, 0.0, -1.5])
+    d, m, info = p.get_data(0), p.model, p._info
+    th = math.radians(amp_deg)
+    length = 0.35 + p._string_stretch()[0]
+    anchor = d.site_xpos[info.anchor_site].copy()
+    d.qpos[info.payload_qpos:info.payload_qpos + 3] = anchor + length * np.array(
+        [math.sin(th), 0.0, -math.cos(th)])
+    sq, sv = slice(0, 7), slice(0, 6)
+    q_fix = d.qpos[sq].copy()
+    x = []
+    for _ in range(round(6.0 / m.opt.timestep)):
+        d.qfrc_applied[2] = S500.m * S500.g  # the vehicle's weight (MuJoCo z up)
+        mujoco.mj_step(m, d)
+        d.qpos[sq] = q_fix
+        d.qvel[sv] = 0.0
+        x.append(d.qpos[info.payload_qpos] - anchor[0])
+    x = np.array(x)
+    t = np.arange(1, len(x) + 1) * m.opt.timestep
+    down = t[1:][(x[:-1] > 0) & (x[1:] <= 0)]
+    t0 = 2 * math.pi * math.sqrt(0.35 / S500.g)
+    expected = t0 * (1 + th**2 / 16 + 11 * th**4 / 3072)
+    assert np.diff(down).mean() == pytest.approx(expected, rel=0.005)
+
+
 def test_string_goes_slack_and_lifts_the_ball_only_when_taut():
     """Tendon string: landed, the ball lies on the floor; climbing, the ball stays put until the
     anchor is a string length above it, then it is lifted (never farther than the string's length
