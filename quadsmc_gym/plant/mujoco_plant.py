@@ -181,8 +181,12 @@ class MujocoPlant:
                 if not np.shares_memory(view, field):  # must write through to MjData
                     raise RuntimeError("MjData field reshape made a copy")
         else:
-            from mujoco.batch import Batch
-
+            try:
+                from mujoco.batch import Batch
+            except ImportError as err:  # older mujoco: no batched stepping
+                raise RuntimeError(
+                    f"MujocoPlant(n={n}) needs mujoco.batch (mujoco {mujoco.__version__} has "
+                    "none; install mujoco >= 4.0, or use n=1 / AnalyticPlant)") from err
             self._data = None
             self._batch = Batch(model, n, self.nthread)
             b = self._batch
