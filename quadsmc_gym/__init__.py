@@ -8,6 +8,12 @@ quad-x motor order (see :mod:`quadsmc_gym.vehicle` and :mod:`quadsmc_gym.frames`
 ``S500Rectangle-v0``, ``S500Figure8-v0``, ``S500Step-v0`` and ``S500GainTuning-v0``.
 """
 
+import os as _os
+
+# Headless rendering: MuJoCo picks its OpenGL backend when it is imported (envs/render.py).
+if "MUJOCO_GL" not in _os.environ and not _os.environ.get("DISPLAY"):
+    _os.environ["MUJOCO_GL"] = "egl"
+
 from quadsmc_gym.envs.registration import ENV_IDS, register_envs
 from quadsmc_gym.flightlog import FlightLog, rollout
 from quadsmc_gym.vehicle import S500, VehicleParams

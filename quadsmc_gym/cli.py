@@ -58,6 +58,63 @@ def _cmd_hover(args: argparse.Namespace) -> int:
     return 0
 
 
+def _make_controller(name: str, mixer: str = "improved"):  # noqa: ANN202
+    from quadsmc_gym.control import PIDController, SMCController
+
+    if name == "smc":
+        return SMCController(mixer=mixer)
+    if name == "pid":
+        return PIDController(mixer=mixer)
+    raise SystemExit(f"unknown controller {name!r}; allowed: smc, pid")
+
+
+def _cmd_render(args: argparse.Namespace) -> int:
+    """Fly a trajectory with a controller and write a PNG frame and an mp4 of the flight."""
+    from pathlib import Path
+
+    import gymnasium as gym
+
+    from quadsmc_gym.envs.render import write_video
+    from quadsmc_gym.trajectories import TRAJECTORY_NAMES
+
+    if args.task not in TRAJECTORY_NAMES:
+        raise SystemExit(f"unknown task {args.task!r}; allowed: {', '.join(TRAJECTORY_NAMES)}")
+    env_id = {"hover": "S500Hover-v0", "rectangle": "S500Rectangle-v0",
+              "figure8": "S500Figure8-v0", "step": "S500Step-v0"}[args.task]
+    env = gym.make(f"quadsmc_gym/{env_id}", scenario=args.scenario, backend=args.backend,
+                   render_mode="rgb_array", render_size=(args.height, args.width))
+    base = env.unwrapped
+    ctrl = _make_controller(args.controller)
+    env.reset(seed=args.seed)
+    ctrl.reset(1)
+    every = max(1, round(base.control_hz / args.fps))
+    t_png = args.png_time
+    frames, png = [], None
+    done = False
+    step = 0
+    t_end = base.trajectory.duration if args.seconds is None else args.seconds
+    while not done and step * base.dt_control < t_end:
+        _, _, term, trunc, info = env.step(ctrl.act(base.controller_observation)[0])
+        step += 1
+        done = term or trunc
+        if step % every == 0:
+            frames.append(env.render())
+        if png is None and step * base.dt_control >= t_png:
+            png = env.render()
+    if png is None:
+        png = env.render()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    stem = f"{args.task}_{args.scenario}_{args.controller}_{args.backend}"
+    import imageio.v2 as imageio
+
+    imageio.imwrite(out / f"{stem}.png", png)
+    video = write_video(frames, out / f"{stem}.mp4", fps=base.control_hz / every)
+    print(f"wrote {out / (stem + '.png')} and {video} ({len(frames)} frames, "
+          f"{step * base.dt_control:.1f} s flown{', ' + info['termination'] if term else ''})")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="quadsmc",
@@ -76,6 +133,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="also print the result as JSON")
     p.set_defaults(func=_cmd_hover)
+
+    p = sub.add_parser("render", help="fly a trajectory and write a PNG frame and an mp4")
+    p.add_argument("--task", default="figure8", help="hover, rectangle, figure8, step")
+    p.add_argument("--scenario", default="weight_offset")
+    p.add_argument("--controller", default="smc", choices=("smc", "pid"))
+    p.add_argument("--backend", default="mujoco", choices=("mujoco", "analytic"))
+    p.add_argument("--seconds", type=float, default=None, help="flight time (default: all)")
+    p.add_argument("--fps", type=float, default=25.0)
+    p.add_argument("--png-time", type=float, default=20.0, help="time of the PNG frame, s")
+    p.add_argument("--width", type=int, default=640)
+    p.add_argument("--height", type=int, default=480)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="runs/render")
+    p.set_defaults(func=_cmd_render)
     return parser
 
 

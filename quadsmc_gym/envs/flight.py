@@ -409,6 +409,11 @@ class S500FlightEnv(gym.Env):
 
     # ------------------------------------------------------------------ helpers
     @property
+    def dt_control(self) -> float:
+        """Control tick, s."""
+        return 1.0 / self.control_hz
+
+    @property
     def t(self) -> float:
         """Time since reset, s."""
         return self._steps / self.control_hz

@@ -1,0 +1,124 @@
+"""Rendering: RGB frames of the MJCF scene for either backend, and mp4 videos of a flight.
+
+Headless machines need an OpenGL context without a display: set ``MUJOCO_GL=egl`` (Mesa's EGL,
+Debian packages ``libegl1`` and ``libegl-mesa0``; GPU drivers work too) or ``MUJOCO_GL=osmesa``
+(``libosmesa6``) *before* importing mujoco. ``import quadsmc_gym`` sets ``MUJOCO_GL=egl`` when it
+is unset and no ``DISPLAY`` exists. Videos need the ``render`` extra (imageio + imageio-ffmpeg,
+which ships its own ffmpeg).
+
+The MuJoCo backend renders its live simulation. The analytic backend has no MuJoCo state: its
+truth pose (and payload ball) is written into a kinematic copy of the same scene, so both
+backends look alike.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from quadsmc_gym import mjcf_names as names
+from quadsmc_gym.frames import mj_quat_from_euler, ned_to_mj
+from quadsmc_gym.plant.base import State
+
+__all__ = ["SceneRenderer", "write_video"]
+
+
+class SceneRenderer:
+    """Render vehicle 0 of a plant with a named camera (``chase``, ``top``, ``front``,
+    ``side``).
+
+    Args:
+        plant: a MujocoPlant (rendered live) or an AnalyticPlant (pose copied into the scene).
+        size: (height, width) in pixels.
+        payload: the scenario's payload name (for the analytic backend's scene).
+    """
+
+    def __init__(self, plant: Any, size: tuple[int, int] = (480, 640),
+                 payload: Any = None) -> None:
+        self.plant = plant
+        h, w = (int(size[0]), int(size[1]))
+        if h < 16 or w < 16:
+            raise ValueError(f"render size {size!r} must be at least 16 x 16 pixels")
+        self._live = hasattr(plant, "get_data")
+        if self._live:
+            self.model = plant.get_model(0)
+            self.data = None
+        else:
+            from quadsmc_gym.plant.mujoco_scene import build_model
+
+            self.model = build_model(plant.vehicle, payload, string="tendon")
+            self.data = mujoco.MjData(self.model)
+            jv = self.model.joint(names.VEHICLE_JOINT)
+            self._qv = int(jv.qposadr[0])
+            self._qb = (int(self.model.joint(names.PAYLOAD_JOINT).qposadr[0])
+                        if payload is not None else None)
+        self.model.vis.global_.offwidth = max(self.model.vis.global_.offwidth, w)
+        self.model.vis.global_.offheight = max(self.model.vis.global_.offheight, h)
+        self._renderer = mujoco.Renderer(self.model, h, w)
+        self._window: Any = None
+
+    def render(self, state: State | None = None, camera: str = "chase") -> np.ndarray:
+        """An RGB frame (H, W, 3) uint8 of the current state."""
+        if camera not in names.CAMERAS:
+            raise ValueError(f"unknown camera {camera!r}; allowed: {', '.join(names.CAMERAS)}")
+        if self._live:
+            data = self.plant.get_data(0)
+        else:
+            if state is None:
+                state = self.plant.state
+            data = self.data
+            data.qpos[self._qv:self._qv + 3] = ned_to_mj(state.pos[0])
+            data.qpos[self._qv + 3:self._qv + 7] = mj_quat_from_euler(state.euler[0])
+            if self._qb is not None and state.payload_pos is not None:
+                data.qpos[self._qb:self._qb + 3] = ned_to_mj(state.payload_pos[0])
+                data.qpos[self._qb + 3:self._qb + 7] = (1.0, 0.0, 0.0, 0.0)
+            mujoco.mj_forward(self.model, data)
+        self._renderer.update_scene(data, camera=camera)
+        return self._renderer.render().copy()
+
+    def show(self, frame: np.ndarray) -> None:
+        """Show a frame in a window (``render_mode="human"``; needs a display and matplotlib)."""
+        import matplotlib.pyplot as plt
+
+        if self._window is None:
+            plt.ion()
+            fig, ax = plt.subplots()
+            ax.set_axis_off()
+            self._window = (fig, ax.imshow(frame))
+        else:
+            self._window[1].set_data(frame)
+        self._window[0].canvas.draw_idle()
+        plt.pause(1e-3)
+
+    def close(self) -> None:
+        self._renderer.close()
+
+
+def write_video(frames: Iterable[np.ndarray], path: str | os.PathLike, fps: float = 50.0) -> Path:
+    """Write RGB frames (H, W, 3) uint8 to an mp4 (H.264) file; needs the ``render`` extra."""
+    try:
+        import imageio.v2 as imageio
+    except ImportError as exc:  # pragma: no cover - depends on the optional extra
+        raise ImportError("writing videos needs the render extra: pip install "
+                          "'quadsmc_gym[render]'") from exc
+    path = Path(path)
+    if path.suffix.lower() != ".mp4":
+        raise ValueError(f"write_video writes .mp4 files, got {path.name!r}")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.stem + ".partial.mp4")
+    n = 0
+    with imageio.get_writer(tmp, fps=fps, codec="libx264", quality=7,
+                            macro_block_size=8) as writer:
+        for frame in frames:
+            writer.append_data(np.asarray(frame, dtype=np.uint8))
+            n += 1
+    if n == 0:
+        tmp.unlink(missing_ok=True)
+        raise ValueError("write_video got no frames")
+    os.replace(tmp, path)
+    return path
