@@ -58,7 +58,7 @@ def _cmd_hover(args: argparse.Namespace) -> int:
     return 0
 
 
-def _make_controller(name: str, mixer: str = "improved"):  # noqa: ANN202
+def _make_controller(name: str, mixer: str = "improved"):
     from quadsmc_gym.control import PIDController, SMCController
 
     if name == "smc":
