@@ -250,7 +250,8 @@ def step_info(t: np.ndarray, y: np.ndarray, y0: float | np.ndarray, y_final: flo
         d1 = np.abs(r2[rows, k + 1] - 1.0)
         frac = np.clip((d0 - band) / np.maximum(d0 - d1, 1e-300), 0.0, 1.0)
         settle[rows] = ts[k] + frac * (ts[k + 1] - ts[k]) - t0
-    rise = _first_crossing(ts, r2, 0.9) - _first_crossing(ts, r2, 0.1)
+    with np.errstate(invalid="ignore"):  # inf - inf where 10 % and 90 % are never reached
+        rise = _first_crossing(ts, r2, 0.9) - _first_crossing(ts, r2, 0.1)
     rise = np.where(np.isnan(rise), np.inf, rise)
     return StepInfo(over.reshape(batch), under.reshape(batch), settle.reshape(batch),
                     rise.reshape(batch), peak_t.reshape(batch))
