@@ -248,6 +248,7 @@ class AnalyticPlant:
         self._b9 = np.empty((3, 3, n))
         self._c5 = np.empty((15, n))
         self._w5 = np.empty((5, n))
+        self._build_view_cache()
         self._b1 = np.empty(n)
         self._acc_z_start = np.zeros(n)  # d(vz)/dt at the start of the last substep, m/s^2
         self._thrust_over_m = np.zeros(n)  # -T/m, m/s^2 (negative: along -body z)
@@ -432,17 +433,39 @@ class AnalyticPlant:
             self._qs_c1 = self._a_cyc1 * (w_p / self._J)
             self._qs_c2 = self._a_cyc2 * (w_p / self._J)
 
+    @staticmethod
+    def _state_views(X: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Views of a state block used by _rhs: vel, rates, R e_z (column 2 of R), R (9 rows),
+        columns 0-1 of R (6 rows), rates p and q."""
+        return X[_VEL], X[_W], X[12:15], X[_ROT], X[6:12], X[15:17]
+
+    @staticmethod
+    def _deriv_views(K: np.ndarray, n: int) -> tuple[np.ndarray, ...]:
+        """Views of a derivative block written by _rhs: acceleration, R_dot as (3, 3, N), w_dot."""
+        return K[_VEL], K[_ROT].reshape(3, 3, n), K[_W]
+
+    def _build_view_cache(self) -> None:
+        """Precompute the views of the persistent buffers (numpy view creation is ~0.2 us each,
+        which adds up over 8 right-hand sides per tick)."""
+        n = self.n
+        self._xv = {id(a): self._state_views(a) for a in (self._X, self._Xs)}
+        self._kv = {id(a): self._deriv_views(a, n) for a in self._k}
+        c5, w5 = self._c5, self._w5
+        self._cyc_views = (c5[0:9], c5[9:15], c5[3:12].reshape(3, 3, n),
+                           c5[6:15].reshape(3, 3, n), w5[0:3], w5[3:5], w5[2:5, None, :],
+                           w5[1:4, None, :], w5[1:4], w5[2:5])
+
     def _rhs(self, X: np.ndarray, K: np.ndarray) -> None:
         """Write dX/dt into K for the state block X (both (rows, N)), forces from
         _prepare_substep. Position rows are neither read nor written (the fast RK4 path updates
         position in closed form); the pendulum path handles them itself."""
-        n = self.n
-        v = X[_VEL]
-        w = X[_W]
+        xv = self._xv.get(id(X))
+        v, w, rez, rot, rot01, pq = xv if xv is not None else self._state_views(X)
+        kv = self._kv.get(id(K))
+        acc, Cd, wd = kv if kv is not None else self._deriv_views(K, self.n)
         b3a, b1 = self._b3a, self._b1
         # --- translation
-        acc = K[_VEL]
-        np.multiply(X[12:15], self._thrust_over_m, out=acc)  # thrust along -body z (R e_z)
+        np.multiply(rez, self._thrust_over_m, out=acc)  # thrust along -body z (R e_z)
         acc += self._acc_const
         if self.drag == "airspeed":
             if self.wind is None:
@@ -459,19 +482,18 @@ class AnalyticPlant:
             b3a *= v
             b3a *= self._k1_over_m
             acc -= b3a
-        # --- attitude: R_dot = R [w]x; column j of R_dot is C[j+1] w[j+2] - C[j+2] w[j+1]
-        c5, w5 = self._c5, self._w5  # cyclic copies: (c0, c1, c2, c0, c1), (p, q, r, p, q)
-        np.copyto(c5[0:9], X[_ROT])
-        np.copyto(c5[9:15], X[6:12])
-        np.copyto(w5[0:3], w)
-        np.copyto(w5[3:5], X[15:17])
-        Cd = K[_ROT].reshape(3, 3, n)
-        np.multiply(c5[3:12].reshape(3, 3, n), w5[2:5, None, :], out=Cd)
-        np.multiply(c5[6:15].reshape(3, 3, n), w5[1:4, None, :], out=self._b9)
+        # --- attitude: R_dot = R [w]x; column j of R_dot is C[j+1] w[j+2] - C[j+2] w[j+1],
+        # using cyclic copies (c0, c1, c2, c0, c1) and (p, q, r, p, q) so all are plain views
+        c5a, c5b, c_1, c_2, w5a, w5b, w_2b, w_1b, w_1, w_2 = self._cyc_views
+        np.copyto(c5a, rot)
+        np.copyto(c5b, rot01)
+        np.copyto(w5a, w)
+        np.copyto(w5b, pq)
+        np.multiply(c_1, w_2b, out=Cd)
+        np.multiply(c_2, w_1b, out=self._b9)
         Cd -= self._b9
         # --- rotation: J w_dot = M - w x Jw - K2 w|w|
-        wd = K[_W]
-        np.multiply(w5[1:4], w5[2:5], out=wd)  # (q r, r p, p q)
+        np.multiply(w_1, w_2, out=wd)  # (q r, r p, p q)
         wd *= self._gyro
         np.abs(w, out=b3a)
         b3a *= w
