@@ -149,7 +149,7 @@ def test_wrong_shapes_raise(cls: type) -> None:
     with pytest.raises(ValueError, match="reset for 2"):
         c.act(_obs(3))
     r = o.ref
-    with pytest.raises(ValueError, match="ref.yaw"):
+    with pytest.raises(ValueError, match=r"ref\.yaw"):
         c.act(Observation(o.state, Reference(r.t, r.pos, r.vel, r.acc, np.zeros(3), r.yaw_rate,
                                              r.yaw_acc)))
     with pytest.raises(ValueError, match="Observation"):
