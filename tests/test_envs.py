@@ -1,0 +1,245 @@
+"""Gymnasium environments: the API contract, spaces, rewards, termination, pickling, rendering."""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import pickle
+import subprocess
+import sys
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import quadsmc_gym
+from quadsmc_gym.control import PIDController, SMCController
+from quadsmc_gym.envs.wrappers import FlatObservation, SymmetricAction
+from quadsmc_gym.flightlog import FlightLog
+
+TASK_IDS = [i for i in quadsmc_gym.ENV_IDS if "GainTuning" not in i]
+BACKENDS = ["analytic", "mujoco"]
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("env_id", TASK_IDS)
+def test_check_env_passes_without_warnings(env_id, backend):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        env = gym.make(env_id, backend=backend, scenario="wind_weight")
+        check_env(env.unwrapped, skip_render_check=True)
+        env.close()
+    assert [str(w.message) for w in caught] == []
+
+
+def test_check_env_gain_tuning_without_warnings():
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        env = gym.make("quadsmc_gym/S500GainTuning-v0", hold_s=1.0, tests=("x", "z"))
+        check_env(env.unwrapped)
+    assert [str(w.message) for w in caught] == []
+
+
+def test_sb3_check_env_on_flat_wrapper():
+    sb3_checker = pytest.importorskip("stable_baselines3.common.env_checker")
+    env = SymmetricAction(FlatObservation(gym.make("quadsmc_gym/S500Hover-v0",
+                                                   backend="analytic")))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        sb3_checker.check_env(env, warn=True)
+    assert [str(w.message) for w in caught if "stable_baselines3" in str(w.filename)] == []
+
+
+def test_make_from_a_fresh_process():
+    code = ("import quadsmc_gym, gymnasium as gym; "
+            "e = gym.make('quadsmc_gym/S500Hover-v0', scenario='wind'); o, _ = e.reset(seed=0); "
+            "print(sorted(o))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout
+    assert "['motors', 'reference', 'state']" in out
+
+
+def test_unknown_scenario_and_kwarg_list_the_valid_ones():
+    with pytest.raises(ValueError, match="known: nominal, weight_cm, weight_offset, wind"):
+        gym.make("quadsmc_gym/S500Hover-v0", scenario="storm")
+    with pytest.raises(ValueError, match="allowed: task, scenario, backend"):
+        gym.make("quadsmc_gym/S500Hover-v0", windy=True)
+    with pytest.raises(ValueError, match="allowed: mujoco, analytic"):
+        gym.make("quadsmc_gym/S500Hover-v0", backend="bullet")
+    with pytest.raises(ValueError, match="only for task='step'"):
+        gym.make("quadsmc_gym/S500Hover-v0", axis="x")
+
+
+def test_reward_terms_sum_to_reward_and_info_carries_truth():
+    env = gym.make("quadsmc_gym/S500Step-v0", axis="yaw", backend="analytic",
+                   scenario="wind_weight")
+    obs, info = env.reset(seed=3)
+    assert env.observation_space.contains(obs)
+    ctrl = SMCController()
+    ctrl.reset(1)
+    for _ in range(300):
+        obs, reward, term, trunc, info = env.step(ctrl.act(env.unwrapped.controller_observation)[0])
+        assert env.observation_space.contains(obs)
+        assert reward == pytest.approx(sum(info["reward_terms"].values()), abs=1e-12)
+        assert set(info["reward_terms"]) == {"position", "attitude", "effort", "crash"}
+    for key in ("truth", "reference", "wind", "payload_pos", "payload_vel", "motors_applied"):
+        assert info[key] is not None, key
+    # the wind at the vehicle is the scenario's (room turbulence + fan): not zero
+    assert np.linalg.norm(info["wind"]) > 0.1
+
+
+def test_invalid_actions_terminate_with_a_reason_and_slight_ones_are_clipped():
+    env = gym.make("quadsmc_gym/S500Hover-v0", backend="analytic")
+    env.reset(seed=0)
+    _, r, term, trunc, info = env.step(np.array([0.3, np.nan, 0.3, 0.3]))
+    assert term and not trunc and info["termination"] == "invalid_action"
+    assert "non-finite" in info["invalid_action"] and r < 0
+    env.reset(seed=0)
+    _, _, term, _, info = env.step(np.array([0.3, 7.0, 0.3, 0.3]))
+    assert term and "outside the action space" in info["invalid_action"]
+    env.reset(seed=0)
+    _, _, term, _, info = env.step(np.array([1.02, -0.02, 0.3, 0.3]))
+    assert not term
+    np.testing.assert_array_equal(info["motors_commanded"], [1.0, 0.0, 0.3, 0.3])
+    with pytest.raises(ValueError, match="shape"):
+        env.step(np.zeros(3))
+
+
+def test_pwm_action_type_maps_microseconds():
+    env = gym.make("quadsmc_gym/S500Hover-v0", backend="analytic", action_type="pwm")
+    assert env.action_space.low[0] == 1000 and env.action_space.high[0] == 2000
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.full(4, 1500.0))
+    np.testing.assert_allclose(info["motors_commanded"], 0.5)
+
+
+def test_random_and_hostile_actions_never_crash_the_process():
+    # 10^5 ticks of random, NaN and out-of-range actions with autoreset on termination.
+    env = gym.make("quadsmc_gym/S500Hover-v0", backend="mujoco", sensor="ideal")
+    rng = np.random.default_rng(0)
+    env.reset(seed=0)
+    reasons = set()
+    for i in range(100_000):
+        kind = i % 1000
+        if kind == 500:
+            a = np.array([np.nan, 0.2, 0.2, 0.2])
+        elif kind == 900:
+            a = np.array([-3.0, 2.0, 0.2, 0.2])
+        else:
+            a = rng.uniform(0.0, 1.0, 4)
+        obs, r, term, trunc, info = env.step(a)
+        assert np.isfinite(r)
+        if term or trunc:
+            reasons.add(info["termination"])
+            env.reset()
+    assert "invalid_action" in reasons
+
+
+def _flight_digest(seed: int, backend: str) -> str:
+    code = (
+        "import hashlib, numpy as np, gymnasium as gym, quadsmc_gym;"
+        "from quadsmc_gym.control import SMCController;"
+        f"e = gym.make('quadsmc_gym/S500Hover-v0', backend='{backend}', scenario='wind');"
+        f"log = quadsmc_gym.rollout(e, SMCController(), seed={seed}, max_steps=500);"
+        "print(hashlib.sha256(np.ascontiguousarray(np.hstack([log.pos, log.est_pos, log.wind]))"
+        ".tobytes()).hexdigest())"
+    )
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          check=True).stdout.strip()
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_seeded_determinism_across_processes(backend):
+    a, b, c = _flight_digest(7, backend), _flight_digest(7, backend), _flight_digest(8, backend)
+    assert a == b
+    assert a != c
+
+
+def test_deepcopy_and_pickle_keep_every_kwarg():
+    env = gym.make("quadsmc_gym/S500Step-v0", axis="z", scenario="weight_cm", backend="analytic",
+                   control_hz=125.0, tilt_limit_deg=45.0, sensor={"latency_ticks": 2})
+    base = env.unwrapped
+    for clone in (copy.deepcopy(base), pickle.loads(pickle.dumps(base))):
+        assert clone._init_kwargs == base._init_kwargs
+        assert clone.axis == "z" and clone.control_hz == 125.0
+        assert clone.sensor_config.latency_ticks == 2
+        o1, _ = clone.reset(seed=5)
+        o2, _ = base.reset(seed=5)
+        np.testing.assert_array_equal(o1["state"], o2["state"])
+
+
+@pytest.mark.parametrize("controller", [SMCController, PIDController])
+def test_rollout_figure8_offset_weight_mujoco(controller, tmp_path):
+    env = gym.make("quadsmc_gym/S500Figure8-v0", scenario="weight_offset")
+    log = quadsmc_gym.rollout(env, controller(), seed=0)
+    m = log.metrics()
+    assert m["crashed"] == 0.0 and log.meta["truncated"]
+    # The paper's SMC keeps every position RMS below 10 cm (its PID too on the figure eight).
+    for axis in ("rms_x_cm", "rms_y_cm", "rms_z_cm"):
+        assert m[axis] < 10.0, (axis, m)
+    # the payload swung: the ball moved relative to the vehicle
+    rel = log.payload_pos - log.pos
+    assert np.nanstd(rel[:, 0]) > 0.005
+    # FlightLog round trip
+    path = log.save(tmp_path / "fig8.npz")
+    back = FlightLog.load(path)
+    np.testing.assert_array_equal(back.pos, log.pos)
+    assert back.meta["controller"] == controller.__name__
+    assert back.metrics() == m
+    csv = log.to_csv(tmp_path / "fig8.csv")
+    header = csv.read_text().split("\n", 1)[0].split(",")
+    assert header[:4] == ["t", "pos_x", "pos_y", "pos_z"]
+
+
+def test_flightlog_detects_a_truncated_file(tmp_path):
+    env = gym.make("quadsmc_gym/S500Hover-v0", backend="analytic")
+    log = quadsmc_gym.rollout(env, SMCController(), seed=0, max_steps=50)
+    path = log.save(tmp_path / "h.npz")
+    data = path.read_bytes()
+    broken = tmp_path / "broken.npz"
+    broken.write_bytes(data[: len(data) // 2])
+    with pytest.raises(ValueError, match="not a readable FlightLog"):
+        FlightLog.load(broken)
+    with pytest.raises(ValueError, match=r"\.npz"):
+        log.save(tmp_path / "h.parquet")
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_rgb_array_frames(backend, tmp_path):
+    env = gym.make("quadsmc_gym/S500Hover-v0", backend=backend, scenario="weight_offset",
+                   render_mode="rgb_array", render_size=(96, 128))
+    env.reset(seed=0)
+    frames = []
+    for _ in range(20):
+        env.step(np.full(4, 0.2))
+        frames.append(env.render())
+    f = frames[-1]
+    assert f.shape == (96, 128, 3) and f.dtype == np.uint8
+    assert f.std() > 5.0  # a real picture, not a blank buffer
+    from quadsmc_gym.envs.render import write_video
+
+    video = write_video(frames, tmp_path / "clip.mp4", fps=25)
+    assert video.stat().st_size > 1000
+    env.close()
+
+
+def test_render_without_mode_warns_and_returns_none():
+    env = gym.make("quadsmc_gym/S500Hover-v0", backend="analytic")
+    env.reset(seed=0)
+    with pytest.warns(UserWarning, match="render_mode"):
+        assert env.unwrapped.render() is None
+
+
+def test_same_seed_same_observations_in_process():
+    env = gym.make("quadsmc_gym/S500Hover-v0", backend="analytic", scenario="wind")
+    digests = []
+    for _ in range(2):
+        obs, _ = env.reset(seed=11)
+        h = hashlib.sha256()
+        for _ in range(100):
+            obs, *_ = env.step(np.full(4, 0.4))
+            h.update(obs["state"].tobytes())
+        digests.append(h.hexdigest())
+    assert digests[0] == digests[1]
