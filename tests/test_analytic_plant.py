@@ -268,8 +268,9 @@ def test_landed_vehicle_with_motors_off_stays_still() -> None:
 
 
 def test_take_off_above_weight_and_not_below() -> None:
-    # Motors at 1.05 x hover lift the vehicle (net upward force 5 % of weight); 0.95 x hover and
-    # a 0.2 rad/s^2-sized roll/yaw imbalance below weight do not move it (friction holds it).
+    # Motors at 1.05 x hover lift the vehicle (net upward force 5 % of weight); an uneven
+    # 0.94-0.96 x hover set (below weight, with a torque that would roll and yaw it in the air)
+    # does not move it: the floor's friction holds a landed vehicle completely.
     plant = AnalyticPlant(n=2)
     plant.reset(motors=np.array([[1.05 * H] * 4, [0.95 * H] * 4]))
     cmd = np.array([[1.05 * H] * 4, [0.95 * H, 0.96 * H, 0.95 * H, 0.94 * H]])
