@@ -25,7 +25,7 @@ def test_source_checkout_finds_top_level_assets():
 
 
 def test_unknown_asset_is_a_clear_error():
-    with pytest.raises(FileNotFoundError, match="no asset 'nope.xml'"):
+    with pytest.raises(FileNotFoundError, match=r"no asset 'nope\.xml'"):
         asset_path("nope.xml")
 
 

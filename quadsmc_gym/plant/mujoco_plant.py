@@ -57,17 +57,18 @@ from quadsmc_gym.plant.motors import MotorModel
 from quadsmc_gym.plant.mujoco_scene import STRING_MODELS, build_model, scene_info
 from quadsmc_gym.vehicle import S500, VehicleParams
 from quadsmc_gym.world.aero import drag_force, ground_effect_factor, rotational_drag
+from quadsmc_gym.world.chamber import CHAMBER
 from quadsmc_gym.world.payload import Payload, payload_from_name
 from quadsmc_gym.world.wind import WindField
 
 __all__ = ["CHAMBER_HALF_X", "CHAMBER_HALF_Y", "CHAMBER_HEIGHT", "MujocoPlant"]
 
-CHAMBER_HALF_X = 1.075
-"""Half the chamber's inside length along north, m (paper: 2.15 m; assets/chamber.xml)."""
-CHAMBER_HALF_Y = 1.10
-"""Half the chamber's inside width along east, m (paper: 2.20 m)."""
-CHAMBER_HEIGHT = 2.30
-"""Chamber floor to ceiling, m (paper: 2.30 m)."""
+CHAMBER_HALF_X = CHAMBER.length_x / 2.0
+"""Half the chamber's inside length along north, m (from ``world.chamber.CHAMBER``)."""
+CHAMBER_HALF_Y = CHAMBER.width_y / 2.0
+"""Half the chamber's inside width along east, m."""
+CHAMBER_HEIGHT = CHAMBER.height
+"""Chamber floor to ceiling, m."""
 
 _FLOOR_EPS = 1e-9  # m: tolerance on "at or above the landed height"
 _BALL_SHIFT_MARGIN = 0.002  # m: gap between a resting ball and the foot it lies beside
