@@ -236,3 +236,26 @@ def test_policy_controller_wraps_callables_and_sb3_models() -> None:
         wrong.act(o)
     with pytest.raises(ValueError, match="callable"):
         PolicyController(42)
+
+
+def test_pid_quaternion_helpers() -> None:
+    from quadsmc_gym.control.pid import _quat_from_euler, _quat_from_rotmat, attitude_from_bodyz
+    from quadsmc_gym.frames import rotmat_from_euler
+
+    rng = np.random.default_rng(8)
+    e = rng.uniform([-3, -1.5, -3], [3, 1.5, 3], size=(200, 3))
+    q1 = _quat_from_euler(e)
+    q2 = _quat_from_rotmat(rotmat_from_euler(e))
+    q1 = np.where(q1[:, :1] < 0, -q1, q1)
+    np.testing.assert_allclose(q1, q2, atol=1e-9)
+    z = rng.normal(size=(200, 3))
+    z /= np.linalg.norm(z, axis=1, keepdims=True)
+    yaw = rng.uniform(-3, 3, 200)
+    r = attitude_from_bodyz(z, yaw)
+    np.testing.assert_allclose(np.einsum("nji,njk->nik", r, r), np.broadcast_to(np.eye(3),
+                               (200, 3, 3)), atol=1e-9)
+    np.testing.assert_allclose(r[:, :, 2], z, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.det(r), 1.0, atol=1e-9)
+    # level body z: the heading of the body x axis is the requested yaw
+    lv = attitude_from_bodyz(np.tile([0.0, 0.0, 1.0], (200, 1)), yaw)
+    np.testing.assert_allclose(np.arctan2(lv[:, 1, 0], lv[:, 0, 0]), yaw, atol=1e-12)

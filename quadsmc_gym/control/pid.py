@@ -40,7 +40,6 @@ from quadsmc_gym.control.filters import LowPass
 from quadsmc_gym.control.gains import PIDGains
 from quadsmc_gym.control.mixer import Mixer
 from quadsmc_gym.control.smc import GATE_H0
-from quadsmc_gym.frames import rotmat_from_euler
 from quadsmc_gym.vehicle import VehicleParams
 
 __all__ = ["D_CUTOFF_HZ", "THR_MIN", "PIDController"]
@@ -51,71 +50,115 @@ THR_MIN = 0.12
 """MPC_THR_MIN: the smallest collective thrust the position controller commands."""
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (N, 3) arrays (np.cross is slow for small N)."""
+    out = np.empty_like(a)
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
+
+
 def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product of (N, 4) quaternions (w, x, y, z)."""
     aw, ax, ay, az = a[:, 0], a[:, 1], a[:, 2], a[:, 3]
     bw, bx, by, bz = b[:, 0], b[:, 1], b[:, 2], b[:, 3]
-    return np.column_stack([aw * bw - ax * bx - ay * by - az * bz,
-                            aw * bx + ax * bw + ay * bz - az * by,
-                            aw * by - ax * bz + ay * bw + az * bx,
-                            aw * bz + ax * by - ay * bx + az * bw])
+    out = np.empty_like(a)
+    out[:, 0] = aw * bw - ax * bx - ay * by - az * bz
+    out[:, 1] = aw * bx + ax * bw + ay * bz - az * by
+    out[:, 2] = aw * by - ax * bz + ay * bw + az * bx
+    out[:, 3] = aw * bz + ax * by - ay * bx + az * bw
+    return out
 
 
 def _qconj(q: np.ndarray) -> np.ndarray:
     return q * np.array([1.0, -1.0, -1.0, -1.0])
 
 
+def _quat_from_euler(e: np.ndarray) -> np.ndarray:
+    """ZYX Euler angles (N, 3) -> unit quaternions (N, 4) of R = Rz Ry Rx (body FRD -> NED)."""
+    h = 0.5 * e
+    cr, sr = np.cos(h[:, 0]), np.sin(h[:, 0])
+    cp, sp = np.cos(h[:, 1]), np.sin(h[:, 1])
+    cy, sy = np.cos(h[:, 2]), np.sin(h[:, 2])
+    q = np.empty((e.shape[0], 4))
+    q[:, 0] = cr * cp * cy + sr * sp * sy
+    q[:, 1] = sr * cp * cy - cr * sp * sy
+    q[:, 2] = cr * sp * cy + sr * cp * sy
+    q[:, 3] = cr * cp * sy - sr * sp * cy
+    return q
+
+
 def _quat_from_rotmat(r: np.ndarray) -> np.ndarray:
-    """Rotation matrices (N, 3, 3) -> unit quaternions (N, 4) (w >= 0), robust branch choice."""
-    tr = r[:, 0, 0] + r[:, 1, 1] + r[:, 2, 2]
-    cands = np.column_stack([tr, r[:, 0, 0], r[:, 1, 1], r[:, 2, 2]])
-    k = np.argmax(cands, axis=1)
-    q = np.empty((r.shape[0], 4))
-    # each branch computed everywhere with a guarded divisor, then selected
-    s0 = np.sqrt(np.maximum(1.0 + tr, 1e-12)) * 2.0
-    q0 = np.column_stack([0.25 * s0, (r[:, 2, 1] - r[:, 1, 2]) / s0,
-                          (r[:, 0, 2] - r[:, 2, 0]) / s0, (r[:, 1, 0] - r[:, 0, 1]) / s0])
-    s1 = np.sqrt(np.maximum(1.0 + r[:, 0, 0] - r[:, 1, 1] - r[:, 2, 2], 1e-12)) * 2.0
-    q1 = np.column_stack([(r[:, 2, 1] - r[:, 1, 2]) / s1, 0.25 * s1,
-                          (r[:, 0, 1] + r[:, 1, 0]) / s1, (r[:, 0, 2] + r[:, 2, 0]) / s1])
-    s2 = np.sqrt(np.maximum(1.0 - r[:, 0, 0] + r[:, 1, 1] - r[:, 2, 2], 1e-12)) * 2.0
-    q2 = np.column_stack([(r[:, 0, 2] - r[:, 2, 0]) / s2, (r[:, 0, 1] + r[:, 1, 0]) / s2,
-                          0.25 * s2, (r[:, 1, 2] + r[:, 2, 1]) / s2])
-    s3 = np.sqrt(np.maximum(1.0 - r[:, 0, 0] - r[:, 1, 1] + r[:, 2, 2], 1e-12)) * 2.0
-    q3 = np.column_stack([(r[:, 1, 0] - r[:, 0, 1]) / s3, (r[:, 0, 2] + r[:, 2, 0]) / s3,
-                          (r[:, 1, 2] + r[:, 2, 1]) / s3, 0.25 * s3])
-    q = np.choose(k[:, None], [q0, q1, q2, q3])
-    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    """Rotation matrices (N, 3, 3) -> unit quaternions (N, 4), w >= 0 (Shepperd's branch choice:
+    the largest of w, x, y, z is computed from the diagonal, the rest from off-diagonals)."""
+    n = r.shape[0]
+    d0, d1, d2 = r[:, 0, 0], r[:, 1, 1], r[:, 2, 2]
+    tr = d0 + d1 + d2
+    k = np.argmax(np.stack([tr, d0, d1, d2]), axis=0)
+    s21, s12 = r[:, 2, 1], r[:, 1, 2]
+    s02, s20 = r[:, 0, 2], r[:, 2, 0]
+    s10, s01 = r[:, 1, 0], r[:, 0, 1]
+    cand = np.empty((4, n, 4))
+    big = np.sqrt(np.maximum(np.stack([1.0 + tr, 1.0 + d0 - d1 - d2, 1.0 - d0 + d1 - d2,
+                                       1.0 - d0 - d1 + d2]), 1e-12)) * 2.0   # 4 |q_k|
+    inv = 1.0 / big
+    cand[0, :, 0] = 0.25 * big[0]
+    cand[0, :, 1] = (s21 - s12) * inv[0]
+    cand[0, :, 2] = (s02 - s20) * inv[0]
+    cand[0, :, 3] = (s10 - s01) * inv[0]
+    cand[1, :, 0] = (s21 - s12) * inv[1]
+    cand[1, :, 1] = 0.25 * big[1]
+    cand[1, :, 2] = (s01 + s10) * inv[1]
+    cand[1, :, 3] = (s02 + s20) * inv[1]
+    cand[2, :, 0] = (s02 - s20) * inv[2]
+    cand[2, :, 1] = (s01 + s10) * inv[2]
+    cand[2, :, 2] = 0.25 * big[2]
+    cand[2, :, 3] = (s12 + s21) * inv[2]
+    cand[3, :, 0] = (s10 - s01) * inv[3]
+    cand[3, :, 1] = (s02 + s20) * inv[3]
+    cand[3, :, 2] = (s12 + s21) * inv[3]
+    cand[3, :, 3] = 0.25 * big[3]
+    q = cand[k, np.arange(n)]
+    q /= np.sqrt(np.einsum("ij,ij->i", q, q))[:, None]
     return np.where(q[:, :1] < 0.0, -q, q)
 
 
 def _quat_between(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Shortest rotation taking unit vectors u to v, (N, 4) (antiparallel: 180 deg turn)."""
-    c = np.cross(u, v)
-    d = np.sum(u * v, axis=1)
-    q = np.column_stack([1.0 + d, c])
+    q = np.empty((u.shape[0], 4))
+    q[:, 0] = 1.0 + np.einsum("ij,ij->i", u, v)
+    q[:, 1:] = _cross(u, v)
     anti = q[:, 0] < 1e-9
     if anti.any():
-        # any axis orthogonal to u
+        # a half turn about any axis orthogonal to u
         alt = np.where(np.abs(u[:, :1]) < 0.9, np.array([[1.0, 0.0, 0.0]]),
                        np.array([[0.0, 1.0, 0.0]]))
-        axis = np.cross(u, alt)
+        axis = _cross(u, alt)
         axis /= np.linalg.norm(axis, axis=1, keepdims=True)
-        q[anti] = np.column_stack([np.zeros(len(u)), axis])[anti]
-    return q / np.linalg.norm(q, axis=1, keepdims=True)
+        q[anti, 0] = 0.0
+        q[anti, 1:] = axis[anti]
+    return q / np.sqrt(np.einsum("ij,ij->i", q, q))[:, None]
 
 
 def attitude_from_bodyz(z_b: np.ndarray, yaw: np.ndarray) -> np.ndarray:
     """Rotation matrices (N, 3, 3) body FRD -> NED with body z axis z_b (unit, NED) and heading
     yaw (rad) (PX4's bodyzToAttitude construction)."""
-    y_c = np.column_stack([-np.sin(yaw), np.cos(yaw), np.zeros_like(yaw)])
-    x_b = np.cross(y_c, z_b)
-    nx = np.linalg.norm(x_b, axis=1, keepdims=True)
+    n = z_b.shape[0]
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    y_c = np.zeros((n, 3))
+    y_c[:, 0], y_c[:, 1] = -sy, cy
+    x_b = _cross(y_c, z_b)
+    nx = np.sqrt(np.einsum("ij,ij->i", x_b, x_b))
+    level = np.zeros((n, 3))
+    level[:, 0], level[:, 1] = cy, sy
     # z_b horizontal and along y_c: fall back to a level x axis
-    x_b = np.where(nx > 1e-6, x_b / np.maximum(nx, 1e-12),
-                   np.column_stack([np.cos(yaw), np.sin(yaw), np.zeros_like(yaw)]))
-    y_b = np.cross(z_b, x_b)
-    return np.stack([x_b, y_b, z_b], axis=2)
+    x_b = np.where((nx > 1e-6)[:, None], x_b / np.maximum(nx, 1e-12)[:, None], level)
+    r = np.empty((n, 3, 3))
+    r[:, :, 0] = x_b
+    r[:, :, 1] = _cross(z_b, x_b)
+    r[:, :, 2] = z_b
+    return r
 
 
 def _as_pid_gains(gains: PIDGains | Sequence[PIDGains] | None) -> PIDGains:
@@ -161,7 +204,12 @@ class PIDController:
         if n < 1:
             raise ValueError(f"n = {n} must be >= 1")
         self.n = n
-        self._g = self.gains.broadcast(n)
+        g = self.gains.broadcast(n)
+        self._g = g
+        self._kp = np.stack([g["xy_p"], g["xy_p"], g["z_p"]], axis=1)
+        self._kvp = np.stack([g["xy_vel_p"], g["xy_vel_p"], g["z_vel_p"]], axis=1)
+        self._kvi = np.stack([g["xy_vel_i"], g["xy_vel_i"], g["z_vel_i"]], axis=1)
+        self._kvd = np.stack([g["xy_vel_d"], g["xy_vel_d"], g["z_vel_d"]], axis=1)
         self._vel_int = np.zeros((n, 3))
         self._rate_int = np.zeros((n, 3))
         self._prev_rates: np.ndarray | None = None
@@ -189,8 +237,7 @@ class PIDController:
 
         # 1. position P
         e_p = o.ref_pos - o.pos
-        kp = np.column_stack([g["xy_p"], g["xy_p"], g["z_p"]])
-        v_sp = kp * e_p + o.ref_vel
+        v_sp = self._kp * e_p + o.ref_vel
         vxy = np.linalg.norm(v_sp[:, :2], axis=1, keepdims=True)
         v_sp[:, :2] *= np.minimum(1.0, vel_max[0] / np.maximum(vxy, 1e-12))
         v_sp[:, 2] = np.clip(v_sp[:, 2], -vel_max[2], 1.5)  # MPC_Z_VEL_MAX_UP / _DN
@@ -201,21 +248,21 @@ class PIDController:
             self._prev_vel = o.vel.copy()
         acc_meas = self._vel_d.update((o.vel - self._prev_vel) / dt, active=ok)
         self._prev_vel = np.where(ok[:, None], o.vel, self._prev_vel)
-        kvp = np.column_stack([g["xy_vel_p"], g["xy_vel_p"], g["z_vel_p"]])
-        kvi = np.column_stack([g["xy_vel_i"], g["xy_vel_i"], g["z_vel_i"]])
-        kvd = np.column_stack([g["xy_vel_d"], g["xy_vel_d"], g["z_vel_d"]])
+        kvp, kvi, kvd = self._kvp, self._kvi, self._kvd
         acc_sp = kvp * e_v + self._vel_int - kvd * acc_meas + o.ref_acc
 
         # 3. acceleration -> body z axis (tilt-limited) and collective thrust
         gz = veh.g
         up = np.maximum(gz - acc_sp[:, 2], 0.1 * gz)        # vertical specific force, > 0
         horiz = -acc_sp[:, :2]
-        tilt_raw = np.arctan2(np.linalg.norm(horiz, axis=1), up)
+        hn = np.sqrt(horiz[:, 0] ** 2 + horiz[:, 1] ** 2)
+        tilt_raw = np.arctan2(hn, up)
         tilt_lim = tilt_raw > self.tilt_max
-        hn = np.linalg.norm(horiz, axis=1)
         tilt = np.minimum(tilt_raw, self.tilt_max)
         dir_h = horiz / np.maximum(hn, 1e-12)[:, None]
-        z_b = np.column_stack([dir_h * np.sin(tilt)[:, None], np.cos(tilt)])
+        z_b = np.empty((n, 3))
+        z_b[:, :2] = dir_h * np.sin(tilt)[:, None]
+        z_b[:, 2] = np.cos(tilt)
         thr_raw = veh.hover_throttle * up / (gz * np.cos(tilt))
         thr = np.clip(thr_raw, THR_MIN, 1.0)
 
@@ -234,25 +281,34 @@ class PIDController:
         self._vel_int = np.where(ok[:, None], vel_int, self._vel_int)
 
         # 4. attitude P on the quaternion error with yaw weighting
-        r = rotmat_from_euler(o.euler)
-        r_sp = attitude_from_bodyz(z_b, o.ref_yaw)
-        q = _quat_from_rotmat(r)
-        qd = _quat_from_rotmat(r_sp)
-        e_z = r[:, :, 2]
+        sr, cr = np.sin(o.euler[:, 0]), np.cos(o.euler[:, 0])
+        sp, cp = np.sin(o.euler[:, 1]), np.cos(o.euler[:, 1])
+        sy, cy = np.sin(o.euler[:, 2]), np.cos(o.euler[:, 2])
+        e_z = np.empty((n, 3))            # body z in NED: third column of R
+        e_z[:, 0] = cr * sp * cy + sr * sy
+        e_z[:, 1] = cr * sp * sy - sr * cy
+        e_z[:, 2] = cr * cp
+        r_row2 = np.empty((n, 3))         # world z in body: third row of R
+        r_row2[:, 0] = -sp
+        r_row2[:, 1] = sr * cp
+        r_row2[:, 2] = cr * cp
+        q = _quat_from_euler(o.euler)
+        qd = _quat_from_rotmat(attitude_from_bodyz(z_b, o.ref_yaw))
         qd_red = _qmul(_quat_between(e_z, z_b), q)
         q_mix = _qmul(_qconj(qd_red), qd)
         q_mix = np.where(q_mix[:, :1] < 0.0, -q_mix, q_mix)
         wy = float(gains.yaw_weight)
         qw = np.clip(q_mix[:, 0], -1.0, 1.0)
         qz = np.clip(q_mix[:, 3], -1.0, 1.0)
-        yaw_part = np.column_stack([np.cos(wy * np.arccos(qw)), np.zeros(n), np.zeros(n),
-                                    np.sin(wy * np.arcsin(qz))])
+        yaw_part = np.zeros((n, 4))
+        yaw_part[:, 0] = np.cos(wy * np.arccos(qw))
+        yaw_part[:, 3] = np.sin(wy * np.arcsin(qz))
         qd_w = _qmul(qd_red, yaw_part)
         qe = _qmul(_qconj(q), qd_w)
         eq = 2.0 * np.where(qe[:, :1] < 0.0, -qe[:, 1:], qe[:, 1:])
         # PX4 divides the yaw gain by the yaw weight, so that a small yaw error sees MC_YAW_P
         att_p = g["att_p"] * np.array([1.0, 1.0, 1.0 / max(wy, 1e-4)])
-        rate_sp = att_p * eq + r[:, 2, :] * o.ref_yaw_rate[:, None]  # R^T e_z * yaw rate
+        rate_sp = att_p * eq + r_row2 * o.ref_yaw_rate[:, None]  # R^T e_z * yaw rate
         rmax = np.asarray(gains.rate_max, dtype=float)
         rate_sp = np.clip(rate_sp, -rmax, rmax)
 
@@ -272,7 +328,9 @@ class PIDController:
         self._rate_int = np.where(ok[:, None], rate_int, self._rate_int)
 
         # mixer
-        tau_cmd = np.column_stack([thr, tau_att])
+        tau_cmd = np.empty((n, 4))
+        tau_cmd[:, 0] = thr
+        tau_cmd[:, 1:] = tau_att
         tau_cmd = np.where(ok[:, None], tau_cmd, 0.0)
         res = self.mixer(tau_cmd)
         self._sat_pos = np.where(ok[:, None], res.sat_pos, self._sat_pos)
