@@ -369,6 +369,7 @@ class MujocoPlant:
         if self._batch is None:
             mujoco.mj_forward(self.model, self._data)
         self._state = self._make_state()
+        self._update_wind(self._state.pos)  # last_wind is the wind at the start pose
         return self._state
 
     def _anchor_world(self, p0: np.ndarray, e0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
