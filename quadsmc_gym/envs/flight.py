@@ -201,7 +201,8 @@ class S500FlightEnv(gym.Env):
     ## Starting state
 
     At rest on the landing gear at the floor centre, ``(0, 0, -0.12)`` NED, level, yaw 0, motors
-    0 (the trajectory's start). With ``domain_randomization`` the vehicle parameters and noise
+    0 (the trajectory's start). A trajectory built with ``takeoff=False`` starts at rest in the
+    air at its first point with the motors at the hover throttle. With ``domain_randomization`` the vehicle parameters and noise
     levels are drawn per episode from :class:`~quadsmc_gym.world.randomization.DomainRandomization`.
 
     ## Episode end
@@ -341,8 +342,12 @@ class S500FlightEnv(gym.Env):
         else:
             noise_scale = None
         ref0 = self.trajectory(0.0)
+        # A trajectory that starts airborne (take-off disabled) starts with the motors at the
+        # hover throttle, so that the vehicle does not drop while they spin up.
+        airborne = -ref0.pos[0, 2] > self.vehicle.cm_height_landed + 0.01
+        motors = np.full((1, 4), self.vehicle.hover_throttle) if airborne else None
         self._truth = self.plant.reset(seed=int(seeds[0]), pos=ref0.pos, euler=np.array(
-            [[0.0, 0.0, float(ref0.yaw[0])]]))
+            [[0.0, 0.0, float(ref0.yaw[0])]]), motors=motors)
         self.sensors.reset(1, int(seeds[1]), noise_scale=noise_scale)
         self._steps = 0
         self._estimate = self.sensors.measure(self._truth)
