@@ -99,6 +99,23 @@ def _check_n(n: int) -> int:
     return int(n)
 
 
+def _dot3(a: np.ndarray, b: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """Column-wise dot product of two (3, N) blocks, (N,), summed in a fixed order.
+
+    Used instead of ``einsum("in,in->n")``, whose SIMD kernel sums a contiguous (3, 1) block
+    in another order than a strided (3, N) one: vehicle i's result must not depend on N.
+    """
+    out = np.multiply(a[0], b[0], out=out)
+    out += a[1] * b[1]
+    out += a[2] * b[2]
+    return out
+
+
+def _matvec3(m: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Per-vehicle ``m @ v`` for m (3, 3, N) [i, j, n] and v (3, N): (3, N), fixed order."""
+    return m[:, 0] * v[0] + m[:, 1] * v[1] + m[:, 2] * v[2]
+
+
 class AnalyticPlant:
     """N quadcopters under eq. 1, advanced one 250 Hz control tick per :meth:`step`.
 
@@ -212,12 +229,15 @@ class AnalyticPlant:
         self._rotor_z = col("rotor_z")
         self._h_landed = col("cm_height_landed")
         self._uniform = all(v == vs[0] for v in vs)
+        # allocation columns: wrench (4, N) = sum_j cols[j] * u[:, j], cols (4, 4, N or 1).
+        # An explicit elementwise sum (no BLAS): vehicle i's wrench is bit-identical for any N.
         if self._uniform:
-            self._wrench_t = np.ascontiguousarray(vs[0].wrench_matrix.T)  # (4, 4): u @ W.T
-            self._wrench = None
+            self._wrench_cols = np.ascontiguousarray(vs[0].wrench_matrix.T[:, :, None])
         else:
-            self._wrench_t = None
-            self._wrench = np.stack([v.wrench_matrix for v in vs])  # (N, 4, 4)
+            self._wrench_cols = np.ascontiguousarray(
+                np.stack([v.wrench_matrix for v in vs]).transpose(2, 1, 0))  # [j, row, n]
+        self._wr = np.empty((4, n))
+        self._wr_tmp = np.empty((4, n))
         self.motors = MotorModel(n, col("motor_tau"), self.pwm_rate_hz)
         # payload
         self._payload: Payload | None
@@ -324,7 +344,7 @@ class AnalyticPlant:
     def _init_ball(self) -> None:
         """Hang each ball at rest in equilibrium under its attach point (or on the floor)."""
         X = self._X
-        a_world = np.einsum("ijn,jn->in", self._rot(X), self._attach)
+        a_world = _matvec3(self._rot(X), self._attach)
         b = X[_POS] + a_world
         b[2] += self._p_len + self._g / self._k_over_mp  # static stretch m g / k
         b[2] = np.minimum(b[2], -self._p_radius)
@@ -392,9 +412,9 @@ class AnalyticPlant:
         when the string is slack); velocity of the attach point. (N, 3) each."""
         X = self._X
         R = self._rot(X)
-        a_world = np.einsum("ijn,jn->in", R, self._attach)
+        a_world = _matvec3(R, self._attach)
         w_x_a = np.cross(X[_W].T, self._attach.T).T
-        a_vel = X[_VEL] + np.einsum("ijn,jn->in", R, w_x_a)
+        a_vel = X[_VEL] + _matvec3(R, w_x_a)
         b = X[_POS] + a_world
         b[2] = np.minimum(b[2] + self._p_len, -self._p_radius)
         return b.T.copy(), a_vel.T.copy()
@@ -403,10 +423,12 @@ class AnalyticPlant:
     def _prepare_substep(self, u: np.ndarray) -> None:
         """Forces and torques held over one RK4 substep with motor factors ``u`` (N, 4)."""
         X = self._X
-        if self._uniform:
-            wr = (u @ self._wrench_t).T  # (4, N): thrust N, Mx, My, Mz N m
-        else:
-            wr = np.einsum("nij,nj->in", self._wrench, u)
+        cols, uT = self._wrench_cols, u.T
+        wr, tmp = self._wr, self._wr_tmp  # (4, N): thrust N, Mx, My, Mz N m
+        np.multiply(cols[0], uT[0], out=wr)
+        for j in (1, 2, 3):
+            np.multiply(cols[j], uT[j], out=tmp)
+            wr += tmp
         thrust = wr[0]
         torque = wr[1:4]
         if self.ground_effect:
@@ -472,7 +494,7 @@ class AnalyticPlant:
                 va = v
             else:
                 va = np.subtract(v, self._wind_t, out=self._b3b)
-            np.einsum("in,in->n", va, va, out=b1)
+            _dot3(va, va, out=b1)
             np.sqrt(b1, out=b1)
             b1 *= self._drag_c
             np.multiply(va, b1, out=b3a)
@@ -520,10 +542,10 @@ class AnalyticPlant:
         a_pos = X[_POS] + C[0] * a[0] + C[1] * a[1] + C[2] * a[2]
         a_vel = X[_VEL] + C[0] * wxa[0] + C[1] * wxa[1] + C[2] * wxa[2]
         d = X[_BPOS] - a_pos
-        dist = np.sqrt(np.einsum("in,in->n", d, d))
+        dist = np.sqrt(_dot3(d, d))
         e = d / np.maximum(dist, 1e-9)
         stretch = dist - self._p_len
-        sdot = np.einsum("in,in->n", X[_BVEL] - a_vel, e)
+        sdot = _dot3(X[_BVEL] - a_vel, e)
         # tension per unit ball mass, m/s^2; zero while slack, never pushes
         ten = np.maximum(self._k_over_mp * stretch + self._c_over_mp * sdot, 0.0)
         ten *= stretch > 0.0
@@ -532,11 +554,11 @@ class AnalyticPlant:
         np.multiply(e, -ten, out=bacc)
         bacc[2] += self._g
         va = X[_BVEL] - self._wind_t
-        bacc -= va * (np.sqrt(np.einsum("in,in->n", va, va)) * self._p_drag_c)
+        bacc -= va * (np.sqrt(_dot3(va, va)) * self._p_drag_c)
         # reaction on the vehicle: + m_p ten e (world NED) at the attach point
         f = e * (ten * self._mp)
         K[_VEL] += f / self._m
-        fb = np.einsum("jin,in->jn", C, f)  # R^T f, body FRD
+        fb = np.stack([_dot3(C[0], f), _dot3(C[1], f), _dot3(C[2], f)])  # R^T f, body FRD
         K[_W] += (self._a_cyc1 * fb[_CYC2] - self._a_cyc2 * fb[_CYC1]) / self._J
 
     def _attach_cross(self, w: np.ndarray) -> np.ndarray:
@@ -620,9 +642,9 @@ class AnalyticPlant:
     def _orthonormalise(self) -> None:
         """Gram-Schmidt on the columns of R (removes RK4's slow drift off SO(3))."""
         C = self._X[_ROT].reshape(3, 3, self.n)  # C[j] = column j
-        c0 = C[0] / np.sqrt(np.einsum("in,in->n", C[0], C[0]))
-        c1 = C[1] - c0 * np.einsum("in,in->n", c0, C[1])
-        c1 /= np.sqrt(np.einsum("in,in->n", c1, c1))
+        c0 = C[0] / np.sqrt(_dot3(C[0], C[0]))
+        c1 = C[1] - c0 * _dot3(c0, C[1])
+        c1 /= np.sqrt(_dot3(c1, c1))
         C[0] = c0
         C[1] = c1
         C[2] = c0[_CYC1] * c1[_CYC2] - c0[_CYC2] * c1[_CYC1]
