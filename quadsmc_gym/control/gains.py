@@ -421,7 +421,7 @@ class SMCGains(GainSet):
                           "roll/pitch reaching gain (A17, A20)", "A19: k5 > 0")
     a4: np.ndarray = gain(3.0, 0.2, 20.0, "1/s", "yaw sliding-surface slope (A22)",
                           "eq. 8: a4 > 0")
-    k7: np.ndarray = gain(0.08, 1e-4, 1.0, "1 (tau_Y)", "yaw reaching gain (A23)",
+    k7: np.ndarray = gain(0.15, 1e-4, 1.0, "1 (tau_Y)", "yaw reaching gain (A23)",
                           "A26: k7 > 0")
     eps: np.ndarray = gain((0.5, 0.5, 0.5, 1.0, 1.0, 1.0), 1e-3, 10.0, "m/s or rad/s",
                            "boundary-layer width of sat(s/eps) per surface (x,y,z,roll,pitch,yaw)",

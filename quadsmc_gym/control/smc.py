@@ -42,9 +42,14 @@ carries a 1/sqrt2 (paper-notes.md). The results:
   out as tau' = tau - Gamma^-1 J d_t: A39's torque compensation, with a *minus* sign in this
   convention. The yaw error is wrapped to [-pi, pi).
 * **Setpoint derivatives**: phi_des, theta_des pass through :class:`~.filters.SetpointFilter`
-  (second order, ``SETPOINT_FILTER_HZ`` = 12 Hz, zeta 0.8, exact discretisation): its output and
+  (second order, ``SETPOINT_FILTER_HZ`` = 4 Hz, zeta 0.8, exact discretisation): its output and
   its states are the setpoint and its first and second derivatives used above (delay about
-  2 zeta / wn = 21 ms). Yaw uses the reference's analytic yaw, yaw_rate, yaw_acc.
+  2 zeta / wn = 64 ms, small beside the position loop's 1-2 s). The bandwidth is a noise
+  trade-off: A8 turns the noise of the position/velocity estimate into setpoint noise, and its
+  second derivative grows as wn^2. With the VIO/IMU sensor model (world/sensors.py) the PWM
+  chatter at hover was 67 us at 12 Hz, 20 us at 6 Hz and 10 us at 4 Hz (the paper's fine-tuned
+  vehicle: 50 us), while noiseless tracking of the figure eight was as good or better at 4 Hz.
+  Yaw uses the reference's analytic yaw, yaw_rate, yaw_acc.
 * **Observer gating**: before take-off the floor carries the weight and the observer reads about
   -m g (paper Figure 21). Compensating that would cancel the take-off thrust. The observer runs
   all the time (status shows its estimate); its compensation is multiplied by a gate that ramps
@@ -85,7 +90,7 @@ TAU_T_FLOOR_FRACTION = 0.25
 """tau_T used to divide u1, u2 is floored at this fraction of the hover throttle."""
 COS_FLOOR = 0.5
 """cos(phi) cos(theta) in A13 is floored here (60 deg of tilt)."""
-SETPOINT_FILTER_HZ = 12.0
+SETPOINT_FILTER_HZ = 4.0
 SETPOINT_FILTER_ZETA = 0.8
 GATE_H0 = 0.02
 GATE_RAMP = 0.05
@@ -157,7 +162,8 @@ class SMCController:
 
     def __init__(self, gains: SMCGains | Sequence[SMCGains] | None = None, observer: bool = True,
                  mixer: str = "improved", switching: str = "sat", tilt_max_deg: float = 35.0,
-                 vehicle: VehicleParams | None = None) -> None:
+                 vehicle: VehicleParams | None = None,
+                 setpoint_filter_hz: float = SETPOINT_FILTER_HZ) -> None:
         if switching not in SWITCHING:
             raise ValueError(f"switching = {switching!r}; allowed: {SWITCHING}")
         if not 0.0 < tilt_max_deg < 80.0:
@@ -169,7 +175,7 @@ class SMCController:
         self.switching = switching
         self.sin_tilt_max = math.sin(math.radians(tilt_max_deg))
         self.dt = 1.0 / self.vehicle.control_hz
-        self._filter = SetpointFilter(SETPOINT_FILTER_HZ, SETPOINT_FILTER_ZETA, self.dt, 2)
+        self._filter = SetpointFilter(setpoint_filter_hz, SETPOINT_FILTER_ZETA, self.dt, 2)
         self.n: int | None = None
         self._status: dict[str, np.ndarray] = {}
         b = self.gains.batch_size
