@@ -115,6 +115,71 @@ def _cmd_render(args: argparse.Namespace) -> int:
     return 0
 
 
+def _progress_bar(desc: str):
+    from tqdm import tqdm
+
+    bar = None
+
+    def update(done: int, total: int, name: str) -> None:
+        nonlocal bar
+        if bar is None:
+            bar = tqdm(total=total, desc=desc, unit="flight")
+        bar.n = done
+        bar.set_postfix_str(name[-40:])
+        bar.refresh()
+        if done >= total:
+            bar.close()
+
+    return update
+
+
+def _settings(args: argparse.Namespace):
+    from quadsmc_gym.paper.runner import PaperSettings
+
+    if args.seeds < 1:
+        raise SystemExit(f"--seeds must be >= 1, got {args.seeds}")
+    return PaperSettings(quick=args.quick, backend=args.backend, seeds=args.seeds,
+                         base_seed=args.seed, workers=args.workers)
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from quadsmc_gym.paper.compare import compare
+
+    scenarios = [s for s in args.scenario.split(",") if s]
+    controllers = [c for c in args.controllers.split(",") if c]
+    try:
+        res = compare(args.trajectory, scenarios, controllers, _settings(args), args.out,
+                      progress=_progress_bar("compare"))
+    except ValueError as exc:
+        raise SystemExit(str(exc)) from None
+    print(f"RMS error, {args.trajectory} ({args.backend}, {args.seeds} seed(s), mean ± std):")
+    print(res["table"])
+    print(f"wrote {args.out}/{args.trajectory}.csv, {args.trajectory}_summary.json and logs/")
+    return 0
+
+
+def _cmd_paper(args: argparse.Namespace) -> int:
+    from quadsmc_gym.paper.run import run_paper
+
+    cmd = "quadsmc " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("quadsmc") else None
+    path = run_paper(args.out, _settings(args), progress=_progress_bar("paper"),
+                     command=cmd or f"quadsmc paper{' --quick' if args.quick else ''}")
+    print(f"wrote {path}")
+    text = path.read_text()
+    claims = text.split("## Claims", 1)[1].split("## Tables", 1)[0].strip()
+    print(claims)
+    return 0
+
+
+def _add_run_options(p: argparse.ArgumentParser, seeds: int, quick_help: str) -> None:
+    p.add_argument("--quick", action="store_true", help=quick_help)
+    p.add_argument("--seeds", type=int, default=seeds, help=f"seeds per cell (default {seeds})")
+    p.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
+    p.add_argument("--backend", choices=("mujoco", "analytic"), default="mujoco")
+    p.add_argument("--workers", type=int, default=None,
+                   help="processes (default: all CPUs)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="quadsmc",
@@ -147,6 +212,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="runs/render")
     p.set_defaults(func=_cmd_render)
+
+    p = sub.add_parser("compare", help="fly SMC and PID on a trajectory; print the paper's table")
+    p.add_argument("--trajectory", default="hover", help="hover, rectangle or figure8")
+    p.add_argument("--scenario", default="nominal",
+                   help="comma-separated scenarios (nominal, weight_cm, weight_offset, wind, "
+                        "wind_weight)")
+    p.add_argument("--controllers", default="smc,pid", help="comma-separated: smc, pid")
+    p.add_argument("--out", default="runs/compare")
+    _add_run_options(p, 1, "shorter flights without take-off/landing")
+    p.set_defaults(func=_cmd_compare)
+
+    p = sub.add_parser("paper", help="regenerate section 4: Tables 2-4, figures, REPORT.md")
+    p.add_argument("--out", default="runs/paper")
+    _add_run_options(p, 3, "fewer seeds, shorter flights (a few minutes on 2 cores)")
+    p.set_defaults(func=_cmd_paper)
     return parser
 
 

@@ -45,6 +45,8 @@ class FlightLog:
         dob_force: observer force estimate, N, world NED, (T, 3) (NaN without an observer).
         dob_torque: observer torque estimate, N m, body FRD, (T, 3) (NaN without an observer).
         sliding: sliding variables s of x, y, z, roll, pitch, yaw, (T, 6) (NaN if none).
+        err, err_rate: the SMC's tracking errors e and de/dt of the same six axes (m, rad;
+            m/s, rad/s), (T, 6) (NaN if none): the phase portraits of Figures 12-17.
         wind: air velocity at the vehicle, NED m/s, (T, 3).
         payload_pos, payload_vel: payload ball, NED, (T, 3) (NaN without a payload).
         reward: reward of the tick that ended at this row, (T,) (row 0: 0).
@@ -69,6 +71,8 @@ class FlightLog:
     dob_force: np.ndarray
     dob_torque: np.ndarray
     sliding: np.ndarray
+    err: np.ndarray
+    err_rate: np.ndarray
     wind: np.ndarray
     payload_pos: np.ndarray
     payload_vel: np.ndarray
@@ -187,7 +191,8 @@ def rollout(env: Any, controller: Any, seed: int | None = 0, max_steps: int | No
     rows: dict[str, list[np.ndarray]] = {k: [] for k in (
         "t", "pos", "vel", "euler", "rates", "est_pos", "est_vel", "est_euler", "est_rates",
         "ref_pos", "ref_vel", "ref_yaw", "motors", "motors_applied", "pwm", "dob_force",
-        "dob_torque", "sliding", "wind", "payload_pos", "payload_vel", "reward")}
+        "dob_torque", "sliding", "err", "err_rate", "wind", "payload_pos", "payload_vel",
+        "reward")}
 
     def record(info: dict[str, Any], cmd: np.ndarray, status: dict[str, np.ndarray],
                reward: float) -> None:
@@ -206,6 +211,8 @@ def rollout(env: Any, controller: Any, seed: int | None = 0, max_steps: int | No
         rows["dob_force"].append(_status_array(status, "force_est", 3))
         rows["dob_torque"].append(_status_array(status, "torque_est", 3))
         rows["sliding"].append(_status_array(status, "s", 6))
+        rows["err"].append(_status_array(status, "e", 6))
+        rows["err_rate"].append(_status_array(status, "e_dot", 6))
         rows["wind"].append(info["wind"])
         nan3 = np.full(3, np.nan)
         rows["payload_pos"].append(nan3 if info["payload_pos"] is None else info["payload_pos"])

@@ -1,0 +1,58 @@
+"""``quadsmc compare``: fly controllers on one trajectory and scenarios, print the paper's table."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from quadsmc_gym.paper.runner import CONTROLLER_NAMES, TASK_IDS, Flight, PaperSettings, fly_all
+from quadsmc_gym.paper.tables import AXES, metric_rows, summarize, write_rows_csv
+
+__all__ = ["compare", "format_table"]
+
+
+def format_table(summary: dict, trajectory: str, scenarios: Sequence[str],
+                 controllers: Sequence[str]) -> str:
+    """Plain-text table in the paper's layout: rows axis x controller, columns scenarios,
+    cells ``mean ± std`` over seeds (cm, deg)."""
+    w = 16
+    lines = [f"{'':<12}{'':<6}" + "".join(f"{s:>{w}}" for s in scenarios)]
+    for key, label in (*AXES, ("pos_total", "pos total cm"), ("att_total", "att total deg")):
+        metric = f"{key}_cm" if key == "pos_total" else (
+            f"{key}_deg" if key == "att_total" else f"rms_{key}")
+        for i, c in enumerate(controllers):
+            cells = []
+            for s in scenarios:
+                d = summary.get((trajectory, s, c))
+                cells.append(f"{d[metric][0]:.2f} ± {d[metric][1]:.2f}" if d else "n/a")
+            lines.append(f"{label if i == 0 else '':<12}{c.upper():<6}"
+                         + "".join(f"{x:>{w}}" for x in cells))
+    return "\n".join(lines)
+
+
+def compare(trajectory: str, scenarios: Sequence[str], controllers: Sequence[str],
+            settings: PaperSettings, out: str | Path,
+            progress: Callable[[int, int, str], None] | None = None) -> dict[str, Any]:
+    """Fly every (scenario, controller, seed); write logs, CSV and JSON under ``out``."""
+    if trajectory not in TASK_IDS or trajectory == "step":
+        raise ValueError(f"unknown trajectory {trajectory!r}; allowed: hover, rectangle, figure8")
+    from quadsmc_gym.world.scenarios import get_scenario
+
+    for s in scenarios:
+        get_scenario(s)  # clear error listing the known names
+    for c in controllers:
+        if c not in CONTROLLER_NAMES:
+            raise ValueError(f"unknown controller {c!r}; allowed: {', '.join(CONTROLLER_NAMES)}")
+    out = Path(out)
+    flights = [Flight(trajectory, s, c, seed) for s in scenarios for c in controllers
+               for seed in settings.seed_list()]
+    logs = fly_all(flights, settings, out / "logs", progress=progress)
+    rows = metric_rows(logs[f.name] for f in flights)
+    write_rows_csv(rows, out / f"{trajectory}.csv")
+    summary = summarize(rows)
+    (out / f"{trajectory}_summary.json").write_text(json.dumps(
+        {"|".join(k): v for k, v in summary.items()}, indent=1))
+    return {"rows": rows, "summary": summary,
+            "table": format_table(summary, trajectory, scenarios, controllers)}

@@ -1,0 +1,347 @@
+"""``quadsmc paper``: the whole of section 4 in one command, with a generated report.
+
+Writes under ``out`` (default ``runs/paper``): ``logs/`` (every flight), ``tables/`` (tidy CSV of
+every flight's metrics, summaries as JSON, the paper's Tables 2-4 as Markdown beside the paper's
+numbers), ``figures/`` (PNG) and ``REPORT.md``, which states claim by claim what the paper
+found, what this simulation finds and where they differ. Every number in the report comes from
+the logs of this run; the only typed-in numbers are the paper's, read from
+``quadsmc_gym/data/paper_results.json``.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from quadsmc_gym.flightlog import FlightLog
+from quadsmc_gym.paper import figures
+from quadsmc_gym.paper.runner import CONTROLLER_NAMES, Flight, PaperSettings, fly_all
+from quadsmc_gym.paper.tables import (
+    TABLES,
+    load_paper_results,
+    metric_rows,
+    summarize,
+    table_markdown,
+    write_rows_csv,
+)
+
+__all__ = ["observer_readings", "paper_flights", "run_paper"]
+
+STEP_AXES = ("x", "y", "z", "yaw")
+
+
+def paper_flights(settings: PaperSettings) -> dict[str, list[Flight]]:
+    """Every flight of the report, grouped: tables, steps, mixer, tuning."""
+    seeds = settings.seed_list()
+    s0 = seeds[0]
+    groups: dict[str, list[Flight]] = {"tables": [], "steps": [], "mixer": [], "tuning": []}
+    for _tid, (traj, scenarios) in TABLES.items():
+        for scen in scenarios:
+            for ctrl in CONTROLLER_NAMES:
+                for seed in seeds:
+                    groups["tables"].append(Flight(traj, scen, ctrl, seed))
+    for axis in STEP_AXES:
+        groups["steps"].append(Flight("step", "nominal", "smc", s0, axis=axis))
+    for mixer in ("simple", "improved"):
+        groups["mixer"].append(Flight("figure8", "weight_cm", "smc", s0, mixer=mixer,
+                                      label="mixer"))
+    from quadsmc_gym.control import default_gains_path
+
+    pso = Path(default_gains_path("smc")).with_name("smc_pso.json")
+    hand = Path(default_gains_path("smc"))
+    if pso.exists():
+        for axis in STEP_AXES:
+            groups["tuning"].append(Flight("step", "nominal", "smc", s0, axis=axis,
+                                           gains_file=str(hand), label="before"))
+            groups["tuning"].append(Flight("step", "nominal", "smc", s0, axis=axis,
+                                           gains_file=str(pso), label="after"))
+    return groups
+
+
+def _mean_window(log: FlightLog, series: np.ndarray) -> np.ndarray:
+    w = log.meta["window"]
+    sel = (log.t >= w[0]) & (log.t <= w[1])
+    return np.nanmean(series[sel], axis=0)
+
+
+def observer_readings(logs: dict[str, FlightLog], seed: int) -> dict[str, Any]:
+    """The DOB's readings on hover (SMC) against the truth of this simulation and the paper.
+
+    Payload weight: mean F_z(weight_cm) - mean F_z(nominal) (NED: down is +). Offset torque:
+    mean roll/pitch torque(weight_offset) - nominal. Wind: mean horizontal force(wind) - nominal;
+    its truth is the drag of the default fan's air at the hover point on a still vehicle.
+    """
+    from quadsmc_gym.vehicle import S500
+    from quadsmc_gym.world.aero import drag_force
+    from quadsmc_gym.world.chamber import HOVER_POINT
+    from quadsmc_gym.world.fan import FanJet
+    from quadsmc_gym.world.payload import payload_from_name
+
+    def get(scen: str) -> FlightLog | None:
+        return logs.get(f"hover_{scen}_smc_s{seed}")
+
+    nom = get("nominal")
+    out: dict[str, Any] = {}
+    if nom is None:
+        return out
+    f_nom = _mean_window(nom, nom.dob_force)
+    t_nom = _mean_window(nom, nom.dob_torque)
+    out["nominal_force_N"] = f_nom.tolist()
+    out["nominal_torque_Nm"] = t_nom.tolist()
+    cm = get("weight_cm")
+    if cm is not None:
+        pl = payload_from_name("cm")
+        out["payload_weight"] = {"observer_N": float(_mean_window(cm, cm.dob_force)[2] - f_nom[2]),
+                                 "truth_N": pl.mass * S500.g}
+    off = get("weight_offset")
+    if off is not None:
+        pl = payload_from_name("offset")
+        dt = _mean_window(off, off.dob_torque) - t_nom
+        tru = pl.static_torque()
+        out["offset_torque"] = {"observer_roll_Nm": float(dt[0]),
+                                "observer_pitch_Nm": float(dt[1]),
+                                "truth_roll_Nm": float(tru[0]), "truth_pitch_Nm": float(tru[1])}
+    wind = get("wind")
+    if wind is not None:
+        df = _mean_window(wind, wind.dob_force) - f_nom
+        fan = FanJet()
+        v = fan.velocity(0.0, np.array([HOVER_POINT]))
+        tru = drag_force(-v, S500.drag_area)[0]
+        out["wind_force"] = {
+            "observer_N": df[:2].tolist(), "truth_N": tru[:2].tolist(),
+            "observer_from_deg": float(np.degrees(np.arctan2(-df[1], -df[0]))),
+            "truth_from_deg": float(np.degrees(np.arctan2(-tru[1], -tru[0]))),
+        }
+    return out
+
+
+def _git_revision() -> str:
+    try:
+        root = Path(__file__).resolve().parents[2]
+        rev = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"],
+                             capture_output=True, text=True, timeout=10)
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain",
+                                "--untracked-files=no"], capture_output=True, text=True,
+                               timeout=10)
+        if rev.returncode == 0:
+            return rev.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
+    except (OSError, subprocess.SubprocessError):
+        pass
+    from quadsmc_gym import __version__
+
+    return f"quadsmc_gym {__version__} (no git checkout)"
+
+
+def run_paper(out: str | Path = "runs/paper", settings: PaperSettings | None = None,
+              progress: Callable[[int, int, str], None] | None = None,
+              command: str | None = None) -> Path:
+    """Fly everything, write tables, figures and REPORT.md under ``out``; return its path."""
+    settings = settings or PaperSettings()
+    out = Path(out)
+    t_start = time.perf_counter()
+    groups = paper_flights(settings)
+    flights = [f for g in groups.values() for f in g]
+    logs = fly_all(flights, settings, out / "logs", progress=progress)
+    wall = time.perf_counter() - t_start
+    paper = load_paper_results()
+
+    # ---- tables
+    table_logs = [logs[f.name] for f in groups["tables"]]
+    rows = metric_rows(table_logs)
+    write_rows_csv(rows, out / "tables" / "flights.csv")
+    summary = summarize(rows)
+    (out / "tables").mkdir(parents=True, exist_ok=True)
+    (out / "tables" / "summary.json").write_text(json.dumps(
+        {"|".join(k): v for k, v in summary.items()}, indent=1))
+    md_tables = {tid: table_markdown(tid, summary, paper) for tid in TABLES}
+    for tid, md in md_tables.items():
+        (out / "tables" / f"{tid}.md").write_text(md + "\n")
+
+    # ---- figures
+    fig_dir = out / "figures"
+    figs: dict[str, Path] = {}
+    s0 = settings.seed_list()[0]
+    step_logs = {f.axis: logs[f.name] for f in groups["steps"]}
+    from quadsmc_gym.control import default_smc_gains
+
+    g = default_smc_gains()
+    slopes = {"x": float(g.a1[0]), "y": float(g.a1[1]), "z": float(g.a2),
+              "roll": float(g.a3[0]), "pitch": float(g.a3[1]), "yaw": float(g.a4)}
+    figs["phase"] = figures.phase_portraits(step_logs, slopes, fig_dir / "fig12-17_phase.png")
+    fig_no = {("hover", "nominal"): "18", ("hover", "weight_cm"): "19a",
+              ("hover", "weight_offset"): "19b", ("hover", "wind"): "20a",
+              ("hover", "wind_weight"): "20b", ("rectangle", "nominal"): "24",
+              ("rectangle", "weight_cm"): "25a", ("rectangle", "weight_offset"): "25b",
+              ("figure8", "nominal"): "28", ("figure8", "weight_cm"): "29a",
+              ("figure8", "weight_offset"): "29b"}
+    for (traj, scen), num in fig_no.items():
+        pair = {c: logs[f"{traj}_{scen}_{c}_s{s0}"] for c in CONTROLLER_NAMES}
+        figs[f"track_{traj}_{scen}"] = figures.tracking(
+            pair, fig_dir / f"fig{num}_{traj}_{scen}.png",
+            f"Fig. {num}: {traj}, {scen} (seed {s0})")
+    for tid, num in (("table2", "21"), ("table3", "26"), ("table4", "30")):
+        traj, scens = TABLES[tid]
+        figs[f"dob_{traj}"] = figures.observer_estimates(
+            {s: logs[f"{traj}_{s}_smc_s{s0}"] for s in scens},
+            fig_dir / f"fig{num}_observer_{traj}.png",
+            f"Fig. {num}: SMC disturbance-observer estimates, {traj}")
+    figs["polar"] = figures.wind_polar(logs[f"hover_wind_smc_s{s0}"],
+                                       logs[f"hover_nominal_smc_s{s0}"],
+                                       fig_dir / "fig22_wind_polar.png")
+    for tid, num in (("table2", "23"), ("table3", "27"), ("table4", "31")):
+        traj, scens = TABLES[tid]
+        figs[f"scatter_{traj}"] = figures.error_scatter(
+            summary, traj, scens, fig_dir / f"fig{num}_errors_{traj}.png",
+            f"Fig. {num}: {traj}, position vs attitude error (mean over seeds)")
+    mix = {f.mixer: logs[f.name] for f in groups["mixer"]}
+    figs["mixer"] = figures.mixer_comparison(mix["simple"], mix["improved"],
+                                             fig_dir / "fig7_mixer.png")
+    if groups["tuning"]:
+        before = {f.axis: logs[f.name] for f in groups["tuning"] if f.label == "before"}
+        after = {f.axis: logs[f.name] for f in groups["tuning"] if f.label == "after"}
+        figs["pso"] = figures.step_responses(before, after, fig_dir / "fig8_pso_steps.png",
+                                             "Fig. 8: step responses before / after PSO")
+
+    obs = observer_readings(logs, s0)
+    (out / "tables" / "observer.json").write_text(json.dumps(obs, indent=1))
+    report = _report(settings, summary, md_tables, figs, obs, mix, paper, out, wall, command,
+                     len(flights))
+    path = out / "REPORT.md"
+    tmp = path.with_suffix(".md.partial")
+    tmp.write_text(report)
+    os.replace(tmp, path)
+    return path
+
+
+def _ratio(summary: dict, traj: str, scen: str, metric: str) -> float:
+    p, s = summary.get((traj, scen, "pid")), summary.get((traj, scen, "smc"))
+    if not p or not s or s[metric][0] == 0:
+        return float("nan")
+    return p[metric][0] / s[metric][0]
+
+
+def _claims(summary: dict, obs: dict, mix: dict[str, FlightLog], paper: dict) -> list[str]:
+    out = []
+    # nominal 2x
+    r = {t: _ratio(summary, t, "nominal", "pos_total_cm") for t in ("hover", "rectangle",
+                                                                     "figure8")}
+    ok = all(v >= 2 for v in r.values() if math.isfinite(v))
+    out.append("**SMC > 2x better than PID in position under nominal conditions** (section 5). "
+               "Here, PID/SMC eq.-16 position ratio: " + ", ".join(
+                   f"{t} {v:.1f}x" for t, v in r.items())
+               + f". Verdict: {'reproduced' if ok else 'not reproduced everywhere'}.")
+    # severe 5x
+    r = {s: _ratio(summary, "hover", s, "pos_total_cm") for s in ("wind", "wind_weight")}
+    ok = all(v >= 5 for v in r.values() if math.isfinite(v))
+    out.append("**> 5x under severe disturbances** (hover in the fan wind). Here: " + ", ".join(
+        f"{s} {v:.1f}x" for s, v in r.items())
+        + f". Verdict: {'reproduced' if ok else 'not reproduced'}.")
+    # < 10 cm
+    worst = max((summary[k][f"rms_{a}"][0], k) for k in summary if k[2] == "smc"
+                for a in ("x_cm", "y_cm", "z_cm"))
+    out.append(f"**SMC position RMS always < 10 cm.** Here the worst SMC axis RMS is "
+               f"{worst[0]:.2f} cm ({worst[1][0]}, {worst[1][1]}). Verdict: "
+               f"{'reproduced' if worst[0] < 10 else 'not reproduced'}.")
+    # attitude comparable
+    rr = [_ratio(summary, k[0], k[1], m) for k in summary if k[2] == "smc"
+          for m in ("rms_roll_deg", "rms_pitch_deg")]
+    rr = [v for v in rr if math.isfinite(v)]
+    out.append(f"**Roll/pitch errors comparable.** PID/SMC roll and pitch RMS ratios here span "
+               f"{min(rr):.2f}-{max(rr):.2f} (paper: 0.5-1.8). Verdict: "
+               f"{'reproduced' if 0.33 <= min(rr) and max(rr) <= 3 else 'differs'}.")
+    # PID Z
+    zs = [summary[("hover", s, "pid")]["rms_z_cm"][0] for s in TABLES["table2"][1]
+          if ("hover", s, "pid") in summary]
+    if zs:
+        out.append(
+            f"**PID has a 10-20 cm steady-state Z error on hover** (Table 2: 11.6-15.2 cm). "
+            f"Here the PID's hover Z RMS is {min(zs):.2f}-{max(zs):.2f} cm. Verdict: "
+            + ("reproduced." if min(zs) >= 10 else
+               "contradicted: this PID has a velocity integrator with anti-windup (PX4's "
+               "MPC_Z_VEL_I_ACC) and a hover-thrust feed-forward, so a constant offset cannot "
+               "persist in simulation; the paper's offset must come from something this model "
+               "lacks (a mis-set hover thrust with a weak or saturated integrator, battery sag, "
+               "an estimator bias in the real altitude estimate)."))
+    # mixer
+    s_end = mix["simple"].meta.get("termination") or "completed"
+    i_end = mix["improved"].meta.get("termination") or "completed"
+    out.append(f"**Simple mixer crashes the weighted figure eight; the improved mixer finishes "
+               f"it** (Figure 7). Here: simple mixer {s_end} "
+               f"({mix['simple'].t[-1]:.1f} s flown), improved mixer {i_end}. Verdict: "
+               + ("reproduced." if s_end != "completed" and i_end == "completed" else
+                  "not reproduced: with these gains the Figure-5 clamps (|tau_R|, |tau_P| <= "
+                  "0.05) still leave enough authority for the 131.7 g ball in simulation."))
+    if obs.get("payload_weight"):
+        w = obs["payload_weight"]
+        out.append(f"**Observer reads the payload weight** (paper: ~1 N seen, 1.29 N real). "
+                   f"Here: {w['observer_N']:.3f} N seen, {w['truth_N']:.3f} N real.")
+    if obs.get("offset_torque"):
+        o = obs["offset_torque"]
+        out.append(f"**Observer reads the offset torques** (paper: ~0.2 N m seen on roll and "
+                   f"pitch, 0.2278 N m real). Here: roll {o['observer_roll_Nm']:.3f}, pitch "
+                   f"{o['observer_pitch_Nm']:.3f} N m seen; {o['truth_roll_Nm']:.4f} N m "
+                   "real.")
+    if obs.get("wind_force"):
+        o = obs["wind_force"]
+        out.append(f"**Observer reads the wind** (paper: about -0.5 N X, -0.2 N Y, from the "
+                   f"north-east at ~21 deg). Here: ({o['observer_N'][0]:.3f}, "
+                   f"{o['observer_N'][1]:.3f}) N from {o['observer_from_deg']:.0f} deg; the "
+                   f"fan's true drag at the hover point ({o['truth_N'][0]:.3f}, "
+                   f"{o['truth_N'][1]:.3f}) N from {o['truth_from_deg']:.0f} deg.")
+    return out
+
+
+def _report(settings: PaperSettings, summary: dict, md_tables: dict[str, str],
+            figs: dict[str, Path], obs: dict, mix: dict[str, FlightLog], paper: dict,
+            out: Path, wall: float, command: str | None, n_flights: int) -> str:
+    rel = {k: os.path.relpath(p, out) for k, p in figs.items()}
+    lines = [
+        "# quadsmc_gym: the paper's section 4 in simulation",
+        "",
+        f"Generated {_dt.datetime.now(_dt.timezone.utc).strftime('%Y-%m-%d %H:%M UTC')} by "
+        f"`{command or 'quadsmc paper'}`; git revision {_git_revision()}; backend "
+        f"{settings.backend}; {'quick' if settings.quick else 'full'} flights; seeds "
+        f"{settings.seed_list()}; {n_flights} flights; {wall:.0f} s wall time on "
+        f"{os.cpu_count()} cores ({platform.processor() or platform.machine()}, Python "
+        f"{sys.version.split()[0]}).",
+        "",
+        "Paper: Jing, Mirza, Sipahi, Martinez-Lorenzo, Drones 2023, 7, 328 (real flights). "
+        "Ours: simulated flights of the same trajectories and scenarios; every number below "
+        "comes from the flight logs under `logs/` of this run, the paper's from "
+        "`quadsmc_gym/data/paper_results.json`. A simulation does not reproduce real-flight "
+        "numbers; compare ratios and orderings.",
+        "",
+        "## Claims",
+        "",
+    ]
+    lines += [f"- {c}" for c in _claims(summary, obs, mix, paper)]
+    lines += ["", "## Tables (ours mean ± std over seeds (paper))", ""]
+    for tid, md in md_tables.items():
+        t = paper["tables"][tid]
+        lines += [f"### {tid.capitalize()}: {t['title']} (paper section {t['section']})", "",
+                  md, ""]
+    lines += ["## Figures", ""]
+    for k, p in rel.items():
+        lines += [f"![{k}]({p})", ""]
+    lines += ["## Where and why simulation and paper differ", "",
+              "- The simulated vehicle is the paper's own model (Table 1) with documented "
+              "assumptions (motor lag 30 ms, drag area calibrated to the paper's observer "
+              "reading, VIO/IMU noise levels); the real S500 has unmodelled effects (flexible "
+              "frame, battery sag, propeller wear, asymmetric mass).",
+              "- The room turbulence and the fan jet are models calibrated to the paper's "
+              "description and its observer readings, not measurements of the chamber.",
+              "- The PID is a PX4-style cascade with PX4's default gains scaled to the S500, not "
+              "the authors' PSO-tuned PID; the SMC gains are those shipped with the package.",
+              ""]
+    return "\n".join(lines)
