@@ -97,7 +97,8 @@ def tracking(logs: Mapping[str, FlightLog], path: str | Path, title: str) -> Pat
             sign = -1.0 if k == 2 else 1.0
             ax.plot(log.t, sign * log.pos[:, k], color=c, lw=0.8, label=ctrl.upper())
             ax.set_ylabel(lab)
-        axes[1, 1].plot(log.t, np.degrees(log.euler[:, 2]), color=c, lw=0.8, label=ctrl.upper())
+        yaw = log.ref_yaw + wrap_angle(log.euler[:, 2] - log.ref_yaw)  # continuous beside ref
+        axes[1, 1].plot(log.t, np.degrees(yaw), color=c, lw=0.8, label=ctrl.upper())
         err = np.linalg.norm(log.pos - log.ref_pos, axis=1) * 100.0
         axes[1, 2].plot(log.t, err, color=c, lw=0.8, label=ctrl.upper())
     for k, ax in enumerate([axes[0, 1], axes[0, 2], axes[1, 0]]):

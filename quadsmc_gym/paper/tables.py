@@ -108,8 +108,12 @@ def table_markdown(table_id: str, summary: Mapping[tuple[str, str, str], Mapping
             cells = []
             for s in present:
                 d = summary.get((traj, s, ctrl))
-                ours = "n/a" if d is None else (
-                    f"{_fmt(d['rms_' + key][0])} ± {_fmt(d['rms_' + key][1])}")
+                if d is None:
+                    ours = "n/a"
+                elif d["rms_" + key][2] > 1:
+                    ours = f"{_fmt(d['rms_' + key][0])} ± {_fmt(d['rms_' + key][1])}"
+                else:
+                    ours = _fmt(d["rms_" + key][0])
                 cells.append(f"{ours} ({_fmt(values[s][ctrl][key])})")
             lines.append(f"| {label if ctrl == 'pid' else ''} | {ctrl.upper()} | "
                          + " | ".join(cells) + " |")

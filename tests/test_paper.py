@@ -1,0 +1,79 @@
+"""`quadsmc paper --quick` end to end (one seed, quick flights), and `quadsmc compare`."""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+
+import pytest
+
+from quadsmc_gym.cli import main
+from quadsmc_gym.paper.run import run_paper
+from quadsmc_gym.paper.runner import PaperSettings
+from quadsmc_gym.paper.tables import TABLES, load_paper_results
+
+
+@pytest.fixture(scope="module")
+def paper_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("paper")
+    run_paper(out, PaperSettings(quick=True, seeds=1), command="pytest quick")
+    return out
+
+
+def test_every_figure_is_written_and_non_empty(paper_dir):
+    report = (paper_dir / "REPORT.md").read_text()
+    figs = re.findall(r"!\[[^]]*\]\(([^)]+)\)", report)
+    expected = {"fig12-17_phase.png", "fig22_wind_polar.png", "fig7_mixer.png",
+                "fig21_observer_hover.png", "fig23_errors_hover.png", "fig28_figure8_nominal.png"}
+    names = {p.split("/")[-1] for p in figs}
+    assert expected <= names
+    for p in figs:
+        f = paper_dir / p
+        assert f.stat().st_size > 10_000, p  # a drawn PNG, not an empty canvas
+
+
+def test_every_table_cell_is_finite_and_paper_values_are_beside_ours(paper_dir):
+    summary = json.loads((paper_dir / "tables" / "summary.json").read_text())
+    for tid, (traj, scenarios) in TABLES.items():
+        for scen in scenarios:
+            for ctrl in ("smc", "pid"):
+                cell = summary[f"{traj}|{scen}|{ctrl}"]
+                for metric, value in cell.items():
+                    if metric != "crashes":
+                        assert all(math.isfinite(x) for x in value), (tid, scen, ctrl, metric)
+        md = (paper_dir / "tables" / f"{tid}.md").read_text()
+        # the paper's own X value of the nominal SMC cell appears in parentheses
+        paper = load_paper_results()["tables"][tid]["values"]["nominal"]["smc"]["x_cm"]
+        assert f"({paper:.2f})" in md
+
+
+def test_report_states_every_claim_with_a_verdict(paper_dir):
+    report = (paper_dir / "REPORT.md").read_text()
+    claims = report.split("## Claims", 1)[1].split("## Tables", 1)[0]
+    for key in ("2x better", "5x", "10 cm", "Roll/pitch", "steady-state Z", "mixer",
+                "payload weight", "offset torques", "wind"):
+        assert key in claims, key
+    assert claims.count("Verdict") >= 6
+    assert "git revision" in report and "seeds [0]" in report
+    obs = json.loads((paper_dir / "tables" / "observer.json").read_text())
+    # the observer reads the ball's weight (1.292 N) within 10 % on the hover
+    assert obs["payload_weight"]["observer_N"] == pytest.approx(1.292, rel=0.10)
+
+
+def test_rerun_reuses_the_logs(paper_dir, capsys):
+    import time
+
+    t0 = time.perf_counter()
+    run_paper(paper_dir, PaperSettings(quick=True, seeds=1))
+    assert time.perf_counter() - t0 < 60  # nothing is flown again (the first run took minutes)
+
+
+def test_compare_cli_prints_the_table(tmp_path, capsys):
+    assert main(["compare", "--trajectory", "hover", "--scenario", "nominal,wind", "--quick",
+                 "--backend", "analytic", "--out", str(tmp_path), "--workers", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "X (cm)" in out and "SMC" in out and "PID" in out
+    assert (tmp_path / "hover.csv").exists()
+    with pytest.raises(SystemExit, match="unknown scenario 'storm'"):
+        main(["compare", "--scenario", "storm", "--out", str(tmp_path)])
