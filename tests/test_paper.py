@@ -61,12 +61,15 @@ def test_report_states_every_claim_with_a_verdict(paper_dir):
     assert obs["payload_weight"]["observer_N"] == pytest.approx(1.292, rel=0.10)
 
 
-def test_rerun_reuses_the_logs(paper_dir, capsys):
-    import time
-
-    t0 = time.perf_counter()
+def test_rerun_reuses_the_logs_and_redoes_a_partial_one(paper_dir):
+    logs = sorted((paper_dir / "logs").glob("*.npz"))
+    before = {p.name: p.stat().st_mtime_ns for p in logs}
+    victim = logs[0]
+    victim.write_bytes(victim.read_bytes()[:100])  # a partial file must not be trusted
     run_paper(paper_dir, PaperSettings(quick=True, seeds=1))
-    assert time.perf_counter() - t0 < 60  # nothing is flown again (the first run took minutes)
+    after = {p.name: p.stat().st_mtime_ns for p in sorted((paper_dir / "logs").glob("*.npz"))}
+    changed = [n for n in before if after[n] != before[n]]
+    assert changed == [victim.name]
 
 
 def test_compare_cli_prints_the_table(tmp_path, capsys):
