@@ -385,10 +385,11 @@ def test_same_seed_bit_identical_different_seed_differs() -> None:
     assert np.abs(a - c).max() > 1e-6
 
 
-def test_batch_equals_each_vehicle_alone() -> None:
-    # Vehicle i of a batch must fly exactly as vehicle i alone: every operation is per vehicle.
-    # Per-vehicle parameters too. Tolerance 1e-12: BLAS may sum the 4x4 allocation product in a
-    # different order for different N (rounding only).
+@pytest.mark.parametrize("payload_model", ["quasistatic", "pendulum"])
+def test_batch_equals_each_vehicle_alone(payload_model: str) -> None:
+    # Vehicle i of a batch must fly bit-identically to vehicle i alone, per-vehicle parameters
+    # included: every operation is elementwise per vehicle in a fixed order (no BLAS or einsum
+    # reduction whose summation order depends on N).
     rng = np.random.default_rng(5)
     n = 5
     vehicles = [S500.replace(m=S500.m * (1 + 0.1 * i), Jz=S500.Jz * (1 - 0.05 * i),
@@ -396,7 +397,7 @@ def test_batch_equals_each_vehicle_alone() -> None:
     pos = np.column_stack([rng.uniform(-1, 1, (n, 2)), rng.uniform(-1.5, -0.8, n)])
     eul = rng.uniform(-0.3, 0.3, (n, 3))
     cmds = 0.4 + rng.uniform(-0.05, 0.05, (60, n, 4))
-    kw = dict(payload="offset", wind=Constant((1.0, -0.5, 0.2)))
+    kw = dict(payload="offset", payload_model=payload_model, wind=Constant((1.0, -0.5, 0.2)))
     batch = AnalyticPlant(n=n, **kw)
     batch.set_vehicles(vehicles)
     batch.reset(pos=pos, euler=eul, motors=cmds[0])
@@ -407,9 +408,9 @@ def test_batch_equals_each_vehicle_alone() -> None:
         solo.reset(pos=pos[i], euler=eul[i], motors=cmds[0, i])
         for c in cmds:
             ss = solo.step(c[i:i + 1])
-        for name in ("pos", "vel", "euler", "rates", "motors"):
-            np.testing.assert_allclose(getattr(ss, name)[0], getattr(sb, name)[i], rtol=0,
-                                       atol=1e-12, err_msg=f"{name} of vehicle {i}")
+        for name in ("pos", "vel", "euler", "rates", "motors", "payload_pos", "payload_vel"):
+            np.testing.assert_array_equal(getattr(ss, name)[0], getattr(sb, name)[i],
+                                          err_msg=f"{name} of vehicle {i}")
 
 
 def test_set_vehicles_takes_effect_at_reset() -> None:
