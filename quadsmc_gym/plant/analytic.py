@@ -99,15 +99,19 @@ def _check_n(n: int) -> int:
     return int(n)
 
 
-def _dot3(a: np.ndarray, b: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+def _dot3(a: np.ndarray, b: np.ndarray, out: np.ndarray | None = None,
+          tmp: np.ndarray | None = None) -> np.ndarray:
     """Column-wise dot product of two (3, N) blocks, (N,), summed in a fixed order.
 
     Used instead of ``einsum("in,in->n")``, whose SIMD kernel sums a contiguous (3, 1) block
     in another order than a strided (3, N) one: vehicle i's result must not depend on N.
+    ``tmp`` (N,) is an optional scratch buffer (no allocation in the hot path).
     """
     out = np.multiply(a[0], b[0], out=out)
-    out += a[1] * b[1]
-    out += a[2] * b[2]
+    tmp = np.multiply(a[1], b[1], out=tmp)
+    out += tmp
+    np.multiply(a[2], b[2], out=tmp)
+    out += tmp
     return out
 
 
@@ -270,6 +274,7 @@ class AnalyticPlant:
         self._w5 = np.empty((5, n))
         self._build_view_cache()
         self._b1 = np.empty(n)
+        self._b1t = np.empty(n)
         self._acc_z_start = np.zeros(n)  # d(vz)/dt at the start of the last substep, m/s^2
         self._thrust_over_m = np.zeros(n)  # -T/m, m/s^2 (negative: along -body z)
         self._alpha_const = np.zeros((3, n))  # rad/s^2 held over a substep
@@ -494,7 +499,7 @@ class AnalyticPlant:
                 va = v
             else:
                 va = np.subtract(v, self._wind_t, out=self._b3b)
-            _dot3(va, va, out=b1)
+            _dot3(va, va, out=b1, tmp=self._b1t)
             np.sqrt(b1, out=b1)
             b1 *= self._drag_c
             np.multiply(va, b1, out=b3a)
