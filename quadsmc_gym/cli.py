@@ -136,9 +136,10 @@ def _progress_bar(desc: str):
 def _settings(args: argparse.Namespace):
     from quadsmc_gym.paper.runner import PaperSettings
 
-    if args.seeds < 1:
-        raise SystemExit(f"--seeds must be >= 1, got {args.seeds}")
-    return PaperSettings(quick=args.quick, backend=args.backend, seeds=args.seeds,
+    seeds = args.seeds if args.seeds is not None else (2 if args.quick else args.full_seeds)
+    if seeds < 1:
+        raise SystemExit(f"--seeds must be >= 1, got {seeds}")
+    return PaperSettings(quick=args.quick, backend=args.backend, seeds=seeds,
                          base_seed=args.seed, workers=args.workers)
 
 
@@ -173,7 +174,9 @@ def _cmd_paper(args: argparse.Namespace) -> int:
 
 def _add_run_options(p: argparse.ArgumentParser, seeds: int, quick_help: str) -> None:
     p.add_argument("--quick", action="store_true", help=quick_help)
-    p.add_argument("--seeds", type=int, default=seeds, help=f"seeds per cell (default {seeds})")
+    p.add_argument("--seeds", type=int, default=None,
+                   help=f"seeds per cell (default {seeds}; 2 with --quick)")
+    p.set_defaults(full_seeds=seeds)
     p.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
     p.add_argument("--backend", choices=("mujoco", "analytic"), default="mujoco")
     p.add_argument("--workers", type=int, default=None,
@@ -221,6 +224,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--controllers", default="smc,pid", help="comma-separated: smc, pid")
     p.add_argument("--out", default="runs/compare")
     _add_run_options(p, 1, "shorter flights without take-off/landing")
+    p.set_defaults(full_seeds=1)
     p.set_defaults(func=_cmd_compare)
 
     p = sub.add_parser("paper", help="regenerate section 4: Tables 2-4, figures, REPORT.md")
