@@ -22,8 +22,12 @@ The test's score is the equal-weight mean of the four sub-scores, each clipped t
 or diverges (non-finite state, tilt past 80 deg, more than 3 m from the target, or on the floor)
 gets the finite worst case ``CRASH_COST`` for that test, never NaN.
 
-Every evaluation starts from the same seed, so the cost of a gain vector is deterministic
-(common random numbers: wind and sensor noise are the same for every call).
+Every evaluation starts from the same seed and every gain set of a batch meets exactly the same
+wind and sensor noise (common random numbers, :mod:`quadsmc_gym.tune.batchflight`), so the cost
+of a gain vector is a deterministic function of the vector alone: the same alone, in any slot of
+a swarm, in any chunk of a parallel evaluation. ``n_noise > 1`` averages every test over that
+many independent noise realisations (more vehicles in the same batch: the cost rises far less
+than linearly, the per-tick Python overhead dominates).
 """
 
 from __future__ import annotations
@@ -34,18 +38,17 @@ from typing import Any
 
 import numpy as np
 
-from quadsmc_gym.control import PIDController, PIDGains, SMCController, SMCGains
-from quadsmc_gym.control.base import Observation
+from quadsmc_gym.control import PIDGains, SMCGains
 from quadsmc_gym.metrics import itae, step_info
-from quadsmc_gym.trajectories import TrajectoryBatch, step_test
+from quadsmc_gym.trajectories import step_test
+from quadsmc_gym.tune.batchflight import PLANTS, BatchFlight, fly_batch
 from quadsmc_gym.vehicle import S500, VehicleParams
 from quadsmc_gym.world.scenarios import get_scenario
 
-__all__ = ["CONTROLLERS", "CRASH_COST", "PLANTS", "SUBSCORE_CAP", "StepObjective",
+__all__ = ["CONTROLLERS", "CRASH_COST", "PLANTS", "SUBSCORE_CAP", "TEST_AXES", "StepObjective",
            "gains_class"]
 
 CONTROLLERS = ("smc", "pid")
-PLANTS = ("analytic", "mujoco")
 SUBSCORE_CAP = 5.0
 CRASH_COST = 2.0 * SUBSCORE_CAP
 """Cost of a crashed or diverged test: worse than any flown one (at most SUBSCORE_CAP)."""
@@ -74,7 +77,13 @@ class StepObjective:
         pre_s: hover before the step, s. hold_s: flight after the step, s.
         seed: seed of the wind and sensor noise (the same for every evaluation).
         itae_ref: ITAE normalisation, s^2.
+        n_noise: noise realisations per test (>= 1); the test cost is their mean.
+        physics_dt: the plant's physics substep, s (None: the plant's default, 2 ms).
         controller_kwargs: extra arguments of the controller (e.g. ``mixer="simple"``).
+        vehicle: the vehicle (plant and controller model).
+
+    Attributes:
+        evaluations: gain vectors evaluated through :meth:`__call__` / :meth:`fly` so far.
     """
 
     controller: str = "smc"
@@ -85,6 +94,8 @@ class StepObjective:
     hold_s: float = 5.0
     seed: int = 0
     itae_ref: float = 1.0
+    n_noise: int = 1
+    physics_dt: float | None = None
     controller_kwargs: dict[str, Any] = field(default_factory=dict)
     vehicle: VehicleParams = S500
 
@@ -92,19 +103,28 @@ class StepObjective:
         self.gains_cls = gains_class(self.controller)
         if self.plant not in PLANTS:
             raise ValueError(f"unknown plant {self.plant!r}; allowed: {', '.join(PLANTS)}")
+        self.tests = tuple(self.tests)
         bad = [a for a in self.tests if a not in TEST_AXES]
-        if bad or not self.tests:
+        if bad or not self.tests or len(set(self.tests)) != len(self.tests):
             raise ValueError(f"tests = {self.tests!r}; allowed: a non-empty subset of {TEST_AXES}")
         for k in ("pre_s", "hold_s", "itae_ref"):
             v = getattr(self, k)
-            if not (math.isfinite(v) and v > 0):
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{k} = {v!r} must be finite and > 0")
+        if not (isinstance(self.n_noise, (int, np.integer)) and self.n_noise >= 1):
+            raise ValueError(f"n_noise = {self.n_noise!r} must be an integer >= 1")
+        if not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
+            raise ValueError(f"seed = {self.seed!r} must be an integer >= 0")
         self.scenario_obj = get_scenario(self.scenario)
         self.trajectories = [step_test(a, hold_s=self.hold_s, pre_s=self.pre_s, takeoff=False,
                                        landing=False, vehicle=self.vehicle) for a in self.tests]
+        k = len(self.tests)
+        self.slot_test = np.tile(np.arange(k), int(self.n_noise))
+        self.slots = [self.trajectories[j] for j in self.slot_test]
         self.duration = max(tr.duration for tr in self.trajectories)
         self.evaluations = 0
 
+    # ------------------------------------------------------------------ description
     @property
     def dimension(self) -> int:
         """Length D of a free vector."""
@@ -114,89 +134,60 @@ class StepObjective:
         """The search box (lo, hi), each (D,)."""
         return self.gains_cls.free_bounds()
 
+    def spec(self) -> dict[str, Any]:
+        """JSON-ready description of this objective (for result files and provenance)."""
+        sc = self.scenario if isinstance(self.scenario, str) else self.scenario_obj.name
+        return {"kind": "step", "controller": self.controller, "plant": self.plant,
+                "scenario": sc, "tests": list(self.tests), "pre_s": self.pre_s,
+                "hold_s": self.hold_s, "seed": int(self.seed), "itae_ref": self.itae_ref,
+                "n_noise": int(self.n_noise), "physics_dt": self.physics_dt,
+                "controller_kwargs": dict(self.controller_kwargs)}
+
     # ------------------------------------------------------------------ flying
-    def _make_plant(self, n: int) -> Any:
-        sc = self.scenario_obj
-        kw = dict(n=n, payload=sc.make_payload(self.vehicle), vehicle=self.vehicle,
-                  wind=sc.make_wind())
-        if self.plant == "analytic":
-            from quadsmc_gym.plant.analytic import AnalyticPlant
-
-            return AnalyticPlant(**kw, drag="paper")
-        from quadsmc_gym.plant.mujoco_plant import MujocoPlant
-
-        return MujocoPlant(**kw)
-
-    def _make_controller(self, gains: Any) -> Any:
-        if self.controller == "smc":
-            return SMCController(gains=gains, **self.controller_kwargs)
-        return PIDController(gains=gains, **self.controller_kwargs)
-
-    def fly(self, gains: SMCGains | PIDGains) -> dict[str, np.ndarray]:
+    def fly(self, gains: SMCGains | PIDGains) -> dict[str, Any]:
         """Fly every test for a batch of P gain sets; return the raw time series.
 
-        Returns a dict with ``t`` (T,), ``y`` (P, K, T) the stepped axis (m or rad), ``y0``,
-        ``y1`` (K,) its start and target, ``step_time`` (K,), ``crashed`` (P, K) bool.
+        Returns a dict with ``t`` (T,), ``y`` (P, J, T) the stepped axis (m or rad) per slot
+        (J = tests x n_noise; slot j is test ``slot_test[j]``), ``y0``, ``y1`` (J,) its start
+        and target, ``step_time`` (J,), ``crashed`` (P, J) bool, ``slot_test`` (J,) and the full
+        :class:`~quadsmc_gym.tune.batchflight.BatchFlight` under ``flight``.
         """
         p = 1 if gains.batch_size is None else gains.batch_size
-        k = len(self.tests)
-        n = p * k
-        batch_gains = gains.take(np.repeat(np.arange(p), k))
-        ctrl = self._make_controller(batch_gains)
-        ctrl.reset(n)
-        trajs = TrajectoryBatch([self.trajectories[j] for _ in range(p) for j in range(k)])
-        plant = self._make_plant(n)
-        sensors = self.scenario_obj.make_sensors()
-        ref0 = trajs(0.0)
-        hover = np.full((n, 4), self.vehicle.hover_throttle)
-        state = plant.reset(seed=self.seed, pos=ref0.pos, motors=hover)
-        sensors.reset(n, self.seed + 1)
-        ticks = math.ceil(self.duration * self.vehicle.control_hz - 1e-9)
-        axis_index = [{"x": 0, "y": 1, "z": 2}.get(a, 3) for a in self.tests]
-        col = np.tile(axis_index, p)
-        y = np.empty((n, ticks + 1))
-        crashed = np.zeros(n, dtype=bool)
-        target = np.array([_target_value(tr) for tr in self.trajectories])
-        target_n = np.tile(target, p)
-
-        def record(i: int, st: Any) -> None:
-            vals = np.where(col == 3, st.euler[:, 2], st.pos[np.arange(n), np.minimum(col, 2)])
-            y[:, i] = vals
-            tilt = np.maximum(np.abs(st.euler[:, 0]), np.abs(st.euler[:, 1]))
-            far = np.linalg.norm(st.pos - trajs_end_pos, axis=1) > 3.0
-            floor = st.pos[:, 2] > -(self.vehicle.cm_height_landed + 0.02)
-            bad = ~st.is_finite() | (tilt > math.radians(80)) | far | floor
-            crashed[:] |= bad
-
-        trajs_end_pos = np.tile(np.array([tr(self.duration).pos[0] for tr in self.trajectories]),
-                                (p, 1))
-        record(0, state)
-        for i in range(1, ticks + 1):
-            t_prev = (i - 1) / self.vehicle.control_hz
-            ref = trajs(t_prev)
-            est = sensors.measure(state)
-            motors = ctrl.act(Observation(state=est, ref=ref, motors=est.motors))
-            motors = np.where(crashed[:, None], 0.0, motors)
-            state = plant.step(motors)
-            record(i, state)
+        fl = fly_batch(gains, self.slots, controller=self.controller, plant=self.plant,
+                       scenario=self.scenario_obj, vehicle=self.vehicle, seed=int(self.seed),
+                       duration=self.duration, controller_kwargs=self.controller_kwargs,
+                       physics_dt=self.physics_dt)
         self.evaluations += p
-        t = np.arange(ticks + 1) / self.vehicle.control_hz
-        start = np.array([_start_value(tr) for tr in self.trajectories])
-        return {"t": t, "y": y.reshape(p, k, ticks + 1), "y0": start, "y1": target,
-                "step_time": np.array([tr.step_time for tr in self.trajectories]),
-                "crashed": crashed.reshape(p, k), "target_n": target_n}
+        return self._series(fl)
+
+    def _series(self, fl: BatchFlight) -> dict[str, Any]:
+        col = np.array([{"x": 0, "y": 1, "z": 2}.get(self.tests[j], 3) for j in self.slot_test])
+        y = np.stack([fl.euler[:, j, :, 2] if c == 3 else fl.pos[:, j, :, c]
+                      for j, c in enumerate(col)], axis=1)                  # (P, J, T)
+        start = np.array([_start_value(self.trajectories[j]) for j in self.slot_test])
+        target = np.array([_target_value(self.trajectories[j]) for j in self.slot_test])
+        return {"t": fl.t, "y": y, "y0": start, "y1": target,
+                "step_time": np.array([self.trajectories[j].step_time for j in self.slot_test]),
+                "crashed": fl.crashed.copy(), "slot_test": self.slot_test.copy(), "flight": fl}
 
     # ------------------------------------------------------------------ scoring
-    def score(self, flown: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        """Sub-scores (P, K) and costs (P,) from :meth:`fly`'s output."""
+    def score(self, flown: dict[str, Any]) -> dict[str, np.ndarray]:
+        """Sub-scores and test costs (P, K) and costs (P,) from :meth:`fly`'s output.
+
+        Keys: ``sub_itae``, ``sub_overshoot``, ``sub_undershoot``, ``sub_settling``,
+        ``test_cost`` (P, K), ``cost`` (P,), ``crashed`` (P, K) (any realisation crashed),
+        ``overshoot_pct``, ``settling_s`` (s, 2 x hold if never settled), ``itae_raw`` (s^2),
+        each (P, K) (means over the noise realisations).
+        """
         t, y = flown["t"], flown["y"]
         y0, y1, ts = flown["y0"], flown["y1"], flown["step_time"]
         crashed = flown["crashed"] | ~np.isfinite(y).all(axis=-1)
         yy = np.where(np.isfinite(y), y, 0.0)
         size = y1 - y0
         err = (yy - y1[None, :, None]) / size[None, :, None]
-        itae_raw = np.stack([itae(t, err[:, j], t0=ts[j]) for j in range(len(ts))], axis=1)
-        info = [step_info(t, yy[:, j], y0[j], y1[j], t0=ts[j]) for j in range(len(ts))]
+        n_slots = y.shape[1]
+        itae_raw = np.stack([itae(t, err[:, j], t0=ts[j]) for j in range(n_slots)], axis=1)
+        info = [step_info(t, yy[:, j], y0[j], y1[j], t0=ts[j]) for j in range(n_slots)]
         over = np.stack([i.overshoot_pct for i in info], axis=1) / 100.0
         under = np.stack([i.undershoot_pct for i in info], axis=1) / 100.0
         settle = np.stack([i.settling_time_s for i in info], axis=1)
@@ -208,11 +199,20 @@ class StepObjective:
             "settling": settle / self.hold_s,
         }
         sub = {k: np.clip(v, 0.0, SUBSCORE_CAP) for k, v in sub.items()}
-        test_cost = np.mean(np.stack(list(sub.values())), axis=0)
-        test_cost = np.where(crashed, CRASH_COST, test_cost)
-        return {**{f"sub_{k}": v for k, v in sub.items()}, "test_cost": test_cost,
-                "cost": test_cost.mean(axis=1), "crashed": crashed,
-                "overshoot_pct": over * 100.0, "settling_s": settle, "itae_raw": itae_raw}
+        slot_cost = np.mean(np.stack(list(sub.values())), axis=0)
+        slot_cost = np.where(crashed, CRASH_COST, slot_cost)
+        k = len(self.tests)
+        r = n_slots // k
+
+        def per_test(a: np.ndarray) -> np.ndarray:  # (P, J) -> (P, K), mean over realisations
+            return a.reshape(a.shape[0], r, k).mean(axis=1)
+
+        test_cost = per_test(slot_cost)
+        return {**{f"sub_{k_}": per_test(v) for k_, v in sub.items()}, "test_cost": test_cost,
+                "cost": test_cost.mean(axis=1),
+                "crashed": crashed.reshape(crashed.shape[0], r, k).any(axis=1),
+                "overshoot_pct": per_test(over * 100.0), "settling_s": per_test(settle),
+                "itae_raw": per_test(itae_raw)}
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """Costs (P,) of free vectors x (P, D) (or one (D,) -> a 1-element array)."""

@@ -1,0 +1,292 @@
+"""Fly a batch of gain sets along a set of trajectories in one plant, with common random numbers.
+
+The tuning objectives (:class:`~quadsmc_gym.tune.objective.StepObjective`, the figure-eight
+validation of :mod:`quadsmc_gym.tune.validation`) fly ``P`` gain sets x ``J`` *slots* (a slot is
+one trajectory flown under one noise realisation) as ``N = P x J`` vehicles of one batched plant
+and one controller; vehicle ``v = p J + j`` flies gain set ``p`` in slot ``j``.
+
+**Common random numbers.** The sensor model and the wind turbulence draw one noise row per
+vehicle from a ``numpy.random.Generator``. Seeded normally, the noise a vehicle sees would depend
+on its index and on N: the same gains would score differently in different slots of a swarm
+(measured: 0.50 to 0.69 for eight copies of the default SMC gains on the nominal step tests), so
+an optimiser would compare particles under different disturbances and the best cost would not
+reproduce when the best set is re-flown alone. :class:`TiledGenerator` draws every noise array
+for the J slots only and repeats it for the P gain sets: every gain set meets exactly the same
+disturbances, whatever P is and wherever it sits in the batch, so the cost is a function of the
+gains alone (tested: a set scores the same alone and in any slot of a batch).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from quadsmc_gym.control import PIDController, PIDGains, SMCController, SMCGains
+from quadsmc_gym.control.base import Observation
+from quadsmc_gym.trajectories import Reference, Trajectory
+from quadsmc_gym.vehicle import S500, VehicleParams
+from quadsmc_gym.world.scenarios import Scenario, get_scenario
+
+__all__ = ["PLANTS", "BatchFlight", "TiledGenerator", "fly_batch", "make_controller",
+           "make_plant"]
+
+PLANTS = ("analytic", "mujoco")
+TILT_CRASH_RAD = math.radians(80.0)
+"""|roll| or |pitch| beyond this is a crash (the vehicle is lost)."""
+FAR_CRASH_M = 3.0
+"""Farther than this from the trajectory's end point is a crash (diverged; the chamber is 2.2 m)."""
+FLOOR_MARGIN_M = 0.02
+"""Back within this of the landed CM height while flying is a crash."""
+
+
+class TiledGenerator(np.random.Generator):
+    """A Generator whose draws of leading size ``block * reps`` repeat one block ``reps`` times.
+
+    Draws whose first dimension is ``block * reps`` (one value per vehicle) are drawn for
+    ``block`` rows and tiled: row ``p * block + j`` equals row ``j``. Other shapes draw normally.
+    ``spawn`` keeps the tiling, so a wind field that spawns child streams stays tiled.
+
+    Args:
+        bit_generator: the underlying ``numpy.random.BitGenerator``.
+        block: J, the rows that differ (slots), >= 1.
+        reps: P, how many times the block repeats (gain sets), >= 1.
+    """
+
+    def __init__(self, bit_generator: np.random.BitGenerator, block: int = 1,
+                 reps: int = 1) -> None:
+        super().__init__(bit_generator)
+        if block < 1 or reps < 1:
+            raise ValueError(f"block = {block}, reps = {reps} must be >= 1")
+        self.block = int(block)
+        self.reps = int(reps)
+
+    @classmethod
+    def from_seed(cls, seed: int | np.random.SeedSequence, block: int,
+                  reps: int) -> TiledGenerator:
+        """A tiled PCG64 generator seeded like ``np.random.default_rng(seed)``."""
+        return cls(np.random.PCG64(seed), block, reps)
+
+    def spawn(self, n_children: int) -> list[TiledGenerator]:  # type: ignore[override]
+        return [TiledGenerator(bg, self.block, self.reps)
+                for bg in self.bit_generator.spawn(n_children)]
+
+    def _tiled(self, size: Any) -> tuple[int, ...] | None:
+        if size is None:
+            return None
+        shape = (int(size),) if np.ndim(size) == 0 else tuple(int(s) for s in size)
+        if shape and shape[0] == self.block * self.reps and self.reps > 1:
+            return (self.block, *shape[1:])
+        return None
+
+    def _tile(self, a: np.ndarray) -> np.ndarray:
+        return np.tile(a, (self.reps,) + (1,) * (a.ndim - 1))
+
+    def standard_normal(self, size: Any = None, dtype: Any = np.float64,
+                        out: Any = None) -> Any:
+        small = self._tiled(size)
+        if small is None or out is not None:
+            return super().standard_normal(size, dtype=dtype, out=out)
+        return self._tile(super().standard_normal(small, dtype=dtype))
+
+    def normal(self, loc: Any = 0.0, scale: Any = 1.0, size: Any = None) -> Any:
+        small = self._tiled(size)
+        if small is None or np.ndim(loc) or np.ndim(scale):
+            return super().normal(loc, scale, size)
+        return self._tile(super().normal(loc, scale, small))
+
+    def uniform(self, low: Any = 0.0, high: Any = 1.0, size: Any = None) -> Any:
+        small = self._tiled(size)
+        if small is None or np.ndim(low) or np.ndim(high):
+            return super().uniform(low, high, size)
+        return self._tile(super().uniform(low, high, small))
+
+    def integers(self, low: Any, high: Any = None, size: Any = None, dtype: Any = np.int64,
+                 endpoint: bool = False) -> Any:
+        small = self._tiled(size)
+        if small is None or np.ndim(low) or np.ndim(high):
+            return super().integers(low, high, size, dtype=dtype, endpoint=endpoint)
+        return self._tile(super().integers(low, high, small, dtype=dtype, endpoint=endpoint))
+
+    def random(self, size: Any = None, dtype: Any = np.float64, out: Any = None) -> Any:
+        small = self._tiled(size)
+        if small is None or out is not None:
+            return super().random(size, dtype=dtype, out=out)
+        return self._tile(super().random(small, dtype=dtype))
+
+
+def make_plant(plant: str, n: int, scenario: Scenario, vehicle: VehicleParams,
+               physics_dt: float | None = None) -> Any:
+    """The batched plant of the tuning objectives for n vehicles.
+
+    ``analytic``: :class:`~quadsmc_gym.plant.analytic.AnalyticPlant` with the paper's K1 drag
+    (``drag="paper"``, its "purely mathematical model") and the quasi-static payload;
+    ``mujoco``: :class:`~quadsmc_gym.plant.mujoco_plant.MujocoPlant` (swinging payload, drag on
+    airspeed). ``physics_dt`` None: the plant's default substep.
+    """
+    kw: dict[str, Any] = dict(n=n, payload=scenario.make_payload(vehicle), vehicle=vehicle,
+                              wind=scenario.make_wind())
+    if physics_dt is not None:
+        kw["physics_dt"] = float(physics_dt)
+    if plant == "analytic":
+        from quadsmc_gym.plant.analytic import AnalyticPlant
+
+        return AnalyticPlant(**kw, drag="paper")
+    if plant == "mujoco":
+        from quadsmc_gym.plant.mujoco_plant import MujocoPlant
+
+        return MujocoPlant(**kw)
+    raise ValueError(f"unknown plant {plant!r}; allowed: {', '.join(PLANTS)}")
+
+
+def make_controller(controller: str, gains: SMCGains | PIDGains, **kwargs: Any) -> Any:
+    """SMCController or PIDController driven by ``gains`` (a batch: one row per vehicle)."""
+    if controller == "smc":
+        return SMCController(gains=gains, **kwargs)
+    if controller == "pid":
+        return PIDController(gains=gains, **kwargs)
+    raise ValueError(f"unknown controller {controller!r}; allowed: smc, pid")
+
+
+@dataclass
+class BatchFlight:
+    """Time series of a batch flight (N = P x J vehicles, T = ticks + 1 samples).
+
+    Attributes:
+        t: sample times, s, (T,).
+        pos: truth CM position, NED m, (P, J, T, 3); euler: truth ZYX Euler, rad, (P, J, T, 3).
+        ref_pos: reference position, (J, T, 3); ref_yaw: reference yaw, rad, (J, T).
+        crashed: (P, J) bool; crash_time: (P, J) s (inf if none).
+        ticks_flown: control ticks actually simulated (fewer than planned when every vehicle
+            crashed early: the remaining samples hold the last value).
+    """
+
+    t: np.ndarray
+    pos: np.ndarray
+    euler: np.ndarray
+    ref_pos: np.ndarray
+    ref_yaw: np.ndarray
+    crashed: np.ndarray
+    crash_time: np.ndarray
+    ticks_flown: int
+
+
+def _sample_reference(trajs: Sequence[Trajectory], t: np.ndarray) -> dict[str, np.ndarray]:
+    """Reference arrays (T, J, ...) of every slot's trajectory at times t (T,)."""
+    cols: dict[str, list[np.ndarray]] = {k: [] for k in
+                                         ("pos", "vel", "acc", "yaw", "yaw_rate", "yaw_acc")}
+    cache: dict[int, Any] = {}
+    for tr in trajs:
+        s = cache.get(id(tr))
+        if s is None:
+            s = cache[id(tr)] = tr.sample(t)
+        for k in cols:
+            cols[k].append(np.asarray(getattr(s, k), dtype=float))
+    return {k: np.stack(v, axis=1) for k, v in cols.items()}
+
+
+def fly_batch(gains: SMCGains | PIDGains, trajectories: Sequence[Trajectory], *,
+              controller: str = "smc", plant: str = "analytic",
+              scenario: str | Scenario = "nominal", vehicle: VehicleParams = S500,
+              seed: int = 0, duration: float | None = None,
+              controller_kwargs: dict[str, Any] | None = None,
+              physics_dt: float | None = None, start_hover: bool = True) -> BatchFlight:
+    """Fly P gain sets (a batched set; a single set is P = 1) in J slots.
+
+    Args:
+        gains: the gain sets; row p flies every slot.
+        trajectories: J trajectories, one per slot (the same object may appear in several slots,
+            e.g. one per noise realisation).
+        controller: ``"smc"`` or ``"pid"``; plant: ``"analytic"`` or ``"mujoco"``.
+        scenario: payload, wind and sensors (:mod:`quadsmc_gym.world.scenarios`).
+        seed: seed of the wind and sensor noise; slot j's noise is the j-th row of a block of J,
+            the same for every gain set (module docstring).
+        duration: flight time, s; default the longest trajectory.
+        controller_kwargs: extra controller arguments (e.g. ``mixer="simple"``).
+        physics_dt: the plant's substep, s (None: its default).
+        start_hover: start at the reference's first point with the motors at hover throttle
+            (True: the step tests and airborne validation flights), else at rest on the floor.
+
+    Returns:
+        A :class:`BatchFlight`. A vehicle that crashes (non-finite state, tilt past 80 deg,
+        more than 3 m from its trajectory's end point, back on the floor) gets motors 0 from
+        then on; the flight stops early once every vehicle has crashed.
+    """
+    sc = get_scenario(scenario)
+    trajs = list(trajectories)
+    j_slots = len(trajs)
+    if j_slots == 0:
+        raise ValueError("fly_batch needs at least one trajectory")
+    p = 1 if gains.batch_size is None else gains.batch_size
+    n = p * j_slots
+    hz = vehicle.control_hz
+    dur = max(tr.duration for tr in trajs) if duration is None else float(duration)
+    ticks = math.ceil(dur * hz - 1e-9)
+    t = np.arange(ticks + 1) / hz
+    ref = _sample_reference(trajs, t)
+    slot = np.tile(np.arange(j_slots), p)
+
+    ctrl = make_controller(controller, gains.take(np.repeat(np.arange(p), j_slots)),
+                           **(controller_kwargs or {}))
+    ctrl.reset(n)
+    pl = make_plant(plant, n, sc, vehicle, physics_dt)
+    sensors = sc.make_sensors()
+    pos0 = ref["pos"][0][slot]
+    if start_hover:
+        euler0 = np.zeros((n, 3))
+        euler0[:, 2] = ref["yaw"][0][slot]
+        state = pl.reset(seed=TiledGenerator.from_seed(seed, j_slots, p), pos=pos0,
+                         euler=euler0, motors=np.full((n, 4), vehicle.hover_throttle))
+    else:
+        state = pl.reset(seed=TiledGenerator.from_seed(seed, j_slots, p))
+    sensors.reset(n, TiledGenerator.from_seed(seed + 1, j_slots, p))
+
+    pos = np.empty((ticks + 1, n, 3))
+    eul = np.empty((ticks + 1, n, 3))
+    crashed = np.zeros(n, dtype=bool)
+    crash_time = np.full(n, np.inf)
+    end_pos = np.stack([tr(dur).pos[0] for tr in trajs])[slot]
+    floor_z = -(vehicle.cm_height_landed + FLOOR_MARGIN_M)
+    airborne_ref = -ref["pos"][:, :, 2] > 0.3  # (T, J): the reference is flying
+
+    def record(i: int, st: Any) -> None:
+        pos[i] = st.pos
+        eul[i] = st.euler
+        fin = np.isfinite(st.pos).all(axis=1) & np.isfinite(st.euler).all(axis=1)
+        tilt = np.maximum(np.abs(st.euler[:, 0]), np.abs(st.euler[:, 1]))
+        far = np.linalg.norm(st.pos - end_pos, axis=1) > FAR_CRASH_M
+        floor = (st.pos[:, 2] > floor_z) & airborne_ref[i][slot]
+        bad = ~fin | (tilt > TILT_CRASH_RAD) | far | floor
+        new = bad & ~crashed
+        if new.any():
+            crash_time[new] = t[i]
+            crashed[new] = True
+
+    record(0, state)
+    flown = ticks
+    for i in range(1, ticks + 1):
+        k = i - 1
+        r = Reference(t[k], ref["pos"][k][slot], ref["vel"][k][slot], ref["acc"][k][slot],
+                      ref["yaw"][k][slot], ref["yaw_rate"][k][slot], ref["yaw_acc"][k][slot])
+        est = sensors.measure(state)
+        motors = ctrl.act(Observation(state=est, ref=r, motors=est.motors))
+        if crashed.any():
+            motors = np.where(crashed[:, None], 0.0, motors)
+        state = pl.step(motors)
+        record(i, state)
+        if crashed.all():
+            pos[i + 1:] = pos[i]
+            eul[i + 1:] = eul[i]
+            flown = i
+            break
+    shape = (p, j_slots)
+    return BatchFlight(
+        t=t,
+        pos=pos.transpose(1, 0, 2).reshape(*shape, ticks + 1, 3),
+        euler=eul.transpose(1, 0, 2).reshape(*shape, ticks + 1, 3),
+        ref_pos=ref["pos"].transpose(1, 0, 2), ref_yaw=ref["yaw"].T,
+        crashed=crashed.reshape(shape), crash_time=crash_time.reshape(shape),
+        ticks_flown=flown)

@@ -1,0 +1,168 @@
+"""Particle swarm optimisation of the gains in the stability-constrained free space (pyswarms).
+
+The swarm searches the free box of :meth:`SMCGains.free_bounds` (or :class:`PIDGains`'): log10
+of every strictly positive gain, the value of the others. Every point of that box maps through
+``from_free`` to a gain set that satisfies the paper's Lyapunov conditions (A5, A12, A19, A26;
+eq. 8, 9; A35, A38) exactly, so every particle the swarm ever flies is stabilising by
+construction -- no penalty terms, no rejected particles.
+
+Settings (defaults): pyswarms ``GlobalBestPSO`` with 50 particles x 100 iterations (the paper's
+size), ndarray bounds = the free box, Clerc-Kennedy constriction coefficients ``w = 0.7298``,
+``c1 = c2 = 1.49618``, the non-periodic boundary strategy ``reflective`` (a particle that
+leaves the box is mirrored back in; ``nearest`` clips it onto the face), and a velocity clamp of
++-20 % of each coordinate's range. The initial swarm is drawn uniformly in the box from
+``numpy.random.default_rng(seed)`` (``init="default"`` puts particle 0 at the shipped default
+gains).
+
+pyswarms draws its random numbers from NumPy's *global* state and configures logging on import
+(a ``report.log`` in the working directory): :mod:`quadsmc_gym.tune.isolation` seeds and restores
+the former around the run and silences the latter. The cost evaluations can run in worker
+processes (``workers``); the result does not depend on their number.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from quadsmc_gym.tune.evaluation import CountingObjective, ParallelObjective, check_budget
+from quadsmc_gym.tune.isolation import import_pyswarms, isolated_global_rng, quiet_pyswarms
+from quadsmc_gym.tune.objective import StepObjective
+from quadsmc_gym.tune.result import TuneResult, provenance
+
+__all__ = ["BH_STRATEGIES", "DEFAULT_OPTIONS", "make_objective", "run_pso"]
+
+DEFAULT_OPTIONS = {"c1": 1.49618, "c2": 1.49618, "w": 0.7298}
+"""Clerc-Kennedy constriction coefficients (pyswarms' ``options``)."""
+BH_STRATEGIES = ("reflective", "nearest", "shrink", "random", "intermediate")
+"""pyswarms' non-periodic boundary strategies (``periodic`` would wrap log-gains around)."""
+INITS = ("random", "default")
+
+
+def make_objective(controller: str = "smc", plant: str = "analytic",
+                   scenario: Any = "nominal", **objective_kwargs: Any) -> StepObjective:
+    """The step-test objective for a controller / plant / scenario (keywords of StepObjective)."""
+    return StepObjective(controller=controller, plant=plant, scenario=scenario,
+                         **objective_kwargs)
+
+
+def _default_free(obj: Any) -> np.ndarray:
+    from quadsmc_gym.control import default_pid_gains, default_smc_gains
+
+    g = default_smc_gains() if obj.controller == "smc" else default_pid_gains()
+    return np.asarray(g.to_free(), dtype=float)
+
+
+def run_pso(controller: str = "smc", n_particles: int = 50, iters: int = 100,
+            plant: str = "analytic", scenario: Any = "nominal", seed: int = 0, *,
+            objective: Any = None, objective_kwargs: dict[str, Any] | None = None,
+            workers: int = 1, options: dict[str, float] | None = None,
+            bh_strategy: str = "reflective", velocity_clamp: float = 0.2,
+            init: str = "random", progress: bool = False, out_dir: Any = None,
+            plots: bool = True, command: str | None = None) -> TuneResult:
+    """Tune ``controller``'s gains by PSO on the step tests; see the module docstring.
+
+    Args:
+        controller: ``"smc"`` or ``"pid"``.
+        n_particles, iters: swarm size and iterations (evaluations = their product).
+        plant: ``"analytic"`` or ``"mujoco"``; scenario: a scenario name (payload, wind).
+        seed: seed of the swarm (initial positions, the r1/r2 draws); the objective's noise
+            seed is ``objective_kwargs["seed"]`` (default 0, the same for every PSO seed).
+        objective: a prebuilt objective (callable (P, D) -> (P,) with ``bounds()``,
+            ``controller``); overrides controller/plant/scenario/objective_kwargs.
+        objective_kwargs: extra StepObjective keywords (``hold_s``, ``tests``, ``n_noise`` ...).
+        workers: processes evaluating the swarm (1: in this process).
+        options: pyswarms ``{"c1", "c2", "w"}`` (default :data:`DEFAULT_OPTIONS`).
+        bh_strategy: boundary strategy, one of :data:`BH_STRATEGIES`.
+        velocity_clamp: |velocity| limit per coordinate as a fraction of its range, in (0, 1].
+        init: ``"random"`` or ``"default"`` (particle 0 at the shipped default gains).
+        progress: show a tqdm bar (best cost, ETA).
+        out_dir: if given, :meth:`TuneResult.save` the result there (with plots if ``plots``).
+        command: the command line recorded in the provenance (default ``sys.argv``).
+
+    Returns:
+        A :class:`TuneResult` (``optimizer="pso"``).
+    """
+    if isinstance(n_particles, bool) or not isinstance(n_particles, (int, np.integer)) \
+            or n_particles < 1:
+        raise ValueError(f"n_particles = {n_particles!r} must be an integer >= 1")
+    if isinstance(iters, bool) or not isinstance(iters, (int, np.integer)) or iters < 1:
+        raise ValueError(f"iters = {iters!r} must be an integer >= 1")
+    budget = check_budget(int(n_particles) * int(iters), "n_particles x iters")
+    if bh_strategy not in BH_STRATEGIES:
+        raise ValueError(f"bh_strategy = {bh_strategy!r}; allowed: {', '.join(BH_STRATEGIES)} "
+                         "(non-periodic)")
+    if not (isinstance(velocity_clamp, (int, float)) and 0.0 < velocity_clamp <= 1.0):
+        raise ValueError(f"velocity_clamp = {velocity_clamp!r} must be in (0, 1] (fraction of "
+                         "each coordinate's range)")
+    if init not in INITS:
+        raise ValueError(f"init = {init!r}; allowed: {', '.join(INITS)}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed = {seed!r} must be an integer >= 0")
+    opts = dict(DEFAULT_OPTIONS)
+    if options:
+        unknown = set(options) - set(DEFAULT_OPTIONS)
+        if unknown:
+            raise ValueError(f"unknown PSO option(s) {sorted(unknown)}; allowed: c1, c2, w")
+        opts.update({k: float(v) for k, v in options.items()})
+    obj = objective if objective is not None else make_objective(
+        controller, plant, scenario, **(objective_kwargs or {}))
+    controller = getattr(obj, "controller", controller)
+    lo, hi = (np.asarray(b, dtype=float) for b in obj.bounds())
+    d = lo.shape[0]
+    p = int(n_particles)
+
+    rng = np.random.default_rng(seed)
+    init_pos = rng.uniform(lo, hi, size=(p, d))
+    if init == "default":
+        init_pos[0] = np.clip(_default_free(obj), lo, hi)
+    vmax = float(velocity_clamp) * (hi - lo)
+
+    bar: Any = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=int(iters), desc=f"PSO {controller}", unit="it")
+
+    def on_batch(c: CountingObjective) -> None:
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(best=f"{c.best_cost:.4f}")
+
+    GlobalBestPSO = import_pyswarms()
+    t0 = time.perf_counter()
+    par = ParallelObjective(obj, workers=workers)
+    try:
+        counter = CountingObjective(par, (lo, hi), budget=budget, callback=on_batch)
+        with isolated_global_rng(int(seed)), quiet_pyswarms():
+            opt = GlobalBestPSO(n_particles=p, dimensions=d, options=opts, bounds=(lo, hi),
+                                bh_strategy=bh_strategy, velocity_clamp=(-vmax, vmax),
+                                init_pos=init_pos)
+            opt.optimize(counter, iters=int(iters), verbose=False)
+    finally:
+        par.close()
+        if bar is not None:
+            bar.close()
+    wall = time.perf_counter() - t0
+    if counter.best_x is None:  # pragma: no cover - budget >= 1 guarantees one evaluation
+        raise RuntimeError("PSO evaluated nothing")
+    gains = obj.gains_cls.from_free(counter.best_x, vehicle=getattr(obj, "vehicle", None)) \
+        if getattr(obj, "vehicle", None) is not None else obj.gains_cls.from_free(counter.best_x)
+    import pyswarms
+
+    settings = {"optimizer": "pso", "controller": controller, "n_particles": p,
+                "iters": int(iters), "seed": int(seed), "options": opts,
+                "bh_strategy": bh_strategy, "velocity_clamp": float(velocity_clamp),
+                "init": init, "workers": int(workers), "budget": budget,
+                "objective": obj.spec() if hasattr(obj, "spec") else repr(obj),
+                "pyswarms": pyswarms.__version__}
+    result = TuneResult(controller=controller, optimizer="pso", best_cost=counter.best_cost,
+                        best_x=counter.best_x, best_gains=gains, history=counter.history(),
+                        evaluations=counter.evaluations, wall_time_s=wall, settings=settings,
+                        provenance=provenance(command))
+    if out_dir is not None:
+        result.save(out_dir, plots=plots, objective=obj if isinstance(obj, StepObjective)
+                    else None)
+    return result
