@@ -85,7 +85,8 @@ def test_jet_turbulence_std_and_corner_at_the_hover_point():
 
 def test_statistics_do_not_depend_on_the_callers_step():
     # exact OU update: the correlation at a 0.5 s lag is exp(-0.5 / tau) whatever the step,
-    # even with irregular steps. 4000 vehicles x 3 axes: correlation std error ~ 0.01.
+    # even with irregular steps. 4000 vehicles x 3 axes = 12 000 pairs: the sample correlation
+    # has a std error of (1 - rho^2) / sqrt(12 000) = 0.006, so the tolerance 0.03 is 5 of them.
     turb = ChamberTurbulence(recirculation=False, wall_gain=0.0, low_gain=0.0)
     tau = turb.length_scale / turb.min_convection_speed
     n = 4000
@@ -98,7 +99,7 @@ def test_statistics_do_not_depend_on_the_callers_step():
         first = turb.velocity(times[0], pos)
         for t in times[1:]:
             last = turb.velocity(t, pos)
-        rho = np.mean(first * last) / turb.sigma**2
+        rho = np.corrcoef(first.ravel(), last.ravel())[0, 1]
         assert rho == pytest.approx(expected, abs=0.03), (len(times), rho)
 
 

@@ -62,8 +62,9 @@ def test_field_of_a_sum_is_the_sum_of_the_fields():
     pos = rng.uniform([-1, -1, -2], [1, 1, -0.2], (6, 3))
     total.reset(6, 42)
     got = [total.velocity(t, pos) for t in (0.0, 0.1, 0.35)]
-    # the same children seeds the sum hands out (one spawned stream per field, in order)
-    children = np.random.default_rng(42).spawn(4)
+    # the same children seeds the sum hands out (one spawned per-vehicle stream per field, in
+    # order; SumField.child_seeds is what reset uses)
+    children = total.child_seeds(6, 42)
     for f, c in zip(parts, children, strict=True):
         f.reset(6, c)
     for k, t in enumerate((0.0, 0.1, 0.35)):

@@ -6,6 +6,11 @@ it is issued. The motor factor then follows the latched value with time constant
 ``u(t + dt) = u(t) + (latched - u(t)) (1 - exp(-dt / tau))`` (exact for a held input). Both plants
 call :meth:`MotorModel.advance` once per physics substep and apply thrust ``Tmax u`` over that
 substep, so their motor dynamics are the same by construction.
+
+Times may be per vehicle: ``t_tick`` and ``t_sub`` are floats or (N,) arrays. The plants pass
+each vehicle's episode time, so the latch's phase (PWM edges every 2.5 ms against 4 ms ticks)
+restarts with the vehicle: a vehicle reset in the middle of a batch meets the same edges as a
+vehicle alone. :meth:`MotorModel.reset` can restart a subset of rows (``ids``).
 """
 
 from __future__ import annotations
@@ -37,17 +42,31 @@ class MotorModel:
         self.u = np.zeros((self.n, 4))
         self._prev_cmd = np.zeros((self.n, 4))
 
-    def reset(self, u0: np.ndarray) -> None:
-        """Set the motor factors (N, 4) and the previously latched command to ``u0``."""
-        self.u = np.array(u0, dtype=float).reshape(self.n, 4)
-        self._prev_cmd = self.u.copy()
+    def reset(self, u0: np.ndarray, ids: np.ndarray | None = None) -> None:
+        """Set the motor factors and the previously latched command to ``u0``: (N, 4) for all
+        rows, or (len(ids), 4) for rows ``ids`` only."""
+        if ids is None:
+            self.u = np.array(u0, dtype=float).reshape(self.n, 4)
+            self._prev_cmd = self.u.copy()
+            return
+        rows = np.asarray(ids, dtype=np.intp).reshape(-1)
+        v = np.array(u0, dtype=float).reshape(rows.size, 4)
+        self.u[rows] = v
+        self._prev_cmd[rows] = v
 
-    def latched(self, cmd: np.ndarray, t_tick: float, t_sub: float) -> np.ndarray:
-        """The command the ESC holds at time ``t_sub`` when ``cmd`` was issued at ``t_tick``."""
+    def latched(self, cmd: np.ndarray, t_tick: float | np.ndarray,
+                t_sub: float | np.ndarray) -> np.ndarray:
+        """The command the ESC holds at time ``t_sub`` when ``cmd`` was issued at ``t_tick``
+        (s; floats, or (N,) per-vehicle times)."""
         if self.pwm_period == 0.0:
             return cmd
-        last_edge = np.floor((t_sub + _EDGE_EPS) / self.pwm_period) * self.pwm_period
-        return cmd if last_edge >= t_tick - _EDGE_EPS else self._prev_cmd
+        last_edge = np.floor((np.add(t_sub, _EDGE_EPS)) / self.pwm_period) * self.pwm_period
+        new = last_edge >= np.subtract(t_tick, _EDGE_EPS)
+        if np.ndim(new) == 0 or new.all():
+            return cmd if bool(np.all(new)) else self._prev_cmd
+        if not new.any():
+            return self._prev_cmd
+        return np.where(new[:, None], cmd, self._prev_cmd)
 
     def advance(self, target: np.ndarray, dt: float) -> np.ndarray:
         """Move the motor factors toward ``target`` (N, 4) over ``dt`` s; return them (N, 4)."""

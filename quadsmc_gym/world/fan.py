@@ -145,7 +145,10 @@ class FanJet(WindField):
     def local_coords(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Axial distance x (N,) and radial distance r (N,) from the jet axis, m."""
         d = np.asarray(pos, dtype=float) - np.asarray(self.position, dtype=float)
-        x = d @ self.axis
+        e = self.axis
+        # fixed-order sum (not d @ e: BLAS sums in an N-dependent order), so that a vehicle's
+        # wind does not depend on the batch size
+        x = d[..., 0] * e[0] + d[..., 1] * e[1] + d[..., 2] * e[2]
         r = np.linalg.norm(d - x[..., None] * self.axis, axis=-1)
         return x, r
 
@@ -187,16 +190,20 @@ class FanJet(WindField):
         arg = np.minimum(0.5 * (excess / sig) ** 2, 300.0)  # no underflow far outside the jet
         return self.centreline_ratio(x) * np.exp(-arg)
 
-    def switch(self, t: float) -> float:
-        """On/off envelope in [0, 1] at time t (linear spin-up/down over ramp_time)."""
+    def switch(self, t: float | np.ndarray) -> float | np.ndarray:
+        """On/off envelope in [0, 1] at time t (linear spin-up/down over ramp_time): a float for
+        a float t, (N,) for (N,) per-vehicle times."""
         t = check_time(t)
-        if t < self.t_on or t >= self.t_off + self.ramp_time:
-            return 0.0
+        s = self._switch(np.atleast_1d(t))
+        return s if isinstance(t, np.ndarray) else float(s[0])
+
+    def _switch(self, t: np.ndarray) -> np.ndarray:
+        on = (t >= self.t_on) & (t < self.t_off + self.ramp_time)
         if self.ramp_time == 0.0:
-            return 1.0 if t < self.t_off else 0.0
-        up = min((t - self.t_on) / self.ramp_time, 1.0)
-        down = min(max((self.t_off + self.ramp_time - t) / self.ramp_time, 0.0), 1.0)
-        return min(up, down)
+            return (on & (t < self.t_off)).astype(float)
+        up = np.minimum((t - self.t_on) / self.ramp_time, 1.0)  # t_on = -inf: inf -> 1
+        down = np.clip((self.t_off + self.ramp_time - t) / self.ramp_time, 0.0, 1.0)
+        return np.where(on, np.minimum(up, down), 0.0)
 
     def steady_velocity(self, pos: np.ndarray) -> np.ndarray:
         """Mean jet velocity (N, 3), NED m/s, with the fan fully on (walls applied)."""
@@ -212,9 +219,12 @@ class FanJet(WindField):
             v[np.min(d, axis=1) < 0.0] = 0.0                            # outside the chamber
         return v
 
-    def velocity(self, t: float, pos: np.ndarray) -> np.ndarray:
-        s = self.switch(t)
+    def velocity(self, t: float | np.ndarray, pos: np.ndarray) -> np.ndarray:
         p = check_pos(pos)
-        if s == 0.0:
+        tt = check_time(t, p.shape[0])
+        s = self._switch(np.atleast_1d(tt))
+        if not s.any():
             return np.zeros_like(p)
-        return s * self.steady_velocity(p)
+        if (s == 1.0).all():
+            return self.steady_velocity(p)
+        return np.broadcast_to(s, p.shape[:1])[:, None] * self.steady_velocity(p)

@@ -33,6 +33,12 @@ The 30 Hz two-pole filter passes 0.50 of white noise sampled at 250 Hz
 (:meth:`SensorModel.noise_gain`), so the controller reads 0.010 m/s, 0.10 deg and 0.58 deg/s rms
 on the filtered channels, and 5.8 mm on the position (tests/test_world_sensors.py).
 
+Randomness and resets: every vehicle draws its noise from its own counter-based stream
+(:class:`~quadsmc_gym.random_streams.VehicleStreams`), so its estimate does not depend on the
+batch it sits in; ``reset(n, seed, ids=...)`` restarts only rows ``ids`` (their streams, drift,
+filter, angle unwrapping and latency buffer start afresh at their next measurement), which the
+vector env's autoreset uses.
+
 The latency default is one tick (4 ms) for the estimator-to-controller hand-over; the 30 Hz
 filter adds its own group delay (about 7 ms at low frequency). The motor factors (the measured
 ``u_r`` of A30) pass through unchanged: the flight controller knows what it commanded. The
@@ -42,13 +48,14 @@ with the caller (the plant's ``state``) for metrics.
 
 from __future__ import annotations
 
-import collections
 import math
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
 from quadsmc_gym.plant.base import State
+from quadsmc_gym.random_streams import VehicleStreams
 
 __all__ = ["CHANNELS", "IDEAL", "VIO_IMU", "SensorConfig", "SensorModel", "butterworth2"]
 
@@ -146,17 +153,31 @@ def _wrap(a: np.ndarray) -> np.ndarray:
 
 
 class SensorModel:
-    """Stateful estimate generator for N vehicles: ``reset(n, seed)``, ``measure(truth)``."""
+    """Stateful estimate generator for N vehicles: ``reset(n, seed)``, ``measure(truth)``.
+
+    Internally the four channels are one (N, 12) block (pos, vel, euler, rates), the filter
+    state two (N, 3 F) blocks for the F filtered channels and the latency buffer an
+    (L + 1, N, 12) ring.
+    """
 
     def __init__(self, config: SensorConfig = VIO_IMU) -> None:
         if not isinstance(config, SensorConfig):
             raise ValueError(f"config must be a SensorConfig, got {config!r}")
         self.config = config
         self.n: int | None = None
-        self._rng: np.random.Generator | None = None
+        self._streams: VehicleStreams | None = None
         if config.cutoff_hz is not None:
             self._b, self._a = butterworth2(config.cutoff_hz, config.sample_hz)
         self._drift_a = math.exp(-1.0 / (config.sample_hz * config.pos_drift_tau))
+        # white-noise channels (std > 0), in the order of their draws: (column slice, std)
+        stds = {"pos": config.pos_std, "vel": config.vel_std, "euler": config.euler_std,
+                "rates": config.rates_std}
+        self._noise = [(slice(3 * i, 3 * i + 3), stds[c]) for i, c in enumerate(CHANNELS)
+                       if stds[c] > 0]
+        self._n_draw = 3 * (len(self._noise) + (config.pos_drift_std > 0))
+        filt = config.filtered if config.cutoff_hz is not None else ()
+        self._fcols = np.array([3 * CHANNELS.index(c) + k for c in CHANNELS if c in filt
+                                for k in range(3)], dtype=np.intp)
 
     @classmethod
     def ideal(cls) -> SensorModel:
@@ -180,77 +201,117 @@ class SensorModel:
                     - (a[1] * h[k - 1] if k >= 1 else 0.0) - (a[2] * h[k - 2] if k >= 2 else 0.0))
         return float(np.sqrt(np.sum(h * h)))
 
-    def reset(self, n: int, seed: int | np.random.Generator | None = None,
-              noise_scale: np.ndarray | None = None) -> None:
-        """Restart noise streams, filters and the latency buffer for ``n`` vehicles.
+    def reset(self, n: int, seed: Any = None, noise_scale: np.ndarray | None = None,
+              ids: np.ndarray | None = None) -> None:
+        """Restart noise streams, filters and the latency buffer for ``n`` vehicles, or for rows
+        ``ids`` only (the others untouched).
 
-        ``noise_scale`` (N,) multiplies every noise level per vehicle (domain randomisation,
-        :mod:`quadsmc_gym.world.randomization`); None: 1.
+        ``seed``: anything :func:`~quadsmc_gym.random_streams.seed_keys` takes for the reset
+        rows (an int, a Generator, or one seed per row). ``noise_scale`` (rows,) multiplies every
+        noise level per vehicle (domain randomisation, :mod:`quadsmc_gym.world.randomization`);
+        None: 1.
         """
-        if not isinstance(n, (int, np.integer)) or n < 1:
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
             raise ValueError(f"n = {n!r} must be a positive integer")
+        n = int(n)
+        if ids is None:
+            rows = np.arange(n)
+        else:
+            if self.n != n or self._streams is None:
+                raise RuntimeError(f"SensorModel: a partial reset (ids) needs a full reset(n={n}, "
+                                   "seed) first")
+            from quadsmc_gym.world.wind import check_ids
+
+            rows = check_ids(ids, n)
+        m = rows.size
         if noise_scale is None:
-            scale = np.ones(int(n))
+            scale = np.ones(m)
         else:
             scale = np.asarray(noise_scale, dtype=float)
-            if scale.shape != (n,) or not (np.isfinite(scale).all() and (scale >= 0).all()):
-                raise ValueError(f"noise_scale must be a finite (n,) = ({n},) array >= 0, got "
+            if scale.shape != (m,) or not (np.isfinite(scale).all() and (scale >= 0).all()):
+                raise ValueError(f"noise_scale must be a finite (rows,) = ({m},) array >= 0, got "
                                  f"{noise_scale!r}")
-        self.n = int(n)
-        self._scale = scale[:, None]
-        self._rng = np.random.default_rng(seed)
+        streams = VehicleStreams.from_seed(seed, m) if m else None
         c = self.config
-        self._drift = c.pos_drift_std * self._scale * self._rng.standard_normal((self.n, 3))
-        self._filt: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-        self._euler_prev: np.ndarray | None = None
-        self._euler_unwrapped: np.ndarray | None = None
-        self._buffer: collections.deque[tuple[np.ndarray, ...]] = collections.deque(
-            maxlen=c.latency_ticks + 1)
-
-    def _lowpass(self, name: str, x: np.ndarray) -> np.ndarray:
-        b, a = self._b, self._a
-        if name not in self._filt:  # steady state at the first sample
-            self._filt[name] = ((1.0 - b[0]) * x, (b[2] - a[2]) * x)
-        z1, z2 = self._filt[name]
-        y = b[0] * x + z1
-        self._filt[name] = (b[1] * x - a[1] * y + z2, b[2] * x - a[2] * y)
-        return y
+        if ids is None:
+            assert streams is not None
+            self.n = n
+            self._streams = streams
+            self._scale = scale[:, None]
+            self._drift = c.pos_drift_std * self._scale * streams.normal(3)
+            nf = self._fcols.size
+            self._z1 = np.zeros((n, nf))
+            self._z2 = np.zeros((n, nf))
+            self._euler_prev = np.zeros((n, 3))
+            self._euler_unwrapped = np.zeros((n, 3))
+            self._ring = np.zeros((c.latency_ticks + 1, n, 12))
+            self._head = 0
+            self._fresh = np.ones(n, dtype=bool)
+            return
+        if m == 0:
+            return
+        assert streams is not None and self._streams is not None
+        self._scale[rows] = scale[:, None]
+        self._drift[rows] = c.pos_drift_std * scale[:, None] * streams.normal(3)
+        self._streams.reseed(rows, streams)
+        self._fresh[rows] = True
 
     def measure(self, state: State) -> State:
         """The estimate of ``state`` (truth) the controller sees: a new :class:`State`."""
-        if self._rng is None or self.n is None:
+        if self._streams is None or self.n is None:
             raise RuntimeError("SensorModel.measure called before reset(n, seed)")
         if state.n != self.n:
             raise ValueError(f"state has {state.n} vehicles, the sensor model was reset for "
                              f"n = {self.n}")
         c = self.config
-        rng = self._rng
-        shape = (self.n, 3)
-        chans: dict[str, np.ndarray] = {}
-        k = self._scale
-
-        def noise(std: float) -> np.ndarray | float:
-            return k * std * rng.standard_normal(shape) if std > 0 else 0.0
-
-        if c.pos_drift_std > 0:
-            a = self._drift_a
-            self._drift = a * self._drift + math.sqrt(1 - a * a) * noise(c.pos_drift_std)
-        chans["pos"] = np.asarray(state.pos, dtype=float) + self._drift + noise(c.pos_std)
-        chans["vel"] = np.asarray(state.vel, dtype=float) + noise(c.vel_std)
-        euler = np.asarray(state.euler, dtype=float) + noise(c.euler_std)
-        chans["rates"] = np.asarray(state.rates, dtype=float) + noise(c.rates_std)
-        # unwrap the angles so that the filter never sees a 2 pi jump
-        if self._euler_prev is None or self._euler_unwrapped is None:
-            unwrapped = euler.copy()
+        x = np.concatenate([state.pos, state.vel, state.euler, state.rates], axis=1)
+        x = x.astype(float, copy=False)
+        fresh = self._fresh
+        any_fresh = bool(fresh.any())
+        if self._n_draw:
+            z = self._streams.normal(self._n_draw)
+            z *= self._scale
+            k = 0
+            if c.pos_drift_std > 0:
+                a = self._drift_a
+                z[:, 0:3] *= math.sqrt(1 - a * a) * c.pos_drift_std
+                self._drift *= a
+                self._drift += z[:, 0:3]
+                k = 3
+            x[:, 0:3] += self._drift
+            for cols, std in self._noise:
+                zz = z[:, k:k + 3]
+                zz *= std
+                x[:, cols] += zz
+                k += 3
         else:
-            unwrapped = self._euler_unwrapped + _wrap(euler - self._euler_prev)
+            x[:, 0:3] += self._drift
+        # unwrap the angles so that the filter never sees a 2 pi jump
+        euler = x[:, 6:9].copy()
+        unwrapped = self._euler_unwrapped + _wrap(euler - self._euler_prev)
+        if any_fresh:
+            unwrapped[fresh] = euler[fresh]
         self._euler_prev, self._euler_unwrapped = euler, unwrapped
-        chans["euler"] = unwrapped
-        if c.cutoff_hz is not None:
-            for name in c.filtered:
-                chans[name] = self._lowpass(name, chans[name])
-        chans["euler"] = _wrap(chans["euler"])
-        self._buffer.append(tuple(chans[k] for k in CHANNELS))
-        pos, vel, eul, rates = self._buffer[0]
-        return State(t=state.t, pos=pos.copy(), vel=vel.copy(), euler=eul.copy(),
-                     rates=rates.copy(), motors=np.array(state.motors, dtype=float, copy=True))
+        x[:, 6:9] = unwrapped
+        if self._fcols.size:
+            b, a = self._b, self._a
+            xf = x[:, self._fcols]
+            if any_fresh:  # steady state at a row's first sample
+                self._z1[fresh] = (1.0 - b[0]) * xf[fresh]
+                self._z2[fresh] = (b[2] - a[2]) * xf[fresh]
+            y = b[0] * xf + self._z1
+            self._z1 = b[1] * xf - a[1] * y + self._z2
+            self._z2 = b[2] * xf - a[2] * y
+            x[:, self._fcols] = y
+        x[:, 6:9] = _wrap(x[:, 6:9])
+        ring = self._ring
+        L = ring.shape[0]
+        self._head = (self._head + 1) % L
+        ring[self._head] = x
+        if any_fresh and L > 1:  # until a row's buffer has filled, its oldest is repeated
+            ring[:, fresh] = x[fresh]
+        self._fresh[:] = False
+        out = ring[(self._head + 1) % L]
+        return State(t=state.t, pos=out[:, 0:3].copy(), vel=out[:, 3:6].copy(),
+                     euler=out[:, 6:9].copy(), rates=out[:, 9:12].copy(),
+                     motors=np.array(state.motors, dtype=float, copy=True))

@@ -21,6 +21,14 @@ non-decreasing; a second call at the same ``t`` reuses the same random state, so
 same sample at the same positions, and a consistent one elsewhere (e.g. a plant may ask for the
 wind at the payload ball after asking at the CM: same ``xi``, the local intensity and mean there).
 
+**Per-vehicle streams.** Every vehicle draws its ``n`` from its own counter-based stream
+(:class:`~quadsmc_gym.random_streams.VehicleStreams`; room and jet are two spawned children), and
+keeps its own clock: ``t`` may be an (N,) array of per-vehicle times, ``dt`` is per vehicle, and a
+vehicle whose ``dt`` is 0 draws nothing. A vehicle's turbulence therefore depends on its seed and
+its own times only, not on the batch, and ``reset(n, seed, ids=...)`` restarts only rows ``ids``
+(fresh stationary ``xi`` and streams from ``seed``, one seed per row); this is what makes a
+vector env's sub-env equal a single env with the same seed.
+
 * Room turbulence: ``sigma_room(p) = sigma (1 + wall_gain exp(-d_wall / wall_scale) +
   low_gain max(0, 1 - h / low_altitude))`` with ``d_wall`` the distance to the nearest side wall or
   the ceiling and ``h`` the altitude: the intensity grows near the walls and below 1 m, where the
@@ -49,14 +57,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any, ClassVar
 
 import numpy as np
 
+from quadsmc_gym.random_streams import VehicleStreams
 from quadsmc_gym.vehicle import S500
 from quadsmc_gym.world.aero import AIR_DENSITY
 from quadsmc_gym.world.chamber import CHAMBER, Chamber
 from quadsmc_gym.world.fan import FanJet
-from quadsmc_gym.world.wind import WindField, check_pos, check_time
+from quadsmc_gym.world.wind import WindField, check_ids, check_pos, check_time
 
 __all__ = ["ChamberTurbulence", "OrnsteinUhlenbeck", "induced_velocity"]
 
@@ -76,19 +86,37 @@ class OrnsteinUhlenbeck:
     """Unit-variance OU processes, shape (N, 3), advanced exactly over any step.
 
     ``advance(dt, tau)`` maps xi to ``a xi + sqrt(1 - a^2) n`` with ``a = exp(-dt / tau)``: the
-    exact transition of ``d xi = -xi / tau dt + sqrt(2 / tau) dW``, stationary N(0, 1).
+    exact transition of ``d xi = -xi / tau dt + sqrt(2 / tau) dW``, stationary N(0, 1). Row i
+    draws its ``n`` from stream i of ``rng`` (any seed :class:`VehicleStreams` takes: a
+    ``Generator`` or an int is turned into N per-vehicle streams).
     """
 
-    def __init__(self, n: int, rng: np.random.Generator) -> None:
-        self.rng = rng
-        self.xi = rng.standard_normal((n, 3))  # start in the stationary distribution
+    def __init__(self, n: int, rng: Any) -> None:
+        self.streams = VehicleStreams.from_seed(rng, n)
+        self.xi = self.streams.normal(3)  # start in the stationary distribution
 
-    def advance(self, dt: float, tau: np.ndarray) -> np.ndarray:
-        """Advance by ``dt`` [s] with time constants ``tau`` (N,) [s]; return xi (N, 3)."""
-        a = np.exp(-dt / np.asarray(tau, dtype=float))[:, None]
-        noise = self.rng.standard_normal(self.xi.shape)
-        self.xi = a * self.xi + np.sqrt(np.maximum(1.0 - a * a, 0.0)) * noise
+    def advance(self, dt: float | np.ndarray, tau: np.ndarray,
+                rows: np.ndarray | None = None) -> np.ndarray:
+        """Advance by ``dt`` [s, scalar or (N,)] with time constants ``tau`` (N,) [s]; only the
+        rows of the bool mask ``rows`` (None: all) move and draw. Returns xi (N, 3)."""
+        a = np.exp(-np.asarray(dt, dtype=float) / np.asarray(tau, dtype=float))
+        a = np.broadcast_to(a, self.xi.shape[:1])
+        if rows is None:
+            noise = self.streams.normal(3)
+            self.xi = a[:, None] * self.xi + np.sqrt(np.maximum(1.0 - a * a, 0.0))[:, None] * noise
+            return self.xi
+        idx = np.flatnonzero(rows)
+        noise = self.streams.normal(3, rows=idx)
+        ai = a[idx]
+        self.xi[idx] = (ai[:, None] * self.xi[idx]
+                        + np.sqrt(np.maximum(1.0 - ai * ai, 0.0))[:, None] * noise)
         return self.xi
+
+    def reset_rows(self, ids: np.ndarray, streams: VehicleStreams) -> None:
+        """Restart rows ``ids`` on ``streams`` (len(ids) rows) with a fresh stationary xi."""
+        fresh = streams.copy()
+        self.xi[ids] = fresh.normal(3)
+        self.streams.reseed(ids, fresh)
 
 
 def _positive(owner: str, name: str, v: float, allow_zero: bool = True) -> None:
@@ -136,10 +164,11 @@ class ChamberTurbulence(WindField):
     rotor_radius: float = 0.127
     recirculation_layer: float = 0.3
     chamber: Chamber = CHAMBER
+    vehicle_streams: ClassVar[bool] = True
     _n: int | None = field(default=None, init=False, repr=False)
     _room: OrnsteinUhlenbeck | None = field(default=None, init=False, repr=False)
     _jet: OrnsteinUhlenbeck | None = field(default=None, init=False, repr=False)
-    _t_last: float | None = field(default=None, init=False, repr=False)
+    _t_last: np.ndarray | None = field(default=None, init=False, repr=False)  # (N,), NaN: fresh
 
     def __post_init__(self) -> None:
         o = "ChamberTurbulence"
@@ -179,12 +208,12 @@ class ChamberTurbulence(WindField):
         return self.sigma * (1.0 + self.wall_gain * np.exp(-d_wall / self.wall_scale)
                              + self.low_gain * low)
 
-    def _jet_speed(self, t: float, p: np.ndarray) -> np.ndarray:
+    def _jet_speed(self, t: float | np.ndarray, p: np.ndarray) -> np.ndarray:
         if self.jet is None:
             return np.zeros(p.shape[0])
         return np.linalg.norm(self.jet.velocity(t, p), axis=1)
 
-    def jet_intensity_at(self, t: float, pos: np.ndarray) -> np.ndarray:
+    def jet_intensity_at(self, t: float | np.ndarray, pos: np.ndarray) -> np.ndarray:
         """sigma_jet(p), m/s rms per axis, (N,)."""
         return self.jet_intensity * self._jet_speed(check_time(t), check_pos(pos))
 
@@ -193,43 +222,63 @@ class ChamberTurbulence(WindField):
         v = np.linalg.norm(self.mean_flow(pos), axis=1)
         return self.length_scale / np.maximum(v, self.min_convection_speed)
 
-    def jet_time_constant(self, t: float, pos: np.ndarray) -> np.ndarray:
+    def jet_time_constant(self, t: float | np.ndarray, pos: np.ndarray) -> np.ndarray:
         """tau_jet = L_jet / max(V_min, |U_jet(p)|), s, (N,)."""
         v = self._jet_speed(check_time(t), check_pos(pos))
         return self.jet_length_scale / np.maximum(v, self.min_convection_speed)
 
     # ------------------------------------------------------------------ WindField
-    def reset(self, n: int, seed: int | np.random.Generator | None = None) -> None:
-        if not isinstance(n, (int, np.integer)) or n < 1:
+    def reset(self, n: int, seed: Any = None, ids: np.ndarray | None = None) -> None:
+        """Restart all ``n`` rows (``ids=None``) or only rows ``ids`` (the others untouched):
+        per-vehicle streams from ``seed`` (one per reset row; an int seeds them all), fresh
+        stationary xi, and the row's clock restarts (its next call does not advance it)."""
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
             raise ValueError(f"n = {n!r} must be a positive integer")
-        room_rng, jet_rng = np.random.default_rng(seed).spawn(2)
-        self._n = int(n)
-        self._room = OrnsteinUhlenbeck(self._n, room_rng)
-        self._jet = OrnsteinUhlenbeck(self._n, jet_rng)
-        self._t_last = None
+        if ids is None:
+            streams = VehicleStreams.from_seed(seed, int(n))
+            self._n = int(n)
+            self._room = OrnsteinUhlenbeck(self._n, streams.spawn(0))
+            self._jet = OrnsteinUhlenbeck(self._n, streams.spawn(1))
+            self._t_last = np.full(self._n, np.nan)
+            return
+        if self._room is None or self._jet is None or self._t_last is None or self._n != n:
+            raise RuntimeError("ChamberTurbulence: a partial reset (ids) needs a full "
+                               f"reset(n={n}, seed) first")
+        rows = check_ids(ids, self._n)
+        if rows.size == 0:
+            return
+        streams = VehicleStreams.from_seed(seed, rows.size)
+        self._room.reset_rows(rows, streams.spawn(0))
+        self._jet.reset_rows(rows, streams.spawn(1))
+        self._t_last[rows] = np.nan
 
-    def velocity(self, t: float, pos: np.ndarray) -> np.ndarray:
-        t = check_time(t)
+    def velocity(self, t: float | np.ndarray, pos: np.ndarray) -> np.ndarray:
         p = check_pos(pos)
-        if self._room is None or self._jet is None:
+        if self._room is None or self._jet is None or self._t_last is None:
             raise RuntimeError("ChamberTurbulence.velocity called before reset(n, seed)")
         if p.shape[0] != self._n:
             raise ValueError(f"positions have {p.shape[0]} rows, the field was reset for "
                              f"n = {self._n}")
+        t = check_time(t, self._n)
+        tt = t if isinstance(t, np.ndarray) else np.full(self._n, t)
         mean = self.mean_flow(p)
         u_jet = self._jet_speed(t, p) if self.jet is not None else None
-        if self._t_last is not None:
-            dt = t - self._t_last
-            if dt < 0.0:
-                raise ValueError(f"time went backwards: t = {t} after {self._t_last}; t must be "
-                                 "non-decreasing between resets")
-            if dt > 0.0:
-                v_room = np.maximum(np.linalg.norm(mean, axis=1), self.min_convection_speed)
-                self._room.advance(dt, self.length_scale / v_room)
-                if u_jet is not None:
-                    v_jet = np.maximum(u_jet, self.min_convection_speed)
-                    self._jet.advance(dt, self.jet_length_scale / v_jet)
-        self._t_last = t
+        dt = tt - self._t_last  # NaN on a row's first call after its reset: no advance
+        back = dt < 0.0
+        if back.any():
+            k = int(np.argmax(back))
+            raise ValueError(f"time went backwards: t = {tt[k]} after {self._t_last[k]} (row "
+                             f"{k}); t must be non-decreasing between resets")
+        moving = dt > 0.0
+        if moving.any():
+            rows = None if moving.all() else moving
+            dtm = np.where(moving, dt, 0.0)
+            v_room = np.maximum(np.linalg.norm(mean, axis=1), self.min_convection_speed)
+            self._room.advance(dtm, self.length_scale / v_room, rows)
+            if u_jet is not None:
+                v_jet = np.maximum(u_jet, self.min_convection_speed)
+                self._jet.advance(dtm, self.jet_length_scale / v_jet, rows)
+        self._t_last = tt.copy()
         out = mean + self.room_intensity(p)[:, None] * self._room.xi
         if u_jet is not None:
             out += (self.jet_intensity * u_jet)[:, None] * self._jet.xi

@@ -8,35 +8,61 @@ This module holds the base class and the simple analytic fields (:class:`NoWind`
 :mod:`quadsmc_gym.world.fan`, the chamber turbulence and recirculation in
 :mod:`quadsmc_gym.world.turbulence`.
 
-Calling convention shared by every field: ``t`` is the simulation time in s (finite), ``pos``
-the (N, 3) NED positions in m (finite; a NaN raises ValueError). Stateful fields advance their
-state from one call's ``t`` to the next, so within one episode (between two resets) ``t`` must be
+Calling convention shared by every field: ``t`` is the time in s, a float (every vehicle at the
+same time) or an (N,) array of per-vehicle times (finite), and ``pos`` the (N, 3) NED positions in
+m (finite; a NaN raises ValueError). The plants pass each vehicle's *episode* time (the time since
+that vehicle's last reset, :attr:`AnalyticPlant.episode_t`): a vehicle reset in the middle of a
+batch sees a time-dependent field (a gust, a fan's spin-up) from its own start, exactly as a
+vehicle alone would. Stateful fields advance their state from one call's ``t`` to the next, per
+vehicle, so within one episode (between two resets of that vehicle) its ``t`` must be
 non-decreasing; calling twice with the same ``t`` returns the same value.
+
+Resets: ``reset(n, seed, ids=None)`` restarts all n rows (``ids=None``) or only rows ``ids``
+(a partial reset: the vector env's autoreset), the other rows untouched. Stochastic fields give
+every vehicle its own counter-based stream (:class:`~quadsmc_gym.random_streams.VehicleStreams`),
+so a vehicle's air does not depend on the batch it flies in. ``seed``: None, an int, a
+``SeedSequence``, a ``Generator``, a ``VehicleStreams`` or a sequence of per-row seeds (one per
+reset row; :func:`~quadsmc_gym.random_streams.seed_keys`).
 """
 
 from __future__ import annotations
 
+import inspect
 import math
 from dataclasses import dataclass, field
+from typing import Any, ClassVar
 
 import numpy as np
 
-__all__ = ["Constant", "Gust", "NoWind", "Sinusoid", "SumField", "WindField", "check_pos",
-           "check_time"]
+from quadsmc_gym.random_streams import VehicleStreams
+
+__all__ = ["Constant", "Gust", "NoWind", "Sinusoid", "SumField", "WindField", "check_ids",
+           "check_pos", "check_time", "reset_field", "supports_partial_reset"]
+
+Time = float | np.ndarray
+"""A time argument: a float (s) or an (N,) array of per-vehicle times (s)."""
 
 
 class WindField:
     """Base class of wind fields.
 
     Subclasses implement :meth:`velocity`. :meth:`reset` restarts any internal state (for a
-    stochastic field: its random stream) for ``n`` vehicles from ``seed``.
+    stochastic field: its random streams) for ``n`` vehicles from ``seed``, or for rows ``ids``
+    only. A stochastic field sets ``vehicle_streams = True`` when it accepts a
+    :class:`~quadsmc_gym.random_streams.VehicleStreams` as ``seed`` (one stream per reset row);
+    :class:`SumField` then hands it per-vehicle child streams, and other fields a
+    ``Generator``.
     """
 
-    def reset(self, n: int, seed: int | np.random.Generator | None = None) -> None:
-        """Restart internal state for ``n`` vehicles (deterministic fields ignore it)."""
+    vehicle_streams: ClassVar[bool] = False
 
-    def velocity(self, t: float, pos: np.ndarray) -> np.ndarray:
-        """Air velocity (N, 3), world NED, m/s, at time ``t`` [s] and positions ``pos`` (N, 3)."""
+    def reset(self, n: int, seed: Any = None, ids: np.ndarray | None = None) -> None:
+        """Restart internal state for ``n`` vehicles, or for rows ``ids`` only (deterministic
+        fields ignore it)."""
+
+    def velocity(self, t: Time, pos: np.ndarray) -> np.ndarray:
+        """Air velocity (N, 3), world NED, m/s, at time ``t`` (s, float or (N,)) and positions
+        ``pos`` (N, 3)."""
         raise NotImplementedError
 
     def __add__(self, other: WindField) -> SumField:
@@ -58,8 +84,17 @@ def check_pos(pos: np.ndarray) -> np.ndarray:
 _check_pos = check_pos
 
 
-def check_time(t: float) -> float:
-    """Validate a time: a finite float, else ValueError."""
+def check_time(t: Time, n: int | None = None) -> Time:
+    """Validate a time: a finite float, or a finite 1-D float array (one time per vehicle, of
+    length ``n`` when given); else ValueError. A scalar comes back as a float."""
+    if isinstance(t, np.ndarray) and t.ndim > 0:
+        arr = np.asarray(t, dtype=float)
+        if arr.ndim != 1 or (n is not None and arr.shape[0] != n):
+            raise ValueError(f"time t must be a float or an (N,) array of per-vehicle times"
+                             f"{'' if n is None else f' with N = {n}'}, got shape {arr.shape}")
+        if not np.isfinite(arr).all():
+            raise ValueError(f"time t contains a non-finite value: {arr[~np.isfinite(arr)][0]!r}")
+        return arr
     try:
         tf = float(t)
     except (TypeError, ValueError) as exc:
@@ -67,6 +102,50 @@ def check_time(t: float) -> float:
     if not math.isfinite(tf):
         raise ValueError(f"time t = {t!r} must be a finite number of seconds")
     return tf
+
+
+def check_ids(ids: Any, n: int) -> np.ndarray:
+    """Validate row indices of a partial reset: unique ints in [0, n), as an (M,) intp array."""
+    arr = np.asarray(ids)
+    if arr.dtype == bool:
+        if arr.shape != (n,):
+            raise ValueError(f"ids mask must have shape ({n},), got {arr.shape}")
+        return np.flatnonzero(arr)
+    if arr.size and not np.issubdtype(arr.dtype, np.integer):
+        raise ValueError(f"ids = {ids!r} must be integer row indices")
+    r = arr.astype(np.intp).reshape(-1)
+    if r.size and (r.min() < 0 or r.max() >= n):
+        raise ValueError(f"ids = {r.tolist()} must be row indices in [0, {n})")
+    if np.unique(r).size != r.size:
+        raise ValueError(f"ids = {r.tolist()} must not repeat a row")
+    return r
+
+
+def supports_partial_reset(f: WindField) -> bool:
+    """Whether ``f.reset`` takes the ``ids`` keyword (partial resets)."""
+    try:
+        return "ids" in inspect.signature(f.reset).parameters
+    except (TypeError, ValueError):
+        return False
+
+
+def reset_field(f: WindField, n: int, seed: Any, ids: np.ndarray | None = None) -> None:
+    """``f.reset(n, seed[, ids=ids])``, with a clear error for a field that cannot reset a
+    subset of its rows."""
+    if ids is None:
+        f.reset(n, seed)
+        return
+    if not supports_partial_reset(f):
+        raise ValueError(f"wind field {type(f).__name__} cannot reset a subset of vehicles: its "
+                         "reset(n, seed) has no 'ids' keyword (needed by partial plant resets "
+                         "and the vector env's autoreset); add reset(n, seed, ids=None)")
+    f.reset(n, seed, ids=ids)
+
+
+def _times(t: Time, n: int) -> np.ndarray:
+    """A validated time as an (n,) float array."""
+    tt = check_time(t, n)
+    return tt if isinstance(tt, np.ndarray) else np.full(n, tt)
 
 
 def _vec3(owner: str, value: tuple[float, float, float]) -> None:
@@ -78,9 +157,10 @@ def _vec3(owner: str, value: tuple[float, float, float]) -> None:
 class NoWind(WindField):
     """Still air."""
 
-    def velocity(self, t: float, pos: np.ndarray) -> np.ndarray:
-        check_time(t)
-        return np.zeros_like(_check_pos(pos))
+    def velocity(self, t: Time, pos: np.ndarray) -> np.ndarray:
+        p = _check_pos(pos)
+        check_time(t, p.shape[0])
+        return np.zeros_like(p)
 
 
 @dataclass(frozen=True)
@@ -92,9 +172,9 @@ class Constant(WindField):
     def __post_init__(self) -> None:
         _vec3("Constant wind v", self.v)
 
-    def velocity(self, t: float, pos: np.ndarray) -> np.ndarray:
-        check_time(t)
+    def velocity(self, t: Time, pos: np.ndarray) -> np.ndarray:
         p = _check_pos(pos)
+        check_time(t, p.shape[0])
         return np.broadcast_to(np.asarray(self.v, dtype=float), p.shape).copy()
 
 
@@ -141,31 +221,35 @@ class Gust(WindField):
         if self.shape not in GUST_SHAPES:
             raise ValueError(f"Gust.shape = {self.shape!r}; allowed: {', '.join(GUST_SHAPES)}")
 
-    def _edge(self, s: float) -> float:
-        s = min(max(s, 0.0), 1.0)
-        return 0.5 * (1.0 - math.cos(math.pi * s)) if self.shape == "1-cos" else s
+    def _edge(self, s: np.ndarray) -> np.ndarray:
+        s = np.clip(s, 0.0, 1.0)
+        return 0.5 * (1.0 - np.cos(np.pi * s)) if self.shape == "1-cos" else s
 
-    def profile(self, t: float) -> float:
-        """The gust envelope g(t) in [0, 1]."""
+    def profile(self, t: Time) -> Time:
+        """The gust envelope g(t) in [0, 1]: a float for a float t, (N,) for (N,) times."""
         t = check_time(t)
+        g = self._profile(np.atleast_1d(t))
+        return g if isinstance(t, np.ndarray) else float(g[0])
+
+    def _profile(self, t: np.ndarray) -> np.ndarray:
         fall = self.rise_time if self.fall_time is None else self.fall_time
         tau = t - self.t_start
-        if tau < 0.0:
-            return 0.0
-        if tau < self.rise_time:
-            return self._edge(tau / self.rise_time)
-        tau -= self.rise_time
-        if tau <= self.hold_time:
-            return 1.0
-        tau -= self.hold_time
-        if tau < fall:
-            return 1.0 - self._edge(tau / fall)
-        return 0.0
+        g = np.zeros(t.shape)
+        rising = (tau >= 0.0) & (tau < self.rise_time)
+        if rising.any():
+            g[rising] = self._edge(tau[rising] / self.rise_time)
+        tau2 = tau - self.rise_time
+        g[(tau >= self.rise_time) & (tau2 <= self.hold_time)] = 1.0
+        tau3 = tau2 - self.hold_time
+        falling = (tau2 > self.hold_time) & (tau3 < fall)
+        if falling.any():
+            g[falling] = 1.0 - self._edge(tau3[falling] / fall)
+        return g
 
-    def velocity(self, t: float, pos: np.ndarray) -> np.ndarray:
+    def velocity(self, t: Time, pos: np.ndarray) -> np.ndarray:
         p = _check_pos(pos)
-        g = self.profile(t)
-        return np.broadcast_to(g * np.asarray(self.amplitude, dtype=float), p.shape).copy()
+        g = self._profile(_times(t, p.shape[0]))
+        return g[:, None] * np.asarray(self.amplitude, dtype=float)
 
 
 @dataclass(frozen=True)
@@ -192,11 +276,11 @@ class Sinusoid(WindField):
         if not math.isfinite(self.phase):
             raise ValueError(f"Sinusoid.phase = {self.phase!r} must be finite")
 
-    def velocity(self, t: float, pos: np.ndarray) -> np.ndarray:
+    def velocity(self, t: Time, pos: np.ndarray) -> np.ndarray:
         p = _check_pos(pos)
-        s = math.sin(2.0 * math.pi * self.frequency_hz * check_time(t) + self.phase)
-        v = np.asarray(self.mean, dtype=float) + s * np.asarray(self.amplitude, dtype=float)
-        return np.broadcast_to(v, p.shape).copy()
+        s = np.sin(2.0 * math.pi * self.frequency_hz * _times(t, p.shape[0]) + self.phase)
+        return np.asarray(self.mean, dtype=float) + s[:, None] * np.asarray(self.amplitude,
+                                                                             dtype=float)
 
 
 @dataclass(frozen=True)
@@ -204,20 +288,32 @@ class SumField(WindField):
     """The sum of several fields."""
 
     fields: tuple[WindField, ...] = field(default_factory=tuple)
+    vehicle_streams: ClassVar[bool] = True
 
-    def reset(self, n: int, seed: int | np.random.Generator | None = None) -> None:
-        # One child stream per field, spawned from the seed, so adding a field never changes the
-        # draws of the others.
-        children = np.random.default_rng(seed).spawn(len(self.fields))
-        for f, rng in zip(self.fields, children, strict=True):
-            f.reset(n, rng)
+    def child_seeds(self, n_rows: int, seed: Any) -> list[Any]:
+        """The seed each field gets from ``reset`` for ``n_rows`` reset rows: child ``j`` of the
+        per-vehicle streams of ``seed`` (``VehicleStreams.spawn(j)``), so adding a field never
+        changes the draws of the others and a vehicle's draws depend on its own seed only;
+        fields without ``vehicle_streams`` get a ``Generator`` seeded from those child keys."""
+        root = VehicleStreams.from_seed(seed, n_rows)
+        out: list[Any] = []
+        for j, f in enumerate(self.fields):
+            child = root.spawn(j)
+            out.append(child if f.vehicle_streams
+                       else np.random.default_rng(child.keys.tolist()))
+        return out
+
+    def reset(self, n: int, seed: Any = None, ids: np.ndarray | None = None) -> None:
+        rows = n if ids is None else check_ids(ids, n).size
+        for f, s in zip(self.fields, self.child_seeds(rows, seed), strict=True):
+            reset_field(f, n, s, None if ids is None else np.asarray(ids))
 
     def __post_init__(self) -> None:
         for f in self.fields:
             if not isinstance(f, WindField):
                 raise ValueError(f"SumField.fields must be WindField instances, got {f!r}")
 
-    def velocity(self, t: float, pos: np.ndarray) -> np.ndarray:
+    def velocity(self, t: Time, pos: np.ndarray) -> np.ndarray:
         p = _check_pos(pos)
         out = np.zeros_like(p)
         for f in self.fields:

@@ -1,0 +1,336 @@
+"""Per-vehicle, counter-based random streams that do not depend on the batch they sit in.
+
+Why. A batch of N vehicles drawing its noise from one ``np.random.Generator`` makes vehicle i's
+numbers depend on N and on the other rows (row i gets the draws after rows 0..i-1). Then a
+vector env of 64 sub-envs cannot equal 64 single envs with the same seeds. Here every vehicle
+owns a stream: a 64-bit **key** and a 64-bit **counter**. Its j-th 64-bit word is a pure
+function of (key, j), so a vehicle's numbers are the same alone, in a batch of 1024, after its
+neighbours were reset, or when it is moved to another row.
+
+Generator. Word j of the stream with key K is the SplitMix64 output ``mix64(K + (j + 1) G)``,
+``G = 0x9E3779B97F4A7C15`` (the golden-ratio increment) and ``mix64`` Stafford's "Mix13"
+finaliser (the output function of SplitMix64; Steele, Lea & Flood 2014, "Fast splittable
+pseudorandom number generators", OOPSLA). That is exactly the SplitMix64 sequence seeded with K,
+evaluated at random access, in numpy uint64 arithmetic (wrap-around modulo 2^64 is intended).
+Two vehicles' streams could only overlap if their keys differed by a multiple m G with |m| below
+the number of words drawn; with keys drawn uniformly from 2^64 the chance for a pair is about
+2 C / 2^64 for C words per stream (C = 10^8 words, a day of 250 Hz flight with 20 normals per
+tick for 1024 vehicles: ~5e-6 for all 5e5 pairs together).
+
+Uniforms use the top 53 bits, ``u = ((w >> 11) + 0.5) 2^-53``, strictly inside (0, 1); normals
+are Box-Muller pairs ``sqrt(-2 ln u1) (cos, sin)(theta)`` (tails to 8.6 sigma) with the angle
+theta uniform on [0, 2 pi) from 62 bits of a second word, its cosine and sine built from two
+a table with + and * only (see ``_unit_circle``): no libm call whose result could depend on
+the array's layout, and 3x faster than numpy's float64 sin/cos here.
+
+Keys. :func:`seed_keys` turns a seed into N keys: an int / ``SeedSequence`` / None through
+``np.random.SeedSequence(seed).generate_state(N, uint64)`` (prefix-consistent: the first key of
+N equals the key of one vehicle), a ``Generator`` by drawing N uint64, and a sequence of N seeds
+one per vehicle (vehicle i's key then depends on seed i only: the vector env's per-sub-env seeds).
+:meth:`VehicleStreams.spawn` derives independent child streams (e.g. the room and the jet
+turbulence of one wind field) by hashing the keys with the child's index, vectorised.
+
+Every call works on all N rows (or a row subset) at once: no per-vehicle Python loop.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+__all__ = ["VehicleStreams", "as_streams", "mix64", "seed_keys"]
+
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_M1 = np.uint64(0xBF58476D1CE4E5B9)
+_M2 = np.uint64(0x94D049BB133111EB)
+_SPAWN = np.uint64(0xD1B54A32D192ED03)  # odd constant separating child indices
+_S30, _S27, _S31, _S11 = (np.uint64(k) for k in (30, 27, 31, 11))
+_TWO_PI = 2.0 * np.pi
+_U53 = 2.0**-53
+
+
+# Angles for Box-Muller without libm (numpy's float64 sin/cos are scalar libm calls here, ~20x
+# slower than arithmetic): an angle's 62 bits split into a table index a (12 bits) and a
+# remainder d in [0, 2 pi / 4096) (50 bits); cos / sin of a come from a table computed once and
+# cos(a + d), sin(a + d) from the angle-sum identities with cos d = 1 - d^2/2 + d^4/24 and
+# sin d = d - d^3/6 + d^5/120 (|d| < 1.6e-3: truncation errors < 1e-20). Only real +, * on
+# float64 arrays: exact IEEE operations elementwise, whatever the array's length or layout
+# (numpy's complex multiply is not: its SIMD loop fuses multiply-adds), so a vehicle's angle
+# never depends on the batch. Absolute error < 1e-15.
+_TABLE_BITS = 12
+_COS_TAB = np.cos(np.arange(2**_TABLE_BITS) * (_TWO_PI / 2**_TABLE_BITS))
+_SIN_TAB = np.sin(np.arange(2**_TABLE_BITS) * (_TWO_PI / 2**_TABLE_BITS))
+_S_IDX = np.uint64(64 - _TABLE_BITS)
+_S_REM = np.uint64(64 - _TABLE_BITS - 50)
+_REM_MASK = np.uint64(2**50 - 1)
+_REM_SCALE = _TWO_PI / 2**_TABLE_BITS * 2.0**-50
+
+
+def _unit(w: np.ndarray) -> np.ndarray:
+    """53-bit uniforms in (0, 1) from uint64 words (new float64 array of w's shape)."""
+    u = (w >> _S11).view(np.int64).astype(np.float64)  # int64 -> float64 is the fast cast
+    u += 0.5
+    u *= _U53
+    return u
+
+
+def _unit_circle(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(cos, sin) of angles uniform in [0, 2 pi) from uint64 words (62 bits used, see the table
+    note above), two new float64 arrays of w's shape."""
+    idx = (w >> _S_IDX).view(np.int64)
+    d = ((w >> _S_REM) & _REM_MASK).view(np.int64).astype(np.float64)
+    d += 0.5
+    d *= _REM_SCALE
+    d2 = d * d
+    sd = d2 * (1.0 / 120.0)
+    sd -= 1.0 / 6.0
+    sd *= d2
+    sd += 1.0
+    sd *= d  # sin d
+    cd = d2 * (1.0 / 24.0)
+    cd -= 0.5
+    cd *= d2
+    cd += 1.0  # cos d
+    ca = _COS_TAB[idx]
+    sa = _SIN_TAB[idx]
+    c = ca * cd
+    c -= sa * sd
+    s = sa * cd
+    s += ca * sd
+    return c, s
+
+
+def mix64(x: np.ndarray) -> np.ndarray:
+    """SplitMix64's finaliser (Mix13), elementwise on a uint64 array; returns a new array."""
+    z = np.array(x, dtype=np.uint64, copy=True)
+    if z.ndim == 0:
+        with np.errstate(over="ignore"):  # numpy scalars warn on wrap-around, arrays do not
+            z = z.reshape(1)
+            _mix_inplace(z)
+            return z[0]
+    _mix_inplace(z)
+    return z
+
+
+_OFFSETS: dict[tuple[int, ...], np.ndarray] = {}
+
+
+def _offsets(shape: tuple[int, ...]) -> np.ndarray:
+    """Word offsets 1..prod(shape) as a uint64 array broadcastable against (R, 1): shape
+    (*shape[:-1], 1, shape[-1]) (cached; read-only)."""
+    j = _OFFSETS.get(shape)
+    if j is None:
+        total = math.prod(shape)
+        j = np.arange(1, total + 1, dtype=np.uint64).reshape(*shape[:-1], 1, shape[-1])
+        j.setflags(write=False)
+        _OFFSETS[shape] = j
+    return j
+
+
+def _mix_inplace(z: np.ndarray) -> None:
+    """Mix13 in place on a uint64 array (see :func:`mix64`)."""
+    t = z >> _S30
+    z ^= t
+    z *= _M1
+    np.right_shift(z, _S27, out=t)
+    z ^= t
+    z *= _M2
+    np.right_shift(z, _S31, out=t)
+    z ^= t
+
+
+def _check_count(k: int) -> None:
+    if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 0:
+        raise ValueError(f"k = {k!r} must be an integer >= 0")
+
+
+def seed_keys(seed: Any, n: int) -> np.ndarray:
+    """N stream keys (uint64, (n,)) from a seed.
+
+    Args:
+        seed: None (fresh OS entropy), an int, a ``np.random.SeedSequence``, a
+            ``np.random.Generator`` (draws n uint64 from it), a :class:`VehicleStreams` of n rows
+            (its keys), or a sequence (list, tuple, 1-D array) of n per-vehicle seeds of those
+            kinds (key i from seed i alone).
+        n: number of vehicles (>= 1).
+    """
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"n = {n!r} must be an integer >= 1")
+    n = int(n)
+    if isinstance(seed, VehicleStreams):
+        if seed.n != n:
+            raise ValueError(f"VehicleStreams has {seed.n} rows, need {n}")
+        return seed.keys
+    if seed is None or isinstance(seed, (int, np.integer, np.random.SeedSequence)):
+        if isinstance(seed, (bool, np.bool_)):
+            raise ValueError(f"seed = {seed!r} must be an int, not a bool")
+        if isinstance(seed, (int, np.integer)) and seed < 0:
+            raise ValueError(f"seed = {seed!r} must be >= 0")
+        ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(
+            None if seed is None else int(seed))
+        return ss.generate_state(n, np.uint64)
+    if isinstance(seed, np.random.Generator):
+        return seed.integers(0, np.iinfo(np.uint64).max, size=n, dtype=np.uint64,
+                             endpoint=True)
+    if isinstance(seed, (Sequence, np.ndarray)) and not isinstance(seed, (str, bytes)):
+        seeds = list(seed)
+        if len(seeds) != n:
+            raise ValueError(f"got {len(seeds)} per-vehicle seeds, need {n}")
+        return np.array([seed_keys(s, 1)[0] for s in seeds], dtype=np.uint64)
+    raise ValueError(f"seed = {seed!r}; allowed: None, an int >= 0, a SeedSequence, a Generator, "
+                     f"a VehicleStreams or a sequence of {n} of those")
+
+
+def _rows(n: int, rows: Any) -> np.ndarray | slice:
+    """Normalise a row selection (None, bool mask (n,), or int indices) for fancy indexing."""
+    if rows is None:
+        return slice(None)
+    r = np.asarray(rows)
+    if r.dtype == bool:
+        if r.shape != (n,):
+            raise ValueError(f"row mask must have shape ({n},), got {r.shape}")
+        return np.flatnonzero(r)
+    r = r.astype(np.intp, copy=False).reshape(-1)
+    if r.size and (r.min() < -n or r.max() >= n):
+        raise ValueError(f"row indices {r.tolist()} out of range for {n} rows")
+    return r
+
+
+class VehicleStreams:
+    """N independent counter-based random streams, one per vehicle (see the module doc).
+
+    Args:
+        keys: stream keys, (N,) uint64.
+        counters: words already drawn per stream, (N,) uint64 (default 0).
+    """
+
+    def __init__(self, keys: np.ndarray, counters: np.ndarray | None = None) -> None:
+        k = np.array(keys, dtype=np.uint64, copy=True).reshape(-1)
+        if k.size < 1:
+            raise ValueError("VehicleStreams needs at least one key")
+        self.keys = k
+        if counters is None:
+            self.counters = np.zeros(k.shape, dtype=np.uint64)
+        else:
+            c = np.array(counters, dtype=np.uint64, copy=True).reshape(-1)
+            if c.shape != k.shape:
+                raise ValueError(f"counters {c.shape} must match keys {k.shape}")
+            self.counters = c
+
+    @classmethod
+    def from_seed(cls, seed: Any, n: int) -> VehicleStreams:
+        """Streams for ``n`` vehicles from any seed :func:`seed_keys` accepts."""
+        if isinstance(seed, VehicleStreams):
+            if seed.n != n:
+                raise ValueError(f"VehicleStreams has {seed.n} rows, need {n}")
+            return seed.copy()
+        return cls(seed_keys(seed, n))
+
+    @property
+    def n(self) -> int:
+        """Number of streams (vehicles)."""
+        return int(self.keys.shape[0])
+
+    def copy(self) -> VehicleStreams:
+        """An independent copy (same keys and counters)."""
+        return VehicleStreams(self.keys, self.counters)
+
+    def spawn(self, child: int) -> VehicleStreams:
+        """Child streams number ``child`` (>= 0): new keys hashed from (key, child), counters 0.
+
+        Children of different indices, and children vs the parent, are independent streams.
+        """
+        if isinstance(child, bool) or not isinstance(child, (int, np.integer)) or child < 0:
+            raise ValueError(f"child = {child!r} must be an integer >= 0")
+        with np.errstate(over="ignore"):
+            tag = mix64(np.uint64(child + 1) * _SPAWN)
+        return VehicleStreams(mix64(self.keys ^ tag))
+
+    def select(self, ids: Any) -> VehicleStreams:
+        """The streams of rows ``ids`` (indices or bool mask), copied, in that order."""
+        r = _rows(self.n, ids)
+        return VehicleStreams(self.keys[r], self.counters[r])
+
+    def reseed(self, ids: Any, keys: np.ndarray | VehicleStreams) -> None:
+        """Restart rows ``ids`` with new ``keys`` (len(ids),) uint64 (counters 0), or take the
+        keys *and* counters of a :class:`VehicleStreams` of len(ids) rows."""
+        r = _rows(self.n, ids)
+        m = len(self.keys[r])
+        if isinstance(keys, VehicleStreams):
+            if keys.n != m:
+                raise ValueError(f"reseed of {m} rows got {keys.n} streams")
+            self.keys[r] = keys.keys
+            self.counters[r] = keys.counters
+            return
+        k = np.asarray(keys, dtype=np.uint64).reshape(-1)
+        if k.shape != (m,):
+            raise ValueError(f"reseed of {m} rows got {k.shape[0]} keys")
+        self.keys[r] = k
+        self.counters[r] = 0
+
+    # ------------------------------------------------------------------ draws
+    def _raw(self, shape: tuple[int, ...], rows: Any) -> np.ndarray:
+        """The next prod(shape) words of the selected rows as a (*shape[:-2], rows, shape[-1])
+        uint64 block: word index j = (leading index) * shape[-1] + last index. Advances the
+        rows' counters. Integer array arithmetic wraps silently (no overflow warnings)."""
+        r = _rows(self.n, rows)
+        total = math.prod(shape)
+        j = _offsets(shape)
+        if isinstance(r, slice):
+            ctr, keys = self.counters, self.keys
+        else:
+            ctr, keys = self.counters[r], self.keys[r]
+        x = ctr[:, None] + j  # (lead..., R, last)
+        x *= _GOLDEN
+        x += keys[:, None]
+        _mix_inplace(x)
+        if isinstance(r, slice):
+            self.counters += np.uint64(total)
+        else:
+            self.counters[r] = ctr + np.uint64(total)
+        return x
+
+    def words(self, k: int, rows: Any = None) -> np.ndarray:
+        """The next ``k`` 64-bit words of each stream (rows: None = all, indices or bool mask),
+        (rows, k) uint64; advances those rows' counters by k."""
+        _check_count(k)
+        return self._raw((k,), rows)
+
+    def uniform(self, k: int, rows: Any = None) -> np.ndarray:
+        """``k`` uniforms in (0, 1) per stream, 53-bit resolution, (rows, k) float64; uses k
+        words per stream."""
+        _check_count(k)
+        return _unit(self._raw((k,), rows))
+
+    def normal(self, k: int, rows: Any = None) -> np.ndarray:
+        """``k`` standard normals per stream, (rows, k) float64.
+
+        Box-Muller on pairs of words: with m = ceil(k / 2), words 0..m-1 give the radii
+        ``sqrt(-2 ln u)`` (53-bit uniforms u), words m..2m-1 the angles (62 bits, through the
+        angle table); normal j < m is ``r_j cos(theta_j)``, normal m + j is ``r_j sin(theta_j)``.
+        Uses 2m words per stream (an odd k discards the last sine).
+        """
+        _check_count(k)
+        m = (k + 1) // 2
+        w = self._raw((2, m), rows)  # (2, R, m): radius words, angle words
+        r = _unit(w[0])
+        np.log(r, out=r)
+        r *= -2.0
+        np.sqrt(r, out=r)
+        c, s = _unit_circle(w[1])
+        out = np.empty((r.shape[0], 2 * m))
+        np.multiply(c, r, out=out[:, :m])
+        np.multiply(s, r, out=out[:, m:])
+        return out[:, :k] if 2 * m != k else out
+
+    def __repr__(self) -> str:
+        return f"VehicleStreams(n={self.n})"
+
+
+def as_streams(seed: Any, n: int) -> VehicleStreams:
+    """``seed`` as :class:`VehicleStreams` of ``n`` rows (a VehicleStreams passes through,
+    copied; anything else through :func:`seed_keys`)."""
+    return VehicleStreams.from_seed(seed, n)
