@@ -51,7 +51,16 @@ Forces and torques per physics substep (``physics_dt``, default 2 ms: 2 substeps
 Everything is batch-first: the state is a structure-of-arrays ``(rows, N)`` float64 block so every
 numpy call works on contiguous rows of N vehicles; there is no per-vehicle Python loop. There is no
 randomness inside the plant: a seed only reaches the wind field, and the same seed gives
-bit-identical states.
+bit-identical states. Vehicle i of a batch flies bit-identically to the same vehicle alone
+(fixed-order sums, no BLAS).
+
+Clocks and partial resets: :attr:`t` is the plant time since the last full reset;
+:attr:`episode_t` (N,) is each vehicle's time since its own last reset. ``reset(..., ids=rows)``
+restarts only those rows (state, motor model and PWM latch, pendulum ball, landed flag, their
+wind rows and random streams); the others are untouched. Everything time-dependent per vehicle
+(the wind field's time argument, the PWM latch phase, the every-8-ticks re-orthonormalisation)
+runs on the vehicle's episode clock, so a vehicle reset in the middle of a batch flies exactly
+as a vehicle alone from the same reset.
 """
 
 from __future__ import annotations
@@ -68,7 +77,7 @@ from quadsmc_gym.plant.motors import MotorModel
 from quadsmc_gym.vehicle import S500, VehicleParams
 from quadsmc_gym.world.aero import AIR_DENSITY, ground_effect_factor
 from quadsmc_gym.world.payload import Payload, payload_from_name
-from quadsmc_gym.world.wind import WindField
+from quadsmc_gym.world.wind import WindField, check_ids, reset_field
 
 __all__ = ["DRAG_MODELS", "PAYLOAD_MODELS", "AnalyticPlant"]
 
@@ -291,75 +300,143 @@ class AnalyticPlant:
                                              np.zeros(3)).T.copy()
 
     # ------------------------------------------------------------------ reset / state
-    def reset(self, seed: int | None = None, pos: np.ndarray | None = None,
-              euler: np.ndarray | None = None, motors: np.ndarray | None = None, *,
-              vel: np.ndarray | None = None, rates: np.ndarray | None = None) -> State:
-        """Restart every vehicle; returns the initial State.
+    def reset(self, seed: int | Sequence[int] | None = None, pos: np.ndarray | None = None,
+              euler: np.ndarray | None = None, motors: np.ndarray | None = None,
+              ids: np.ndarray | Sequence[int] | None = None, *, vel: np.ndarray | None = None,
+              rates: np.ndarray | None = None) -> State:
+        """Restart every vehicle (``ids=None``) or only rows ``ids``; returns the State (all N).
 
         Args:
-            seed: seeds the wind field (the plant itself draws nothing).
-            pos: CM positions (N, 3) or (3,), world NED, m; default landed at the floor centre
-                ``(0, 0, -cm_height_landed)``. Below the floor is an error.
-            euler: ZYX Euler angles (N, 3) or (3,), rad; default level, yaw 0.
-            motors: initial motor factors (N, 4) or (4,) in [0, 1] (the motor lag and the PWM
+            seed: seeds the wind field (the plant itself draws nothing): an int, a Generator, or
+                one seed per reset row (a sequence; row i's wind then depends on its seed only).
+            pos: CM positions (M, 3) or (3,), world NED, m, for the M reset rows; default landed
+                at the floor centre ``(0, 0, -cm_height_landed)``. Below the floor is an error.
+            euler: ZYX Euler angles (M, 3) or (3,), rad; default level, yaw 0.
+            motors: initial motor factors (M, 4) or (4,) in [0, 1] (the motor lag and the PWM
                 latch start there); default 0.
-            vel: initial CM velocities (N, 3), world NED, m/s (plant-specific extra; default 0).
-            rates: initial body rates (N, 3), FRD, rad/s (plant-specific extra; default 0).
+            ids: rows to restart (indices or an (N,) bool mask); None: all. The other rows keep
+                their state, motor model, latch, wind state and clock; vehicle parameters given
+                by :meth:`set_vehicles` take effect for the reset rows only (the others' stay
+                pending for their next reset).
+            vel: initial CM velocities (M, 3), world NED, m/s (plant-specific extra; default 0).
+            rates: initial body rates (M, 3), FRD, rad/s (plant-specific extra; default 0).
         """
-        if self._pending_vehicles is not None:
-            self._vehicles = self._pending_vehicles
-            self._pending_vehicles = None
-            self._apply_vehicles()
         n = self.n
-        p0 = check_state_array("pos", pos, n, 3, np.zeros(3))
+        rows = np.arange(n) if ids is None else check_ids(ids, n)
+        full = ids is None
+        m = rows.size
+        if self._pending_vehicles is not None:
+            self._take_pending(rows, full)
+        h_landed = self._h_landed[rows]
+        p0 = check_state_array("pos", pos, m, 3, np.zeros(3))
         if pos is None:
-            p0[:, 2] = -self._h_landed
-        below = p0[:, 2] > -self._h_landed + _FLOOR_EPS
+            p0[:, 2] = -h_landed
+        below = p0[:, 2] > -h_landed + _FLOOR_EPS
         if self.floor and below.any():
             i = int(np.argmax(below))
             raise ValueError(f"pos[{i}] z = {p0[i, 2]!r} m is below the floor height; allowed: "
-                             f"z <= -cm_height_landed = {-self._h_landed[i]!r} (NED, z down)")
-        e0 = check_state_array("euler", euler, n, 3, np.zeros(3))
-        v0 = check_state_array("vel", vel, n, 3, np.zeros(3))
-        w0 = check_state_array("rates", rates, n, 3, np.zeros(3))
+                             f"z <= -cm_height_landed = {-h_landed[i]!r} (NED, z down)")
+        e0 = check_state_array("euler", euler, m, 3, np.zeros(3))
+        v0 = check_state_array("vel", vel, m, 3, np.zeros(3))
+        w0 = check_state_array("rates", rates, m, 3, np.zeros(3))
         if motors is None:
-            u0 = np.zeros((n, 4))
+            u0 = np.zeros((m, 4))
         else:
-            u0 = check_motor_command(motors, n)
+            u0 = check_motor_command(motors, m)
         X = self._X
-        X[...] = 0.0
-        X[_POS] = p0.T
-        X[_VEL] = v0.T
-        X[_ROT] = rotmat_from_euler(e0).transpose(0, 2, 1).reshape(n, 9).T
-        X[_W] = w0.T
-        self.motors.reset(u0)
-        self._tick = 0
-        self._landed = (p0[:, 2] >= -self._h_landed - _FLOOR_EPS) & self.floor
-        if self._landed.any():
-            X[_VEL][:, self._landed] = 0.0
-            X[_W][:, self._landed] = 0.0
-        if self.wind is not None:
-            self.wind.reset(n, seed)
-        self._update_wind()
+        if full:
+            X[...] = 0.0
+            self._tick = 0
+            self._ep_tick = np.zeros(n, dtype=np.int64)
+        else:
+            X[:, rows] = 0.0
+            self._ep_tick[rows] = 0
+        X[_POS, rows] = p0.T
+        X[_VEL, rows] = v0.T
+        X[_ROT, rows] = rotmat_from_euler(e0).transpose(0, 2, 1).reshape(m, 9).T
+        X[_W, rows] = w0.T
+        self._same_clock = bool((self._ep_tick == self._ep_tick[0]).all())
+        self.motors.reset(u0, None if full else rows)
+        landed = (p0[:, 2] >= -h_landed - _FLOOR_EPS) & self.floor
+        if full:
+            self._landed = landed
+        else:
+            self._landed[rows] = landed
+        lr = rows[landed]
+        if lr.size:
+            X[_VEL, lr] = 0.0
+            X[_W, lr] = 0.0
+        if self.wind is not None and m:
+            reset_field(self.wind, n, seed, None if full else rows)
+        if full:
+            self._update_wind()
+        elif m:
+            # every row is asked (the field's API is all rows); only the reset rows' last_wind
+            # changes: the others keep the wind of their last tick. Stateful built-in fields
+            # return the others' next-tick value again at the next step (same time, no draw).
+            keep = self._wind_t.copy()
+            self._update_wind()
+            keep[:, rows] = self._wind_t[:, rows]
+            self._wind_t[...] = keep
         if self._pendulum:
-            self._init_ball()
+            self._init_ball(rows)
         self._state = self._make_state()
         return self._state
 
-    def _init_ball(self) -> None:
-        """Hang each ball at rest in equilibrium under its attach point (or on the floor)."""
+    def _take_pending(self, rows: np.ndarray, full: bool) -> None:
+        """Move the pending per-vehicle parameters of ``rows`` into force (all rows on a full
+        reset), rebuilding the parameter arrays but keeping the other rows' state."""
+        pending = self._pending_vehicles
+        assert pending is not None
+        if full:
+            self._vehicles = pending
+            self._pending_vehicles = None
+            self._apply_vehicles()
+            return
+        new = list(self._vehicles)
+        for i in rows.tolist():
+            new[i] = pending[i]
+        if all(p is v or p == v for p, v in zip(pending, new, strict=True)):
+            self._pending_vehicles = None
+        if new == self._vehicles:
+            return
+        saved = (self._X.copy(), self.motors.u.copy(), self.motors._prev_cmd.copy(),
+                 self._landed.copy(), self._wind_t.copy())
+        self._vehicles = new
+        self._apply_vehicles()
+        x, u, prev, landed, wind = saved
+        self._X[...] = x
+        self.motors.u[...] = u
+        self.motors._prev_cmd[...] = prev
+        self._landed = landed
+        self._wind_t[...] = wind
+
+    def _init_ball(self, rows: np.ndarray) -> None:
+        """Hang each ball of ``rows`` at rest in equilibrium under its attach point (or on the
+        floor)."""
         X = self._X
         a_world = _matvec3(self._rot(X), self._attach)
         b = X[_POS] + a_world
         b[2] += self._p_len + self._g / self._k_over_mp  # static stretch m g / k
         b[2] = np.minimum(b[2], -self._p_radius)
-        X[_BPOS] = b
-        X[_BVEL] = 0.0
+        X[_BPOS, rows] = b[:, rows]
+        X[_BVEL, rows] = 0.0
 
     @property
     def t(self) -> float:
-        """Simulation time, s."""
+        """Simulation time since the last full reset, s."""
         return self._tick * self.dt
+
+    @property
+    def episode_t(self) -> np.ndarray:
+        """Each vehicle's time since its own last reset, s, (N,)."""
+        return self._ep_tick * self.dt
+
+    def _clock(self) -> float | np.ndarray:
+        """The vehicles' episode time for the wind and the PWM latch: a float while every
+        vehicle's clock agrees (bit-identical to the (N,) array the built-in fields would get),
+        else (N,)."""
+        return self._ep_tick[0] * self.dt if self._same_clock else self._ep_tick * self.dt
 
     @property
     def state(self) -> State:
@@ -385,7 +462,7 @@ class AnalyticPlant:
         if self.wind is None:
             self._wind_t[...] = 0.0
             return
-        w = np.asarray(self.wind.velocity(self.t, self._X[_POS].T), dtype=float)
+        w = np.asarray(self.wind.velocity(self._clock(), self._X[_POS].T), dtype=float)
         if w.shape != (self.n, 3) or not np.isfinite(w).all():
             raise ValueError(f"wind field returned {w.shape} / non-finite values; need finite "
                              f"(N, 3) = ({self.n}, 3)")
@@ -644,15 +721,22 @@ class AnalyticPlant:
                 X[20, bh] = bz[bh]
                 X[_BVEL][:, bh] = 0.0
 
-    def _orthonormalise(self) -> None:
-        """Gram-Schmidt on the columns of R (removes RK4's slow drift off SO(3))."""
+    def _orthonormalise(self, rows: np.ndarray | None = None) -> None:
+        """Gram-Schmidt on the columns of R (removes RK4's slow drift off SO(3)), for all
+        vehicles or the bool mask ``rows``."""
         C = self._X[_ROT].reshape(3, 3, self.n)  # C[j] = column j
+        if rows is not None:
+            C = C[:, :, rows]
         c0 = C[0] / np.sqrt(_dot3(C[0], C[0]))
         c1 = C[1] - c0 * _dot3(c0, C[1])
         c1 /= np.sqrt(_dot3(c1, c1))
-        C[0] = c0
-        C[1] = c1
-        C[2] = c0[_CYC1] * c1[_CYC2] - c0[_CYC2] * c1[_CYC1]
+        c2 = c0[_CYC1] * c1[_CYC2] - c0[_CYC2] * c1[_CYC1]
+        if rows is None:
+            C[0] = c0
+            C[1] = c1
+            C[2] = c2
+        else:
+            self._X[_ROT, :][:, rows] = np.concatenate([c0, c1, c2])
 
     def _rot(self, X: np.ndarray) -> np.ndarray:
         """View of R (3, 3, N), R[i, j], body FRD -> world NED, from a state block."""
@@ -661,7 +745,7 @@ class AnalyticPlant:
     def step(self, motors: np.ndarray) -> State:
         """Advance one control tick with motor commands (N, 4) in [0, 1]; returns the State."""
         cmd = check_motor_command(motors, self.n)
-        t_tick = self.t
+        t_tick = self._clock()  # per-vehicle episode time: the PWM latch phase is the vehicle's
         self._update_wind()
         h = self.physics_dt
         for i in range(self.n_substeps):
@@ -679,8 +763,14 @@ class AnalyticPlant:
                     self._floor_contact(None, self._acc_z_start)
         self.motors.end_tick(cmd)
         self._tick += 1
-        if self._tick % _ORTHO_EVERY == 0:
-            self._orthonormalise()
+        self._ep_tick += 1
+        if self._same_clock:
+            if self._ep_tick[0] % _ORTHO_EVERY == 0:
+                self._orthonormalise()
+        else:
+            due = self._ep_tick % _ORTHO_EVERY == 0
+            if due.any():
+                self._orthonormalise(None if due.all() else due)
         self._state = self._make_state()
         return self._state
 
