@@ -30,8 +30,18 @@ Physics per control tick (``dt = 1 / control_hz`` = 4 ms), ``n_substeps`` MuJoCo
 
 N = 1 steps one ``MjData`` with ``mj_step``; N > 1 steps a ``mujoco.batch.Batch`` whose qpos,
 qvel, ctrl, qfrc_applied and xfrc_applied are bound as live ``(N, ...)`` views. Only qpos and
-qvel are read back (derived fields of a Batch lag one substep). All frame conversions go through
-:mod:`quadsmc_gym.frames`: MuJoCo's world is z-up (x north, y west) with FLU bodies.
+qvel are read back (derived fields of a Batch lag one substep). Vehicle i of a Batch flies
+bit-identically to the same vehicle alone.
+
+Clocks and partial resets: :attr:`t` is the plant time since the last full reset,
+:attr:`episode_t` (N,) each vehicle's time since its own reset. ``reset(..., ids=rows)``
+restarts only those rows (``Batch.reset(ids)``, their motor model and PWM latch, ball, wind rows
+and random streams, and their per-vehicle model fields when :meth:`set_vehicles` changed them);
+the others are untouched. The wind field's time argument and the PWM latch phase run on each
+vehicle's episode clock, so a vehicle reset mid-batch flies as a vehicle alone from that reset.
+
+All frame conversions go through :mod:`quadsmc_gym.frames`: MuJoCo's world is z-up (x north,
+y west) with FLU bodies.
 """
 
 from __future__ import annotations
@@ -59,7 +69,7 @@ from quadsmc_gym.vehicle import S500, VehicleParams
 from quadsmc_gym.world.aero import drag_force, ground_effect_factor, rotational_drag
 from quadsmc_gym.world.chamber import CHAMBER
 from quadsmc_gym.world.payload import Payload, payload_from_name
-from quadsmc_gym.world.wind import WindField
+from quadsmc_gym.world.wind import WindField, check_ids, reset_field
 
 __all__ = ["CHAMBER_HALF_X", "CHAMBER_HALF_Y", "CHAMBER_HEIGHT", "MujocoPlant"]
 
@@ -245,11 +255,20 @@ class MujocoPlant:
         vs = self._vehicles
         if rebuild:
             self._build(vs[0])
-        n = self.n
+        self._vehicle_arrays()
+        self.motors = MotorModel(self.n, self._tau, self.pwm_rate_hz)
+        if self.n == 1 or all(v == vs[0] for v in vs):
+            return  # the model compiled for vehicle 0 is every vehicle's
+        self._write_model_rows(None)
+
+    def _vehicle_arrays(self) -> None:
+        """The (N,) / (N, k) numpy parameter arrays from the per-vehicle parameters."""
+        vs = self._vehicles
 
         def col(name: str) -> np.ndarray:
             return np.array([getattr(v, name) for v in vs], dtype=float)
 
+        self._m = col("m")
         self._tmax = col("Tmax")
         self._qmax = col("Qmax")
         self._k2 = col("K2")
@@ -257,8 +276,8 @@ class MujocoPlant:
         self._g = col("g")
         self._rotor_z = col("rotor_z")
         self._h_landed = col("cm_height_landed")
+        self._tau = col("motor_tau")
         self._spin = np.array([v.motor_spin for v in vs])  # (N, 4)
-        self.motors = MotorModel(n, col("motor_tau"), self.pwm_rate_hz)
         pls = [payload_from_name(self._payload_arg, v) for v in vs]
         if self.payload is not None:
             self._attach = np.array([p.attach for p in pls])  # (N, 3) body FRD, m
@@ -266,15 +285,19 @@ class MujocoPlant:
             self._p_len = np.array([p.length for p in pls])
             self._p_radius = np.array([p.radius for p in pls])
             self._p_mass = np.array([p.mass for p in pls])
-        if n == 1 or all(v == vs[0] for v in vs):
-            return  # the model compiled for vehicle 0 is every vehicle's
+
+    def _write_model_rows(self, rows: np.ndarray | None) -> None:
+        """Per-simulation model fields of the Batch for ``rows`` (None: all) from the numpy
+        arrays; fields equal to the compiled model's stay shared on a full write."""
+        vs = self._vehicles
+        n = self.n
         m = self.model
         i = self._info
         rotor_sites = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, s)
                        for s in names.ROTOR_SITES]
         # (MjModel field, index into its per-simulation row, (N, ...) values)
         fields: list[tuple[str, tuple, np.ndarray]] = [
-            ("body_mass", (i.vehicle_body,), col("m")),
+            ("body_mass", (i.vehicle_body,), self._m),
             ("body_inertia", (i.vehicle_body,), np.array([v.inertia for v in vs])),
             ("opt.gravity", (), np.column_stack([np.zeros(n), np.zeros(n), -self._g])),
             ("actuator_gear", (self._sl_u, 5), -(self._spin * (self._qmax / self._tmax)[:, None])),
@@ -287,11 +310,40 @@ class MujocoPlant:
             else:
                 fields.append(("body_pos", (i.payload_body,), ned_to_mj(self._attach)))
         b = self._batch
+        assert b is not None
         for field, idx, arr in fields:
-            if (arr == arr[0]).all():
-                continue  # equal to vehicle 0, i.e. to the model
-            b.expand(field)[(slice(None), *idx)] = arr
-        b.set_const()  # body_invweight0, tendon_invweight0, ... follow the new masses
+            if rows is None:
+                if (arr == arr[0]).all():
+                    continue  # equal to vehicle 0, i.e. to the model
+                b.expand(field)[(slice(None), *idx)] = arr
+            else:
+                b.expand(field)[(rows, *idx)] = arr[rows]
+        if rows is None:
+            b.set_const()  # body_invweight0, tendon_invweight0, ... follow the new masses
+        else:
+            b.set_const(ids=rows)
+
+    def _take_pending(self, rows: np.ndarray, full: bool) -> None:
+        """Put the pending per-vehicle parameters of ``rows`` in force (all on a full reset);
+        on a partial reset of a Batch only those rows' model fields are written."""
+        pending = self._pending
+        assert pending is not None
+        if full or self.n == 1:
+            self._vehicles = pending
+            self._pending = None
+            self._apply_vehicles(rebuild=True)
+            return
+        new = list(self._vehicles)
+        for k in rows.tolist():
+            new[k] = pending[k]
+        if all(p == v for p, v in zip(pending, new, strict=True)):
+            self._pending = None
+        if new == self._vehicles:
+            return
+        self._vehicles = new
+        self._vehicle_arrays()
+        self.motors.tau[...] = self._tau
+        self._write_model_rows(rows)
 
     def set_external_wrench(self, force_ned: np.ndarray | None = None,
                             torque_frd: np.ndarray | None = None) -> None:
@@ -301,40 +353,47 @@ class MujocoPlant:
         self._ext_torque = check_state_array("torque_frd", torque_frd, self.n, 3, np.zeros(3))
 
     # ------------------------------------------------------------------ reset / state
-    def reset(self, seed: int | None = None, pos: np.ndarray | None = None,
-              euler: np.ndarray | None = None, motors: np.ndarray | None = None, *,
-              vel: np.ndarray | None = None, rates: np.ndarray | None = None) -> State:
-        """Restart every vehicle; returns the initial State.
+    def reset(self, seed: int | Sequence[int] | None = None, pos: np.ndarray | None = None,
+              euler: np.ndarray | None = None, motors: np.ndarray | None = None,
+              ids: np.ndarray | Sequence[int] | None = None, *, vel: np.ndarray | None = None,
+              rates: np.ndarray | None = None) -> State:
+        """Restart every vehicle (``ids=None``) or only rows ``ids``; returns the State (all N).
 
         Args:
-            seed: seeds the wind field (the plant itself draws nothing).
-            pos: CM positions (N, 3) or (3,), world NED, m; default landed at the floor centre
-                ``(0, 0, -cm_height_landed)``, where the landing gear stands still. Below the
-                landed height or outside the chamber is an error.
-            euler: ZYX Euler angles (N, 3) or (3,), rad; default level, yaw 0.
-            motors: initial motor factors (N, 4) or (4,) in [0, 1] (the motor lag and the PWM
+            seed: seeds the wind field (the plant itself draws nothing): an int, a Generator, or
+                one seed per reset row (a sequence; row i's wind then depends on its seed only).
+            pos: CM positions (M, 3) or (3,) of the M reset rows, world NED, m; default landed at
+                the floor centre ``(0, 0, -cm_height_landed)``, where the landing gear stands
+                still. Below the landed height or outside the chamber is an error.
+            euler: ZYX Euler angles (M, 3) or (3,), rad; default level, yaw 0.
+            motors: initial motor factors (M, 4) or (4,) in [0, 1] (the motor lag and the PWM
                 latch start there); default 0.
-            vel: initial CM velocities (N, 3), world NED, m/s (default 0).
-            rates: initial body rates (N, 3), FRD, rad/s (default 0).
+            ids: rows to restart (indices or an (N,) bool mask); None: all. The other rows keep
+                their state, motor model, latch, wind state and clock; vehicle parameters given
+                by :meth:`set_vehicles` take effect for the reset rows only.
+            vel: initial CM velocities (M, 3), world NED, m/s (default 0).
+            rates: initial body rates (M, 3), FRD, rad/s (default 0).
 
         The payload ball starts at rest: hanging (string taut at its static stretch) below its
         anchor when there is room above the floor, else lying on the floor under the anchor
         (beside the foot for the offset payload; the rod variant lays its ball on the floor at
         the rod's length, pointing away from the vehicle).
         """
-        if self._pending is not None:
-            self._vehicles = self._pending
-            self._pending = None
-            self._apply_vehicles(rebuild=True)
         n = self.n
-        p0 = check_state_array("pos", pos, n, 3, np.zeros(3))
+        full = ids is None
+        rows = np.arange(n) if full else check_ids(ids, n)
+        m = rows.size
+        if self._pending is not None:
+            self._take_pending(rows, full)
+        h_landed = self._h_landed[rows]
+        p0 = check_state_array("pos", pos, m, 3, np.zeros(3))
         if pos is None:
-            p0[:, 2] = -self._h_landed
-        below = p0[:, 2] > -self._h_landed + _FLOOR_EPS
+            p0[:, 2] = -h_landed
+        below = p0[:, 2] > -h_landed + _FLOOR_EPS
         if below.any():
             k = int(np.argmax(below))
             raise ValueError(f"pos[{k}] z = {p0[k, 2]!r} m is below the landed height; allowed: "
-                             f"z <= -cm_height_landed = {-self._h_landed[k]!r} (NED, z down)")
+                             f"z <= -cm_height_landed = {-h_landed[k]!r} (NED, z down)")
         lim = np.array([CHAMBER_HALF_X, CHAMBER_HALF_Y])
         outside = (np.abs(p0[:, :2]) >= lim).any(axis=1) | (p0[:, 2] <= -CHAMBER_HEIGHT)
         if outside.any():
@@ -342,50 +401,69 @@ class MujocoPlant:
             raise ValueError(f"pos[{k}] = {p0[k].tolist()} m is outside the chamber; allowed: "
                              f"|x| < {CHAMBER_HALF_X}, |y| < {CHAMBER_HALF_Y}, "
                              f"-{CHAMBER_HEIGHT} < z (NED)")
-        e0 = check_state_array("euler", euler, n, 3, np.zeros(3))
-        v0 = check_state_array("vel", vel, n, 3, np.zeros(3))
-        w0 = check_state_array("rates", rates, n, 3, np.zeros(3))
-        u0 = np.zeros((n, 4)) if motors is None else check_motor_command(motors, n)
+        e0 = check_state_array("euler", euler, m, 3, np.zeros(3))
+        v0 = check_state_array("vel", vel, m, 3, np.zeros(3))
+        w0 = check_state_array("rates", rates, m, 3, np.zeros(3))
+        u0 = np.zeros((m, 4)) if motors is None else check_motor_command(motors, m)
+        if m == 0:
+            return self._state
 
         if self._batch is None:
             mujoco.mj_resetData(self.model, self._data)
-        else:
+        elif full:
             self._batch.reset(stage=mujoco.mjtStage.mjSTAGE_NONE)
+        else:
+            self._batch.reset(ids=rows, stage=mujoco.mjtStage.mjSTAGE_NONE)
         qpos, qvel = self._qpos, self._qvel
-        qpos[:, self._sl_p] = ned_to_mj(p0)
-        qpos[:, self._sl_q] = mj_quat_from_euler(e0)
-        qvel[:, self._sl_v] = ned_to_mj(v0)
-        qvel[:, self._sl_w] = ned_to_mj(w0)
+        qpos[rows, self._sl_p] = ned_to_mj(p0)
+        qpos[rows, self._sl_q] = mj_quat_from_euler(e0)
+        qvel[rows, self._sl_v] = ned_to_mj(v0)
+        qvel[rows, self._sl_w] = ned_to_mj(w0)
         if self.payload is not None:
-            self._init_ball(p0, e0)
-        self._ctrl[...] = 0.0
-        self._qfrc[...] = 0.0
-        self._xfrc[...] = 0.0
-        self.motors.reset(u0)
-        self._tick = 0
+            self._init_ball(p0, e0, rows)
+        self._ctrl[rows] = 0.0
+        self._qfrc[rows] = 0.0
+        self._xfrc[rows] = 0.0
+        self.motors.reset(u0, None if full else rows)
+        if full:
+            self._tick = 0
+            self._ep_tick = np.zeros(n, dtype=np.int64)
+            self._wind = np.zeros((n, 3))
+        else:
+            self._ep_tick[rows] = 0
+        self._same_clock = bool((self._ep_tick == self._ep_tick[0]).all())
         if self.wind is not None:
-            self.wind.reset(n, seed)
-        self._wind = np.zeros((n, 3))
+            reset_field(self.wind, n, seed, None if full else rows)
         if self._batch is None:
             mujoco.mj_forward(self.model, self._data)
         self._state = self._make_state()
-        self._update_wind(self._state.pos)  # last_wind is the wind at the start pose
+        # last_wind is the wind at the start pose for the reset rows; the others keep the wind
+        # of their last tick (stateful built-in fields give them the same value again at the
+        # next step: same time, no new draw)
+        keep = self._wind.copy()
+        self._update_wind(self._state.pos)
+        if not full:
+            keep[rows] = self._wind[rows]
+            self._wind = keep
         return self._state
 
-    def _anchor_world(self, p0: np.ndarray, e0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Payload anchor (N, 3) world NED and the rotations body FRD -> NED (N, 3, 3)."""
+    def _anchor_world(self, p0: np.ndarray, e0: np.ndarray,
+                      rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Payload anchors (M, 3) world NED of ``rows`` and their rotations body FRD -> NED
+        (M, 3, 3)."""
         r = rotmat_from_euler(e0)
-        return p0 + np.einsum("nij,nj->ni", r, self._attach), r
+        return p0 + _matvec(r, self._attach[rows]), r
 
-    def _init_ball(self, p0: np.ndarray, e0: np.ndarray) -> None:
-        """Place each payload ball at rest, hanging if there is room, else on the floor."""
-        anchor, r = self._anchor_world(p0, e0)
-        rest_z = -(self._p_radius - self._info.ball_penetration)  # NED z of a resting ball
+    def _init_ball(self, p0: np.ndarray, e0: np.ndarray, rows: np.ndarray) -> None:
+        """Place the payload balls of ``rows`` (p0, e0: (M, 3) of those rows) at rest, hanging
+        if there is room, else on the floor."""
+        anchor, r = self._anchor_world(p0, e0, rows)
+        rest_z = -(self._p_radius[rows] - self._info.ball_penetration)  # NED z of a resting ball
         i = self._info
         if self.string == "tendon":
-            stretch = self._string_stretch()
+            stretch = self._string_stretch()[rows]
             hang = anchor.copy()
-            hang[:, 2] += self._p_len + stretch
+            hang[:, 2] += self._p_len[rows] + stretch
             floor = anchor.copy()
             floor[:, 2] = rest_z
             # lying under an anchor that sits on a foot: roll it beside the foot (cosmetic: the
@@ -394,15 +472,15 @@ class MujocoPlant:
             norm = np.linalg.norm(out, axis=1, keepdims=True)
             foot_r = float(self.model.geom_size[mujoco.mj_name2id(
                 self.model, mujoco.mjtObj.mjOBJ_GEOM, names.FOOT_GEOMS[0]), 0])
-            shift = self._p_radius + foot_r + _BALL_SHIFT_MARGIN
+            shift = self._p_radius[rows] + foot_r + _BALL_SHIFT_MARGIN
             floor[:, :2] += np.where(norm > 1e-6, out / np.maximum(norm, 1e-12), 0.0) * \
                 shift[:, None]
             ball = np.where((hang[:, 2] <= rest_z)[:, None], hang, floor)
-            self._qpos[:, i.payload_qpos:i.payload_qpos + 3] = ned_to_mj(ball)
-            self._qpos[:, i.payload_qpos + 3:i.payload_qpos + 7] = [1.0, 0.0, 0.0, 0.0]
-            self._qvel[:, i.payload_dof:i.payload_dof + 6] = 0.0
+            self._qpos[rows, i.payload_qpos:i.payload_qpos + 3] = ned_to_mj(ball)
+            self._qpos[rows, i.payload_qpos + 3:i.payload_qpos + 7] = [1.0, 0.0, 0.0, 0.0]
+            self._qvel[rows, i.payload_dof:i.payload_dof + 6] = 0.0
         else:
-            length = self._p_len
+            length = self._p_len[rows]
             drop = rest_z - anchor[:, 2]  # >= length: room to hang
             hangs = drop >= length
             horiz = np.sqrt(np.maximum(length**2 - np.minimum(drop, length) ** 2, 0.0))
@@ -416,12 +494,12 @@ class MujocoPlant:
             d_world[:, 2] = np.where(hangs, length, drop)
             d_world /= length[:, None]
             # joint rotation taking the rod's rest direction (FLU (0,0,-1)) onto d (body FLU)
-            d_body = ned_to_mj(np.einsum("nji,nj->ni", r, d_world))
+            d_body = ned_to_mj((r * d_world[:, :, None]).sum(axis=1))  # R^T d, fixed order
             q = np.column_stack([1.0 - d_body[:, 2], d_body[:, 1], -d_body[:, 0],
-                                 np.zeros(self.n)])
+                                 np.zeros(rows.size)])
             q /= np.linalg.norm(q, axis=1, keepdims=True)
-            self._qpos[:, i.payload_qpos:i.payload_qpos + 4] = q
-            self._qvel[:, i.payload_dof:i.payload_dof + 3] = 0.0
+            self._qpos[rows, i.payload_qpos:i.payload_qpos + 4] = q
+            self._qvel[rows, i.payload_dof:i.payload_dof + 3] = 0.0
 
     def _string_stretch(self) -> np.ndarray:
         """Static stretch of the taut string under the hanging ball, m, (N,).
@@ -442,8 +520,19 @@ class MujocoPlant:
 
     @property
     def t(self) -> float:
-        """Simulation time, s."""
+        """Simulation time since the last full reset, s."""
         return self._tick * self.dt
+
+    @property
+    def episode_t(self) -> np.ndarray:
+        """Each vehicle's time since its own last reset, s, (N,)."""
+        return self._ep_tick * self.dt
+
+    def _clock(self) -> float | np.ndarray:
+        """The vehicles' episode time for the wind and the PWM latch: a float while every
+        vehicle's clock agrees (bit-identical to the (N,) array the built-in fields would get),
+        else (N,)."""
+        return self._ep_tick[0] * self.dt if self._same_clock else self._ep_tick * self.dt
 
     @property
     def state(self) -> State:
@@ -486,7 +575,7 @@ class MujocoPlant:
     def _update_wind(self, pos_ned: np.ndarray) -> None:
         if self.wind is None:
             return
-        w = np.asarray(self.wind.velocity(self.t, pos_ned), dtype=float)
+        w = np.asarray(self.wind.velocity(self._clock(), pos_ned), dtype=float)
         if w.shape != (self.n, 3) or not np.isfinite(w).all():
             raise ValueError(f"wind field returned shape {w.shape} or non-finite values; need "
                              f"finite ({self.n}, 3) m/s")
@@ -517,7 +606,7 @@ class MujocoPlant:
             scale = scale * ge
             tz_base = torque[:, 2] * FLIP[2]
             yaw_excess = (ge - 1.0) * self._qmax  # per unit of sum(spin u)
-        t_tick = self.t
+        t_tick = self._clock()  # per-vehicle episode time: the PWM latch phase is the vehicle's
         h = self.physics_dt
         mm = self.motors
         ctrl = self._ctrl
@@ -534,6 +623,7 @@ class MujocoPlant:
                 self._batch.step()
         mm.end_tick(cmd)
         self._tick += 1
+        self._ep_tick += 1
         self._state = self._make_state()
         return self._state
 
