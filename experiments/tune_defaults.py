@@ -102,11 +102,10 @@ def _figure8_table(controller: str, gains: dict[str, Any], quick: bool) -> dict[
             env = gym.make("quadsmc_gym/S500Figure8-v0", backend=backend, scenario=scenario)
             ctrl = SMCController(gains=g) if controller == "smc" else PIDController(gains=g)
             log = rollout(env, ctrl, seed=0)
+            ph = env.unwrapped.trajectory.phase("figure8")
             env.close()
-            fig8 = log.meta.get("phases", {}).get("figure8") if isinstance(
-                log.meta.get("phases"), dict) else None
             m_all = log.metrics()
-            m = log.metrics(window=tuple(fig8)) if fig8 else m_all
+            m = log.metrics(window=(ph.t_start, ph.t_end))
             rows[key][nm] = {"figure8_phase": m, "whole_flight": m_all}
             print(f"  figure8 {key:24s} {nm:10s} pos_total {m['pos_total_cm']:.2f} cm  "
                   f"att_total {m['att_total_deg']:.2f} deg  crashed {m['crashed']:.0f}  "

@@ -5,15 +5,16 @@ validation of :mod:`quadsmc_gym.tune.validation`) fly ``P`` gain sets x ``J`` *s
 one trajectory flown under one noise realisation) as ``N = P x J`` vehicles of one batched plant
 and one controller; vehicle ``v = p J + j`` flies gain set ``p`` in slot ``j``.
 
-**Common random numbers.** The sensor model and the wind turbulence draw one noise row per
-vehicle from a ``numpy.random.Generator``. Seeded normally, the noise a vehicle sees would depend
-on its index and on N: the same gains would score differently in different slots of a swarm
-(measured: 0.50 to 0.69 for eight copies of the default SMC gains on the nominal step tests), so
-an optimiser would compare particles under different disturbances and the best cost would not
-reproduce when the best set is re-flown alone. :class:`TiledGenerator` draws every noise array
-for the J slots only and repeats it for the P gain sets: every gain set meets exactly the same
-disturbances, whatever P is and wherever it sits in the batch, so the cost is a function of the
-gains alone (tested: a set scores the same alone and in any slot of a batch).
+**Common random numbers.** The sensor model and the wind turbulence draw their noise from
+per-vehicle streams (:mod:`quadsmc_gym.random_streams`). Seeded with one integer, vehicle i
+would get stream i: the same gains would score differently in different slots of a swarm
+(measured before this scheme: 0.50 to 0.69 for eight copies of the default SMC gains on the
+nominal step tests), an optimiser would compare particles under different disturbances, and the
+best cost would not reproduce when the best set is re-flown alone. :func:`slot_seeds` gives
+every vehicle of slot j the same per-vehicle seed, whatever its gain set: every gain set meets
+exactly the same disturbances, whatever P is and wherever it sits in the batch, so the cost is a
+function of the gains alone (tested: a set scores the same alone and in any slot of a batch, bit
+for bit, which also needs the plants' per-vehicle arithmetic to be independent of N).
 """
 
 from __future__ import annotations
@@ -31,8 +32,7 @@ from quadsmc_gym.trajectories import Reference, Trajectory
 from quadsmc_gym.vehicle import S500, VehicleParams
 from quadsmc_gym.world.scenarios import Scenario, get_scenario
 
-__all__ = ["PLANTS", "BatchFlight", "TiledGenerator", "fly_batch", "make_controller",
-           "make_plant"]
+__all__ = ["PLANTS", "BatchFlight", "fly_batch", "make_controller", "make_plant", "slot_seeds"]
 
 PLANTS = ("analytic", "mujoco")
 TILT_CRASH_RAD = math.radians(80.0)
@@ -43,79 +43,18 @@ FLOOR_MARGIN_M = 0.02
 """Back within this of the landed CM height while flying is a crash."""
 
 
-class TiledGenerator(np.random.Generator):
-    """A Generator whose draws of leading size ``block * reps`` repeat one block ``reps`` times.
+def slot_seeds(seed: int, slots: int, reps: int) -> tuple[list[int], list[int]]:
+    """Per-vehicle seeds (wind, sensors) of N = reps x slots vehicles: vehicle ``p slots + j``
+    gets slot j's seeds, so every gain set meets the same noise (common random numbers).
 
-    Draws whose first dimension is ``block * reps`` (one value per vehicle) are drawn for
-    ``block`` rows and tiled: row ``p * block + j`` equals row ``j``. Other shapes draw normally.
-    ``spawn`` keeps the tiling, so a wind field that spawns child streams stays tiled.
-
-    Args:
-        bit_generator: the underlying ``numpy.random.BitGenerator``.
-        block: J, the rows that differ (slots), >= 1.
-        reps: P, how many times the block repeats (gain sets), >= 1.
+    The slot seeds are ``SeedSequence(seed)``'s two children (wind, sensors), each expanded to
+    ``slots`` 64-bit integers; the plants and the sensor model take a sequence of N per-vehicle
+    seeds (:func:`quadsmc_gym.random_streams.seed_keys`: vehicle i's stream from seed i alone).
     """
-
-    def __init__(self, bit_generator: np.random.BitGenerator, block: int = 1,
-                 reps: int = 1) -> None:
-        super().__init__(bit_generator)
-        if block < 1 or reps < 1:
-            raise ValueError(f"block = {block}, reps = {reps} must be >= 1")
-        self.block = int(block)
-        self.reps = int(reps)
-
-    @classmethod
-    def from_seed(cls, seed: int | np.random.SeedSequence, block: int,
-                  reps: int) -> TiledGenerator:
-        """A tiled PCG64 generator seeded like ``np.random.default_rng(seed)``."""
-        return cls(np.random.PCG64(seed), block, reps)
-
-    def spawn(self, n_children: int) -> list[TiledGenerator]:  # type: ignore[override]
-        return [TiledGenerator(bg, self.block, self.reps)
-                for bg in self.bit_generator.spawn(n_children)]
-
-    def _tiled(self, size: Any) -> tuple[int, ...] | None:
-        if size is None:
-            return None
-        shape = (int(size),) if np.ndim(size) == 0 else tuple(int(s) for s in size)
-        if shape and shape[0] == self.block * self.reps and self.reps > 1:
-            return (self.block, *shape[1:])
-        return None
-
-    def _tile(self, a: np.ndarray) -> np.ndarray:
-        return np.tile(a, (self.reps,) + (1,) * (a.ndim - 1))
-
-    def standard_normal(self, size: Any = None, dtype: Any = np.float64,
-                        out: Any = None) -> Any:
-        small = self._tiled(size)
-        if small is None or out is not None:
-            return super().standard_normal(size, dtype=dtype, out=out)
-        return self._tile(super().standard_normal(small, dtype=dtype))
-
-    def normal(self, loc: Any = 0.0, scale: Any = 1.0, size: Any = None) -> Any:
-        small = self._tiled(size)
-        if small is None or np.ndim(loc) or np.ndim(scale):
-            return super().normal(loc, scale, size)
-        return self._tile(super().normal(loc, scale, small))
-
-    def uniform(self, low: Any = 0.0, high: Any = 1.0, size: Any = None) -> Any:
-        small = self._tiled(size)
-        if small is None or np.ndim(low) or np.ndim(high):
-            return super().uniform(low, high, size)
-        return self._tile(super().uniform(low, high, small))
-
-    def integers(self, low: Any, high: Any = None, size: Any = None, dtype: Any = np.int64,
-                 endpoint: bool = False) -> Any:
-        small = self._tiled(size)
-        if small is None or np.ndim(low) or np.ndim(high):
-            return super().integers(low, high, size, dtype=dtype, endpoint=endpoint)
-        return self._tile(super().integers(low, high, small, dtype=dtype, endpoint=endpoint))
-
-    def random(self, size: Any = None, dtype: Any = np.float64, out: Any = None) -> Any:
-        small = self._tiled(size)
-        if small is None or out is not None:
-            return super().random(size, dtype=dtype, out=out)
-        return self._tile(super().random(small, dtype=dtype))
+    ss_wind, ss_sensors = np.random.SeedSequence(int(seed)).spawn(2)
+    wind = [int(k) for k in ss_wind.generate_state(slots, np.uint64)]
+    sens = [int(k) for k in ss_sensors.generate_state(slots, np.uint64)]
+    return wind * reps, sens * reps
 
 
 def make_plant(plant: str, n: int, scenario: Scenario, vehicle: VehicleParams,
@@ -235,14 +174,15 @@ def fly_batch(gains: SMCGains | PIDGains, trajectories: Sequence[Trajectory], *,
     pl = make_plant(plant, n, sc, vehicle, physics_dt)
     sensors = sc.make_sensors()
     pos0 = ref["pos"][0][slot]
+    plant_seeds, sensor_seeds = slot_seeds(seed, j_slots, p)
     if start_hover:
         euler0 = np.zeros((n, 3))
         euler0[:, 2] = ref["yaw"][0][slot]
-        state = pl.reset(seed=TiledGenerator.from_seed(seed, j_slots, p), pos=pos0,
-                         euler=euler0, motors=np.full((n, 4), vehicle.hover_throttle))
+        state = pl.reset(seed=plant_seeds, pos=pos0, euler=euler0,
+                         motors=np.full((n, 4), vehicle.hover_throttle))
     else:
-        state = pl.reset(seed=TiledGenerator.from_seed(seed, j_slots, p))
-    sensors.reset(n, TiledGenerator.from_seed(seed + 1, j_slots, p))
+        state = pl.reset(seed=plant_seeds)
+    sensors.reset(n, sensor_seeds)
 
     pos = np.empty((ticks + 1, n, 3))
     eul = np.empty((ticks + 1, n, 3))

@@ -13,9 +13,15 @@ ITAE           int (t - t_step) |e(t)| / step dt over the hold, s^2   ``itae_ref
                                                                       1 s has ITAE 1 s^2)
 overshoot      peak past the target, fraction of the step             0.20 (20 %)
 undershoot     initial move the wrong way, fraction of the step       0.20
-settling time  time to stay within 2 % of the step, s (inf -> 2 x     ``hold_s`` (5 s)
-               the hold)
+settling time  time to stay within 5 % (``settle_band``) of the step,  ``hold_s`` (5 s)
+               s (never -> 2 x the hold)
 =============  =====================================================  ============
+
+The settling band is 5 %, not the textbook 2 %: in the nominal scenario (room turbulence, VIO
+drift and noise) the default SMC and PID gains still wander 0.7 to 3.4 % of the step away from
+the target in the last 2 s of a 5 s hold (measured over 3 noise seeds), so a 2 % band measures
+the noise, not the gains: the sub-score jumped between 0.5 and its never-settled value 2.0 from
+one noise seed to the next, and a PSO on one noise seed learned that seed.
 
 The test's score is the equal-weight mean of the four sub-scores, each clipped to
 [0, ``SUBSCORE_CAP``]; a gain set's cost is the mean over the four tests. A vehicle that crashes
@@ -26,8 +32,7 @@ Every evaluation starts from the same seed and every gain set of a batch meets e
 wind and sensor noise (common random numbers, :mod:`quadsmc_gym.tune.batchflight`), so the cost
 of a gain vector is a deterministic function of the vector alone: the same alone, in any slot of
 a swarm, in any chunk of a parallel evaluation. ``n_noise > 1`` averages every test over that
-many independent noise realisations (more vehicles in the same batch: the cost rises far less
-than linearly, the per-tick Python overhead dominates).
+many independent noise realisations (n_noise times the vehicles in the same batch).
 """
 
 from __future__ import annotations
@@ -77,6 +82,7 @@ class StepObjective:
         pre_s: hover before the step, s. hold_s: flight after the step, s.
         seed: seed of the wind and sensor noise (the same for every evaluation).
         itae_ref: ITAE normalisation, s^2.
+        settle_band: settling band, fraction of the step (module docstring), in (0, 1).
         n_noise: noise realisations per test (>= 1); the test cost is their mean.
         physics_dt: the plant's physics substep, s (None: the plant's default, 2 ms).
         controller_kwargs: extra arguments of the controller (e.g. ``mixer="simple"``).
@@ -94,6 +100,7 @@ class StepObjective:
     hold_s: float = 5.0
     seed: int = 0
     itae_ref: float = 1.0
+    settle_band: float = 0.05
     n_noise: int = 1
     physics_dt: float | None = None
     controller_kwargs: dict[str, Any] = field(default_factory=dict)
@@ -111,6 +118,8 @@ class StepObjective:
             v = getattr(self, k)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{k} = {v!r} must be finite and > 0")
+        if not (isinstance(self.settle_band, (int, float)) and 0.0 < self.settle_band < 1.0):
+            raise ValueError(f"settle_band = {self.settle_band!r} must be in (0, 1)")
         if not (isinstance(self.n_noise, (int, np.integer)) and self.n_noise >= 1):
             raise ValueError(f"n_noise = {self.n_noise!r} must be an integer >= 1")
         if not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
@@ -140,6 +149,7 @@ class StepObjective:
         return {"kind": "step", "controller": self.controller, "plant": self.plant,
                 "scenario": sc, "tests": list(self.tests), "pre_s": self.pre_s,
                 "hold_s": self.hold_s, "seed": int(self.seed), "itae_ref": self.itae_ref,
+                "settle_band": self.settle_band,
                 "n_noise": int(self.n_noise), "physics_dt": self.physics_dt,
                 "controller_kwargs": dict(self.controller_kwargs)}
 
@@ -187,7 +197,8 @@ class StepObjective:
         err = (yy - y1[None, :, None]) / size[None, :, None]
         n_slots = y.shape[1]
         itae_raw = np.stack([itae(t, err[:, j], t0=ts[j]) for j in range(n_slots)], axis=1)
-        info = [step_info(t, yy[:, j], y0[j], y1[j], t0=ts[j]) for j in range(n_slots)]
+        info = [step_info(t, yy[:, j], y0[j], y1[j], t0=ts[j], band=self.settle_band)
+                for j in range(n_slots)]
         over = np.stack([i.overshoot_pct for i in info], axis=1) / 100.0
         under = np.stack([i.undershoot_pct for i in info], axis=1) / 100.0
         settle = np.stack([i.settling_time_s for i in info], axis=1)

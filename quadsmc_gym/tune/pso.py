@@ -32,7 +32,7 @@ from quadsmc_gym.tune.isolation import import_pyswarms, isolated_global_rng, qui
 from quadsmc_gym.tune.objective import StepObjective
 from quadsmc_gym.tune.result import TuneResult, provenance
 
-__all__ = ["BH_STRATEGIES", "DEFAULT_OPTIONS", "make_objective", "run_pso"]
+__all__ = ["BH_STRATEGIES", "DEFAULT_OPTIONS", "make_objective", "pso_search", "run_pso"]
 
 DEFAULT_OPTIONS = {"c1": 1.49618, "c2": 1.49618, "w": 0.7298}
 """Clerc-Kennedy constriction coefficients (pyswarms' ``options``)."""
@@ -46,6 +46,33 @@ def make_objective(controller: str = "smc", plant: str = "analytic",
     """The step-test objective for a controller / plant / scenario (keywords of StepObjective)."""
     return StepObjective(controller=controller, plant=plant, scenario=scenario,
                          **objective_kwargs)
+
+
+def pso_search(counter: Any, lo: np.ndarray, hi: np.ndarray, seed: int, n_particles: int,
+               iters: int, options: dict[str, float] | None = None,
+               bh_strategy: str = "reflective", velocity_clamp: float = 0.2,
+               init_pos: np.ndarray | None = None) -> None:
+    """Run pyswarms' GlobalBestPSO on ``counter`` (a CountingObjective) in the box [lo, hi].
+
+    The global NumPy RNG is seeded from ``seed`` and restored afterwards; pyswarms' logging is
+    silenced. ``init_pos`` (P, D) defaults to a uniform draw from ``default_rng(seed)``. Stops
+    after ``iters`` iterations or when the counter's budget is exhausted.
+    """
+    from quadsmc_gym.tune.evaluation import BudgetExhausted
+
+    opts = dict(DEFAULT_OPTIONS, **(options or {}))
+    if init_pos is None:
+        init_pos = np.random.default_rng(seed).uniform(lo, hi, size=(n_particles, lo.shape[0]))
+    vmax = float(velocity_clamp) * (hi - lo)
+    GlobalBestPSO = import_pyswarms()
+    with isolated_global_rng(int(seed)), quiet_pyswarms():
+        opt = GlobalBestPSO(n_particles=int(n_particles), dimensions=int(lo.shape[0]),
+                            options=opts, bounds=(lo, hi), bh_strategy=bh_strategy,
+                            velocity_clamp=(-vmax, vmax), init_pos=init_pos)
+        try:
+            opt.optimize(counter, iters=int(iters), verbose=False)
+        except BudgetExhausted:
+            pass
 
 
 def _default_free(obj: Any) -> np.ndarray:
@@ -118,7 +145,6 @@ def run_pso(controller: str = "smc", n_particles: int = 50, iters: int = 100,
     init_pos = rng.uniform(lo, hi, size=(p, d))
     if init == "default":
         init_pos[0] = np.clip(_default_free(obj), lo, hi)
-    vmax = float(velocity_clamp) * (hi - lo)
 
     bar: Any = None
     if progress:
@@ -131,16 +157,13 @@ def run_pso(controller: str = "smc", n_particles: int = 50, iters: int = 100,
             bar.update(1)
             bar.set_postfix(best=f"{c.best_cost:.4f}")
 
-    GlobalBestPSO = import_pyswarms()
     t0 = time.perf_counter()
     par = ParallelObjective(obj, workers=workers)
     try:
         counter = CountingObjective(par, (lo, hi), budget=budget, callback=on_batch)
-        with isolated_global_rng(int(seed)), quiet_pyswarms():
-            opt = GlobalBestPSO(n_particles=p, dimensions=d, options=opts, bounds=(lo, hi),
-                                bh_strategy=bh_strategy, velocity_clamp=(-vmax, vmax),
-                                init_pos=init_pos)
-            opt.optimize(counter, iters=int(iters), verbose=False)
+        pso_search(counter, lo, hi, seed=int(seed), n_particles=p, iters=int(iters),
+                   options=opts, bh_strategy=bh_strategy, velocity_clamp=float(velocity_clamp),
+                   init_pos=init_pos)
     finally:
         par.close()
         if bar is not None:

@@ -1,0 +1,224 @@
+"""Gain optimisers at an equal budget of evaluations, behind one counting wrapper.
+
+``run_optimizer(name, controller, budget, seed, ...) -> TuneResult`` for
+
+==========  ==============================================================================
+name        method (package)
+==========  ==============================================================================
+``pso``     global-best PSO, ``batch`` particles (pyswarms; :mod:`quadsmc_gym.tune.pso`)
+``cmaes``   CMA-ES with IPOP restarts in the unit-scaled box, default population
+            4 + 3 ln D, sigma0 = 0.3 of the box, started at its centre (``cma``)
+``de``      differential evolution ``best1bin``, population ~``batch`` (scipy), Latin
+            hypercube start, vectorised (one batch per generation), no polishing
+``random``  uniform random search in the box, batches of ``batch``
+``ppo``     PPO on the batched S500GainTuning-v0 (stable-baselines3; :mod:`.sb3`)
+``sac``     SAC on the same env
+==========  ==============================================================================
+
+Every optimiser sees the objective only through one
+:class:`~quadsmc_gym.tune.evaluation.CountingObjective`: the budget is enforced there (the last
+batch is cut to the exact budget), and the best cost, the best vector and the convergence history
+are the wrapper's -- the same bookkeeping for all. All search in the free box of the stability-
+constrained parameterisation, so every evaluated point is stabilising. Each optimiser's own
+randomness comes from ``seed`` (global RNG states that a library uses are isolated).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+import numpy as np
+
+from quadsmc_gym.tune.evaluation import (
+    BudgetExhausted,
+    CountingObjective,
+    ParallelObjective,
+    check_budget,
+)
+from quadsmc_gym.tune.isolation import isolated_global_rng
+from quadsmc_gym.tune.objective import StepObjective
+from quadsmc_gym.tune.pso import make_objective, pso_search
+from quadsmc_gym.tune.result import TuneResult, provenance
+
+__all__ = ["OPTIMIZERS", "run_optimizer"]
+
+OPTIMIZERS = ("pso", "cmaes", "de", "random", "ppo", "sac")
+"""Names accepted by :func:`run_optimizer` (and ``quadsmc tune --optimizer``)."""
+
+
+def _search_random(counter: CountingObjective, lo: np.ndarray, hi: np.ndarray, seed: int,
+                   batch: int, options: dict[str, Any]) -> dict[str, Any]:
+    rng = np.random.default_rng(seed)
+    while counter.remaining > 0:
+        b = int(min(batch, counter.remaining))
+        counter(rng.uniform(lo, hi, size=(b, lo.shape[0])))
+    return {}
+
+
+def _search_cmaes(counter: CountingObjective, lo: np.ndarray, hi: np.ndarray, seed: int,
+                  batch: int, options: dict[str, Any]) -> dict[str, Any]:
+    try:
+        import cma
+    except ImportError as exc:  # pragma: no cover - depends on the environment
+        raise ImportError("optimizer 'cmaes' needs the 'cma' package: pip install "
+                          "'quadsmc_gym[opt]'") from exc
+    d = lo.shape[0]
+    sigma0 = float(options.get("sigma0", 0.3))
+    popsize = int(options.get("popsize", 4 + int(3 * math.log(d))))
+    restarts = 0
+    rng = np.random.default_rng(seed)
+    x0 = np.full(d, 0.5)
+    # cma seeds and draws from numpy's global RNG: isolate it (seed 0 means "time" in cma)
+    with isolated_global_rng(seed):
+        while counter.remaining > 0:
+            opts = {"bounds": [0.0, 1.0], "popsize": popsize, "seed": int(seed) + 1 + restarts,
+                    "verbose": -9, "verb_log": 0, "verb_disp": 0, "maxfevals": math.inf,
+                    "tolfun": 1e-9, "tolx": 1e-9}
+            es = cma.CMAEvolutionStrategy(x0, sigma0, opts)
+            try:
+                while not es.stop():
+                    u = np.asarray(es.ask())
+                    c = counter(lo + np.clip(u, 0.0, 1.0) * (hi - lo))
+                    es.tell(list(u), list(np.minimum(c, 1e300)))
+            except BudgetExhausted:
+                break
+            restarts += 1
+            popsize *= 2  # IPOP
+            x0 = rng.uniform(0.0, 1.0, size=d)
+    return {"restarts": restarts}
+
+
+def _search_de(counter: CountingObjective, lo: np.ndarray, hi: np.ndarray, seed: int,
+               batch: int, options: dict[str, Any]) -> dict[str, Any]:
+    from scipy.optimize import differential_evolution
+
+    d = lo.shape[0]
+    popsize = max(1, int(options.get("popsize", math.ceil(batch / d))))
+
+    def f(x: np.ndarray) -> np.ndarray:  # vectorised: x (D, S) -> (S,)
+        return counter(np.asarray(x).T)
+
+    rng = np.random.default_rng(seed)
+    restarts = 0
+    while counter.remaining > 0:
+        try:
+            differential_evolution(
+                f, bounds=list(zip(lo, hi, strict=True)), popsize=popsize,
+                maxiter=10**9, tol=0.0, atol=0.0, polish=False, init="latinhypercube",
+                mutation=options.get("mutation", (0.5, 1.0)),
+                recombination=float(options.get("recombination", 0.7)),
+                strategy=options.get("strategy", "best1bin"), rng=rng, vectorized=True,
+                updating="deferred")
+        except BudgetExhausted:
+            break
+        restarts += 1  # converged before the budget: restart from a new population
+    return {"restarts": restarts, "population": popsize * d}
+
+
+def _search_pso(counter: CountingObjective, lo: np.ndarray, hi: np.ndarray, seed: int,
+                batch: int, options: dict[str, Any]) -> dict[str, Any]:
+    opts = {k: options[k] for k in ("c1", "c2", "w") if k in options}
+    iters = math.ceil(counter.remaining / batch)
+    pso_search(counter, lo, hi, seed=seed, n_particles=batch, iters=iters, options=opts,
+               bh_strategy=options.get("bh_strategy", "reflective"),
+               velocity_clamp=float(options.get("velocity_clamp", 0.2)))
+    return {}
+
+
+def _search_sb3(algo: str) -> Any:
+    def run(counter: CountingObjective, lo: np.ndarray, hi: np.ndarray, seed: int,
+            batch: int, options: dict[str, Any]) -> dict[str, Any]:
+        try:
+            from quadsmc_gym.tune.sb3 import sb3_search
+        except ImportError as exc:  # pragma: no cover - depends on the environment
+            raise ImportError(f"optimizer {algo!r} needs stable-baselines3 and torch: pip "
+                              "install 'quadsmc_gym[rl]'") from exc
+        out = sb3_search(algo, counter, lo, hi, seed, n_envs=batch, options=options)
+        return {"policy_x": out["policy_x"].tolist()}
+
+    return run
+
+
+_SEARCHES = {"pso": _search_pso, "cmaes": _search_cmaes, "de": _search_de,
+             "random": _search_random, "ppo": _search_sb3("ppo"), "sac": _search_sb3("sac")}
+
+
+def run_optimizer(optimizer: str, controller: str = "smc", budget: int = 5000, seed: int = 0, *,
+                  plant: str = "analytic", scenario: Any = "nominal", batch: int = 50,
+                  objective: Any = None, objective_kwargs: dict[str, Any] | None = None,
+                  workers: int = 1, options: dict[str, Any] | None = None,
+                  progress: bool = False, out_dir: Any = None, plots: bool = True,
+                  command: str | None = None) -> TuneResult:
+    """Search ``controller``'s gains with ``optimizer`` for exactly ``budget`` evaluations.
+
+    Args:
+        optimizer: one of :data:`OPTIMIZERS`.
+        controller, plant, scenario, objective_kwargs: the StepObjective (as in ``run_pso``);
+            ``objective`` overrides them.
+        budget: evaluations (gain vectors flown), >= 1.
+        seed: the optimiser's seed (the objective's noise seed is its own, default 0).
+        batch: vectors per objective call where the method allows it (PSO particles, random
+            search batch, DE population ~ batch, SB3 n_envs; CMA-ES uses its own population).
+        workers: evaluation processes. options: method-specific settings (module docstring).
+        progress: tqdm bar over evaluations with the best cost and an ETA.
+        out_dir: save the result there (:meth:`TuneResult.save`).
+
+    Returns:
+        A :class:`TuneResult`; ``extra`` holds method-specific information (restarts, ...).
+    """
+    if optimizer not in _SEARCHES:
+        raise ValueError(f"unknown optimizer {optimizer!r}; allowed: {', '.join(OPTIMIZERS)}")
+    budget = check_budget(budget)
+    if isinstance(batch, bool) or not isinstance(batch, (int, np.integer)) or batch < 1:
+        raise ValueError(f"batch = {batch!r} must be an integer >= 1")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed = {seed!r} must be an integer >= 0")
+    obj = objective if objective is not None else make_objective(
+        controller, plant, scenario, **(objective_kwargs or {}))
+    controller = getattr(obj, "controller", controller)
+    lo, hi = (np.asarray(b, dtype=float) for b in obj.bounds())
+    opts = dict(options or {})
+
+    bar: Any = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=budget, desc=f"{optimizer} {controller}", unit="eval")
+
+    def on_batch(c: CountingObjective) -> None:
+        if bar is not None:
+            bar.n = c.evaluations
+            bar.set_postfix(best=f"{c.best_cost:.4f}")
+            bar.refresh()
+
+    t0 = time.perf_counter()
+    par = ParallelObjective(obj, workers=workers)
+    try:
+        counter = CountingObjective(par, (lo, hi), budget=budget, callback=on_batch)
+        try:
+            extra = _SEARCHES[optimizer](counter, lo, hi, int(seed), int(batch), opts)
+        except BudgetExhausted:
+            extra = {}
+    finally:
+        par.close()
+        if bar is not None:
+            bar.close()
+    wall = time.perf_counter() - t0
+    if counter.best_x is None:
+        raise RuntimeError(f"optimizer {optimizer!r} evaluated nothing")
+    vehicle = getattr(obj, "vehicle", None)
+    gains = obj.gains_cls.from_free(counter.best_x, **({"vehicle": vehicle} if vehicle else {}))
+    settings = {"optimizer": optimizer, "controller": controller, "budget": budget,
+                "seed": int(seed), "batch": int(batch), "options": opts,
+                "workers": int(workers),
+                "objective": obj.spec() if hasattr(obj, "spec") else repr(obj)}
+    res = TuneResult(controller=controller, optimizer=optimizer, best_cost=counter.best_cost,
+                     best_x=counter.best_x, best_gains=gains, history=counter.history(),
+                     evaluations=counter.evaluations, wall_time_s=wall, settings=settings,
+                     provenance=provenance(command), extra=extra)
+    if out_dir is not None:
+        res.save(out_dir, plots=plots,
+                 objective=obj if isinstance(obj, StepObjective) else None)
+    return res
