@@ -24,7 +24,8 @@ from quadsmc_gym.world.randomization import DomainRandomization
 from quadsmc_gym.world.scenarios import Scenario, get_scenario
 from quadsmc_gym.world.sensors import SensorConfig, SensorModel
 
-__all__ = ["BACKENDS", "RewardWeights", "S500FlightEnv", "make_plant", "observation_from_dict"]
+__all__ = ["BACKENDS", "FlightSetup", "RewardWeights", "S500FlightEnv", "flight_setup",
+           "make_plant", "observation_from_dict", "start_pose"]
 
 BACKENDS = ("mujoco", "analytic")
 ACTION_TYPES = ("motors", "pwm")
@@ -145,6 +146,126 @@ def reward_terms(truth: State, ref: Reference, motors: np.ndarray, crashed: np.n
     }
 
 
+@dataclass(frozen=True)
+class FlightSetup:
+    """Everything a flight env derives from its arguments (shared by :class:`S500FlightEnv` and
+    the vector env, one per scenario).
+
+    Attributes:
+        task, axis, scenario, backend, render_mode, action_type: the validated arguments.
+        control_hz: control rate, Hz; vehicle: the S500 at that rate.
+        trajectory: the reference; max_steps: its length in control ticks.
+        reward_weights, tilt_limit (rad), wall_margin (m), render_size (height, width).
+        randomization: the per-episode draws or None; sensor_config: the estimate's model.
+        physics_dt (s), ground_effect: plant options.
+    """
+
+    task: str
+    axis: str | None
+    scenario: Scenario
+    backend: str
+    render_mode: str | None
+    action_type: str
+    control_hz: float
+    vehicle: VehicleParams
+    trajectory: Trajectory
+    reward_weights: RewardWeights
+    tilt_limit: float
+    wall_margin: float
+    render_size: tuple[int, ...]
+    randomization: DomainRandomization | None
+    sensor_config: SensorConfig
+    physics_dt: float
+    ground_effect: bool
+    max_steps: int
+
+    def action_space(self) -> spaces.Box:
+        """The single env's action space."""
+        if self.action_type == "pwm":
+            return spaces.Box(self.vehicle.pwm_min_us, self.vehicle.pwm_max_us, (4,), np.float64)
+        return spaces.Box(0.0, 1.0, (4,), np.float64)
+
+    @staticmethod
+    def observation_space() -> spaces.Dict:
+        """The single env's observation space."""
+        return spaces.Dict({
+            "state": spaces.Box(-STATE_HIGH, STATE_HIGH, dtype=np.float64),
+            "reference": spaces.Box(-REF_HIGH, REF_HIGH, dtype=np.float64),
+            "motors": spaces.Box(0.0, 1.0, (4,), np.float64),
+        })
+
+
+def flight_setup(task: str = "hover", scenario: str | Scenario = "nominal",
+                 backend: str = "mujoco", render_mode: str | None = None,
+                 domain_randomization: bool | DomainRandomization = False,
+                 control_hz: float = 250.0, sensor: str | SensorConfig | dict | None = None,
+                 action_type: str = "motors", axis: str | None = None,
+                 trajectory_kwargs: dict | None = None,
+                 reward_weights: RewardWeights | None = None, tilt_limit_deg: float = 60.0,
+                 physics_dt: float = 0.002, ground_effect: bool = True,
+                 render_size: tuple[int, int] = (480, 640),
+                 render_modes: tuple[str, ...] = ("rgb_array", "human")) -> FlightSetup:
+    """Validate a flight env's arguments (see :class:`S500FlightEnv`) and derive its setup;
+    bad values raise ValueError naming the allowed ones."""
+    if task not in TRAJECTORY_NAMES:
+        raise ValueError(f"unknown task {task!r}; allowed: {', '.join(TRAJECTORY_NAMES)}")
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; allowed: {', '.join(BACKENDS)}")
+    if render_mode is not None and render_mode not in render_modes:
+        raise ValueError(f"unknown render_mode {render_mode!r}; allowed: None, "
+                         f"{', '.join(render_modes)}")
+    if action_type not in ACTION_TYPES:
+        raise ValueError(f"unknown action_type {action_type!r}; allowed: "
+                         f"{', '.join(ACTION_TYPES)}")
+    if not (math.isfinite(control_hz) and control_hz > 0):
+        raise ValueError(f"control_hz = {control_hz!r} must be finite and > 0")
+    if not (math.isfinite(tilt_limit_deg) and 0 < tilt_limit_deg < 90):
+        raise ValueError(f"tilt_limit_deg = {tilt_limit_deg!r} must be in (0, 90)")
+    traj_kw = dict(trajectory_kwargs or {})
+    if task == "step":
+        traj_kw["axis"] = "x" if axis is None else axis
+    elif axis is not None:
+        raise ValueError(f"axis = {axis!r} is only for task='step' (got task={task!r})")
+    scen = get_scenario(scenario)
+    control_hz = float(control_hz)
+    vehicle = S500.replace(control_hz=control_hz)
+    trajectory = make_trajectory(task, vehicle=vehicle, **traj_kw)
+    randomization: DomainRandomization | None
+    if isinstance(domain_randomization, DomainRandomization):
+        randomization = domain_randomization
+    elif domain_randomization is True:
+        randomization = scen.randomization or DomainRandomization()
+    elif domain_randomization is False:
+        randomization = scen.randomization
+    else:
+        raise ValueError(f"domain_randomization = {domain_randomization!r}; allowed: True, "
+                         "False or a DomainRandomization")
+    return FlightSetup(
+        task=task, axis=traj_kw.get("axis"), scenario=scen, backend=backend,
+        render_mode=render_mode, action_type=action_type, control_hz=control_hz,
+        vehicle=vehicle, trajectory=trajectory,
+        reward_weights=reward_weights or RewardWeights(),
+        tilt_limit=math.radians(tilt_limit_deg), wall_margin=0.30,
+        render_size=tuple(int(x) for x in render_size), randomization=randomization,
+        sensor_config=_sensor_config(scen.sensors, sensor), physics_dt=physics_dt,
+        ground_effect=ground_effect,
+        max_steps=math.ceil(trajectory.duration * control_hz - 1e-9))
+
+
+def start_pose(trajectory: Trajectory,
+               vehicle: VehicleParams) -> tuple[Reference, np.ndarray, np.ndarray,
+                                                np.ndarray | None]:
+    """Where an episode starts: the reference at t = 0, the pose (pos (1, 3) NED m, euler
+    (1, 3) rad: level at the reference yaw) and the initial motor factors ((1, 4), or None for
+    0). A trajectory that starts airborne (take-off disabled) starts with the motors at the
+    hover throttle, so that the vehicle does not drop while they spin up."""
+    ref0 = trajectory(0.0)
+    airborne = -ref0.pos[0, 2] > vehicle.cm_height_landed + 0.01
+    motors = np.full((1, 4), vehicle.hover_throttle) if airborne else None
+    euler = np.array([[0.0, 0.0, float(ref0.yaw[0])]])
+    return ref0, ref0.pos, euler, motors
+
+
 class S500FlightEnv(gym.Env):
     r"""Fly the paper's S500 along one of its trajectories, in one of its scenarios.
 
@@ -202,8 +323,9 @@ class S500FlightEnv(gym.Env):
 
     At rest on the landing gear at the floor centre, ``(0, 0, -0.12)`` NED, level, yaw 0, motors
     0 (the trajectory's start). A trajectory built with ``takeoff=False`` starts at rest in the
-    air at its first point with the motors at the hover throttle. With ``domain_randomization`` the vehicle parameters and noise
-    levels are drawn per episode from :class:`~quadsmc_gym.world.randomization.DomainRandomization`.
+    air at its first point with the motors at the hover throttle. With ``domain_randomization``
+    the vehicle parameters and noise levels are drawn per episode from
+    :class:`~quadsmc_gym.world.randomization.DomainRandomization`.
 
     ## Episode end
 
@@ -259,48 +381,30 @@ class S500FlightEnv(gym.Env):
                        if p not in ("self", "unknown")]
             raise ValueError(f"unknown argument(s) {sorted(unknown)}; allowed: "
                              f"{', '.join(allowed)}")
-        if task not in TRAJECTORY_NAMES:
-            raise ValueError(f"unknown task {task!r}; allowed: {', '.join(TRAJECTORY_NAMES)}")
-        if backend not in BACKENDS:
-            raise ValueError(f"unknown backend {backend!r}; allowed: {', '.join(BACKENDS)}")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"unknown render_mode {render_mode!r}; allowed: None, "
-                             f"{', '.join(self.metadata['render_modes'])}")
-        if action_type not in ACTION_TYPES:
-            raise ValueError(f"unknown action_type {action_type!r}; allowed: "
-                             f"{', '.join(ACTION_TYPES)}")
-        if not (math.isfinite(control_hz) and control_hz > 0):
-            raise ValueError(f"control_hz = {control_hz!r} must be finite and > 0")
-        if not (math.isfinite(tilt_limit_deg) and 0 < tilt_limit_deg < 90):
-            raise ValueError(f"tilt_limit_deg = {tilt_limit_deg!r} must be in (0, 90)")
-        traj_kw = dict(trajectory_kwargs or {})
-        if task == "step":
-            traj_kw["axis"] = "x" if axis is None else axis
-        elif axis is not None:
-            raise ValueError(f"axis = {axis!r} is only for task='step' (got task={task!r})")
-        self.task = task
-        self.axis = traj_kw.get("axis")
-        self.scenario = get_scenario(scenario)
-        self.backend = backend
-        self.render_mode = render_mode
-        self.action_type = action_type
-        self.control_hz = float(control_hz)
-        self.vehicle = S500.replace(control_hz=self.control_hz)
-        self.trajectory: Trajectory = make_trajectory(task, vehicle=self.vehicle, **traj_kw)
-        self.reward_weights = reward_weights or RewardWeights()
-        self.tilt_limit = math.radians(tilt_limit_deg)
-        self.wall_margin = 0.30
-        self.render_size = tuple(int(x) for x in render_size)
-        if isinstance(domain_randomization, DomainRandomization):
-            self.randomization: DomainRandomization | None = domain_randomization
-        elif domain_randomization is True:
-            self.randomization = self.scenario.randomization or DomainRandomization()
-        elif domain_randomization is False:
-            self.randomization = self.scenario.randomization
-        else:
-            raise ValueError(f"domain_randomization = {domain_randomization!r}; allowed: True, "
-                             "False or a DomainRandomization")
-        self.sensor_config = _sensor_config(self.scenario.sensors, sensor)
+        setup = flight_setup(task=task, scenario=scenario, backend=backend,
+                             render_mode=render_mode,
+                             domain_randomization=domain_randomization, control_hz=control_hz,
+                             sensor=sensor, action_type=action_type, axis=axis,
+                             trajectory_kwargs=trajectory_kwargs, reward_weights=reward_weights,
+                             tilt_limit_deg=tilt_limit_deg, physics_dt=physics_dt,
+                             ground_effect=ground_effect, render_size=render_size,
+                             render_modes=tuple(self.metadata["render_modes"]))
+        self.setup = setup
+        self.task = setup.task
+        self.axis = setup.axis
+        self.scenario = setup.scenario
+        self.backend = setup.backend
+        self.render_mode = setup.render_mode
+        self.action_type = setup.action_type
+        self.control_hz = setup.control_hz
+        self.vehicle = setup.vehicle
+        self.trajectory: Trajectory = setup.trajectory
+        self.reward_weights = setup.reward_weights
+        self.tilt_limit = setup.tilt_limit
+        self.wall_margin = setup.wall_margin
+        self.render_size = setup.render_size
+        self.randomization: DomainRandomization | None = setup.randomization
+        self.sensor_config = setup.sensor_config
         self._init_kwargs = dict(task=task, scenario=scenario, backend=backend,
                                  render_mode=render_mode,
                                  domain_randomization=domain_randomization,
@@ -312,18 +416,9 @@ class S500FlightEnv(gym.Env):
         self.plant = make_plant(backend, 1, self.scenario, self.vehicle, physics_dt,
                                 ground_effect)
         self.sensors = SensorModel(self.sensor_config)
-        self.max_steps = math.ceil(self.trajectory.duration * self.control_hz - 1e-9)
-
-        if action_type == "pwm":
-            self.action_space = spaces.Box(self.vehicle.pwm_min_us, self.vehicle.pwm_max_us,
-                                           (4,), np.float64)
-        else:
-            self.action_space = spaces.Box(0.0, 1.0, (4,), np.float64)
-        self.observation_space = spaces.Dict({
-            "state": spaces.Box(-STATE_HIGH, STATE_HIGH, dtype=np.float64),
-            "reference": spaces.Box(-REF_HIGH, REF_HIGH, dtype=np.float64),
-            "motors": spaces.Box(0.0, 1.0, (4,), np.float64),
-        })
+        self.max_steps = setup.max_steps
+        self.action_space = setup.action_space()
+        self.observation_space = setup.observation_space()
         self._renderer: Any = None
         self._steps = 0
         self._truth: State | None = None
@@ -341,13 +436,9 @@ class S500FlightEnv(gym.Env):
             noise_scale = draw.noise_scale
         else:
             noise_scale = None
-        ref0 = self.trajectory(0.0)
-        # A trajectory that starts airborne (take-off disabled) starts with the motors at the
-        # hover throttle, so that the vehicle does not drop while they spin up.
-        airborne = -ref0.pos[0, 2] > self.vehicle.cm_height_landed + 0.01
-        motors = np.full((1, 4), self.vehicle.hover_throttle) if airborne else None
-        self._truth = self.plant.reset(seed=int(seeds[0]), pos=ref0.pos, euler=np.array(
-            [[0.0, 0.0, float(ref0.yaw[0])]]), motors=motors)
+        ref0, pos0, euler0, motors0 = start_pose(self.trajectory, self.vehicle)
+        self._truth = self.plant.reset(seed=int(seeds[0]), pos=pos0, euler=euler0,
+                                       motors=motors0)
         self.sensors.reset(1, int(seeds[1]), noise_scale=noise_scale)
         self._steps = 0
         self._estimate = self.sensors.measure(self._truth)
