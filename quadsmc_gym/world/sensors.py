@@ -245,7 +245,7 @@ class SensorModel:
             self._euler_prev = np.zeros((n, 3))
             self._euler_unwrapped = np.zeros((n, 3))
             self._ring = np.zeros((c.latency_ticks + 1, n, 12))
-            self._head = 0
+            self._head = np.zeros(n, dtype=np.intp)  # per-row ring position
             self._fresh = np.ones(n, dtype=bool)
             return
         if m == 0:
@@ -256,62 +256,87 @@ class SensorModel:
         self._streams.reseed(rows, streams)
         self._fresh[rows] = True
 
-    def measure(self, state: State) -> State:
-        """The estimate of ``state`` (truth) the controller sees: a new :class:`State`."""
+    def measure(self, state: State, ids: np.ndarray | None = None) -> State:
+        """The estimate of ``state`` (truth) the controller sees: a new :class:`State`.
+
+        ``ids``: measure only those rows (``state`` then holds just them, in that order, or all
+        N rows of which those are taken); the other rows' noise, filters and buffers do not
+        move. Returns the estimate of the measured rows.
+        """
         if self._streams is None or self.n is None:
             raise RuntimeError("SensorModel.measure called before reset(n, seed)")
-        if state.n != self.n:
+        if ids is None:
+            rows: Any = slice(None)
+            m = self.n
+        else:
+            from quadsmc_gym.world.wind import check_ids
+
+            rows = check_ids(ids, self.n)
+            m = rows.size
+        if state.n != m and not (ids is not None and state.n == self.n):
             raise ValueError(f"state has {state.n} vehicles, the sensor model was reset for "
-                             f"n = {self.n}")
+                             f"n = {self.n}" + ("" if ids is None else f" (measuring {m} rows)"))
+        pick = ids is not None and state.n == self.n and m != self.n
         c = self.config
         x = np.concatenate([state.pos, state.vel, state.euler, state.rates], axis=1)
         x = x.astype(float, copy=False)
-        fresh = self._fresh
+        motors = np.array(state.motors, dtype=float, copy=True)
+        if pick:
+            x, motors = x[rows], motors[rows]
+        fresh = self._fresh[rows]
         any_fresh = bool(fresh.any())
+        drift = self._drift[rows]
         if self._n_draw:
-            z = self._streams.normal(self._n_draw)
-            z *= self._scale
+            z = self._streams.normal(self._n_draw, rows=None if ids is None else rows)
+            z *= self._scale[rows]
             k = 0
             if c.pos_drift_std > 0:
                 a = self._drift_a
                 z[:, 0:3] *= math.sqrt(1 - a * a) * c.pos_drift_std
-                self._drift *= a
-                self._drift += z[:, 0:3]
+                drift *= a
+                drift += z[:, 0:3]
+                self._drift[rows] = drift
                 k = 3
-            x[:, 0:3] += self._drift
+            x[:, 0:3] += drift
             for cols, std in self._noise:
                 zz = z[:, k:k + 3]
                 zz *= std
                 x[:, cols] += zz
                 k += 3
         else:
-            x[:, 0:3] += self._drift
+            x[:, 0:3] += drift
         # unwrap the angles so that the filter never sees a 2 pi jump
         euler = x[:, 6:9].copy()
-        unwrapped = self._euler_unwrapped + _wrap(euler - self._euler_prev)
+        unwrapped = self._euler_unwrapped[rows] + _wrap(euler - self._euler_prev[rows])
         if any_fresh:
             unwrapped[fresh] = euler[fresh]
-        self._euler_prev, self._euler_unwrapped = euler, unwrapped
+        self._euler_prev[rows] = euler
+        self._euler_unwrapped[rows] = unwrapped
         x[:, 6:9] = unwrapped
         if self._fcols.size:
             b, a = self._b, self._a
             xf = x[:, self._fcols]
+            z1, z2 = self._z1[rows], self._z2[rows]
             if any_fresh:  # steady state at a row's first sample
-                self._z1[fresh] = (1.0 - b[0]) * xf[fresh]
-                self._z2[fresh] = (b[2] - a[2]) * xf[fresh]
-            y = b[0] * xf + self._z1
-            self._z1 = b[1] * xf - a[1] * y + self._z2
-            self._z2 = b[2] * xf - a[2] * y
+                z1[fresh] = (1.0 - b[0]) * xf[fresh]
+                z2[fresh] = (b[2] - a[2]) * xf[fresh]
+            y = b[0] * xf + z1
+            self._z1[rows] = b[1] * xf - a[1] * y + z2
+            self._z2[rows] = b[2] * xf - a[2] * y
             x[:, self._fcols] = y
         x[:, 6:9] = _wrap(x[:, 6:9])
         ring = self._ring
         L = ring.shape[0]
-        self._head = (self._head + 1) % L
-        ring[self._head] = x
-        if any_fresh and L > 1:  # until a row's buffer has filled, its oldest is repeated
-            ring[:, fresh] = x[fresh]
-        self._fresh[:] = False
-        out = ring[(self._head + 1) % L]
+        if L == 1:
+            out = x
+        else:
+            idx = np.arange(self.n)[rows]
+            head = (self._head[rows] + 1) % L
+            self._head[rows] = head
+            ring[head, idx] = x
+            if any_fresh:  # until a row's buffer has filled, its oldest is repeated
+                ring[:, idx[fresh]] = x[fresh]
+            out = ring[(head + 1) % L, idx]
+        self._fresh[rows] = False
         return State(t=state.t, pos=out[:, 0:3].copy(), vel=out[:, 3:6].copy(),
-                     euler=out[:, 6:9].copy(), rates=out[:, 9:12].copy(),
-                     motors=np.array(state.motors, dtype=float, copy=True))
+                     euler=out[:, 6:9].copy(), rates=out[:, 9:12].copy(), motors=motors)
