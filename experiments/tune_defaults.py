@@ -46,8 +46,8 @@ def cmd_run(args: argparse.Namespace) -> None:
     out = _run_dir(Path(args.out), args.controller, args.seed)
     res = run_pso(args.controller, n_particles=args.particles, iters=args.iters,
                   plant=args.plant, scenario=args.scenario, seed=args.seed,
-                  workers=args.workers, progress=not args.no_progress, out_dir=out,
-                  command=command)
+                  workers=args.workers, init=args.init, progress=not args.no_progress,
+                  out_dir=out, command=command)
     s = res.summary()
     print(json.dumps(s, indent=2))
     print(f"wrote {out}")
@@ -209,6 +209,8 @@ def main(argv: list[str] | None = None) -> None:
             p.add_argument("--plant", default="analytic", choices=("analytic", "mujoco"))
             p.add_argument("--scenario", default="nominal")
             p.add_argument("--workers", type=int, default=1)
+            p.add_argument("--init", choices=("random", "default"), default="random",
+                           help="default: particle 0 at the shipped default gains")
             p.add_argument("--no-progress", action="store_true")
         if name == "transfer":
             p.add_argument("--quick", action="store_true", help="two objective cases, one "

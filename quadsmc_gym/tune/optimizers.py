@@ -51,9 +51,15 @@ OPTIMIZERS = ("pso", "cmaes", "de", "random", "ppo", "sac")
 def _search_random(counter: CountingObjective, lo: np.ndarray, hi: np.ndarray, seed: int,
                    batch: int, options: dict[str, Any]) -> dict[str, Any]:
     rng = np.random.default_rng(seed)
+    x0 = options.get("x0")
+    first = True
     while counter.remaining > 0:
         b = int(min(batch, counter.remaining))
-        counter(rng.uniform(lo, hi, size=(b, lo.shape[0])))
+        x = rng.uniform(lo, hi, size=(b, lo.shape[0]))
+        if first and x0 is not None:
+            x[0] = x0
+        first = False
+        counter(x)
     return {}
 
 
@@ -66,10 +72,13 @@ def _search_cmaes(counter: CountingObjective, lo: np.ndarray, hi: np.ndarray, se
                           "'quadsmc_gym[opt]'") from exc
     d = lo.shape[0]
     sigma0 = float(options.get("sigma0", 0.3))
+    if not 0.0 < sigma0 <= 1.0:
+        raise ValueError(f"cmaes sigma0 = {sigma0!r} must be in (0, 1] (fraction of the box)")
     popsize = int(options.get("popsize", 4 + int(3 * math.log(d))))
     restarts = 0
     rng = np.random.default_rng(seed)
-    x0 = np.full(d, 0.5)
+    x0 = np.full(d, 0.5) if options.get("x0") is None else (
+        (np.asarray(options["x0"], dtype=float) - lo) / (hi - lo))
     # cma seeds and draws from numpy's global RNG: isolate it (seed 0 means "time" in cma)
     with isolated_global_rng(seed):
         while counter.remaining > 0:
@@ -102,6 +111,7 @@ def _search_de(counter: CountingObjective, lo: np.ndarray, hi: np.ndarray, seed:
 
     rng = np.random.default_rng(seed)
     restarts = 0
+    x0 = options.get("x0")
     while counter.remaining > 0:
         try:
             differential_evolution(
@@ -110,7 +120,7 @@ def _search_de(counter: CountingObjective, lo: np.ndarray, hi: np.ndarray, seed:
                 mutation=options.get("mutation", (0.5, 1.0)),
                 recombination=float(options.get("recombination", 0.7)),
                 strategy=options.get("strategy", "best1bin"), rng=rng, vectorized=True,
-                updating="deferred")
+                updating="deferred", x0=x0 if restarts == 0 else None)
         except BudgetExhausted:
             break
         restarts += 1  # converged before the budget: restart from a new population
@@ -121,9 +131,12 @@ def _search_pso(counter: CountingObjective, lo: np.ndarray, hi: np.ndarray, seed
                 batch: int, options: dict[str, Any]) -> dict[str, Any]:
     opts = {k: options[k] for k in ("c1", "c2", "w") if k in options}
     iters = math.ceil(counter.remaining / batch)
+    init_pos = np.random.default_rng(seed).uniform(lo, hi, size=(batch, lo.shape[0]))
+    if options.get("x0") is not None:
+        init_pos[0] = options["x0"]
     pso_search(counter, lo, hi, seed=seed, n_particles=batch, iters=iters, options=opts,
                bh_strategy=options.get("bh_strategy", "reflective"),
-               velocity_clamp=float(options.get("velocity_clamp", 0.2)))
+               velocity_clamp=float(options.get("velocity_clamp", 0.2)), init_pos=init_pos)
     return {}
 
 
@@ -135,7 +148,8 @@ def _search_sb3(algo: str) -> Any:
         except ImportError as exc:  # pragma: no cover - depends on the environment
             raise ImportError(f"optimizer {algo!r} needs stable-baselines3 and torch: pip "
                               "install 'quadsmc_gym[rl]'") from exc
-        out = sb3_search(algo, counter, lo, hi, seed, n_envs=batch, options=options)
+        sb3_opts = {k: v for k, v in options.items() if k != "x0"}
+        out = sb3_search(algo, counter, lo, hi, seed, n_envs=batch, options=sb3_opts)
         return {"policy_x": out["policy_x"].tolist()}
 
     return run
@@ -149,8 +163,8 @@ def run_optimizer(optimizer: str, controller: str = "smc", budget: int = 5000, s
                   plant: str = "analytic", scenario: Any = "nominal", batch: int = 50,
                   objective: Any = None, objective_kwargs: dict[str, Any] | None = None,
                   workers: int = 1, options: dict[str, Any] | None = None,
-                  progress: bool = False, out_dir: Any = None, plots: bool = True,
-                  command: str | None = None) -> TuneResult:
+                  initial_gains: Any = None, progress: bool = False, out_dir: Any = None,
+                  plots: bool = True, command: str | None = None) -> TuneResult:
     """Search ``controller``'s gains with ``optimizer`` for exactly ``budget`` evaluations.
 
     Args:
@@ -162,6 +176,8 @@ def run_optimizer(optimizer: str, controller: str = "smc", budget: int = 5000, s
         batch: vectors per objective call where the method allows it (PSO particles, random
             search batch, DE population ~ batch, SB3 n_envs; CMA-ES uses its own population).
         workers: evaluation processes. options: method-specific settings (module docstring).
+        initial_gains: a gain set to start from (PSO: particle 0; CMA-ES: the mean; DE: in the
+            first population; random search: the first point; PPO/SAC: not supported).
         progress: tqdm bar over evaluations with the best cost and an ETA.
         out_dir: save the result there (:meth:`TuneResult.save`).
 
@@ -180,6 +196,14 @@ def run_optimizer(optimizer: str, controller: str = "smc", budget: int = 5000, s
     controller = getattr(obj, "controller", controller)
     lo, hi = (np.asarray(b, dtype=float) for b in obj.bounds())
     opts = dict(options or {})
+    if "x0" in opts:
+        raise ValueError("give the start point as initial_gains, not options['x0']")
+    if initial_gains is not None:
+        if optimizer in ("ppo", "sac"):
+            raise ValueError(f"optimizer {optimizer!r} does not take initial gains")
+        if not isinstance(initial_gains, obj.gains_cls) or initial_gains.batch_size is not None:
+            raise ValueError(f"initial_gains must be one {obj.gains_cls.__name__} set")
+        opts["x0"] = np.clip(initial_gains.to_free(), lo, hi)
 
     bar: Any = None
     if progress:
@@ -193,6 +217,7 @@ def run_optimizer(optimizer: str, controller: str = "smc", budget: int = 5000, s
             bar.set_postfix(best=f"{c.best_cost:.4f}")
             bar.refresh()
 
+    prov = provenance(command)  # at the start: the code that ran
     t0 = time.perf_counter()
     par = ParallelObjective(obj, workers=workers)
     try:
@@ -212,12 +237,13 @@ def run_optimizer(optimizer: str, controller: str = "smc", budget: int = 5000, s
     gains = obj.gains_cls.from_free(counter.best_x, **({"vehicle": vehicle} if vehicle else {}))
     settings = {"optimizer": optimizer, "controller": controller, "budget": budget,
                 "seed": int(seed), "batch": int(batch), "options": opts,
+                "initial_gains": None if initial_gains is None else initial_gains.to_dict(False),
                 "workers": int(workers),
                 "objective": obj.spec() if hasattr(obj, "spec") else repr(obj)}
     res = TuneResult(controller=controller, optimizer=optimizer, best_cost=counter.best_cost,
                      best_x=counter.best_x, best_gains=gains, history=counter.history(),
                      evaluations=counter.evaluations, wall_time_s=wall, settings=settings,
-                     provenance=provenance(command), extra=extra)
+                     provenance=prov, extra=extra)
     if out_dir is not None:
         res.save(out_dir, plots=plots,
                  objective=obj if isinstance(obj, StepObjective) else None)

@@ -87,7 +87,7 @@ def run_pso(controller: str = "smc", n_particles: int = 50, iters: int = 100,
             objective: Any = None, objective_kwargs: dict[str, Any] | None = None,
             workers: int = 1, options: dict[str, float] | None = None,
             bh_strategy: str = "reflective", velocity_clamp: float = 0.2,
-            init: str = "random", progress: bool = False, out_dir: Any = None,
+            init: Any = "random", progress: bool = False, out_dir: Any = None,
             plots: bool = True, command: str | None = None) -> TuneResult:
     """Tune ``controller``'s gains by PSO on the step tests; see the module docstring.
 
@@ -104,7 +104,8 @@ def run_pso(controller: str = "smc", n_particles: int = 50, iters: int = 100,
         options: pyswarms ``{"c1", "c2", "w"}`` (default :data:`DEFAULT_OPTIONS`).
         bh_strategy: boundary strategy, one of :data:`BH_STRATEGIES`.
         velocity_clamp: |velocity| limit per coordinate as a fraction of its range, in (0, 1].
-        init: ``"random"`` or ``"default"`` (particle 0 at the shipped default gains).
+        init: ``"random"``, ``"default"`` (particle 0 at the shipped default gains) or a gain set
+            (particle 0 there).
         progress: show a tqdm bar (best cost, ETA).
         out_dir: if given, :meth:`TuneResult.save` the result there (with plots if ``plots``).
         command: the command line recorded in the provenance (default ``sys.argv``).
@@ -124,8 +125,8 @@ def run_pso(controller: str = "smc", n_particles: int = 50, iters: int = 100,
     if not (isinstance(velocity_clamp, (int, float)) and 0.0 < velocity_clamp <= 1.0):
         raise ValueError(f"velocity_clamp = {velocity_clamp!r} must be in (0, 1] (fraction of "
                          "each coordinate's range)")
-    if init not in INITS:
-        raise ValueError(f"init = {init!r}; allowed: {', '.join(INITS)}")
+    if isinstance(init, str) and init not in INITS:
+        raise ValueError(f"init = {init!r}; allowed: {', '.join(INITS)} or a gain set")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed = {seed!r} must be an integer >= 0")
     opts = dict(DEFAULT_OPTIONS)
@@ -143,8 +144,16 @@ def run_pso(controller: str = "smc", n_particles: int = 50, iters: int = 100,
 
     rng = np.random.default_rng(seed)
     init_pos = rng.uniform(lo, hi, size=(p, d))
-    if init == "default":
-        init_pos[0] = np.clip(_default_free(obj), lo, hi)
+    if isinstance(init, str):
+        if init == "default":
+            init_pos[0] = np.clip(_default_free(obj), lo, hi)
+        init_label: Any = init
+    else:
+        if not isinstance(init, obj.gains_cls) or init.batch_size is not None:
+            raise ValueError(f"init must be 'random', 'default' or one {obj.gains_cls.__name__} "
+                             f"set, got {type(init).__name__}")
+        init_pos[0] = np.clip(init.to_free(), lo, hi)
+        init_label = init.to_dict(False)
 
     bar: Any = None
     if progress:
@@ -157,6 +166,7 @@ def run_pso(controller: str = "smc", n_particles: int = 50, iters: int = 100,
             bar.update(1)
             bar.set_postfix(best=f"{c.best_cost:.4f}")
 
+    prov = provenance(command)  # at the start: the code that ran
     t0 = time.perf_counter()
     par = ParallelObjective(obj, workers=workers)
     try:
@@ -178,13 +188,13 @@ def run_pso(controller: str = "smc", n_particles: int = 50, iters: int = 100,
     settings = {"optimizer": "pso", "controller": controller, "n_particles": p,
                 "iters": int(iters), "seed": int(seed), "options": opts,
                 "bh_strategy": bh_strategy, "velocity_clamp": float(velocity_clamp),
-                "init": init, "workers": int(workers), "budget": budget,
+                "init": init_label, "workers": int(workers), "budget": budget,
                 "objective": obj.spec() if hasattr(obj, "spec") else repr(obj),
                 "pyswarms": pyswarms.__version__}
     result = TuneResult(controller=controller, optimizer="pso", best_cost=counter.best_cost,
                         best_x=counter.best_x, best_gains=gains, history=counter.history(),
                         evaluations=counter.evaluations, wall_time_s=wall, settings=settings,
-                        provenance=provenance(command))
+                        provenance=prov)
     if out_dir is not None:
         result.save(out_dir, plots=plots, objective=obj if isinstance(obj, StepObjective)
                     else None)

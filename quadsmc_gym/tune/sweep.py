@@ -404,25 +404,29 @@ def run_sweep(specs: list[dict[str, Any]], out_dir: str | os.PathLike, *, jobs: 
     by_id = dict(zip(ids, specs, strict=True))
     report = SweepReport(out_dir=out, total=len(ids))
 
+    jobs_dir = out / "jobs"
+    todo, corrupt = [], []
+    for j in ids:  # read-only scan: nothing is written before the cluster is reachable
+        p = jobs_dir / f"{j}.json"
+        if p.exists():
+            try:
+                read_job(p, j)
+                report.skipped.append(j)
+                continue
+            except ValueError:
+                corrupt.append(j)
+        todo.append(j)
+
     client = None
-    if dask_local is not None or scheduler is not None:
+    if todo and (dask_local is not None or scheduler is not None):
         client = _connect_dask(scheduler, dask_local, scheduler_timeout)  # before any write
 
     try:
-        jobs_dir = out / "jobs"
         jobs_dir.mkdir(parents=True, exist_ok=True)
-        todo = []
-        for j in ids:
+        for j in corrupt:
             p = jobs_dir / f"{j}.json"
-            if p.exists():
-                try:
-                    read_job(p, j)
-                    report.skipped.append(j)
-                    continue
-                except ValueError:
-                    os.replace(p, p.with_name(p.name + ".corrupt"))
-                    report.redone.append(j)
-            todo.append(j)
+            os.replace(p, p.with_name(p.name + ".corrupt"))
+            report.redone.append(j)
         with atomic_write(out / "sweep.json") as fh:
             json.dump(_jsonable({"format_version": SWEEP_FORMAT_VERSION,
                                  "grid": dict(grid or {}), "jobs": ids,

@@ -1,0 +1,275 @@
+"""The ``quadsmc tune`` and ``quadsmc sweep`` sub-commands.
+
+The main parser (:mod:`quadsmc_gym.cli`) registers them with::
+
+    from quadsmc_gym.tune.cli import add_sweep_parser, add_tune_parser
+    add_tune_parser(sub)
+    add_sweep_parser(sub)
+
+Each sets ``func`` (returning the exit status: 0 success, 1 a sweep job failed, 2 bad input)
+so that ``args.func(args)`` runs it. Standalone: ``python -m quadsmc_gym.tune.cli tune ...``.
+
+Bad input -- an unknown optimiser, a zero budget, a gain file that violates a stability
+condition, an unreadable sweep file, an unreachable Dask scheduler -- prints ``error: ...`` on
+stderr and returns 2 before anything is written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+__all__ = ["add_sweep_parser", "add_tune_parser", "cmd_sweep", "cmd_tune", "main"]
+
+_OPTIMIZERS = ("pso", "cmaes", "de", "random", "ppo", "sac")
+
+
+def _parse_options(items: Sequence[str] | None) -> dict[str, Any]:
+    """``["c1=1.5", "strategy=best1bin"]`` -> dict (values parsed as JSON when possible)."""
+    out: dict[str, Any] = {}
+    for it in items or ():
+        if "=" not in it:
+            raise ValueError(f"--option {it!r} must look like key=value")
+        k, v = it.split("=", 1)
+        try:
+            out[k.strip()] = json.loads(v)
+        except json.JSONDecodeError:
+            out[k.strip()] = v
+    return out
+
+
+def _error(msg: str) -> int:
+    print(f"error: {msg}", file=sys.stderr)
+    return 2
+
+
+# ---------------------------------------------------------------------- tune
+def add_tune_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Register ``tune`` on an ``argparse`` sub-parsers object; returns its parser."""
+    p = subparsers.add_parser(
+        "tune", help="tune SMC/PID gains (PSO, CMA-ES, DE, random search, PPO, SAC) on the "
+                     "step tests",
+        description="Search the stability-constrained gains of the SMC or the PID on the "
+                    "paper's step tests (X 0.5 m, Y 0.5 m, Z 0.3 m, yaw 90 deg) and write the "
+                    "result (best_gains.json, history, convergence and step-response plots).",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--controller", choices=("smc", "pid"), default="smc")
+    p.add_argument("--optimizer", default="pso",
+                   help=f"one of {', '.join(_OPTIMIZERS)}")
+    p.add_argument("--plant", choices=("analytic", "mujoco"), default="analytic",
+                   help="analytic: the paper's mathematical model; mujoco: payload physics")
+    p.add_argument("--scenario", default="nominal",
+                   help="nominal, weight_cm, weight_offset, wind, wind_weight")
+    p.add_argument("--seed", type=int, default=0, help="optimiser seed")
+    p.add_argument("--particles", type=int, default=50,
+                   help="PSO swarm size = batch of the other optimisers")
+    p.add_argument("--iters", type=int, default=100, help="PSO iterations")
+    p.add_argument("--budget", type=int, default=None,
+                   help="evaluations (default particles x iters = 5000)")
+    p.add_argument("--workers", type=int, default=1, help="evaluation processes")
+    p.add_argument("--hold-s", type=float, default=5.0, help="step-test hold, s")
+    p.add_argument("--tests", nargs="+", default=["x", "y", "z", "yaw"],
+                   help="step axes of the objective")
+    p.add_argument("--n-noise", type=int, default=1, help="noise realisations per test")
+    p.add_argument("--objective-seed", type=int, default=0, help="noise seed of the objective")
+    p.add_argument("--init-gains", default=None, metavar="FILE",
+                   help="start from this gain file (PSO particle 0, CMA-ES mean, ...)")
+    p.add_argument("--option", action="append", metavar="KEY=VALUE",
+                   help="optimiser option (repeatable), e.g. c1=1.5, sigma0=0.2")
+    p.add_argument("--validate", action="store_true",
+                   help="fly the figure eight with the best gains and record the RMS errors")
+    p.add_argument("--out", default=None,
+                   help="output directory (default runs/tune/<controller>_<optimizer>_seed<seed>)")
+    p.add_argument("--quick", action="store_true",
+                   help="smoke run: 10 particles x 5 iterations, 2 s hold")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_tune)
+    return p
+
+
+def cmd_tune(args: argparse.Namespace) -> int:
+    """Run ``quadsmc tune``; returns the exit status."""
+    from quadsmc_gym.control import PIDGains, SMCGains
+
+    try:
+        if args.optimizer not in _OPTIMIZERS:
+            raise ValueError(f"unknown optimizer {args.optimizer!r}; allowed: "
+                             f"{', '.join(_OPTIMIZERS)}")
+        particles, iters, hold = args.particles, args.iters, args.hold_s
+        if args.quick:
+            particles, iters, hold = 10, 5, 2.0
+        budget = args.budget if args.budget is not None else particles * iters
+        if budget < 1 or particles < 1 or iters < 1:
+            raise ValueError(f"budget = {budget} (particles {particles} x iters {iters}) must "
+                             "be >= 1 evaluation")
+        options = _parse_options(args.option)
+        init = None
+        if args.init_gains is not None:
+            cls = SMCGains if args.controller == "smc" else PIDGains
+            try:
+                init = cls.load(args.init_gains)
+            except FileNotFoundError as exc:
+                raise ValueError(f"gain file {args.init_gains} not found") from exc
+            except ValueError as exc:
+                raise ValueError(f"gain file {args.init_gains} refused: {exc}") from exc
+        from quadsmc_gym.tune.objective import StepObjective
+
+        obj = StepObjective(controller=args.controller, plant=args.plant,
+                            scenario=args.scenario, tests=tuple(args.tests), hold_s=hold,
+                            n_noise=args.n_noise, seed=args.objective_seed)
+    except ValueError as exc:
+        return _error(str(exc))
+    out = Path(args.out) if args.out else Path("runs/tune") / (
+        f"{args.controller}_{args.optimizer}_seed{args.seed}")
+    command = "quadsmc " + " ".join(sys.argv[1:]) if sys.argv else "quadsmc tune"
+    try:
+        if args.optimizer == "pso" and args.budget is None:
+            from quadsmc_gym.tune.pso import run_pso
+
+            pso_kw = {k: options.pop(k) for k in ("bh_strategy", "velocity_clamp")
+                      if k in options}
+            res = run_pso(args.controller, n_particles=particles, iters=iters, seed=args.seed,
+                          objective=obj, workers=args.workers, options=options or None,
+                          init=init if init is not None else "random",
+                          progress=not args.no_progress, command=command, **pso_kw)
+        else:
+            from quadsmc_gym.tune.optimizers import run_optimizer
+
+            res = run_optimizer(args.optimizer, args.controller, budget=budget, seed=args.seed,
+                                batch=particles, objective=obj, workers=args.workers,
+                                options=options, initial_gains=init,
+                                progress=not args.no_progress, command=command)
+    except (ValueError, ImportError) as exc:
+        return _error(str(exc))
+    if args.validate:
+        from quadsmc_gym.tune.validation import TrackingValidation
+
+        val = TrackingValidation(args.controller, plant=args.plant, scenario=args.scenario,
+                                 seed=args.objective_seed)
+        m = val.evaluate_gains(res.best_gains)
+        res.extra["validation_figure8"] = {k: float(v[0]) for k, v in m.items()}
+    res.save(out, plots=not args.no_plots, objective=obj)
+    summary = res.summary()
+    if "validation_figure8" in res.extra:
+        summary["validation_figure8"] = res.extra["validation_figure8"]
+    print(json.dumps(summary, indent=2))
+    print(f"wrote {out}")
+    return 0
+
+
+# ---------------------------------------------------------------------- sweep
+_GRID_FLAGS = {  # flag dest -> (grid key, type)
+    "controller": ("controller", str), "scenario": ("scenario", str),
+    "trajectory": ("trajectory", str), "seed": ("seed", int), "optimizer": ("optimizer", str),
+    "budget": ("budget", int), "batch": ("batch", int), "plant": ("plant", str),
+    "hold_s": ("hold_s", float), "objective_seed": ("objective_seed", int),
+    "n_noise": ("n_noise", int),
+}
+
+
+def add_sweep_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Register ``sweep`` on an ``argparse`` sub-parsers object; returns its parser."""
+    p = subparsers.add_parser(
+        "sweep", help="run a grid of tuning jobs (resumable; local processes or Dask)",
+        description="Run the cartesian product of controllers x scenarios x validation "
+                    "trajectories x seeds x optimiser settings, from a TOML/JSON sweep file "
+                    "and/or flags (flags replace the file's axis). One JSON file per finished "
+                    "job (named by the hash of its spec) plus results.csv; re-running skips "
+                    "finished jobs and redoes corrupted ones.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--config", default=None, metavar="FILE",
+                   help="sweep file (.toml or .json) with a [grid] and an [options] table")
+    p.add_argument("--out", default="runs/sweep", help="results store")
+    g = p.add_argument_group("grid axes (each takes several values)")
+    g.add_argument("--controller", nargs="+", help="smc, pid")
+    g.add_argument("--scenario", nargs="+", help="scenario names")
+    g.add_argument("--trajectory", nargs="+",
+                   help="validation flight: figure8, rectangle, hover, none")
+    g.add_argument("--seed", nargs="+", type=int, help="optimiser seeds")
+    g.add_argument("--optimizer", nargs="+", help=", ".join(_OPTIMIZERS))
+    g.add_argument("--budget", nargs="+", type=int, help="evaluations per job")
+    g.add_argument("--batch", nargs="+", type=int, help="batch / swarm size")
+    g.add_argument("--plant", nargs="+", help="analytic, mujoco")
+    g.add_argument("--hold-s", nargs="+", type=float, help="step-test hold, s")
+    g.add_argument("--objective-seed", nargs="+", type=int, help="objective noise seeds")
+    g.add_argument("--n-noise", nargs="+", type=int, help="noise realisations per test")
+    g.add_argument("--tests", nargs="+", help="step axes (one value: the list of axes)")
+    g.add_argument("--option", action="append", metavar="KEY=VALUE",
+                   help="optimiser option for every job (repeatable)")
+    e = p.add_argument_group("execution")
+    e.add_argument("--jobs", type=int, default=1, help="local worker processes")
+    e.add_argument("--dask-local", type=int, default=None, metavar="N",
+                   help="run on a Dask LocalCluster of N worker processes")
+    e.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                   help="run on an existing Dask cluster")
+    e.add_argument("--scheduler-timeout", type=float, default=10.0,
+                   help="seconds to wait for the Dask scheduler")
+    e.add_argument("--dry-run", action="store_true", help="list the jobs and exit")
+    e.add_argument("--no-progress", action="store_true", help="no progress bar")
+    e.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.set_defaults(func=cmd_sweep)
+    return p
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """Run ``quadsmc sweep``; returns the exit status."""
+    from quadsmc_gym.tune.sweep import expand_grid, job_id, load_sweep_file, run_sweep
+
+    try:
+        doc = load_sweep_file(args.config) if args.config else {"grid": {}, "options": {}}
+        grid = dict(doc["grid"])
+        for dest, (key, _typ) in _GRID_FLAGS.items():
+            v = getattr(args, dest, None)
+            if v is not None:
+                grid[key] = list(v)
+        if args.tests is not None:
+            grid["tests"] = list(args.tests)
+        options = dict(doc["options"])
+        options.update(_parse_options(args.option))
+        specs = expand_grid(grid, options)
+        if args.dask_local is not None and args.scheduler is not None:
+            raise ValueError("give either --dask-local or --scheduler, not both")
+        if args.jobs < 1:
+            raise ValueError(f"--jobs {args.jobs} must be >= 1")
+    except ValueError as exc:
+        return _error(str(exc))
+    if args.dry_run:
+        for s in specs:
+            print(job_id(s), json.dumps(s, sort_keys=True))
+        print(f"{len(specs)} job(s)")
+        return 0
+    try:
+        rep = run_sweep(specs, args.out, jobs=args.jobs, dask_local=args.dask_local,
+                        scheduler=args.scheduler, scheduler_timeout=args.scheduler_timeout,
+                        progress=not args.no_progress, grid=grid)
+    except (ValueError, ConnectionError, ImportError) as exc:
+        return _error(str(exc))
+    d = rep.as_dict()
+    if args.json:
+        print(json.dumps(d, indent=2))
+    else:
+        print(f"sweep: {d['total']} jobs, {len(d['computed'])} computed, "
+              f"{len(d['skipped'])} already done, {len(d['redone'])} redone (untrusted file), "
+              f"{len(d['failed'])} failed; {d['wall_time_s']:.1f} s; results in {args.out}")
+        for j, err in d["failed"].items():
+            print(f"  failed {j}: {err.strip().splitlines()[-1] if err.strip() else ''}")
+    return 1 if rep.failed else 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Standalone entry point: ``python -m quadsmc_gym.tune.cli {tune,sweep} ...``."""
+    ap = argparse.ArgumentParser(prog="quadsmc", description="quadsmc_gym tuning commands")
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    add_tune_parser(sub)
+    add_sweep_parser(sub)
+    args = ap.parse_args(argv)
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

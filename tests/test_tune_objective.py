@@ -1,0 +1,128 @@
+"""The step-test objective: common random numbers, batch independence, finite crash costs."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from quadsmc_gym.control import PIDGains, SMCGains, default_smc_gains
+from quadsmc_gym.tune.evaluation import ParallelObjective
+from quadsmc_gym.tune.objective import CRASH_COST, SUBSCORE_CAP, StepObjective
+from quadsmc_gym.tune.validation import CRASH_POS_CM, TrackingValidation
+
+SHORT = {"hold_s": 1.0, "pre_s": 0.25}  # 1.25 s flights: a few tenths of a second per batch
+
+
+def _near_default(cls: type, n: int, seed: int, spread: float = 0.3) -> np.ndarray:
+    """n free vectors between the defaults and random points of the box (mostly flyable)."""
+    lo, hi = cls.free_bounds()
+    x = np.random.default_rng(seed).uniform(lo, hi, (n, cls.free_size()))
+    return (1 - spread) * cls().to_free() + spread * x
+
+
+@pytest.mark.parametrize("controller,scenario", [("smc", "nominal"), ("pid", "wind_weight")])
+def test_cost_does_not_depend_on_the_batch(controller: str, scenario: str) -> None:
+    # Common random numbers: a gain set meets the same noise alone, in any slot of a batch and
+    # in any chunk, so its cost is bit-identical (the optimisers compare particles fairly and
+    # the best cost reproduces when the best set is re-flown alone).
+    obj = StepObjective(controller=controller, scenario=scenario, **SHORT)
+    x = _near_default(obj.gains_cls, 6, seed=3)
+    whole = obj(x)
+    alone = np.concatenate([obj(x[i:i + 1]) for i in (0, 5)])
+    split = np.concatenate([obj(x[:2]), obj(x[2:])])
+    shuffled = obj(x[::-1])[::-1]
+    assert np.array_equal(whole[[0, 5]], alone)
+    assert np.array_equal(whole, split)
+    assert np.array_equal(whole, shuffled)
+    same = obj(np.repeat(x[:1], 3, axis=0))
+    assert np.all(same == same[0])
+
+
+def test_parallel_workers_give_identical_costs() -> None:
+    obj = StepObjective(controller="smc", tests=("x", "yaw"), **SHORT)
+    x = _near_default(SMCGains, 5, seed=4)
+    with ParallelObjective(obj, workers=2) as par:
+        c2 = par(x)
+        assert par.evaluations == 5
+    assert np.array_equal(c2, obj(x))
+
+
+def test_noise_seed_changes_the_cost_but_not_the_determinism() -> None:
+    g = default_smc_gains()
+    a = StepObjective(seed=0, **SHORT).evaluate_gains(g)["cost"]
+    b = StepObjective(seed=0, **SHORT).evaluate_gains(g)["cost"]
+    c = StepObjective(seed=1, **SHORT).evaluate_gains(g)["cost"]
+    assert np.array_equal(a, b)
+    assert not np.array_equal(a, c)  # the noise matters (VIO noise, turbulence) ...
+    assert abs(a[0] - c[0]) < 0.1 * a[0]  # ... but only a little for a sane set (5 % band)
+
+
+def test_crashes_cost_a_finite_worst_case() -> None:
+    obj = StepObjective(controller="pid", hold_s=1.0)
+    lo, hi = obj.bounds()
+    x = np.random.default_rng(0).uniform(lo, hi, (12, obj.dimension))
+    sc = obj.score(obj.fly(PIDGains.from_free(x)))
+    assert np.isfinite(sc["cost"]).all()
+    assert sc["crashed"].any(), "the random PID gains are expected to crash some test"
+    # a crashed test costs CRASH_COST, worse than any flown one (sub-scores capped)
+    assert np.all(sc["test_cost"][sc["crashed"]] == CRASH_COST)
+    assert np.all(sc["test_cost"][~sc["crashed"]] <= SUBSCORE_CAP)
+
+
+def test_scores_shapes_noise_realisations_and_counting() -> None:
+    obj = StepObjective(tests=("x", "z"), n_noise=2, **SHORT)
+    g = SMCGains.stack([default_smc_gains(), SMCGains()])
+    sc = obj.evaluate_gains(g)
+    assert obj.evaluations == 0  # evaluate_gains is not a search evaluation
+    assert sc["test_cost"].shape == (2, 2) and sc["cost"].shape == (2,)
+    assert np.allclose(sc["cost"], sc["test_cost"].mean(axis=1))
+    fl = obj.fly(g)
+    assert fl["y"].shape[1] == 4  # 2 tests x 2 noise realisations
+    assert obj.evaluations == 2
+    # the two realisations of a test differ (independent noise) but are finite
+    assert not np.array_equal(fl["y"][0, 0], fl["y"][0, 2])
+    obj(g.to_free())
+    assert obj.evaluations == 4
+
+
+def test_a_good_set_scores_better_than_a_sluggish_one() -> None:
+    # physics sanity: slowing every sliding surface (a1, a2 at the bottom of their box) must
+    # make the step responses slower and the ITAE worse
+    obj = StepObjective(tests=("x", "z"), **SHORT)
+    slow = SMCGains(a1=(0.25, 0.25), a2=0.25)
+    sc = obj.evaluate_gains(SMCGains.stack([default_smc_gains(), slow]))
+    assert sc["sub_itae"][1].min() > sc["sub_itae"][0].max()
+
+
+@pytest.mark.parametrize("kw", [{"controller": "lqr"}, {"plant": "gazebo"}, {"tests": ("w",)},
+                                {"tests": ()}, {"hold_s": 0.0}, {"hold_s": math.nan},
+                                {"n_noise": 0}, {"settle_band": 1.5}, {"seed": -1},
+                                {"scenario": "hurricane"}])
+def test_bad_objective_arguments(kw: dict) -> None:
+    with pytest.raises(ValueError):
+        StepObjective(**kw)
+
+
+def test_out_of_box_vector_is_refused() -> None:
+    obj = StepObjective(**SHORT)
+    x = obj.gains_cls().to_free()
+    x[0] = obj.bounds()[1][0] + 1.0
+    with pytest.raises(ValueError, match="outside its bounds"):
+        obj(x)
+
+
+def test_figure8_validation_is_batch_independent_and_finite() -> None:
+    # a short figure eight (one 4 s loop): 8 s of flight
+    val = TrackingValidation("smc", trajectory="figure8", trajectory_kwargs={
+        "loops": 1, "period_s": 4.0, "entry_s": 2.0, "align_s": 1.0})
+    g = default_smc_gains()
+    one = val.evaluate_gains(g)
+    two = val.evaluate_gains(SMCGains.stack([SMCGains(), g]))
+    assert one["pos_total_cm"][0] == two["pos_total_cm"][1]
+    assert not one["crashed"][0]
+    # the default SMC tracks the (here twice as fast) 30 cm figure eight to within 10 cm
+    # (paper, real flight at 8 s per loop: 4.7 cm in x)
+    assert 0.1 < one["pos_total_cm"][0] < 10.0
+    assert CRASH_POS_CM > 10.0
