@@ -79,6 +79,8 @@ def _search_cmaes(counter: CountingObjective, lo: np.ndarray, hi: np.ndarray, se
     rng = np.random.default_rng(seed)
     x0 = np.full(d, 0.5) if options.get("x0") is None else (
         (np.asarray(options["x0"], dtype=float) - lo) / (hi - lo))
+    if options.get("x0") is not None:
+        counter(np.asarray(options["x0"], dtype=float)[None])  # the start point itself
     # cma seeds and draws from numpy's global RNG: isolate it (seed 0 means "time" in cma)
     with isolated_global_rng(seed):
         while counter.remaining > 0:
@@ -176,8 +178,9 @@ def run_optimizer(optimizer: str, controller: str = "smc", budget: int = 5000, s
         batch: vectors per objective call where the method allows it (PSO particles, random
             search batch, DE population ~ batch, SB3 n_envs; CMA-ES uses its own population).
         workers: evaluation processes. options: method-specific settings (module docstring).
-        initial_gains: a gain set to start from (PSO: particle 0; CMA-ES: the mean; DE: in the
-            first population; random search: the first point; PPO/SAC: not supported).
+        initial_gains: a gain set to start from, evaluated first (PSO: particle 0; CMA-ES: the
+            first point and the initial mean; DE: in the first population; random search: the
+            first point; PPO/SAC: not supported).
         progress: tqdm bar over evaluations with the best cost and an ETA.
         out_dir: save the result there (:meth:`TuneResult.save`).
 

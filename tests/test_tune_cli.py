@@ -1,0 +1,98 @@
+"""``quadsmc tune`` / ``quadsmc sweep`` sub-commands: registration, runs, bad input."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import pytest
+
+from quadsmc_gym.control import SMCGains, default_smc_gains
+from quadsmc_gym.tune.cli import add_sweep_parser, add_tune_parser, main
+
+TINY_TUNE = ["--particles", "3", "--iters", "2", "--hold-s", "0.5", "--tests", "z",
+             "--no-progress", "--no-plots"]
+
+
+def test_parsers_register_with_help(capsys) -> None:
+    ap = argparse.ArgumentParser(prog="quadsmc")
+    sub = ap.add_subparsers(dest="command")
+    assert add_tune_parser(sub).prog.endswith("tune")
+    assert add_sweep_parser(sub).prog.endswith("sweep")
+    for cmd, word in (("tune", "--optimizer"), ("sweep", "--dask-local")):
+        with pytest.raises(SystemExit) as e:
+            ap.parse_args([cmd, "--help"])
+        assert e.value.code == 0
+        assert word in capsys.readouterr().out
+    args = ap.parse_args(["tune", "--optimizer", "cmaes"])
+    assert callable(args.func) and args.optimizer == "cmaes"
+
+
+def test_tune_writes_a_result(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "run"
+    assert main(["tune", *TINY_TUNE, "--out", str(out)]) == 0
+    summary = json.loads(capsys.readouterr().out.split("\nwrote")[0])
+    assert summary["evaluations"] == 6
+    assert SMCGains.load(out / "best_gains.json").batch_size is None
+    assert main(["tune", *TINY_TUNE, "--optimizer", "random", "--budget", "5",
+                 "--out", str(tmp_path / "rnd")]) == 0
+    assert json.loads((tmp_path / "rnd" / "result.json").read_text())["evaluations"] == 5
+
+
+def _bad_gain_files(tmp_path: Path) -> list[Path]:
+    d = default_smc_gains().to_dict()
+    neg = json.loads(json.dumps(d))
+    neg["gains"]["a1"] = [-1.0, 1.6]          # eq. 8: a1 > 0
+    dep = json.loads(json.dumps(d))
+    dep["dependent"]["k4"] = dep["dependent"]["k4"] * 1.5   # A12: k4 = a2 m / (4 Tmax)
+    paths = []
+    for name, doc in (("neg.json", neg), ("dep.json", dep)):
+        p = tmp_path / name
+        p.write_text(json.dumps(doc))
+        paths.append(p)
+    return paths
+
+
+def test_bad_input_exits_2_and_writes_nothing(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "never"
+    neg, dep = _bad_gain_files(tmp_path)
+    cases = [
+        (["tune", *TINY_TUNE, "--init-gains", str(neg)], "violates condition eq. 8"),
+        (["tune", *TINY_TUNE, "--init-gains", str(dep)], "A12"),
+        (["tune", *TINY_TUNE, "--init-gains", str(tmp_path / "nope.json")], "not found"),
+        (["tune", *TINY_TUNE, "--optimizer", "adam"], "unknown optimizer"),
+        (["tune", *TINY_TUNE, "--budget", "0"], "budget"),
+        (["tune", *TINY_TUNE, "--iters", "0"], "budget"),
+        (["sweep", "--budget", "0"], "budget"),
+        (["sweep", "--optimizer", "adam"], "unknown optimizer"),
+        (["sweep", "--config", str(tmp_path / "missing.toml")], "cannot read"),
+    ]
+    for argv, msg in cases:
+        assert main([*argv, "--out", str(out)]) == 2, argv
+        assert msg in capsys.readouterr().err, argv
+        assert not out.exists(), argv
+
+
+def test_unreachable_scheduler_exits_2(tmp_path: Path, capsys) -> None:
+    pytest.importorskip("distributed")
+    out = tmp_path / "never"
+    rc = main(["sweep", "--out", str(out), "--scheduler", "tcp://127.0.0.1:9",
+               "--scheduler-timeout", "2", "--budget", "4", "--no-progress"])
+    assert rc == 2
+    assert "cannot reach the Dask scheduler" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_sweep_dry_run_and_run(tmp_path: Path, capsys) -> None:
+    cfg = tmp_path / "s.toml"
+    cfg.write_text('[grid]\ncontroller = ["smc", "pid"]\nbudget = 4\nbatch = 4\nhold_s = 0.5\n'
+                   'tests = ["z"]\ntrajectory = "none"\noptimizer = "random"\n')
+    assert main(["sweep", "--config", str(cfg), "--seed", "0", "1", "--dry-run"]) == 0
+    assert "4 job(s)" in capsys.readouterr().out
+    out = tmp_path / "store"
+    assert main(["sweep", "--config", str(cfg), "--out", str(out), "--no-progress",
+                 "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert len(rep["computed"]) == 2
+    assert (out / "results.csv").read_text().count("\n") == 3
