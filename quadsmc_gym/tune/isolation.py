@@ -24,15 +24,24 @@ import contextlib
 import os
 import random
 import tempfile
+import zlib
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["import_pyswarms", "isolated_global_rng", "legacy_seed_state", "quiet_pyswarms"]
+__all__ = ["import_pyswarms", "isolated_global_rng", "legacy_seed_state", "quiet_pyswarms",
+           "stream"]
 
 _NOOP_LOG_CONFIG = "version: 1\nincremental: true\n"
+
+
+def stream(seed: int, name: str) -> np.random.Generator:
+    """An optimiser's own Generator: ``default_rng([seed, crc32(name)])``, so that two methods
+    run with the same seed never draw the same numbers (e.g. PSO's initial swarm and SAC's
+    warm-up actions)."""
+    return np.random.default_rng([int(seed), zlib.crc32(name.encode())])
 
 
 def legacy_seed_state(seed: int) -> dict[str, Any]:

@@ -37,7 +37,7 @@ from quadsmc_gym.tune.evaluation import (
     ParallelObjective,
     check_budget,
 )
-from quadsmc_gym.tune.isolation import isolated_global_rng
+from quadsmc_gym.tune.isolation import isolated_global_rng, stream
 from quadsmc_gym.tune.objective import StepObjective
 from quadsmc_gym.tune.pso import make_objective, pso_search
 from quadsmc_gym.tune.result import TuneResult, provenance
@@ -50,7 +50,7 @@ OPTIMIZERS = ("pso", "cmaes", "de", "random", "ppo", "sac")
 
 def _search_random(counter: CountingObjective, lo: np.ndarray, hi: np.ndarray, seed: int,
                    batch: int, options: dict[str, Any]) -> dict[str, Any]:
-    rng = np.random.default_rng(seed)
+    rng = stream(seed, "random")
     x0 = options.get("x0")
     first = True
     while counter.remaining > 0:
@@ -76,7 +76,7 @@ def _search_cmaes(counter: CountingObjective, lo: np.ndarray, hi: np.ndarray, se
         raise ValueError(f"cmaes sigma0 = {sigma0!r} must be in (0, 1] (fraction of the box)")
     popsize = int(options.get("popsize", 4 + int(3 * math.log(d))))
     restarts = 0
-    rng = np.random.default_rng(seed)
+    rng = stream(seed, "cmaes")
     x0 = np.full(d, 0.5) if options.get("x0") is None else (
         (np.asarray(options["x0"], dtype=float) - lo) / (hi - lo))
     if options.get("x0") is not None:
@@ -111,7 +111,7 @@ def _search_de(counter: CountingObjective, lo: np.ndarray, hi: np.ndarray, seed:
     def f(x: np.ndarray) -> np.ndarray:  # vectorised: x (D, S) -> (S,)
         return counter(np.asarray(x).T)
 
-    rng = np.random.default_rng(seed)
+    rng = stream(seed, "de")
     restarts = 0
     x0 = options.get("x0")
     while counter.remaining > 0:
@@ -133,7 +133,7 @@ def _search_pso(counter: CountingObjective, lo: np.ndarray, hi: np.ndarray, seed
                 batch: int, options: dict[str, Any]) -> dict[str, Any]:
     opts = {k: options[k] for k in ("c1", "c2", "w") if k in options}
     iters = math.ceil(counter.remaining / batch)
-    init_pos = np.random.default_rng(seed).uniform(lo, hi, size=(batch, lo.shape[0]))
+    init_pos = stream(seed, "pso").uniform(lo, hi, size=(batch, lo.shape[0]))
     if options.get("x0") is not None:
         init_pos[0] = options["x0"]
     pso_search(counter, lo, hi, seed=seed, n_particles=batch, iters=iters, options=opts,

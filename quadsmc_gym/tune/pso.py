@@ -11,7 +11,7 @@ size), ndarray bounds = the free box, Clerc-Kennedy constriction coefficients ``
 ``c1 = c2 = 1.49618``, the non-periodic boundary strategy ``reflective`` (a particle that
 leaves the box is mirrored back in; ``nearest`` clips it onto the face), and a velocity clamp of
 +-20 % of each coordinate's range. The initial swarm is drawn uniformly in the box from
-``numpy.random.default_rng(seed)`` (``init="default"`` puts particle 0 at the shipped default
+``isolation.stream(seed, "pso")`` (``init="default"`` puts particle 0 at the shipped default
 gains).
 
 pyswarms draws its random numbers from NumPy's *global* state and configures logging on import
@@ -28,7 +28,12 @@ from typing import Any
 import numpy as np
 
 from quadsmc_gym.tune.evaluation import CountingObjective, ParallelObjective, check_budget
-from quadsmc_gym.tune.isolation import import_pyswarms, isolated_global_rng, quiet_pyswarms
+from quadsmc_gym.tune.isolation import (
+    import_pyswarms,
+    isolated_global_rng,
+    quiet_pyswarms,
+    stream,
+)
 from quadsmc_gym.tune.objective import StepObjective
 from quadsmc_gym.tune.result import TuneResult, provenance
 
@@ -62,7 +67,7 @@ def pso_search(counter: Any, lo: np.ndarray, hi: np.ndarray, seed: int, n_partic
 
     opts = dict(DEFAULT_OPTIONS, **(options or {}))
     if init_pos is None:
-        init_pos = np.random.default_rng(seed).uniform(lo, hi, size=(n_particles, lo.shape[0]))
+        init_pos = stream(seed, "pso").uniform(lo, hi, size=(n_particles, lo.shape[0]))
     vmax = float(velocity_clamp) * (hi - lo)
     GlobalBestPSO = import_pyswarms()
     with isolated_global_rng(int(seed)), quiet_pyswarms():
@@ -142,7 +147,7 @@ def run_pso(controller: str = "smc", n_particles: int = 50, iters: int = 100,
     d = lo.shape[0]
     p = int(n_particles)
 
-    rng = np.random.default_rng(seed)
+    rng = stream(int(seed), "pso")
     init_pos = rng.uniform(lo, hi, size=(p, d))
     if isinstance(init, str):
         if init == "default":
