@@ -227,6 +227,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(full_seeds=1)
     p.set_defaults(func=_cmd_compare)
 
+    from quadsmc_gym.tune.cli import add_sweep_parser, add_tune_parser
+
+    add_tune_parser(sub)
+    add_sweep_parser(sub)
+
     p = sub.add_parser("paper", help="regenerate section 4: Tables 2-4, figures, REPORT.md")
     p.add_argument("--out", default="runs/paper")
     _add_run_options(p, 3, "fewer seeds, shorter flights (a few minutes on 2 cores)")
