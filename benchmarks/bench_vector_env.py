@@ -1,0 +1,228 @@
+"""Benchmark of the native vector env: steps/s for num_envs = 1, 64, 1024 on both backends.
+
+Each configuration builds ``gym.make_vec("quadsmc_gym/S500Hover-v0", num_envs=N,
+vectorization_mode="vector_entry_point", backend=...)`` in the default scenario (``nominal``:
+room turbulence, VIO/IMU sensor noise), resets it with a seed, and steps it for a time budget
+with (a) a fixed motor command (the hover throttle on every motor) and (b) random actions drawn
+beforehand (uniform in the action space; they crash vehicles, so autoresets are part of the
+work). Reported: vector steps per second and sub-env steps per second (N x vector steps/s).
+As references: the single env (``gym.make``) and Gymnasium's ``SyncVectorEnv`` of N single envs
+(N <= 64).
+
+Usage::
+
+    python benchmarks/bench_vector_env.py                 # full table, JSON on stdout
+    python benchmarks/bench_vector_env.py --out bench.json
+    python benchmarks/bench_vector_env.py --quick         # CI smoke: N = 1, 8, a few steps
+    python benchmarks/bench_vector_env.py --profile mujoco:1024   # cProfile of the step
+
+Timings depend on the machine and its load (the JSON records both): compare rows of one run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import io
+import json
+import os
+import platform
+import pstats
+import sys
+import time
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import quadsmc_gym  # noqa: F401  (registers the ids)
+from quadsmc_gym.vehicle import S500
+
+ENV_ID = "quadsmc_gym/S500Hover-v0"
+
+
+def machine() -> dict[str, Any]:
+    """Description of this machine and the software versions."""
+    import mujoco
+
+    info: dict[str, Any] = {
+        "platform": platform.platform(),
+        "processor": platform.processor() or platform.machine(),
+        "cpu_count": os.cpu_count(),
+        "python": sys.version.split()[0],
+        "numpy": np.__version__,
+        "mujoco": mujoco.__version__,
+        "gymnasium": gym.__version__,
+    }
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    info["cpu_model"] = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    try:
+        info["load_average_1_5_15"] = [round(x, 2) for x in os.getloadavg()]
+    except OSError:
+        pass
+    return info
+
+
+def _actions(kind: str, n: int, count: int, rng: np.random.Generator) -> np.ndarray:
+    if kind == "fixed":
+        return np.full((count, n, 4), S500.hover_throttle)
+    return rng.uniform(0.0, 1.0, (count, n, 4))
+
+
+def time_env(step: Any, actions: np.ndarray, budget_s: float, min_steps: int,
+             warmup: int = 3) -> tuple[int, float]:
+    """Call ``step(actions[k])`` for at least ``min_steps`` and until ``budget_s`` s have
+    passed (or the actions run out); returns (steps, seconds)."""
+    for k in range(min(warmup, len(actions))):
+        step(actions[k])
+    t0 = time.perf_counter()
+    k = 0
+    while k < len(actions):
+        step(actions[k])
+        k += 1
+        if k >= min_steps and time.perf_counter() - t0 >= budget_s:
+            break
+    return k, time.perf_counter() - t0
+
+
+def bench_vector(backend: str, n: int, kind: str, budget_s: float, min_steps: int,
+                 max_steps: int) -> dict[str, Any]:
+    env = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point",
+                       backend=backend)
+    t0 = time.perf_counter()
+    env.reset(seed=0)
+    reset_s = time.perf_counter() - t0
+    acts = _actions(kind, n, max_steps, np.random.default_rng(1))
+    ended = [0]
+
+    def step(a: np.ndarray) -> None:
+        _, _, te, tr, _ = env.step(a)
+        ended[0] += int(np.count_nonzero(te | tr))
+
+    steps, secs = time_env(step, acts, budget_s, min_steps)
+    env.close()
+    return {"kind": "vector_entry_point", "backend": backend, "num_envs": n, "actions": kind,
+            "steps": steps, "seconds": round(secs, 4),
+            "vector_steps_per_s": round(steps / secs, 2),
+            "env_steps_per_s": round(n * steps / secs, 1),
+            "us_per_env_step": round(1e6 * secs / (n * steps), 2),
+            "episodes_ended": ended[0], "reset_s": round(reset_s, 4)}
+
+
+def bench_single(backend: str, kind: str, budget_s: float, min_steps: int,
+                 max_steps: int) -> dict[str, Any]:
+    env = gym.make(ENV_ID, backend=backend)
+    env.reset(seed=0)
+    acts = _actions(kind, 1, max_steps, np.random.default_rng(1))[:, 0]
+
+    def step(a: np.ndarray) -> None:
+        _, _, te, tr, _ = env.step(a)
+        if te or tr:
+            env.reset()
+
+    steps, secs = time_env(step, acts, budget_s, min_steps)
+    env.close()
+    return {"kind": "single (gym.make)", "backend": backend, "num_envs": 1, "actions": kind,
+            "steps": steps, "seconds": round(secs, 4),
+            "vector_steps_per_s": round(steps / secs, 2),
+            "env_steps_per_s": round(steps / secs, 1),
+            "us_per_env_step": round(1e6 * secs / steps, 2)}
+
+
+def bench_sync(backend: str, n: int, kind: str, budget_s: float, min_steps: int,
+               max_steps: int) -> dict[str, Any]:
+    env = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="sync", backend=backend)
+    env.reset(seed=0)
+    acts = _actions(kind, n, max_steps, np.random.default_rng(1))
+    steps, secs = time_env(env.step, acts, budget_s, min_steps)
+    env.close()
+    return {"kind": "SyncVectorEnv", "backend": backend, "num_envs": n, "actions": kind,
+            "steps": steps, "seconds": round(secs, 4),
+            "vector_steps_per_s": round(steps / secs, 2),
+            "env_steps_per_s": round(n * steps / secs, 1),
+            "us_per_env_step": round(1e6 * secs / (n * steps), 2)}
+
+
+def profile_step(backend: str, n: int, steps: int, top: int = 25) -> dict[str, Any]:
+    """cProfile of ``steps`` vector steps (fixed command); the top functions by own time."""
+    env = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point",
+                       backend=backend)
+    env.reset(seed=0)
+    a = np.full((n, 4), S500.hover_throttle)
+    for _ in range(3):
+        env.step(a)
+    prof = cProfile.Profile()
+    prof.enable()
+    for _ in range(steps):
+        env.step(a)
+    prof.disable()
+    env.close()
+    st = pstats.Stats(prof)
+    total = st.total_tt  # type: ignore[attr-defined]
+    rows = []
+    for (fname, line, func), (_cc, nc, tt, ct, _callers) in st.stats.items():  # type: ignore
+        rows.append({"function": f"{os.path.basename(fname)}:{line}({func})", "calls": nc,
+                     "tottime_s": round(tt, 4), "cumtime_s": round(ct, 4),
+                     "tottime_pct": round(100 * tt / total, 1) if total else 0.0})
+    rows.sort(key=lambda r: r["tottime_s"], reverse=True)
+    buf = io.StringIO()
+    pstats.Stats(prof, stream=buf).sort_stats("cumulative").print_stats(top)
+    print(buf.getvalue(), file=sys.stderr)
+    return {"backend": backend, "num_envs": n, "steps": steps,
+            "us_per_vector_step": round(1e6 * total / steps, 1), "top_by_tottime": rows[:top]}
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="CI smoke run (N = 1, 8; few steps)")
+    ap.add_argument("--out", help="also write the JSON here")
+    ap.add_argument("--backends", default="analytic,mujoco")
+    ap.add_argument("--num-envs", default=None, help="comma list (default 1,64,1024)")
+    ap.add_argument("--budget", type=float, default=None, help="seconds per configuration")
+    ap.add_argument("--no-baselines", action="store_true", help="skip single / Sync rows")
+    ap.add_argument("--profile", default=None,
+                    help="backend:num_envs[,backend:num_envs] to cProfile (e.g. mujoco:1024)")
+    args = ap.parse_args(argv)
+    backends = [b for b in args.backends.split(",") if b]
+    if args.num_envs:
+        sizes = [int(x) for x in args.num_envs.split(",")]
+    else:
+        sizes = [1, 8] if args.quick else [1, 64, 1024]
+    budget = args.budget if args.budget is not None else (0.2 if args.quick else 3.0)
+    min_steps = 3 if args.quick else 20
+    max_steps = 20 if args.quick else 4000
+    result: dict[str, Any] = {"benchmark": "bench_vector_env", "env_id": ENV_ID,
+                              "scenario": "nominal", "machine": machine(),
+                              "budget_s_per_config": budget, "quick": args.quick, "rows": []}
+    for backend in backends:
+        for kind in ("fixed", "random"):
+            if not args.no_baselines:
+                result["rows"].append(bench_single(backend, kind, budget, min_steps, max_steps))
+            for n in sizes:
+                result["rows"].append(bench_vector(backend, n, kind, budget, min_steps,
+                                                   max_steps))
+                if not args.no_baselines and 1 < n <= 64 and not args.quick:
+                    result["rows"].append(bench_sync(backend, n, kind, budget, min_steps,
+                                                     max_steps))
+                print(json.dumps(result["rows"][-1]), file=sys.stderr)
+    if args.profile:
+        result["profiles"] = []
+        for spec in args.profile.split(","):
+            b, n = spec.split(":")
+            result["profiles"].append(profile_step(b, int(n), 5 if args.quick else 100))
+    text = json.dumps(result, indent=2)
+    print(text)
+    if args.out:
+        with open(args.out, "w") as f:
+            f.write(text + "\n")
+    return result
+
+
+if __name__ == "__main__":
+    main()
