@@ -74,6 +74,7 @@ class _Group:
     sensors: SensorModel
     vehicles: list[VehicleParams]
     noise_scale: np.ndarray
+    span: slice | None = None  # rows as a slice when they are contiguous (one scenario: all)
 
 
 class S500FlightVectorEnv(VectorEnv):
@@ -186,8 +187,11 @@ class S500FlightVectorEnv(VectorEnv):
                                ground_effect)
             self._group_of[r] = len(self._groups)
             self._local[r] = np.arange(r.size)
+            contiguous = bool((np.diff(r) == 1).all())
             self._groups.append(_Group(setup, r, plant, SensorModel(setup.sensor_config),
-                                       [setup.vehicle] * r.size, np.ones(r.size)))
+                                       [setup.vehicle] * r.size, np.ones(r.size),
+                                       slice(int(r[0]), int(r[-1]) + 1) if contiguous
+                                       else None))
         base = self._groups[0].setup
         self.setup = base
         self.num_envs = n
@@ -429,7 +433,11 @@ class S500FlightVectorEnv(VectorEnv):
             else:
                 est = g.sensors.measure(st)
                 est_rows = keep
-            r = g.rows[keep]
+            if keep.all():  # the common case: no fancy indexing on the plant's side
+                r: Any = g.span if g.span is not None else g.rows
+                keep = est_rows = slice(None)
+            else:
+                r = g.rows[keep]
             for k in STATE_KEYS:
                 tr[k][r] = getattr(st, k)[keep]
             tr["motors"][r] = st.motors[keep]
@@ -439,11 +447,12 @@ class S500FlightVectorEnv(VectorEnv):
             else:
                 tr["payload_pos"][r] = np.nan
                 tr["payload_vel"][r] = np.nan
-            self._wind[r] = np.asarray(g.plant.last_wind)[keep]
-            self._est[r, 0:3] = est.pos[est_rows]
-            self._est[r, 3:6] = est.vel[est_rows]
-            self._est[r, 6:9] = est.euler[est_rows]
-            self._est[r, 9:12] = est.rates[est_rows]
+            self._wind[r] = g.plant.last_wind[keep]
+            e = self._est
+            e[r, 0:3] = est.pos[est_rows]
+            e[r, 3:6] = est.vel[est_rows]
+            e[r, 6:9] = est.euler[est_rows]
+            e[r, 9:12] = est.rates[est_rows]
             self._est_motors[r] = est.motors[est_rows]
 
     def _truth_state(self) -> State:
@@ -456,7 +465,10 @@ class S500FlightVectorEnv(VectorEnv):
     def _update_reference(self) -> None:
         """The reference of every sub-env at its own time (one evaluation per distinct time)."""
         t = self._steps / self.control_hz
-        tu, inv = np.unique(t, return_inverse=True)
+        if (t == t[0]).all():  # every sub-env at the same time: one evaluation, broadcast
+            tu, inv = t[:1], np.zeros(t.size, dtype=np.intp)
+        else:
+            tu, inv = np.unique(t, return_inverse=True)
         smp = self.trajectory.sample(tu)
         self._ref = Reference(float(tu[0]), smp.pos[inv], smp.vel[inv], smp.acc[inv],
                               smp.yaw[inv], smp.yaw_rate[inv], smp.yaw_acc[inv])
@@ -499,11 +511,13 @@ class S500FlightVectorEnv(VectorEnv):
         r = self._ref
         ref = np.concatenate([r.pos, r.vel, r.acc, r.yaw[:, None], r.yaw_rate[:, None],
                               r.yaw_acc[:, None]], axis=1)
-        return {
-            "state": np.clip(np.nan_to_num(self._est, nan=0.0), -STATE_HIGH, STATE_HIGH),
-            "reference": np.clip(ref, -REF_HIGH, REF_HIGH),
-            "motors": np.clip(np.nan_to_num(self._est_motors, nan=0.0), 0.0, 1.0),
-        }
+        # clip, then NaN -> 0: the same numbers as the single env's clip(nan_to_num(x)) (inf
+        # goes to the bound either way), without nan_to_num's cost
+        state = np.clip(self._est, -STATE_HIGH, STATE_HIGH)
+        state[np.isnan(state)] = 0.0
+        motors = np.clip(self._est_motors, 0.0, 1.0)
+        motors[np.isnan(motors)] = 0.0
+        return {"state": state, "reference": np.clip(ref, -REF_HIGH, REF_HIGH), "motors": motors}
 
     def _info(self, motors: np.ndarray, terms: dict[str, np.ndarray] | None,
               reasons: np.ndarray, reset_rows: np.ndarray, invalid: np.ndarray,
