@@ -1,0 +1,42 @@
+"""Gain tuning: the step-test objective, PSO and the optimiser benchmark, sweeps, scheduling.
+
+Public names (imported lazily, so ``import quadsmc_gym.tune`` pulls in neither pyswarms nor
+stable-baselines3):
+
+* :func:`run_pso` (:mod:`.pso`) -> :class:`TuneResult` (:mod:`.result`);
+* :func:`run_optimizer` and :data:`OPTIMIZERS` (:mod:`.optimizers`: pso, cmaes, de, random,
+  ppo, sac at an equal evaluation budget, one counting wrapper);
+* :class:`StepObjective` (:mod:`.objective`), :class:`TrackingValidation` (:mod:`.validation`),
+  :class:`CountingObjective`, :class:`ParallelObjective` (:mod:`.evaluation`);
+* :func:`run_sweep`, :func:`expand_grid`, :func:`load_sweep_file` (:mod:`.sweep`);
+* :class:`GainTuningEnv` (:mod:`.gym_env`, gym id ``quadsmc_gym/S500GainTuning-v0``),
+  :class:`GainSchedulingEnv`, :class:`ScheduledSMC` (:mod:`.schedule`);
+* the CLI hooks :func:`add_tune_parser`, :func:`add_sweep_parser` (:mod:`.cli`).
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_EXPORTS = {
+    "run_pso": "pso", "TuneResult": "result", "run_optimizer": "optimizers",
+    "OPTIMIZERS": "optimizers", "StepObjective": "objective", "TrackingValidation": "validation",
+    "CountingObjective": "evaluation", "ParallelObjective": "evaluation",
+    "BudgetExhausted": "evaluation", "run_sweep": "sweep", "expand_grid": "sweep",
+    "load_sweep_file": "sweep", "GainTuningEnv": "gym_env", "GainSchedulingEnv": "schedule",
+    "ScheduledSMC": "schedule", "add_tune_parser": "cli", "add_sweep_parser": "cli",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    mod = _EXPORTS.get(name)
+    if mod is None:
+        raise AttributeError(f"module 'quadsmc_gym.tune' has no attribute {name!r}")
+    return getattr(importlib.import_module(f"quadsmc_gym.tune.{mod}"), name)
+
+
+def __dir__() -> list[str]:
+    return __all__
