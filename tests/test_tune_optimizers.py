@@ -39,6 +39,8 @@ class Sphere:
 
 @pytest.mark.parametrize("name", [n for n in OPTIMIZERS if n not in ("ppo", "sac")])
 def test_exact_budget_and_wrapper_bookkeeping(name: str) -> None:
+    if name == "cmaes":
+        pytest.importorskip("cma")  # the 'opt' extra
     obj = Sphere()
     res = run_optimizer(name, budget=37, seed=2, batch=8, objective=obj)
     assert res.evaluations == 37 == sum(obj.calls) == len(res.history["cost"])
@@ -53,6 +55,7 @@ def test_exact_budget_and_wrapper_bookkeeping(name: str) -> None:
 def test_optimisers_beat_random_search_on_a_smooth_bowl() -> None:
     # the adapters really drive their optimisers: on a 30-D quadratic bowl CMA-ES, DE and PSO
     # must beat the median of random search at 600 evaluations (random search: ~2.5)
+    pytest.importorskip("cma")
     rnd = [run_optimizer("random", budget=600, seed=s, batch=20, objective=Sphere()).best_cost
            for s in range(3)]
     for name in ("cmaes", "pso", "de"):
@@ -136,6 +139,7 @@ def test_bad_input_is_a_clear_error_and_writes_nothing(kw: dict, match: str,
 
 
 def test_initial_gains_are_evaluated_first() -> None:
+    pytest.importorskip("cma")
     g = default_smc_gains()
     for name in ("random", "pso", "cmaes", "de"):
         res = run_optimizer(name, budget=6, seed=0, batch=3, objective=Sphere(), initial_gains=g)
