@@ -109,8 +109,16 @@ def git_status(repo: str | os.PathLike | None = None) -> dict[str, Any] | None:
                                check=True).stdout.splitlines()
     except (OSError, subprocess.SubprocessError):
         return None
-    return {"revision": rev,
-            "modified": sorted(ln[3:] for ln in lines if not ln.startswith("??")),
+    modified = sorted(ln[3:] for ln in lines if not ln.startswith("??"))
+    blobs = {}
+    for f in modified:  # the git blob id of what actually ran (compare with a later commit)
+        try:
+            blobs[f] = subprocess.run(["git", "hash-object", "--", f], cwd=root,
+                                      capture_output=True, text=True, timeout=10,
+                                      check=True).stdout.strip()
+        except (OSError, subprocess.SubprocessError):
+            blobs[f] = None
+    return {"revision": rev, "modified": modified, "modified_blobs": blobs,
             "untracked": sorted(ln[3:] for ln in lines if ln.startswith("??"))}
 
 
@@ -124,7 +132,7 @@ def provenance(command: str | None = None) -> dict[str, Any]:
     st = git_status()
     return {"command": command if command is not None else " ".join(sys.argv),
             "git_revision": git_revision(),
-            "git_modified": None if st is None else st["modified"],
+            "git_modified": None if st is None else st["modified_blobs"],
             "git_untracked": None if st is None else st["untracked"],
             "quadsmc_gym": __version__,
             "python": platform.python_version(), "numpy": np.__version__,
