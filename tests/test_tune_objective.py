@@ -126,3 +126,13 @@ def test_figure8_validation_is_batch_independent_and_finite() -> None:
     # (paper, real flight at 8 s per loop: 4.7 cm in x)
     assert 0.1 < one["pos_total_cm"][0] < 10.0
     assert CRASH_POS_CM > 10.0
+
+
+def test_mujoco_objective_is_batch_independent_too() -> None:
+    # the MuJoCo plant with the swinging payload and the fan: same common-random-number scheme
+    obj = StepObjective(plant="mujoco", scenario="wind_weight", tests=("x", "z"),
+                        hold_s=0.5, pre_s=0.25)
+    x = _near_default(SMCGains, 3, seed=5)
+    whole = obj(x)
+    assert np.isfinite(whole).all()
+    assert np.array_equal(whole[1:], obj(x[1:]))
