@@ -79,7 +79,7 @@ def test_sweep_files(tmp_path: Path) -> None:
 def test_resume_skips_finished_and_redoes_corrupted(tmp_path: Path) -> None:
     specs = expand_grid(_tiny_grid(seed=[0, 1, 2, 3]))
     ids = [job_id(s) for s in specs]
-    rep = run_sweep(specs, tmp_path, progress=False)
+    rep = run_sweep(specs, tmp_path, jobs=1, progress=False)
     assert sorted(rep.computed) == sorted(ids) and not rep.failed
     jobs = tmp_path / "jobs"
     for j in ids:
@@ -99,7 +99,7 @@ def test_resume_skips_finished_and_redoes_corrupted(tmp_path: Path) -> None:
     p2.write_text(json.dumps(rec2))
     intact = (jobs / f"{ids[3]}.json").read_bytes()
     mtime = (jobs / f"{ids[3]}.json").stat().st_mtime_ns
-    rep2 = run_sweep(specs, tmp_path, progress=False)
+    rep2 = run_sweep(specs, tmp_path, jobs=1, progress=False)
     assert sorted(rep2.redone) == sorted(ids[:3]) == sorted(rep2.computed)
     assert rep2.skipped == [ids[3]]
     assert (jobs / f"{ids[3]}.json").read_bytes() == intact
@@ -107,7 +107,7 @@ def test_resume_skips_finished_and_redoes_corrupted(tmp_path: Path) -> None:
     assert (jobs / f"{ids[0]}.json.corrupt").exists()
     for j in ids:
         read_job(jobs / f"{j}.json", j)  # all trusted again
-    rep3 = run_sweep(specs, tmp_path, progress=False)
+    rep3 = run_sweep(specs, tmp_path, jobs=1, progress=False)
     assert rep3.computed == [] and sorted(rep3.skipped) == sorted(ids)
 
 
@@ -120,10 +120,10 @@ def test_a_failing_job_leaves_no_result_and_is_retried(tmp_path: Path) -> None:
             raise RuntimeError("boom")
         return run_job(spec)
 
-    rep = run_sweep(specs, tmp_path, progress=False, job_fn=flaky)
+    rep = run_sweep(specs, tmp_path, jobs=1, progress=False, job_fn=flaky)
     assert list(rep.failed) == [bad] and "boom" in rep.failed[bad]
     assert not (tmp_path / "jobs" / f"{bad}.json").exists()
-    rep2 = run_sweep(specs, tmp_path, progress=False)
+    rep2 = run_sweep(specs, tmp_path, jobs=1, progress=False)
     assert rep2.computed == [bad]
 
 
@@ -181,7 +181,7 @@ def test_sigkill_midway_then_resume(tmp_path: Path) -> None:
 def test_dask_local_cluster(tmp_path: Path) -> None:
     distributed = pytest.importorskip("distributed")
     specs = expand_grid(_tiny_grid(seed=[0, 1, 2], controller=["smc", "pid"]))
-    local = run_sweep(specs[:2], tmp_path / "local", progress=False)
+    local = run_sweep(specs[:2], tmp_path / "local", jobs=2, progress=False)  # processes
     # one in-process worker thread: no global-state races (PSO's RNG isolation is per process)
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
                                   dashboard_address=None) as cluster:
@@ -210,7 +210,7 @@ def test_unreachable_scheduler_is_a_clear_error_and_writes_nothing(tmp_path: Pat
 
 def test_table_ignores_untrusted_files(tmp_path: Path) -> None:
     specs = expand_grid(_tiny_grid(seed=[0, 1]))
-    run_sweep(specs, tmp_path, progress=False)
+    run_sweep(specs, tmp_path, jobs=1, progress=False)
     ids = [job_id(s) for s in specs]
     (tmp_path / "jobs" / f"{ids[0]}.json").write_text("{")
     write_table(tmp_path, ids)

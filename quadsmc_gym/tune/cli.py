@@ -202,7 +202,8 @@ def add_sweep_parser(subparsers: Any) -> argparse.ArgumentParser:
     g.add_argument("--option", action="append", metavar="KEY=VALUE",
                    help="optimiser option for every job (repeatable)")
     e = p.add_argument_group("execution")
-    e.add_argument("--jobs", type=int, default=1, help="local worker processes")
+    e.add_argument("--jobs", type=int, default=None,
+                   help="local worker processes (default: one per CPU; 1: no pool)")
     e.add_argument("--dask-local", type=int, default=None, metavar="N",
                    help="run on a Dask LocalCluster of N worker processes")
     e.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
@@ -234,7 +235,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         specs = expand_grid(grid, options)
         if args.dask_local is not None and args.scheduler is not None:
             raise ValueError("give either --dask-local or --scheduler, not both")
-        if args.jobs < 1:
+        if args.jobs is not None and args.jobs < 1:
             raise ValueError(f"--jobs {args.jobs} must be >= 1")
     except ValueError as exc:
         return _error(str(exc))

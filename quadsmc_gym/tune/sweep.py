@@ -33,14 +33,14 @@ write, a hand edit, another version -- is moved aside to ``<job_id>.json.corrupt
 run again. Re-running a sweep therefore skips every finished job and redoes the rest: killing it
 (even with SIGKILL) loses at most the jobs in flight.
 
-**Execution.** ``jobs=1``: in this process, one after another. ``jobs=N``: a
-``ProcessPoolExecutor`` of N spawned processes. ``dask_local=N``: a ``distributed.LocalCluster``
-of N single-threaded worker processes. ``scheduler="tcp://host:port"``: an existing Dask
-cluster; connecting is bounded by ``scheduler_timeout`` seconds and an unreachable scheduler is
-a ``ConnectionError`` before anything is written. Dask runs the very same job function; workers
-return the record and the driver writes it, so remote workers need no shared file system. Every
-job runs its optimiser single-process (the parallelism is across jobs). A tqdm bar shows the
-progress with an ETA.
+**Execution.** By default a ``ProcessPoolExecutor`` of one spawned process per CPU (``jobs=N``:
+N processes; ``jobs=1``: in this process, one after another). ``dask_local=N``: a
+``distributed.LocalCluster`` of N single-threaded worker processes.
+``scheduler="tcp://host:port"``: an existing Dask cluster; connecting is bounded by
+``scheduler_timeout`` seconds and an unreachable scheduler is a ``ConnectionError`` before
+anything is written. Dask runs the very same job function; workers return the record and the
+driver writes it, so remote workers need no shared file system. Every job runs its optimiser
+single-process (the parallelism is across jobs). A tqdm bar shows the progress with an ETA.
 """
 
 from __future__ import annotations
@@ -368,7 +368,8 @@ def _connect_dask(scheduler: str | None, dask_local: int | None, timeout: float)
     return client
 
 
-def run_sweep(specs: list[dict[str, Any]], out_dir: str | os.PathLike, *, jobs: int = 1,
+def run_sweep(specs: list[dict[str, Any]], out_dir: str | os.PathLike, *,
+              jobs: int | None = None,
               dask_local: int | None = None, scheduler: str | None = None,
               scheduler_timeout: float = 10.0, progress: bool = True,
               grid: Mapping[str, Any] | None = None,
@@ -378,7 +379,7 @@ def run_sweep(specs: list[dict[str, Any]], out_dir: str | os.PathLike, *, jobs: 
     Args:
         specs: job specs from :func:`expand_grid`.
         out_dir: the results store.
-        jobs: local worker processes (1: in this process).
+        jobs: local worker processes (None: one per CPU; 1: in this process, no pool).
         dask_local: run on a Dask LocalCluster of this many worker processes instead.
         scheduler: run on the Dask cluster at this address (``tcp://host:port``) instead.
         scheduler_timeout: seconds to wait for the scheduler before a ConnectionError.
@@ -396,6 +397,8 @@ def run_sweep(specs: list[dict[str, Any]], out_dir: str | os.PathLike, *, jobs: 
         raise ValueError("give either dask_local or scheduler, not both")
     if dask_local is not None and (isinstance(dask_local, bool) or int(dask_local) < 1):
         raise ValueError(f"dask_local = {dask_local!r} must be an integer >= 1")
+    if jobs is None:
+        jobs = os.cpu_count() or 1
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise ValueError(f"jobs = {jobs!r} must be an integer >= 1")
     t0 = time.perf_counter()
