@@ -143,6 +143,22 @@ def test_job_records_validation_and_gains(tmp_path: Path) -> None:
     PIDGains.from_dict(rec["best_gains"])  # a valid, loadable gain set
 
 
+def _children(pid: int) -> list[int]:
+    try:
+        with open(f"/proc/{pid}/task/{pid}/children") as fh:
+            return [int(c) for c in fh.read().split()]
+    except OSError:
+        return []
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().split()[2] != "Z"
+    except OSError:
+        return False
+
+
 def _cli(*args: str) -> list[str]:
     return [sys.executable, "-m", "quadsmc_gym.tune.cli", "sweep", *args]
 
@@ -159,9 +175,16 @@ def test_sigkill_midway_then_resume(tmp_path: Path) -> None:
         if jobs.exists() and len(list(jobs.glob("*.json"))) >= 3:
             break
         time.sleep(0.02)
+    workers = _children(proc.pid)
+    assert workers, "the sweep runs its jobs in worker processes by default"
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait(timeout=30)
     assert proc.returncode == -signal.SIGKILL
+    # the sweep's worker processes do not outlive it (they watch their parent)
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline and any(_alive(w) for w in workers):
+        time.sleep(0.1)
+    assert not any(_alive(w) for w in workers)
     finished = {p.stem: (p.read_bytes(), p.stat().st_mtime_ns) for p in jobs.glob("*.json")}
     assert 3 <= len(finished) < 10, "the sweep should have been killed midway"
     for j in finished:

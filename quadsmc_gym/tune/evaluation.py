@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 import multiprocessing as mp
+import os
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
@@ -24,7 +25,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["BudgetExhausted", "CountingObjective", "ParallelObjective", "check_budget"]
+__all__ = ["BudgetExhausted", "CountingObjective", "ParallelObjective", "check_budget",
+           "exit_with_parent"]
 
 
 class BudgetExhausted(Exception):
@@ -42,8 +44,29 @@ def check_budget(budget: Any, name: str = "budget") -> int:
 _WORKER_OBJECTIVE: Any = None
 
 
+def exit_with_parent(poll_s: float = 0.5) -> None:
+    """Worker-process initializer: exit as soon as the parent process is gone.
+
+    A ``ProcessPoolExecutor`` worker whose parent is killed (SIGKILL) would otherwise wait on
+    its task queue forever (its sibling holds the pipe open); a daemon thread polls the parent
+    id and ends the orphan.
+    """
+    import threading
+
+    parent = os.getppid()
+
+    def watch() -> None:
+        while True:
+            time.sleep(poll_s)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
 def _worker_init(objective: Any) -> None:
     global _WORKER_OBJECTIVE
+    exit_with_parent()
     _WORKER_OBJECTIVE = objective
 
 

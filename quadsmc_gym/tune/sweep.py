@@ -476,7 +476,10 @@ def run_sweep(specs: list[dict[str, Any]], out_dir: str | os.PathLike, *,
                     else:
                         done(j, rec, None)
             else:
-                with ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn")) as pool:
+                from quadsmc_gym.tune.evaluation import exit_with_parent
+
+                with ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn"),
+                                         initializer=exit_with_parent) as pool:
                     pending: dict[Future, str] = {pool.submit(job_fn, by_id[j]): j
                                                   for j in todo}
                     while pending:
