@@ -23,10 +23,11 @@ For PSO every batch is the whole swarm, so ``particle_costs()`` (I, P) and
 
 :meth:`TuneResult.save` writes, each file atomically (temporary file + ``os.replace``):
 ``result.json`` (scalars, settings, provenance, SHA-256 of the other files), ``history.npz``
-(every array), ``history.csv`` (one row per batch), ``evaluations.csv`` (one row per evaluated
-vector), ``best_gains.json`` (``GainSet.save``; loadable with ``SMCGains.load`` /
-``PIDGains.load``) and, with ``plots=True``, ``convergence.png`` and -- given the objective --
-``step_responses.png`` (the paper's Figure 8: the step responses before and after tuning).
+(every array, plus ``particle_cost`` (I, P) for PSO), ``history.csv`` (one row per batch),
+``evaluations.csv`` (one row per evaluated vector), ``best_gains.json`` (``GainSet.save``;
+loadable with ``SMCGains.load`` / ``PIDGains.load``) and, with ``plots=True``,
+``convergence.png`` and -- given the objective -- ``step_responses.png`` (the paper's Figure 8:
+the step responses before and after tuning).
 """
 
 from __future__ import annotations
@@ -246,8 +247,13 @@ class TuneResult:
         out.mkdir(parents=True, exist_ok=True)
         paths: dict[str, Path] = {}
         paths["best_gains"] = self.best_gains.save(out / "best_gains.json")
+        arrays = dict(self.history)
+        try:  # PSO: every batch is the swarm -> (iterations, particles) costs for convenience
+            arrays["particle_cost"] = self.particle_costs()
+        except ValueError:
+            pass
         with atomic_write(out / "history.npz", "wb") as fh:
-            np.savez_compressed(fh, **self.history)
+            np.savez_compressed(fh, **arrays)
         paths["history_npz"] = out / "history.npz"
         h = self.history
         with atomic_write(out / "history.csv") as fh:
@@ -306,7 +312,7 @@ class TuneResult:
                 raise ValueError(f"{p}: missing or modified (checksum of {k} does not match)")
         cls_g = gains_cls_for(doc["controller"])
         with np.load(out / "history.npz") as z:
-            history = {k: z[k] for k in z.files}
+            history = {k: z[k] for k in z.files if k != "particle_cost"}
 
         def num(v: Any) -> float:  # inf/nan are stored as strings
             return float(v)
