@@ -14,14 +14,13 @@ pseudorandom number generators", OOPSLA). That is exactly the SplitMix64 sequenc
 evaluated at random access, in numpy uint64 arithmetic (wrap-around modulo 2^64 is intended).
 Two vehicles' streams could only overlap if their keys differed by a multiple m G with |m| below
 the number of words drawn; with keys drawn uniformly from 2^64 the chance for a pair is about
-2 C / 2^64 for C words per stream (C = 10^8 words, a day of 250 Hz flight with 20 normals per
-tick for 1024 vehicles: ~5e-6 for all 5e5 pairs together).
+2 C / 2^64 for C words per stream (C = 10^8 words, about 5.5 hours of 250 Hz flight at 20 words
+per tick: ~6e-6 for all 5e5 pairs of 1024 vehicles together).
 
 Uniforms use the top 53 bits, ``u = ((w >> 11) + 0.5) 2^-53``, strictly inside (0, 1); normals
-are Box-Muller pairs ``sqrt(-2 ln u1) (cos, sin)(theta)`` (tails to 8.6 sigma) with the angle
-theta uniform on [0, 2 pi) from 62 bits of a second word, its cosine and sine built from two
-a table with + and * only (see ``_unit_circle``): no libm call whose result could depend on
-the array's layout, and 3x faster than numpy's float64 sin/cos here.
+are Box-Muller pairs ``sqrt(-2 ln u1) (cos, sin)(2 pi u2)`` (tails to 8.6 sigma), the cosine
+and sine built from a table with +, * and floor only (see ``_unit_circle``): no libm call whose
+result could depend on the array's layout, and 3x faster than numpy's float64 sin/cos here.
 
 Keys. :func:`seed_keys` turns a seed into N keys: an int / ``SeedSequence`` / None through
 ``np.random.SeedSequence(seed).generate_state(N, uint64)`` (prefix-consistent: the first key of
@@ -53,20 +52,18 @@ _U53 = 2.0**-53
 
 
 # Angles for Box-Muller without libm (numpy's float64 sin/cos are scalar libm calls here, ~20x
-# slower than arithmetic): an angle's 62 bits split into a table index a (12 bits) and a
-# remainder d in [0, 2 pi / 4096) (50 bits); cos / sin of a come from a table computed once and
-# cos(a + d), sin(a + d) from the angle-sum identities with cos d = 1 - d^2/2 + d^4/24 and
-# sin d = d - d^3/6 + d^5/120 (|d| < 1.6e-3: truncation errors < 1e-20). Only real +, * on
-# float64 arrays: exact IEEE operations elementwise, whatever the array's length or layout
-# (numpy's complex multiply is not: its SIMD loop fuses multiply-adds), so a vehicle's angle
-# never depends on the batch. Absolute error < 1e-15.
-_TABLE_BITS = 12
-_COS_TAB = np.cos(np.arange(2**_TABLE_BITS) * (_TWO_PI / 2**_TABLE_BITS))
-_SIN_TAB = np.sin(np.arange(2**_TABLE_BITS) * (_TWO_PI / 2**_TABLE_BITS))
-_S_IDX = np.uint64(64 - _TABLE_BITS)
-_S_REM = np.uint64(64 - _TABLE_BITS - 50)
-_REM_MASK = np.uint64(2**50 - 1)
-_REM_SCALE = _TWO_PI / 2**_TABLE_BITS * 2.0**-50
+# slower than arithmetic): theta = 2 pi u with u a 53-bit uniform; y = 4096 u splits exactly into
+# a table index a = floor(y) and a remainder, d = 2 pi (y - a) / 4096 in [0, 2 pi / 4096);
+# cos / sin of a come from a table computed once and cos(a + d), sin(a + d) from the angle-sum
+# identities with cos d = 1 - d^2/2 + d^4/24 and sin d = d - d^3/6 + d^5/120 (|d| < 1.6e-3:
+# truncation errors < 1e-20). Only real +, *, floor on float64 arrays: exact IEEE operations
+# elementwise, whatever the array's length or layout (numpy's complex multiply is not: its SIMD
+# loop fuses multiply-adds), so a vehicle's angle never depends on the batch. Absolute error
+# < 1e-15.
+_TABLE_SIZE = 4096
+_COS_TAB = np.cos(np.arange(_TABLE_SIZE) * (_TWO_PI / _TABLE_SIZE))
+_SIN_TAB = np.sin(np.arange(_TABLE_SIZE) * (_TWO_PI / _TABLE_SIZE))
+_REM_SCALE = _TWO_PI / _TABLE_SIZE
 
 
 def _unit(w: np.ndarray) -> np.ndarray:
@@ -77,13 +74,14 @@ def _unit(w: np.ndarray) -> np.ndarray:
     return u
 
 
-def _unit_circle(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(cos, sin) of angles uniform in [0, 2 pi) from uint64 words (62 bits used, see the table
-    note above), two new float64 arrays of w's shape."""
-    idx = (w >> _S_IDX).view(np.int64)
-    d = ((w >> _S_REM) & _REM_MASK).view(np.int64).astype(np.float64)
-    d += 0.5
+def _unit_circle(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(cos, sin)(2 pi u) for uniforms u in (0, 1) (see the table note above): two new float64
+    arrays of u's shape."""
+    y = u * float(_TABLE_SIZE)  # exact (a power of two)
+    a = np.floor(y)
+    d = y - a  # exact
     d *= _REM_SCALE
+    idx = a.astype(np.intp)
     d2 = d * d
     sd = d2 * (1.0 / 120.0)
     sd -= 1.0 / 6.0
@@ -308,19 +306,19 @@ class VehicleStreams:
     def normal(self, k: int, rows: Any = None) -> np.ndarray:
         """``k`` standard normals per stream, (rows, k) float64.
 
-        Box-Muller on pairs of words: with m = ceil(k / 2), words 0..m-1 give the radii
-        ``sqrt(-2 ln u)`` (53-bit uniforms u), words m..2m-1 the angles (62 bits, through the
-        angle table); normal j < m is ``r_j cos(theta_j)``, normal m + j is ``r_j sin(theta_j)``.
+        Box-Muller on pairs of 53-bit uniforms: with m = ceil(k / 2), words 0..m-1 give the radii
+        ``sqrt(-2 ln u)``, words m..2m-1 the angles ``2 pi u`` (through the angle table); normal
+        j < m is ``r_j cos(theta_j)``, normal m + j is ``r_j sin(theta_j)``.
         Uses 2m words per stream (an odd k discards the last sine).
         """
         _check_count(k)
         m = (k + 1) // 2
-        w = self._raw((2, m), rows)  # (2, R, m): radius words, angle words
-        r = _unit(w[0])
+        u = _unit(self._raw((2, m), rows))  # (2, R, m): radius uniforms, angle uniforms
+        r = u[0]
         np.log(r, out=r)
         r *= -2.0
         np.sqrt(r, out=r)
-        c, s = _unit_circle(w[1])
+        c, s = _unit_circle(u[1])
         out = np.empty((r.shape[0], 2 * m))
         np.multiply(c, r, out=out[:, :m])
         np.multiply(s, r, out=out[:, m:])

@@ -188,16 +188,18 @@ def test_uniforms_are_uniform_inside_the_open_interval():
 
 
 def test_angle_table_is_accurate():
-    w = VehicleStreams.from_seed(3, 1).words(100_000)[0]
-    c, s = unit_circle(w)
-    a = (w >> np.uint64(52)).astype(np.int64)
-    d = (((w >> np.uint64(2)) & np.uint64(2**50 - 1)).astype(np.float64) + 0.5) * (
-        2 * np.pi / 2**12 * 2.0**-50)
-    theta = a * (2 * np.pi / 2**12) + d
-    # theta itself carries ~4e-16 rounding here, so compare at 2e-15 (10 ulp of 1)
+    u = VehicleStreams.from_seed(3, 1).uniform(100_000)[0]
+    c, s = unit_circle(u)
+    theta = 2 * np.pi * u
+    # theta itself carries up to ~9e-16 rounding (ulp of 2 pi / 2), so compare at 2e-15
     np.testing.assert_allclose(c, np.cos(theta), rtol=0, atol=2e-15)
     np.testing.assert_allclose(s, np.sin(theta), rtol=0, atol=2e-15)
     np.testing.assert_allclose(c * c + s * s, 1.0, rtol=0, atol=1e-15)
+    # exact table points (u = k / 4096) give the table values
+    k = np.arange(0, 4096, 512)
+    ck, sk = unit_circle(k / 4096.0)
+    np.testing.assert_allclose(ck, np.cos(2 * np.pi * k / 4096), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(sk, np.sin(2 * np.pi * k / 4096), rtol=0, atol=1e-15)
 
 
 def test_mix64_is_a_bijection_sample_and_scalar_safe():

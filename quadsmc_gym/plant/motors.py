@@ -15,6 +15,8 @@ vehicle alone. :meth:`MotorModel.reset` can restart a subset of rows (``ids``).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = ["MotorModel"]
@@ -60,10 +62,15 @@ class MotorModel:
         (s; floats, or (N,) per-vehicle times)."""
         if self.pwm_period == 0.0:
             return cmd
-        last_edge = np.floor((np.add(t_sub, _EDGE_EPS)) / self.pwm_period) * self.pwm_period
-        new = last_edge >= np.subtract(t_tick, _EDGE_EPS)
-        if np.ndim(new) == 0 or new.all():
-            return cmd if bool(np.all(new)) else self._prev_cmd
+        p = self.pwm_period
+        if not isinstance(t_tick, np.ndarray) and not isinstance(t_sub, np.ndarray):
+            # one clock for all vehicles (the same IEEE operations as the array path)
+            last = math.floor((float(t_sub) + _EDGE_EPS) / p) * p
+            return cmd if last >= float(t_tick) - _EDGE_EPS else self._prev_cmd
+        new = np.floor((np.add(t_sub, _EDGE_EPS)) / p) * p >= np.subtract(t_tick, _EDGE_EPS)
+        new = np.broadcast_to(new, (self.n,))
+        if new.all():
+            return cmd
         if not new.any():
             return self._prev_cmd
         return np.where(new[:, None], cmd, self._prev_cmd)
