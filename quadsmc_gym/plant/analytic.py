@@ -436,7 +436,7 @@ class AnalyticPlant:
         """The vehicles' episode time for the wind and the PWM latch: a float while every
         vehicle's clock agrees (bit-identical to the (N,) array the built-in fields would get),
         else (N,)."""
-        return self._ep_tick[0] * self.dt if self._same_clock else self._ep_tick * self.dt
+        return float(self._ep_tick[0]) * self.dt if self._same_clock else self._ep_tick * self.dt
 
     @property
     def state(self) -> State:
