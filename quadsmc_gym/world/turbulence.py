@@ -99,8 +99,9 @@ class OrnsteinUhlenbeck:
                 rows: np.ndarray | None = None) -> np.ndarray:
         """Advance by ``dt`` [s, scalar or (N,)] with time constants ``tau`` (N,) [s]; only the
         rows of the bool mask ``rows`` (None: all) move and draw. Returns xi (N, 3)."""
-        a = np.exp(-np.asarray(dt, dtype=float) / np.asarray(tau, dtype=float))
-        a = np.broadcast_to(a, self.xi.shape[:1])
+        a = np.exp(-dt / np.asarray(tau, dtype=float))
+        if a.shape != self.xi.shape[:1]:
+            a = np.broadcast_to(a, self.xi.shape[:1])
         if rows is None:
             noise = self.streams.normal(3)
             self.xi = a[:, None] * self.xi + np.sqrt(np.maximum(1.0 - a * a, 0.0))[:, None] * noise
@@ -169,6 +170,7 @@ class ChamberTurbulence(WindField):
     _room: OrnsteinUhlenbeck | None = field(default=None, init=False, repr=False)
     _jet: OrnsteinUhlenbeck | None = field(default=None, init=False, repr=False)
     _t_last: np.ndarray | None = field(default=None, init=False, repr=False)  # (N,), NaN: fresh
+    _t_common: float | None = field(default=None, init=False, repr=False)  # shared last t
 
     def __post_init__(self) -> None:
         o = "ChamberTurbulence"
@@ -191,7 +193,9 @@ class ChamberTurbulence(WindField):
 
     def mean_flow(self, pos: np.ndarray) -> np.ndarray:
         """Recirculation mean flow m(p) (N, 3), NED m/s (zero if recirculation is off)."""
-        p = check_pos(pos)
+        return self._mean_flow(check_pos(pos))
+
+    def _mean_flow(self, p: np.ndarray) -> np.ndarray:
         out = np.zeros_like(p)
         if self.recirculation:
             d = np.maximum(self.chamber.side_wall_distance(p), 0.0)
@@ -200,7 +204,9 @@ class ChamberTurbulence(WindField):
 
     def room_intensity(self, pos: np.ndarray) -> np.ndarray:
         """sigma_room(p), m/s rms per axis, (N,)."""
-        p = check_pos(pos)
+        return self._room_intensity(check_pos(pos))
+
+    def _room_intensity(self, p: np.ndarray) -> np.ndarray:
         dist = self.chamber.surface_distances(p)
         d_wall = np.maximum(np.min(dist[:, [0, 1, 2, 3, 5]], axis=1), 0.0)  # sides + ceiling
         h = np.maximum(self.chamber.altitude(p), 0.0)
@@ -240,6 +246,7 @@ class ChamberTurbulence(WindField):
             self._room = OrnsteinUhlenbeck(self._n, streams.spawn(0))
             self._jet = OrnsteinUhlenbeck(self._n, streams.spawn(1))
             self._t_last = np.full(self._n, np.nan)
+            self._t_common = math.nan  # every row fresh
             return
         if self._room is None or self._jet is None or self._t_last is None or self._n != n:
             raise RuntimeError("ChamberTurbulence: a partial reset (ids) needs a full "
@@ -251,6 +258,7 @@ class ChamberTurbulence(WindField):
         self._room.reset_rows(rows, streams.spawn(0))
         self._jet.reset_rows(rows, streams.spawn(1))
         self._t_last[rows] = np.nan
+        self._t_common = math.nan if rows.size == self._n else None
 
     def velocity(self, t: float | np.ndarray, pos: np.ndarray) -> np.ndarray:
         p = check_pos(pos)
@@ -260,26 +268,43 @@ class ChamberTurbulence(WindField):
             raise ValueError(f"positions have {p.shape[0]} rows, the field was reset for "
                              f"n = {self._n}")
         t = check_time(t, self._n)
-        tt = t if isinstance(t, np.ndarray) else np.full(self._n, t)
-        mean = self.mean_flow(p)
+        mean = self._mean_flow(p)
         u_jet = self._jet_speed(t, p) if self.jet is not None else None
-        dt = tt - self._t_last  # NaN on a row's first call after its reset: no advance
-        back = dt < 0.0
-        if back.any():
-            k = int(np.argmax(back))
-            raise ValueError(f"time went backwards: t = {tt[k]} after {self._t_last[k]} (row "
-                             f"{k}); t must be non-decreasing between resets")
-        moving = dt > 0.0
-        if moving.any():
-            rows = None if moving.all() else moving
-            dtm = np.where(moving, dt, 0.0)
-            v_room = np.maximum(np.linalg.norm(mean, axis=1), self.min_convection_speed)
-            self._room.advance(dtm, self.length_scale / v_room, rows)
+        # the time step of every row: a float while every row shares its clock (the common
+        # case), else per row; NaN on a row's first call after its reset (no advance)
+        common = self._t_common
+        if common is not None and not isinstance(t, np.ndarray):
+            dt: float | np.ndarray = t - common if not math.isnan(common) else math.nan
+            if dt < 0.0:
+                raise ValueError(f"time went backwards: t = {t} after {common}; t must be "
+                                 "non-decreasing between resets")
+            moving: np.ndarray | None = None
+            advance = dt > 0.0
+            self._t_common = t
+            self._t_last[...] = t
+        else:
+            tt = t if isinstance(t, np.ndarray) else np.full(self._n, t)
+            dt = tt - self._t_last
+            back = dt < 0.0
+            if back.any():
+                k = int(np.argmax(back))
+                raise ValueError(f"time went backwards: t = {tt[k]} after {self._t_last[k]} "
+                                 f"(row {k}); t must be non-decreasing between resets")
+            mv = dt > 0.0
+            advance = bool(mv.any())
+            moving = None if mv.all() else mv
+            if moving is not None:
+                dt = np.where(mv, dt, 0.0)
+            self._t_last = np.array(tt, dtype=float)
+            self._t_common = float(tt[0]) if (tt == tt[0]).all() else None
+        if advance:
+            # the recirculation is vertical: |m| = |m_z|
+            v_room = np.maximum(np.abs(mean[:, 2]), self.min_convection_speed)
+            self._room.advance(dt, self.length_scale / v_room, moving)
             if u_jet is not None:
                 v_jet = np.maximum(u_jet, self.min_convection_speed)
-                self._jet.advance(dtm, self.jet_length_scale / v_jet, rows)
-        self._t_last = tt.copy()
-        out = mean + self.room_intensity(p)[:, None] * self._room.xi
+                self._jet.advance(dt, self.jet_length_scale / v_jet, moving)
+        out = mean + self._room_intensity(p)[:, None] * self._room.xi
         if u_jet is not None:
             out += (self.jet_intensity * u_jet)[:, None] * self._jet.xi
         return out
