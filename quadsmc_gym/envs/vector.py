@@ -465,10 +465,14 @@ class S500FlightVectorEnv(VectorEnv):
     def _update_reference(self) -> None:
         """The reference of every sub-env at its own time (one evaluation per distinct time)."""
         t = self._steps / self.control_hz
-        if (t == t[0]).all():  # every sub-env at the same time: one evaluation, broadcast
-            tu, inv = t[:1], np.zeros(t.size, dtype=np.intp)
-        else:
-            tu, inv = np.unique(t, return_inverse=True)
+        if (t == t[0]).all():  # every sub-env at the same time: the single env's evaluation
+            r = self.trajectory(float(t[0]))
+            n = t.size
+            self._ref = Reference(r.t, np.repeat(r.pos, n, 0), np.repeat(r.vel, n, 0),
+                                  np.repeat(r.acc, n, 0), np.repeat(r.yaw, n),
+                                  np.repeat(r.yaw_rate, n), np.repeat(r.yaw_acc, n))
+            return
+        tu, inv = np.unique(t, return_inverse=True)
         smp = self.trajectory.sample(tu)
         self._ref = Reference(float(tu[0]), smp.pos[inv], smp.vel[inv], smp.acc[inv],
                               smp.yaw[inv], smp.yaw_rate[inv], smp.yaw_acc[inv])
