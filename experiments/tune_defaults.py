@@ -44,8 +44,10 @@ def cmd_run(args: argparse.Namespace) -> None:
     command = "python " + " ".join(shlex.quote(a) for a in
                                    [str(Path(sys.argv[0]).as_posix()), *sys.argv[1:]])
     out = _run_dir(Path(args.out), args.controller, args.seed)
+    scen = [s for s in args.scenario.split(",") if s]
     res = run_pso(args.controller, n_particles=args.particles, iters=args.iters,
-                  plant=args.plant, scenario=args.scenario, seed=args.seed,
+                  plant=args.plant, scenario=scen if len(scen) > 1 else scen[0], seed=args.seed,
+                  objective_kwargs={"drag": args.drag},
                   workers=args.workers, init=args.init, progress=not args.no_progress,
                   out_dir=out, command=command)
     s = res.summary()
@@ -144,7 +146,7 @@ def cmd_ship(args: argparse.Namespace) -> None:
 
     run = _run_dir(Path(args.out), args.controller, args.seed)
     res = TuneResult.load(run)
-    dest = GAINS_DIR / f"{args.controller}_pso.json"
+    dest = GAINS_DIR / f"{args.name or args.controller + '_pso'}.json"
     res.best_gains.save(dest, include_vehicle=False)
     cls = type(res.best_gains)
     back = cls.load(dest)  # round trip: every condition re-checked
@@ -163,7 +165,7 @@ def cmd_ship(args: argparse.Namespace) -> None:
             "best_cost_at_iteration_20": float(res.history["iter_best_cost"][
                 min(19, res.iterations - 1)]),
             "transfer": transfer, "versions": res.provenance}
-    with atomic_write(GAINS_DIR / f"{args.controller}_pso.provenance.json") as fh:
+    with atomic_write(dest.with_suffix(".provenance.json")) as fh:
         json.dump(prov, fh, indent=2, default=float)
     md = [f"# {dest.name}", "",
           f"PSO-tuned {args.controller.upper()} gains (stability conditions hold by "
@@ -190,7 +192,7 @@ def cmd_ship(args: argparse.Namespace) -> None:
                       f"| {p['pos_total_cm']:.2f} / {p['att_total_deg']:.2f} / "
                       f"{p['crashed']:.0f} |")
         md.append("")
-    with atomic_write(GAINS_DIR / f"{args.controller}_pso.md") as fh:
+    with atomic_write(dest.with_suffix(".md")) as fh:
         fh.write("\n".join(md))
     print(f"wrote {dest} (+ .provenance.json, .md)")
 
@@ -207,11 +209,16 @@ def main(argv: list[str] | None = None) -> None:
             p.add_argument("--particles", type=int, default=50)
             p.add_argument("--iters", type=int, default=100)
             p.add_argument("--plant", default="analytic", choices=("analytic", "mujoco"))
-            p.add_argument("--scenario", default="nominal")
+            p.add_argument("--scenario", default="nominal",
+                           help="comma-separated: mean cost over the scenarios")
+            p.add_argument("--drag", default="paper", choices=("paper", "airspeed"))
             p.add_argument("--workers", type=int, default=1)
             p.add_argument("--init", choices=("random", "default"), default="random",
                            help="default: particle 0 at the shipped default gains")
             p.add_argument("--no-progress", action="store_true")
+        if name == "ship":
+            p.add_argument("--name", default=None,
+                           help="gain file stem (default <controller>_pso)")
         if name == "transfer":
             p.add_argument("--quick", action="store_true", help="two objective cases, one "
                            "figure eight")

@@ -136,3 +136,34 @@ def test_mujoco_objective_is_batch_independent_too() -> None:
     whole = obj(x)
     assert np.isfinite(whole).all()
     assert np.array_equal(whole[1:], obj(x[1:]))
+
+
+def test_drag_model_decides_whether_the_wind_acts_on_the_analytic_plant() -> None:
+    g = default_smc_gains()
+    kw = {"tests": ("x",), "hold_s": 1.0, "pre_s": 0.25}
+    # the paper's model: K1 drag on the ground velocity, the fan jet never touches the vehicle
+    # (the wind scenario differs only in its air, which then acts on nothing)
+    paper = [StepObjective(scenario=s, **kw).evaluate_gains(g)["cost"][0]
+             for s in ("nominal", "wind")]
+    assert paper[0] == paper[1]
+    # drag on airspeed (as the MuJoCo plant): the 9 m/s jet pushes and the cost changes
+    air = [StepObjective(scenario=s, drag="airspeed", **kw).evaluate_gains(g)["cost"][0]
+           for s in ("nominal", "wind")]
+    assert air[0] != air[1]
+    with pytest.raises(ValueError, match="drag"):
+        StepObjective(drag="stokes")
+
+
+def test_mixed_objective_is_the_mean_of_its_components() -> None:
+    from quadsmc_gym.tune.objective import MixedObjective
+    from quadsmc_gym.tune.pso import make_objective
+
+    kw = {"tests": ("z",), "hold_s": 0.5, "pre_s": 0.25}
+    mix = make_objective("smc", "analytic", ["nominal", "weight_cm"], **kw)
+    assert isinstance(mix, MixedObjective) and mix.dimension == SMCGains.free_size()
+    x = _near_default(SMCGains, 2, seed=1)
+    parts = [StepObjective(scenario=s, **kw)(x) for s in ("nominal", "weight_cm")]
+    assert np.allclose(mix(x), 0.5 * (parts[0] + parts[1]), rtol=1e-15)
+    assert mix.evaluations == 2
+    with pytest.raises(ValueError):
+        MixedObjective([StepObjective(**kw), StepObjective(controller="pid", **kw)])

@@ -58,13 +58,15 @@ def slot_seeds(seed: int, slots: int, reps: int) -> tuple[list[int], list[int]]:
 
 
 def make_plant(plant: str, n: int, scenario: Scenario, vehicle: VehicleParams,
-               physics_dt: float | None = None) -> Any:
+               physics_dt: float | None = None, drag: str = "paper") -> Any:
     """The batched plant of the tuning objectives for n vehicles.
 
     ``analytic``: :class:`~quadsmc_gym.plant.analytic.AnalyticPlant` with the paper's K1 drag
     (``drag="paper"``, its "purely mathematical model") and the quasi-static payload;
     ``mujoco``: :class:`~quadsmc_gym.plant.mujoco_plant.MujocoPlant` (swinging payload, drag on
-    airspeed). ``physics_dt`` None: the plant's default substep.
+    airspeed). ``physics_dt`` None: the plant's default substep. ``drag`` (analytic only):
+    ``"paper"`` (K1 on the ground velocity: the wind does not push the vehicle) or
+    ``"airspeed"`` (drag on the air-relative velocity, as the MuJoCo plant).
     """
     kw: dict[str, Any] = dict(n=n, payload=scenario.make_payload(vehicle), vehicle=vehicle,
                               wind=scenario.make_wind())
@@ -73,7 +75,7 @@ def make_plant(plant: str, n: int, scenario: Scenario, vehicle: VehicleParams,
     if plant == "analytic":
         from quadsmc_gym.plant.analytic import AnalyticPlant
 
-        return AnalyticPlant(**kw, drag="paper")
+        return AnalyticPlant(**kw, drag=drag)
     if plant == "mujoco":
         from quadsmc_gym.plant.mujoco_plant import MujocoPlant
 
@@ -132,7 +134,8 @@ def fly_batch(gains: SMCGains | PIDGains, trajectories: Sequence[Trajectory], *,
               scenario: str | Scenario = "nominal", vehicle: VehicleParams = S500,
               seed: int = 0, duration: float | None = None,
               controller_kwargs: dict[str, Any] | None = None,
-              physics_dt: float | None = None, start_hover: bool = True) -> BatchFlight:
+              physics_dt: float | None = None, start_hover: bool = True,
+              drag: str = "paper") -> BatchFlight:
     """Fly P gain sets (a batched set; a single set is P = 1) in J slots.
 
     Args:
@@ -146,6 +149,7 @@ def fly_batch(gains: SMCGains | PIDGains, trajectories: Sequence[Trajectory], *,
         duration: flight time, s; default the longest trajectory.
         controller_kwargs: extra controller arguments (e.g. ``mixer="simple"``).
         physics_dt: the plant's substep, s (None: its default).
+        drag: the analytic plant's drag model (:func:`make_plant`).
         start_hover: start at the reference's first point with the motors at hover throttle
             (True: the step tests and airborne validation flights), else at rest on the floor.
 
@@ -168,7 +172,7 @@ def fly_batch(gains: SMCGains | PIDGains, trajectories: Sequence[Trajectory], *,
         two = fly_batch(gains.take([0, 0]), trajs, controller=controller, plant=plant,
                         scenario=scenario, vehicle=vehicle, seed=seed, duration=duration,
                         controller_kwargs=controller_kwargs, physics_dt=physics_dt,
-                        start_hover=start_hover)
+                        start_hover=start_hover, drag=drag)
         return BatchFlight(t=two.t, pos=two.pos[:1], euler=two.euler[:1], ref_pos=two.ref_pos,
                            ref_yaw=two.ref_yaw, crashed=two.crashed[:1],
                            crash_time=two.crash_time[:1], ticks_flown=two.ticks_flown)
@@ -183,7 +187,7 @@ def fly_batch(gains: SMCGains | PIDGains, trajectories: Sequence[Trajectory], *,
     ctrl = make_controller(controller, gains.take(np.repeat(np.arange(p), j_slots)),
                            **(controller_kwargs or {}))
     ctrl.reset(n)
-    pl = make_plant(plant, n, sc, vehicle, physics_dt)
+    pl = make_plant(plant, n, sc, vehicle, physics_dt, drag)
     sensors = sc.make_sensors()
     pos0 = ref["pos"][0][slot]
     plant_seeds, sensor_seeds = slot_seeds(seed, j_slots, p)

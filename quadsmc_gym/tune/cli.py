@@ -63,7 +63,11 @@ def add_tune_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--plant", choices=("analytic", "mujoco"), default="analytic",
                    help="analytic: the paper's mathematical model; mujoco: payload physics")
     p.add_argument("--scenario", default="nominal",
-                   help="nominal, weight_cm, weight_offset, wind, wind_weight")
+                   help="nominal, weight_cm, weight_offset, wind, wind_weight; comma-separated: "
+                        "the mean cost over them (robust tuning)")
+    p.add_argument("--drag", choices=("paper", "airspeed"), default="paper",
+                   help="analytic plant drag: paper (K1 on ground speed, wind has no effect) or "
+                        "airspeed (as MuJoCo: the wind pushes)")
     p.add_argument("--seed", type=int, default=0, help="optimiser seed")
     p.add_argument("--particles", type=int, default=50,
                    help="PSO swarm size = batch of the other optimisers")
@@ -117,11 +121,12 @@ def cmd_tune(args: argparse.Namespace) -> int:
                 raise ValueError(f"gain file {args.init_gains} not found") from exc
             except ValueError as exc:
                 raise ValueError(f"gain file {args.init_gains} refused: {exc}") from exc
-        from quadsmc_gym.tune.objective import StepObjective
+        from quadsmc_gym.tune.pso import make_objective
 
-        obj = StepObjective(controller=args.controller, plant=args.plant,
-                            scenario=args.scenario, tests=tuple(args.tests), hold_s=hold,
-                            n_noise=args.n_noise, seed=args.objective_seed)
+        scen = [s.strip() for s in args.scenario.split(",") if s.strip()]
+        obj = make_objective(args.controller, args.plant, scen if len(scen) > 1 else scen[0],
+                             tests=tuple(args.tests), hold_s=hold, n_noise=args.n_noise,
+                             seed=args.objective_seed, drag=args.drag)
     except ValueError as exc:
         return _error(str(exc))
     out = Path(args.out) if args.out else Path("runs/tune") / (
@@ -149,11 +154,13 @@ def cmd_tune(args: argparse.Namespace) -> int:
     if args.validate:
         from quadsmc_gym.tune.validation import TrackingValidation
 
-        val = TrackingValidation(args.controller, plant=args.plant, scenario=args.scenario,
+        val = TrackingValidation(args.controller, plant=args.plant, scenario=scen[-1],
                                  seed=args.objective_seed)
         m = val.evaluate_gains(res.best_gains)
         res.extra["validation_figure8"] = {k: float(v[0]) for k, v in m.items()}
-    res.save(out, plots=not args.no_plots, objective=obj)
+    from quadsmc_gym.tune.pso import _plot_objective
+
+    res.save(out, plots=not args.no_plots, objective=_plot_objective(obj))
     summary = res.summary()
     if "validation_figure8" in res.extra:
         summary["validation_figure8"] = res.extra["validation_figure8"]

@@ -50,8 +50,8 @@ from quadsmc_gym.tune.batchflight import PLANTS, BatchFlight, fly_batch
 from quadsmc_gym.vehicle import S500, VehicleParams
 from quadsmc_gym.world.scenarios import get_scenario
 
-__all__ = ["CONTROLLERS", "CRASH_COST", "PLANTS", "SUBSCORE_CAP", "TEST_AXES", "StepObjective",
-           "gains_class"]
+__all__ = ["CONTROLLERS", "CRASH_COST", "PLANTS", "SUBSCORE_CAP", "TEST_AXES", "MixedObjective",
+           "StepObjective", "gains_class"]
 
 CONTROLLERS = ("smc", "pid")
 SUBSCORE_CAP = 5.0
@@ -85,6 +85,10 @@ class StepObjective:
         settle_band: settling band, fraction of the step (module docstring), in (0, 1).
         n_noise: noise realisations per test (>= 1); the test cost is their mean.
         physics_dt: the plant's physics substep, s (None: the plant's default, 2 ms).
+        drag: analytic plant only: ``"paper"`` (the paper's K1 v|v| on the ground velocity, so
+            wind does not act on the vehicle: its "purely mathematical model") or
+            ``"airspeed"`` (drag on the air-relative velocity, as in the MuJoCo plant: the
+            scenario's wind pushes the vehicle).
         controller_kwargs: extra arguments of the controller (e.g. ``mixer="simple"``).
         vehicle: the vehicle (plant and controller model).
 
@@ -103,6 +107,7 @@ class StepObjective:
     settle_band: float = 0.05
     n_noise: int = 1
     physics_dt: float | None = None
+    drag: str = "paper"
     controller_kwargs: dict[str, Any] = field(default_factory=dict)
     vehicle: VehicleParams = S500
 
@@ -124,6 +129,8 @@ class StepObjective:
             raise ValueError(f"n_noise = {self.n_noise!r} must be an integer >= 1")
         if not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
             raise ValueError(f"seed = {self.seed!r} must be an integer >= 0")
+        if self.drag not in ("paper", "airspeed"):
+            raise ValueError(f"drag = {self.drag!r}; allowed: 'paper', 'airspeed'")
         self.scenario_obj = get_scenario(self.scenario)
         self.trajectories = [step_test(a, hold_s=self.hold_s, pre_s=self.pre_s, takeoff=False,
                                        landing=False, vehicle=self.vehicle) for a in self.tests]
@@ -150,7 +157,7 @@ class StepObjective:
                 "scenario": sc, "tests": list(self.tests), "pre_s": self.pre_s,
                 "hold_s": self.hold_s, "seed": int(self.seed), "itae_ref": self.itae_ref,
                 "settle_band": self.settle_band,
-                "n_noise": int(self.n_noise), "physics_dt": self.physics_dt,
+                "n_noise": int(self.n_noise), "physics_dt": self.physics_dt, "drag": self.drag,
                 "controller_kwargs": dict(self.controller_kwargs)}
 
     # ------------------------------------------------------------------ flying
@@ -166,7 +173,7 @@ class StepObjective:
         fl = fly_batch(gains, self.slots, controller=self.controller, plant=self.plant,
                        scenario=self.scenario_obj, vehicle=self.vehicle, seed=int(self.seed),
                        duration=self.duration, controller_kwargs=self.controller_kwargs,
-                       physics_dt=self.physics_dt)
+                       physics_dt=self.physics_dt, drag=self.drag)
         self.evaluations += p
         return self._series(fl)
 
@@ -247,3 +254,61 @@ def _start_value(tr: Any) -> float:
 def _target_value(tr: Any) -> float:
     s = tr(tr.duration)
     return float(s.yaw[0]) if tr.axis == "yaw" else float(s.pos[0, "xyz".index(tr.axis)])
+
+
+class MixedObjective:
+    """The mean cost of one gain vector over several step objectives (e.g. scenarios).
+
+    ``MixedObjective([StepObjective(scenario="nominal"),
+    StepObjective(scenario="wind_weight", drag="airspeed")])`` tunes for the chamber air *and*
+    the fan + payload at once (a robust variant of the paper's single-model tuning). The
+    components must share the controller and the vehicle. Same interface as
+    :class:`StepObjective` for the optimisers (``__call__``, ``bounds``, ``dimension``,
+    ``gains_cls``, ``controller``, ``vehicle``, ``spec``, ``evaluations``, ``evaluate_gains``);
+    ``fly`` / ``score`` belong to the components (``components[0]`` draws the step plots).
+    """
+
+    def __init__(self, components: list[StepObjective],
+                 weights: list[float] | None = None) -> None:
+        comps = list(components)
+        if not comps or not all(isinstance(c, StepObjective) for c in comps):
+            raise ValueError("MixedObjective needs a non-empty list of StepObjective")
+        if len({c.controller for c in comps}) != 1 or len({id(c.vehicle) for c in comps}) != 1:
+            raise ValueError("the components must share the controller and the vehicle")
+        w = np.ones(len(comps)) if weights is None else np.asarray(weights, dtype=float)
+        if w.shape != (len(comps),) or not (np.isfinite(w).all() and (w > 0).all()):
+            raise ValueError(f"weights must be {len(comps)} finite numbers > 0, got {weights!r}")
+        self.components = comps
+        self.weights = w / w.sum()
+        self.controller = comps[0].controller
+        self.vehicle = comps[0].vehicle
+        self.gains_cls = comps[0].gains_cls
+        self.evaluations = 0
+
+    @property
+    def dimension(self) -> int:
+        """Length D of a free vector."""
+        return self.components[0].dimension
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The search box (lo, hi), each (D,)."""
+        return self.components[0].bounds()
+
+    def spec(self) -> dict[str, Any]:
+        """JSON-ready description."""
+        return {"kind": "mixed", "weights": self.weights.tolist(),
+                "components": [c.spec() for c in self.components]}
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        """Weighted mean cost (P,) of free vectors x (P, D)."""
+        x = np.atleast_2d(np.asarray(x, dtype=float))
+        self.evaluations += x.shape[0]
+        return np.sum([w * c(x) for w, c in zip(self.weights, self.components, strict=True)],
+                      axis=0)
+
+    def evaluate_gains(self, gains: SMCGains | PIDGains) -> dict[str, np.ndarray]:
+        """``cost`` (P,) and each component's ``cost_<i>`` (P,) (not counted)."""
+        parts = [c.evaluate_gains(gains)["cost"] for c in self.components]
+        out = {f"cost_{i}": p for i, p in enumerate(parts)}
+        out["cost"] = np.sum([w * p for w, p in zip(self.weights, parts, strict=True)], axis=0)
+        return out

@@ -38,8 +38,7 @@ from quadsmc_gym.tune.evaluation import (
     check_budget,
 )
 from quadsmc_gym.tune.isolation import isolated_global_rng, stream
-from quadsmc_gym.tune.objective import StepObjective
-from quadsmc_gym.tune.pso import make_objective, pso_search
+from quadsmc_gym.tune.pso import _plot_objective, make_objective, pso_search
 from quadsmc_gym.tune.result import TuneResult, provenance
 
 __all__ = ["OPTIMIZERS", "run_optimizer"]
@@ -248,6 +247,5 @@ def run_optimizer(optimizer: str, controller: str = "smc", budget: int = 5000, s
                      evaluations=counter.evaluations, wall_time_s=wall, settings=settings,
                      provenance=prov, extra=extra)
     if out_dir is not None:
-        res.save(out_dir, plots=plots,
-                 objective=obj if isinstance(obj, StepObjective) else None)
+        res.save(out_dir, plots=plots, objective=_plot_objective(obj))
     return res

@@ -47,8 +47,17 @@ INITS = ("random", "default")
 
 
 def make_objective(controller: str = "smc", plant: str = "analytic",
-                   scenario: Any = "nominal", **objective_kwargs: Any) -> StepObjective:
-    """The step-test objective for a controller / plant / scenario (keywords of StepObjective)."""
+                   scenario: Any = "nominal", **objective_kwargs: Any) -> Any:
+    """The step-test objective for a controller / plant / scenario (keywords of StepObjective).
+
+    A list of scenarios gives a :class:`~quadsmc_gym.tune.objective.MixedObjective` (equal
+    weights) of one StepObjective per scenario.
+    """
+    if isinstance(scenario, (list, tuple)):
+        from quadsmc_gym.tune.objective import MixedObjective
+
+        return MixedObjective([StepObjective(controller=controller, plant=plant, scenario=s,
+                                             **objective_kwargs) for s in scenario])
     return StepObjective(controller=controller, plant=plant, scenario=scenario,
                          **objective_kwargs)
 
@@ -78,6 +87,14 @@ def pso_search(counter: Any, lo: np.ndarray, hi: np.ndarray, seed: int, n_partic
             opt.optimize(counter, iters=int(iters), verbose=False)
         except BudgetExhausted:
             pass
+
+
+def _plot_objective(obj: Any) -> StepObjective | None:
+    """The StepObjective that draws the step-response figure (a mix: its first component)."""
+    if isinstance(obj, StepObjective):
+        return obj
+    comps = getattr(obj, "components", None)
+    return comps[0] if comps else None
 
 
 def _default_free(obj: Any) -> np.ndarray:
@@ -201,6 +218,5 @@ def run_pso(controller: str = "smc", n_particles: int = 50, iters: int = 100,
                         evaluations=counter.evaluations, wall_time_s=wall, settings=settings,
                         provenance=prov)
     if out_dir is not None:
-        result.save(out_dir, plots=plots, objective=obj if isinstance(obj, StepObjective)
-                    else None)
+        result.save(out_dir, plots=plots, objective=_plot_objective(obj))
     return result
