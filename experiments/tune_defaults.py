@@ -151,6 +151,29 @@ def cmd_ship(args: argparse.Namespace) -> None:
     cls = type(res.best_gains)
     back = cls.load(dest)  # round trip: every condition re-checked
     assert np.allclose(back.to_free(), res.best_gains.to_free())
+    # re-evaluate the shipped set on the recorded objective with the code checked out now
+    from quadsmc_gym.tune.objective import StepObjective
+    from quadsmc_gym.tune.result import git_revision
+
+    spec = dict(res.settings["objective"])
+    if spec.get("kind") == "mixed":
+        from quadsmc_gym.tune.objective import MixedObjective
+
+        def build(c: dict) -> StepObjective:
+            c = {k: v for k, v in c.items() if k != "kind"}
+            c["tests"] = tuple(c["tests"])
+            return StepObjective(**c)
+
+        obj: Any = MixedObjective([build(c) for c in spec["components"]], spec["weights"])
+    else:
+        spec.pop("kind", None)
+        spec["tests"] = tuple(spec["tests"])
+        obj = StepObjective(**spec)
+    again = float(obj.evaluate_gains(back)["cost"][0])
+    reproduced = {"git_revision": git_revision(), "cost": again,
+                  "identical": again == res.best_cost}
+    print(f"re-evaluated at {reproduced['git_revision']}: {again!r} "
+          f"({'identical' if reproduced['identical'] else 'DIFFERENT'} to {res.best_cost!r})")
     transfer_path = run / "transfer.json"
     transfer = json.loads(transfer_path.read_text()) if transfer_path.exists() else None
     prov = {"file": dest.name, "sha256": sha256_file(dest), "controller": args.controller,
@@ -164,14 +187,17 @@ def cmd_ship(args: argparse.Namespace) -> None:
             "level_out_iteration_5pct": res.level_out_iteration(0.05),
             "best_cost_at_iteration_20": float(res.history["iter_best_cost"][
                 min(19, res.iterations - 1)]),
-            "transfer": transfer, "versions": res.provenance}
+            "reproduced": reproduced, "transfer": transfer, "versions": res.provenance}
     with atomic_write(dest.with_suffix(".provenance.json")) as fh:
         json.dump(prov, fh, indent=2, default=float)
     md = [f"# {dest.name}", "",
           f"PSO-tuned {args.controller.upper()} gains (stability conditions hold by "
           "construction; `SMCGains.load` / `PIDGains.load` re-check them).", "",
           f"* made by: `{prov['made_by']}`",
-          f"* git revision: `{prov['git_revision']}`",
+          f"* git revision: `{prov['git_revision']}` (modified files that ran, by git blob: "
+          f"`{json.dumps(prov['git_modified'])}`)",
+          f"* re-evaluated on the same objective at `{reproduced['git_revision']}`: cost "
+          f"{reproduced['cost']!r} ({'bit-identical' if reproduced['identical'] else 'differs'})",
           f"* seed: {prov['seed']}; {res.settings.get('n_particles')} particles x "
           f"{res.settings.get('iters')} iterations = {res.evaluations} evaluations; "
           f"wall time {res.wall_time_s:.0f} s",
