@@ -136,3 +136,13 @@ def test_randomization_is_seeded_and_off_means_base():
 def test_bad_randomization_ranges_raise(kwargs):
     with pytest.raises(ValueError):
         DomainRandomization(**kwargs)
+
+
+def test_randomised_inertias_stay_physical():
+    # Jx + Jy >= Jz must hold for every draw (the S500 sits near that edge: 0.031 vs 0.029).
+    from quadsmc_gym.world.randomization import DomainRandomization
+
+    draw = DomainRandomization().sample(5000, 3)
+    j = np.array([[v.Jx, v.Jy, v.Jz] for v in draw.vehicles])
+    assert (j[:, 0] + j[:, 1] >= j[:, 2]).all()
+    assert (j[:, 2] < 0.029 * 1.1).all() and (j[:, 2] > 0.029 * 0.9).all()

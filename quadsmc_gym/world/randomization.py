@@ -88,6 +88,11 @@ class DomainRandomization:
 
         m = rel(self.mass_rel)
         j = rel(self.inertia_rel, (n, 3))
+        # A rigid body needs Jx + Jy >= Jz (and the other two triangle inequalities); the S500
+        # sits close to that edge (0.015 + 0.016 vs 0.029), so independent draws can leave it.
+        # Project each draw back: scale Jz down to at most Jx + Jy (the others hold easily).
+        jx, jy, jz = base.Jx * j[:, 0], base.Jy * j[:, 1], base.Jz * j[:, 2]
+        j[:, 2] = np.minimum(jz, (jx + jy) * (1.0 - 1e-9)) / base.Jz
         t = rel(self.tmax_rel)
         tau = rng.uniform(*self.motor_tau_range, n)
         cda = rel(self.drag_area_rel)
