@@ -72,9 +72,15 @@ class Plant(Protocol):
     dt: float  # control tick, s
 
     def reset(self, seed: int | None = None, pos: np.ndarray | None = None,
-              euler: np.ndarray | None = None, motors: np.ndarray | None = None) -> State:
-        """Restart every vehicle at rest: pos (N,3) NED m, euler (N,3) rad, motors (N,4)
-        initial motor factors (default 0). Default pose: landed at the chamber centre."""
+              euler: np.ndarray | None = None, motors: np.ndarray | None = None, *,
+              ids: np.ndarray | None = None) -> State:
+        """Restart vehicles at rest: pos (N,3) NED m, euler (N,3) rad, motors (N,4) initial
+        motor factors (default 0). Default pose: landed at the chamber centre.
+
+        ``ids`` (K,) restarts only those rows (pos/euler/motors then (K, ...)); the others are
+        left bit-identical. Every vehicle has its own episode clock (``episode_t`` (N,), s),
+        at which the wind field is evaluated and the PWM latch runs, so a vehicle restarted in a
+        batch flies exactly like a fresh single vehicle."""
         ...
 
     def step(self, motors: np.ndarray) -> State:
