@@ -7,8 +7,10 @@ then validated on the paper's figure eight (flown airborne, no take-off/landing,
 The jobs run as a resumable sweep (:mod:`quadsmc_gym.tune.sweep`: one JSON per job, re-running
 skips finished jobs), so an interrupted benchmark continues where it stopped.
 
-    # the full benchmark: 6 optimisers x 5 seeds x 5000 evaluations (= 150 000 step-test
-    # evaluations, about 2.2 h of CPU on this 2-core machine; --jobs 2 halves the wall time)
+    # the full benchmark: 6 optimisers x 5 seeds x 5000 evaluations = 150 000 step-test
+    # evaluations. The reduced run below did 18 000 in 2144 s with --jobs 2 on this 2-core
+    # machine while other work shared it (8.4 evaluations/s overall): ~5 h at that rate, about
+    # 1 h on an idle machine (~20 evaluations/s per process in batches of 50)
     python experiments/optimizer_benchmark.py --jobs 2
 
     # the reduced run reported in the issue note: budget 1000, 3 seeds
