@@ -22,15 +22,20 @@ def _near_default(cls: type, n: int, seed: int, spread: float = 0.3) -> np.ndarr
     return (1 - spread) * cls().to_free() + spread * x
 
 
-@pytest.mark.parametrize("controller,scenario", [("smc", "nominal"), ("pid", "wind_weight")])
-def test_cost_does_not_depend_on_the_batch(controller: str, scenario: str) -> None:
+@pytest.mark.parametrize("controller,scenario,drag", [("smc", "nominal", "paper"),
+                                                      ("pid", "wind_weight", "paper"),
+                                                      ("smc", "wind_weight", "airspeed")])
+def test_cost_does_not_depend_on_the_batch(controller: str, scenario: str, drag: str) -> None:
     # Common random numbers: a gain set meets the same noise alone, in any slot of a batch and
     # in any chunk, so its cost is bit-identical (the optimisers compare particles fairly and
-    # the best cost reproduces when the best set is re-flown alone).
-    obj = StepObjective(controller=controller, scenario=scenario, **SHORT)
+    # the best cost reproduces when the best set is re-flown alone). Alone is the hard case:
+    # 4 vehicles, where row-wise sums may round differently (see objective._itae_rows).
+    obj = StepObjective(controller=controller, scenario=scenario, drag=drag, **SHORT)
     x = _near_default(obj.gains_cls, 6, seed=3)
     whole = obj(x)
-    alone = np.concatenate([obj(x[i:i + 1]) for i in (0, 5)])
+    alone = np.concatenate([obj(x[i:i + 1]) for i in range(6)])
+    assert np.array_equal(whole, alone)
+    alone = alone[[0, 5]]
     split = np.concatenate([obj(x[:2]), obj(x[2:])])
     shuffled = obj(x[::-1])[::-1]
     assert np.array_equal(whole[[0, 5]], alone)
@@ -167,3 +172,16 @@ def test_mixed_objective_is_the_mean_of_its_components() -> None:
     assert mix.evaluations == 2
     with pytest.raises(ValueError):
         MixedObjective([StepObjective(**kw), StepObjective(controller="pid", **kw)])
+
+
+def test_itae_rows_is_batch_independent_and_equals_the_metric() -> None:
+    from quadsmc_gym.metrics import itae
+    from quadsmc_gym.tune.objective import _itae_rows
+
+    t = np.arange(1376) / 250.0
+    e = np.random.default_rng(0).normal(size=(40, t.size))
+    batch = _itae_rows(t, e, 0.5)
+    # a row scored alone rounds exactly as inside the batch (np.trapezoid's row sums do not:
+    # 38 of these 40 rows differ in the last bits between the two layouts)
+    assert all(_itae_rows(t, e[i:i + 1], 0.5)[0] == batch[i] for i in range(40))
+    assert np.allclose(batch, itae(t, e, t0=0.5), rtol=1e-12, atol=0.0)

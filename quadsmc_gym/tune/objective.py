@@ -44,7 +44,7 @@ from typing import Any
 import numpy as np
 
 from quadsmc_gym.control import PIDGains, SMCGains
-from quadsmc_gym.metrics import itae, step_info
+from quadsmc_gym.metrics import step_info
 from quadsmc_gym.trajectories import step_test
 from quadsmc_gym.tune.batchflight import PLANTS, BatchFlight, fly_batch
 from quadsmc_gym.vehicle import S500, VehicleParams
@@ -203,7 +203,7 @@ class StepObjective:
         size = y1 - y0
         err = (yy - y1[None, :, None]) / size[None, :, None]
         n_slots = y.shape[1]
-        itae_raw = np.stack([itae(t, err[:, j], t0=ts[j]) for j in range(n_slots)], axis=1)
+        itae_raw = np.stack([_itae_rows(t, err[:, j], ts[j]) for j in range(n_slots)], axis=1)
         info = [step_info(t, yy[:, j], y0[j], y1[j], t0=ts[j], band=self.settle_band)
                 for j in range(n_slots)]
         over = np.stack([i.overshoot_pct for i in info], axis=1) / 100.0
@@ -223,11 +223,19 @@ class StepObjective:
         r = n_slots // k
 
         def per_test(a: np.ndarray) -> np.ndarray:  # (P, J) -> (P, K), mean over realisations
-            return a.reshape(a.shape[0], r, k).mean(axis=1)
+            b = a.reshape(a.shape[0], r, k)
+            out = b[:, 0].copy()
+            for i in range(1, r):
+                out += b[:, i]
+            return out / r
 
         test_cost = per_test(slot_cost)
+        cost = test_cost[:, 0].copy()
+        for j in range(1, k):  # sequential sum: the same rounding for any batch size
+            cost += test_cost[:, j]
+        cost /= k
         return {**{f"sub_{k_}": per_test(v) for k_, v in sub.items()}, "test_cost": test_cost,
-                "cost": test_cost.mean(axis=1),
+                "cost": cost,
                 "crashed": crashed.reshape(crashed.shape[0], r, k).any(axis=1),
                 "overshoot_pct": per_test(over * 100.0), "settling_s": per_test(settle),
                 "itae_raw": per_test(itae_raw)}
@@ -244,6 +252,28 @@ class StepObjective:
         out = self.score(self.fly(gains))
         self.evaluations = n_before
         return out
+
+
+def _itae_rows(t: np.ndarray, err: np.ndarray, t0: float) -> np.ndarray:
+    """ITAE (M,) of error rows err (M, T) over times t (T,) from t0: the trapezoid rule of
+    :func:`quadsmc_gym.metrics.itae`, summed sequentially in time over a time-major array.
+
+    ``np.sum`` along a contiguous row may group the terms by the row's memory alignment (SIMD
+    reductions), so the same row would round differently inside a batch of another size (seen:
+    1e-17 differences between a set scored alone and in a swarm). Summing along axis 0 of a
+    (T, M) array adds whole rows in time order: every column is summed the same way whatever M.
+    """
+    sel = t >= t0
+    if sel.sum() < 2:
+        raise ValueError(f"fewer than 2 samples at t >= t0 = {t0}")
+    ts = t[sel]
+    f = np.ascontiguousarray((ts - t0)[:, None] * np.abs(err[:, sel].T))  # (T', M)
+    dt = np.diff(ts)[:, None]
+    terms = 0.5 * dt * (f[1:] + f[:-1])
+    out = terms[0].copy()
+    for row in terms[1:]:
+        out += row
+    return out
 
 
 def _start_value(tr: Any) -> float:
