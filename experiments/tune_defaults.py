@@ -3,19 +3,32 @@
 Three steps, each its own command (the run takes minutes; run it in the background)::
 
     # 1. the paper-sized PSO (50 particles x 100 iterations) on the analytic plant
-    python experiments/tune_defaults.py run --controller smc --seed 0 --out runs/tune_defaults
-    python experiments/tune_defaults.py run --controller pid --seed 0 --out runs/tune_defaults
+    #    a) the paper's set-up: its "purely mathematical model" (K1 drag on the ground speed:
+    #       the fan jet acts on nothing), nominal scenario -> shipped as <controller>_pso_paper
+    python experiments/tune_defaults.py run --controller smc --seed 0 --out runs/ship
+    python experiments/tune_defaults.py run --controller pid --seed 0 --init default \
+        --out runs/ship
+    #    b) robust: drag on airspeed (as MuJoCo), mean cost over nominal and wind_weight
+    #       -> shipped as <controller>_pso
+    python experiments/tune_defaults.py run --controller smc --seed 0 \
+        --scenario nominal,wind_weight --drag airspeed --out runs/ship_robust
+    python experiments/tune_defaults.py run --controller pid --seed 0 --init default \
+        --scenario nominal,wind_weight --drag airspeed --out runs/ship_robust
 
     # 2. transfer: default vs tuned gains on the objective (analytic, held-out noise seeds,
     #    MuJoCo nominal / wind / payload) and on figure-eight rollouts (MuJoCo, S500FlightEnv)
-    python experiments/tune_defaults.py transfer --controller smc --out runs/tune_defaults
+    python experiments/tune_defaults.py transfer --controller smc --out runs/ship_robust
 
-    # 3. copy the best gains into quadsmc_gym/data/gains/<controller>_pso.json with their
-    #    provenance (<controller>_pso.provenance.json and .md: command, seed, git revision,
-    #    costs, transfer numbers)
-    python experiments/tune_defaults.py ship --controller smc --out runs/tune_defaults
+    # 3. copy the best gains into quadsmc_gym/data/gains/<name>.json with their provenance
+    #    (<name>.provenance.json and .md: command, seed, git revision, the cost re-evaluated
+    #    with the code checked out now, transfer numbers)
+    python experiments/tune_defaults.py ship --controller smc --out runs/ship_robust
+    python experiments/tune_defaults.py ship --controller smc --out runs/ship \
+        --name smc_pso_paper
 
-Everything is written under ``--out`` (default ``runs/tune_defaults``) except the shipped files.
+The PID needs ``--init default`` (particle 0 at the PX4 defaults): from a uniform start, seed 0
+found nothing better than 0.83 in 100 iterations (most random PID gain sets crash), against 0.36
+for the PX4 defaults. Everything is written under ``--out`` except the shipped files.
 """
 
 from __future__ import annotations
@@ -171,9 +184,10 @@ def cmd_ship(args: argparse.Namespace) -> None:
         obj = StepObjective(**spec)
     again = float(obj.evaluate_gains(back)["cost"][0])
     reproduced = {"git_revision": git_revision(), "cost": again,
-                  "identical": again == res.best_cost}
-    print(f"re-evaluated at {reproduced['git_revision']}: {again!r} "
-          f"({'identical' if reproduced['identical'] else 'DIFFERENT'} to {res.best_cost!r})")
+                  "identical": again == res.best_cost,
+                  "abs_difference": abs(again - res.best_cost)}
+    print(f"re-evaluated at {reproduced['git_revision']}: {again!r} vs {res.best_cost!r} "
+          f"(difference {reproduced['abs_difference']:.3g})")
     transfer_path = run / "transfer.json"
     transfer = json.loads(transfer_path.read_text()) if transfer_path.exists() else None
     prov = {"file": dest.name, "sha256": sha256_file(dest), "controller": args.controller,
@@ -197,7 +211,9 @@ def cmd_ship(args: argparse.Namespace) -> None:
           f"* git revision: `{prov['git_revision']}` (modified files that ran, by git blob: "
           f"`{json.dumps(prov['git_modified'])}`)",
           f"* re-evaluated on the same objective at `{reproduced['git_revision']}`: cost "
-          f"{reproduced['cost']!r} ({'bit-identical' if reproduced['identical'] else 'differs'})",
+          f"{reproduced['cost']!r} ("
+          + ("bit-identical" if reproduced["identical"] else
+             f"differs by {reproduced['abs_difference']:.2g}") + ")",
           f"* seed: {prov['seed']}; {res.settings.get('n_particles')} particles x "
           f"{res.settings.get('iters')} iterations = {res.evaluations} evaluations; "
           f"wall time {res.wall_time_s:.0f} s",

@@ -17,7 +17,7 @@ make the estimate jump.
 
 :class:`GainSchedulingEnv` (a Gymnasium env; one vehicle) flies a trajectory (default a 10 s
 hover, airborne start) in a scenario (default ``wind_weight``: the fan jet and the payload under
-the CM) with :class:`ScheduledSMC`. Observation (all scaled to O(1), clipped to [-10, 10]):
+the CM; the analytic plant with drag on airspeed, so the jet pushes) with :class:`ScheduledSMC`. Observation (all scaled to O(1), clipped to [-10, 10]):
 position error /0.1 m, velocity error /0.5 m/s, roll/pitch /0.2 rad, yaw error /0.2 rad, body
 rates /2 rad/s, the observer's force estimate /5 N and torque estimate /0.5 N m, reference
 velocity /1 m/s, and the previous action. Reward per decision: minus the mean position error over
@@ -108,6 +108,8 @@ class GainSchedulingEnv(gym.Env):
         decision_ticks: control ticks per decision (25: 10 Hz).
         scale: offset per unit action, fraction of each coordinate's box range.
         action_cost: weight of |a - a_prev|^2 in the reward. crash_penalty: one-off penalty.
+        drag: analytic plant drag, ``"airspeed"`` (default: the wind pushes the vehicle, as in
+            MuJoCo) or ``"paper"`` (the paper's model, blind to the wind).
     """
 
     metadata: dict[str, Any] = {"render_modes": []}  # noqa: RUF012
@@ -116,7 +118,7 @@ class GainSchedulingEnv(gym.Env):
                  trajectory: str = "hover", trajectory_kwargs: dict[str, Any] | None = None,
                  gains: SMCGains | None = None, decision_ticks: int = 25, scale: float = 0.1,
                  action_cost: float = 0.01, crash_penalty: float = 50.0,
-                 vehicle: VehicleParams = S500) -> None:
+                 drag: str = "airspeed", vehicle: VehicleParams = S500) -> None:
         super().__init__()
         if decision_ticks < 1:
             raise ValueError(f"decision_ticks = {decision_ticks!r} must be >= 1")
@@ -146,12 +148,12 @@ class GainSchedulingEnv(gym.Env):
         self.action_space = spaces.Box(-1.0, 1.0, (self.m,), np.float32)
         n_obs = 3 + 3 + 2 + 1 + 3 + 3 + 3 + 3 + self.m
         self.observation_space = spaces.Box(-10.0, 10.0, (n_obs,), np.float32)
-        self.plant = make_plant(backend, 2, self.scenario, vehicle)
+        self.plant = make_plant(backend, 2, self.scenario, vehicle, drag=drag)
         self._init_kwargs = dict(scenario=scenario, backend=backend, trajectory=trajectory,
                                  trajectory_kwargs=trajectory_kwargs, gains=gains,
                                  decision_ticks=decision_ticks, scale=scale,
                                  action_cost=action_cost, crash_penalty=crash_penalty,
-                                 vehicle=vehicle)
+                                 drag=drag, vehicle=vehicle)
 
     # two vehicles fly the same thing (row 1 is a copy): a lone vehicle's (1, 4) @ (4, 4)
     # products round differently from a batch's; the env then equals a batch of them
