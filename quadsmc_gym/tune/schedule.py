@@ -17,12 +17,13 @@ make the estimate jump.
 
 :class:`GainSchedulingEnv` (a Gymnasium env; one vehicle) flies a trajectory (default a 10 s
 hover, airborne start) in a scenario (default ``wind_weight``: the fan jet and the payload under
-the CM; the analytic plant with drag on airspeed, so the jet pushes) with :class:`ScheduledSMC`. Observation (all scaled to O(1), clipped to [-10, 10]):
-position error /0.1 m, velocity error /0.5 m/s, roll/pitch /0.2 rad, yaw error /0.2 rad, body
-rates /2 rad/s, the observer's force estimate /5 N and torque estimate /0.5 N m, reference
-velocity /1 m/s, and the previous action. Reward per decision: minus the mean position error over
-its ticks in cm divided by 10, minus ``action_cost`` x |a - a_prev|^2; a crash (tilt past 60 deg,
-non-finite state, back on the floor, > 2 m off) terminates with ``-crash_penalty``.
+the CM; the analytic plant with drag on airspeed, so the jet pushes) with :class:`ScheduledSMC`.
+Observation (all scaled to O(1), clipped to [-10, 10]): position error /0.1 m, velocity error
+/0.5 m/s, roll/pitch /0.2 rad, yaw error /0.2 rad, body rates /2 rad/s, the observer's force
+estimate /5 N and torque estimate /0.5 N m, reference velocity /1 m/s, and the previous action.
+Reward per decision: minus the mean position error over its ticks in cm divided by 10, minus
+``action_cost`` x |a - a_prev|^2; a crash (tilt past 60 deg, non-finite state, back on the
+floor, > 2 m off) terminates with ``-crash_penalty``.
 """
 
 from __future__ import annotations
