@@ -341,6 +341,12 @@ def _report(settings: PaperSettings, summary: dict, md_tables: dict[str, str],
               "frame, battery sag, propeller wear, asymmetric mass).",
               "- The room turbulence and the fan jet are models calibrated to the paper's "
               "description and its observer readings, not measurements of the chamber.",
+              "- Nominal hover is limited by the state estimate, not by the controller: both "
+              "controllers track the VIO/IMU estimate, whose slow position drift (5 mm std, "
+              "`world/sensors.py`) becomes truth error for both alike, so the nominal hover "
+              "ratios sit near 1x where the paper saw 2-10x. The SMC's advantage appears where "
+              "a disturbance acts (wind, offset weight): the observer cancels it, the PID's "
+              "integrators only slowly.",
               "- The PID is a PX4-style cascade with PX4's default gains scaled to the S500, not "
               "the authors' PSO-tuned PID; the SMC gains are those shipped with the package.",
               ""]
