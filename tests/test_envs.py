@@ -80,7 +80,8 @@ def test_reward_terms_sum_to_reward_and_info_carries_truth():
     ctrl = SMCController()
     ctrl.reset(1)
     for _ in range(300):
-        obs, reward, term, trunc, info = env.step(ctrl.act(env.unwrapped.controller_observation)[0])
+        action = ctrl.act(env.unwrapped.controller_observation)[0]
+        obs, reward, _term, _trunc, info = env.step(action)
         assert env.observation_space.contains(obs)
         assert reward == pytest.approx(sum(info["reward_terms"].values()), abs=1e-12)
         assert set(info["reward_terms"]) == {"position", "attitude", "effort", "crash"}
@@ -129,7 +130,7 @@ def test_random_and_hostile_actions_never_crash_the_process():
             a = np.array([-3.0, 2.0, 0.2, 0.2])
         else:
             a = rng.uniform(0.0, 1.0, 4)
-        obs, r, term, trunc, info = env.step(a)
+        _obs, r, term, trunc, info = env.step(a)
         assert np.isfinite(r)
         if term or trunc:
             reasons.add(info["termination"])
