@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 import zipfile
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -22,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from quadsmc_gym._io import atomic_write
 from quadsmc_gym.metrics import time_mask, tracking_rms
 
 __all__ = ["FlightLog", "rollout"]
@@ -110,18 +110,10 @@ class FlightLog:
         path = Path(path)
         if path.suffix != ".npz":
             raise ValueError(f"FlightLog.save writes .npz files, got {path.name!r}")
-        path.parent.mkdir(parents=True, exist_ok=True)
         meta = dict(self.meta, format_version=FORMAT_VERSION)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.savez_compressed(fh, meta=np.array(json.dumps(meta, default=str)),
-                                    **self._arrays())
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        with atomic_write(path, "wb") as fh:
+            np.savez_compressed(fh, meta=np.array(json.dumps(meta, default=str)),
+                                **self._arrays())
         return path
 
     @classmethod

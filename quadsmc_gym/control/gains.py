@@ -39,7 +39,6 @@ import dataclasses
 import json
 import math
 import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -47,6 +46,7 @@ from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 
+from quadsmc_gym._io import atomic_write
 from quadsmc_gym.vehicle import S500, VehicleParams
 
 __all__ = ["FORMAT_VERSION", "GainSet", "PIDGains", "SMCGains", "gain"]
@@ -349,17 +349,9 @@ class GainSet:
     def save(self, path: str | os.PathLike, include_vehicle: bool = True) -> Path:
         """Write the set as JSON (:meth:`to_dict`), atomically (temporary file + rename)."""
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
         text = json.dumps(self.to_dict(include_vehicle), indent=2)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-        try:
-            with os.fdopen(fd, "w") as fh:
-                fh.write(text + "\n")
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        with atomic_write(path) as fh:
+            fh.write(text + "\n")
         return path
 
     @classmethod

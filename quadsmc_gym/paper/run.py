@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from quadsmc_gym._io import atomic_write
 from quadsmc_gym.flightlog import FlightLog
 from quadsmc_gym.paper import figures
 from quadsmc_gym.paper.runner import CONTROLLER_NAMES, Flight, PaperSettings, fly_all
@@ -219,9 +220,8 @@ def run_paper(out: str | Path = "runs/paper", settings: PaperSettings | None = N
     report = _report(settings, summary, md_tables, figs, obs, mix, paper, out, wall, command,
                      len(flights), cached)
     path = out / "REPORT.md"
-    tmp = path.with_suffix(".md.partial")
-    tmp.write_text(report)
-    os.replace(tmp, path)
+    with atomic_write(path) as fh:
+        fh.write(report)
     return path
 
 

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from quadsmc_gym._io import atomic_write
 from quadsmc_gym.flightlog import FlightLog
 
 __all__ = ["AXES", "TABLES", "load_paper_results", "metric_rows", "summarize",
@@ -60,14 +61,11 @@ def metric_rows(logs: Iterable[FlightLog]) -> list[dict[str, Any]]:
 def write_rows_csv(rows: list[dict[str, Any]], path: str | Path) -> Path:
     """Write tidy rows to CSV (atomically)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".csv.partial")
     keys = list(rows[0]) if rows else []
-    with tmp.open("w", newline="") as fh:
+    with atomic_write(path) as fh:
         w = csv.DictWriter(fh, fieldnames=keys)
         w.writeheader()
         w.writerows(rows)
-    tmp.replace(path)
     return path
 
 

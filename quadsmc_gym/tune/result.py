@@ -32,7 +32,6 @@ the step responses before and after tuning).
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import hashlib
 import io
@@ -42,14 +41,13 @@ import os
 import platform
 import subprocess
 import sys
-import tempfile
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from quadsmc_gym._io import atomic_write
 from quadsmc_gym.control import PIDGains, SMCGains
 
 __all__ = ["RESULT_FORMAT_VERSION", "TuneResult", "atomic_write", "git_revision", "git_status",
@@ -59,27 +57,6 @@ RESULT_FORMAT_VERSION = 1
 
 
 # ---------------------------------------------------------------------- small utilities
-@contextlib.contextmanager
-def atomic_write(path: str | os.PathLike, mode: str = "w") -> Iterator[Any]:
-    """Open a temporary file next to ``path``; on success rename it onto ``path``.
-
-    On any exception the temporary file is removed and ``path`` is untouched.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, mode) as fh:
-            yield fh
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-
-
 def sha256_file(path: str | os.PathLike) -> str:
     """Hex SHA-256 of a file's bytes."""
     h = hashlib.sha256()
