@@ -1,0 +1,50 @@
+"""Compiled per-tick kernels (numba) behind the batched numpy classes.
+
+The plants, sensors, wind fields and controllers keep their vectorised numpy code as the
+*reference implementation* (readable, one array operation per equation). Their hot per-tick
+paths also exist as numba kernels in this package: plain loops over the vehicle axis N, one
+vehicle's arithmetic at a time, so that
+
+* N = 1 costs a few microseconds instead of hundreds of small numpy calls (the per-call
+  overhead that dominated every layer, ``benchmarks/README.md``);
+* a vehicle's numbers do not depend on N or on its place in the batch (no BLAS path choice,
+  no pairwise-summation layout), bit for bit;
+* large N runs at memory speed without temporaries.
+
+The kernels are on by default. ``QUADSMC_KERNELS=numpy`` in the environment selects the
+reference path instead (read when an object is constructed); the tests check that both paths
+agree to rounding (``tests/test_kernels.py``).
+
+Every kernel is compiled with :func:`njit`: ``cache=True`` (compiled once per installation, in
+``__pycache__``), ``error_model="numpy"`` (a division by zero gives inf/nan as in numpy instead
+of raising), no ``fastmath`` (IEEE semantics; results reproducible across runs and processes).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from typing import Any, TypeVar
+
+import numba
+
+__all__ = ["KERNELS_ENV", "kernels_enabled", "njit"]
+
+KERNELS_ENV = "QUADSMC_KERNELS"
+"""Environment variable: ``numba`` (default) or ``numpy`` (the reference path)."""
+_ALLOWED = ("numba", "numpy")
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def kernels_enabled() -> bool:
+    """True unless ``QUADSMC_KERNELS=numpy``; any other value than the two allowed raises."""
+    v = os.environ.get(KERNELS_ENV, "numba").strip().lower() or "numba"
+    if v not in _ALLOWED:
+        raise ValueError(f"{KERNELS_ENV}={v!r}; allowed: {', '.join(_ALLOWED)}")
+    return v == "numba"
+
+
+def njit(fn: F) -> F:
+    """numba.njit with this package's settings (module docstring)."""
+    return numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=False)(fn)
