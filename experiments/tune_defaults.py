@@ -6,13 +6,13 @@ Three steps, each its own command (the run takes minutes; run it in the backgrou
     #    a) the paper's set-up: its "purely mathematical model" (K1 drag on the ground speed:
     #       the fan jet acts on nothing), nominal scenario -> shipped as <controller>_pso_paper
     python experiments/tune_defaults.py run --controller smc --seed 0 --out runs/ship
-    python experiments/tune_defaults.py run --controller pid --seed 0 --init default \
+    python experiments/tune_defaults.py run --controller pid --seed 0 --init baseline \
         --out runs/ship
     #    b) robust: drag on airspeed (as MuJoCo), mean cost over nominal and wind_weight
     #       -> shipped as <controller>_pso
     python experiments/tune_defaults.py run --controller smc --seed 0 \
         --scenario nominal,wind_weight --drag airspeed --out runs/ship_robust
-    python experiments/tune_defaults.py run --controller pid --seed 0 --init default \
+    python experiments/tune_defaults.py run --controller pid --seed 0 --init baseline \
         --scenario nominal,wind_weight --drag airspeed --out runs/ship_robust
 
     # 2. transfer: default vs tuned gains on the objective (analytic, held-out noise seeds,
@@ -26,9 +26,11 @@ Three steps, each its own command (the run takes minutes; run it in the backgrou
     python experiments/tune_defaults.py ship --controller smc --out runs/ship \
         --name smc_pso_paper
 
-The PID needs ``--init default`` (particle 0 at the PX4 defaults): from a uniform start, seed 0
+The PID needs ``--init baseline`` (particle 0 at the PX4 defaults): from a uniform start, seed 0
 found nothing better than 0.83 in 100 iterations (most random PID gain sets crash), against 0.36
-for the PX4 defaults. Everything is written under ``--out`` except the shipped files.
+for the PX4 defaults. (The shipped PID files were made with ``--init default`` while the
+package default was still the baseline set; ``--init baseline`` is the same start now.)
+Everything is written under ``--out`` except the shipped files.
 """
 
 from __future__ import annotations
@@ -129,11 +131,12 @@ def _figure8_table(controller: str, gains: dict[str, Any], quick: bool) -> dict[
 
 
 def _load_pair(args: argparse.Namespace) -> dict[str, Any]:
-    from quadsmc_gym.control import default_pid_gains, default_smc_gains
+    from quadsmc_gym.control import load_gains
     from quadsmc_gym.tune.result import TuneResult
 
     res = TuneResult.load(_run_dir(Path(args.out), args.controller, args.seed))
-    default = default_smc_gains() if args.controller == "smc" else default_pid_gains()
+    # "default" in this script's tables is the untuned baseline the PSO started from
+    default = load_gains(args.controller, "baseline")
     return {"default": default, "pso": res.best_gains}
 
 
@@ -224,7 +227,7 @@ def cmd_ship(args: argparse.Namespace) -> None:
           f"{prov['level_out_iteration_5pct']}",
           f"* sha256: `{prov['sha256']}`", ""]
     if transfer:
-        md += ["## Transfer (default -> PSO)", "", "| case | default | PSO |", "|---|---|---|"]
+        md += ["## Transfer (baseline -> PSO)", "", "| case | baseline | PSO |", "|---|---|---|"]
         for k, v in transfer["objective"].items():
             md.append(f"| objective {k} | {v['default']['cost']:.4f} | {v['pso']['cost']:.4f} |")
         for k, v in transfer.get("figure8", {}).items():
@@ -255,8 +258,9 @@ def main(argv: list[str] | None = None) -> None:
                            help="comma-separated: mean cost over the scenarios")
             p.add_argument("--drag", default="paper", choices=("paper", "airspeed"))
             p.add_argument("--workers", type=int, default=1)
-            p.add_argument("--init", choices=("random", "default"), default="random",
-                           help="default: particle 0 at the shipped default gains")
+            p.add_argument("--init", choices=("random", "default", "baseline"), default="random",
+                           help="default / baseline: particle 0 at the package's default "
+                                "(shipped PSO) / the untuned baseline gains")
             p.add_argument("--no-progress", action="store_true")
         if name == "ship":
             p.add_argument("--name", default=None,

@@ -214,3 +214,20 @@ def test_shipped_default_files_load_and_pass_every_condition() -> None:
         g.check()
         # the file is the one the package ships (the tuning issue replaces it)
         assert cls.load(default_gains_path(kind)).to_free().shape == (cls.free_size(),)
+
+
+def test_gain_sets_registry_default_is_the_pso_set() -> None:
+    from quadsmc_gym.control import DEFAULT_GAIN_SET, GAIN_SETS, gains_path, load_gains
+
+    assert DEFAULT_GAIN_SET == "pso"
+    for kind, loader in (("smc", default_smc_gains), ("pid", default_pid_gains)):
+        # the default is the shipped PSO file, not the untuned baseline
+        assert default_gains_path(kind) == gains_path(kind, "pso")
+        np.testing.assert_array_equal(loader().to_free(), load_gains(kind, "pso").to_free())
+        assert not np.array_equal(loader().to_free(), load_gains(kind, "baseline").to_free())
+        for name in GAIN_SETS:
+            load_gains(kind, name).check()
+    with pytest.raises(ValueError, match="allowed: pso, pso_paper, baseline"):
+        gains_path("smc", "tuned")
+    with pytest.raises(ValueError, match="kind"):
+        gains_path("lqr")

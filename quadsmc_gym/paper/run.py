@@ -57,10 +57,10 @@ def paper_flights(settings: PaperSettings) -> dict[str, list[Flight]]:
     for mixer in ("simple", "improved"):
         groups["mixer"].append(Flight("figure8", "weight_cm", "smc", s0, mixer=mixer,
                                       label="mixer"))
-    from quadsmc_gym.control import default_gains_path
+    from quadsmc_gym.control import gains_path
 
-    pso = Path(default_gains_path("smc")).with_name("smc_pso.json")
-    hand = Path(default_gains_path("smc"))
+    pso = Path(gains_path("smc", "pso"))
+    hand = Path(gains_path("smc", "baseline"))
     if pso.exists():
         for axis in STEP_AXES:
             groups["tuning"].append(Flight("step", "nominal", "smc", s0, axis=axis,

@@ -11,8 +11,8 @@ size), ndarray bounds = the free box, Clerc-Kennedy constriction coefficients ``
 ``c1 = c2 = 1.49618``, the non-periodic boundary strategy ``reflective`` (a particle that
 leaves the box is mirrored back in; ``nearest`` clips it onto the face), and a velocity clamp of
 +-20 % of each coordinate's range. The initial swarm is drawn uniformly in the box from
-``isolation.stream(seed, "pso")`` (``init="default"`` puts particle 0 at the shipped default
-gains).
+``isolation.stream(seed, "pso")`` (``init="default"`` / ``"baseline"`` put particle 0 at the
+package's default / the untuned baseline gains).
 
 pyswarms draws its random numbers from NumPy's *global* state and configures logging on import
 (a ``report.log`` in the working directory): :mod:`quadsmc_gym.tune.isolation` seeds and restores
@@ -43,7 +43,7 @@ DEFAULT_OPTIONS = {"c1": 1.49618, "c2": 1.49618, "w": 0.7298}
 """Clerc-Kennedy constriction coefficients (pyswarms' ``options``)."""
 BH_STRATEGIES = ("reflective", "nearest", "shrink", "random", "intermediate")
 """pyswarms' non-periodic boundary strategies (``periodic`` would wrap log-gains around)."""
-INITS = ("random", "default")
+INITS = ("random", "default", "baseline")
 
 
 def make_objective(controller: str = "smc", plant: str = "analytic",
@@ -97,10 +97,10 @@ def _plot_objective(obj: Any) -> StepObjective | None:
     return comps[0] if comps else None
 
 
-def _default_free(obj: Any) -> np.ndarray:
-    from quadsmc_gym.control import default_pid_gains, default_smc_gains
+def _shipped_free(obj: Any, name: str) -> np.ndarray:
+    from quadsmc_gym.control import DEFAULT_GAIN_SET, load_gains
 
-    g = default_smc_gains() if obj.controller == "smc" else default_pid_gains()
+    g = load_gains(obj.controller, DEFAULT_GAIN_SET if name == "default" else name)
     return np.asarray(g.to_free(), dtype=float)
 
 
@@ -126,8 +126,9 @@ def run_pso(controller: str = "smc", n_particles: int = 50, iters: int = 100,
         options: pyswarms ``{"c1", "c2", "w"}`` (default :data:`DEFAULT_OPTIONS`).
         bh_strategy: boundary strategy, one of :data:`BH_STRATEGIES`.
         velocity_clamp: |velocity| limit per coordinate as a fraction of its range, in (0, 1].
-        init: ``"random"``, ``"default"`` (particle 0 at the shipped default gains) or a gain set
-            (particle 0 there).
+        init: ``"random"``, ``"default"`` (particle 0 at the package's default gains, the
+            shipped PSO set), ``"baseline"`` (particle 0 at the untuned baseline: hand-tuned SMC,
+            PX4's PID defaults) or a gain set (particle 0 there).
         progress: show a tqdm bar (best cost, ETA).
         out_dir: if given, :meth:`TuneResult.save` the result there (with plots if ``plots``).
         command: the command line recorded in the provenance (default ``sys.argv``).
@@ -167,8 +168,8 @@ def run_pso(controller: str = "smc", n_particles: int = 50, iters: int = 100,
     rng = stream(int(seed), "pso")
     init_pos = rng.uniform(lo, hi, size=(p, d))
     if isinstance(init, str):
-        if init == "default":
-            init_pos[0] = np.clip(_default_free(obj), lo, hi)
+        if init != "random":
+            init_pos[0] = np.clip(_shipped_free(obj, init), lo, hi)
         init_label: Any = init
     else:
         if not isinstance(init, obj.gains_cls) or init.batch_size is not None:

@@ -254,12 +254,12 @@ class TuneResult:
         if plots:
             paths["convergence"] = plot_convergence([self], out / "convergence.png")
             if objective is not None:
-                from quadsmc_gym.control import default_pid_gains, default_smc_gains
+                from quadsmc_gym.control import load_gains
 
-                before = initial_gains if initial_gains is not None else (
-                    default_smc_gains() if self.controller == "smc" else default_pid_gains())
+                before = initial_gains if initial_gains is not None else load_gains(
+                    self.controller, "baseline")
                 paths["step_responses"] = plot_step_responses(
-                    objective, {"before (default)": before, "after (tuned)": self.best_gains},
+                    objective, {"before (baseline)": before, "after (tuned)": self.best_gains},
                     out / "step_responses.png")
         doc = {"format_version": RESULT_FORMAT_VERSION, **self.summary(),
                "best_x": self.best_x.tolist(), "free_names": names,

@@ -60,17 +60,10 @@ def scheduled_mask(exclude: tuple[str, ...] = UNSCHEDULED) -> np.ndarray:
 
 
 def base_gains() -> SMCGains:
-    """The shipped PSO-tuned SMC gains (``data/gains/smc_pso.json``) if present, else the
-    shipped defaults."""
-    from importlib import resources
-
+    """The gains the schedule moves around: the package's default (shipped PSO-tuned) SMC set."""
     from quadsmc_gym.control import default_smc_gains
 
-    p = resources.files("quadsmc_gym") / "data" / "gains" / "smc_pso.json"
-    try:
-        return SMCGains.load(str(p))
-    except FileNotFoundError:
-        return default_smc_gains()
+    return default_smc_gains()
 
 
 class ScheduledSMC(SMCController):
