@@ -1,0 +1,370 @@
+"""Single-env closed loop on MuJoCo (issue 8, target 1): ticks/s, x real time, and where the time
+goes, beside the raw ``mj_step`` replay of the same scene; plus the peak RSS of a 1024-vehicle
+MuJoCo vector env (target 4).
+
+The closed loop is what :func:`quadsmc_gym.rollout` flies, without its recording:
+``gym.make(ENV_ID, scenario="wind_weight", backend="mujoco")`` (the fan jet, room turbulence,
+the ball on its string under the CM, VIO/IMU sensors, ground effect, 250 Hz control and
+2 x 2 ms physics substeps), and every tick ``controller.act(env.unwrapped.controller_observation)``
+then ``env.step(action)``, with the SMC + disturbance observer + improved mixer
+(:class:`~quadsmc_gym.control.SMCController` defaults) and with the PX4-style PID.
+
+Rows per controller:
+
+* ``full_tick``: the closed loop above, timed over ``--ticks`` ticks (episode from its reset,
+  take-off included; an episode end resets env and controller, not timed).
+* ``layers``: each layer timed *alone*, replaying what the closed loop recorded:
+  ``plant.step`` (a second env's plant fed the recorded commands; it flies the same states),
+  ``of_which_wind`` (a copy of the wind field, taken at reset, fed the recorded clocks and
+  positions), ``sensors`` (a copy of the sensor model fed the recorded truth),
+  ``controller_act`` (a fresh controller fed the recorded observations) and
+  ``env_bookkeeping`` (``env.step`` through the Gymnasium wrappers with the plant and the sensors
+  replaced by stubs that hand back the recorded states, plus ``controller_observation``: the
+  action check, reference, crash test, reward, observation and info).
+* ``raw_physics``: the same compiled model from the same start, ``mj_step`` x substeps per tick
+  with ``ctrl = Tmax u`` of the recorded applied motor factors (no drag, wind or Python per
+  substep beyond the call): the physical limit of the tick.
+
+Usage::
+
+    python benchmarks/bench_single_env.py                 # JSON on stdout
+    python benchmarks/bench_single_env.py --out runs/bench_single_env.json
+    python benchmarks/bench_single_env.py --quick         # CI smoke: few ticks, a 16-vehicle RSS
+    python benchmarks/bench_single_env.py --task figure8 --controllers smc
+
+Timings depend on the machine and its load (the JSON records both): compare rows of one run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_vector_env import machine
+
+import quadsmc_gym  # noqa: F401  (registers the ids)
+from quadsmc_gym.control import PIDController, SMCController
+
+ENV_IDS = {"hover": "quadsmc_gym/S500Hover-v0", "figure8": "quadsmc_gym/S500Figure8-v0"}
+SCENARIO = "wind_weight"
+CONTROLLERS = {"smc": SMCController, "pid": PIDController}
+
+
+def _make(task: str) -> gym.Env:
+    return gym.make(ENV_IDS[task], scenario=SCENARIO, backend="mujoco")
+
+
+def _rate(ticks: int, seconds: float, control_hz: float) -> dict[str, float]:
+    tps = ticks / seconds if seconds > 0 else 0.0
+    return {"ticks": ticks, "seconds": round(seconds, 5), "ticks_per_s": round(tps, 1),
+            "us_per_tick": round(1e6 * seconds / max(ticks, 1), 2),
+            "x_real_time": round(tps / control_hz, 2)}
+
+
+class _Recorder:
+    """What the closed loop saw, tick by tick (for the layer replays)."""
+
+    def __init__(self) -> None:
+        self.actions: list[np.ndarray] = []
+        self.obs: list[Any] = []
+        self.truth: list[Any] = []
+        self.estimate: list[Any] = []
+        self.wind_in: list[tuple[Any, np.ndarray]] = []
+        self.last_wind: list[np.ndarray] = []
+
+
+def closed_loop(task: str, ctrl_name: str, ticks: int, warmup: int,
+                seed: int = 0) -> tuple[dict[str, Any], _Recorder, dict[str, Any]]:
+    """Time the full tick; then fly the same ticks again, recording every layer's inputs."""
+    env = _make(task)
+    base = env.unwrapped
+    ctrl = CONTROLLERS[ctrl_name]()
+    control_hz = base.control_hz
+
+    def episode_start() -> None:
+        env.reset(seed=seed)
+        ctrl.reset(1)
+
+    episode_start()
+    for _ in range(warmup):
+        a = ctrl.act(base.controller_observation)
+        _, _, te, tr, _ = env.step(a.reshape(4))
+        if te or tr:
+            episode_start()
+    episode_start()
+    elapsed = 0.0
+    ends = 0
+    done = 0
+    while done < ticks:
+        t0 = time.perf_counter()
+        n = 0
+        while done + n < ticks:
+            a = ctrl.act(base.controller_observation)
+            _, _, te, tr, _ = env.step(a.reshape(4))
+            n += 1
+            if te or tr:
+                break
+        elapsed += time.perf_counter() - t0
+        done += n
+        if done < ticks:
+            ends += 1
+            episode_start()
+    full = {"layer": "full_tick", **_rate(ticks, elapsed, control_hz), "episode_ends": ends}
+
+    # the recording pass: one episode from reset (at most `ticks` ticks)
+    rec = _Recorder()
+    episode_start()
+    plant = base.plant
+    start = {"wind": copy.deepcopy(plant.wind), "sensors": copy.deepcopy(base.sensors),
+             "qpos": plant.get_data(0).qpos.copy(), "qvel": plant.get_data(0).qvel.copy(),
+             "env_seed": seed}
+    wind = plant.wind
+
+    class _Spy:  # records what the plant asks the wind field (a frozen dataclass)
+        def velocity(self, t: Any, pos: np.ndarray) -> np.ndarray:
+            rec.wind_in.append((copy.copy(t), np.array(pos, copy=True)))
+            return wind.velocity(t, pos)
+
+        def __getattr__(self, name: str) -> Any:
+            return getattr(wind, name)
+
+    plant.wind = _Spy()
+    for _ in range(ticks):
+        ob = base.controller_observation
+        rec.obs.append(copy.deepcopy(ob))
+        a = np.asarray(ctrl.act(ob), dtype=float).reshape(4)
+        rec.actions.append(a.copy())
+        _, _, te, tr, _ = env.step(a)
+        rec.truth.append(copy.deepcopy(plant.state))
+        rec.estimate.append(copy.deepcopy(base._estimate))
+        rec.last_wind.append(plant.last_wind)
+        if te or tr:
+            break
+    plant.wind = wind
+    env.close()
+    return full, rec, start
+
+
+def _time_calls(fn: Any, items: list[Any]) -> float:
+    t0 = time.perf_counter()
+    for x in items:
+        fn(x)
+    return time.perf_counter() - t0
+
+
+class _PlantStub:
+    """Hands back the recorded truth: env.step's plant with no physics."""
+
+    def __init__(self, rec: _Recorder, real: Any) -> None:
+        self._truth, self._wind = rec.truth, rec.last_wind
+        self._k = 0
+        self._real = real
+        self.n, self.dt = 1, real.dt
+
+    def step(self, motors: np.ndarray) -> Any:
+        s = self._truth[self._k]
+        self._wind_now = self._wind[self._k]
+        self._k += 1
+        return s
+
+    @property
+    def state(self) -> Any:
+        return self._truth[max(self._k - 1, 0)]
+
+    @property
+    def last_wind(self) -> np.ndarray:
+        return self._wind_now.copy()
+
+    def __getattr__(self, name: str) -> Any:  # anything else: the real plant's
+        return getattr(self._real, name)
+
+
+class _SensorStub:
+    def __init__(self, rec: _Recorder) -> None:
+        self._est = rec.estimate
+        self._k = 0
+
+    def measure(self, state: Any, ids: Any = None) -> Any:
+        e = self._est[self._k]
+        self._k += 1
+        return e
+
+
+def layers(task: str, ctrl_name: str, rec: _Recorder, start: dict[str, Any]) -> dict[str, Any]:
+    """Each layer timed alone on the recorded inputs (module docstring)."""
+    k = len(rec.actions)
+    env = _make(task)
+    base = env.unwrapped
+    control_hz = base.control_hz
+    out: dict[str, Any] = {}
+
+    # plant.step: the env's plant from the same reset, fed the recorded commands
+    env.reset(seed=start["env_seed"])
+    plant = base.plant
+    cmds = [a[None, :] for a in rec.actions]
+    out["plant_step"] = _rate(k, _time_calls(plant.step, cmds), control_hz)
+    same = bool(np.array_equal(plant.state.pos, rec.truth[-1].pos))
+    out["plant_step"]["replay_matches_closed_loop"] = same
+
+    wind = start["wind"]
+    out["of_which_wind"] = _rate(k, _time_calls(lambda tp: wind.velocity(*tp), rec.wind_in),
+                                 control_hz)
+
+    sensors = start["sensors"]
+    out["sensors"] = _rate(k, _time_calls(sensors.measure, rec.truth), control_hz)
+
+    ctrl = CONTROLLERS[ctrl_name]()
+    ctrl.reset(1)
+    out["controller_act"] = _rate(k, _time_calls(ctrl.act, rec.obs), control_hz)
+
+    # env bookkeeping: env.step with stub plant and sensors (+ controller_observation)
+    env.reset(seed=start["env_seed"])
+    base.plant = _PlantStub(rec, base.plant)
+    base.sensors = _SensorStub(rec)
+
+    def book(a: np.ndarray) -> None:
+        base.controller_observation  # noqa: B018  (what the loop reads every tick)
+        env.step(a)
+
+    out["env_bookkeeping"] = _rate(k, _time_calls(book, rec.actions), control_hz)
+    env.close()
+    out["sum_of_layers_us_per_tick"] = round(sum(
+        out[x]["us_per_tick"] for x in ("plant_step", "sensors", "controller_act",
+                                        "env_bookkeeping")), 2)
+    return out
+
+
+def raw_physics(task: str, rec: _Recorder, start: dict[str, Any]) -> dict[str, Any]:
+    """mj_step x substeps per tick of the same model and start, ctrl = Tmax u (recorded)."""
+    env = _make(task)
+    base = env.unwrapped
+    env.reset(seed=start["env_seed"])
+    plant = base.plant
+    m = plant.model
+    d = mujoco.MjData(m)
+    d.qpos[:] = start["qpos"]
+    d.qvel[:] = start["qvel"]
+    nsub = plant.n_substeps
+    ctrl = [np.asarray(s.motors[0] * base.vehicle.Tmax) for s in rec.truth]
+    step = mujoco.mj_step
+    t0 = time.perf_counter()
+    for c in ctrl:
+        d.ctrl[:] = c
+        for _ in range(nsub):
+            step(m, d)
+    secs = time.perf_counter() - t0
+    env.close()
+    return {"layer": "raw_physics", "substeps_per_tick": nsub,
+            "physics_dt_s": plant.physics_dt, **_rate(len(ctrl), secs, base.control_hz)}
+
+
+# ------------------------------------------------------------------ memory (target 4)
+def _vm(field: str) -> int | None:
+    """A /proc/self/status field in kB (Linux), else None."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith(field + ":"):
+                    return int(line.split()[1])
+    except OSError:
+        pass
+    return None
+
+
+def rss_child(n: int, steps: int, scenario: str) -> dict[str, Any]:
+    """Run inside a fresh process: build, reset and step an N-vehicle MuJoCo vector env; peak
+    resident memory (VmHWM) and the interpreter's own before building."""
+    import resource
+
+    before = _vm("VmRSS")
+    env = gym.make_vec(ENV_IDS["hover"], num_envs=n, vectorization_mode="vector_entry_point",
+                       backend="mujoco", scenario=scenario)
+    env.reset(seed=0)
+    a = np.full((n, 4), 0.4)
+    for _ in range(steps):
+        env.step(a)
+    hwm = _vm("VmHWM")  # reset by exec, unlike ru_maxrss (which keeps the forked parent's)
+    if hwm is None:
+        hwm = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # kB on Linux
+    env.close()
+    return {"num_envs": n, "scenario": scenario, "steps": steps,
+            "rss_before_env_MiB": None if before is None else round(before / 1024, 1),
+            "peak_rss_MiB": round(hwm / 1024, 1)}
+
+
+def memory(n: int, steps: int, scenario: str) -> dict[str, Any]:
+    """:func:`rss_child` in a subprocess (a clean peak)."""
+    proc = subprocess.run([sys.executable, __file__, "--rss-child", str(n), "--rss-steps",
+                           str(steps), "--rss-scenario", scenario],
+                          capture_output=True, text=True, timeout=900, cwd=os.getcwd())
+    if proc.returncode != 0:
+        return {"num_envs": n, "error": proc.stderr[-1000:]}
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="CI smoke run (few ticks, N = 16 RSS)")
+    ap.add_argument("--out", help="also write the JSON here")
+    ap.add_argument("--task", default="hover", choices=sorted(ENV_IDS))
+    ap.add_argument("--controllers", default="smc,pid")
+    ap.add_argument("--ticks", type=int, default=None, help="timed ticks per controller")
+    ap.add_argument("--rss-n", type=int, default=None, help="vehicles of the RSS row (1024)")
+    ap.add_argument("--rss-child", type=int, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--rss-steps", type=int, default=20, help=argparse.SUPPRESS)
+    ap.add_argument("--rss-scenario", default=SCENARIO, help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.rss_child is not None:
+        r = rss_child(args.rss_child, args.rss_steps, args.rss_scenario)
+        print(json.dumps(r))
+        return r
+    ticks = args.ticks if args.ticks is not None else (60 if args.quick else 3000)
+    warmup = 10 if args.quick else 200
+    rss_n = args.rss_n if args.rss_n is not None else (16 if args.quick else 1024)
+    from quadsmc_gym.kernels import kernels_enabled
+
+    result: dict[str, Any] = {
+        "benchmark": "bench_single_env", "env_id": ENV_IDS[args.task], "scenario": SCENARIO,
+        "backend": "mujoco", "quick": args.quick, "machine": machine(),
+        "kernels": "numba" if kernels_enabled() else "numpy",
+        "target": "full tick >= 25k ticks/s (100x real time), within ~2x raw physics",
+        "controllers": {}}
+    for name in [c for c in args.controllers.split(",") if c]:
+        full, rec, start = closed_loop(args.task, name, ticks, warmup)
+        lay = layers(args.task, name, rec, start)
+        raw = raw_physics(args.task, rec, start)
+        row = {"full_tick": full, "layers": lay, "raw_physics": raw,
+               "full_over_raw": round(full["us_per_tick"] / raw["us_per_tick"], 2)
+               if raw["us_per_tick"] else None,
+               "controller": f"{CONTROLLERS[name].__name__} (defaults: "
+                             f"{'observer, ' if name == 'smc' else ''}improved mixer)"}
+        result["controllers"][name] = row
+        print(f"# {name}: full {full['ticks_per_s']:.0f} ticks/s ({full['x_real_time']:.1f}x "
+              f"real time), raw {raw['ticks_per_s']:.0f}; plant {lay['plant_step']['us_per_tick']}"
+              f" us (wind {lay['of_which_wind']['us_per_tick']}), sensors "
+              f"{lay['sensors']['us_per_tick']}, act {lay['controller_act']['us_per_tick']}, env "
+              f"{lay['env_bookkeeping']['us_per_tick']}", file=sys.stderr)
+    result["memory"] = memory(rss_n, 3 if args.quick else 20, SCENARIO)
+    print(f"# memory: {result['memory']}", file=sys.stderr)
+    text = json.dumps(result, indent=2)
+    print(text)
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(text + "\n")
+    return result
+
+
+if __name__ == "__main__":
+    main()
