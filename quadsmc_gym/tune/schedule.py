@@ -151,6 +151,18 @@ class GainSchedulingEnv(gym.Env):
 
     # two vehicles fly the same thing (row 1 is a copy): a lone vehicle's (1, 4) @ (4, 4)
     # products round differently from a batch's; the env then equals a batch of them
+    def dwell_certificate(self) -> dict[str, Any]:
+        """The dwell-time bound (:mod:`quadsmc_gym.tune.dwell`) of this schedule: per axis the
+        sufficient time between switches, s, beside this env's decision interval; ``certified``
+        is True when every axis' bound is within the interval (local, boundary-layer result)."""
+        from quadsmc_gym.tune.dwell import dwell_time_bound
+
+        interval = self.decision_ticks / self.vehicle.control_hz
+        b = dwell_time_bound(self.gains, self.scale, self.mask)
+        need = {ax: v.tau_d_s for ax, v in b.items()}
+        return {"decision_interval_s": interval, "scale": self.scale, "tau_d_s": need,
+                "certified": max(need.values()) <= interval}
+
     def gains_for(self, a: np.ndarray) -> SMCGains:
         """The gain set of action ``a`` (M,) (module docstring)."""
         x = self.x_base.copy()
