@@ -66,14 +66,17 @@ as a vehicle alone from the same reset.
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
 from collections.abc import Sequence
 
 import numpy as np
 
+from quadsmc_gym import kernels
 from quadsmc_gym.frames import euler_from_rotmat, euler_rate_matrix, rotmat_from_euler
+from quadsmc_gym.kernels import analytic as _ka
 from quadsmc_gym.plant.base import State, check_motor_command, check_state_array
-from quadsmc_gym.plant.motors import MotorModel
+from quadsmc_gym.plant.motors import _EDGE_EPS, MotorModel
 from quadsmc_gym.vehicle import S500, VehicleParams
 from quadsmc_gym.world.aero import AIR_DENSITY, ground_effect_factor
 from quadsmc_gym.world.payload import Payload, payload_from_name
@@ -100,6 +103,10 @@ _ROW2_CYC1 = np.array([11, 14, 8])  # rows of (R21, R22, R20) in the state block
 _ROW2_CYC2 = np.array([14, 8, 11])  # rows of (R22, R20, R21)
 _ORTHO_EVERY = 8  # ticks between Gram-Schmidt passes on R (RK4 drifts ~1e-16 per tick)
 _FLOOR_EPS = 1e-9  # m: tolerance on "at or below the floor height"
+# ground_effect_factor's defaults (the plant calls it with them; the kernel needs the numbers)
+_GE_DEFAULTS = inspect.signature(ground_effect_factor).parameters
+_GE_ROTOR_RADIUS = float(_GE_DEFAULTS["rotor_radius"].default)  # m
+_GE_MAX_FACTOR = float(_GE_DEFAULTS["max_factor"].default)
 
 
 def _check_n(n: int) -> int:
@@ -202,6 +209,8 @@ class AnalyticPlant:
         self._pending_vehicles: list[VehicleParams] | None = None
         self._ext_force = np.zeros((3, self.n))
         self._ext_torque = np.zeros((3, self.n))
+        # compiled per-tick path (quadsmc_gym.kernels.analytic) or the numpy reference below
+        self._use_kernels = kernels.kernels_enabled()
         self._apply_vehicles()
         self.reset()
 
@@ -290,6 +299,60 @@ class AnalyticPlant:
         self._acc_const = np.zeros((3, n))  # m/s^2 held over a substep
         self._lifted = np.zeros(n)  # 1.0 where the quasi-static payload hangs
         self._wind_t = np.zeros((3, n))  # wind at the CM this tick, (3, N)
+        if self._use_kernels:
+            self._build_kernel_params()
+
+    def _build_kernel_params(self) -> None:
+        """The compiled path's parameter block P (N, N_PARAMS), vehicle-major, and its
+        configuration vector (layouts in quadsmc_gym.kernels.analytic). Every entry is the
+        reference path's own number (same numpy expressions), so both paths integrate with the
+        same constants."""
+        n = self.n
+        P = np.zeros((n, _ka.N_PARAMS))
+        P[:, _ka.P_M] = self._m
+        P[:, _ka.P_G] = self._g
+        P[:, _ka.P_J:_ka.P_J + 3] = self._J.T
+        P[:, _ka.P_GYRO:_ka.P_GYRO + 3] = self._gyro.T
+        P[:, _ka.P_K2_OVER_J:_ka.P_K2_OVER_J + 3] = self._k2_over_j.T
+        P[:, _ka.P_K1_OVER_M] = self._k1_over_m
+        P[:, _ka.P_DRAG_C] = self._drag_c
+        P[:, _ka.P_ROTOR_Z] = self._rotor_z
+        P[:, _ka.P_H_LANDED] = self._h_landed
+        # wrench_cols[j, row, n] = wrench_matrix[row, j] -> P[n, P_WRENCH + 4 row + j]
+        cols = np.broadcast_to(self._wrench_cols, (4, 4, n))
+        P[:, _ka.P_WRENCH:_ka.P_WRENCH + 16] = cols.transpose(2, 1, 0).reshape(n, 16)
+        P[:, _ka.P_ATTACH:_ka.P_ATTACH + 3] = self._attach.T
+        if self._payload is not None:
+            P[:, _ka.P_MP] = self._mp
+            P[:, _ka.P_P_LEN] = self._p_len
+            P[:, _ka.P_P_RADIUS] = self._p_radius
+            P[:, _ka.P_P_DRAG_C] = self._p_drag_c
+            P[:, _ka.P_K_OVER_MP] = self._k_over_mp
+            P[:, _ka.P_C_OVER_MP] = self._c_over_mp
+        P[:, _ka.P_EXT_FORCE:_ka.P_EXT_FORCE + 3] = self._ext_force.T
+        P[:, _ka.P_EXT_TORQUE:_ka.P_EXT_TORQUE + 3] = self._ext_torque.T
+        P[:, _ka.P_ALPHA] = self.motors.lag_factor(self.physics_dt)
+        self._kP = P
+        cfg = np.zeros(_ka.N_CFG)
+        cfg[_ka.C_NSUB] = self.n_substeps
+        cfg[_ka.C_H] = self.physics_dt
+        cfg[_ka.C_DT] = self.dt
+        cfg[_ka.C_PWM_PERIOD] = self.motors.pwm_period
+        cfg[_ka.C_EDGE_EPS] = _EDGE_EPS
+        cfg[_ka.C_DRAG_PAPER] = float(self.drag == "paper")
+        if self._payload is None:
+            self._kmode = _ka.PAYLOAD_NONE
+        elif self._pendulum:
+            self._kmode = _ka.PAYLOAD_PENDULUM
+        else:
+            self._kmode = _ka.PAYLOAD_QUASISTATIC
+        cfg[_ka.C_PAYLOAD] = self._kmode
+        cfg[_ka.C_GE] = float(self.ground_effect)
+        cfg[_ka.C_FLOOR] = float(self.floor)
+        cfg[_ka.C_GE_RADIUS] = _GE_ROTOR_RADIUS
+        cfg[_ka.C_GE_INV_MAX] = 1.0 / _GE_MAX_FACTOR
+        self._kcfg = cfg
+        self._kout_rows = _ka.OUT_PPOS + (2 if self._payload is not None else 0)
 
     def set_external_wrench(self, force_ned: np.ndarray | None = None,
                             torque_frd: np.ndarray | None = None) -> None:
@@ -298,6 +361,9 @@ class AnalyticPlant:
         self._ext_force = check_state_array("force_ned", force_ned, self.n, 3, np.zeros(3)).T.copy()
         self._ext_torque = check_state_array("torque_frd", torque_frd, self.n, 3,
                                              np.zeros(3)).T.copy()
+        if self._use_kernels:
+            self._kP[:, _ka.P_EXT_FORCE:_ka.P_EXT_FORCE + 3] = self._ext_force.T
+            self._kP[:, _ka.P_EXT_TORQUE:_ka.P_EXT_TORQUE + 3] = self._ext_torque.T
 
     # ------------------------------------------------------------------ reset / state
     def reset(self, seed: int | Sequence[int] | None = None, pos: np.ndarray | None = None,
@@ -469,6 +535,10 @@ class AnalyticPlant:
         self._wind_t[...] = w.T
 
     def _make_state(self) -> State:
+        if self._use_kernels:
+            out, mot = np.empty((self._kout_rows, self.n, 3)), np.empty((self.n, 4))
+            _ka.analytic_state(self._X, self._kP, self._kmode, self.motors.u, out, mot)
+            return self._state_from_out(out, mot)
         X = self._X
         n = self.n
         rot = X[_ROT].reshape(3, 3, n).transpose(2, 1, 0)  # (N, 3, 3) R[n, i, j]
@@ -488,6 +558,18 @@ class AnalyticPlant:
             payload_pos=ppos,
             payload_vel=pvel,
         )
+
+    def _state_from_out(self, out: np.ndarray, mot: np.ndarray) -> State:
+        """The State made of the kernel's fresh output arrays ``out`` (K, N, 3) and ``mot``
+        (N, 4) (allocated per tick; nothing in them is shared with the plant). Its (N, 3)
+        arrays are C-contiguous views of ``out``."""
+        if self._kmode == _ka.PAYLOAD_NONE:
+            ppos = pvel = None
+        else:
+            ppos, pvel = out[_ka.OUT_PPOS], out[_ka.OUT_PVEL]
+        return State(t=self.t, pos=out[_ka.OUT_POS], vel=out[_ka.OUT_VEL],
+                     euler=out[_ka.OUT_EULER], rates=out[_ka.OUT_RATES], motors=mot,
+                     payload_pos=ppos, payload_vel=pvel)
 
     def _quasistatic_ball(self) -> tuple[np.ndarray, np.ndarray]:
         """Where the quasi-static ball is drawn: straight below the attach point (on the floor
@@ -744,6 +826,8 @@ class AnalyticPlant:
 
     def step(self, motors: np.ndarray) -> State:
         """Advance one control tick with motor commands (N, 4) in [0, 1]; returns the State."""
+        if self._use_kernels:
+            return self._step_kernel(motors)
         cmd = check_motor_command(motors, self.n)
         t_tick = self._clock()  # per-vehicle episode time: the PWM latch phase is the vehicle's
         self._update_wind()
@@ -772,6 +856,27 @@ class AnalyticPlant:
             if due.any():
                 self._orthonormalise(None if due.all() else due)
         self._state = self._make_state()
+        return self._state
+
+    def _step_kernel(self, motors: np.ndarray) -> State:
+        """:meth:`step` through the compiled kernel (same behaviour as the numpy path)."""
+        n = self.n
+        if (type(motors) is np.ndarray and motors.dtype == np.float64
+                and motors.shape == (n, 4) and motors.flags.c_contiguous
+                and _ka.motor_command_ok(motors)):
+            cmd = motors  # valid as given: check_motor_command would return an equal copy
+        else:
+            cmd = check_motor_command(motors, n)  # raises, or clips within the tolerance
+        self._update_wind()
+        out, mot = np.empty((self._kout_rows, n, 3)), np.empty((n, 4))
+        bad = _ka.analytic_tick(self._X, self._kP, self._kcfg, cmd, self.motors.u,
+                                self.motors._prev_cmd, self._wind_t, self._ep_tick,
+                                self._landed, out, mot)
+        if bad >= 0:
+            # the message ground_effect_factor gives on the reference path
+            raise ValueError(f"rotor height contains a non-finite value: {out[0, 0, 0]!r}")
+        self._tick += 1
+        self._state = self._state_from_out(out, mot)
         return self._state
 
     # ------------------------------------------------------------------ analysis helpers

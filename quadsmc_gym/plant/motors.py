@@ -75,9 +75,14 @@ class MotorModel:
             return self._prev_cmd
         return np.where(new[:, None], cmd, self._prev_cmd)
 
+    def lag_factor(self, dt: float) -> np.ndarray:
+        """The lag's step factor ``1 - exp(-dt / tau)`` (N,) for a step of ``dt`` s (the number
+        :meth:`advance` uses; compiled per-tick paths precompute it with this method)."""
+        return -np.expm1(-dt / self.tau)
+
     def advance(self, target: np.ndarray, dt: float) -> np.ndarray:
         """Move the motor factors toward ``target`` (N, 4) over ``dt`` s; return them (N, 4)."""
-        alpha = -np.expm1(-dt / self.tau)[:, None]
+        alpha = self.lag_factor(dt)[:, None]
         self.u = self.u + (target - self.u) * alpha
         return self.u
 
