@@ -165,8 +165,10 @@ def _cli(*args: str) -> list[str]:
 
 def test_sigkill_midway_then_resume(tmp_path: Path) -> None:
     out = tmp_path / "store"
-    flags = ["--out", str(out), "--seed", *map(str, range(10)), "--budget", "4", "--batch", "4",
-             "--hold-s", "0.5", "--tests", "z", "--trajectory", "none", "--optimizer",
+    # enough jobs that the kill lands midway however fast one job is (a job here is ~0.1-0.5 s)
+    n_jobs = 40
+    flags = ["--out", str(out), "--seed", *map(str, range(n_jobs)), "--budget", "8",
+             "--batch", "4", "--hold-s", "1.0", "--tests", "z", "--trajectory", "none", "--optimizer",
              "random", "--no-progress", "--json"]
     proc = subprocess.Popen(_cli(*flags), stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     jobs = out / "jobs"
@@ -186,7 +188,7 @@ def test_sigkill_midway_then_resume(tmp_path: Path) -> None:
         time.sleep(0.1)
     assert not any(_alive(w) for w in workers)
     finished = {p.stem: (p.read_bytes(), p.stat().st_mtime_ns) for p in jobs.glob("*.json")}
-    assert 3 <= len(finished) < 10, "the sweep should have been killed midway"
+    assert 3 <= len(finished) < n_jobs, "the sweep should have been killed midway"
     for j in finished:
         read_job(jobs / f"{j}.json", j)  # atomic writes: every file present is complete
     res = subprocess.run(_cli(*flags), capture_output=True, text=True, timeout=120)
@@ -194,7 +196,7 @@ def test_sigkill_midway_then_resume(tmp_path: Path) -> None:
     rep = json.loads(res.stdout[res.stdout.index("{"):])
     assert set(rep["skipped"]) == set(finished)
     assert set(rep["computed"]).isdisjoint(finished)
-    assert len(rep["computed"]) + len(rep["skipped"]) == 10
+    assert len(rep["computed"]) + len(rep["skipped"]) == n_jobs
     for j, (data, mtime) in finished.items():
         p = jobs / f"{j}.json"
         assert p.read_bytes() == data and p.stat().st_mtime_ns == mtime  # kept, not redone
