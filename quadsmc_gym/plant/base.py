@@ -7,15 +7,18 @@ per :meth:`Plant.step`. Positions are world NED [m], velocities world NED [m/s],
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["MOTOR_CLIP_TOLERANCE", "Plant", "State", "check_motor_command", "check_state_array"]
+__all__ = ["MOTOR_CLIP_TOLERANCE", "Plant", "State", "check_motor_command", "check_reset_arrays",
+           "check_state_array", "state_from_arrays"]
 
 MOTOR_CLIP_TOLERANCE = 0.05
 """Motor commands within this distance outside [0, 1] are clipped; farther ones are an error."""
+_FLOOR_EPS = 1e-9  # m: tolerance on "at or above the landed height"
 
 
 @dataclass(frozen=True)
@@ -62,6 +65,21 @@ class State:
 
         return State(self.t, pick(self.pos), pick(self.vel), pick(self.euler), pick(self.rates),
                      pick(self.motors), pick(self.payload_pos), pick(self.payload_vel))
+
+
+_new_object = object.__new__
+
+
+def state_from_arrays(t: float, pos: np.ndarray, vel: np.ndarray, euler: np.ndarray,
+                      rates: np.ndarray, motors: np.ndarray, payload_pos: np.ndarray | None = None,
+                      payload_vel: np.ndarray | None = None) -> State:
+    """``State(t, pos, ...)`` for per-tick paths: the same frozen object, built without the
+    dataclass ``__init__`` (one ``object.__setattr__`` per field, about 2 us per State). The
+    arrays are taken as they are: pass fresh float arrays of the documented shapes."""
+    s = _new_object(State)
+    s.__dict__.update(t=t, pos=pos, vel=vel, euler=euler, rates=rates, motors=motors,
+                      payload_pos=payload_pos, payload_vel=payload_vel)
+    return s
 
 
 @runtime_checkable
@@ -140,3 +158,42 @@ def check_state_array(name: str, value: np.ndarray | None, n: int, width: int,
     if not np.isfinite(arr).all():
         raise ValueError(f"{name} contains a non-finite value: {arr[~np.isfinite(arr)][0]!r}")
     return arr.copy()
+
+
+def check_reset_arrays(h_landed: np.ndarray, pos: np.ndarray | None, euler: np.ndarray | None,
+                       motors: np.ndarray | None, vel: np.ndarray | None,
+                       rates: np.ndarray | None, *, floor: bool = True,
+                       floor_name: str = "landed height",
+                       check_pos: Callable[[np.ndarray], None] | None = None
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The start arrays of the M vehicles a plant's ``reset`` restarts, validated (both plants).
+
+    Args:
+        h_landed: CM height when landed of the M reset rows, m, (M,).
+        pos, euler, vel, rates: None, (3,) or (M, 3) (NED m, rad, NED m/s, FRD rad/s); the
+            default position is landed at the floor centre ``(0, 0, -h_landed)``, the others 0.
+        motors: None (0) or (4,) / (M, 4) motor factors (:func:`check_motor_command`).
+        floor: refuse positions below the landed height (``z > -h_landed``, NED).
+        floor_name: how the error message calls that height.
+        check_pos: a plant's own test of the (M, 3) positions (e.g. inside its chamber), run
+            after the floor test and before the other arrays are checked.
+
+    Returns:
+        ``(pos, euler, vel, rates, motors)``, fresh float arrays (M, 3) x 4 and (M, 4).
+    """
+    m = h_landed.shape[0]
+    p0 = check_state_array("pos", pos, m, 3, np.zeros(3))
+    if pos is None:
+        p0[:, 2] = -h_landed
+    below = p0[:, 2] > -h_landed + _FLOOR_EPS
+    if floor and below.any():
+        k = int(np.argmax(below))
+        raise ValueError(f"pos[{k}] z = {p0[k, 2]!r} m is below the {floor_name}; allowed: "
+                         f"z <= -cm_height_landed = {-h_landed[k]!r} (NED, z down)")
+    if check_pos is not None:
+        check_pos(p0)
+    e0 = check_state_array("euler", euler, m, 3, np.zeros(3))
+    v0 = check_state_array("vel", vel, m, 3, np.zeros(3))
+    w0 = check_state_array("rates", rates, m, 3, np.zeros(3))
+    u0 = np.zeros((m, 4)) if motors is None else check_motor_command(motors, m)
+    return p0, e0, v0, w0, u0

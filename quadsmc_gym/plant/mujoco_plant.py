@@ -28,6 +28,11 @@ Physics per control tick (``dt = 1 / control_hz`` = 4 ms), ``n_substeps`` MuJoCo
   and go slack; ``string="rod"`` a ball joint with a massless rigid link.
 * **Contacts**: floor, walls and ceiling collide with the landing gear, frame and ball.
 
+Per-tick path: the loads, the motor model of every substep and the State's arrays are computed by
+the compiled kernels of :mod:`quadsmc_gym.kernels.mujoco` (the same operations as the numpy code
+here, which stays the reference implementation: ``QUADSMC_KERNELS=numpy`` selects it when the
+plant is constructed). Per substep only the ``ctrl`` copy and ``mj_step`` remain in Python.
+
 N = 1 steps one ``MjData`` with ``mj_step``; N > 1 steps a ``mujoco.batch.Batch`` whose qpos,
 qvel, ctrl, qfrc_applied and xfrc_applied are bound as live ``(N, ...)`` views. Only qpos and
 qvel are read back (derived fields of a Batch lag one substep). Vehicle i of a Batch flies
@@ -49,6 +54,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Sequence
+from functools import partial
 
 import mujoco
 import numpy as np
@@ -62,11 +68,19 @@ from quadsmc_gym.frames import (
     rotmat_from_euler,
     rotmat_from_mj_quat,
 )
-from quadsmc_gym.plant.base import State, check_motor_command, check_state_array
+from quadsmc_gym.kernels import kernels_enabled
+from quadsmc_gym.kernels import mujoco as km
+from quadsmc_gym.plant.base import (
+    State,
+    check_motor_command,
+    check_reset_arrays,
+    check_state_array,
+    state_from_arrays,
+)
 from quadsmc_gym.plant.motors import MotorModel
 from quadsmc_gym.plant.mujoco_scene import STRING_MODELS, build_model, scene_info
 from quadsmc_gym.vehicle import S500, VehicleParams
-from quadsmc_gym.world.aero import drag_force, ground_effect_factor, rotational_drag
+from quadsmc_gym.world.aero import AIR_DENSITY, drag_force, ground_effect_factor, rotational_drag
 from quadsmc_gym.world.chamber import CHAMBER
 from quadsmc_gym.world.payload import Payload, payload_from_name
 from quadsmc_gym.world.wind import WindField, check_ids, reset_field
@@ -80,7 +94,9 @@ CHAMBER_HALF_Y = CHAMBER.width_y / 2.0
 CHAMBER_HEIGHT = CHAMBER.height
 """Chamber floor to ceiling, m."""
 
-_FLOOR_EPS = 1e-9  # m: tolerance on "at or above the landed height"
+_EDGE_EPS = 1e-9  # s: the PWM latch's edge tolerance (plant.motors)
+_GE_RADIUS = 0.127  # m: ground_effect_factor's default rotor radius
+_GE_MAX = 1.5  # its default cap
 _BALL_SHIFT_MARGIN = 0.002  # m: gap between a resting ball and the foot it lies beside
 # Vehicle parameters the model's geometry (not per-vehicle arrays) fixes: equal for all vehicles.
 _SHARED_FIELDS = ("cm_height_landed", "control_hz", "pwm_rate_hz")
@@ -96,6 +112,17 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.column_stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
                             a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
                             a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]])
+
+
+def _check_in_chamber(p0: np.ndarray) -> None:
+    """Reset positions (M, 3) NED must lie inside the chamber (ValueError naming the first)."""
+    lim = np.array([CHAMBER_HALF_X, CHAMBER_HALF_Y])
+    outside = (np.abs(p0[:, :2]) >= lim).any(axis=1) | (p0[:, 2] <= -CHAMBER_HEIGHT)
+    if outside.any():
+        k = int(np.argmax(outside))
+        raise ValueError(f"pos[{k}] = {p0[k].tolist()} m is outside the chamber; allowed: "
+                         f"|x| < {CHAMBER_HALF_X}, |y| < {CHAMBER_HALF_Y}, "
+                         f"-{CHAMBER_HEIGHT} < z (NED)")
 
 
 def _check_n(n: int) -> int:
@@ -164,6 +191,7 @@ class MujocoPlant:
         self._pending: list[VehicleParams] | None = None
         self._ext_force = np.zeros((self.n, 3))
         self._ext_torque = np.zeros((self.n, 3))
+        self._kernels = kernels_enabled()  # compiled per-tick path (else the numpy reference)
         self._build(vehicle)
         self._apply_vehicles(rebuild=False)
         self.reset()
@@ -216,6 +244,62 @@ class MujocoPlant:
         if self._act != list(range(i.actuators[0], i.actuators[0] + 4)):
             raise ValueError("rotor actuators must be consecutive in the model")
         self._sl_u = slice(i.actuators[0], i.actuators[0] + 4)
+        if self._kernels:
+            self._build_kernel_buffers()
+
+    def _build_kernel_buffers(self) -> None:
+        """Configuration, parameter and work arrays of the compiled path (after the bindings)."""
+        i = self._info
+        cfg = np.zeros(km.N_CFG)
+        cfg[km.C_DT] = self.dt
+        cfg[km.C_H] = self.physics_dt
+        cfg[km.C_NSUB] = self.n_substeps
+        cfg[km.C_PWM_PERIOD] = 1.0 / self.pwm_rate_hz if self.pwm_rate_hz else 0.0
+        cfg[km.C_EDGE_EPS] = _EDGE_EPS
+        cfg[km.C_GE] = 1.0 if self.ground_effect else 0.0
+        cfg[km.C_GE_RADIUS] = _GE_RADIUS
+        cfg[km.C_GE_INV_MAX] = 1.0 / _GE_MAX
+        cfg[km.C_DRAG_COEF] = -0.5 * AIR_DENSITY
+        if self.payload is None:
+            cfg[km.C_PAYLOAD] = km.PAYLOAD_NONE
+        else:
+            cfg[km.C_PAYLOAD] = km.PAYLOAD_TENDON if self.string == "tendon" else km.PAYLOAD_ROD
+            cfg[km.C_PQ] = i.payload_qpos
+            cfg[km.C_PD] = i.payload_dof
+            cfg[km.C_PBODY] = i.payload_body
+        cfg[km.C_QP] = i.vehicle_qpos
+        cfg[km.C_DOF] = i.vehicle_dof
+        cfg[km.C_ACT0] = i.actuators[0]
+        self._cfg = cfg
+        self._par = np.zeros((self.n, km.N_PARAMS))
+        # substeps after the first: ctrl (and the FLU z torque) computed by the kernel, copied
+        # in before their mj_step; (ctrl view, source, qfrc z view or None, source)
+        sub = np.zeros((self.n_substeps, self.n, 5))
+        self._sub = sub
+        ctrl_u = self._ctrl[:, self._sl_u]
+        qz = self._qfrc[:, self._wz]
+        self._sub_copies = [(ctrl_u, sub[k, :, :4], qz if self.ground_effect else None,
+                             sub[k, :, 4]) for k in range(1, self.n_substeps)]
+        self._step_fn = (partial(mujoco.mj_step, self.model, self._data)
+                         if self._batch is None else self._batch.step)
+
+    def _refresh_params(self) -> None:
+        """The compiled path's per-vehicle parameter table from the numpy arrays (at every reset
+        and wrench change; the motor lag factor is numpy's, the number MotorModel uses)."""
+        par = self._par
+        par[:, km.P_CDA] = self._cda
+        par[:, km.P_K2] = self._k2
+        par[:, km.P_TMAX] = self._tmax
+        par[:, km.P_QMAX] = self._qmax
+        par[:, km.P_ROTOR_Z] = self._rotor_z
+        par[:, km.P_ALPHA] = -np.expm1(-self.physics_dt / self.motors.tau)
+        par[:, km.P_SPIN:km.P_SPIN + 4] = self._spin
+        par[:, km.P_EXT_FORCE:km.P_EXT_FORCE + 3] = self._ext_force
+        par[:, km.P_EXT_TORQUE:km.P_EXT_TORQUE + 3] = self._ext_torque
+        if self.payload is not None:
+            par[:, km.P_P_CDA] = self._p_cda
+            par[:, km.P_ATTACH:km.P_ATTACH + 3] = self._attach
+            par[:, km.P_P_LEN] = self._p_len
 
     def set_vehicles(self, vehicles: Sequence[VehicleParams]) -> None:
         """Per-vehicle parameters (domain randomisation): a list of N VehicleParams.
@@ -351,6 +435,8 @@ class MujocoPlant:
         until changed; None clears that part. A (3,) array applies to every vehicle."""
         self._ext_force = check_state_array("force_ned", force_ned, self.n, 3, np.zeros(3))
         self._ext_torque = check_state_array("torque_frd", torque_frd, self.n, 3, np.zeros(3))
+        if self._kernels:
+            self._refresh_params()
 
     # ------------------------------------------------------------------ reset / state
     def reset(self, seed: int | Sequence[int] | None = None, pos: np.ndarray | None = None,
@@ -385,26 +471,8 @@ class MujocoPlant:
         m = rows.size
         if self._pending is not None:
             self._take_pending(rows, full)
-        h_landed = self._h_landed[rows]
-        p0 = check_state_array("pos", pos, m, 3, np.zeros(3))
-        if pos is None:
-            p0[:, 2] = -h_landed
-        below = p0[:, 2] > -h_landed + _FLOOR_EPS
-        if below.any():
-            k = int(np.argmax(below))
-            raise ValueError(f"pos[{k}] z = {p0[k, 2]!r} m is below the landed height; allowed: "
-                             f"z <= -cm_height_landed = {-h_landed[k]!r} (NED, z down)")
-        lim = np.array([CHAMBER_HALF_X, CHAMBER_HALF_Y])
-        outside = (np.abs(p0[:, :2]) >= lim).any(axis=1) | (p0[:, 2] <= -CHAMBER_HEIGHT)
-        if outside.any():
-            k = int(np.argmax(outside))
-            raise ValueError(f"pos[{k}] = {p0[k].tolist()} m is outside the chamber; allowed: "
-                             f"|x| < {CHAMBER_HALF_X}, |y| < {CHAMBER_HALF_Y}, "
-                             f"-{CHAMBER_HEIGHT} < z (NED)")
-        e0 = check_state_array("euler", euler, m, 3, np.zeros(3))
-        v0 = check_state_array("vel", vel, m, 3, np.zeros(3))
-        w0 = check_state_array("rates", rates, m, 3, np.zeros(3))
-        u0 = np.zeros((m, 4)) if motors is None else check_motor_command(motors, m)
+        p0, e0, v0, w0, u0 = check_reset_arrays(self._h_landed[rows], pos, euler, motors, vel,
+                                                rates, check_pos=_check_in_chamber)
         if m == 0:
             return self._state
 
@@ -436,6 +504,8 @@ class MujocoPlant:
             reset_field(self.wind, n, seed, None if full else rows)
         if self._batch is None:
             mujoco.mj_forward(self.model, self._data)
+        if self._kernels:
+            self._refresh_params()
         self._state = self._make_state()
         # last_wind is the wind at the start pose for the reset rows; the others keep the wind
         # of their last tick (stateful built-in fields give them the same value again at the
@@ -546,6 +616,17 @@ class MujocoPlant:
 
     def _make_state(self) -> State:
         """The State from qpos/qvel (derived MuJoCo fields are not used: a Batch's lag)."""
+        if self._kernels:
+            n = self.n
+            blk = np.empty((6, n, 3))
+            mot = np.empty((n, 4))
+            km.mujoco_state(self._qpos, self._qvel, self.motors.u, self._par, self._cfg, blk,
+                            mot)
+            if self.payload is None:
+                return state_from_arrays(self._tick * self.dt, blk[0], blk[1], blk[2], blk[3],
+                                         mot)
+            return state_from_arrays(self._tick * self.dt, blk[0], blk[1], blk[2], blk[3], mot,
+                                     blk[4], blk[5])
         qpos, qvel = self._qpos, self._qvel
         rot = rotmat_from_mj_quat(qpos[:, self._sl_q])  # body FRD -> world NED, (N, 3, 3)
         pos = qpos[:, self._sl_p] * FLIP
@@ -583,6 +664,8 @@ class MujocoPlant:
 
     def step(self, motors: np.ndarray) -> State:
         """Advance one control tick with motor commands (N, 4) in [0, 1]; returns the State."""
+        if self._kernels:
+            return self._step_compiled(motors)
         cmd = check_motor_command(motors, self.n)
         st = self._state  # the tick's start (qpos/qvel are only changed by reset and step)
         self._update_wind(st.pos)
@@ -622,6 +705,51 @@ class MujocoPlant:
             else:
                 self._batch.step()
         mm.end_tick(cmd)
+        self._tick += 1
+        self._ep_tick += 1
+        self._state = self._make_state()
+        return self._state
+
+    def _step_compiled(self, motors: np.ndarray) -> State:
+        """:meth:`step` on the compiled path: the same numbers as the numpy code above."""
+        n = self.n
+        cmd = motors
+        if not (type(cmd) is np.ndarray and cmd.dtype == np.float64 and cmd.shape == (n, 4)
+                and km.motor_command_ok(cmd)):
+            cmd = check_motor_command(motors, n)  # raises, or clips into a new array
+        st = self._state
+        blk = st.pos.base  # the (6, N, 3) block of the tick start's State
+        if blk is None or blk.shape != (6, n, 3) or st.vel.base is not blk:
+            blk = np.stack([st.pos, st.vel, st.euler, st.rates,
+                            st.pos if st.payload_vel is None else st.payload_pos,
+                            st.vel if st.payload_vel is None else st.payload_vel])
+        if self.wind is None:
+            wind = self._wind
+        else:
+            wind = np.asarray(self.wind.velocity(self._clock(), st.pos), dtype=float)
+            if wind.shape != (n, 3):
+                raise ValueError(f"wind field returned shape {wind.shape} or non-finite values; "
+                                 f"need finite ({n}, 3) m/s")
+        mm = self.motors
+        rc = km.mujoco_tick_begin(cmd, wind, blk, self._par, self._cfg, self._ep_tick, mm.u,
+                                  mm._prev_cmd, self._qfrc, self._xfrc, self._ctrl, self._sub)
+        if rc != km.RC_OK:
+            if rc == km.RC_BAD_WIND:
+                raise ValueError(f"wind field returned shape {wind.shape} or non-finite values; "
+                                 f"need finite ({n}, 3) m/s")
+            self._wind = wind
+            e = st.euler
+            ground_effect_factor(-(st.pos[:, 2] + np.cos(e[:, 0]) * np.cos(e[:, 1])
+                                   * self._rotor_z))  # raises for the non-finite height
+            raise RuntimeError("ground-effect height check disagrees with the kernel")
+        self._wind = wind
+        step = self._step_fn
+        step()
+        for ctrl_u, src_u, qz, src_z in self._sub_copies:
+            ctrl_u[...] = src_u
+            if qz is not None:
+                qz[...] = src_z
+            step()
         self._tick += 1
         self._ep_tick += 1
         self._state = self._make_state()
