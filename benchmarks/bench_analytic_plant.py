@@ -1,13 +1,18 @@
 """Throughput of the AnalyticPlant (the PSO plant): control ticks/s and vehicle-ticks/s.
 
 Usage:
-    python benchmarks/bench_analytic_plant.py [--quick] [--out FILE] [--profile]
+    python benchmarks/bench_analytic_plant.py [--quick] [--out FILE] [--profile] [--compile-time]
+    QUADSMC_KERNELS=numpy python benchmarks/bench_analytic_plant.py ...  # the numpy reference
 
 Prints one JSON document (also written to --out): the machine, then per configuration and N the
 best and median of ``repeats`` timed runs, in control ticks per second (one tick = 4 ms of flight
 = 2 RK4 substeps) and vehicle-ticks per second (N x ticks/s). Vehicles hover at 1 m with small
 precomputed motor perturbations (the plant's cost does not depend on the values). ``--profile``
 adds the top functions of a cProfile run at N = 1024 (to stderr and under "profile").
+``"kernels"`` says which path ran (``numba``: the compiled tick of quadsmc_gym/kernels/analytic.py,
+the default; ``numpy``: the reference, with ``QUADSMC_KERNELS=numpy``). ``--compile-time`` (on
+by default in a full run) measures, in fresh processes, the first plant construction + step
+with an empty numba cache (compilation) and again with the cache just written (cache load).
 """
 
 from __future__ import annotations
@@ -19,12 +24,15 @@ import json
 import os
 import platform
 import pstats
+import subprocess
 import sys
+import tempfile
 import time
 from typing import Any
 
 import numpy as np
 
+from quadsmc_gym.kernels import kernels_enabled
 from quadsmc_gym.plant.analytic import AnalyticPlant
 from quadsmc_gym.vehicle import S500
 from quadsmc_gym.world.wind import Constant
@@ -124,11 +132,40 @@ def profile(n: int = 1024, ticks: int = 300) -> list[dict[str, Any]]:
     return rows
 
 
+_FIRST_CALL = """
+import time
+t0 = time.perf_counter()
+import numpy as np
+from quadsmc_gym.plant.analytic import AnalyticPlant
+t1 = time.perf_counter()
+for kw in ({}, {"payload": "offset", "payload_model": "pendulum"}):
+    p = AnalyticPlant(n=2, **kw)
+    p.step(np.zeros((2, 4)))
+print(t1 - t0, time.perf_counter() - t1)
+"""
+
+
+def first_call_times() -> dict[str, Any]:
+    """Seconds to import the plant and to construct + step two plants in a fresh process, with
+    an empty numba cache (the first-call compile time) and with the cache it wrote."""
+    res: dict[str, Any] = {"kernels": "numba" if kernels_enabled() else "numpy"}
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        for key in ("cold_cache", "warm_cache"):
+            proc = subprocess.run([sys.executable, "-c", _FIRST_CALL], env=env, text=True,
+                                  capture_output=True, check=True)
+            imp, first = (float(v) for v in proc.stdout.split())
+            res[key] = {"import_s": imp, "construct_and_first_step_s": first}
+    return res
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="tiny smoke run for CI")
     ap.add_argument("--out", help="also write the JSON here")
     ap.add_argument("--profile", action="store_true", help="cProfile the N = 1024 step")
+    ap.add_argument("--compile-time", action="store_true",
+                    help="measure the first-call compile time (default in a full run)")
     args = ap.parse_args(argv)
     if args.quick:
         cases = [("default", 1), ("default", 8), ("payload_pendulum", 8)]
@@ -143,9 +180,12 @@ def main(argv: list[str] | None = None) -> int:
         "benchmark": "analytic_plant",
         "machine": machine(),
         "plant": make_plant(1, "default").describe(),
+        "kernels": "numba" if kernels_enabled() else "numpy",
         "quick": args.quick,
         "results": results,
     }
+    if args.compile_time or not args.quick:
+        doc["first_call"] = first_call_times()
     if args.profile:
         doc["profile"] = profile(ticks=30 if args.quick else 300)
     text = json.dumps(doc, indent=2)

@@ -1,4 +1,4 @@
-"""The analytic plant: the paper's eq. 1 for N vehicles at once, fixed-step RK4, numpy only.
+"""The analytic plant: the paper's eq. 1 for N vehicles at once, fixed-step RK4.
 
 This is the fast twin of the MuJoCo plant and the plant the PSO tuning flies (the paper tuned on
 "a purely mathematical model", section 3.4). It implements the rigid body of eq. 1:
@@ -47,6 +47,15 @@ Forces and torques per physics substep (``physics_dt``, default 2 ms: 2 substeps
   is landed, and it takes off at the first substep whose net vertical force points up (thrust
   exceeds weight and loads). The landing gear geometry is not modelled beyond the CM height: a
   tilted vehicle rests tilted.
+
+Two implementations of the tick, picked once at construction with
+:func:`quadsmc_gym.kernels.kernels_enabled`: the compiled kernel
+:func:`quadsmc_gym.kernels.analytic.analytic_tick` (default: one call per tick does the motor
+latch and lag, every substep, the floor, the Gram-Schmidt pass and the State's arrays, vehicle by
+vehicle), and the vectorised numpy code of this module (``QUADSMC_KERNELS=numpy``), the readable
+reference. The kernel repeats the reference's IEEE operations in the same order, so both
+integrate the same numbers (``tests/test_kernels_analytic.py``); :meth:`AnalyticPlant.derivatives`
+always uses the numpy code.
 
 Everything is batch-first: the state is a structure-of-arrays ``(rows, N)`` float64 block so every
 numpy call works on contiguous rows of N vehicles; there is no per-vehicle Python loop. There is no
