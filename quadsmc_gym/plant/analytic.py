@@ -84,7 +84,13 @@ import numpy as np
 from quadsmc_gym import kernels
 from quadsmc_gym.frames import euler_from_rotmat, euler_rate_matrix, rotmat_from_euler
 from quadsmc_gym.kernels import analytic as _ka
-from quadsmc_gym.plant.base import State, check_motor_command, check_state_array
+from quadsmc_gym.plant.base import (
+    State,
+    check_motor_command,
+    check_reset_arrays,
+    check_state_array,
+    state_from_arrays,
+)
 from quadsmc_gym.plant.motors import _EDGE_EPS, MotorModel
 from quadsmc_gym.vehicle import S500, VehicleParams
 from quadsmc_gym.world.aero import AIR_DENSITY, ground_effect_factor
@@ -403,21 +409,8 @@ class AnalyticPlant:
         if self._pending_vehicles is not None:
             self._take_pending(rows, full)
         h_landed = self._h_landed[rows]
-        p0 = check_state_array("pos", pos, m, 3, np.zeros(3))
-        if pos is None:
-            p0[:, 2] = -h_landed
-        below = p0[:, 2] > -h_landed + _FLOOR_EPS
-        if self.floor and below.any():
-            i = int(np.argmax(below))
-            raise ValueError(f"pos[{i}] z = {p0[i, 2]!r} m is below the floor height; allowed: "
-                             f"z <= -cm_height_landed = {-h_landed[i]!r} (NED, z down)")
-        e0 = check_state_array("euler", euler, m, 3, np.zeros(3))
-        v0 = check_state_array("vel", vel, m, 3, np.zeros(3))
-        w0 = check_state_array("rates", rates, m, 3, np.zeros(3))
-        if motors is None:
-            u0 = np.zeros((m, 4))
-        else:
-            u0 = check_motor_command(motors, m)
+        p0, e0, v0, w0, u0 = check_reset_arrays(h_landed, pos, euler, motors, vel, rates,
+                                                floor=self.floor, floor_name="floor height")
         X = self._X
         if full:
             X[...] = 0.0
@@ -576,9 +569,8 @@ class AnalyticPlant:
             ppos = pvel = None
         else:
             ppos, pvel = out[_ka.OUT_PPOS], out[_ka.OUT_PVEL]
-        return State(t=self.t, pos=out[_ka.OUT_POS], vel=out[_ka.OUT_VEL],
-                     euler=out[_ka.OUT_EULER], rates=out[_ka.OUT_RATES], motors=mot,
-                     payload_pos=ppos, payload_vel=pvel)
+        return state_from_arrays(self.t, out[_ka.OUT_POS], out[_ka.OUT_VEL], out[_ka.OUT_EULER],
+                                 out[_ka.OUT_RATES], mot, ppos, pvel)
 
     def _quasistatic_ball(self) -> tuple[np.ndarray, np.ndarray]:
         """Where the quasi-static ball is drawn: straight below the attach point (on the floor
