@@ -25,7 +25,8 @@ from quadsmc_gym.plant.base import State
 from quadsmc_gym.trajectories import Reference
 from quadsmc_gym.vehicle import S500, VehicleParams
 
-__all__ = ["Controller", "ObsArrays", "Observation", "PolicyController", "unpack_observation"]
+__all__ = ["Controller", "ObsArrays", "Observation", "PolicyController", "gather_observation",
+           "unpack_observation"]
 
 
 @dataclass(frozen=True)
@@ -149,6 +150,71 @@ def unpack_observation(obs: Observation, n: int | None = None) -> ObsArrays:
     return ObsArrays(t, pos, vel, eul, rates, np.clip(motors, 0.0, 1.0), np.asarray(r_pos),
                      np.asarray(r_vel), np.asarray(r_acc), np.asarray(r_yaw), np.asarray(r_yr),
                      np.asarray(r_ya), ok)
+
+
+_F64 = np.dtype(np.float64)
+
+
+def _carr(name: str, value: Any, shape: tuple[int, ...], n: int,
+          allow_one: bool) -> np.ndarray:
+    """_arr for the compiled kernels: a C-contiguous float64 array of shape (n, *shape) or, if
+    allow_one, (1, *shape) (not broadcast: the kernels broadcast a one-row reference)."""
+    if type(value) is np.ndarray and value.dtype == _F64 and value.flags.c_contiguous:
+        s = value.shape
+        if len(s) == len(shape) + 1 and s[1:] == shape and (s[0] == n or
+                                                            (allow_one and s[0] == 1)):
+            return value
+    a = _arr(name, value, shape, n, allow_one)
+    if allow_one and a.strides[0] == 0:
+        a = a[:1]
+    return np.ascontiguousarray(a)
+
+
+def gather_observation(obs: Observation, n: int | None = None) -> tuple[Any, ...]:
+    """Validate an observation for a compiled controller tick, without sanitising it.
+
+    The same checks and errors as :func:`unpack_observation` (shapes -> ValueError), but the
+    arrays come back as they are (C-contiguous float64, no copy when they already are), the
+    reference fields with shape (N, ...) or (1, ...), and no finiteness test: the kernels apply
+    unpack_observation's rule per vehicle (a non-finite entry or time -> that vehicle is bad).
+
+    Returns:
+        (t, pos, vel, euler, rates, motors, ref_pos, ref_vel, ref_acc, ref_yaw, ref_yaw_rate,
+        ref_yaw_acc); t a float (possibly non-finite).
+    """
+    if not isinstance(obs, Observation):
+        raise ValueError(f"act() takes an Observation, got {type(obs).__name__}")
+    st, ref = obs.state, obs.ref
+    if not isinstance(st, State):
+        raise ValueError(f"Observation.state must be a State, got {type(st).__name__}")
+    if not isinstance(ref, Reference):
+        raise ValueError(f"Observation.ref must be a Reference, got {type(ref).__name__}")
+    pos = st.pos
+    if not (type(pos) is np.ndarray and pos.dtype == _F64):
+        pos = np.asarray(pos, dtype=float)
+    if pos.ndim != 2 or pos.shape[1] != 3:
+        raise ValueError(f"state.pos must have shape (N, 3), got {pos.shape}")
+    nn = pos.shape[0]
+    if n is not None and nn != n:
+        raise ValueError(f"observation has {nn} vehicles, the controller was reset for {n}")
+    if not pos.flags.c_contiguous:
+        pos = np.ascontiguousarray(pos)
+    v3, s0 = (3,), ()
+    vel = _carr("state.vel", st.vel, v3, nn, False)
+    eul = _carr("state.euler", st.euler, v3, nn, False)
+    rates = _carr("state.rates", st.rates, v3, nn, False)
+    motors = _carr("motors", st.motors if obs.motors is None else obs.motors, (4,), nn, False)
+    r_pos = _carr("ref.pos", ref.pos, v3, nn, True)
+    r_vel = _carr("ref.vel", ref.vel, v3, nn, True)
+    r_acc = _carr("ref.acc", ref.acc, v3, nn, True)
+    r_yaw = _carr("ref.yaw", ref.yaw, s0, nn, True)
+    r_yr = _carr("ref.yaw_rate", ref.yaw_rate, s0, nn, True)
+    r_ya = _carr("ref.yaw_acc", ref.yaw_acc, s0, nn, True)
+    try:
+        t = float(st.t)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"state.t = {st.t!r} is not a number") from exc
+    return (t, pos, vel, eul, rates, motors, r_pos, r_vel, r_acc, r_yaw, r_yr, r_ya)
 
 
 @runtime_checkable

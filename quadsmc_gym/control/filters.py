@@ -64,9 +64,23 @@ class SetpointFilter:
 
     def reset(self, n: int) -> None:
         """Forget every vehicle's state; the next update starts at rest on its input."""
-        self.x = np.zeros((n, self.width))
-        self.xd = np.zeros((n, self.width))
-        self._started = np.zeros(n, dtype=bool)
+        # one (N, 2 k + 1) state array: x, x_d and a started flag (the SMC's compiled tick
+        # updates it in place; the attributes x, xd are views of it)
+        self._buf = np.zeros((n, 2 * self.width + 1))
+
+    @property
+    def x(self) -> np.ndarray:
+        """Filtered setpoint (N, k)."""
+        return self._buf[:, :self.width]
+
+    @property
+    def xd(self) -> np.ndarray:
+        """Its first derivative (N, k), per s."""
+        return self._buf[:, self.width:2 * self.width]
+
+    @property
+    def _started(self) -> np.ndarray:
+        return self._buf[:, 2 * self.width] != 0.0
 
     def update(self, u: np.ndarray, active: np.ndarray | None = None
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -75,21 +89,24 @@ class SetpointFilter:
         Rows where ``active`` (N,) is False keep their state (their output is the held state).
         A row's first update after reset starts the filter at rest on its input.
         """
-        n = self.x.shape[0]
+        n = self._buf.shape[0]
         act = np.ones(n, dtype=bool) if active is None else np.asarray(active, dtype=bool)
-        new = act & ~self._started
+        started = self._started
+        new = act & ~started
         p = self.phi
-        dx = self.x - u
-        x1 = u + p[0, 0] * dx + p[0, 1] * self.xd
-        xd1 = p[1, 0] * dx + p[1, 1] * self.xd
+        x0, xd0 = self.x, self.xd
+        dx = x0 - u
+        x1 = u + p[0, 0] * dx + p[0, 1] * xd0
+        xd1 = p[1, 0] * dx + p[1, 1] * xd0
         x1 = np.where(new[:, None], u, x1)
         xd1 = np.where(new[:, None], 0.0, xd1)
-        self.x = np.where(act[:, None], x1, self.x)
-        self.xd = np.where(act[:, None], xd1, self.xd)
-        self._started = self._started | act
-        uu = np.where(act[:, None], u, self.x)
-        xdd = self.wn ** 2 * (uu - self.x) - 2.0 * self.zeta * self.wn * self.xd
-        return self.x, self.xd, xdd
+        x = np.where(act[:, None], x1, x0)
+        xd = np.where(act[:, None], xd1, xd0)
+        # a fresh state array: arrays returned by earlier updates are never overwritten
+        self._buf = np.concatenate([x, xd, (started | act)[:, None].astype(float)], axis=1)
+        uu = np.where(act[:, None], u, x)
+        xdd = self.wn ** 2 * (uu - x) - 2.0 * self.zeta * self.wn * xd
+        return x, xd, xdd
 
 
 class LowPass:

@@ -39,10 +39,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from quadsmc_gym.kernels import kernels_enabled
 from quadsmc_gym.vehicle import S500, VehicleParams
 
 __all__ = ["MIXER_KINDS", "SIMPLE_LIMITS", "MixResult", "Mixer", "mix_improved", "mix_simple",
-           "to_pwm"]
+           "mixer_constants", "to_pwm"]
 
 MIXER_KINDS = ("simple", "improved")
 SIMPLE_LIMITS = np.array([[0.0, -0.05, -0.05, -0.2], [1.0, 0.05, 0.05, 0.2]])
@@ -175,6 +176,26 @@ def to_pwm(motors: np.ndarray, vehicle: VehicleParams = S500) -> np.ndarray:
     return vehicle.pwm_min_us + (vehicle.pwm_max_us - vehicle.pwm_min_us) * m
 
 
+def mixer_constants(vehicle: VehicleParams, kind: str, lower: float) -> np.ndarray:
+    """The mixer block of a compiled kernel's constant vector (``MX_*`` of
+    :mod:`quadsmc_gym.kernels.control`): mix and unmix matrices, the Figure 5 clamps, the floor,
+    the kind and the PWM range, shape (MX_END,)."""
+    from quadsmc_gym.kernels import control as kc
+
+    if kind not in MIXER_KINDS:
+        raise ValueError(f"mixer = {kind!r}; allowed: {MIXER_KINDS}")
+    c = np.zeros(kc.MX_END)
+    c[kc.MX_MIX:kc.MX_MIX + 16] = np.asarray(vehicle.mix_matrix, dtype=float).ravel()
+    c[kc.MX_UNMIX:kc.MX_UNMIX + 16] = _patterns(vehicle).ravel()
+    c[kc.MX_SLO:kc.MX_SLO + 4] = SIMPLE_LIMITS[0]
+    c[kc.MX_SHI:kc.MX_SHI + 4] = SIMPLE_LIMITS[1]
+    c[kc.MX_LOWER] = float(lower)
+    c[kc.MX_KIND] = 1.0 if kind == "improved" else 0.0
+    c[kc.MX_PWM0] = vehicle.pwm_min_us
+    c[kc.MX_PWMR] = vehicle.pwm_max_us - vehicle.pwm_min_us
+    return c
+
+
 class Mixer:
     """A configured mixer: ``Mixer("improved")(tau) -> MixResult`` with the idle floor.
 
@@ -191,8 +212,22 @@ class Mixer:
         self.kind = kind
         self.vehicle = vehicle
         self.lower = float(vehicle.idle_factor) if idle else 0.0
+        # compiled path (chosen once, here): the same steps per vehicle, kernels/control.py
+        self._c = mixer_constants(vehicle, kind, self.lower) if kernels_enabled() else None
 
     def __call__(self, tau: np.ndarray) -> MixResult:
+        if self._c is not None:
+            from quadsmc_gym.kernels.control import mix_batch
+
+            t = _check_tau(tau)
+            n = t.shape[0]
+            st = np.empty((n, 25))
+            st[:, :4] = t
+            motors = np.empty((n, 4))
+            mix_batch(self._c, np.ones(n, dtype=bool), motors, st)
+            flags = st[:, 12:24] != 0.0
+            return MixResult(motors, st[:, 4:8], flags[:, :4], flags[:, 4:8], flags[:, 8],
+                             flags[:, 9], flags[:, 10], flags[:, 11])
         if self.kind == "simple":
             return mix_simple(tau, self.vehicle, self.lower)
         return mix_improved(tau, self.vehicle, self.lower)

@@ -36,9 +36,10 @@ from __future__ import annotations
 import numpy as np
 
 from quadsmc_gym.frames import rotmat_from_euler
+from quadsmc_gym.kernels import kernels_enabled
 from quadsmc_gym.vehicle import S500, VehicleParams
 
-__all__ = ["DisturbanceObserver", "gyroscopic", "model_accelerations"]
+__all__ = ["DisturbanceObserver", "gyroscopic", "model_accelerations", "observer_constants"]
 
 
 def gyroscopic(w: np.ndarray, j: np.ndarray) -> np.ndarray:
@@ -75,6 +76,34 @@ def model_accelerations(vel: np.ndarray, euler: np.ndarray, rates: np.ndarray,
     return v_dot, w_dot
 
 
+def observer_constants(vehicle: VehicleParams, dt: float) -> np.ndarray:
+    """The constant vector of the observer kernel (kernels/control.py: mixer block with the
+    mix_matrix, then S_M ... S_DT)."""
+    from quadsmc_gym.kernels import control as kc
+
+    c = np.zeros(kc.S_END)
+    c[kc.MX_MIX:kc.MX_MIX + 16] = np.asarray(vehicle.mix_matrix, dtype=float).ravel()
+    c[kc.S_M] = vehicle.m
+    c[kc.S_G] = vehicle.g
+    c[kc.S_K1] = vehicle.K1
+    c[kc.S_K2] = vehicle.K2
+    c[kc.S_K1M] = vehicle.K1 / vehicle.m
+    c[kc.S_GAM:kc.S_GAM + 4] = np.asarray(vehicle.channel_effectiveness)
+    c[kc.S_J:kc.S_J + 3] = np.asarray(vehicle.inertia)
+    c[kc.S_DT] = float(dt)
+    return c
+
+
+def _state_view(lo: int, hi: int) -> property:
+    def get(self: DisturbanceObserver) -> np.ndarray:
+        return self._buf[:, lo:hi]
+
+    def put(self: DisturbanceObserver, value: np.ndarray) -> None:
+        self._buf[:, lo:hi] = value
+
+    return property(get, put)
+
+
 class DisturbanceObserver:
     """Batched A33/A36 observer for N vehicles.
 
@@ -83,7 +112,22 @@ class DisturbanceObserver:
         k_t: torque observer gains (3,) or (N, 3), 1/s.
         dt: update period, s (the control tick).
         vehicle: the model's parameters (eq. 1, Table 1).
+
+    The state (z_f, z_t, d_f, d_t, the previous model accelerations, the gains, a started flag)
+    lives in one (N, 25) array ``_buf`` (layout ``O_*`` of :mod:`quadsmc_gym.kernels.control`);
+    the attributes ``z_f``, ``d_f``, ... are views of it. The reference path (``QUADSMC_KERNELS=
+    numpy``) builds a fresh buffer every update; the compiled path (and the SMC's kernel, which
+    runs this observer inside its own tick) updates it in place.
     """
+
+    z_f = _state_view(0, 3)
+    z_t = _state_view(3, 6)
+    d_f = _state_view(6, 9)
+    d_t = _state_view(9, 12)
+    _a_prev = _state_view(12, 15)
+    _al_prev = _state_view(15, 18)
+    k_f = _state_view(18, 21)
+    k_t = _state_view(21, 24)
 
     def __init__(self, k_f: np.ndarray, k_t: np.ndarray, dt: float,
                  vehicle: VehicleParams = S500) -> None:
@@ -97,7 +141,17 @@ class DisturbanceObserver:
             if not (np.isfinite(k).all() and (k > 0).all() and (k * self.dt < 2).all()):
                 raise ValueError(f"{name} must be finite, > 0 and < 2 / dt = {2 / self.dt} "
                                  "(stability of the discrete observer)")
+        self._kernel = kernels_enabled()
+        self._c = observer_constants(vehicle, self.dt) if self._kernel else None
         self.reset(max(self._k_f0.shape[0], self._k_t0.shape[0]))
+
+    @property
+    def _started(self) -> np.ndarray:
+        return self._buf[:, 24] != 0.0
+
+    @_started.setter
+    def _started(self, value: np.ndarray) -> None:
+        self._buf[:, 24] = np.asarray(value, dtype=bool)
 
     def reset(self, n: int) -> None:
         """Restart n vehicles at d_hat = 0 (the first update initialises z from v)."""
@@ -105,15 +159,9 @@ class DisturbanceObserver:
             if k.shape[0] not in (1, n):
                 raise ValueError(f"{name} has {k.shape[0]} rows; {n} vehicles need 1 or {n}")
         self.n = int(n)
-        self.k_f = np.broadcast_to(self._k_f0, (n, 3)).copy()
-        self.k_t = np.broadcast_to(self._k_t0, (n, 3)).copy()
-        self.z_f = np.zeros((n, 3))
-        self.z_t = np.zeros((n, 3))
-        self.d_f = np.zeros((n, 3))
-        self.d_t = np.zeros((n, 3))
-        self._a_prev = np.zeros((n, 3))
-        self._al_prev = np.zeros((n, 3))
-        self._started = np.zeros(n, dtype=bool)
+        self._buf = np.zeros((n, 25))
+        self.k_f = np.broadcast_to(self._k_f0, (n, 3))
+        self.k_t = np.broadcast_to(self._k_t0, (n, 3))
 
     def reset_rows(self, rows: np.ndarray) -> None:
         """Restart the vehicles where ``rows`` (N,) bool is True at d_hat = 0."""
@@ -125,8 +173,15 @@ class DisturbanceObserver:
                active: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """One tick with the measured state and motor factors; returns (d_f, d_t), (N, 3) each
         in m/s^2 and rad/s^2. Rows where ``active`` (N,) is False are left unchanged."""
-        a, al = model_accelerations(vel, euler, rates, motors, self.vehicle)
         act = np.ones(self.n, dtype=bool) if active is None else np.asarray(active, dtype=bool)
+        if self._kernel:
+            from quadsmc_gym.kernels.control import observer_tick
+
+            observer_tick(self._c, *(np.ascontiguousarray(a, dtype=float)
+                                     for a in (vel, euler, rates, motors)),
+                          np.ascontiguousarray(act), self._buf)
+            return self.d_f.copy(), self.d_t.copy()
+        a, al = model_accelerations(vel, euler, rates, motors, self.vehicle)
         new = act & ~self._started
         run = act & self._started
         kf, kt, dt = self.k_f, self.k_t, self.dt
@@ -137,13 +192,16 @@ class DisturbanceObserver:
         z_f = np.where(new[:, None], -kf * vel, z_f)
         z_t = np.where(new[:, None], -kt * rates, z_t)
         upd = (run | new)[:, None]
-        self.z_f = np.where(upd, z_f, self.z_f)
-        self.z_t = np.where(upd, z_t, self.z_t)
-        self.d_f = np.where(upd, self.z_f + kf * vel, self.d_f)
-        self.d_t = np.where(upd, self.z_t + kt * rates, self.d_t)
-        self._a_prev = np.where(upd, a, self._a_prev)
-        self._al_prev = np.where(upd, al, self._al_prev)
-        self._started = self._started | act
+        z_f = np.where(upd, z_f, self.z_f)
+        z_t = np.where(upd, z_t, self.z_t)
+        d_f = np.where(upd, z_f + kf * vel, self.d_f)
+        d_t = np.where(upd, z_t + kt * rates, self.d_t)
+        a_prev = np.where(upd, a, self._a_prev)
+        al_prev = np.where(upd, al, self._al_prev)
+        started = self._started | act
+        # a fresh buffer: arrays returned by earlier updates are never overwritten
+        self._buf = np.concatenate([z_f, z_t, d_f, d_t, a_prev, al_prev, kf, kt,
+                                    started[:, None].astype(float)], axis=1)
         return self.d_f, self.d_t
 
     @property

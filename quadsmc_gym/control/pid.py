@@ -35,12 +35,19 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from quadsmc_gym.control.base import ObsArrays, Observation, unpack_observation
+from quadsmc_gym.control.base import (
+    ObsArrays,
+    Observation,
+    gather_observation,
+    unpack_observation,
+)
 from quadsmc_gym.control.filters import LowPass
 from quadsmc_gym.control.gains import PIDGains
-from quadsmc_gym.control.mixer import Mixer
+from quadsmc_gym.control.mixer import Mixer, mixer_constants
 from quadsmc_gym.control.smc import GATE_H0
-from quadsmc_gym.vehicle import VehicleParams
+from quadsmc_gym.kernels import control as kc
+from quadsmc_gym.kernels import kernels_enabled
+from quadsmc_gym.vehicle import S500, VehicleParams
 
 __all__ = ["D_CUTOFF_HZ", "THR_MIN", "PIDController"]
 
@@ -194,7 +201,9 @@ class PIDController:
         self.tilt_max = math.radians(tilt_max_deg)
         self.dt = 1.0 / self.vehicle.control_hz
         self.n: int | None = None
-        self._status: dict[str, np.ndarray] = {}
+        self._status: dict[str, np.ndarray] | kc.KernelStatus = {}
+        # the compiled tick (kernels/control.py) or the numpy reference (_act), chosen here
+        self._kernel = kernels_enabled()
         b = self.gains.batch_size
         self.reset(1 if b is None else b)
 
@@ -219,13 +228,62 @@ class PIDController:
         self._sat_pos = np.zeros((n, 4), dtype=bool)
         self._sat_neg = np.zeros((n, 4), dtype=bool)
         self._status = {}
+        # compiled path: gains, constants and state as kernels/control.py lays them out
+        gk = np.empty((n, kc.PG_END))
+        gk[:, kc.PG_KP:kc.PG_KP + 3] = self._kp
+        gk[:, kc.PG_KVP:kc.PG_KVP + 3] = self._kvp
+        gk[:, kc.PG_KVI:kc.PG_KVI + 3] = self._kvi
+        gk[:, kc.PG_KVD:kc.PG_KVD + 3] = self._kvd
+        wy = float(self.gains.yaw_weight)
+        gk[:, kc.PG_ATT:kc.PG_ATT + 3] = g["att_p"] * np.array([1.0, 1.0, 1.0 / max(wy, 1e-4)])
+        gk[:, kc.PG_RP:kc.PG_RP + 3] = g["rate_p"]
+        gk[:, kc.PG_RI:kc.PG_RI + 3] = g["rate_i"]
+        gk[:, kc.PG_RD:kc.PG_RD + 3] = g["rate_d"]
+        self._gk = gk
+        self._ck = self._kernel_constants()
+        self._ks = np.zeros((n, kc.PS_END))
+        self._kfirst = True
+
+    def _kernel_constants(self) -> np.ndarray:
+        """The constant vector of :func:`quadsmc_gym.kernels.control.pid_tick`."""
+        veh, gains = self.vehicle, self.gains
+        c = np.zeros(kc.P_END)
+        c[:kc.MX_END] = mixer_constants(veh, self.mixer.kind, self.mixer.lower)
+        c[kc.P_G] = veh.g
+        c[kc.P_G01] = 0.1 * veh.g
+        c[kc.P_HOVER] = veh.hover_throttle
+        c[kc.P_CMH] = veh.cm_height_landed
+        c[kc.P_H0] = GATE_H0
+        c[kc.P_THRMIN] = THR_MIN
+        c[kc.P_DT] = self.dt
+        c[kc.P_ALPHA] = self._vel_d.alpha
+        c[kc.P_TILT] = self.tilt_max
+        c[kc.P_VMAX:kc.P_VMAX + 3] = np.asarray(gains.vel_max, dtype=float)
+        c[kc.P_VLIM:kc.P_VLIM + 3] = np.asarray(gains.vel_int_lim, dtype=float)
+        c[kc.P_RLIM:kc.P_RLIM + 3] = np.asarray(gains.rate_int_lim, dtype=float)
+        c[kc.P_RMAX:kc.P_RMAX + 3] = np.asarray(gains.rate_max, dtype=float)
+        c[kc.P_WY] = float(gains.yaw_weight)
+        c[kc.P_CLEAN] = S500.hover_throttle   # unpack_observation's clean hover
+        return c
 
     def act(self, obs: Observation) -> np.ndarray:
         """One tick: motor factors (N, 4) in [idle, 1] (idle for vehicles with bad input)."""
+        if self._kernel:
+            a = gather_observation(obs, self.n)
+            n = a[1].shape[0]
+            motors = np.empty((n, 4))
+            st = np.empty((n, kc.PID_K))
+            bad = kc.pid_tick(*a, self._ck, self._gk, self._ks, self._kfirst, motors, st)
+            self._kfirst = False
+            if bad:
+                raise ValueError("tau contains a non-finite value")
+            self._status = kc.KernelStatus(kc.PID_STATUS, st, motors)
+            return motors
         return self._act(unpack_observation(obs, self.n))
 
     def status(self) -> dict[str, np.ndarray]:
-        return dict(self._status)
+        s = self._status
+        return dict(s if isinstance(s, dict) else s.as_dict())
 
     def _act(self, o: ObsArrays) -> np.ndarray:
         g, veh, ok, dt = self._g, self.vehicle, o.ok, self.dt

@@ -67,13 +67,20 @@ from typing import Any
 
 import numpy as np
 
-from quadsmc_gym.control.base import ObsArrays, Observation, unpack_observation
+from quadsmc_gym.control.base import (
+    ObsArrays,
+    Observation,
+    gather_observation,
+    unpack_observation,
+)
 from quadsmc_gym.control.filters import SetpointFilter
 from quadsmc_gym.control.gains import SMCGains
-from quadsmc_gym.control.mixer import Mixer
-from quadsmc_gym.control.observer import DisturbanceObserver, gyroscopic
+from quadsmc_gym.control.mixer import Mixer, mixer_constants
+from quadsmc_gym.control.observer import DisturbanceObserver, gyroscopic, observer_constants
 from quadsmc_gym.frames import euler_rate_matrix, wrap_angle
-from quadsmc_gym.vehicle import VehicleParams
+from quadsmc_gym.kernels import control as kc
+from quadsmc_gym.kernels import kernels_enabled
+from quadsmc_gym.vehicle import S500, VehicleParams
 
 __all__ = [
     "COS_FLOOR",
@@ -177,7 +184,10 @@ class SMCController:
         self.dt = 1.0 / self.vehicle.control_hz
         self._filter = SetpointFilter(setpoint_filter_hz, SETPOINT_FILTER_ZETA, self.dt, 2)
         self.n: int | None = None
-        self._status: dict[str, np.ndarray] = {}
+        self._status: dict[str, np.ndarray] | kc.KernelStatus = {}
+        # the compiled tick (kernels/control.py) or the numpy reference (_act), chosen here
+        self._kernel = kernels_enabled()
+        self._ck = self._kernel_constants()
         b = self.gains.batch_size
         self.reset(1 if b is None else b)
 
@@ -204,9 +214,54 @@ class SMCController:
         self._inv_eps = 1.0 / np.asarray(g["eps"])                               # (n, 6)
         self._k4 = g["a2"] * veh.m / gam[0]                                      # A12
         self._status = {}
+        gk = np.empty((n, kc.SG_END))
+        gk[:, kc.SG_AP:kc.SG_AP + 3] = self._a_p
+        gk[:, kc.SG_AA:kc.SG_AA + 3] = self._a_a
+        gk[:, kc.SG_E1:kc.SG_E1 + 3] = self._e1_a
+        gk[:, kc.SG_IEPS:kc.SG_IEPS + 6] = self._inv_eps
+        gk[:, kc.SG_K4] = self._k4
+        gk[:, kc.SG_K3] = g["k3"]
+        gk[:, kc.SG_B3] = g["b3"]
+        gk[:, kc.SG_B4] = g["b4"]
+        gk[:, kc.SG_K1:kc.SG_K1 + 2] = g["k1"]
+        gk[:, kc.SG_B1] = g["b1"]
+        gk[:, kc.SG_B2] = g["b2"]
+        gk[:, kc.SG_C:kc.SG_C + 2] = g["c"]
+        self._gk = gk
+
+    def _kernel_constants(self) -> np.ndarray:
+        """The constant vector of :func:`quadsmc_gym.kernels.control.smc_tick`."""
+        veh, f = self.vehicle, self._filter
+        c = observer_constants(veh, self.dt)
+        c[:kc.MX_END] = mixer_constants(veh, self.mixer.kind, self.mixer.lower)
+        gam = np.asarray(veh.channel_effectiveness)
+        c[kc.S_JG:kc.S_JG + 3] = np.asarray(veh.inertia) / gam[1:]
+        c[kc.S_CMH] = veh.cm_height_landed
+        c[kc.S_H0] = GATE_H0
+        c[kc.S_RAMP] = GATE_RAMP
+        c[kc.S_COSF] = COS_FLOOR
+        c[kc.S_TAUF] = TAU_T_FLOOR_FRACTION * veh.hover_throttle
+        c[kc.S_SINT] = self.sin_tilt_max
+        c[kc.S_PHI:kc.S_PHI + 4] = f.phi.ravel()
+        c[kc.S_WN2] = f.wn ** 2
+        c[kc.S_2ZW] = 2.0 * f.zeta * f.wn
+        c[kc.S_HOVER] = S500.hover_throttle   # unpack_observation's clean hover
+        c[kc.S_OBS] = 1.0 if self.use_observer else 0.0
+        c[kc.S_SGN] = 1.0 if self.switching == "sgn" else 0.0
+        return c
 
     def act(self, obs: Observation) -> np.ndarray:
         """One tick: motor factors (N, 4) in [idle, 1] (idle for vehicles with bad input)."""
+        if self._kernel:
+            a = gather_observation(obs, self.n)
+            n = a[1].shape[0]
+            motors = np.empty((n, 4))
+            st = np.empty((n, kc.SMC_K))
+            if kc.smc_tick(*a, self._ck, self._gk, self._filter._buf, self.observer._buf,
+                           motors, st):
+                raise ValueError("tau contains a non-finite value")
+            self._status = kc.KernelStatus(kc.SMC_STATUS, st, motors)
+            return motors
         o = unpack_observation(obs, self.n)
         return self._act(o)
 
@@ -224,7 +279,8 @@ class SMCController:
         flags ``sat_pos``, ``sat_neg`` (N, 4), ``rp_scaled``, ``thrust_shifted``,
         ``yaw_reduced``, ``motor_clipped`` (N,); ``bad_obs`` (N,).
         """
-        return dict(self._status)
+        s = self._status
+        return dict(s if isinstance(s, dict) else s.as_dict())
 
     # ------------------------------------------------------------------ the law
     def _act(self, o: ObsArrays) -> np.ndarray:
