@@ -213,3 +213,141 @@ def test_check_reset_arrays_defaults_and_errors():
         check_reset_arrays(h, None, [np.nan, 0.0, 0.0], None, None, None)
     with pytest.raises(ValueError, match="outside the chamber"):
         MujocoPlant().reset(pos=[5.0, 0.0, -1.0], euler=[np.nan] * 3)  # position first
+
+
+# ====================================================================== env bookkeeping
+from quadsmc_gym.envs.flight import (  # noqa: E402
+    REASONS,
+    FlightBook,
+    ReferenceTable,
+    crash_reasons,
+    flight_setup,
+    reward_terms,
+)
+from quadsmc_gym.trajectories import TRAJECTORY_NAMES, make_trajectory  # noqa: E402
+
+
+def _random_truth(rng: np.random.Generator, n: int) -> State:
+    """Truth states spread over every termination case: inside, near walls / ceiling / floor,
+    tilted, non-finite rows."""
+    pos = np.column_stack([rng.uniform(-1.2, 1.2, n), rng.uniform(-1.2, 1.2, n),
+                           rng.uniform(-2.4, 0.0, n)])
+    euler = rng.uniform(-1.5, 1.5, (n, 3)) * rng.integers(0, 2, (n, 1))
+    vel, rates = rng.standard_normal((n, 3)), rng.standard_normal((n, 3))
+    motors = rng.uniform(0.0, 1.0, (n, 4))
+    for arr, bad in ((pos, np.nan), (vel, np.inf), (euler, -np.inf), (motors, np.nan)):
+        arr[rng.integers(0, n, 3), rng.integers(0, arr.shape[1], 3)] = bad
+    return State(0.0, pos, vel, euler, rates, motors)
+
+
+def _book(monkeypatch, path: str) -> FlightBook:
+    monkeypatch.setenv(KERNELS_ENV, path)
+    book = FlightBook(flight_setup(task="figure8", tilt_limit_deg=50.0))
+    assert book.kernels == (path == "numba")
+    return book
+
+
+def test_flight_outcome_and_observation_match_numpy(monkeypatch):
+    ref_book, fast = _book(monkeypatch, "numpy"), _book(monkeypatch, "numba")
+    rng = np.random.default_rng(11)
+    table = ReferenceTable(ref_book.setup.trajectory, 250.0, ref_book.setup.max_steps)
+    n = 400
+    truth = _random_truth(rng, n)
+    rows = table.rows(rng.integers(0, ref_book.setup.max_steps, n))
+    cmd = rng.uniform(-0.1, 1.1, (n, 4))
+    cmd[5] = np.nan
+    cmd[6, 1] = np.inf
+    with np.errstate(over="ignore"):  # the inf command's effort
+        a = ref_book.outcome(truth, rows, cmd)
+    b = fast.outcome(truth, rows, cmd)
+    # codes, position, effort and crash terms: the same IEEE operations (exact); attitude has
+    # a wrapped angle: also exact (Python-style float modulo on both sides)
+    np.testing.assert_array_equal(a, b)
+    assert {REASONS[int(c)] for c in b[0]} == {"", "floor", "wall", "tilt", "nan"}
+    est = _random_truth(rng, n)
+    est.pos[0] = [9.0, -9.0, np.inf]
+    for x, y in zip(ref_book.observation(est.pos, est.vel, est.euler, est.rates, est.motors,
+                                         rows),
+                    fast.observation(est.pos, est.vel, est.euler, est.rates, est.motors, rows),
+                    strict=True):
+        np.testing.assert_array_equal(x, y)
+        assert y.flags.c_contiguous and np.isfinite(y).all()
+
+
+def test_outcome_is_crash_reasons_and_reward_terms():
+    """The codes and terms are the documented functions' (numpy path, by construction)."""
+    book = FlightBook(flight_setup(task="hover"))
+    rng = np.random.default_rng(2)
+    truth = _random_truth(rng, 50)
+    table = ReferenceTable(book.setup.trajectory, 250.0, book.setup.max_steps)
+    rows = table.rows(np.full(50, 3000))
+    from quadsmc_gym.envs.flight import reference_from_rows
+
+    ref = reference_from_rows(12.0, rows)
+    cmd = rng.uniform(0.0, 1.0, (50, 4))
+    out = book.outcome(truth, rows, cmd)
+    s = book.setup
+    reasons = crash_reasons(truth, ref, s.vehicle, s.tilt_limit, s.wall_margin)
+    assert [REASONS[int(c)] for c in out[0]] == reasons.tolist()
+    terms = reward_terms(truth, ref, cmd, reasons != "", s.reward_weights, s.vehicle)
+    for j, k in enumerate(("position", "attitude", "effort", "crash")):
+        np.testing.assert_array_equal(out[1 + j], terms[k])
+
+
+@pytest.mark.parametrize("task", TRAJECTORY_NAMES)
+def test_reference_table_is_the_trajectory_bit_for_bit(task):
+    kw = {"axis": "yaw"} if task == "step" else {}
+    traj = make_trajectory(task, **kw)
+    hz = 250.0
+    max_steps = int(np.ceil(traj.duration * hz - 1e-9))
+    full = ReferenceTable(traj, hz, max_steps)
+    blocked = ReferenceTable(traj, hz, max_steps, block=256)
+    ticks = np.r_[np.arange(0, max_steps + 40, 7), 255, 256, 257, max_steps, max_steps + 1,
+                  max_steps + 2, 3 * max_steps]
+    got = full.rows(ticks)
+    for j, k in enumerate(ticks.tolist()):
+        r = traj(k / hz)
+        want = np.concatenate([r.pos[0], r.vel[0], r.acc[0], r.yaw, r.yaw_rate, r.yaw_acc])
+        np.testing.assert_array_equal(got[j], want, err_msg=f"tick {k}")
+        np.testing.assert_array_equal(blocked.row(k)[0], want, err_msg=f"tick {k} (blocked)")
+    with pytest.raises(ValueError, match="whole-flight"):
+        blocked.rows(ticks)
+
+
+@pytest.mark.parametrize("controller", ["smc", "pid"])
+def test_single_env_closed_loop_matches_numpy(monkeypatch, controller):
+    """The whole env (plant, sensors, controller, bookkeeping) on both paths: the rewards,
+    observations and infos of a 2 s wind_weight flight agree (1e-9: the Euler angles' last
+    bit, fed through the sensors and the controller)."""
+    import gymnasium as gym
+
+    import quadsmc_gym  # noqa: F401
+    from quadsmc_gym.control import PIDController, SMCController
+
+    logs = []
+    for path in ("numpy", "numba"):
+        monkeypatch.setenv(KERNELS_ENV, path)
+        env = gym.make("quadsmc_gym/S500Hover-v0", scenario="wind_weight", backend="mujoco")
+        ctrl = SMCController() if controller == "smc" else PIDController()
+        obs, info = env.reset(seed=3)
+        ctrl.reset(1)
+        log = [(obs, 0.0, info)]
+        for _ in range(500):
+            a = ctrl.act(env.unwrapped.controller_observation)
+            obs, r, te, tr, info = env.step(a.reshape(4))
+            log.append((obs, r, info))
+            assert not (te or tr)
+        logs.append(log)
+    for (o1, r1, i1), (o2, r2, i2) in zip(*logs, strict=True):
+        assert r1 == pytest.approx(r2, abs=1e-9)
+        for k in o1:
+            np.testing.assert_allclose(o1[k], o2[k], rtol=0, atol=1e-9)
+        for k in ("truth", "reference"):
+            for q in i1[k]:
+                np.testing.assert_allclose(i1[k][q], i2[k][q], rtol=0, atol=1e-9)
+        for k in ("motors_commanded", "motors_applied", "wind", "payload_pos", "payload_vel"):
+            np.testing.assert_allclose(i1[k], i2[k], rtol=0, atol=1e-9)
+        assert i1["termination"] == i2["termination"] and i1["t"] == i2["t"]
+        assert set(i1["reward_terms"]) == set(i2["reward_terms"])
+    # it took off (reference altitude 0.27 m at 2 s; landed CM at 0.12 m)
+    assert logs[1][-1][2]["truth"]["pos"][2] < -0.25

@@ -16,7 +16,9 @@ from gymnasium import spaces
 
 from quadsmc_gym.control.base import Observation
 from quadsmc_gym.frames import wrap_angle
-from quadsmc_gym.plant.base import State
+from quadsmc_gym.kernels import kernels_enabled
+from quadsmc_gym.kernels import mujoco as km
+from quadsmc_gym.plant.base import MOTOR_CLIP_TOLERANCE, State
 from quadsmc_gym.trajectories import TRAJECTORY_NAMES, Reference, Trajectory, make_trajectory
 from quadsmc_gym.vehicle import S500, VehicleParams
 from quadsmc_gym.world.chamber import CHAMBER
@@ -24,13 +26,22 @@ from quadsmc_gym.world.randomization import DomainRandomization
 from quadsmc_gym.world.scenarios import Scenario, get_scenario
 from quadsmc_gym.world.sensors import SensorConfig, SensorModel
 
-__all__ = ["BACKENDS", "FlightSetup", "RewardWeights", "S500FlightEnv", "flight_setup",
-           "make_plant", "observation_from_dict", "start_pose"]
+__all__ = ["BACKENDS", "REASONS", "FlightBook", "FlightSetup", "ReferenceTable", "RewardWeights",
+           "S500FlightEnv", "commands_from_actions", "flight_setup", "make_plant",
+           "observation_from_dict", "start_pose"]
 
 BACKENDS = ("mujoco", "analytic")
 ACTION_TYPES = ("motors", "pwm")
 STATE_KEYS = ("pos", "vel", "euler", "rates")
 REF_KEYS = ("pos", "vel", "acc", "yaw", "yaw_rate", "yaw_acc")
+TERMS = ("position", "attitude", "effort", "crash")
+REASONS = ("", "floor", "wall", "tilt", "nan", "invalid_action")
+"""Termination reasons by code (0-4 as :func:`crash_reasons`, 5 an invalid action)."""
+_REASON_OBJ = np.array(REASONS, dtype=object)
+_REF_BLOCK_TICKS = 256  # single env: reference rows evaluated 256 ticks (1 s) at a time
+
+_FLOOR_MARGIN = 0.02  # m: "back on the floor" is the CM within this of its landed height
+_AIRBORNE_REF = 0.3  # m: ... while the reference is above this altitude
 
 # Observation bounds (finite, so that agents can normalise): far outside anything a flight in
 # the 2.15 x 2.20 x 2.30 m chamber reaches; observations are clipped into them.
@@ -92,15 +103,6 @@ def observation_from_dict(obs: dict[str, np.ndarray], t: float) -> Observation:
     return Observation(state=state, ref=ref, motors=mo)
 
 
-def _state_vector(s: State) -> np.ndarray:
-    return np.concatenate([s.pos, s.vel, s.euler, s.rates], axis=1)
-
-
-def _ref_vector(r: Reference) -> np.ndarray:
-    return np.concatenate([r.pos, r.vel, r.acc, r.yaw[:, None], r.yaw_rate[:, None],
-                           r.yaw_acc[:, None]], axis=1)
-
-
 def crash_reasons(truth: State, ref: Reference, vehicle: VehicleParams,
                   tilt_limit: float, wall_margin: float) -> np.ndarray:
     """Per-vehicle termination reason ('' if none), (N,) object array.
@@ -117,7 +119,8 @@ def crash_reasons(truth: State, ref: Reference, vehicle: VehicleParams,
     pos = np.where(finite[:, None], truth.pos, 0.0)
     eul = np.where(finite[:, None], truth.euler, 0.0)
     altitude_ref = -ref.pos[:, 2]
-    floor = (pos[:, 2] > -(vehicle.cm_height_landed + 0.02)) & (altitude_ref > 0.3)
+    floor = ((pos[:, 2] > -(vehicle.cm_height_landed + _FLOOR_MARGIN))
+             & (altitude_ref > _AIRBORNE_REF))
     d = CHAMBER.surface_distances(pos)  # walls N, S, E, W, floor, ceiling
     wall = np.delete(d, 4, axis=1).min(axis=1) < wall_margin
     tilt = (np.abs(eul[:, 0]) > tilt_limit) | (np.abs(eul[:, 1]) > tilt_limit)
@@ -264,6 +267,147 @@ def start_pose(trajectory: Trajectory,
     motors = np.full((1, 4), vehicle.hover_throttle) if airborne else None
     euler = np.array([[0.0, 0.0, float(ref0.yaw[0])]])
     return ref0, ref0.pos, euler, motors
+
+
+def commands_from_actions(a: np.ndarray, action_type: str, vehicle: VehicleParams,
+                          kernels: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Motor commands from float actions (N, 4) of an env's action space: ``(motors (N, 4)
+    clipped to [0, 1], finite (N,), outside (N,))``; a row that is not finite or lies farther
+    than the clipping tolerance outside the space is invalid (its motors are meaningless).
+    ``kernels``: accept actions already in [0, 1] with one compiled test and return them as they
+    are (no copy)."""
+    if kernels and action_type == "motors" and km.motor_command_ok(a):
+        ok = np.ones(a.shape[0], dtype=bool)
+        return a, ok, ~ok
+    if action_type == "pwm":
+        a = (a - vehicle.pwm_min_us) / (vehicle.pwm_max_us - vehicle.pwm_min_us)
+    tol = MOTOR_CLIP_TOLERANCE
+    finite = np.isfinite(a).all(axis=1)
+    with np.errstate(invalid="ignore"):
+        outside = ((a < -tol) | (a > 1 + tol)).any(axis=1)
+    return np.clip(a, 0.0, 1.0), finite, outside
+
+
+class ReferenceTable:
+    """A trajectory at the control ticks ``k`` (``t = k / control_hz``) as rows
+    ``[pos (3), vel (3), acc (3), yaw, yaw_rate, yaw_acc]``: the numbers ``trajectory(t)`` gives
+    (``Trajectory.sample`` runs the same arithmetic elementwise; tested bit for bit), without a
+    trajectory evaluation per tick.
+
+    ``block=None`` tabulates the whole flight once (``0 ... max_steps + 1``; later ticks hold the
+    final point, as the trajectory does); an int keeps only ``block`` ticks around the last one
+    asked for (a single env's sequential ticks: small memory per env).
+    """
+
+    def __init__(self, trajectory: Trajectory, control_hz: float, max_steps: int,
+                 block: int | None = None) -> None:
+        self.trajectory = trajectory
+        self.control_hz = float(control_hz)
+        self._last = int(max_steps) + 1  # every tick beyond is after the end: the final point
+        self._block = block
+        self._k0 = 0
+        self._rows = self._sample(0, self._last + 1 if block is None else block)
+
+    def _sample(self, k0: int, count: int) -> np.ndarray:
+        smp = self.trajectory.sample(np.arange(k0, k0 + count) / self.control_hz)
+        return np.concatenate([smp.pos, smp.vel, smp.acc, smp.yaw[:, None],
+                               smp.yaw_rate[:, None], smp.yaw_acc[:, None]], axis=1)
+
+    def row(self, k: int) -> np.ndarray:
+        """The reference of tick ``k`` as a fresh (1, 12) array."""
+        j = k - self._k0
+        if self._block is None:
+            j = min(j, self._last)
+        elif not 0 <= j < self._block:
+            self._k0 = k
+            self._rows = self._sample(k, self._block)
+            j = 0
+        return self._rows[j:j + 1].copy()
+
+    def rows(self, ticks: np.ndarray) -> np.ndarray:
+        """The references of ticks ``ticks`` (N,) int as a fresh (N, 12) array (a whole-flight
+        table only)."""
+        if self._block is not None:
+            raise ValueError("rows() needs a whole-flight table (block=None)")
+        return self._rows[np.minimum(ticks, self._last)]
+
+
+def reference_from_rows(t: float, rows: np.ndarray) -> Reference:
+    """The :class:`~quadsmc_gym.trajectories.Reference` of (N, 12) reference rows (views for one
+    vehicle, contiguous copies for several)."""
+    if rows.shape[0] == 1:
+        return Reference(t, rows[:, 0:3], rows[:, 3:6], rows[:, 6:9], rows[:, 9], rows[:, 10],
+                         rows[:, 11])
+    c = np.ascontiguousarray
+    return Reference(t, c(rows[:, 0:3]), c(rows[:, 3:6]), c(rows[:, 6:9]), c(rows[:, 9]),
+                     c(rows[:, 10]), c(rows[:, 11]))
+
+
+class FlightBook:
+    """The per-tick bookkeeping of N flights of one :class:`FlightSetup`, shared by the single
+    env and the vector env: the crash test and reward terms (:func:`crash_reasons`,
+    :func:`reward_terms`) and the observation arrays (the estimate clipped to its bounds, NaN ->
+    0; the reference clipped).
+
+    The compiled versions (:mod:`quadsmc_gym.kernels.mujoco`, the same numbers) run unless
+    ``QUADSMC_KERNELS=numpy`` was set when the env was built.
+    """
+
+    def __init__(self, setup: FlightSetup) -> None:
+        self.setup = setup
+        self.kernels = kernels_enabled()
+        w, v = setup.reward_weights, setup.vehicle
+        cfg = np.zeros(km.N_OUTCOME_CFG)
+        cfg[km.O_W_POSITION] = w.position
+        cfg[km.O_W_ATTITUDE] = w.attitude
+        cfg[km.O_W_EFFORT] = w.effort
+        cfg[km.O_W_CRASH] = w.crash
+        cfg[km.O_HOVER] = v.hover_throttle
+        cfg[km.O_FLOOR_Z] = -(v.cm_height_landed + _FLOOR_MARGIN)
+        cfg[km.O_TILT] = setup.tilt_limit
+        cfg[km.O_WALL_MARGIN] = setup.wall_margin
+        cfg[km.O_HALF_X], cfg[km.O_HALF_Y] = (float(h) for h in CHAMBER.half_extents)
+        cfg[km.O_HEIGHT] = CHAMBER.height
+        cfg[km.O_AIRBORNE_REF] = _AIRBORNE_REF
+        self._cfg = cfg
+        self._high = np.stack([STATE_HIGH, REF_HIGH])
+
+    def outcome(self, truth: State, rows: np.ndarray, motors: np.ndarray) -> np.ndarray:
+        """Reason codes and reward terms (5, N): row 0 the index into :data:`REASONS` (as float),
+        rows 1-4 the terms of :data:`TERMS`. ``rows``: the reference rows (N, 12); ``motors``:
+        the commanded motors (N, 4)."""
+        n = truth.n
+        out = np.empty((5, n))
+        if self.kernels:
+            km.flight_outcome(truth.pos, truth.vel, truth.euler, truth.rates, truth.motors, rows,
+                              motors, self._cfg, out)
+            return out
+        s = self.setup
+        ref = reference_from_rows(0.0, rows)
+        reasons = crash_reasons(truth, ref, s.vehicle, s.tilt_limit, s.wall_margin)
+        for code, name in enumerate(REASONS[1:5], start=1):
+            out[0, reasons == name] = code
+        out[0, reasons == ""] = 0
+        terms = reward_terms(truth, ref, motors, reasons != "", s.reward_weights, s.vehicle)
+        for j, k in enumerate(TERMS):
+            out[1 + j] = terms[k]
+        return out
+
+    def observation(self, pos: np.ndarray, vel: np.ndarray, euler: np.ndarray,
+                    rates: np.ndarray, motors: np.ndarray, rows: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The observation's ``state`` (N, 12), ``reference`` (N, 12) and ``motors`` (N, 4), fresh
+        arrays, from the estimate's arrays and the reference rows."""
+        n = pos.shape[0]
+        if self.kernels:
+            state, ref, mot = np.empty((n, 12)), np.empty((n, 12)), np.empty((n, 4))
+            km.flight_observation(pos, vel, euler, rates, motors, rows, self._high, state, ref,
+                                  mot)
+            return state, ref, mot
+        state = np.clip(np.nan_to_num(np.concatenate([pos, vel, euler, rates], axis=1),
+                                      nan=0.0), -STATE_HIGH, STATE_HIGH)
+        return (state, np.clip(rows, -REF_HIGH, REF_HIGH),
+                np.clip(np.nan_to_num(motors, nan=0.0), 0.0, 1.0))
 
 
 class S500FlightEnv(gym.Env):
@@ -424,6 +568,10 @@ class S500FlightEnv(gym.Env):
         self._truth: State | None = None
         self._estimate: State | None = None
         self._ref: Reference | None = None
+        self._book = FlightBook(setup)
+        self._refs = ReferenceTable(self.trajectory, self.control_hz, self.max_steps,
+                                    block=_REF_BLOCK_TICKS)
+        self._ref_rows = self._refs.row(0)
 
     # ------------------------------------------------------------------ gymnasium API
     def reset(self, *, seed: int | None = None,
@@ -443,6 +591,7 @@ class S500FlightEnv(gym.Env):
         self._steps = 0
         self._estimate = self.sensors.measure(self._truth)
         self._ref = ref0
+        self._ref_rows = self._reference_rows(0)
         info = self._info(np.zeros(4), {}, "")
         return self._obs(), info
 
@@ -456,17 +605,17 @@ class S500FlightEnv(gym.Env):
             info = self._info(np.zeros(4), terms, "invalid_action")
             info["invalid_action"] = problem
             return self._obs(), float(sum(terms.values())), True, False, info
-        self._truth = self.plant.step(motors[None, :])
+        cmd = motors[None, :]
+        truth = self._truth = self.plant.step(cmd)
         self._steps += 1
         t = self._steps / self.control_hz
-        self._ref = self.trajectory(t)
-        self._estimate = self.sensors.measure(self._truth)
-        reason = crash_reasons(self._truth, self._ref, self.vehicle, self.tilt_limit,
-                               self.wall_margin)[0]
-        terms_arr = reward_terms(self._truth, self._ref, motors[None, :],
-                                 np.array([reason != ""]), self.reward_weights, self.vehicle)
-        terms = {k: float(v[0]) for k, v in terms_arr.items()}
-        reward = float(sum(terms.values()))
+        rows = self._ref_rows = self._reference_rows(self._steps)
+        self._ref = reference_from_rows(t, rows)
+        self._estimate = self.sensors.measure(truth)
+        code, *vals = self._book.outcome(truth, rows, cmd)[:, 0].tolist()
+        terms = dict(zip(TERMS, vals, strict=True))
+        reason = REASONS[int(code)]
+        reward = float(sum(vals))
         terminated = reason != ""
         truncated = (not terminated) and self._steps >= self.max_steps
         if self.render_mode == "human":
@@ -520,6 +669,14 @@ class S500FlightEnv(gym.Env):
         assert self._estimate is not None and self._ref is not None
         return Observation(state=self._estimate, ref=self._ref, motors=self._estimate.motors)
 
+    def _reference_rows(self, k: int) -> np.ndarray:
+        """Reference rows (1, 12) of tick ``k`` (from the table of :attr:`trajectory`, rebuilt if
+        the attribute was replaced)."""
+        if self._refs.trajectory is not self.trajectory:
+            self._refs = ReferenceTable(self.trajectory, self.control_hz, self.max_steps,
+                                        block=_REF_BLOCK_TICKS)
+        return self._refs.row(k)
+
     def _motors_from_action(self, action: Any) -> tuple[np.ndarray, str]:
         try:
             a = np.asarray(action, dtype=float).reshape(-1)
@@ -527,35 +684,33 @@ class S500FlightEnv(gym.Env):
             return np.zeros(4), f"action {action!r} is not numeric"
         if a.shape != (4,):
             raise ValueError(f"action must have shape (4,), got {np.shape(action)}")
-        if self.action_type == "pwm":
-            v = self.vehicle
-            a = (a - v.pwm_min_us) / (v.pwm_max_us - v.pwm_min_us)
-        if not np.isfinite(a).all():
+        motors, finite, outside = commands_from_actions(a[None, :], self.action_type,
+                                                        self.vehicle, self._book.kernels)
+        if not finite[0]:
             return np.zeros(4), f"non-finite action {np.asarray(action).tolist()}"
-        tol = 0.05
-        if (a < -tol).any() or (a > 1 + tol).any():
+        if outside[0]:
             return np.zeros(4), (f"action {np.asarray(action).tolist()} outside the action "
-                                 f"space (beyond the clipping tolerance {tol})")
-        return np.clip(a, 0.0, 1.0), ""
+                                 f"space (beyond the clipping tolerance {MOTOR_CLIP_TOLERANCE})")
+        return motors[0], ""
 
     def _obs(self) -> dict[str, np.ndarray]:
         assert self._estimate is not None and self._ref is not None
         est = self._estimate
-        state = np.clip(np.nan_to_num(_state_vector(est)[0], nan=0.0), -STATE_HIGH, STATE_HIGH)
-        return {
-            "state": state,
-            "reference": np.clip(_ref_vector(self._ref)[0], -REF_HIGH, REF_HIGH),
-            "motors": np.clip(np.nan_to_num(est.motors[0], nan=0.0), 0.0, 1.0),
-        }
+        state, ref, motors = self._book.observation(est.pos, est.vel, est.euler, est.rates,
+                                                    est.motors, self._ref_rows)
+        return {"state": state[0], "reference": ref[0], "motors": motors[0]}
 
     def _info(self, motors: np.ndarray, terms: dict[str, float], reason: str) -> dict[str, Any]:
         assert self._truth is not None and self._ref is not None
         tr = self._truth
+        rows = self._ref_rows.copy()[0]
         info: dict[str, Any] = {
             "t": self.t,
-            "truth": {k: getattr(tr, k)[0].copy() for k in STATE_KEYS},
-            "reference": {k: np.asarray(getattr(self._ref, k))[0].copy() for k in REF_KEYS},
-            "motors_commanded": np.asarray(motors, dtype=float).copy(),
+            "truth": {"pos": tr.pos[0].copy(), "vel": tr.vel[0].copy(),
+                      "euler": tr.euler[0].copy(), "rates": tr.rates[0].copy()},
+            "reference": {"pos": rows[0:3], "vel": rows[3:6], "acc": rows[6:9], "yaw": rows[9],
+                          "yaw_rate": rows[10], "yaw_acc": rows[11]},
+            "motors_commanded": np.array(motors, dtype=float),
             "motors_applied": tr.motors[0].copy(),
             "wind": np.asarray(self.plant.last_wind)[0].copy(),
             "payload_pos": None if tr.payload_pos is None else tr.payload_pos[0].copy(),

@@ -13,6 +13,10 @@ both plants, per-vehicle counter-based random streams in the turbulence and the 
 (:mod:`quadsmc_gym.random_streams`), per-vehicle episode clocks for the wind fields and the PWM
 latch, and partial plant resets that leave the other rows untouched.
 
+Per tick the reference comes from a table of the trajectory at every control tick
+(:class:`~quadsmc_gym.envs.flight.ReferenceTable`), and the crash test, reward terms and
+observation from the :class:`~quadsmc_gym.envs.flight.FlightBook` the single env uses too.
+
 Scenarios. ``scenario`` is one name / :class:`~quadsmc_gym.world.scenarios.Scenario` for all
 sub-envs, or a list of N. Sub-envs of the same scenario share one plant and one sensor model
 (different payloads are different MJCF models); every group steps batched and the results are
@@ -32,16 +36,19 @@ from gymnasium.vector.utils import batch_space
 
 from quadsmc_gym.control.base import Observation
 from quadsmc_gym.envs.flight import (
-    REF_HIGH,
+    _REASON_OBJ,
+    REASONS,
     REF_KEYS,
-    STATE_HIGH,
     STATE_KEYS,
+    TERMS,
+    FlightBook,
     FlightSetup,
+    ReferenceTable,
     RewardWeights,
-    crash_reasons,
+    commands_from_actions,
     flight_setup,
     make_plant,
-    reward_terms,
+    reference_from_rows,
     start_pose,
 )
 from quadsmc_gym.plant.base import MOTOR_CLIP_TOLERANCE, State
@@ -53,7 +60,7 @@ from quadsmc_gym.world.sensors import SensorConfig, SensorModel
 
 __all__ = ["S500FlightVectorEnv"]
 
-_TERMS = ("position", "attitude", "effort", "crash")
+_INVALID = REASONS.index("invalid_action")
 
 
 @dataclass
@@ -222,10 +229,13 @@ class S500FlightVectorEnv(VectorEnv):
         # the current per-sub-env values (what the single env holds as _truth/_estimate/_ref)
         self._truth = {k: np.zeros((n, 3)) for k in (*STATE_KEYS, "payload_pos", "payload_vel")}
         self._truth["motors"] = np.zeros((n, 4))
-        self._est = np.zeros((n, 12))
+        self._est = np.zeros((4, n, 3))  # estimate pos, vel, euler, rates
         self._est_motors = np.zeros((n, 4))
         self._wind = np.zeros((n, 3))
         self._ref: Reference | None = None
+        self._book = FlightBook(base)
+        self._refs = ReferenceTable(self.trajectory, self.control_hz, self.max_steps)
+        self._ref_rows = self._refs.rows(self._steps)
         self._renderer: Any = None
         self._ready = False
 
@@ -289,13 +299,15 @@ class S500FlightVectorEnv(VectorEnv):
         self._elapsed[~resetting] += 1
         self._update_reference()
         assert self._ref is not None
-        truth = self._truth_state()
-        reasons = crash_reasons(truth, self._ref, self.vehicle, self.tilt_limit,
-                                self.wall_margin)
-        reasons[invalid] = "invalid_action"
-        reasons[resetting] = ""
-        crashed = reasons != ""
-        terms = reward_terms(truth, self._ref, motors, crashed, self.reward_weights, self.vehicle)
+        out = self._book.outcome(self._truth_state(), self._ref_rows, motors)
+        codes = out[0].astype(np.intp)
+        codes[invalid] = _INVALID
+        codes[resetting] = 0
+        reasons = _REASON_OBJ[codes]
+        crashed = codes != 0
+        terms = {k: out[1 + j] for j, k in enumerate(TERMS)}
+        # the crash term of the final reasons (an invalid action crashes, a reset does not)
+        terms["crash"] = -self.reward_weights.crash * crashed.astype(float)
         for k in ("position", "attitude", "effort"):
             terms[k][invalid | resetting] = 0.0
         terms["crash"][resetting] = 0.0
@@ -364,9 +376,8 @@ class S500FlightVectorEnv(VectorEnv):
         (full precision, unclipped estimate)."""
         assert self._ref is not None
         e = self._est
-        state = State(t=0.0, pos=e[:, 0:3].copy(), vel=e[:, 3:6].copy(),
-                      euler=e[:, 6:9].copy(), rates=e[:, 9:12].copy(),
-                      motors=self._est_motors.copy())
+        state = State(t=0.0, pos=e[0].copy(), vel=e[1].copy(), euler=e[2].copy(),
+                      rates=e[3].copy(), motors=self._est_motors.copy())
         return Observation(state=state, ref=self._ref, motors=state.motors)
 
     def _draw_seeds(self, rows: np.ndarray) -> np.ndarray:
@@ -449,10 +460,10 @@ class S500FlightVectorEnv(VectorEnv):
                 tr["payload_vel"][r] = np.nan
             self._wind[r] = g.plant.last_wind[keep]
             e = self._est
-            e[r, 0:3] = est.pos[est_rows]
-            e[r, 3:6] = est.vel[est_rows]
-            e[r, 6:9] = est.euler[est_rows]
-            e[r, 9:12] = est.rates[est_rows]
+            e[0, r] = est.pos[est_rows]
+            e[1, r] = est.vel[est_rows]
+            e[2, r] = est.euler[est_rows]
+            e[3, r] = est.rates[est_rows]
             self._est_motors[r] = est.motors[est_rows]
 
     def _truth_state(self) -> State:
@@ -463,19 +474,12 @@ class S500FlightVectorEnv(VectorEnv):
                      payload_vel=tr["payload_vel"] if has.any() else None)
 
     def _update_reference(self) -> None:
-        """The reference of every sub-env at its own time (one evaluation per distinct time)."""
-        t = self._steps / self.control_hz
-        if (t == t[0]).all():  # every sub-env at the same time: the single env's evaluation
-            r = self.trajectory(float(t[0]))
-            n = t.size
-            self._ref = Reference(r.t, np.repeat(r.pos, n, 0), np.repeat(r.vel, n, 0),
-                                  np.repeat(r.acc, n, 0), np.repeat(r.yaw, n),
-                                  np.repeat(r.yaw_rate, n), np.repeat(r.yaw_acc, n))
-            return
-        tu, inv = np.unique(t, return_inverse=True)
-        smp = self.trajectory.sample(tu)
-        self._ref = Reference(float(tu[0]), smp.pos[inv], smp.vel[inv], smp.acc[inv],
-                              smp.yaw[inv], smp.yaw_rate[inv], smp.yaw_acc[inv])
+        """The reference of every sub-env at its own tick (rows of the trajectory's table)."""
+        if self._refs.trajectory is not self.trajectory:  # the attribute was replaced
+            self._refs = ReferenceTable(self.trajectory, self.control_hz, self.max_steps)
+        self._ref_rows = self._refs.rows(self._steps)
+        self._ref = reference_from_rows(float(self._steps.min()) / self.control_hz,
+                                        self._ref_rows)
 
     def _motors_from_actions(self, actions: Any, skip: np.ndarray
                              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -492,36 +496,26 @@ class S500FlightVectorEnv(VectorEnv):
             return np.zeros((n, 4)), invalid, messages
         if a.shape != (n, 4):
             raise ValueError(f"actions must have shape ({n}, 4), got {np.shape(actions)}")
-        raw = np.array(a, copy=True)
-        if self.action_type == "pwm":
-            v = self.vehicle
-            a = (a - v.pwm_min_us) / (v.pwm_max_us - v.pwm_min_us)
-        tol = MOTOR_CLIP_TOLERANCE
-        finite = np.isfinite(a).all(axis=1)
-        with np.errstate(invalid="ignore"):
-            outside = ((a < -tol) | (a > 1 + tol)).any(axis=1)
+        raw = a
+        cmd, finite, outside = commands_from_actions(a, self.action_type, self.vehicle,
+                                                     self._book.kernels)
         invalid = (~finite | outside) & ~skip
+        tol = MOTOR_CLIP_TOLERANCE
         for i in np.flatnonzero(invalid).tolist():
             if not finite[i]:
                 messages[i] = f"non-finite action {raw[i].tolist()}"
             else:
                 messages[i] = (f"action {raw[i].tolist()} outside the action space (beyond the "
                                f"clipping tolerance {tol})")
-        motors = np.clip(np.where((invalid | skip)[:, None], 0.0, a), 0.0, 1.0)
+        bad = invalid | skip
+        motors = np.where(bad[:, None], 0.0, cmd) if bad.any() else cmd.copy()
         return motors, invalid, messages
 
     def _obs(self) -> dict[str, np.ndarray]:
-        assert self._ref is not None
-        r = self._ref
-        ref = np.concatenate([r.pos, r.vel, r.acc, r.yaw[:, None], r.yaw_rate[:, None],
-                              r.yaw_acc[:, None]], axis=1)
-        # clip, then NaN -> 0: the same numbers as the single env's clip(nan_to_num(x)) (inf
-        # goes to the bound either way), without nan_to_num's cost
-        state = np.clip(self._est, -STATE_HIGH, STATE_HIGH)
-        state[np.isnan(state)] = 0.0
-        motors = np.clip(self._est_motors, 0.0, 1.0)
-        motors[np.isnan(motors)] = 0.0
-        return {"state": state, "reference": np.clip(ref, -REF_HIGH, REF_HIGH), "motors": motors}
+        e = self._est
+        state, ref, motors = self._book.observation(e[0], e[1], e[2], e[3], self._est_motors,
+                                                    self._ref_rows)
+        return {"state": state, "reference": ref, "motors": motors}
 
     def _info(self, motors: np.ndarray, terms: dict[str, np.ndarray] | None,
               reasons: np.ndarray, reset_rows: np.ndarray, invalid: np.ndarray,
@@ -565,8 +559,8 @@ class S500FlightVectorEnv(VectorEnv):
         term_mask = present.copy()
         term_mask[reset_rows] = False
         if terms is None:
-            terms = {k: np.zeros(n) for k in _TERMS}
-        info["reward_terms"] = masked({k: terms[k] for k in _TERMS}, term_mask)
+            terms = {k: np.zeros(n) for k in TERMS}
+        info["reward_terms"] = masked({k: terms[k] for k in TERMS}, term_mask)
         info["_reward_terms"] = present.copy()
         if invalid.any():
             assert messages is not None

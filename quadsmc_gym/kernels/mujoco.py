@@ -56,11 +56,15 @@ from quadsmc_gym.kernels import njit
 
 __all__ = ["B_EULER", "B_POS", "B_PPOS", "B_PVEL", "B_RATES", "B_VEL", "C_ACT0", "C_DOF",
            "C_DRAG_COEF", "C_DT", "C_EDGE_EPS", "C_GE", "C_GE_INV_MAX", "C_GE_RADIUS", "C_H",
-           "C_NSUB", "C_PAYLOAD", "C_PBODY", "C_PD", "C_PQ", "C_PWM_PERIOD", "C_QP",
-           "MOTOR_TOL", "N_CFG", "N_PARAMS", "PAYLOAD_NONE", "PAYLOAD_ROD", "PAYLOAD_TENDON",
-           "P_ALPHA", "P_ATTACH", "P_CDA", "P_EXT_FORCE", "P_EXT_TORQUE", "P_K2", "P_P_CDA",
-           "P_P_LEN", "P_QMAX", "P_ROTOR_Z", "P_SPIN", "P_TMAX", "RC_BAD_HEIGHT", "RC_BAD_WIND",
-           "RC_OK", "motor_command_ok", "mujoco_state", "mujoco_tick_begin"]
+           "C_NSUB", "C_PAYLOAD", "C_PBODY", "C_PD", "C_PQ", "C_PWM_PERIOD", "C_QP", "MOTOR_TOL",
+           "N_CFG", "N_OUTCOME_CFG", "N_PARAMS", "O_AIRBORNE_REF", "O_FLOOR_Z", "O_HALF_X",
+           "O_HALF_Y", "O_HEIGHT", "O_HOVER", "O_TILT", "O_WALL_MARGIN", "O_W_ATTITUDE",
+           "O_W_CRASH", "O_W_EFFORT", "O_W_POSITION", "PAYLOAD_NONE", "PAYLOAD_ROD",
+           "PAYLOAD_TENDON", "P_ALPHA", "P_ATTACH", "P_CDA", "P_EXT_FORCE", "P_EXT_TORQUE", "P_K2",
+           "P_P_CDA", "P_P_LEN", "P_QMAX", "P_ROTOR_Z", "P_SPIN", "P_TMAX", "RC_BAD_HEIGHT",
+           "RC_BAD_WIND", "RC_OK", "REASON_FLOOR", "REASON_NAN", "REASON_NONE", "REASON_TILT",
+           "REASON_WALL", "flight_observation", "flight_outcome", "motor_command_ok",
+           "mujoco_state", "mujoco_tick_begin"]
 
 # ---- per-vehicle parameter columns of par (N, N_PARAMS)
 P_CDA = 0  # vehicle drag area Cd*A, m^2
@@ -339,3 +343,152 @@ def mujoco_state(qpos: np.ndarray, qvel: np.ndarray, u: np.ndarray, par: np.ndar
             blk[B_PVEL, i, 0] = vx + tmp[0]
             blk[B_PVEL, i, 1] = vy + tmp[1]
             blk[B_PVEL, i, 2] = vz + tmp[2]
+
+
+# ====================================================================== env bookkeeping
+# The per-tick crash test, reward terms and observation of the flight envs
+# (quadsmc_gym/envs/flight.py: crash_reasons, reward_terms and the observation clip are the numpy
+# reference). Backend-independent; they live here beside the plant's kernels because the envs'
+# tick is the MuJoCo plant's caller.
+
+# ---- entries of the outcome configuration (N_OUTCOME_CFG,)
+O_W_POSITION = 0  # reward weight per m of position error
+O_W_ATTITUDE = 1  # per rad of attitude error
+O_W_EFFORT = 2  # per unit of sum (v - hover)^2
+O_W_CRASH = 3  # one-off crash penalty
+O_HOVER = 4  # hover throttle
+O_FLOOR_Z = 5  # NED z above which a flying vehicle is back on the floor, m
+O_TILT = 6  # tilt limit, rad
+O_WALL_MARGIN = 7  # wall / ceiling margin, m
+O_HALF_X = 8  # chamber half length (north), m
+O_HALF_Y = 9  # chamber half width (east), m
+O_HEIGHT = 10  # chamber height, m
+O_AIRBORNE_REF = 11  # reference altitude above which the vehicle should fly, m
+N_OUTCOME_CFG = 12
+
+# ---- termination reason codes (row 0 of the outcome); the names are envs.flight.REASONS
+REASON_NONE = 0
+REASON_FLOOR = 1
+REASON_WALL = 2
+REASON_TILT = 3
+REASON_NAN = 4
+
+_TWO_PI = 2.0 * math.pi
+_DBL_MAX = 1.7976931348623157e308  # np.nan_to_num's replacement of +inf
+
+
+@njit
+def flight_outcome(pos: np.ndarray, vel: np.ndarray, euler: np.ndarray, rates: np.ndarray,
+                   motors: np.ndarray, ref: np.ndarray, cmd: np.ndarray, cfg: np.ndarray,
+                   out: np.ndarray) -> None:
+    """Crash test and reward terms of N vehicles into ``out`` (5, N): reason code (``REASON_*``,
+    as float), then the position, attitude, effort and crash terms.
+
+    Args: the truth (pos, vel, euler, rates (N, 3), motors (N, 4)), the reference rows ``ref``
+    (N, 12: pos, vel, acc, yaw, yaw_rate, yaw_acc), the commanded motors ``cmd`` (N, 4) and the
+    configuration ``cfg`` (``O_*``).
+    """
+    n = pos.shape[0]
+    for i in range(n):
+        finite = True
+        for j in range(3):
+            if not (math.isfinite(pos[i, j]) and math.isfinite(vel[i, j])
+                    and math.isfinite(euler[i, j]) and math.isfinite(rates[i, j])):
+                finite = False
+        for j in range(4):
+            if not math.isfinite(motors[i, j]):
+                finite = False
+        if finite:
+            x, y, z = pos[i, 0], pos[i, 1], pos[i, 2]
+            e0, e1, e2 = euler[i, 0], euler[i, 1], euler[i, 2]
+        else:
+            x = y = z = e0 = e1 = e2 = 0.0
+        # crash_reasons: floor, then wall, then tilt, then nan override
+        code = REASON_NONE
+        if z > cfg[O_FLOOR_Z] and -ref[i, 2] > cfg[O_AIRBORNE_REF]:
+            code = REASON_FLOOR
+        hx, hy = cfg[O_HALF_X], cfg[O_HALF_Y]
+        d = hx - x
+        d = min(d, hx + x)
+        d = min(d, hy - y)
+        d = min(d, hy + y)
+        d = min(d, cfg[O_HEIGHT] + z)
+        if d < cfg[O_WALL_MARGIN]:
+            code = REASON_WALL
+        if abs(e0) > cfg[O_TILT] or abs(e1) > cfg[O_TILT]:
+            code = REASON_TILT
+        if not finite:
+            code = REASON_NAN
+        # reward_terms: a non-finite truth counts as on the reference, level
+        if finite:
+            dx, dy, dz = x - ref[i, 0], y - ref[i, 1], z - ref[i, 2]
+        else:
+            dx = ref[i, 0] - ref[i, 0]
+            dy = ref[i, 1] - ref[i, 1]
+            dz = ref[i, 2] - ref[i, 2]
+        e_pos = math.sqrt((dx * dx + dy * dy) + dz * dz)
+        wy = ((e2 - ref[i, 9]) + math.pi) % _TWO_PI - math.pi
+        e_att = math.sqrt((e0 * e0 + e1 * e1) + wy * wy)
+        effort = 0.0
+        for j in range(4):
+            u = cmd[i, j]
+            if u != u:
+                u = 0.0
+            elif u > _DBL_MAX:
+                u = _DBL_MAX
+            elif u < -_DBL_MAX:
+                u = -_DBL_MAX
+            du = u - cfg[O_HOVER]
+            effort = du * du if j == 0 else effort + du * du
+        out[0, i] = float(code)
+        out[1, i] = -cfg[O_W_POSITION] * e_pos
+        out[2, i] = -cfg[O_W_ATTITUDE] * e_att
+        out[3, i] = -cfg[O_W_EFFORT] * effort
+        out[4, i] = -cfg[O_W_CRASH] * (1.0 if code != REASON_NONE else 0.0)
+
+
+@njit
+def flight_observation(pos: np.ndarray, vel: np.ndarray, euler: np.ndarray, rates: np.ndarray,
+                       motors: np.ndarray, ref: np.ndarray, high: np.ndarray,
+                       state_out: np.ndarray, ref_out: np.ndarray,
+                       motors_out: np.ndarray) -> None:
+    """The observation arrays of N vehicles: the estimate (pos, vel, euler, rates (N, 3) ->
+    ``state_out`` (N, 12)) and its motors (N, 4) clipped to the bounds with NaN -> 0, the
+    reference rows (N, 12) clipped. ``high`` (2, 12): the state and reference bounds."""
+    n = pos.shape[0]
+    for i in range(n):
+        for j in range(12):
+            g = j // 3
+            c = j - 3 * g
+            if g == 0:
+                v = pos[i, c]
+            elif g == 1:
+                v = vel[i, c]
+            elif g == 2:
+                v = euler[i, c]
+            else:
+                v = rates[i, c]
+            hi = high[0, j]
+            if v != v:
+                v = 0.0
+            elif v < -hi:
+                v = -hi
+            elif v > hi:
+                v = hi
+            state_out[i, j] = v
+            r = ref[i, j]
+            hr = high[1, j]
+            if r < -hr:
+                r = -hr
+            elif r > hr:
+                r = hr
+            ref_out[i, j] = r
+        for j in range(4):
+            m = motors[i, j]
+            if m != m:
+                m = 0.0
+            elif m < 0.0:
+                m = 0.0
+            elif m > 1.0:
+                m = 1.0
+            motors_out[i, j] = m
