@@ -5,7 +5,11 @@ every vehicle), in microseconds per tick and per vehicle-tick, as JSON on stdout
 if given). The observations come from an AnalyticPlant batch flying the controller itself around
 a hover with a different small offset per vehicle (so the mixer's branches are exercised); only
 ``act()`` is timed. A ``closed_loop`` row adds ``AnalyticPlant.step`` for the same batch: the cost
-of one simulated tick, controller included, as the PSO tuner sees it.
+of one simulated tick, controller included, as the PSO tuner sees it. ``status_us_per_tick`` is
+the cost of one ``status()`` call after an act() (paid only by callers that log the status), and
+``first_act_s`` the first act() of the process for that controller (numba compilation or cache
+load on the compiled path). ``kernels`` says which path ran: the compiled one (default) or the
+numpy reference (``QUADSMC_KERNELS=numpy``).
 
 Run: ``python benchmarks/bench_control.py [--quick] [--out FILE]``. ``--quick`` (CI smoke) times
 fewer ticks and only N = 1 and 50. Timings on a shared machine are noisy: compare rows of one run.
@@ -23,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from quadsmc_gym.control import Observation, PIDController, SMCController
+from quadsmc_gym.kernels import kernels_enabled
 from quadsmc_gym.plant.analytic import AnalyticPlant
 from quadsmc_gym.trajectories import Reference
 from quadsmc_gym.vehicle import S500
@@ -41,9 +46,12 @@ def _bench(make, n: int, ticks: int, warm: int = 20) -> dict:
     ctrl = make()
     ctrl.reset(n)
     ref = _reference(n, rng)
+    t0 = time.perf_counter()
+    st = plant.step(ctrl.act(Observation(st, ref)))
+    first = time.perf_counter() - t0
     for _ in range(warm):
         st = plant.step(ctrl.act(Observation(st, ref)))
-    t_act = t_step = 0.0
+    t_act = t_step = t_status = 0.0
     for _ in range(ticks):
         obs = Observation(st, ref)
         t0 = time.perf_counter()
@@ -51,16 +59,21 @@ def _bench(make, n: int, ticks: int, warm: int = 20) -> dict:
         t1 = time.perf_counter()
         st = plant.step(m)
         t2 = time.perf_counter()
+        ctrl.status()
+        t3 = time.perf_counter()
         t_act += t1 - t0
         t_step += t2 - t1
+        t_status += t3 - t2
     assert np.isfinite(st.pos).all()
     act_us = 1e6 * t_act / ticks
     loop_us = 1e6 * (t_act + t_step) / ticks
-    return {"n": n, "ticks": ticks, "act_us_per_tick": round(act_us, 2),
+    return {"n": n, "ticks": ticks, "first_act_s": round(first, 3),
+            "act_us_per_tick": round(act_us, 2),
             "act_us_per_vehicle_tick": round(act_us / n, 3),
             "closed_loop_us_per_tick": round(loop_us, 2),
             "closed_loop_us_per_vehicle_tick": round(loop_us / n, 3),
-            "act_ticks_per_s": round(1e6 / act_us, 1)}
+            "act_ticks_per_s": round(1e6 / act_us, 1),
+            "status_us_per_tick": round(1e6 * t_status / ticks, 2)}
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -80,8 +93,9 @@ def main(argv: list[str] | None = None) -> dict:
             rows.append(row)
             print(f"{name:<11} N={n:<5} act {row['act_us_per_tick']:>9.1f} us/tick "
                   f"({row['act_us_per_vehicle_tick']:.3f} us/vehicle), closed loop "
-                  f"{row['closed_loop_us_per_tick']:.1f} us/tick", file=sys.stderr)
-    result = {"benchmark": "bench_control", "quick": args.quick,
+                  f"{row['closed_loop_us_per_tick']:.1f} us/tick, status() "
+                  f"{row['status_us_per_tick']:.1f} us", file=sys.stderr)
+    result = {"benchmark": "bench_control", "quick": args.quick, "kernels": kernels_enabled(),
               "python": platform.python_version(), "numpy": np.__version__,
               "machine": platform.machine(), "rows": rows}
     text = json.dumps(result, indent=2)

@@ -277,7 +277,7 @@ class PIDController:
             self._kfirst = False
             if bad:
                 raise ValueError("tau contains a non-finite value")
-            self._status = kc.KernelStatus(kc.PID_STATUS, st, motors)
+            self._status = kc.KernelStatus(kc.PID_VIEWS, st, motors)
             return motors
         return self._act(unpack_observation(obs, self.n))
 

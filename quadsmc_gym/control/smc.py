@@ -260,7 +260,7 @@ class SMCController:
             if kc.smc_tick(*a, self._ck, self._gk, self._filter._buf, self.observer._buf,
                            motors, st):
                 raise ValueError("tau contains a non-finite value")
-            self._status = kc.KernelStatus(kc.SMC_STATUS, st, motors)
+            self._status = kc.KernelStatus(kc.SMC_VIEWS, st, motors)
             return motors
         o = unpack_observation(obs, self.n)
         return self._act(o)

@@ -29,13 +29,14 @@ hover at the origin, flags it, holds its state and gives it idle motors.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
 from quadsmc_gym.kernels import njit
 
-__all__ = ["MX_END", "PID_STATUS", "SMC_STATUS", "mix_batch", "observer_tick", "pid_tick",
-           "smc_tick", "status_offsets"]
+__all__ = ["MX_END", "PID_STATUS", "PID_VIEWS", "SMC_STATUS", "SMC_VIEWS", "KernelStatus",
+           "mix_batch", "observer_tick", "pid_tick", "smc_tick", "status_offsets", "status_views"]
 
 # ----------------------------------------------------------------------------- layouts
 # mixer block of the constant vector (both controllers, and Mixer's own kernel)
@@ -959,22 +960,40 @@ def pid_tick(t: float, pos: np.ndarray, vel: np.ndarray, eul: np.ndarray, rates:
 
 
 # ----------------------------------------------------------------------------- status views
+def status_views(spec: tuple[tuple[str, int, str], ...]) -> tuple[tuple[str, str, Any], ...]:
+    """(key, kind, index into the status matrix) for each key of a status layout."""
+    out = []
+    k = 0
+    for name, width, kind in spec:
+        if kind == "m":
+            out.append((name, kind, None))
+            continue
+        out.append((name, kind, (slice(None), k) if width == 0 else
+                    (slice(None), slice(k, k + width))))
+        k += max(width, 1)
+    return tuple(out)
+
+
+SMC_VIEWS = status_views(SMC_STATUS)
+PID_VIEWS = status_views(PID_STATUS)
+
+
 class KernelStatus:
     """A tick's status matrix with its named views, built on first use (status() of the
     compiled controllers). Each tick has its own matrix, so views handed out are never
     overwritten by later ticks.
 
     Args:
-        spec: SMC_STATUS or PID_STATUS.
+        views: SMC_VIEWS or PID_VIEWS.
         buf: the (N, K) status matrix the kernel filled.
         motors: the (N, 4) motor factors act() returned.
     """
 
-    __slots__ = ("_d", "buf", "motors", "spec")
+    __slots__ = ("_d", "buf", "motors", "views")
 
-    def __init__(self, spec: tuple[tuple[str, int, str], ...], buf: np.ndarray,
+    def __init__(self, views: tuple[tuple[str, str, Any], ...], buf: np.ndarray,
                  motors: np.ndarray) -> None:
-        self.spec = spec
+        self.views = views
         self.buf = buf
         self.motors = motors
         self._d: dict[str, np.ndarray] | None = None
@@ -985,14 +1004,7 @@ class KernelStatus:
         if self._d is None:
             buf = self.buf
             nz = buf != 0.0
-            d: dict[str, np.ndarray] = {}
-            k = 0
-            for name, width, kind in self.spec:
-                if kind == "m":
-                    d[name] = self.motors
-                    continue
-                src = buf if kind == "f" else nz
-                d[name] = src[:, k] if width == 0 else src[:, k:k + width]
-                k += max(width, 1)
-            self._d = d
+            self._d = {name: (self.motors if kind == "m" else
+                              (buf if kind == "f" else nz)[index])
+                       for name, kind, index in self.views}
         return self._d
