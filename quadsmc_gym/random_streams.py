@@ -30,6 +30,13 @@ one per vehicle (vehicle i's key then depends on seed i only: the vector env's p
 turbulence of one wind field) by hashing the keys with the child's index, vectorised.
 
 Every call works on all N rows (or a row subset) at once: no per-vehicle Python loop.
+
+Two implementations, picked once per object at construction
+(:func:`quadsmc_gym.kernels.kernels_enabled`): the numpy code below (the reference,
+``QUADSMC_KERNELS=numpy``) and the compiled kernels of :mod:`quadsmc_gym.kernels.streams`
+(default), a few microseconds per call instead of ~20 at N = 1. They give bit-identical words,
+uniforms and normals: the kernels do the same integer and float operations in the same order
+and leave the logarithm of Box-Muller to numpy's ``np.log`` (``tests/test_kernels_world.py``).
 """
 
 from __future__ import annotations
@@ -39,6 +46,8 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+
+from quadsmc_gym.kernels import kernels_enabled
 
 __all__ = ["VehicleStreams", "as_streams", "mix64", "seed_keys"]
 
@@ -217,6 +226,18 @@ class VehicleStreams:
             if c.shape != k.shape:
                 raise ValueError(f"counters {c.shape} must match keys {k.shape}")
             self.counters = c
+        self._kern = kernels_enabled()
+        self._all: np.ndarray | None = None  # int64 0..N-1 for the kernels (lazy)
+
+    def _krows(self, rows: Any) -> np.ndarray:
+        """A row selection as a contiguous int64 index array for the kernels."""
+        if rows is not None:
+            r = _rows(self.n, rows)
+            if not isinstance(r, slice):
+                return np.ascontiguousarray(r, dtype=np.int64)
+        if self._all is None or self._all.shape[0] != self.keys.shape[0]:
+            self._all = np.arange(self.keys.shape[0], dtype=np.int64)
+        return self._all
 
     @classmethod
     def from_seed(cls, seed: Any, n: int) -> VehicleStreams:
@@ -295,12 +316,22 @@ class VehicleStreams:
         """The next ``k`` 64-bit words of each stream (rows: None = all, indices or bool mask),
         (rows, k) uint64; advances those rows' counters by k."""
         _check_count(k)
+        if self._kern:
+            r = self._krows(rows)
+            out = np.empty((r.shape[0], k), dtype=np.uint64)
+            _kernels().words(self.keys, self.counters, r, out)
+            return out
         return self._raw((k,), rows)
 
     def uniform(self, k: int, rows: Any = None) -> np.ndarray:
         """``k`` uniforms in (0, 1) per stream, 53-bit resolution, (rows, k) float64; uses k
         words per stream."""
         _check_count(k)
+        if self._kern:
+            r = self._krows(rows)
+            out = np.empty((r.shape[0], k))
+            _kernels().uniforms(self.keys, self.counters, r, out)
+            return out
         return _unit(self._raw((k,), rows))
 
     def normal(self, k: int, rows: Any = None) -> np.ndarray:
@@ -313,6 +344,15 @@ class VehicleStreams:
         """
         _check_count(k)
         m = (k + 1) // 2
+        if self._kern:
+            kern = _kernels()
+            rr = self._krows(rows)
+            lu = np.empty((rr.shape[0], m))
+            kern.radius_uniforms(self.keys, self.counters, rr, lu)
+            np.log(lu, out=lu)  # numpy's log, as in the reference (see kernels.streams)
+            z = np.empty((rr.shape[0], 2 * m))
+            kern.box_muller(self.keys, self.counters, rr, lu, z)
+            return z[:, :k] if 2 * m != k else z
         u = _unit(self._raw((2, m), rows))  # (2, R, m): radius uniforms, angle uniforms
         r = u[0]
         np.log(r, out=r)
@@ -326,6 +366,19 @@ class VehicleStreams:
 
     def __repr__(self) -> str:
         return f"VehicleStreams(n={self.n})"
+
+
+_KERNELS: Any = None
+
+
+def _kernels() -> Any:
+    """:mod:`quadsmc_gym.kernels.streams` (imported on first use: it imports this module)."""
+    global _KERNELS
+    if _KERNELS is None:
+        from quadsmc_gym.kernels import streams
+
+        _KERNELS = streams
+    return _KERNELS
 
 
 def as_streams(seed: Any, n: int) -> VehicleStreams:

@@ -38,6 +38,12 @@ air circulator; the hover point is then inside its potential core (x / D = 4.8 <
 speed there equals the exit speed, 9 m/s ("the maximum wind speed at the position of the UAV was
 9 m/s", section 4.1). The speed falls off within about 0.1 m to the side of the axis (half-speed
 radius 0.12 m at the hover point): as the paper says, the wind felt depends on the position.
+
+Implementation: :meth:`FanJet.velocity` runs the compiled kernels of
+:mod:`quadsmc_gym.kernels.world` (around numpy's ``exp`` and ``tanh``, so the numbers are
+bit-identical), or the vectorised numpy methods below when ``QUADSMC_KERNELS=numpy`` was set at
+construction; unusual inputs (other dtypes, lists) always take the numpy path, which raises the
+errors.
 """
 
 from __future__ import annotations
@@ -48,10 +54,15 @@ from functools import cached_property
 
 import numpy as np
 
+from quadsmc_gym.kernels import kernels_enabled
+from quadsmc_gym.kernels import world as _kw
 from quadsmc_gym.world.chamber import CHAMBER, Chamber
 from quadsmc_gym.world.wind import WindField, check_pos, check_time
 
 __all__ = ["CORE_LENGTH_RATIO", "SPREAD_RATE", "FanJet"]
+
+_F64 = np.dtype(np.float64)
+_NO_TIMES = np.zeros(0)
 
 CORE_LENGTH_RATIO = 6.2
 """Potential-core length over nozzle diameter, K (Albertson et al. 1950); also the 1/x decay
@@ -116,6 +127,27 @@ class FanJet(WindField):
         if self.chamber is not None and not bool(
                 self.chamber.contains(np.asarray(self.position, dtype=float))):
             raise ValueError(f"FanJet.position {self.position} is outside the chamber")
+        object.__setattr__(self, "_kern", kernels_enabled())
+
+    @cached_property
+    def _kernel_params(self) -> np.ndarray:
+        """The parameter vector of the kernels (layout: ``quadsmc_gym.kernels.world.FAN_PARAMS``),
+        every entry computed as the numpy methods compute it."""
+        e = self.axis
+        ch = self.chamber
+        hx, hy = (ch.half_extents if ch is not None else (0.0, 0.0))
+        v = {"px": self.position[0], "py": self.position[1], "pz": self.position[2],
+             "e0": e[0], "e1": e[1], "e2": e[2], "diameter": self.diameter,
+             "core_length": self.core_length, "spread_rate": self.spread_rate,
+             "min_width": 0.02 * self.diameter, "exit_speed": self.exit_speed,
+             "has_chamber": float(ch is not None), "hx": hx, "hy": hy,
+             "height": ch.height if ch is not None else 0.0, "wall_layer": self.wall_layer,
+             "t_on": self.t_on, "t_off": self.t_off, "ramp_time": self.ramp_time,
+             "four_minus_pi": 4.0 - math.pi, "sqrt_pi": math.sqrt(math.pi),
+             "half_diameter": 0.5 * self.diameter}
+        fp = np.array([float(v[k]) for k in _kw.FAN_PARAMS], dtype=np.float64)
+        fp.setflags(write=False)
+        return fp
 
     # ------------------------------------------------------------------ geometry
     @cached_property
@@ -220,6 +252,44 @@ class FanJet(WindField):
         return v
 
     def velocity(self, t: float | np.ndarray, pos: np.ndarray) -> np.ndarray:
+        if self.__dict__.get("_kern", False):
+            v = self._velocity_kernel(t, pos)
+            if v is not None:
+                return v
+        return self._velocity_numpy(t, pos)
+
+    def _velocity_kernel(self, t: float | np.ndarray, pos: np.ndarray) -> np.ndarray | None:
+        """:meth:`velocity` through the kernels; None where the input needs the numpy path
+        (other types, non-finite values: it raises the errors)."""
+        if type(pos) is not np.ndarray or pos.dtype is not _F64 or pos.ndim != 2 \
+                or pos.shape[1] != 3:
+            return None
+        n = pos.shape[0]
+        if isinstance(t, float) or type(t) is int:
+            tf, tt = float(t), _NO_TIMES
+            if not math.isfinite(tf):
+                return None
+        elif type(t) is np.ndarray and t.dtype is _F64 and t.shape == (n,):
+            tf, tt = 0.0, np.ascontiguousarray(t)
+        else:
+            return None
+        p = np.ascontiguousarray(pos)
+        fp = self._kernel_params
+        w = (np.empty if self.chamber is not None else np.zeros)((_kw.FAN_ROWS, n))
+        code = _kw.fan_prep(p, tt, tf, fp, w)
+        if code < 0:
+            return None
+        if code == 0:
+            return np.zeros_like(pos)
+        np.exp(w[0], out=w[0])
+        if self.chamber is not None:
+            np.tanh(w[1:7], out=w[1:7])
+        out = np.empty((n, 3))
+        _kw.fan_out(p, fp, w, out)
+        return out
+
+    def _velocity_numpy(self, t: float | np.ndarray, pos: np.ndarray) -> np.ndarray:
+        """:meth:`velocity`, the vectorised numpy reference."""
         p = check_pos(pos)
         tt = check_time(t, p.shape[0])
         s = self._switch(np.atleast_1d(tt))

@@ -44,16 +44,27 @@ filter adds its own group delay (about 7 ms at low frequency). The motor factors
 ``u_r`` of A30) pass through unchanged: the flight controller knows what it commanded. The
 estimate's ``payload_pos`` / ``payload_vel`` are None: no sensor sees the payload; truth stays
 with the caller (the plant's ``state``) for metrics.
+
+Implementation: :meth:`SensorModel.measure` runs the compiled kernel
+:func:`quadsmc_gym.kernels.world.sensor_measure` (one vehicle at a time, a few microseconds per
+call at N = 1), or the vectorised numpy reference when ``QUADSMC_KERNELS=numpy`` was set at
+:meth:`~SensorModel.reset`. Both give bit-identical estimates (the kernel does the same float
+operations in the same order and leaves the noise's logarithm to numpy;
+``tests/test_kernels_world.py``); unusual inputs (other dtypes, non-(N, 3) arrays) always take
+the reference path, which raises the errors.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 from typing import Any
 
 import numpy as np
 
+from quadsmc_gym.kernels import kernels_enabled
+from quadsmc_gym.kernels import streams as _ks
+from quadsmc_gym.kernels import world as _kw
 from quadsmc_gym.plant.base import State
 from quadsmc_gym.random_streams import VehicleStreams
 
@@ -147,6 +158,28 @@ IDEAL = SensorConfig(pos_std=0.0, pos_drift_std=0.0, vel_std=0.0, euler_std=0.0,
 """Perfect state knowledge: the estimate is the truth."""
 
 
+_F64 = np.dtype(np.float64)
+
+
+def _new_state(t: float, pos: np.ndarray, vel: np.ndarray, euler: np.ndarray, rates: np.ndarray,
+               motors: np.ndarray) -> State:
+    """``State(t, pos, vel, euler, rates, motors)`` without the frozen dataclass's field-by-field
+    ``object.__setattr__`` (1 us of the few a kernel measurement costs); the same object
+    (``tests/test_kernels_world.py``). Falls back to the constructor should State ever gain a
+    ``__post_init__`` or ``__slots__``."""
+    if _STATE_PLAIN:
+        est = object.__new__(State)
+        est.__dict__.update(t=t, pos=pos, vel=vel, euler=euler, rates=rates, motors=motors,
+                            payload_pos=None, payload_vel=None)
+        return est
+    return State(t=t, pos=pos, vel=vel, euler=euler, rates=rates, motors=motors)
+
+
+_STATE_PLAIN = ("__post_init__" not in vars(State) and "__slots__" not in vars(State)
+                and [f.name for f in fields(State)] == ["t", "pos", "vel", "euler", "rates",
+                                                        "motors", "payload_pos", "payload_vel"])
+
+
 def _wrap(a: np.ndarray) -> np.ndarray:
     """Angles to [-pi, pi]; values already there are returned unchanged."""
     return np.where(np.abs(a) > np.pi, (a + np.pi) % (2.0 * np.pi) - np.pi, a)
@@ -178,6 +211,17 @@ class SensorModel:
         filt = config.filtered if config.cutoff_hz is not None else ()
         self._fcols = np.array([3 * CHANNELS.index(c) + k for c in CHANNELS if c in filt
                                 for k in range(3)], dtype=np.intp)
+        # the kernel's configuration vectors (quadsmc_gym.kernels.world.sensor_measure)
+        self._m_draw = (self._n_draw + 1) // 2
+        b, a = (self._b, self._a) if config.cutoff_hz is not None else (np.zeros(3), np.zeros(3))
+        has_drift = config.pos_drift_std > 0
+        cols = [cs.start for cs, _ in self._noise]
+        self._kcfg = np.array([self._drift_a, math.sqrt(1 - self._drift_a * self._drift_a)
+                               * config.pos_drift_std, b[0], b[1], b[2], a[1], a[2], 1.0 - b[0],
+                               b[2] - a[2]] + [std for _, std in self._noise], dtype=np.float64)
+        self._kicfg = np.array([int(has_drift), len(self._noise)] + cols + [0] * (4 - len(cols))
+                               + [self._fcols.size] + self._fcols.tolist(), dtype=np.int64)
+        self._kern = False
 
     @classmethod
     def ideal(cls) -> SensorModel:
@@ -237,16 +281,25 @@ class SensorModel:
             assert streams is not None
             self.n = n
             self._streams = streams
-            self._scale = scale[:, None]
-            self._drift = c.pos_drift_std * self._scale * streams.normal(3)
+            self._kern = kernels_enabled()
+            # every per-vehicle float of the model in one (N, 4 + 2 F + 6) block (one kernel
+            # argument); the attributes below are views of its columns
             nf = self._fcols.size
-            self._z1 = np.zeros((n, nf))
-            self._z2 = np.zeros((n, nf))
-            self._euler_prev = np.zeros((n, 3))
-            self._euler_unwrapped = np.zeros((n, 3))
+            fs = np.zeros((n, 10 + 2 * nf))
+            self._fs = fs
+            self._scale = fs[:, 0:1]
+            self._drift = fs[:, 1:4]
+            self._z1 = fs[:, 4:4 + nf]
+            self._z2 = fs[:, 4 + nf:4 + 2 * nf]
+            self._euler_prev = fs[:, 4 + 2 * nf:7 + 2 * nf]
+            self._euler_unwrapped = fs[:, 7 + 2 * nf:10 + 2 * nf]
+            self._scale[...] = scale[:, None]
+            self._drift[...] = c.pos_drift_std * self._scale * streams.normal(3)
             self._ring = np.zeros((c.latency_ticks + 1, n, 12))
             self._head = np.zeros(n, dtype=np.intp)  # per-row ring position
             self._fresh = np.ones(n, dtype=bool)
+            self._all_rows = np.arange(n, dtype=np.int64)
+            self._log_u = np.ones((n, self._m_draw))  # the kernel's radius uniforms
             return
         if m == 0:
             return
@@ -263,6 +316,50 @@ class SensorModel:
         N rows of which those are taken); the other rows' noise, filters and buffers do not
         move. Returns the estimate of the measured rows.
         """
+        if self._kern:
+            est = self._measure_kernel(state, ids)
+            if est is not None:
+                return est
+        return self._measure_numpy(state, ids)
+
+    def _measure_kernel(self, state: State, ids: np.ndarray | None) -> State | None:
+        """:meth:`measure` through the compiled kernel; None where the input needs the
+        reference path (other dtypes or shapes, wrong row counts: it raises the errors)."""
+        n = self.n
+        assert n is not None and self._streams is not None
+        if ids is None:
+            rows = self._all_rows
+        else:
+            from quadsmc_gym.world.wind import check_ids
+
+            rows = check_ids(ids, n).astype(np.int64, copy=False)
+        m = rows.shape[0]
+        sn = state.pos.shape[0] if isinstance(state.pos, np.ndarray) else -1
+        if sn != m and not (ids is not None and sn == n):
+            return None
+        pick = ids is not None and sn == n and m != n
+        shape = (sn, 3)
+        pos, vel, euler, rates = state.pos, state.vel, state.euler, state.rates
+        for a in (pos, vel, euler, rates):
+            if type(a) is not np.ndarray or a.dtype is not _F64 or a.shape != shape:
+                return None
+        motors = np.array(state.motors, dtype=float, copy=True)
+        if pick:
+            motors = motors[rows]
+        st = self._streams
+        lu = self._log_u[:m]
+        if self._n_draw:
+            _ks.radius_uniforms(st.keys, st.counters, rows, lu)
+            np.log(lu, out=lu)  # numpy's log, as in the reference (kernels.streams)
+        out = np.empty((4, m, 3))
+        asc = np.ascontiguousarray
+        _kw.sensor_measure(asc(pos), asc(vel), asc(euler), asc(rates), rows, pick, st.keys,
+                           st.counters, lu, self._fs, self._ring, self._head, self._fresh,
+                           self._kcfg, self._kicfg, out)
+        return _new_state(state.t, out[0], out[1], out[2], out[3], motors)
+
+    def _measure_numpy(self, state: State, ids: np.ndarray | None = None) -> State:
+        """:meth:`measure`, the vectorised numpy reference."""
         if self._streams is None or self.n is None:
             raise RuntimeError("SensorModel.measure called before reset(n, seed)")
         if ids is None:

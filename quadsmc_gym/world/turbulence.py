@@ -51,6 +51,13 @@ chamber's perimeter ``P``, so ``m = -e_z U_rec exp(-d_side / b)`` with ``U_rec =
 itself, so its mean at the vehicle's own centre vanishes; what the vehicle feels of its own wake
 near the floor is the re-ingested turbulence (the ``low_gain`` term) and the ground effect on
 thrust (:func:`quadsmc_gym.world.aero.ground_effect_factor`).
+
+**Implementation.** :meth:`ChamberTurbulence.velocity` runs the compiled kernels of
+:mod:`quadsmc_gym.kernels.world` (three phases around numpy's ``exp``, ``tanh`` and ``log``, so
+that the numbers are bit-identical to the numpy code; a few microseconds per call at N = 1), or
+the vectorised numpy methods below when ``QUADSMC_KERNELS=numpy`` was set at :meth:`reset`.
+Unusual inputs (other dtypes, lists, non-finite values, time going backwards) always take the
+numpy path, which raises the errors. The parameters are read at every call on both paths.
 """
 
 from __future__ import annotations
@@ -61,6 +68,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from quadsmc_gym.kernels import kernels_enabled
+from quadsmc_gym.kernels import world as _kw
 from quadsmc_gym.random_streams import VehicleStreams
 from quadsmc_gym.vehicle import S500
 from quadsmc_gym.world.aero import AIR_DENSITY
@@ -69,6 +78,11 @@ from quadsmc_gym.world.fan import FanJet
 from quadsmc_gym.world.wind import WindField, check_ids, check_pos, check_time
 
 __all__ = ["ChamberTurbulence", "OrnsteinUhlenbeck", "induced_velocity"]
+
+
+_F64 = np.dtype(np.float64)
+_NO_TIMES = np.zeros(0)
+_NO_FAN = np.zeros(len(_kw.FAN_PARAMS))
 
 
 def induced_velocity(thrust: float, rotor_radius: float = 0.127, n_rotors: int = 4,
@@ -171,6 +185,8 @@ class ChamberTurbulence(WindField):
     _jet: OrnsteinUhlenbeck | None = field(default=None, init=False, repr=False)
     _t_last: np.ndarray | None = field(default=None, init=False, repr=False)  # (N,), NaN: fresh
     _t_common: float | None = field(default=None, init=False, repr=False)  # shared last t
+    _kern: bool = field(default=False, init=False, repr=False)  # the kernels (set at reset)
+    _kp: tuple[Any, ...] | None = field(default=None, init=False, repr=False)  # kernel plan
 
     def __post_init__(self) -> None:
         o = "ChamberTurbulence"
@@ -181,6 +197,37 @@ class ChamberTurbulence(WindField):
             _positive(o, name, getattr(self, name), allow_zero=False)
         if self.jet is not None and not isinstance(self.jet, FanJet):
             raise ValueError(f"{o}.jet must be a FanJet or None, got {self.jet!r}")
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        object.__setattr__(self, name, value)
+        if not name.startswith("_"):  # a parameter changed: rebuild the kernels' plan
+            object.__setattr__(self, "_kp", None)
+
+    def _kernel_plan(self) -> tuple[Any, ...]:
+        """The kernels' parameter vectors and the views of the work block that numpy's ufuncs
+        run on: (turbulence parameters (layout ``quadsmc_gym.kernels.world.TURB_PARAMS``, each
+        entry as the numpy methods compute it), the fan's, the exp rows, the tanh rows or None,
+        the OU exp rows, the log rows). Cached until a parameter is set or the field reset."""
+        hx, hy = self.chamber.half_extents
+        fan = self.jet
+        v = {"sigma": self.sigma, "length_scale": self.length_scale,
+             "min_convection_speed": self.min_convection_speed,
+             "wall_gain": self.wall_gain, "wall_scale": self.wall_scale,
+             "low_gain": self.low_gain, "low_altitude": self.low_altitude,
+             "jet_intensity": self.jet_intensity, "jet_length_scale": self.jet_length_scale,
+             "recirculation": float(bool(self.recirculation)),
+             "recirculation_speed": self.recirculation_speed,
+             "recirculation_layer": self.recirculation_layer, "hx": hx, "hy": hy,
+             "height": self.chamber.height, "has_jet": float(fan is not None)}
+        tp = np.array([float(v[k]) for k in _kw.TURB_PARAMS], dtype=np.float64)
+        w = self._work
+        j = fan is not None
+        plan = (tp, fan._kernel_params if j else _NO_FAN,
+                w[_kw.TW_EXP:_kw.TW_EXP + (3 if j else 2)],
+                w[_kw.TW_FAN + 1:_kw.TW_FAN + 7] if j and fan.chamber is not None else None,
+                w[_kw.TW_A:_kw.TW_A + (2 if j else 1)], w[_kw.TW_LOG:_kw.TW_LOG + (4 if j else 2)])
+        object.__setattr__(self, "_kp", plan)
+        return plan
 
     # ------------------------------------------------------------------ deterministic parts
     @property
@@ -247,6 +294,11 @@ class ChamberTurbulence(WindField):
             self._jet = OrnsteinUhlenbeck(self._n, streams.spawn(1))
             self._t_last = np.full(self._n, np.nan)
             self._t_common = math.nan  # every row fresh
+            self._kern = kernels_enabled()
+            # the kernels' work block (quadsmc_gym.kernels.world.TW_ROWS) and flags
+            self._work = np.zeros((_kw.TW_ROWS, self._n))
+            self._flags = np.zeros(4, dtype=np.int64)
+            self._kp = None
             return
         if self._room is None or self._jet is None or self._t_last is None or self._n != n:
             raise RuntimeError("ChamberTurbulence: a partial reset (ids) needs a full "
@@ -261,6 +313,57 @@ class ChamberTurbulence(WindField):
         self._t_common = math.nan if rows.size == self._n else None
 
     def velocity(self, t: float | np.ndarray, pos: np.ndarray) -> np.ndarray:
+        if self._kern:
+            v = self._velocity_kernel(t, pos)
+            if v is not None:
+                return v
+        return self._velocity_numpy(t, pos)
+
+    def _velocity_kernel(self, t: float | np.ndarray, pos: np.ndarray) -> np.ndarray | None:
+        """:meth:`velocity` through the kernels; None where the call needs the numpy path
+        (unusual or bad input: it raises the errors, no state was touched)."""
+        n = self._n
+        room, jet = self._room, self._jet
+        if (type(pos) is not np.ndarray or pos.dtype is not _F64 or pos.shape != (n, 3)
+                or room is None or jet is None or self._t_last is None):
+            return None
+        if isinstance(t, float) or type(t) is int:
+            tf, tt = float(t), _NO_TIMES
+            if not math.isfinite(tf):
+                return None
+        elif type(t) is np.ndarray and t.dtype is _F64 and t.shape == (n,):
+            tf, tt = 0.0, np.ascontiguousarray(t)
+        else:
+            return None
+        plan = self._kp if self._kp is not None else self._kernel_plan()
+        tp, fp, e, th, a, lu = plan
+        common = self._t_common
+        per_row = common is None or tt.shape[0] > 0
+        p = np.ascontiguousarray(pos)
+        w, flags = self._work, self._flags
+        rs, js = room.streams, jet.streams
+        _kw.turb_prep(p, tt, tf, per_row, math.nan if common is None else common, self._t_last,
+                      tp, fp, rs.keys, rs.counters, js.keys, js.counters, w, flags)
+        if flags[0] != 0:
+            return None  # the numpy path raises (bad position or time, time going back)
+        # (straight into __dict__: __setattr__ is the parameters' cache invalidation)
+        self.__dict__["_t_common"] = ((tf if not tt.shape[0] else float(tt[0])) if flags[3]
+                                      else None)
+        np.exp(e, out=e)
+        if th is not None:
+            np.tanh(th, out=th)
+        _kw.turb_mid(p, tp, fp, w)
+        advance = flags[2] > 0
+        if advance:
+            np.exp(a, out=a)
+            np.log(lu, out=lu)
+        out = np.empty((n, 3))
+        _kw.turb_finish(tp, w, room.xi, rs.keys, rs.counters, jet.xi, js.keys, js.counters,
+                        advance, out)
+        return out
+
+    def _velocity_numpy(self, t: float | np.ndarray, pos: np.ndarray) -> np.ndarray:
+        """:meth:`velocity`, the vectorised numpy reference."""
         p = check_pos(pos)
         if self._room is None or self._jet is None or self._t_last is None:
             raise RuntimeError("ChamberTurbulence.velocity called before reset(n, seed)")

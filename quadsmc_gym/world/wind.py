@@ -34,10 +34,14 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from quadsmc_gym.kernels import kernels_enabled
+from quadsmc_gym.kernels import world as _kw
 from quadsmc_gym.random_streams import VehicleStreams
 
 __all__ = ["Constant", "Gust", "NoWind", "Sinusoid", "SumField", "WindField", "check_ids",
            "check_pos", "check_time", "reset_field", "supports_partial_reset"]
+
+_F64 = np.dtype(np.float64)
 
 Time = float | np.ndarray
 """A time argument: a float (s) or an (N,) array of per-vehicle times (s)."""
@@ -76,9 +80,23 @@ def check_pos(pos: np.ndarray) -> np.ndarray:
     p = np.asarray(pos, dtype=float)
     if p.ndim != 2 or p.shape[1] != 3:
         raise ValueError(f"positions must have shape (N, 3), got {p.shape}")
-    if not np.isfinite(p).all():
+    if not _all_finite(p):
         raise ValueError(f"positions contain a non-finite value: {p[~np.isfinite(p)][0]!r}")
     return p
+
+
+_FAST_CHECKS = kernels_enabled()  # read once, at import
+
+
+def _all_finite(p: np.ndarray) -> bool:
+    """``np.isfinite(p).all()`` for a 2-D float64 array; a compiled loop (a quarter of the cost
+    at small N) where p or its transpose is C-contiguous (the plants pass transposed views)."""
+    if _FAST_CHECKS and p.dtype is _F64:
+        if p.flags.c_contiguous:
+            return bool(_kw.all_finite(p))
+        if p.flags.f_contiguous:
+            return bool(_kw.all_finite(p.T))
+    return bool(np.isfinite(p).all())
 
 
 _check_pos = check_pos
