@@ -188,6 +188,10 @@ class PIDController:
         mixer: ``"improved"`` or ``"simple"`` (the same mixers as the SMC).
         tilt_max_deg: tilt limit, deg.
         vehicle: the controller's vehicle model (hover throttle, mixer); default the gains'.
+
+    A tick runs as one compiled kernel (:func:`quadsmc_gym.kernels.control.pid_tick`) unless
+    ``QUADSMC_KERNELS=numpy`` selects the vectorised reference (:meth:`_act`); the two agree to
+    rounding (``tests/test_kernels_control.py``).
     """
 
     def __init__(self, gains: PIDGains | Sequence[PIDGains] | None = None,

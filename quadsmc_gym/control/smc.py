@@ -165,6 +165,11 @@ class SMCController:
         switching: ``"sat"`` (eq. 9 boundary layer) or ``"sgn"`` (eq. 6).
         tilt_max_deg: tilt limit of the attitude setpoint, deg.
         vehicle: the controller's model of the vehicle; default the gains' vehicle.
+
+    A tick runs as one compiled kernel (:func:`quadsmc_gym.kernels.control.smc_tick`: observer,
+    laws, setpoint filter, mixer, status) unless ``QUADSMC_KERNELS=numpy`` selects the
+    vectorised reference (:meth:`_act`); the two agree to rounding
+    (``tests/test_kernels_control.py``).
     """
 
     def __init__(self, gains: SMCGains | Sequence[SMCGains] | None = None, observer: bool = True,
