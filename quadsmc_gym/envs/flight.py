@@ -569,6 +569,7 @@ class S500FlightEnv(gym.Env):
         self._estimate: State | None = None
         self._ref: Reference | None = None
         self._book = FlightBook(setup)
+        self._fast_actions = self._book.kernels and self.action_type == "motors"
         self._refs = ReferenceTable(self.trajectory, self.control_hz, self.max_steps,
                                     block=_REF_BLOCK_TICKS)
         self._ref_rows = self._refs.row(0)
@@ -608,9 +609,8 @@ class S500FlightEnv(gym.Env):
         cmd = motors[None, :]
         truth = self._truth = self.plant.step(cmd)
         self._steps += 1
-        t = self._steps / self.control_hz
         rows = self._ref_rows = self._reference_rows(self._steps)
-        self._ref = reference_from_rows(t, rows)
+        self._ref = None  # the Reference object is built when asked for (controller_observation)
         self._estimate = self.sensors.measure(truth)
         code, *vals = self._book.outcome(truth, rows, cmd)[:, 0].tolist()
         terms = dict(zip(TERMS, vals, strict=True))
@@ -666,8 +666,11 @@ class S500FlightEnv(gym.Env):
     @property
     def controller_observation(self) -> Observation:
         """The current observation as a controller's :class:`Observation` (full precision)."""
-        assert self._estimate is not None and self._ref is not None
-        return Observation(state=self._estimate, ref=self._ref, motors=self._estimate.motors)
+        assert self._estimate is not None and self._truth is not None
+        ref = self._ref
+        if ref is None:
+            ref = self._ref = reference_from_rows(self._steps / self.control_hz, self._ref_rows)
+        return Observation(state=self._estimate, ref=ref, motors=self._estimate.motors)
 
     def _reference_rows(self, k: int) -> np.ndarray:
         """Reference rows (1, 12) of tick ``k`` (from the table of :attr:`trajectory`, rebuilt if
@@ -684,6 +687,8 @@ class S500FlightEnv(gym.Env):
             return np.zeros(4), f"action {action!r} is not numeric"
         if a.shape != (4,):
             raise ValueError(f"action must have shape (4,), got {np.shape(action)}")
+        if self._fast_actions and km.motor_command_ok(a[None, :]):
+            return a, ""
         motors, finite, outside = commands_from_actions(a[None, :], self.action_type,
                                                         self.vehicle, self._book.kernels)
         if not finite[0]:
@@ -694,14 +699,14 @@ class S500FlightEnv(gym.Env):
         return motors[0], ""
 
     def _obs(self) -> dict[str, np.ndarray]:
-        assert self._estimate is not None and self._ref is not None
+        assert self._estimate is not None
         est = self._estimate
         state, ref, motors = self._book.observation(est.pos, est.vel, est.euler, est.rates,
                                                     est.motors, self._ref_rows)
         return {"state": state[0], "reference": ref[0], "motors": motors[0]}
 
     def _info(self, motors: np.ndarray, terms: dict[str, float], reason: str) -> dict[str, Any]:
-        assert self._truth is not None and self._ref is not None
+        assert self._truth is not None
         tr = self._truth
         rows = self._ref_rows.copy()[0]
         info: dict[str, Any] = {
