@@ -13,7 +13,8 @@ kernels take it over:
   first-order lag, ``ctrl = Tmax ge u`` and the yaw-torque correction): substep 0 is written
   into ``ctrl`` / ``qfrc_applied``, the later ones into ``sub`` for the plant to copy in before
   each further ``mj_step``. The motor factors do not depend on the physics, so all of a tick's
-  substeps are known before the first step. The latch's command (``prev``) is updated last.
+  substeps are known before the first step. The latch's command (``prev``) and the episode
+  tick counter are updated last.
 * :func:`mujoco_state`: the State's arrays from ``qpos`` / ``qvel`` (MuJoCo z-up / FLU ->
   NED / FRD, the quaternion's rotation matrix, ZYX Euler angles, the payload ball of either
   string model).
@@ -41,7 +42,8 @@ Array layouts (float64 unless said):
 * ``cmd``, ``u``, ``prev``, ``mot`` (N, 4): the tick's command, the motor factors, the command
   the latch holds (both updated in place) and the State's copy of the motor factors;
 * ``wind`` (N, 3): wind at the CM for this tick, NED m/s;
-* ``ep_tick`` (N,) int64: the episode tick counters (read only);
+* ``ep_tick`` (N,) int64: the episode tick counters (the tick's start; incremented in place once
+  its motor factors are done);
 * ``sub`` (n_substeps, N, 5): per later substep, the four ctrl values and the free joint's FLU
   z torque (``qfrc_applied``; only written with ground effect).
 """
@@ -242,6 +244,7 @@ def mujoco_tick_begin(cmd: np.ndarray, wind: np.ndarray, blk: np.ndarray, par: n
                     sub[k, i, 4] = yaw
         for j in range(4):
             prev[i, j] = cmd[i, j]
+        ep_tick[i] += 1
     return RC_OK
 
 

@@ -750,8 +750,7 @@ class MujocoPlant:
             if qz is not None:
                 qz[...] = src_z
             step()
-        self._tick += 1
-        self._ep_tick += 1
+        self._tick += 1  # (the kernel counted the episode ticks)
         self._state = self._make_state()
         return self._state
 
