@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from quadsmc_gym.control import Observation, SMCController
+from quadsmc_gym.control import Observation, SMCController, load_gains
 from quadsmc_gym.control.observer import DisturbanceObserver
 from quadsmc_gym.plant.analytic import AnalyticPlant
 from quadsmc_gym.trajectories import make_trajectory
@@ -55,7 +55,9 @@ def test_injected_force_and_torque_estimated_within_2_s(kind: str) -> None:
         if k == k_on:
             plant.set_external_wrench(force_ned=force, torque_frd=torque)
 
-    log = _hover(plant, SMCController(), t_on + 3.0, inject)
+    # the baseline gains: k_f = k_t = 5 /s on every axis, which the 5 % bound below assumes
+    # (the PSO-tuned default has k_f,x = 0.64 /s: a slower X force estimate, by choice)
+    log = _hover(plant, SMCController(load_gains("smc", "baseline")), t_on + 3.0, inject)
     before = log[k_on - 1]
     np.testing.assert_allclose(before["force"], 0.0, atol=1e-6)    # still air: nothing seen
     np.testing.assert_allclose(before["torque"], 0.0, atol=1e-6)
@@ -88,7 +90,8 @@ def test_dob_removes_the_offset_a_constant_force_leaves() -> None:
     res = {}
     for obs in (True, False):
         plant = AnalyticPlant(1)
-        log = _hover(plant, SMCController(observer=obs), 4.0,
+        # baseline gains (k_f = 5 /s): 4 s is 20 observer time constants
+        log = _hover(plant, SMCController(load_gains("smc", "baseline"), observer=obs), 4.0,
                      lambda k, p=plant: p.set_external_wrench(force) if k == 0 else None)
         res[obs] = abs(log[-1]["pos"][0, 0])
     print(f"\nX offset under 0.5 N: with DOB {100 * res[True]:.3f} cm, "
