@@ -47,8 +47,8 @@ from quadsmc_gym.random_streams import (
     _U53,
 )
 
-__all__ = ["box_muller", "mix64", "normal_pair", "radius_uniforms", "uniforms", "unit",
-           "unit_circle", "word", "words"]
+__all__ = ["box_muller", "circle_times", "inline", "mix64", "normal_block", "normal_pair",
+           "radius_uniforms", "uniforms", "unit", "unit_circle", "word", "words"]
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -148,6 +148,44 @@ def radius_uniforms(keys, counters, rows, u):  # type: ignore[no-untyped-def]
             u[i, j] = unit(word(key, c + np.uint64(j + 1)))
 
 
+@inline
+def circle_times(u, rad):  # type: ignore[no-untyped-def]
+    """(cos, sin)(2 pi u) * rad, the table arithmetic of :func:`unit_circle` written out (this
+    form vectorises)."""
+    y = u * TABLE
+    a = math.floor(y)
+    d = (y - a) * REM_SCALE
+    idx = np.int64(a)
+    d2 = d * d
+    sd = (((d2 * C120 - C6) * d2) + 1.0) * d
+    cd = ((d2 * C24 - 0.5) * d2) + 1.0
+    ca = COS_TAB[idx]
+    sa = SIN_TAB[idx]
+    return (ca * cd - sa * sd) * rad, (sa * cd + ca * sd) * rad
+
+
+@njit
+def normal_block(keys, counters, rows, log_u, zc, zs):  # type: ignore[no-untyped-def]
+    """The normals of a draw of 2m words per row (counters not advanced): zc[i, j] = normal j
+    (r_j cos theta_j), zs[i, j] = normal m + j (r_j sin theta_j), from log_u (R, m) = log of
+    the radius uniforms. Two passes of straight-line loops, which LLVM vectorises (the
+    per-pair form does not): the angle uniforms, then the table, the polynomials and sqrt."""
+    n = keys.shape[0]
+    nr = log_u.shape[0]
+    m = log_u.shape[1]
+    for i in range(nr):
+        r = rows[i]
+        if r < 0:
+            r += n
+        key = keys[r]
+        base = counters[r] + np.uint64(m + 1)
+        for j in range(m):
+            zc[i, j] = unit(word(key, base + np.uint64(j)))
+    for i in range(nr):
+        for j in range(m):
+            zc[i, j], zs[i, j] = circle_times(zc[i, j], math.sqrt(log_u[i, j] * -2.0))
+
+
 @njit
 def box_muller(keys, counters, rows, log_u, out):  # type: ignore[no-untyped-def]
     """Normals of the reference's layout into out (R, 2m) from log_u = log(radius uniforms)
@@ -155,18 +193,18 @@ def box_muller(keys, counters, rows, log_u, out):  # type: ignore[no-untyped-def
     n = keys.shape[0]
     m = log_u.shape[1]
     nr = log_u.shape[0]
+    zc = np.empty((nr, m))
+    zs = np.empty((nr, m))
+    normal_block(keys, counters, rows, log_u, zc, zs)
     new = np.empty(nr, dtype=np.uint64)
     for i in range(nr):
         r = rows[i]
         if r < 0:
             r += n
-        key = keys[r]
-        c = counters[r]
         for j in range(m):
-            a, b = normal_pair(key, c, m, j, log_u[i, j])
-            out[i, j] = a
-            out[i, m + j] = b
-        new[i] = c + np.uint64(2 * m)
+            out[i, j] = zc[i, j]
+            out[i, m + j] = zs[i, j]
+        new[i] = counters[r] + np.uint64(2 * m)
     for i in range(nr):
         r = rows[i]
         if r < 0:

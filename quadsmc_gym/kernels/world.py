@@ -24,7 +24,7 @@ import math
 import numpy as np
 
 from quadsmc_gym.kernels import njit
-from quadsmc_gym.kernels.streams import inline, normal_pair, unit, word
+from quadsmc_gym.kernels.streams import circle_times, inline, normal_block, unit, word
 
 __all__ = ["FAN_PARAMS", "FAN_ROWS", "SENSOR_WORK", "TURB_PARAMS", "TW_ROWS", "all_finite",
            "fan_out", "fan_prep", "npclip", "npmax", "npmin", "sensor_measure", "turb_finish",
@@ -126,6 +126,10 @@ def sensor_measure(pos, vel, euler, rates, rows, pick, keys, counters, log_u, fs
     o_eu = o_ep + 3
     x = np.empty(12)
     z = np.empty(2 * m + 1)
+    zc = np.empty((nr, m))
+    zs = np.empty((nr, m))
+    if n_draw > 0:
+        normal_block(keys, counters, rows, log_u, zc, zs)
     for i in range(nr):
         r = rows[i]
         src = r if pick else i
@@ -136,11 +140,10 @@ def sensor_measure(pos, vel, euler, rates, rows, pick, keys, counters, log_u, fs
             x[9 + j] = rates[src, j]
         f = fresh[r]
         if n_draw > 0:
-            key = keys[r]
-            c = counters[r]
             for j in range(m):
-                z[j], z[m + j] = normal_pair(key, c, m, j, log_u[i, j])
-            counters[r] = c + np.uint64(2 * m)
+                z[j] = zc[i, j]
+                z[m + j] = zs[i, j]
+            counters[r] += np.uint64(2 * m)
             scale = fs[r, 0]
             for j in range(n_draw):
                 z[j] *= scale
@@ -195,7 +198,9 @@ def sensor_measure(pos, vel, euler, rates, rows, pick, keys, counters, log_u, fs
                 out[2, i, j] = x[6 + j]
                 out[3, i, j] = x[9 + j]
         else:
-            h = (head[r] + 1) % L
+            h = head[r] + 1  # (head + 1) % L without an integer division (0 <= head < L)
+            if h >= L:
+                h = 0
             head[r] = h
             for j in range(12):
                 ring[h, r, j] = x[j]
@@ -203,7 +208,9 @@ def sensor_measure(pos, vel, euler, rates, rows, pick, keys, counters, log_u, fs
                 for s in range(L):
                     for j in range(12):
                         ring[s, r, j] = x[j]
-            o = (h + 1) % L
+            o = h + 1
+            if o >= L:
+                o = 0
             for j in range(3):
                 out[0, i, j] = ring[o, r, j]
                 out[1, i, j] = ring[o, r, 3 + j]
@@ -370,11 +377,13 @@ TURB_PARAMS = ("sigma", "length_scale", "min_convection_speed", "wall_gain", "wa
 # rows of the turbulence work block (TW_ROWS, N): exp arguments 0..2 (recirculation, room
 # intensity, the fan's Gaussian), the fan's tanh 3..8, switch 9, centreline ratio 10 (the fan
 # block from row 2), the radius uniforms of the next normals 11..14 (room 2, jet 2; then log),
-# the OU exp arguments 15..16 (room, jet; then exp), and the per-vehicle step, advancing flag,
-# vertical mean flow, room intensity, jet intensity coefficient and low-altitude factor.
+# the OU exp arguments 15..16 (room, jet; then exp), the per-vehicle step, advancing flag,
+# vertical mean flow, room intensity, jet intensity coefficient and low-altitude factor, and the
+# normals of the OU steps.
 TW_EXP, TW_FAN, TW_LOG, TW_A = 0, 2, 11, 15
 TW_DT, TW_MOVE, TW_MEAN, TW_ROOM, TW_JET, TW_LOW = 17, 18, 19, 20, 21, 22
-TW_ROWS = 23
+TW_NRM = 23  # 23..28: the normals of the OU steps (room n0, n1, n2, jet n0, n1, n2)
+TW_ROWS = 29
 
 
 @njit
@@ -450,17 +459,15 @@ def turb_prep(p, tt, t, per_row, common, t_last, tp, fp, keys_r, ctr_r, keys_j, 
         dw = npmin(npmin(npmin(npmin(hx - p0, hx + p0), hy - p1), hy + p1), height + p2)
         w[TW_EXP + 1, i] = -npmax(dw, 0.0) / tp[4]
         w[TW_LOW, i] = npmax(1.0 - npmax(-p2, 0.0) / tp[6], 0.0)
-        if w[TW_MOVE, i] != 0.0:
-            c = ctr_r[i]
-            w[TW_LOG, i] = unit(word(keys_r[i], c + np.uint64(1)))
-            w[TW_LOG + 1, i] = unit(word(keys_r[i], c + np.uint64(2)))
-            if has_jet:
-                c = ctr_j[i]
-                w[TW_LOG + 2, i] = unit(word(keys_j[i], c + np.uint64(1)))
-                w[TW_LOG + 3, i] = unit(word(keys_j[i], c + np.uint64(2)))
-        else:
-            for k in range(4):
-                w[TW_LOG + k, i] = 1.0
+    if flags[2] > 0:  # the radius uniforms of the next normals (1 on rows that do not move)
+        for k in range(2 if has_jet else 1):
+            keys = keys_j if k else keys_r
+            ctr = ctr_j if k else ctr_r
+            for q in range(2):
+                row = TW_LOG + 2 * k + q
+                for i in range(n):
+                    u = unit(word(keys[i], ctr[i] + np.uint64(q + 1)))
+                    w[row, i] = u if w[TW_MOVE, i] != 0.0 else 1.0
     if has_jet:  # a loop of its own: inside the one above it runs 3x slower (register spills)
         f = fan_tuple(fp)
         for i in range(n):
@@ -499,32 +506,43 @@ def turb_mid(p, tp, fp, w):  # type: ignore[no-untyped-def]
             w[TW_A + 1, i] = 0.0
 
 
-@inline
-def _ou_row(x0, x1, x2, a, key, ctr, lu0, lu1):  # type: ignore[no-untyped-def]
-    """One OU step: x <- a x + sqrt(max(1 - a^2, 0)) n with n the stream's next three normals
-    (two Box-Muller pairs, the last sine unused; lu0, lu1 the logs of their radius uniforms).
-    Returns (x0, x1, x2, the new counter)."""
-    n0, n2 = normal_pair(key, ctr, 2, 0, lu0)
-    n1, _ = normal_pair(key, ctr, 2, 1, lu1)
-    s = math.sqrt(npmax(1.0 - a * a, 0.0))
-    return a * x0 + s * n0, a * x1 + s * n1, a * x2 + s * n2, ctr + np.uint64(4)
-
-
 @njit
 def turb_finish(tp, w, xi_r, keys_r, ctr_r, xi_j, keys_j, ctr_j, advance,
                 out):  # type: ignore[no-untyped-def]
     """Phase 3, after exp of the OU rows and log of the uniform rows: the OU steps of the
-    advancing rows, then out (N, 3) = mean + sigma_room xi_room (+ sigma_jet xi_jet)."""
+    advancing rows, xi <- a xi + sqrt(max(1 - a^2, 0)) n with n the stream's next three normals
+    (two Box-Muller pairs, the last sine unused; the counters advance by 4), then out (N, 3) =
+    mean + sigma_room xi_room (+ sigma_jet xi_jet). The normals are made for every row in loops
+    over the vehicles (they vectorise); the rows that do not move discard theirs."""
+    n = out.shape[0]
     has_jet = tp[15] != 0.0
-    for i in range(out.shape[0]):
-        if advance and w[TW_MOVE, i] != 0.0:
-            xi_r[i, 0], xi_r[i, 1], xi_r[i, 2], ctr_r[i] = _ou_row(
-                xi_r[i, 0], xi_r[i, 1], xi_r[i, 2], w[TW_A, i], keys_r[i], ctr_r[i],
-                w[TW_LOG, i], w[TW_LOG + 1, i])
-            if has_jet:
-                xi_j[i, 0], xi_j[i, 1], xi_j[i, 2], ctr_j[i] = _ou_row(
-                    xi_j[i, 0], xi_j[i, 1], xi_j[i, 2], w[TW_A + 1, i], keys_j[i], ctr_j[i],
-                    w[TW_LOG + 2, i], w[TW_LOG + 3, i])
+    if advance:
+        for k in range(2 if has_jet else 1):
+            keys = keys_j if k else keys_r
+            ctr = ctr_j if k else ctr_r
+            b = TW_NRM + 3 * k
+            for q in range(2):  # angle uniforms: words 3 and 4
+                row = b + q
+                for i in range(n):
+                    w[row, i] = unit(word(keys[i], ctr[i] + np.uint64(q + 3)))
+            lr = TW_LOG + 2 * k
+            for i in range(n):  # pair 0: normals 0 (cos) and 2 (sin)
+                w[b, i], w[b + 2, i] = circle_times(w[b, i], math.sqrt(w[lr, i] * -2.0))
+            for i in range(n):  # pair 1: normal 1 (cos)
+                w[b + 1, i] = circle_times(w[b + 1, i], math.sqrt(w[lr + 1, i] * -2.0))[0]
+        for k in range(2 if has_jet else 1):
+            xi = xi_j if k else xi_r
+            ctr = ctr_j if k else ctr_r
+            b = TW_NRM + 3 * k
+            for i in range(n):
+                if w[TW_MOVE, i] != 0.0:
+                    a = w[TW_A + k, i]
+                    s = math.sqrt(npmax(1.0 - a * a, 0.0))
+                    xi[i, 0] = a * xi[i, 0] + s * w[b, i]
+                    xi[i, 1] = a * xi[i, 1] + s * w[b + 1, i]
+                    xi[i, 2] = a * xi[i, 2] + s * w[b + 2, i]
+                    ctr[i] += np.uint64(4)
+    for i in range(n):
         room = w[TW_ROOM, i]
         o0 = 0.0 + room * xi_r[i, 0]
         o1 = 0.0 + room * xi_r[i, 1]
