@@ -400,3 +400,41 @@ def test_check_pos_fast_path_matches_numpy():
             b[3, 1] = bad
             with pytest.raises(ValueError, match="non-finite"):
                 check_pos(layout(b))
+
+
+def test_copies_keep_working_on_both_paths(monkeypatch):
+    # the sensor's state attributes are views of one block and the turbulence caches views of
+    # its work block: a deepcopy or a pickle round trip must continue exactly like the original
+    import copy
+    import pickle
+
+    rng = np.random.default_rng(8)
+    for numpy_path in (False, True):
+        def make_s():
+            s = SensorModel()
+            s.reset(4, 2)
+            return s
+
+        def make_t():
+            f = ChamberTurbulence(jet=FanJet())
+            f.reset(4, 2)
+            return f
+
+        s = _numpy_path(monkeypatch, make_s) if numpy_path else make_s()
+        f = _numpy_path(monkeypatch, make_t) if numpy_path else make_t()
+        p = np.tile(HOVER_POINT, (4, 1))
+        st = _truth(rng, 4, 0.0)
+        s.measure(st)
+        f.velocity(0.0, p)
+        tick = 0
+        for dup in (copy.deepcopy, lambda o: pickle.loads(pickle.dumps(o))):
+            s2, f2 = dup(s), dup(f)
+            for k in range(5):
+                tick += 1
+                if k == 2:
+                    s.reset(4, [7], ids=[1], noise_scale=[2.0])
+                    s2.reset(4, [7], ids=[1], noise_scale=[2.0])
+                st = _truth(rng, 4, tick * 0.004)
+                _same(s.measure(st).pos, s2.measure(st).pos, (numpy_path, k))
+                _same(f.velocity(tick * 0.004, p), f2.velocity(tick * 0.004, p), (numpy_path, k))
+            s, f = s2, f2

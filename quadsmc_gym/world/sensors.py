@@ -245,6 +245,27 @@ class SensorModel:
                     - (a[1] * h[k - 1] if k >= 1 else 0.0) - (a[2] * h[k - 2] if k >= 2 else 0.0))
         return float(np.sqrt(np.sum(h * h)))
 
+    _FS_VIEWS = ("_scale", "_drift", "_z1", "_z2", "_euler_prev", "_euler_unwrapped")
+
+    def _views(self) -> None:
+        """The per-vehicle state attributes as views of the one block ``_fs``."""
+        fs, nf = self._fs, self._fcols.size
+        self._scale = fs[:, 0:1]
+        self._drift = fs[:, 1:4]
+        self._z1 = fs[:, 4:4 + nf]
+        self._z2 = fs[:, 4 + nf:4 + 2 * nf]
+        self._euler_prev = fs[:, 4 + 2 * nf:7 + 2 * nf]
+        self._euler_unwrapped = fs[:, 7 + 2 * nf:10 + 2 * nf]
+
+    def __getstate__(self) -> dict[str, Any]:
+        # a copy (pickle, deepcopy) must keep the views of _fs views: rebuilt in __setstate__
+        return {k: v for k, v in self.__dict__.items() if k not in self._FS_VIEWS}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        if "_fs" in state:
+            self._views()
+
     def reset(self, n: int, seed: Any = None, noise_scale: np.ndarray | None = None,
               ids: np.ndarray | None = None) -> None:
         """Restart noise streams, filters and the latency buffer for ``n`` vehicles, or for rows
@@ -284,15 +305,8 @@ class SensorModel:
             self._kern = kernels_enabled()
             # every per-vehicle float of the model in one (N, 4 + 2 F + 6) block (one kernel
             # argument); the attributes below are views of its columns
-            nf = self._fcols.size
-            fs = np.zeros((n, 10 + 2 * nf))
-            self._fs = fs
-            self._scale = fs[:, 0:1]
-            self._drift = fs[:, 1:4]
-            self._z1 = fs[:, 4:4 + nf]
-            self._z2 = fs[:, 4 + nf:4 + 2 * nf]
-            self._euler_prev = fs[:, 4 + 2 * nf:7 + 2 * nf]
-            self._euler_unwrapped = fs[:, 7 + 2 * nf:10 + 2 * nf]
+            self._fs = np.zeros((n, 10 + 2 * self._fcols.size))
+            self._views()
             self._scale[...] = scale[:, None]
             self._drift[...] = c.pos_drift_std * self._scale * streams.normal(3)
             self._ring = np.zeros((c.latency_ticks + 1, n, 12))

@@ -198,6 +198,12 @@ class ChamberTurbulence(WindField):
         if self.jet is not None and not isinstance(self.jet, FanJet):
             raise ValueError(f"{o}.jet must be a FanJet or None, got {self.jet!r}")
 
+    def __getstate__(self) -> dict[str, Any]:
+        # the kernel plan holds views of the work block: a copy (pickle, deepcopy) rebuilds it
+        state = dict(self.__dict__)
+        state["_kp"] = None
+        return state
+
     def __setattr__(self, name: str, value: Any) -> None:
         object.__setattr__(self, name, value)
         if not name.startswith("_"):  # a parameter changed: rebuild the kernels' plan
