@@ -66,11 +66,33 @@ def _make(task: str) -> gym.Env:
     return gym.make(ENV_IDS[task], scenario=SCENARIO, backend="mujoco")
 
 
-def _rate(ticks: int, seconds: float, control_hz: float) -> dict[str, float]:
+def _rate(ticks: int, seconds: float, control_hz: float,
+          runs: list[float] | None = None) -> dict[str, Any]:
     tps = ticks / seconds if seconds > 0 else 0.0
-    return {"ticks": ticks, "seconds": round(seconds, 5), "ticks_per_s": round(tps, 1),
-            "us_per_tick": round(1e6 * seconds / max(ticks, 1), 2),
-            "x_real_time": round(tps / control_hz, 2)}
+    out: dict[str, Any] = {"ticks": ticks, "seconds": round(seconds, 5),
+                           "ticks_per_s": round(tps, 1),
+                           "us_per_tick": round(1e6 * seconds / max(ticks, 1), 2),
+                           "x_real_time": round(tps / control_hz, 2)}
+    if runs is not None and len(runs) > 1:
+        out["us_per_tick_all_runs"] = [round(1e6 * r / max(ticks, 1), 2) for r in runs]
+    return out
+
+
+def _best_of(setup: Any, items: list[Any], repeats: int, warm: int = 8) -> tuple[float, list]:
+    """Best (lowest) of ``repeats`` timings of ``fn(x)`` over ``items``, ``fn = setup()`` fresh
+    for every run (a layer's state from the start); one untimed warm-up run over the first
+    ``warm`` items first (first-call costs: dispatch, caches)."""
+    fn = setup()
+    for x in items[:warm]:
+        fn(x)
+    runs = []
+    for _ in range(repeats):
+        fn = setup()
+        t0 = time.perf_counter()
+        for x in items:
+            fn(x)
+        runs.append(time.perf_counter() - t0)
+    return min(runs), runs
 
 
 class _Recorder:
@@ -85,9 +107,10 @@ class _Recorder:
         self.last_wind: list[np.ndarray] = []
 
 
-def closed_loop(task: str, ctrl_name: str, ticks: int, warmup: int,
+def closed_loop(task: str, ctrl_name: str, ticks: int, warmup: int, repeats: int,
                 seed: int = 0) -> tuple[dict[str, Any], _Recorder, dict[str, Any]]:
-    """Time the full tick; then fly the same ticks again, recording every layer's inputs."""
+    """Time the full tick (best of ``repeats`` runs of ``ticks`` ticks, each from the episode's
+    reset); then fly one episode again, recording every layer's inputs."""
     env = _make(task)
     base = env.unwrapped
     ctrl = CONTROLLERS[ctrl_name]()
@@ -103,25 +126,29 @@ def closed_loop(task: str, ctrl_name: str, ticks: int, warmup: int,
         _, _, te, tr, _ = env.step(a.reshape(4))
         if te or tr:
             episode_start()
-    episode_start()
-    elapsed = 0.0
+    runs = []
     ends = 0
-    done = 0
-    while done < ticks:
-        t0 = time.perf_counter()
-        n = 0
-        while done + n < ticks:
-            a = ctrl.act(base.controller_observation)
-            _, _, te, tr, _ = env.step(a.reshape(4))
-            n += 1
-            if te or tr:
-                break
-        elapsed += time.perf_counter() - t0
-        done += n
-        if done < ticks:
-            ends += 1
-            episode_start()
-    full = {"layer": "full_tick", **_rate(ticks, elapsed, control_hz), "episode_ends": ends}
+    for _ in range(repeats):
+        episode_start()
+        elapsed = 0.0
+        done = 0
+        while done < ticks:
+            t0 = time.perf_counter()
+            n = 0
+            while done + n < ticks:
+                a = ctrl.act(base.controller_observation)
+                _, _, te, tr, _ = env.step(a.reshape(4))
+                n += 1
+                if te or tr:
+                    break
+            elapsed += time.perf_counter() - t0
+            done += n
+            if done < ticks:
+                ends += 1
+                episode_start()
+        runs.append(elapsed)
+    full = {"layer": "full_tick", **_rate(ticks, min(runs), control_hz, runs),
+            "episode_ends": ends}
 
     # the recording pass: one episode from reset (at most `ticks` ticks)
     rec = _Recorder()
@@ -155,13 +182,6 @@ def closed_loop(task: str, ctrl_name: str, ticks: int, warmup: int,
     plant.wind = wind
     env.close()
     return full, rec, start
-
-
-def _time_calls(fn: Any, items: list[Any]) -> float:
-    t0 = time.perf_counter()
-    for x in items:
-        fn(x)
-    return time.perf_counter() - t0
 
 
 class _PlantStub:
@@ -202,43 +222,61 @@ class _SensorStub:
         return e
 
 
-def layers(task: str, ctrl_name: str, rec: _Recorder, start: dict[str, Any]) -> dict[str, Any]:
-    """Each layer timed alone on the recorded inputs (module docstring)."""
+def layers(task: str, ctrl_name: str, rec: _Recorder, start: dict[str, Any],
+           repeats: int) -> dict[str, Any]:
+    """Each layer timed alone on the recorded inputs (module docstring), best of ``repeats``."""
     k = len(rec.actions)
     env = _make(task)
     base = env.unwrapped
     control_hz = base.control_hz
+    seed = start["env_seed"]
     out: dict[str, Any] = {}
 
+    def timed(name: str, setup: Any, items: list[Any]) -> None:
+        best, runs = _best_of(setup, items, repeats)
+        out[name] = _rate(k, best, control_hz, runs)
+
     # plant.step: the env's plant from the same reset, fed the recorded commands
-    env.reset(seed=start["env_seed"])
     plant = base.plant
-    cmds = [a[None, :] for a in rec.actions]
-    out["plant_step"] = _rate(k, _time_calls(plant.step, cmds), control_hz)
-    same = bool(np.array_equal(plant.state.pos, rec.truth[-1].pos))
-    out["plant_step"]["replay_matches_closed_loop"] = same
 
-    wind = start["wind"]
-    out["of_which_wind"] = _rate(k, _time_calls(lambda tp: wind.velocity(*tp), rec.wind_in),
-                                 control_hz)
+    def plant_setup() -> Any:
+        env.reset(seed=seed)
+        return plant.step
 
-    sensors = start["sensors"]
-    out["sensors"] = _rate(k, _time_calls(sensors.measure, rec.truth), control_hz)
+    timed("plant_step", plant_setup, [a[None, :] for a in rec.actions])
+    out["plant_step"]["replay_matches_closed_loop"] = bool(
+        np.array_equal(plant.state.pos, rec.truth[-1].pos))
 
-    ctrl = CONTROLLERS[ctrl_name]()
-    ctrl.reset(1)
-    out["controller_act"] = _rate(k, _time_calls(ctrl.act, rec.obs), control_hz)
+    def wind_setup() -> Any:
+        w = copy.deepcopy(start["wind"])
+        return lambda tp: w.velocity(*tp)
+
+    timed("of_which_wind", wind_setup, rec.wind_in)
+    timed("sensors", lambda: copy.deepcopy(start["sensors"]).measure, rec.truth)
+
+    def ctrl_setup() -> Any:
+        ctrl = CONTROLLERS[ctrl_name]()
+        ctrl.reset(1)
+        return ctrl.act
+
+    timed("controller_act", ctrl_setup, rec.obs)
 
     # env bookkeeping: env.step with stub plant and sensors (+ controller_observation)
-    env.reset(seed=start["env_seed"])
-    base.plant = _PlantStub(rec, base.plant)
-    base.sensors = _SensorStub(rec)
+    real_plant, real_sensors = base.plant, base.sensors
 
-    def book(a: np.ndarray) -> None:
-        base.controller_observation  # noqa: B018  (what the loop reads every tick)
-        env.step(a)
+    def book_setup() -> Any:
+        base.plant, base.sensors = real_plant, real_sensors
+        env.reset(seed=seed)
+        base.plant = _PlantStub(rec, real_plant)
+        base.sensors = _SensorStub(rec)
 
-    out["env_bookkeeping"] = _rate(k, _time_calls(book, rec.actions), control_hz)
+        def book(a: np.ndarray) -> None:
+            base.controller_observation  # noqa: B018  (what the loop reads every tick)
+            env.step(a)
+
+        return book
+
+    timed("env_bookkeeping", book_setup, rec.actions)
     env.close()
     out["sum_of_layers_us_per_tick"] = round(sum(
         out[x]["us_per_tick"] for x in ("plant_step", "sensors", "controller_act",
@@ -246,28 +284,34 @@ def layers(task: str, ctrl_name: str, rec: _Recorder, start: dict[str, Any]) -> 
     return out
 
 
-def raw_physics(task: str, rec: _Recorder, start: dict[str, Any]) -> dict[str, Any]:
+def raw_physics(task: str, rec: _Recorder, start: dict[str, Any],
+                repeats: int) -> dict[str, Any]:
     """mj_step x substeps per tick of the same model and start, ctrl = Tmax u (recorded)."""
     env = _make(task)
     base = env.unwrapped
     env.reset(seed=start["env_seed"])
     plant = base.plant
     m = plant.model
-    d = mujoco.MjData(m)
-    d.qpos[:] = start["qpos"]
-    d.qvel[:] = start["qvel"]
     nsub = plant.n_substeps
     ctrl = [np.asarray(s.motors[0] * base.vehicle.Tmax) for s in rec.truth]
     step = mujoco.mj_step
-    t0 = time.perf_counter()
-    for c in ctrl:
-        d.ctrl[:] = c
-        for _ in range(nsub):
-            step(m, d)
-    secs = time.perf_counter() - t0
+
+    def setup() -> Any:
+        d = mujoco.MjData(m)
+        d.qpos[:] = start["qpos"]
+        d.qvel[:] = start["qvel"]
+
+        def tick(c: np.ndarray) -> None:
+            d.ctrl[:] = c
+            for _ in range(nsub):
+                step(m, d)
+
+        return tick
+
+    best, runs = _best_of(setup, ctrl, repeats)
     env.close()
     return {"layer": "raw_physics", "substeps_per_tick": nsub,
-            "physics_dt_s": plant.physics_dt, **_rate(len(ctrl), secs, base.control_hz)}
+            "physics_dt_s": plant.physics_dt, **_rate(len(ctrl), best, base.control_hz, runs)}
 
 
 # ------------------------------------------------------------------ memory (target 4)
@@ -321,6 +365,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap.add_argument("--task", default="hover", choices=sorted(ENV_IDS))
     ap.add_argument("--controllers", default="smc,pid")
     ap.add_argument("--ticks", type=int, default=None, help="timed ticks per controller")
+    ap.add_argument("--repeats", type=int, default=None,
+                    help="timed runs per row, the best is reported (default 3; --quick 1)")
     ap.add_argument("--rss-n", type=int, default=None, help="vehicles of the RSS row (1024)")
     ap.add_argument("--rss-child", type=int, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--rss-steps", type=int, default=20, help=argparse.SUPPRESS)
@@ -331,6 +377,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         print(json.dumps(r))
         return r
     ticks = args.ticks if args.ticks is not None else (60 if args.quick else 3000)
+    repeats = args.repeats if args.repeats is not None else (1 if args.quick else 3)
     warmup = 10 if args.quick else 200
     rss_n = args.rss_n if args.rss_n is not None else (16 if args.quick else 1024)
     from quadsmc_gym.kernels import kernels_enabled
@@ -340,11 +387,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "backend": "mujoco", "quick": args.quick, "machine": machine(),
         "kernels": "numba" if kernels_enabled() else "numpy",
         "target": "full tick >= 25k ticks/s (100x real time), within ~2x raw physics",
+        "timing": "each row: the best of --repeats runs (all runs listed), after a warm-up",
         "controllers": {}}
     for name in [c for c in args.controllers.split(",") if c]:
-        full, rec, start = closed_loop(args.task, name, ticks, warmup)
-        lay = layers(args.task, name, rec, start)
-        raw = raw_physics(args.task, rec, start)
+        full, rec, start = closed_loop(args.task, name, ticks, warmup, repeats)
+        lay = layers(args.task, name, rec, start, repeats)
+        raw = raw_physics(args.task, rec, start, repeats)
         row = {"full_tick": full, "layers": lay, "raw_physics": raw,
                "full_over_raw": round(full["us_per_tick"] / raw["us_per_tick"], 2)
                if raw["us_per_tick"] else None,

@@ -6,8 +6,10 @@ room turbulence, VIO/IMU sensor noise), resets it with a seed, and steps it for 
 with (a) a fixed motor command (the hover throttle on every motor) and (b) random actions drawn
 beforehand (uniform in the action space; they crash vehicles, so autoresets are part of the
 work). Reported: vector steps per second and sub-env steps per second (N x vector steps/s).
-As references: the single env (``gym.make``) and Gymnasium's ``SyncVectorEnv`` of N single envs
-(N <= 64).
+As references: the single env (``gym.make``), Gymnasium's ``SyncVectorEnv`` of N single envs
+(N <= 64), and for MuJoCo the raw physics of the same scene (:func:`bench_raw_mujoco`: the
+fixed-action run's motor factors replayed with ``mujoco.batch`` / ``mj_step`` and nothing else;
+the vector row's ``fraction_of_raw`` divides by the faster raw variant).
 
 Usage::
 
@@ -115,6 +117,61 @@ def bench_vector(backend: str, n: int, kind: str, budget_s: float, min_steps: in
             "episodes_ended": ended[0], "reset_s": round(reset_s, 4)}
 
 
+def bench_raw_mujoco(n: int, steps: int) -> dict[str, Any]:
+    """The physics limit of the MuJoCo rows: the vector env's own model and start, replaying
+    the applied motor factors of ``steps`` fixed-action vector steps (``ctrl = Tmax u`` once per
+    tick, nothing else) with ``mujoco.batch`` (``Batch.step(nstep=substeps)``, and ``substeps``
+    calls of ``Batch.step()`` as the plant makes them) or ``mj_step`` for N = 1."""
+    import mujoco
+
+    env = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point",
+                       backend="mujoco")
+    env.reset(seed=0)
+    plant = env.unwrapped.plants[0]
+    q0, v0 = plant._qpos.copy(), plant._qvel.copy()
+    a = np.full((n, 4), S500.hover_throttle)
+    ctrl_seq = []
+    for _ in range(steps):
+        env.step(a)
+        ctrl_seq.append(plant.state.motors * S500.Tmax)
+    m, nsub = plant.model, plant.n_substeps
+    env.close()
+    out: dict[str, Any] = {"kind": "raw mujoco", "backend": "mujoco", "num_envs": n,
+                           "actions": "fixed (replayed)", "steps": steps, "substeps": nsub}
+
+    def rate(label: str, secs: float) -> None:
+        out[f"{label}_env_steps_per_s"] = round(n * steps / secs, 1)
+        out[f"{label}_us_per_env_step"] = round(1e6 * secs / (n * steps), 2)
+
+    if n == 1:
+        d = mujoco.MjData(m)
+        d.qpos[:], d.qvel[:] = q0[0], v0[0]
+        t0 = time.perf_counter()
+        for c in ctrl_seq:
+            d.ctrl[:] = c[0]
+            for _ in range(nsub):
+                mujoco.mj_step(m, d)
+        rate("mj_step", time.perf_counter() - t0)
+        return out
+    from mujoco.batch import Batch
+
+    for label in ("nstep", "per_substep"):
+        b = Batch(m, n, 0)
+        qpos, qvel, ctrl = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
+        b.reset(stage=mujoco.mjtStage.mjSTAGE_NONE)
+        qpos[:], qvel[:] = q0, v0
+        t0 = time.perf_counter()
+        for c in ctrl_seq:
+            ctrl[:] = c
+            if label == "nstep":
+                b.step(nstep=nsub)
+            else:
+                for _ in range(nsub):
+                    b.step()
+        rate(label, time.perf_counter() - t0)
+    return out
+
+
 def bench_single(backend: str, kind: str, budget_s: float, min_steps: int,
                  max_steps: int) -> dict[str, Any]:
     env = gym.make(ENV_ID, backend=backend)
@@ -207,9 +264,15 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             for n in sizes:
                 result["rows"].append(bench_vector(backend, n, kind, budget, min_steps,
                                                    max_steps))
+                vec = result["rows"][-1]
                 if not args.no_baselines and 1 < n <= 64 and not args.quick:
                     result["rows"].append(bench_sync(backend, n, kind, budget, min_steps,
                                                      max_steps))
+                if backend == "mujoco" and kind == "fixed":
+                    raw = bench_raw_mujoco(n, min(vec["steps"], 3 if args.quick else 200))
+                    best = max(v for k, v in raw.items() if k.endswith("_env_steps_per_s"))
+                    vec["fraction_of_raw"] = round(vec["env_steps_per_s"] / best, 3)
+                    result["rows"].append(raw)
                 print(json.dumps(result["rows"][-1]), file=sys.stderr)
     if args.profile:
         result["profiles"] = []

@@ -61,6 +61,10 @@ from quadsmc_gym.world.sensors import SensorConfig, SensorModel
 __all__ = ["S500FlightVectorEnv"]
 
 _INVALID = REASONS.index("invalid_action")
+# the Reference fields in the reference rows (envs.flight.ReferenceTable)
+_REF_COLUMNS = {"pos": slice(0, 3), "vel": slice(3, 6), "acc": slice(6, 9), "yaw": 9,
+                "yaw_rate": 10, "yaw_acc": 11}
+assert tuple(_REF_COLUMNS) == REF_KEYS
 
 
 @dataclass
@@ -298,7 +302,6 @@ class S500FlightVectorEnv(VectorEnv):
         self._steps[live] += 1
         self._elapsed[~resetting] += 1
         self._update_reference()
-        assert self._ref is not None
         out = self._book.outcome(self._truth_state(), self._ref_rows, motors)
         codes = out[0].astype(np.intp)
         codes[invalid] = _INVALID
@@ -374,7 +377,10 @@ class S500FlightVectorEnv(VectorEnv):
     def controller_observation(self) -> Observation:
         """The current observation of all N sub-envs as a controller's :class:`Observation`
         (full precision, unclipped estimate)."""
-        assert self._ref is not None
+        assert self._ready
+        if self._ref is None:
+            self._ref = reference_from_rows(float(self._steps.min()) / self.control_hz,
+                                            self._ref_rows)
         e = self._est
         state = State(t=0.0, pos=e[0].copy(), vel=e[1].copy(), euler=e[2].copy(),
                       rates=e[3].copy(), motors=self._est_motors.copy())
@@ -478,8 +484,7 @@ class S500FlightVectorEnv(VectorEnv):
         if self._refs.trajectory is not self.trajectory:  # the attribute was replaced
             self._refs = ReferenceTable(self.trajectory, self.control_hz, self.max_steps)
         self._ref_rows = self._refs.rows(self._steps)
-        self._ref = reference_from_rows(float(self._steps.min()) / self.control_hz,
-                                        self._ref_rows)
+        self._ref = None  # the Reference object is built when asked for (controller_observation)
 
     def _motors_from_actions(self, actions: Any, skip: np.ndarray
                              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -496,16 +501,15 @@ class S500FlightVectorEnv(VectorEnv):
             return np.zeros((n, 4)), invalid, messages
         if a.shape != (n, 4):
             raise ValueError(f"actions must have shape ({n}, 4), got {np.shape(actions)}")
-        raw = a
         cmd, finite, outside = commands_from_actions(a, self.action_type, self.vehicle,
                                                      self._book.kernels)
         invalid = (~finite | outside) & ~skip
         tol = MOTOR_CLIP_TOLERANCE
         for i in np.flatnonzero(invalid).tolist():
             if not finite[i]:
-                messages[i] = f"non-finite action {raw[i].tolist()}"
+                messages[i] = f"non-finite action {a[i].tolist()}"
             else:
-                messages[i] = (f"action {raw[i].tolist()} outside the action space (beyond the "
+                messages[i] = (f"action {a[i].tolist()} outside the action space (beyond the "
                                f"clipping tolerance {tol})")
         bad = invalid | skip
         motors = np.where(bad[:, None], 0.0, cmd) if bad.any() else cmd.copy()
@@ -523,7 +527,6 @@ class S500FlightVectorEnv(VectorEnv):
         """The vector info (see the class docstring). ``reset_rows`` carry reset infos
         (commanded motors 0, no reward terms); with ``terms`` None only they are present."""
         n = self.num_envs
-        assert self._ref is not None
         present = np.ones(n, dtype=bool)
         if terms is None:
             present = np.zeros(n, dtype=bool)
@@ -532,7 +535,7 @@ class S500FlightVectorEnv(VectorEnv):
         cmd[reset_rows] = 0.0
         cmd[invalid] = 0.0
         tr = self._truth
-        ref = self._ref
+        rows = self._ref_rows
 
         def masked(values: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, Any]:
             out: dict[str, Any] = {}
@@ -551,7 +554,7 @@ class S500FlightVectorEnv(VectorEnv):
         }, present)
         info["truth"] = masked({k: tr[k].copy() for k in STATE_KEYS}, present)
         info["_truth"] = present.copy()
-        info["reference"] = masked({k: np.array(getattr(ref, k), copy=True) for k in REF_KEYS},
+        info["reference"] = masked({k: rows[:, sl].copy() for k, sl in _REF_COLUMNS.items()},
                                    present)
         info["_reference"] = present.copy()
         info.update(masked({"payload_pos": tr["payload_pos"].copy(),
