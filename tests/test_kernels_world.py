@@ -438,3 +438,26 @@ def test_copies_keep_working_on_both_paths(monkeypatch):
                 _same(s.measure(st).pos, s2.measure(st).pos, (numpy_path, k))
                 _same(f.velocity(tick * 0.004, p), f2.velocity(tick * 0.004, p), (numpy_path, k))
             s, f = s2, f2
+
+
+def test_non_finite_truth_propagates_as_in_the_reference(monkeypatch):
+    # a diverged vehicle (NaN / inf truth) must not upset the others and must read the same
+    # non-finite estimate on both paths (the controllers flag it as bad_obs)
+    def make():
+        s = SensorModel(SensorConfig(latency_ticks=2))
+        s.reset(3, 5)
+        return s
+
+    a, b = make(), _numpy_path(monkeypatch, make)
+    rng = np.random.default_rng(9)
+    for k in range(20):
+        st = _truth(rng, 3, k * 0.004)
+        if k >= 5:
+            st.pos[1, 0] = np.nan
+            st.euler[1, 2] = np.inf
+        ea = a.measure(st)
+        with np.errstate(invalid="ignore"):  # numpy warns about inf - inf; the kernel does not
+            eb = b.measure(st)
+        for f in ("pos", "vel", "euler", "rates"):
+            np.testing.assert_array_equal(getattr(ea, f), getattr(eb, f), err_msg=f)
+        assert np.isfinite(ea.pos[[0, 2]]).all()
