@@ -258,7 +258,8 @@ class SensorModel:
         self._euler_unwrapped = fs[:, 7 + 2 * nf:10 + 2 * nf]
 
     def __getstate__(self) -> dict[str, Any]:
-        # a copy (pickle, deepcopy) must keep the views of _fs views: rebuilt in __setstate__
+        # a copy (pickle, deepcopy) would turn the views of _fs into arrays of their own: they
+        # are left out and made again from the copied _fs
         return {k: v for k, v in self.__dict__.items() if k not in self._FS_VIEWS}
 
     def __setstate__(self, state: dict[str, Any]) -> None:
