@@ -105,6 +105,7 @@ class _Recorder:
         self.estimate: list[Any] = []
         self.wind_in: list[tuple[Any, np.ndarray]] = []
         self.last_wind: list[np.ndarray] = []
+        self.substeps: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # ctrl, qfrc, xfrc
 
 
 def closed_loop(task: str, ctrl_name: str, ticks: int, warmup: int, repeats: int,
@@ -168,6 +169,23 @@ def closed_loop(task: str, ctrl_name: str, ticks: int, warmup: int, repeats: int
             return getattr(wind, name)
 
     plant.wind = _Spy()
+    start["data"] = copy.copy(plant.get_data(0))  # the MjData at the episode's start
+
+    def spy_step(m: Any, d: Any) -> None:  # the inputs of every mj_step
+        rec.substeps.append((d.ctrl.copy(), d.qfrc_applied.copy(), d.xfrc_applied.copy()))
+        mujoco.mj_step(m, d)
+
+    import quadsmc_gym.plant.mujoco_plant as mp
+
+    class _MujocoSpy:  # the numpy path calls mujoco.mj_step through the plant module
+        mj_step = staticmethod(spy_step)
+
+        def __getattr__(self, name: str) -> Any:
+            return getattr(mujoco, name)
+
+    mp.mujoco = _MujocoSpy()  # type: ignore[assignment]
+    if getattr(plant, "_step_fn", None) is not None:  # the compiled path's bound mj_step
+        plant._step_fn = lambda: spy_step(plant.model, plant._data)
     for _ in range(ticks):
         ob = base.controller_observation
         rec.obs.append(copy.deepcopy(ob))
@@ -180,6 +198,8 @@ def closed_loop(task: str, ctrl_name: str, ticks: int, warmup: int, repeats: int
         if te or tr:
             break
     plant.wind = wind
+    mp.mujoco = mujoco
+    start["final_qpos"] = plant.get_data(0).qpos.copy()
     env.close()
     return full, rec, start
 
@@ -286,32 +306,64 @@ def layers(task: str, ctrl_name: str, rec: _Recorder, start: dict[str, Any],
 
 def raw_physics(task: str, rec: _Recorder, start: dict[str, Any],
                 repeats: int) -> dict[str, Any]:
-    """mj_step x substeps per tick of the same model and start, ctrl = Tmax u (recorded)."""
+    """The same physics with nothing around it: the closed loop's own ``mj_step`` inputs
+    (``ctrl``, ``qfrc_applied``, ``xfrc_applied`` of every substep) replayed from its start
+    ``MjData``, so the replay flies the very same states (checked). Two rows: a Python loop of
+    ``mj_step`` (three array copies + the call per substep: the limit of any Python plant that
+    steps per substep) and ``mujoco.rollout`` (the same steps in one C call)."""
+    from mujoco import rollout
+
     env = _make(task)
     base = env.unwrapped
-    env.reset(seed=start["env_seed"])
     plant = base.plant
     m = plant.model
     nsub = plant.n_substeps
-    ctrl = [np.asarray(s.motors[0] * base.vehicle.Tmax) for s in rec.truth]
+    ticks = len(rec.substeps) // nsub
     step = mujoco.mj_step
+    holder: dict[str, Any] = {}
 
     def setup() -> Any:
-        d = mujoco.MjData(m)
-        d.qpos[:] = start["qpos"]
-        d.qvel[:] = start["qvel"]
+        d = copy.copy(start["data"])
+        holder["d"] = d
+        ctrl, qfrc, xfrc = d.ctrl, d.qfrc_applied, d.xfrc_applied
 
-        def tick(c: np.ndarray) -> None:
-            d.ctrl[:] = c
-            for _ in range(nsub):
-                step(m, d)
+        def substep(x: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
+            ctrl[:] = x[0]
+            qfrc[:] = x[1]
+            xfrc[:] = x[2]
+            step(m, d)
 
-        return tick
+        return substep
 
-    best, runs = _best_of(setup, ctrl, repeats)
+    best, runs = _best_of(setup, rec.substeps, repeats, warm=2 * nsub)
+    same = bool(np.array_equal(holder["d"].qpos, start["final_qpos"]))
+    out: dict[str, Any] = {"layer": "raw_physics", "substeps_per_tick": nsub,
+                           "physics_dt_s": plant.physics_dt,
+                           "mj_step_loop": {**_rate(ticks, best, base.control_hz, runs),
+                                            "replay_matches_closed_loop": same}}
+    # mujoco.rollout: the same inputs as control vectors, one C call
+    spec = (mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_QFRC_APPLIED
+            | mujoco.mjtState.mjSTATE_XFRC_APPLIED)
+    controls = np.array([np.concatenate([c, q, x.ravel()]) for c, q, x in rec.substeps])
+    d0 = start["data"]
+    full = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    state0 = np.empty(mujoco.mj_stateSize(m, full))
+    mujoco.mj_getState(m, d0, state0, full)
+    data = mujoco.MjData(m)
+    runs = []
+    for _ in range(repeats + 1):  # the first run warms up
+        t0 = time.perf_counter()
+        states, _ = rollout.rollout(m, data, state0[None], controls[None], control_spec=spec,
+                                    initial_warmstart=d0.qacc_warmstart[None])
+        runs.append(time.perf_counter() - t0)
+    qpos_end = states[0, -1, 1:1 + m.nq]  # FULLPHYSICS: time, qpos, qvel, ...
+    out["rollout"] = {**_rate(ticks, min(runs[1:]), base.control_hz, runs[1:]),
+                      "replay_matches_closed_loop": bool(np.array_equal(qpos_end,
+                                                                         start["final_qpos"]))}
+    out.update({k: out["mj_step_loop"][k] for k in ("ticks", "ticks_per_s", "us_per_tick",
+                                                     "x_real_time")})
     env.close()
-    return {"layer": "raw_physics", "substeps_per_tick": nsub,
-            "physics_dt_s": plant.physics_dt, **_rate(len(ctrl), best, base.control_hz, runs)}
+    return out
 
 
 # ------------------------------------------------------------------ memory (target 4)
