@@ -6,16 +6,17 @@ time, so every word, uniform and normal is bit-identical to the reference:
 * word j of the stream with key K is ``mix64(K + (j + 1) G)`` in wrap-around uint64 arithmetic
   (:func:`word`), the uniform ``((w >> 11) + 0.5) 2^-53`` (:func:`unit`);
 * Box-Muller normals ``sqrt(-2 ln u1) (cos, sin)(2 pi u2)`` with the angle table of the
-  reference (:func:`unit_circle`: the same +, *, floor in the same order; LLVM does not contract
-  them into fused multiply-adds without fastmath).
+  reference (:func:`circle_times`: the same +, *, floor in the same order as
+  ``random_streams._unit_circle``; LLVM does not contract them into fused multiply-adds without
+  fastmath, and its vectorised loops do the same IEEE operations per element).
 
 The one float transform that cannot be reproduced in a kernel is the logarithm: numpy's float64
 ``log`` is its own SIMD implementation on x86-64 with AVX-512 (SVML), which differs from libm's
 ``log`` (what a kernel calls) by one ulp in about 0.35 % of arguments. The normals are therefore
 drawn in three steps: :func:`radius_uniforms` writes the radius uniforms, the caller applies
 ``np.log`` in place (elementwise, so a vehicle's value does not depend on the batch), and
-:func:`box_muller` (or a fused per-tick kernel calling :func:`normal_pair`) finishes. The square
-root is IEEE-exact in both.
+:func:`box_muller` (or a fused per-tick kernel calling :func:`normal_block`) finishes. The
+square root is IEEE-exact in both.
 
 Row selections arrive as int64 index arrays (negative indices count from the end, as in numpy);
 a row listed twice draws the same words twice and advances its counter once (numpy's fancy
@@ -47,8 +48,8 @@ from quadsmc_gym.random_streams import (
     _U53,
 )
 
-__all__ = ["box_muller", "circle_times", "inline", "mix64", "normal_block", "normal_pair",
-           "radius_uniforms", "uniforms", "unit", "unit_circle", "word", "words"]
+__all__ = ["box_muller", "circle_times", "inline", "mix64", "normal_block", "radius_uniforms",
+           "uniforms", "unit", "word", "words"]
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -97,43 +98,6 @@ def unit(w):  # type: ignore[no-untyped-def]
     return u
 
 
-@inline
-def unit_circle(u):  # type: ignore[no-untyped-def]
-    """(cos, sin)(2 pi u) through the reference's table and polynomials (same op order)."""
-    y = u * TABLE
-    a = math.floor(y)
-    d = y - a
-    d *= REM_SCALE
-    idx = np.int64(a)
-    d2 = d * d
-    sd = d2 * C120
-    sd -= C6
-    sd *= d2
-    sd += 1.0
-    sd *= d
-    cd = d2 * C24
-    cd -= 0.5
-    cd *= d2
-    cd += 1.0
-    ca = COS_TAB[idx]
-    sa = SIN_TAB[idx]
-    c = ca * cd
-    c -= sa * sd
-    s = sa * cd
-    s += ca * sd
-    return c, s
-
-
-@inline
-def normal_pair(key, ctr, m, j, log_u):  # type: ignore[no-untyped-def]
-    """Box-Muller pair j (0 <= j < m) of a draw of 2m words starting after counter ``ctr``:
-    ``log_u`` is ``np.log`` of the radius uniform (word j); the angle is word m + j.
-    Returns (normal j, normal m + j)."""
-    r = math.sqrt(log_u * -2.0)
-    c, s = unit_circle(unit(word(key, ctr + np.uint64(m + j + 1))))
-    return c * r, s * r
-
-
 @njit
 def radius_uniforms(keys, counters, rows, u):  # type: ignore[no-untyped-def]
     """u[i, j] = uniform of word j of stream rows[i] (counters not advanced); u (R, m)."""
@@ -150,8 +114,8 @@ def radius_uniforms(keys, counters, rows, u):  # type: ignore[no-untyped-def]
 
 @inline
 def circle_times(u, rad):  # type: ignore[no-untyped-def]
-    """(cos, sin)(2 pi u) * rad, the table arithmetic of :func:`unit_circle` written out (this
-    form vectorises)."""
+    """(cos, sin)(2 pi u) * rad: ``random_streams._unit_circle``'s table and polynomials, op for
+    op, times the radius (in a plain loop over pairs this vectorises, with gathers)."""
     y = u * TABLE
     a = math.floor(y)
     d = (y - a) * REM_SCALE
