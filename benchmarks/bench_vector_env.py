@@ -7,9 +7,10 @@ with (a) a fixed motor command (the hover throttle on every motor) and (b) rando
 beforehand (uniform in the action space; they crash vehicles, so autoresets are part of the
 work). Reported: vector steps per second and sub-env steps per second (N x vector steps/s).
 As references: the single env (``gym.make``), Gymnasium's ``SyncVectorEnv`` of N single envs
-(N <= 64), and for MuJoCo the raw physics of the same scene (:func:`bench_raw_mujoco`: the
-fixed-action run's motor factors replayed with ``mujoco.batch`` / ``mj_step`` and nothing else;
-the vector row's ``fraction_of_raw`` divides by the faster raw variant).
+(N <= 64), and for MuJoCo the raw physics of the same scene and states
+(:func:`bench_raw_mujoco`: the plant's own ``mj_step`` inputs replayed with ``mujoco.batch`` /
+``mj_step`` and nothing else, beside the vector env timed over the same window:
+``fraction_of_raw``).
 
 Usage::
 
@@ -117,57 +118,119 @@ def bench_vector(backend: str, n: int, kind: str, budget_s: float, min_steps: in
             "episodes_ended": ended[0], "reset_s": round(reset_s, 4)}
 
 
-def bench_raw_mujoco(n: int, steps: int) -> dict[str, Any]:
-    """The physics limit of the MuJoCo rows: the vector env's own model and start, replaying
-    the applied motor factors of ``steps`` fixed-action vector steps (``ctrl = Tmax u`` once per
-    tick, nothing else) with ``mujoco.batch`` (``Batch.step(nstep=substeps)``, and ``substeps``
-    calls of ``Batch.step()`` as the plant makes them) or ``mj_step`` for N = 1."""
+def bench_raw_mujoco(n: int, steps: int, warmup: int = 3) -> dict[str, Any]:
+    """The physics limit of a fixed-action MuJoCo row, over one window of ``steps`` vector
+    steps after ``warmup`` (the timed row's window: same scene, same states):
+
+    * ``vector_same_window``: the vector env timed over exactly that window;
+    * ``raw_per_substep``: the plant's own inputs of every substep in that window (``ctrl`` and
+      ``qfrc_applied``, recorded from a twin env) replayed from the window's start state with
+      one ``Batch.step()`` per substep (``mj_step`` for N = 1), nothing else;
+    * ``raw_nstep``: the tick's first-substep ``ctrl`` and ``qfrc_applied`` held over the tick,
+      one ``Batch.step(nstep=substeps)`` per tick (N > 1).
+
+    ``fraction_of_raw`` of the timed row divides by the faster raw variant."""
     import mujoco
 
-    env = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point",
-                       backend="mujoco")
-    env.reset(seed=0)
-    plant = env.unwrapped.plants[0]
-    q0, v0 = plant._qpos.copy(), plant._qvel.copy()
     a = np.full((n, 4), S500.hover_throttle)
-    ctrl_seq = []
+
+    def make() -> Any:
+        env = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point",
+                           backend="mujoco")
+        env.reset(seed=0)
+        for _ in range(warmup):
+            env.step(a)
+        return env
+
+    env = make()
+    t0 = time.perf_counter()
     for _ in range(steps):
         env.step(a)
-        ctrl_seq.append(plant.state.motors * S500.Tmax)
+    same_window = time.perf_counter() - t0
+    env.close()
+
+    env = make()  # the twin: record the plant's inputs of every substep
+    plant = env.unwrapped.plants[0]
     m, nsub = plant.model, plant.n_substeps
+    q0, v0 = plant._qpos.copy(), plant._qvel.copy()
+    inputs: list[tuple[np.ndarray, np.ndarray]] = []
+    stepper = plant._data if n == 1 else plant._batch
+
+    def recorded_step() -> None:
+        inputs.append((plant._ctrl.copy(), plant._qfrc.copy()))
+        if n == 1:
+            mujoco.mj_step(m, plant._data)
+        else:
+            stepper.step()
+
+    class _Proxy:  # the plant steps through _step_fn (compiled path) or _batch (numpy path)
+        def step(self, nstep: int = 1) -> None:
+            for _ in range(nstep):
+                recorded_step()
+
+        def __getattr__(self, name: str) -> Any:
+            return getattr(stepper, name)
+
+    import quadsmc_gym.plant.mujoco_plant as mp
+
+    class _MujocoProxy:  # the numpy path of N = 1 calls mujoco.mj_step through the module
+        @staticmethod
+        def mj_step(model: Any, data: Any) -> None:
+            recorded_step()
+
+        def __getattr__(self, name: str) -> Any:
+            return getattr(mujoco, name)
+
+    if n > 1:
+        plant._batch = _Proxy()
+    if getattr(plant, "_step_fn", None) is not None:
+        plant._step_fn = recorded_step
+    elif n == 1:
+        mp.mujoco = _MujocoProxy()  # type: ignore[assignment]
+    try:
+        for _ in range(steps):
+            env.step(a)
+    finally:
+        mp.mujoco = mujoco
     env.close()
     out: dict[str, Any] = {"kind": "raw mujoco", "backend": "mujoco", "num_envs": n,
-                           "actions": "fixed (replayed)", "steps": steps, "substeps": nsub}
+                           "actions": "fixed (replayed)", "steps": steps, "substeps": nsub,
+                           "warmup_steps": warmup}
 
     def rate(label: str, secs: float) -> None:
         out[f"{label}_env_steps_per_s"] = round(n * steps / secs, 1)
         out[f"{label}_us_per_env_step"] = round(1e6 * secs / (n * steps), 2)
 
+    rate("vector_same_window", same_window)
     if n == 1:
         d = mujoco.MjData(m)
         d.qpos[:], d.qvel[:] = q0[0], v0[0]
+        ctrl, qfrc = d.ctrl, d.qfrc_applied
         t0 = time.perf_counter()
-        for c in ctrl_seq:
-            d.ctrl[:] = c[0]
-            for _ in range(nsub):
-                mujoco.mj_step(m, d)
-        rate("mj_step", time.perf_counter() - t0)
+        for c, q in inputs:
+            ctrl[:] = c[0]
+            qfrc[:] = q[0]
+            mujoco.mj_step(m, d)
+        rate("raw_per_substep", time.perf_counter() - t0)
         return out
     from mujoco.batch import Batch
 
-    for label in ("nstep", "per_substep"):
+    for label in ("raw_per_substep", "raw_nstep"):
         b = Batch(m, n, 0)
-        qpos, qvel, ctrl = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
+        qpos, qvel, ctrl, qfrc = (b.bind(f) for f in ("qpos", "qvel", "ctrl", "qfrc_applied"))
         b.reset(stage=mujoco.mjtStage.mjSTAGE_NONE)
         qpos[:], qvel[:] = q0, v0
         t0 = time.perf_counter()
-        for c in ctrl_seq:
-            ctrl[:] = c
-            if label == "nstep":
+        if label == "raw_per_substep":
+            for c, q in inputs:
+                ctrl[:] = c
+                qfrc[:] = q
+                b.step()
+        else:
+            for c, q in inputs[::nsub]:
+                ctrl[:] = c
+                qfrc[:] = q
                 b.step(nstep=nsub)
-            else:
-                for _ in range(nsub):
-                    b.step()
         rate(label, time.perf_counter() - t0)
     return out
 
@@ -269,9 +332,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                     result["rows"].append(bench_sync(backend, n, kind, budget, min_steps,
                                                      max_steps))
                 if backend == "mujoco" and kind == "fixed":
-                    raw = bench_raw_mujoco(n, min(vec["steps"], 3 if args.quick else 200))
-                    best = max(v for k, v in raw.items() if k.endswith("_env_steps_per_s"))
-                    vec["fraction_of_raw"] = round(vec["env_steps_per_s"] / best, 3)
+                    raw = bench_raw_mujoco(n, min(vec["steps"], 3 if args.quick else 300))
+                    best = max(v for k, v in raw.items()
+                               if k.startswith("raw_") and k.endswith("_env_steps_per_s"))
+                    raw["fraction_of_raw"] = round(raw["vector_same_window_env_steps_per_s"]
+                                                   / best, 3)
                     result["rows"].append(raw)
                 print(json.dumps(result["rows"][-1]), file=sys.stderr)
     if args.profile:
