@@ -77,7 +77,8 @@ def _pd(s: State) -> np.ndarray:
     return np.clip(tau @ S500.unmix_matrix.T, 0.0, 1.0)
 
 
-def test_constants_match_the_reference():
+def test_constants_match_the_reference(monkeypatch):
+    monkeypatch.setenv(KERNELS_ENV, "numba")
     assert km.MOTOR_TOL == MOTOR_CLIP_TOLERANCE
     assert motors_module._EDGE_EPS == 1e-9  # cfg[C_EDGE_EPS] of the plant
     sig = inspect.signature(aero.ground_effect_factor).parameters

@@ -2,6 +2,13 @@
 
 See :class:`S500FlightEnv` for the documentation tables (action and observation spaces, reward,
 starting state, episode end, arguments, version history).
+
+The per-tick pieces the single env and the native vector env (:mod:`quadsmc_gym.envs.vector`)
+share live here: :func:`commands_from_actions` (the action check), :class:`ReferenceTable` (the
+reference at every control tick, tabulated once instead of a trajectory evaluation per tick) and
+:class:`FlightBook` (crash test, reward terms and observation arrays; compiled in
+:mod:`quadsmc_gym.kernels.mujoco`, with :func:`crash_reasons`, :func:`reward_terms` and the numpy
+clip as the reference, ``QUADSMC_KERNELS=numpy``).
 """
 
 from __future__ import annotations

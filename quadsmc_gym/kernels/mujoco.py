@@ -27,6 +27,12 @@ built. So the loads, the motor factors and the positions, velocities and rates o
 the reference's bit for bit; the Euler angles and the ground-effect factor's ``cos`` come from
 libm instead of numpy's SIMD functions (a last-bit difference at most).
 
+Two more kernels do the flight envs' bookkeeping of a tick (backend-independent, here beside the
+plant's because the env's tick is where the plant is called from; the numpy reference is in
+``quadsmc_gym/envs/flight.py``): :func:`flight_outcome` (the termination reason and the reward
+terms of ``crash_reasons`` / ``reward_terms``) and :func:`flight_observation` (the observation's
+clipped arrays). They, too, repeat the reference's operations: the same numbers, bit for bit.
+
 Vehicles are processed one at a time, so a vehicle's numbers do not depend on N or on its place
 in the batch. The live MuJoCo arrays (``qpos``, ``qvel``, ``qfrc_applied``, ``xfrc_applied``,
 ``ctrl``) are C-contiguous for one ``MjData`` and strided views for a ``mujoco.batch.Batch``;
