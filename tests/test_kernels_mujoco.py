@@ -21,7 +21,6 @@ from quadsmc_gym.kernels import KERNELS_ENV
 from quadsmc_gym.kernels import mujoco as km
 from quadsmc_gym.plant import motors as motors_module
 from quadsmc_gym.plant.base import (
-    MOTOR_CLIP_TOLERANCE,
     State,
     check_reset_arrays,
     state_from_arrays,
@@ -79,7 +78,6 @@ def _pd(s: State) -> np.ndarray:
 
 def test_constants_match_the_reference(monkeypatch):
     monkeypatch.setenv(KERNELS_ENV, "numba")
-    assert km.MOTOR_TOL == MOTOR_CLIP_TOLERANCE
     assert motors_module._EDGE_EPS == 1e-9  # cfg[C_EDGE_EPS] of the plant
     sig = inspect.signature(aero.ground_effect_factor).parameters
     p = MujocoPlant()

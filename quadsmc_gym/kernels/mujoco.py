@@ -64,7 +64,7 @@ from quadsmc_gym.kernels import njit
 
 __all__ = ["B_EULER", "B_POS", "B_PPOS", "B_PVEL", "B_RATES", "B_VEL", "C_ACT0", "C_DOF",
            "C_DRAG_COEF", "C_DT", "C_EDGE_EPS", "C_GE", "C_GE_INV_MAX", "C_GE_RADIUS", "C_H",
-           "C_NSUB", "C_PAYLOAD", "C_PBODY", "C_PD", "C_PQ", "C_PWM_PERIOD", "C_QP", "MOTOR_TOL",
+           "C_NSUB", "C_PAYLOAD", "C_PBODY", "C_PD", "C_PQ", "C_PWM_PERIOD", "C_QP",
            "N_CFG", "N_OUTCOME_CFG", "N_PARAMS", "O_AIRBORNE_REF", "O_FLOOR_Z", "O_HALF_X",
            "O_HALF_Y", "O_HEIGHT", "O_HOVER", "O_TILT", "O_WALL_MARGIN", "O_W_ATTITUDE",
            "O_W_CRASH", "O_W_EFFORT", "O_W_POSITION", "PAYLOAD_NONE", "PAYLOAD_ROD",
@@ -125,7 +125,6 @@ RC_OK = 0
 RC_BAD_WIND = 1  # a non-finite wind entry: nothing written
 RC_BAD_HEIGHT = 2  # a non-finite rotor height (ground effect): loads written, motors untouched
 
-MOTOR_TOL = 0.05  # plant.base.MOTOR_CLIP_TOLERANCE (checked equal in the tests)
 
 
 @njit
