@@ -126,7 +126,6 @@ RC_BAD_WIND = 1  # a non-finite wind entry: nothing written
 RC_BAD_HEIGHT = 2  # a non-finite rotor height (ground effect): loads written, motors untouched
 
 
-
 @njit
 def motor_command_ok(cmd: np.ndarray) -> bool:
     """True when every entry of ``cmd`` (N, 4) lies in [0, 1] (so clipping is the identity);
