@@ -10,8 +10,14 @@ and with the offset payload (tendon string, and the rigid-rod variant), as JSON 
   loop with no Python per substep: ``mj_step`` twice per tick for N = 1, ``Batch.step(nstep=2)``
   for N > 1 (so both rows fly about the same states: same contacts, same taut string).
 
-Run: ``python benchmarks/bench_mujoco_plant.py [--quick] [--out FILE] [--nthread K]``.
-Timings on a shared machine are noisy: compare rows of one run, not runs.
+``"kernels"`` says which path ran (``numba``: the compiled per-tick path of
+quadsmc_gym/kernels/mujoco.py, the default; ``numpy``: the reference, ``QUADSMC_KERNELS=numpy``);
+every plant takes one untimed step first (first-call costs). ``first_call`` (a full run, or
+``--compile-time``) times import and the first steps of N = 1 and N = 4 plants with the payload
+in a fresh process, with an empty numba cache (the compile time) and with the cache it wrote.
+
+Run: ``python benchmarks/bench_mujoco_plant.py [--quick] [--out FILE] [--nthread K]
+[--compile-time]``. Timings on a shared machine are noisy: compare rows of one run, not runs.
 """
 
 from __future__ import annotations
@@ -20,13 +26,17 @@ import argparse
 import json
 import os
 import platform
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import mujoco
 import numpy as np
 
+from quadsmc_gym.kernels import kernels_enabled
 from quadsmc_gym.plant.mujoco_plant import MujocoPlant
 from quadsmc_gym.vehicle import S500
 
@@ -53,6 +63,8 @@ def _bench_plant(n: int, payload: str | None, string: str, ticks: int, nthread: 
     """Time MujocoPlant.step; record the applied motor factors for the raw replay."""
     p = MujocoPlant(n=n, payload=payload, string=string, nthread=nthread)
     start, base = _start(n, payload)
+    p.reset(seed=0, pos=start, motors=np.full((n, 4), base))
+    p.step(np.full((n, 4), base))  # untimed: first-call costs
     elapsed = 0.0
     motors = np.empty((ticks, n, 4))
     for done in range(0, ticks, SEGMENT_TICKS):
@@ -106,11 +118,41 @@ def _bench_raw(n: int, payload: str | None, string: str, ticks: int, nthread: in
     return {"seconds": elapsed, "ticks": ticks}
 
 
+_FIRST_CALL = """
+import time
+t0 = time.perf_counter()
+import numpy as np
+from quadsmc_gym.plant.mujoco_plant import MujocoPlant
+t1 = time.perf_counter()
+for n in (1, 4):
+    p = MujocoPlant(n=n, payload="offset", ground_effect=True)
+    p.step(np.zeros((n, 4)))
+print(t1 - t0, time.perf_counter() - t1)
+"""
+
+
+def first_call_times() -> dict[str, Any]:
+    """Seconds to import the plant and to construct + step an N = 1 and an N = 4 plant in a
+    fresh process, with an empty numba cache (the first-call compile time) and with the cache
+    it wrote."""
+    res: dict[str, Any] = {"kernels": "numba" if kernels_enabled() else "numpy"}
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        for key in ("cold_cache", "warm_cache"):
+            proc = subprocess.run([sys.executable, "-c", _FIRST_CALL], env=env, text=True,
+                                  capture_output=True, check=True)
+            imp, first = (float(v) for v in proc.stdout.split())
+            res[key] = {"import_s": round(imp, 3), "construct_and_first_steps_s": round(first, 3)}
+    return res
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="tiny sizes for a CI smoke run")
     ap.add_argument("--out", type=Path, help="also write the JSON here")
     ap.add_argument("--nthread", type=int, default=0, help="Batch threads (0: all CPUs)")
+    ap.add_argument("--compile-time", action="store_true",
+                    help="measure the first-call compile time (default in a full run)")
     args = ap.parse_args(argv)
 
     if args.quick:
@@ -150,6 +192,7 @@ def main(argv: list[str] | None = None) -> int:
     result = {
         "benchmark": "bench_mujoco_plant",
         "quick": args.quick,
+        "kernels": "numba" if kernels_enabled() else "numpy",
         "machine": {
             "platform": platform.platform(),
             "processor": platform.processor() or platform.machine(),
@@ -163,6 +206,8 @@ def main(argv: list[str] | None = None) -> int:
                   "integrator": "Euler"},
         "results": rows,
     }
+    if args.compile_time or not args.quick:
+        result["first_call"] = first_call_times()
     text = json.dumps(result, indent=2)
     print(text)
     if args.out:
