@@ -309,8 +309,10 @@ def test_reference_table_is_the_trajectory_bit_for_bit(task):
         want = np.concatenate([r.pos[0], r.vel[0], r.acc[0], r.yaw, r.yaw_rate, r.yaw_acc])
         np.testing.assert_array_equal(got[j], want, err_msg=f"tick {k}")
         np.testing.assert_array_equal(blocked.row(k)[0], want, err_msg=f"tick {k} (blocked)")
-    with pytest.raises(ValueError, match="whole-flight"):
-        blocked.rows(ticks)
+    np.testing.assert_array_equal(blocked.rows(ticks), got)
+    long = ReferenceTable(traj, hz, ReferenceTable.FULL_MAX_TICKS)  # too long: evaluated
+    np.testing.assert_array_equal(long.rows(ticks), got)
+    assert long._rows.shape[0] < ReferenceTable.FULL_MAX_TICKS
 
 
 @pytest.mark.parametrize("controller", ["smc", "pid"])

@@ -302,21 +302,27 @@ class ReferenceTable:
     trajectory evaluation per tick.
 
     ``block=None`` tabulates the whole flight once (``0 ... max_steps + 1``; later ticks hold the
-    final point, as the trajectory does); an int keeps only ``block`` ticks around the last one
-    asked for (a single env's sequential ticks: small memory per env).
+    final point, as the trajectory does); an int keeps only ``block`` ticks from the last one
+    :meth:`row` missed (a single env's sequential ticks, or a flight too long to tabulate:
+    small memory), and :meth:`rows` then evaluates the distinct ticks asked for.
     """
+
+    FULL_MAX_TICKS = 1 << 16
+    """Longest flight tabulated whole (65536 ticks, 262 s at 250 Hz: 6.3 MB)."""
 
     def __init__(self, trajectory: Trajectory, control_hz: float, max_steps: int,
                  block: int | None = None) -> None:
         self.trajectory = trajectory
         self.control_hz = float(control_hz)
         self._last = int(max_steps) + 1  # every tick beyond is after the end: the final point
+        if block is None and self._last >= self.FULL_MAX_TICKS:
+            block = 4096
         self._block = block
         self._k0 = 0
-        self._rows = self._sample(0, self._last + 1 if block is None else block)
+        self._rows = self._sample(np.arange(0, self._last + 1 if block is None else block))
 
-    def _sample(self, k0: int, count: int) -> np.ndarray:
-        smp = self.trajectory.sample(np.arange(k0, k0 + count) / self.control_hz)
+    def _sample(self, ticks: np.ndarray) -> np.ndarray:
+        smp = self.trajectory.sample(ticks / self.control_hz)
         return np.concatenate([smp.pos, smp.vel, smp.acc, smp.yaw[:, None],
                                smp.yaw_rate[:, None], smp.yaw_acc[:, None]], axis=1)
 
@@ -327,16 +333,16 @@ class ReferenceTable:
             j = min(j, self._last)
         elif not 0 <= j < self._block:
             self._k0 = k
-            self._rows = self._sample(k, self._block)
+            self._rows = self._sample(np.arange(k, k + self._block))
             j = 0
         return self._rows[j:j + 1].copy()
 
     def rows(self, ticks: np.ndarray) -> np.ndarray:
-        """The references of ticks ``ticks`` (N,) int as a fresh (N, 12) array (a whole-flight
-        table only)."""
-        if self._block is not None:
-            raise ValueError("rows() needs a whole-flight table (block=None)")
-        return self._rows[np.minimum(ticks, self._last)]
+        """The references of ticks ``ticks`` (N,) int as a fresh (N, 12) array."""
+        if self._block is None:
+            return self._rows[np.minimum(ticks, self._last)]
+        uniq, inv = np.unique(ticks, return_inverse=True)
+        return self._sample(uniq)[inv]
 
 
 def reference_from_rows(t: float, rows: np.ndarray) -> Reference:
