@@ -383,7 +383,8 @@ TURB_PARAMS = ("sigma", "length_scale", "min_convection_speed", "wall_gain", "wa
 TW_EXP, TW_FAN, TW_LOG, TW_A = 0, 2, 11, 15
 TW_DT, TW_MOVE, TW_MEAN, TW_ROOM, TW_JET, TW_LOW = 17, 18, 19, 20, 21, 22
 TW_NRM = 23  # 23..28: the normals of the OU steps (room n0, n1, n2, jet n0, n1, n2)
-TW_ROWS = 29
+TW_FV = 29  # 29..31: with a jet, 0.0 + the fan's velocity (FanJet.velocity's numbers, + 0.0)
+TW_ROWS = 32
 
 
 @njit
@@ -496,6 +497,11 @@ def turb_mid(p, tp, fp, w):  # type: ignore[no-untyped-def]
                 w[b + 4, i], w[b + 5, i], w[b + 6, i], w[b + 7, i], w[b + 8, i])
             u_jet = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
             w[TW_JET, i] = tp[7] * u_jet
+            # the jet's velocity for a fan + turbulence sum (SumField: 0 + fan + turbulence;
+            # FanJet's all-off zeros are these rows too: 0.0 + 0.0 * v = +0.0)
+            w[TW_FV, i] = 0.0 + v0
+            w[TW_FV + 1, i] = 0.0 + v1
+            w[TW_FV + 2, i] = 0.0 + v2
         if w[TW_MOVE, i] != 0.0:
             dt = w[TW_DT, i]
             w[TW_A, i] = -dt / (tp[1] / npmax(abs(mz), vmin))
@@ -507,13 +513,15 @@ def turb_mid(p, tp, fp, w):  # type: ignore[no-untyped-def]
 
 
 @njit
-def turb_finish(tp, w, xi_r, keys_r, ctr_r, xi_j, keys_j, ctr_j, advance,
+def turb_finish(tp, w, xi_r, keys_r, ctr_r, xi_j, keys_j, ctr_j, advance, add_fan,
                 out):  # type: ignore[no-untyped-def]
     """Phase 3, after exp of the OU rows and log of the uniform rows: the OU steps of the
     advancing rows, xi <- a xi + sqrt(max(1 - a^2, 0)) n with n the stream's next three normals
     (two Box-Muller pairs, the last sine unused; the counters advance by 4), then out (N, 3) =
-    mean + sigma_room xi_room (+ sigma_jet xi_jet). The normals are made for every row in loops
-    over the vehicles (they vectorise); the rows that do not move discard theirs."""
+    mean + sigma_room xi_room (+ sigma_jet xi_jet); add_fan (with a jet): plus the jet's
+    velocity rows TW_FV (the sum 0 + fan + turbulence of SumField, bit for bit). The normals
+    are made for every row in loops over the vehicles (they vectorise); the rows that do not
+    move discard theirs."""
     n = out.shape[0]
     has_jet = tp[15] != 0.0
     if advance:
@@ -552,6 +560,10 @@ def turb_finish(tp, w, xi_r, keys_r, ctr_r, xi_j, keys_j, ctr_j, advance,
             o0 += jet * xi_j[i, 0]
             o1 += jet * xi_j[i, 1]
             o2 += jet * xi_j[i, 2]
+        if add_fan and has_jet:
+            o0 = w[TW_FV, i] + o0
+            o1 = w[TW_FV + 1, i] + o1
+            o2 = w[TW_FV + 2, i] + o2
         out[i, 0] = o0
         out[i, 1] = o1
         out[i, 2] = o2

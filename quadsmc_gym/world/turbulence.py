@@ -325,9 +325,13 @@ class ChamberTurbulence(WindField):
                 return v
         return self._velocity_numpy(t, pos)
 
-    def _velocity_kernel(self, t: float | np.ndarray, pos: np.ndarray) -> np.ndarray | None:
+    def _velocity_kernel(self, t: float | np.ndarray, pos: np.ndarray,
+                         add_fan: bool = False) -> np.ndarray | None:
         """:meth:`velocity` through the kernels; None where the call needs the numpy path
-        (unusual or bad input: it raises the errors, no state was touched)."""
+        (unusual or bad input: it raises the errors, no state was touched). ``add_fan`` (with
+        a jet): return ``0 + jet.velocity(t, pos) + velocity(t, pos)``, the numbers of
+        ``jet + self`` (:class:`~quadsmc_gym.world.wind.SumField`), from the jet evaluation
+        the turbulence makes anyway."""
         n = self._n
         room, jet = self._room, self._jet
         if (type(pos) is not np.ndarray or pos.dtype is not _F64 or pos.shape != (n, 3)
@@ -365,7 +369,7 @@ class ChamberTurbulence(WindField):
             np.log(lu, out=lu)
         out = np.empty((n, 3))
         _kw.turb_finish(tp, w, room.xi, rs.keys, rs.counters, jet.xi, js.keys, js.counters,
-                        advance, out)
+                        advance, add_fan, out)
         return out
 
     def _velocity_numpy(self, t: float | np.ndarray, pos: np.ndarray) -> np.ndarray:

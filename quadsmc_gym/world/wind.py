@@ -100,6 +100,21 @@ def _all_finite(p: np.ndarray) -> bool:
 
 
 _check_pos = check_pos
+_FUSABLE: tuple[type, type] | None = None
+
+
+def _fusable(fan: Any, turb: Any) -> bool:
+    """Whether ``fan + turb`` (``turb.jet is fan``) can run as one compiled turbulence pass:
+    exactly a :class:`~quadsmc_gym.world.fan.FanJet` and a
+    :class:`~quadsmc_gym.world.turbulence.ChamberTurbulence`, both on the kernel path."""
+    global _FUSABLE
+    if _FUSABLE is None:
+        from quadsmc_gym.world.fan import FanJet
+        from quadsmc_gym.world.turbulence import ChamberTurbulence
+
+        _FUSABLE = (FanJet, ChamberTurbulence)
+    return (type(fan) is _FUSABLE[0] and type(turb) is _FUSABLE[1]
+            and fan.__dict__.get("_kern", False) and turb.__dict__.get("_kern", False))
 
 
 def check_time(t: Time, n: int | None = None) -> Time:
@@ -332,9 +347,16 @@ class SumField(WindField):
                 raise ValueError(f"SumField.fields must be WindField instances, got {f!r}")
 
     def velocity(self, t: Time, pos: np.ndarray) -> np.ndarray:
+        fs = self.fields
+        if len(fs) == 2 and getattr(fs[1], "jet", None) is fs[0] and _fusable(fs[0], fs[1]):
+            # fan + turbulence around that fan (the wind scenarios): the turbulence evaluates
+            # the jet anyway; one kernel pass gives 0 + fan + turbulence, bit for bit
+            v = fs[1]._velocity_kernel(t, pos, True)
+            if v is not None:
+                return v
         p = _check_pos(pos)
         out = np.zeros_like(p)
-        for f in self.fields:
+        for f in fs:
             out += f.velocity(t, p)
         return out
 
