@@ -16,7 +16,7 @@ it, and its internal state (filters, integrators, observer) is left as it was.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -26,7 +26,7 @@ from quadsmc_gym.trajectories import Reference
 from quadsmc_gym.vehicle import S500, VehicleParams
 
 __all__ = ["Controller", "ObsArrays", "Observation", "PolicyController", "gather_observation",
-           "unpack_observation"]
+           "trusted_observation", "unpack_observation"]
 
 
 @dataclass(frozen=True)
@@ -181,7 +181,14 @@ def gather_observation(obs: Observation, n: int | None = None) -> tuple[Any, ...
     Returns:
         (t, pos, vel, euler, rates, motors, ref_pos, ref_vel, ref_acc, ref_yaw, ref_yaw_rate,
         ref_yaw_acc); t a float (possibly non-finite).
+
+    An observation built by :func:`trusted_observation` (an env's own, from its sensors)
+    carries this tuple already: it comes back as it is (for ``n`` None or its vehicle count).
     """
+    if type(obs) is Observation:
+        g = obs.__dict__.get("_gathered")
+        if g is not None and (n is None or g[1].shape[0] == n):
+            return g
     if not isinstance(obs, Observation):
         raise ValueError(f"act() takes an Observation, got {type(obs).__name__}")
     st, ref = obs.state, obs.ref
@@ -215,6 +222,30 @@ def gather_observation(obs: Observation, n: int | None = None) -> tuple[Any, ...
     except (TypeError, ValueError) as exc:
         raise ValueError(f"state.t = {st.t!r} is not a number") from exc
     return (t, pos, vel, eul, rates, motors, r_pos, r_vel, r_acc, r_yaw, r_yr, r_ya)
+
+
+def trusted_observation(state: State, ref: Reference, motors: np.ndarray, t: float,
+                        ref_rows: np.ndarray) -> Observation:
+    """``Observation(state, ref, motors)`` for a producer that guarantees the layout
+    :func:`gather_observation` checks (an env's observation from its own sensors): state.pos,
+    vel, euler, rates and motors C-contiguous float64 (N, 3) / (N, 4), ``t == float(state.t)``,
+    and ``ref`` the views of ``ref_rows`` (1 or N, 12) = [pos, vel, acc, yaw, yaw_rate, yaw_acc]
+    (C-contiguous float64). The observation carries gather_observation's tuple, so that a
+    compiled controller skips the checks; everything else sees a plain Observation."""
+    g = (t, state.pos, state.vel, state.euler, state.rates, motors, ref.pos, ref.vel, ref.acc,
+         ref.yaw, ref.yaw_rate, ref.yaw_acc)
+    if _OBS_PLAIN:  # the frozen dataclass without its field-by-field object.__setattr__
+        obs = _new_object(Observation)
+        obs.__dict__.update(state=state, ref=ref, motors=motors, _gathered=g)
+        return obs
+    obs = Observation(state=state, ref=ref, motors=motors)
+    obs.__dict__["_gathered"] = g
+    return obs
+
+
+_new_object = object.__new__
+_OBS_PLAIN = ("__post_init__" not in vars(Observation) and "__slots__" not in vars(Observation)
+              and [f.name for f in fields(Observation)] == ["state", "ref", "motors"])
 
 
 @runtime_checkable

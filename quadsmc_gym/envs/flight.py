@@ -21,7 +21,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from quadsmc_gym.control.base import Observation
+from quadsmc_gym.control.base import Observation, trusted_observation
 from quadsmc_gym.frames import wrap_angle
 from quadsmc_gym.kernels import kernels_enabled
 from quadsmc_gym.kernels import mujoco as km
@@ -46,6 +46,9 @@ REASONS = ("", "floor", "wall", "tilt", "nan", "invalid_action")
 """Termination reasons by code (0-4 as :func:`crash_reasons`, 5 an invalid action)."""
 _REASON_OBJ = np.array(REASONS, dtype=object)
 _REF_BLOCK_TICKS = 256  # single env: reference rows evaluated 256 ticks (1 s) at a time
+_F64 = np.dtype(np.float64)
+_EST_BLOCK = (4, 1, 3)  # the sensor kernel's estimate block of one vehicle
+_MOT_SHAPE = (1, 4)
 
 _FLOOR_MARGIN = 0.02  # m: "back on the floor" is the CM within this of its landed height
 _AIRBORNE_REF = 0.3  # m: ... while the reference is above this altitude
@@ -583,6 +586,7 @@ class S500FlightEnv(gym.Env):
         self._ref: Reference | None = None
         self._book = FlightBook(setup)
         self._fast_actions = self._book.kernels and self.action_type == "motors"
+        self._trust_obs = False  # set at reset: the sensors' path is chosen there
         self._refs = ReferenceTable(self.trajectory, self.control_hz, self.max_steps,
                                     block=_REF_BLOCK_TICKS)
         self._ref_rows = self._refs.row(0)
@@ -602,6 +606,7 @@ class S500FlightEnv(gym.Env):
         self._truth = self.plant.reset(seed=int(seeds[0]), pos=pos0, euler=euler0,
                                        motors=motors0)
         self.sensors.reset(1, int(seeds[1]), noise_scale=noise_scale)
+        self._trust_obs = self._book.kernels and bool(getattr(self.sensors, "_kern", False))
         self._steps = 0
         self._estimate = self.sensors.measure(self._truth)
         self._ref = ref0
@@ -681,9 +686,20 @@ class S500FlightEnv(gym.Env):
         """The current observation as a controller's :class:`Observation` (full precision)."""
         assert self._estimate is not None and self._truth is not None
         ref = self._ref
+        est = self._estimate
         if ref is None:
             ref = self._ref = reference_from_rows(self._steps / self.control_hz, self._ref_rows)
-        return Observation(state=self._estimate, ref=ref, motors=self._estimate.motors)
+        if self._trust_obs:
+            # the sensor kernel's estimate: four (1, 3) views of one fresh (4, 1, 3) block and
+            # a fresh (1, 4) motor array (checked here, cheaply); the reference views of the
+            # fresh (1, 12) rows: a compiled controller needs no field checks
+            blk = est.pos.base
+            mot = est.motors
+            if (blk is not None and blk is est.rates.base and blk.shape == _EST_BLOCK
+                    and blk.dtype is _F64 and type(mot) is np.ndarray and mot.dtype is _F64
+                    and mot.shape == _MOT_SHAPE and type(est.t) is float):
+                return trusted_observation(est, ref, mot, est.t, self._ref_rows)
+        return Observation(state=est, ref=ref, motors=est.motors)
 
     def _reference_rows(self, k: int) -> np.ndarray:
         """Reference rows (1, 12) of tick ``k`` (from the table of :attr:`trajectory`, rebuilt if
