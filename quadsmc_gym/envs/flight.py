@@ -49,6 +49,7 @@ _REF_BLOCK_TICKS = 256  # single env: reference rows evaluated 256 ticks (1 s) a
 _F64 = np.dtype(np.float64)
 _EST_BLOCK = (4, 1, 3)  # the sensor kernel's estimate block of one vehicle
 _MOT_SHAPE = (1, 4)
+_TRUTH_BLOCK = (6, 1, 3)  # the MuJoCo plant kernel's truth block of one vehicle
 
 _FLOOR_MARGIN = 0.02  # m: "back on the floor" is the CM within this of its landed height
 _AIRBORNE_REF = 0.3  # m: ... while the reference is above this altitude
@@ -629,7 +630,11 @@ class S500FlightEnv(gym.Env):
         self._steps += 1
         rows = self._ref_rows = self._reference_rows(self._steps)
         self._ref = None  # the Reference object is built when asked for (controller_observation)
-        self._estimate = self.sensors.measure(truth)
+        est = self._estimate = self.sensors.measure(truth)
+        if self._trust_obs:
+            rec = self._tick_record(truth, est, rows, cmd)
+            if rec is not None:
+                return self._step_record(rec, truth)
         code, *vals = self._book.outcome(truth, rows, cmd)[:, 0].tolist()
         terms = dict(zip(TERMS, vals, strict=True))
         reason = REASONS[int(code)]
@@ -639,6 +644,60 @@ class S500FlightEnv(gym.Env):
         if self.render_mode == "human":
             self.render()
         return self._obs(), reward, terminated, truncated, self._info(motors, terms, reason)
+
+    def _tick_record(self, truth: State, est: State, rows: np.ndarray,
+                     cmd: np.ndarray) -> np.ndarray | None:
+        """The compiled bookkeeping of a tick (:func:`~quadsmc_gym.kernels.mujoco.flight_tick_
+        record`: outcome, observation and info arrays in one fresh (74,) row), or None where the
+        plant's or the sensors' arrays are not the kernels' blocks (then :meth:`step` takes the
+        general path: the same numbers)."""
+        tb = truth.pos.base
+        eb = est.pos.base
+        if (tb is None or eb is None or tb.shape != _TRUTH_BLOCK or eb.shape != _EST_BLOCK
+                or truth.vel.base is not tb or truth.rates.base is not tb
+                or est.rates.base is not eb or tb.dtype is not _F64 or eb.dtype is not _F64
+                or not tb.flags.c_contiguous or not eb.flags.c_contiguous
+                or (truth.payload_pos is not None and truth.payload_vel.base is not tb)):
+            return None
+        tm, em = truth.motors, est.motors
+        wind = self.plant.last_wind
+        for a in (tm, em, cmd, wind):
+            if type(a) is not np.ndarray or a.dtype is not _F64 or not a.flags.c_contiguous:
+                return None
+        if tm.shape != _MOT_SHAPE or em.shape != _MOT_SHAPE or wind.shape != (1, 3):
+            return None
+        out = np.empty((1, km.TICK_COLS))
+        km.flight_tick_record(tb, tm, eb, em, rows, cmd, wind, self._book._cfg,
+                              self._book._high, out)
+        return out[0]
+
+    def _step_record(self, o: np.ndarray, truth: State) -> tuple[dict, float, bool, bool,
+                                                                 dict]:
+        """:meth:`step`'s return from the tick record ``o`` (the views are of one fresh array:
+        nothing aliases the env's state)."""
+        code, *vals = o[0:5].tolist()
+        terms = dict(zip(TERMS, vals, strict=True))
+        reason = REASONS[int(code)]
+        terminated = reason != ""
+        truncated = (not terminated) and self._steps >= self.max_steps
+        if self.render_mode == "human":
+            self.render()
+        obs = {"state": o[5:17], "reference": o[17:29], "motors": o[29:33]}
+        has_payload = truth.payload_pos is not None
+        info: dict[str, Any] = {
+            "t": self._steps / self.control_hz,
+            "truth": {"pos": o[33:36], "vel": o[36:39], "euler": o[39:42], "rates": o[42:45]},
+            "reference": {"pos": o[45:48], "vel": o[48:51], "acc": o[51:54], "yaw": o[54],
+                          "yaw_rate": o[55], "yaw_acc": o[56]},
+            "motors_commanded": o[57:61],
+            "motors_applied": o[61:65],
+            "wind": o[65:68],
+            "payload_pos": o[68:71] if has_payload else None,
+            "payload_vel": o[71:74] if has_payload else None,
+            "reward_terms": terms,
+            "termination": reason,
+        }
+        return obs, float(sum(vals)), terminated, truncated, info
 
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:

@@ -499,3 +499,59 @@ def flight_observation(pos: np.ndarray, vel: np.ndarray, euler: np.ndarray, rate
             elif m > 1.0:
                 m = 1.0
             motors_out[i, j] = m
+
+
+# ---- the single env's tick record: outcome, observation and info arrays in one fresh row
+# (N, TICK_COLS) per vehicle, so that one kernel call and one allocation serve them all
+TK_OUTCOME = 0  # 0..4: reason code and the four reward terms (flight_outcome's rows)
+TK_STATE = 5  # 5..16: the observation's state (flight_observation)
+TK_REF = 17  # 17..28: the observation's reference
+TK_MOTORS = 29  # 29..32: the observation's motors
+TK_TRUTH = 33  # 33..44: the truth's pos, vel, euler, rates (copies)
+TK_ROWS = 45  # 45..56: the reference rows (copies)
+TK_CMD = 57  # 57..60: the commanded motors (copies)
+TK_APPLIED = 61  # 61..64: the truth's (applied) motor factors (copies)
+TK_WIND = 65  # 65..67: the wind at the CM over the tick (copies)
+TK_PAYLOAD = 68  # 68..73: the truth's payload position and velocity (copies of blocks 4, 5)
+TICK_COLS = 74
+
+
+@njit
+def flight_tick_record(truth: np.ndarray, truth_motors: np.ndarray, est: np.ndarray,
+                       est_motors: np.ndarray, ref: np.ndarray, cmd: np.ndarray,
+                       wind: np.ndarray, cfg: np.ndarray, high: np.ndarray,
+                       out: np.ndarray) -> None:
+    """One tick's bookkeeping of N flights into ``out`` (N, ``TICK_COLS``), columns ``TK_*``:
+    :func:`flight_outcome` of the truth, :func:`flight_observation` of the estimate (the same
+    functions: the same numbers) and copies of the info's arrays.
+
+    Args: ``truth`` (6, N, 3) the truth's pos, vel, euler, rates, payload pos, payload vel
+    blocks and ``truth_motors`` (N, 4); ``est`` (4, N, 3) the estimate's pos, vel, euler, rates
+    and ``est_motors`` (N, 4); the reference rows ``ref`` (N, 12), the commanded motors ``cmd``
+    (N, 4), the ``wind`` (N, 3), ``cfg`` (``O_*``) and ``high`` (2, 12) the observation bounds.
+    """
+    n = ref.shape[0]
+    o5 = np.empty((5, n))
+    flight_outcome(truth[0], truth[1], truth[2], truth[3], truth_motors, ref, cmd, cfg, o5)
+    st = np.empty((n, 12))
+    rf = np.empty((n, 12))
+    mo = np.empty((n, 4))
+    flight_observation(est[0], est[1], est[2], est[3], est_motors, ref, high, st, rf, mo)
+    for i in range(n):
+        for j in range(5):
+            out[i, TK_OUTCOME + j] = o5[j, i]
+        for j in range(12):
+            out[i, TK_STATE + j] = st[i, j]
+            out[i, TK_REF + j] = rf[i, j]
+            out[i, TK_ROWS + j] = ref[i, j]
+        for j in range(4):
+            out[i, TK_MOTORS + j] = mo[i, j]
+            out[i, TK_CMD + j] = cmd[i, j]
+            out[i, TK_APPLIED + j] = truth_motors[i, j]
+        for g in range(4):
+            for j in range(3):
+                out[i, TK_TRUTH + 3 * g + j] = truth[g, i, j]
+        for j in range(3):
+            out[i, TK_WIND + j] = wind[i, j]
+            out[i, TK_PAYLOAD + j] = truth[4, i, j]
+            out[i, TK_PAYLOAD + 3 + j] = truth[5, i, j]
