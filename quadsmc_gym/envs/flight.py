@@ -13,6 +13,7 @@ clip as the reference, ``QUADSMC_KERNELS=numpy``).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -49,6 +50,7 @@ _REF_BLOCK_TICKS = 256  # single env: reference rows evaluated 256 ticks (1 s) a
 _F64 = np.dtype(np.float64)
 _EST_BLOCK = (4, 1, 3)  # the sensor kernel's estimate block of one vehicle
 _MOT_SHAPE = (1, 4)
+_ACT_SHAPE = (4,)
 _TRUTH_BLOCK = (6, 1, 3)  # the MuJoCo plant kernel's truth block of one vehicle
 
 _FLOOR_MARGIN = 0.02  # m: "back on the floor" is the CM within this of its landed height
@@ -353,11 +355,21 @@ def reference_from_rows(t: float, rows: np.ndarray) -> Reference:
     """The :class:`~quadsmc_gym.trajectories.Reference` of (N, 12) reference rows (views for one
     vehicle, contiguous copies for several)."""
     if rows.shape[0] == 1:
+        if _REF_PLAIN:  # the frozen dataclass without its field-by-field object.__setattr__
+            r = _new_object(Reference)
+            r.__dict__.update(t=t, pos=rows[:, 0:3], vel=rows[:, 3:6], acc=rows[:, 6:9],
+                              yaw=rows[:, 9], yaw_rate=rows[:, 10], yaw_acc=rows[:, 11])
+            return r
         return Reference(t, rows[:, 0:3], rows[:, 3:6], rows[:, 6:9], rows[:, 9], rows[:, 10],
                          rows[:, 11])
     c = np.ascontiguousarray
     return Reference(t, c(rows[:, 0:3]), c(rows[:, 3:6]), c(rows[:, 6:9]), c(rows[:, 9]),
                      c(rows[:, 10]), c(rows[:, 11]))
+
+
+_new_object = object.__new__
+_REF_PLAIN = ("__post_init__" not in vars(Reference) and "__slots__" not in vars(Reference)
+              and [f.name for f in dataclasses.fields(Reference)] == ["t", *REF_KEYS])
 
 
 class FlightBook:
@@ -769,6 +781,9 @@ class S500FlightEnv(gym.Env):
         return self._refs.row(k)
 
     def _motors_from_action(self, action: Any) -> tuple[np.ndarray, str]:
+        if (self._fast_actions and type(action) is np.ndarray and action.dtype is _F64
+                and action.shape == _ACT_SHAPE and km.motor_command_ok(action[None, :])):
+            return action, ""  # (np.asarray(action, float).reshape(-1): the same numbers)
         try:
             a = np.asarray(action, dtype=float).reshape(-1)
         except (TypeError, ValueError):
