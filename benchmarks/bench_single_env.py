@@ -19,8 +19,9 @@ Rows per controller:
   positions), ``sensors`` (a copy of the sensor model fed the recorded truth),
   ``controller_act`` (a fresh controller fed the recorded observations) and
   ``env_bookkeeping`` (``env.step`` through the Gymnasium wrappers with the plant and the sensors
-  replaced by stubs that hand back the recorded states, plus ``controller_observation``: the
-  action check, reference, crash test, reward, observation and info).
+  replaced by stubs that hand back the recorded states, copied with their arrays' layout so
+  that the env takes its closed-loop paths, plus ``controller_observation``: the action check,
+  reference, crash test, reward, observation and info).
 * ``raw_physics``: the same compiled model from the same start, ``mj_step`` x substeps per tick
   with ``ctrl = Tmax u`` of the recorded applied motor factors (no drag, wind or Python per
   substep beyond the call): the physical limit of the tick.
@@ -93,6 +94,25 @@ def _best_of(setup: Any, items: list[Any], repeats: int, warm: int = 8) -> tuple
             fn(x)
         runs.append(time.perf_counter() - t0)
     return min(runs), runs
+
+
+def _copy_state(s: Any) -> Any:
+    """A deep copy of a State that keeps its arrays' layout: views of one block (the compiled
+    plant's and sensors' States) become views of one copied block, so that the replay takes the
+    same env paths as the closed loop."""
+    blocks: dict[int, np.ndarray] = {}
+    fields: dict[str, Any] = {}
+    for k, v in vars(s).items():
+        b = v.base if isinstance(v, np.ndarray) else None
+        if isinstance(b, np.ndarray) and b.base is None and b.flags.c_contiguous:
+            c = blocks.setdefault(id(b), b.copy())
+            off = (v.__array_interface__["data"][0] - b.__array_interface__["data"][0])
+            fields[k] = np.ndarray(v.shape, v.dtype, c, off, v.strides)
+        else:
+            fields[k] = copy.deepcopy(v)
+    out = object.__new__(type(s))
+    out.__dict__.update(fields)
+    return out
 
 
 class _Recorder:
@@ -192,8 +212,8 @@ def closed_loop(task: str, ctrl_name: str, ticks: int, warmup: int, repeats: int
         a = np.asarray(ctrl.act(ob), dtype=float).reshape(4)
         rec.actions.append(a.copy())
         _, _, te, tr, _ = env.step(a)
-        rec.truth.append(copy.deepcopy(plant.state))
-        rec.estimate.append(copy.deepcopy(base._estimate))
+        rec.truth.append(_copy_state(plant.state))
+        rec.estimate.append(_copy_state(base._estimate))
         rec.last_wind.append(plant.last_wind)
         if te or tr:
             break
