@@ -51,6 +51,7 @@ _F64 = np.dtype(np.float64)
 _EST_BLOCK = (4, 1, 3)  # the sensor kernel's estimate block of one vehicle
 _MOT_SHAPE = (1, 4)
 _ACT_SHAPE = (4,)
+_WIND_SHAPE = (1, 3)
 _TRUTH_BLOCK = (6, 1, 3)  # the MuJoCo plant kernel's truth block of one vehicle
 
 _FLOOR_MARGIN = 0.02  # m: "back on the floor" is the CM within this of its landed height
@@ -665,18 +666,18 @@ class S500FlightEnv(gym.Env):
         general path: the same numbers)."""
         tb = truth.pos.base
         eb = est.pos.base
-        if (tb is None or eb is None or tb.shape != _TRUTH_BLOCK or eb.shape != _EST_BLOCK
+        if (type(tb) is not np.ndarray or type(eb) is not np.ndarray
+                or tb.shape != _TRUTH_BLOCK or eb.shape != _EST_BLOCK
                 or truth.vel.base is not tb or truth.rates.base is not tb
                 or est.rates.base is not eb or tb.dtype is not _F64 or eb.dtype is not _F64
-                or not tb.flags.c_contiguous or not eb.flags.c_contiguous
                 or (truth.payload_pos is not None and truth.payload_vel.base is not tb)):
-            return None
+            return None  # (any strides: a non-contiguous array gets the kernel's 'A' version)
         tm, em = truth.motors, est.motors
         wind = self.plant.last_wind
-        for a in (tm, em, cmd, wind):
-            if type(a) is not np.ndarray or a.dtype is not _F64 or not a.flags.c_contiguous:
-                return None
-        if tm.shape != _MOT_SHAPE or em.shape != _MOT_SHAPE or wind.shape != (1, 3):
+        if not (type(tm) is np.ndarray and type(em) is np.ndarray and type(wind) is np.ndarray
+                and tm.dtype is _F64 and em.dtype is _F64 and cmd.dtype is _F64
+                and wind.dtype is _F64 and tm.shape == _MOT_SHAPE and em.shape == _MOT_SHAPE
+                and wind.shape == _WIND_SHAPE):
             return None
         out = np.empty((1, km.TICK_COLS))
         km.flight_tick_record(tb, tm, eb, em, rows, cmd, wind, self._book._cfg,
@@ -687,8 +688,8 @@ class S500FlightEnv(gym.Env):
                                                                  dict]:
         """:meth:`step`'s return from the tick record ``o`` (the views are of one fresh array:
         nothing aliases the env's state)."""
-        code, *vals = o[0:5].tolist()
-        terms = dict(zip(TERMS, vals, strict=True))
+        code, p, a, e, c = o[0:5].tolist()
+        terms = {"position": p, "attitude": a, "effort": e, "crash": c}  # TERMS
         reason = REASONS[int(code)]
         terminated = reason != ""
         truncated = (not terminated) and self._steps >= self.max_steps
@@ -709,7 +710,7 @@ class S500FlightEnv(gym.Env):
             "reward_terms": terms,
             "termination": reason,
         }
-        return obs, float(sum(vals)), terminated, truncated, info
+        return obs, float(sum((p, a, e, c))), terminated, truncated, info
 
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:
