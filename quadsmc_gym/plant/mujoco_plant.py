@@ -102,6 +102,9 @@ _BALL_SHIFT_MARGIN = 0.002  # m: gap between a resting ball and the foot it lies
 _SHARED_FIELDS = ("cm_height_landed", "control_hz", "pwm_rate_hz")
 
 
+_F64 = np.dtype(np.float64)
+
+
 def _matvec(r: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Batched r @ v: (N, 3, 3), (N, 3) -> (N, 3)."""
     return (r * v[:, None, :]).sum(axis=2)
@@ -714,7 +717,7 @@ class MujocoPlant:
         """:meth:`step` on the compiled path: the same numbers as the numpy code above."""
         n = self.n
         cmd = motors
-        if not (type(cmd) is np.ndarray and cmd.dtype == np.float64 and cmd.shape == (n, 4)
+        if not (type(cmd) is np.ndarray and cmd.dtype is _F64 and cmd.shape == (n, 4)
                 and km.motor_command_ok(cmd)):
             cmd = check_motor_command(motors, n)  # raises, or clips into a new array
         st = self._state
@@ -726,7 +729,10 @@ class MujocoPlant:
         if self.wind is None:
             wind = self._wind
         else:
-            wind = np.asarray(self.wind.velocity(self._clock(), st.pos), dtype=float)
+            wind = self.wind.velocity(float(self._ep_tick[0]) * self.dt if self._same_clock
+                                      else self._ep_tick * self.dt, st.pos)  # self._clock()
+            if not (type(wind) is np.ndarray and wind.dtype is _F64):
+                wind = np.asarray(wind, dtype=float)
             if wind.shape != (n, 3):
                 raise ValueError(f"wind field returned shape {wind.shape} or non-finite values; "
                                  f"need finite ({n}, 3) m/s")

@@ -349,21 +349,22 @@ class ChamberTurbulence(WindField):
         tp, fp, e, th, a, lu = plan
         common = self._t_common
         per_row = common is None or tt.shape[0] > 0
-        p = np.ascontiguousarray(pos)
+        p = pos if pos.flags.c_contiguous else np.ascontiguousarray(pos)
         w, flags = self._work, self._flags
         rs, js = room.streams, jet.streams
         _kw.turb_prep(p, tt, tf, per_row, math.nan if common is None else common, self._t_last,
                       tp, fp, rs.keys, rs.counters, js.keys, js.counters, w, flags)
-        if flags[0] != 0:
+        code, _, moving, same = flags.tolist()
+        if code != 0:
             return None  # the numpy path raises (bad position or time, time going back)
         # (straight into __dict__: __setattr__ is the parameters' cache invalidation)
-        self.__dict__["_t_common"] = ((tf if not tt.shape[0] else float(tt[0])) if flags[3]
+        self.__dict__["_t_common"] = ((tf if not tt.shape[0] else float(tt[0])) if same
                                       else None)
         np.exp(e, out=e)
         if th is not None:
             np.tanh(th, out=th)
         _kw.turb_mid(p, tp, fp, w)
-        advance = flags[2] > 0
+        advance = moving > 0
         if advance:
             np.exp(a, out=a)
             np.log(lu, out=lu)
