@@ -140,7 +140,8 @@ def _settings(args: argparse.Namespace):
     if seeds < 1:
         raise SystemExit(f"--seeds must be >= 1, got {seeds}")
     return PaperSettings(quick=args.quick, backend=args.backend, seeds=seeds,
-                         base_seed=args.seed, workers=args.workers)
+                         base_seed=args.seed, workers=args.workers,
+                         gains=getattr(args, "gains", "pso_paper"))
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
@@ -181,6 +182,13 @@ def _add_run_options(p: argparse.ArgumentParser, seeds: int, quick_help: str) ->
     p.add_argument("--backend", choices=("mujoco", "analytic"), default="mujoco")
     p.add_argument("--workers", type=int, default=None,
                    help="processes (default: all CPUs)")
+    from quadsmc_gym.control import GAIN_SETS
+
+    p.add_argument("--gains", choices=tuple(GAIN_SETS), default="pso_paper",
+                   help="shipped gain set both controllers fly: pso_paper (the paper's "
+                        "protocol: both PSO-tuned on the analytic model, nominal step tests), "
+                        "pso (the package defaults, tuned with wind and payload), baseline "
+                        "(untuned)")
 
 
 def build_parser() -> argparse.ArgumentParser:

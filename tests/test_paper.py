@@ -6,6 +6,7 @@ import json
 import math
 import re
 
+import numpy as np
 import pytest
 
 from quadsmc_gym.cli import main
@@ -80,3 +81,20 @@ def test_compare_cli_prints_the_table(tmp_path, capsys):
     assert (tmp_path / "hover.csv").exists()
     with pytest.raises(SystemExit, match="unknown scenario 'storm'"):
         main(["compare", "--scenario", "storm", "--out", str(tmp_path)])
+
+
+def test_the_gain_set_is_flown_recorded_and_part_of_the_cache_key(tmp_path):
+    from quadsmc_gym.paper.runner import Flight, fly_all
+
+    f = Flight("hover", "nominal", "pid", 0)
+    paper = PaperSettings(quick=True, seeds=1, backend="analytic", workers=1)
+    base = PaperSettings(quick=True, seeds=1, backend="analytic", workers=1, gains="baseline")
+    a = fly_all([f], paper, tmp_path)[f.name]
+    assert a.meta["gain_source"] == "set:pso_paper"
+    again = fly_all([f], paper, tmp_path)[f.name]     # same gains: loaded, not flown
+    np.testing.assert_array_equal(again.pos, a.pos)
+    b = fly_all([f], base, tmp_path)[f.name]           # other gains: flown again
+    assert b.meta["gain_source"] == "set:baseline"
+    assert not np.array_equal(b.pos, a.pos)
+    with pytest.raises(ValueError, match="allowed: pso, pso_paper, baseline"):
+        PaperSettings(gains="tuned")

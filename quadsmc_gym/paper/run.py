@@ -59,7 +59,7 @@ def paper_flights(settings: PaperSettings) -> dict[str, list[Flight]]:
                                       label="mixer"))
     from quadsmc_gym.control import gains_path
 
-    pso = Path(gains_path("smc", "pso"))
+    pso = Path(gains_path("smc", settings.gains if settings.gains != "baseline" else "pso"))
     hand = Path(gains_path("smc", "baseline"))
     if pso.exists():
         for axis in STEP_AXES:
@@ -175,9 +175,9 @@ def run_paper(out: str | Path = "runs/paper", settings: PaperSettings | None = N
     figs: dict[str, Path] = {}
     s0 = settings.seed_list()[0]
     step_logs = {f.axis: logs[f.name] for f in groups["steps"]}
-    from quadsmc_gym.control import default_smc_gains
+    from quadsmc_gym.control import load_gains
 
-    g = default_smc_gains()
+    g = load_gains("smc", settings.gains)
     slopes = {"x": float(g.a1[0]), "y": float(g.a1[1]), "z": float(g.a2),
               "roll": float(g.a3[0]), "pitch": float(g.a3[1]), "yaw": float(g.a4)}
     figs["phase"] = figures.phase_portraits(step_logs, slopes, fig_dir / "fig12-17_phase.png")
@@ -306,13 +306,16 @@ def _claims(summary: dict, obs: dict, mix: dict[str, FlightLog], paper: dict) ->
 def _report(settings: PaperSettings, summary: dict, md_tables: dict[str, str],
             figs: dict[str, Path], obs: dict, mix: dict[str, FlightLog], paper: dict,
             out: Path, wall: float, command: str | None, n_flights: int, cached: int = 0) -> str:
+    from quadsmc_gym.control import GAIN_SETS
+
     rel = {k: os.path.relpath(p, out) for k, p in figs.items()}
     lines = [
         "# quadsmc_gym: the paper's section 4 in simulation",
         "",
         f"Generated {_dt.datetime.now(_dt.timezone.utc).strftime('%Y-%m-%d %H:%M UTC')} by "
         f"`{command or 'quadsmc paper'}`; git revision {_git_revision()}; backend "
-        f"{settings.backend}; {'quick' if settings.quick else 'full'} flights; seeds "
+        f"{settings.backend}; gain set `{settings.gains}`; "
+        f"{'quick' if settings.quick else 'full'} flights; seeds "
         f"{settings.seed_list()}; {n_flights} flights"
         + (f" ({cached} loaded from the logs of an earlier run of the same command)"
            if cached else "")
@@ -351,7 +354,10 @@ def _report(settings: PaperSettings, summary: dict, md_tables: dict[str, str],
               "ratios sit near 1x where the paper saw 2-10x. The SMC's advantage appears where "
               "a disturbance acts (wind, offset weight): the observer cancels it, the PID's "
               "integrators only slowly.",
-              "- The PID is a PX4-style cascade with PX4's default gains scaled to the S500, not "
-              "the authors' PSO-tuned PID; the SMC gains are those shipped with the package.",
+              f"- Both controllers fly the shipped gain set `{settings.gains}` "
+              f"({GAIN_SETS[settings.gains]}). The PID is a PX4-style cascade, not the authors' "
+              "implementation" + ("." if settings.gains == "baseline" else
+                                  "; its gains were searched in the same stability-constrained "
+                                  "way, with the same objective and budget as the SMC's."),
               ""]
     return "\n".join(lines)

@@ -30,7 +30,7 @@ MANOEUVRE_PHASE = {"hover": "hover", "rectangle": "rectangle", "figure8": "figur
 
 
 def make_controller(name: str, mixer: str = "improved", gains: Any = None) -> Any:
-    """``"smc"`` (SMC + DOB, the shipped gains) or ``"pid"`` (the PX4-style cascade)."""
+    """``"smc"`` (SMC + DOB) or ``"pid"`` (the PX4-style cascade); gains None: the defaults."""
     from quadsmc_gym.control import PIDController, SMCController
 
     if name == "smc":
@@ -51,6 +51,10 @@ class PaperSettings:
         seeds: seeds per (trajectory, scenario, controller); seed k is ``base_seed + k``.
         base_seed: first seed.
         workers: processes (default: the CPU count).
+        gains: the shipped gain set both controllers fly (``quadsmc_gym.control.GAIN_SETS``):
+            ``"pso_paper"`` (default: the paper's protocol, both controllers PSO-tuned on the
+            analytic model in the nominal step tests), ``"pso"`` (the package defaults, tuned
+            with the wind and payload) or ``"baseline"`` (untuned).
     """
 
     quick: bool = False
@@ -58,6 +62,13 @@ class PaperSettings:
     seeds: int = 3
     base_seed: int = 0
     workers: int | None = None
+    gains: str = "pso_paper"
+
+    def __post_init__(self) -> None:
+        from quadsmc_gym.control import GAIN_SETS
+
+        if self.gains not in GAIN_SETS:
+            raise ValueError(f"gains = {self.gains!r}; allowed: {', '.join(GAIN_SETS)}")
 
     def trajectory_kwargs(self, task: str, axis: str | None = None) -> dict[str, Any]:
         """Trajectory builder arguments of ``task`` under these settings."""
@@ -96,25 +107,42 @@ class Flight:
         return "_".join(parts)
 
 
+def _gain_source(flight: Flight, settings: PaperSettings) -> str:
+    """What a flight's gains are: its own gain file, else the settings' shipped set."""
+    return flight.gains_file if flight.gains_file is not None else f"set:{settings.gains}"
+
+
+def _cached(path: Path, flight: Flight, settings: PaperSettings) -> FlightLog | None:
+    """The finished log of ``flight`` at ``path`` if it is complete and flew the same gains."""
+    try:
+        log = FlightLog.load(path)
+    except ValueError:
+        return None  # missing, partial or foreign
+    if log.meta.get("gain_source") != _gain_source(flight, settings):
+        return None  # flown with other gains (another --gains into the same --out)
+    return log
+
+
 def fly_one(flight: Flight, settings: PaperSettings, log_dir: Path | None = None) -> FlightLog:
     """Fly one flight (or load its finished log from ``log_dir``)."""
     import gymnasium as gym
 
     import quadsmc_gym
+    from quadsmc_gym.control import load_gains
 
     path = None if log_dir is None else Path(log_dir) / f"{flight.name}.npz"
     if path is not None and path.exists():
-        try:
-            return FlightLog.load(path)
-        except ValueError:
-            path.unlink()  # a partial or foreign file: fly it again
+        log = _cached(path, flight, settings)
+        if log is not None:
+            return log
+        path.unlink()  # partial, foreign or other gains: fly it again
     kw: dict[str, Any] = dict(scenario=flight.scenario, backend=settings.backend,
                               trajectory_kwargs=settings.trajectory_kwargs(flight.task))
     if flight.axis is not None:
         kw["axis"] = flight.axis
     kw.update(flight.env_kwargs)
     env = gym.make(TASK_IDS[flight.task], **kw)
-    gains = None
+    gains = load_gains(flight.controller, settings.gains)
     if flight.gains_file is not None:
         from quadsmc_gym.control import PIDGains, SMCGains
 
@@ -127,6 +155,7 @@ def fly_one(flight: Flight, settings: PaperSettings, log_dir: Path | None = None
                     controller_name=flight.controller, mixer=flight.mixer, axis=flight.axis,
                     window=[phase.t_start, phase.t_end], quick=settings.quick,
                     backend=settings.backend, label=flight.label,
+                    gain_source=_gain_source(flight, settings),
                     step_time=getattr(traj, "step_time", None))
     env.close()
     if path is not None:
@@ -145,13 +174,7 @@ def fly_all(flights: Sequence[Flight], settings: PaperSettings, log_dir: Path,
     """Fly every flight (in parallel processes), skipping finished logs; return name -> log."""
     log_dir = Path(log_dir)
     log_dir.mkdir(parents=True, exist_ok=True)
-    todo = []
-    for f in flights:
-        p = log_dir / f"{f.name}.npz"
-        try:
-            FlightLog.load(p)
-        except ValueError:
-            todo.append(f)
+    todo = [f for f in flights if _cached(log_dir / f"{f.name}.npz", f, settings) is None]
     workers = settings.workers or os.cpu_count() or 1
     done = len(flights) - len(todo)
     if progress:
