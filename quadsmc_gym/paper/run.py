@@ -303,6 +303,27 @@ def _claims(summary: dict, obs: dict, mix: dict[str, FlightLog], paper: dict) ->
     return out
 
 
+def _observer_remark(gain_set: str) -> str:
+    """One report line: the flown SMC set's observer gains and what a slow axis means."""
+    from quadsmc_gym.control import load_gains
+
+    g = load_gains("smc", gain_set)
+    names = ["force X", "force Y", "force Z", "torque roll", "torque pitch", "torque yaw"]
+    k = np.concatenate([np.ravel(g.k_f), np.ravel(g.k_t)])
+    slow = int(np.argmin(k))
+    text = ("- The SMC's observer gains in this set: k_f = ("
+            + ", ".join(f"{v:.2f}" for v in np.ravel(g.k_f)) + ") /s, k_t = ("
+            + ", ".join(f"{v:.2f}" for v in np.ravel(g.k_t)) + ") /s; the slowest axis is "
+            f"{names[slow]}, time constant {1.0 / k[slow]:.2f} s.")
+    if 1.0 / k[slow] > 1.0:
+        text += (" On that axis a constant disturbance is left for seconds to the sliding-mode "
+                 "law alone, whose boundary layer makes it a finite-gain loop, so it holds an "
+                 "offset; a PID's integrator removes it. A gain search rewards a fast observer "
+                 "only as far as the disturbances of its objective need one (the `pso_paper` "
+                 "set was tuned without any).")
+    return text
+
+
 def _report(settings: PaperSettings, summary: dict, md_tables: dict[str, str],
             figs: dict[str, Path], obs: dict, mix: dict[str, FlightLog], paper: dict,
             out: Path, wall: float, command: str | None, n_flights: int, cached: int = 0) -> str:
@@ -354,6 +375,7 @@ def _report(settings: PaperSettings, summary: dict, md_tables: dict[str, str],
               "ratios sit near 1x where the paper saw 2-10x. The SMC's advantage appears where "
               "a disturbance acts (wind, offset weight): the observer cancels it, the PID's "
               "integrators only slowly.",
+              _observer_remark(settings.gains),
               f"- Both controllers fly the shipped gain set `{settings.gains}` "
               f"({GAIN_SETS[settings.gains]}). The PID is a PX4-style cascade, not the authors' "
               "implementation" + ("." if settings.gains == "baseline" else
