@@ -42,6 +42,7 @@ import math
 import numpy as np
 
 from quadsmc_gym.kernels import njit
+from quadsmc_gym.kernels.motors import motor_command_ok  # re-exported
 
 __all__ = ["C_DRAG_PAPER", "C_DT", "C_EDGE_EPS", "C_FLOOR", "C_GE", "C_GE_INV_MAX", "C_GE_RADIUS",
            "C_H", "C_NSUB", "C_PAYLOAD", "C_PWM_PERIOD", "N_CFG", "N_PARAMS", "OUT_EULER",
@@ -114,20 +115,6 @@ def _maximum(a: float, b: float) -> float:
 def _minimum(a: float, b: float) -> float:
     """np.minimum of two floats (NaN propagates)."""
     return a if (a <= b or a != a) else b
-
-
-@njit
-def motor_command_ok(cmd: np.ndarray) -> bool:
-    """True when every entry of ``cmd`` (N, 4) lies in [0, 1] (so clipping is the identity);
-    False on any NaN or entry outside (the caller then runs the full check, which raises or
-    clips)."""
-    n = cmd.shape[0]
-    for i in range(n):
-        for j in range(4):
-            c = cmd[i, j]
-            if not (c >= 0.0 and c <= 1.0):
-                return False
-    return True
 
 
 @njit

@@ -61,6 +61,7 @@ import math
 import numpy as np
 
 from quadsmc_gym.kernels import njit
+from quadsmc_gym.kernels.motors import motor_command_ok  # re-exported
 
 __all__ = ["B_EULER", "B_POS", "B_PPOS", "B_PVEL", "B_RATES", "B_VEL", "C_ACT0", "C_DOF",
            "C_DRAG_COEF", "C_DT", "C_EDGE_EPS", "C_GE", "C_GE_INV_MAX", "C_GE_RADIUS", "C_H",
@@ -124,20 +125,6 @@ B_PVEL = 5
 RC_OK = 0
 RC_BAD_WIND = 1  # a non-finite wind entry: nothing written
 RC_BAD_HEIGHT = 2  # a non-finite rotor height (ground effect): loads written, motors untouched
-
-
-@njit
-def motor_command_ok(cmd: np.ndarray) -> bool:
-    """True when every entry of ``cmd`` (N, 4) lies in [0, 1] (so clipping is the identity);
-    False on any NaN or entry outside (the caller then runs the full check, which raises or
-    clips)."""
-    n = cmd.shape[0]
-    for i in range(n):
-        for j in range(4):
-            c = cmd[i, j]
-            if not (c >= 0.0 and c <= 1.0):
-                return False
-    return True
 
 
 @njit

@@ -57,12 +57,11 @@ import numpy as np
 from quadsmc_gym.kernels import kernels_enabled
 from quadsmc_gym.kernels import world as _kw
 from quadsmc_gym.world.chamber import CHAMBER, Chamber
-from quadsmc_gym.world.wind import WindField, check_pos, check_time
+from quadsmc_gym.world.wind import WindField, check_pos, check_time, kernel_times
 
 __all__ = ["CORE_LENGTH_RATIO", "SPREAD_RATE", "FanJet"]
 
 _F64 = np.dtype(np.float64)
-_NO_TIMES = np.zeros(0)
 
 CORE_LENGTH_RATIO = 6.2
 """Potential-core length over nozzle diameter, K (Albertson et al. 1950); also the 1/x decay
@@ -265,14 +264,10 @@ class FanJet(WindField):
                 or pos.shape[1] != 3:
             return None
         n = pos.shape[0]
-        if isinstance(t, float) or type(t) is int:
-            tf, tt = float(t), _NO_TIMES
-            if not math.isfinite(tf):
-                return None
-        elif type(t) is np.ndarray and t.dtype is _F64 and t.shape == (n,):
-            tf, tt = 0.0, np.ascontiguousarray(t)
-        else:
+        times = kernel_times(t, n)
+        if times is None:
             return None
+        tf, tt = times
         p = np.ascontiguousarray(pos)
         fp = self._kernel_params
         w = (np.empty if self.chamber is not None else np.zeros)((_kw.FAN_ROWS, n))

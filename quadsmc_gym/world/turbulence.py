@@ -75,13 +75,12 @@ from quadsmc_gym.vehicle import S500
 from quadsmc_gym.world.aero import AIR_DENSITY
 from quadsmc_gym.world.chamber import CHAMBER, Chamber
 from quadsmc_gym.world.fan import FanJet
-from quadsmc_gym.world.wind import WindField, check_ids, check_pos, check_time
+from quadsmc_gym.world.wind import WindField, check_ids, check_pos, check_time, kernel_times
 
 __all__ = ["ChamberTurbulence", "OrnsteinUhlenbeck", "induced_velocity"]
 
 
 _F64 = np.dtype(np.float64)
-_NO_TIMES = np.zeros(0)
 _NO_FAN = np.zeros(len(_kw.FAN_PARAMS))
 
 
@@ -337,14 +336,10 @@ class ChamberTurbulence(WindField):
         if (type(pos) is not np.ndarray or pos.dtype is not _F64 or pos.shape != (n, 3)
                 or room is None or jet is None or self._t_last is None):
             return None
-        if isinstance(t, float) or type(t) is int:
-            tf, tt = float(t), _NO_TIMES
-            if not math.isfinite(tf):
-                return None
-        elif type(t) is np.ndarray and t.dtype is _F64 and t.shape == (n,):
-            tf, tt = 0.0, np.ascontiguousarray(t)
-        else:
+        times = kernel_times(t, n)
+        if times is None:
             return None
+        tf, tt = times
         plan = self._kp if self._kp is not None else self._kernel_plan()
         tp, fp, e, th, a, lu = plan
         common = self._t_common

@@ -75,6 +75,21 @@ class WindField:
         return SumField((self, other))
 
 
+_NO_TIMES = np.zeros(0)
+
+
+def kernel_times(t: Any, n: int) -> tuple[float, np.ndarray] | None:
+    """A wind field's time argument as the compiled kernels take it: ``(t, empty)`` for one
+    finite clock (s), ``(0.0, t)`` for a float64 (n,) array of per-vehicle clocks; None for
+    anything else (the caller then takes the numpy path, which validates and raises)."""
+    if isinstance(t, float) or type(t) is int:
+        tf = float(t)
+        return (tf, _NO_TIMES) if math.isfinite(tf) else None
+    if type(t) is np.ndarray and t.dtype == np.float64 and t.shape == (n,):
+        return 0.0, np.ascontiguousarray(t)
+    return None
+
+
 def check_pos(pos: np.ndarray) -> np.ndarray:
     """Validate positions: a finite float (N, 3) array, else ValueError."""
     p = np.asarray(pos, dtype=float)
