@@ -11,8 +11,8 @@ Three sections, as JSON on stdout (and ``--out``), plus a figure (``--plot``, de
   analytic plant and N = 1 ... 1024 on MuJoCo (payload and wind: ``wind_weight``).
 * ``particles``: one call of the paper's step-test objective (four 5.5 s step tests, analytic
   plant) for P = 10 ... 200 gain sets: seconds per call and evaluations/s.
-* ``dask``: the same sweep of 4 equal PSO jobs (SMC, analytic plant, 30 iterations of 8
-  particles = 240 evaluations of the four 2.5 s step tests each, no validation flight) on a
+* ``dask``: the same sweep of 4 equal PSO jobs (SMC, analytic plant, 80 iterations of 8
+  particles = 640 evaluations of the four 2.5 s step tests each, no validation flight) on a
   ``distributed.LocalCluster`` of 1 and of 2 single-threaded workers; wall time and the
   speed-up, the cluster's start included (as a user sees it). Skipped with a note if
   ``distributed`` is not installed.
@@ -71,7 +71,7 @@ def _dask_case(workers: int, out: Path) -> dict[str, Any]:
     from quadsmc_gym.tune.sweep import expand_grid, run_sweep
 
     specs = expand_grid({"controller": "smc", "scenario": "nominal", "trajectory": "none",
-                         "seed": [0, 1, 2, 3], "optimizer": "pso", "budget": 240, "batch": 8,
+                         "seed": [0, 1, 2, 3], "optimizer": "pso", "budget": 640, "batch": 8,
                          "plant": "analytic", "hold_s": 2.0})
     t0 = time.perf_counter()
     rep = run_sweep(specs, out, dask_local=workers, progress=False)
