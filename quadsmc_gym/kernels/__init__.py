@@ -13,7 +13,11 @@ vehicle's arithmetic at a time, so that
 
 The kernels are on by default. ``QUADSMC_KERNELS=numpy`` in the environment selects the
 reference path instead (read when an object is constructed); the tests check that both paths
-agree to rounding (``tests/test_kernels.py``).
+agree (``tests/test_kernels_*.py``: bit for bit where the operations allow, to rounding
+elsewhere).
+
+Kernels that loop over vehicles call only helpers taking plain numbers: a helper taking arrays
+pays numba's reference counting on every call, which measured up to 45 % of a kernel's time.
 
 Every kernel is compiled with :func:`njit`: ``cache=True`` (compiled once per installation, in
 ``__pycache__``), ``error_model="numpy"`` (a division by zero gives inf/nan as in numpy instead
