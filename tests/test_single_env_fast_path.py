@@ -151,9 +151,14 @@ def test_rollout_fast_equals_general_path(name: str, monkeypatch: pytest.MonkeyP
 def test_rollout_matches_the_pinned_digest(name: str) -> None:
     """The 2000-tick rollout as before the fast paths existed (this stack only: numbers from
     other numpy / MuJoCo builds may differ in the last bit)."""
+    from numpy._core._multiarray_umath import __cpu_features__
+
     stack = {k: md.version(k) for k in PINNED_STACK}
-    if stack != PINNED_STACK:
-        pytest.skip(f"digest recorded with {PINNED_STACK}, this is {stack}")
+    # numpy's SVML transcendentals (AVX-512 SKX builds) round differently from its fallback
+    stack_cpu = bool(__cpu_features__.get("AVX512_SKX"))
+    if stack != PINNED_STACK or not stack_cpu:
+        pytest.skip(f"digest recorded with {PINNED_STACK} on an AVX512_SKX CPU; this is "
+                    f"{stack}, AVX512_SKX={stack_cpu}")
     v, _ = _rollout(name, 2000, True)
     assert hashlib.sha256(v.tobytes()).hexdigest() == PINNED[name]
 
