@@ -22,39 +22,18 @@ import cProfile
 import io
 import json
 import os
-import platform
 import pstats
-import subprocess
 import sys
-import tempfile
 import time
 from typing import Any
 
 import numpy as np
+from _common import first_call_times, machine  # benchmarks/_common.py
 
 from quadsmc_gym.kernels import kernels_enabled
 from quadsmc_gym.plant.analytic import AnalyticPlant
 from quadsmc_gym.vehicle import S500
 from quadsmc_gym.world.wind import Constant
-
-
-def machine() -> dict[str, Any]:
-    cpu = platform.processor() or ""
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    return {
-        "cpu": cpu,
-        "logical_cores": os.cpu_count(),
-        "platform": platform.platform(),
-        "python": sys.version.split()[0],
-        "numpy": np.__version__,
-    }
 
 
 def make_plant(n: int, config: str) -> AnalyticPlant:
@@ -145,20 +124,6 @@ print(t1 - t0, time.perf_counter() - t1)
 """
 
 
-def first_call_times() -> dict[str, Any]:
-    """Seconds to import the plant and to construct + step two plants in a fresh process, with
-    an empty numba cache (the first-call compile time) and with the cache it wrote."""
-    res: dict[str, Any] = {"kernels": "numba" if kernels_enabled() else "numpy"}
-    with tempfile.TemporaryDirectory() as cache:
-        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
-        for key in ("cold_cache", "warm_cache"):
-            proc = subprocess.run([sys.executable, "-c", _FIRST_CALL], env=env, text=True,
-                                  capture_output=True, check=True)
-            imp, first = (float(v) for v in proc.stdout.split())
-            res[key] = {"import_s": imp, "construct_and_first_step_s": first}
-    return res
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="tiny smoke run for CI")
@@ -185,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
         "results": results,
     }
     if args.compile_time or not args.quick:
-        doc["first_call"] = first_call_times()
+        doc["first_call"] = first_call_times(_FIRST_CALL)
     if args.profile:
         doc["profile"] = profile(ticks=30 if args.quick else 300)
     text = json.dumps(doc, indent=2)

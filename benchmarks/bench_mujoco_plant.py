@@ -24,17 +24,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
-import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
-from typing import Any
 
 import mujoco
 import numpy as np
+from _common import first_call_times, machine  # benchmarks/_common.py
 
 from quadsmc_gym.kernels import kernels_enabled
 from quadsmc_gym.plant.mujoco_plant import MujocoPlant
@@ -131,21 +127,6 @@ print(t1 - t0, time.perf_counter() - t1)
 """
 
 
-def first_call_times() -> dict[str, Any]:
-    """Seconds to import the plant and to construct + step an N = 1 and an N = 4 plant in a
-    fresh process, with an empty numba cache (the first-call compile time) and with the cache
-    it wrote."""
-    res: dict[str, Any] = {"kernels": "numba" if kernels_enabled() else "numpy"}
-    with tempfile.TemporaryDirectory() as cache:
-        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
-        for key in ("cold_cache", "warm_cache"):
-            proc = subprocess.run([sys.executable, "-c", _FIRST_CALL], env=env, text=True,
-                                  capture_output=True, check=True)
-            imp, first = (float(v) for v in proc.stdout.split())
-            res[key] = {"import_s": round(imp, 3), "construct_and_first_steps_s": round(first, 3)}
-    return res
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="tiny sizes for a CI smoke run")
@@ -193,21 +174,13 @@ def main(argv: list[str] | None = None) -> int:
         "benchmark": "bench_mujoco_plant",
         "quick": args.quick,
         "kernels": "numba" if kernels_enabled() else "numpy",
-        "machine": {
-            "platform": platform.platform(),
-            "processor": platform.processor() or platform.machine(),
-            "cpu_count": os.cpu_count(),
-            "python": platform.python_version(),
-            "mujoco": mujoco.__version__,
-            "numpy": np.__version__,
-            "batch_nthread": args.nthread,
-        },
+        "machine": {**machine(), "batch_nthread": args.nthread},
         "scene": {"physics_dt_s": 0.002, "substeps_per_tick": 2, "control_hz": S500.control_hz,
                   "integrator": "Euler"},
         "results": rows,
     }
     if args.compile_time or not args.quick:
-        result["first_call"] = first_call_times()
+        result["first_call"] = first_call_times(_FIRST_CALL)
     text = json.dumps(result, indent=2)
     print(text)
     if args.out:

@@ -53,7 +53,7 @@ import mujoco
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_vector_env import machine
+from _common import machine  # benchmarks/_common.py
 
 import quadsmc_gym  # noqa: F401  (registers the ids)
 from quadsmc_gym.control import PIDController, SMCController

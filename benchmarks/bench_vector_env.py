@@ -29,7 +29,6 @@ import cProfile
 import io
 import json
 import os
-import platform
 import pstats
 import sys
 import time
@@ -37,39 +36,12 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from _common import machine  # benchmarks/_common.py
 
 import quadsmc_gym  # noqa: F401  (registers the ids)
 from quadsmc_gym.vehicle import S500
 
 ENV_ID = "quadsmc_gym/S500Hover-v0"
-
-
-def machine() -> dict[str, Any]:
-    """Description of this machine and the software versions."""
-    import mujoco
-
-    info: dict[str, Any] = {
-        "platform": platform.platform(),
-        "processor": platform.processor() or platform.machine(),
-        "cpu_count": os.cpu_count(),
-        "python": sys.version.split()[0],
-        "numpy": np.__version__,
-        "mujoco": mujoco.__version__,
-        "gymnasium": gym.__version__,
-    }
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    info["cpu_model"] = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    try:
-        info["load_average_1_5_15"] = [round(x, 2) for x in os.getloadavg()]
-    except OSError:
-        pass
-    return info
 
 
 def _actions(kind: str, n: int, count: int, rng: np.random.Generator) -> np.ndarray:

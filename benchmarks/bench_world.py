@@ -24,13 +24,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import time
 from typing import Any
 
 import numpy as np
+from _common import machine  # benchmarks/_common.py
 
 from quadsmc_gym.kernels import KERNELS_ENV
 from quadsmc_gym.plant.base import State
@@ -39,33 +39,6 @@ from quadsmc_gym.world.sensors import SensorModel
 from quadsmc_gym.world.turbulence import ChamberTurbulence
 
 DT = 0.004  # s, one control tick
-
-
-def machine() -> dict[str, Any]:
-    cpu = platform.processor() or ""
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    try:
-        import numba
-
-        nb = numba.__version__
-    except ImportError:  # pragma: no cover
-        nb = None
-    return {
-        "cpu": cpu,
-        "logical_cores": os.cpu_count(),
-        "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
-        "platform": platform.platform(),
-        "python": sys.version.split()[0],
-        "numpy": np.__version__,
-        "numba": nb,
-    }
 
 
 def _states(n: int, k: int = 16) -> list[State]:
