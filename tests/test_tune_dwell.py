@@ -13,6 +13,7 @@ from quadsmc_gym.tune.dwell import (
     _lyap,
     certified_scale,
     dwell_time_bound,
+    lyapunov_matrices,
     mode_matrix,
     pair_bound,
 )
@@ -66,22 +67,31 @@ def test_one_mode_needs_no_dwell_and_identical_modes_give_mu_one() -> None:
     assert all(v.tau_d_s == 0.0 and v.mu == 1.0 for v in b.values())
 
 
-def test_switched_system_decays_at_the_certified_dwell() -> None:
-    """Switch between the extreme modes of an axis every tau_d: |x| must shrink; the bound is
-    sufficient, so any switching sequence at that dwell decays (here: random sequences)."""
-    g = default_smc_gains()
-    ax = dwell_time_bound(g, 0.05, scheduled_mask())["x"]
-    corners = [(a, k) for a in ax.a_range for k in ax.kappa_range]
-    tau = 1.05 * ax.tau_d_s
-    rng = np.random.default_rng(2)
+def test_lyapunov_function_drops_across_every_dwell_interval() -> None:
+    """The theorem's step, checked on trajectories: with switches tau_d apart, the active
+    mode's V at each switch is below its value at the previous one (V_j(x+) <= mu e^(-lambda_0
+    tau_d) V_i(x-) < V_i). A wrong mu or lambda_0 (or P) breaks this for some sequence."""
     from scipy.linalg import expm
 
-    phis = [expm(mode_matrix(*c) * tau) for c in corners]
-    for _ in range(20):
-        x = np.array([1.0, 0.0])
-        for _k in range(40):
-            x = phis[rng.integers(len(phis))] @ x
-        assert np.linalg.norm(x) < 1e-3
+    g = default_smc_gains()
+    for axis in ("x", "z", "pitch"):
+        ax = dwell_time_bound(g, 0.05, scheduled_mask())[axis]
+        aa = np.geomspace(*ax.a_range, 3)
+        kk = np.geomspace(*ax.kappa_range, 3)
+        modes = np.array([(a, k) for a in aa for k in kk])
+        ps = lyapunov_matrices(modes, ax.theta, ax.w)
+        d = np.diag([ax.w, 1.0])
+        tau = ax.tau_d_s
+        phis = [d @ expm(mode_matrix(*m) * tau) @ np.linalg.inv(d) for m in modes]
+        rng = np.random.default_rng(3)
+        for _ in range(50):
+            z = rng.normal(size=2)
+            i = int(rng.integers(len(modes)))
+            for _k in range(10):
+                z_next = phis[i] @ z
+                j = int(rng.integers(len(modes)))
+                assert z_next @ ps[j] @ z_next < z @ ps[i] @ z
+                z, i = z_next, j
 
 
 def test_bound_grows_with_the_schedules_reach() -> None:
@@ -89,12 +99,14 @@ def test_bound_grows_with_the_schedules_reach() -> None:
     m = scheduled_mask()
     small = dwell_time_bound(g, 0.01, m)
     large = dwell_time_bound(g, 0.1, m)
+    slope = {"x": g.a1[0], "y": g.a1[1], "z": g.a2, "roll": g.a3[0], "pitch": g.a3[1],
+             "yaw": g.a4}
     for axis in AXES:
         assert 0.0 < small[axis].tau_d_s < large[axis].tau_d_s
+        # the reachable slopes bracket the base set's, wider for the larger reach
         lo, hi = large[axis].a_range
-        assert lo < float(np.ravel(getattr(g, {"x": "a1", "y": "a1", "z": "a2", "roll": "a3",
-                                               "pitch": "a3", "yaw": "a4"}[axis]))[0]) * 1.0001
-        assert hi > lo
+        assert lo < float(slope[axis]) < hi
+        assert lo < small[axis].a_range[0] and small[axis].a_range[1] < hi
 
 
 def test_certified_scale_meets_its_dwell() -> None:

@@ -48,7 +48,7 @@ import numpy as np
 from quadsmc_gym.control.gains import SMCGains
 
 __all__ = ["AXES", "THETAS", "W_FACTORS", "AxisDwell", "certified_scale", "dwell_time_bound",
-           "mode_matrix", "pair_bound"]
+           "lyapunov_matrices", "mode_matrix", "pair_bound"]
 
 AXES = ("x", "y", "z", "roll", "pitch", "yaw")
 
@@ -77,14 +77,11 @@ def _lyap(a_mats: np.ndarray) -> np.ndarray:
     return np.stack([np.stack([p11, p12], axis=-1), np.stack([p12, p22], axis=-1)], axis=1)
 
 
-def pair_bound(modes: np.ndarray, theta: float = 0.5, w: float = 1.0) -> tuple[float, float]:
-    """(lambda_0 in 1/s, mu) of the modes (M, 2) = rows (a, kappa) > 0 for one choice of the
-    Lyapunov functions (decay fraction ``theta`` in (0, 1), coordinate scale ``w`` > 0)."""
+def lyapunov_matrices(modes: np.ndarray, theta: float, w: float) -> np.ndarray:
+    """P_i (M, 2, 2) of the modes (M, 2) = rows (a, kappa), in the scaled coordinates
+    z = (w e, e_dot): (A_i + l_i I)' P_i + P_i (A_i + l_i I) = -I, l_i = theta min(a_i, kappa_i)
+    (module docstring), so V_i = z' P_i z decays at least at 2 l_i."""
     modes = np.asarray(modes, dtype=float)
-    if modes.ndim != 2 or modes.shape[1] != 2 or not (modes > 0).all():
-        raise ValueError(f"modes must be (M, 2) rows (a, kappa) > 0, got {modes!r}")
-    if not 0.0 < theta < 1.0 or not w > 0.0:
-        raise ValueError(f"theta = {theta!r} must be in (0, 1) and w = {w!r} > 0")
     a, k = modes[:, 0], modes[:, 1]
     lam = theta * modes.min(axis=1)
     # D A D^-1 + l I with D = diag(w, 1), A = mode_matrix(a, k)
@@ -94,6 +91,19 @@ def pair_bound(modes: np.ndarray, theta: float = 0.5, w: float = 1.0) -> tuple[f
     mats[:, 1, 0] = -a * k / w
     mats[:, 1, 1] = -(a + k) + lam
     ps = _lyap(mats)
+    return ps
+
+
+def pair_bound(modes: np.ndarray, theta: float = 0.5, w: float = 1.0) -> tuple[float, float]:
+    """(lambda_0 in 1/s, mu) of the modes (M, 2) = rows (a, kappa) > 0 for one choice of the
+    Lyapunov functions (decay fraction ``theta`` in (0, 1), coordinate scale ``w`` > 0)."""
+    modes = np.asarray(modes, dtype=float)
+    if modes.ndim != 2 or modes.shape[1] != 2 or not (modes > 0).all():
+        raise ValueError(f"modes must be (M, 2) rows (a, kappa) > 0, got {modes!r}")
+    if not 0.0 < theta < 1.0 or not w > 0.0:
+        raise ValueError(f"theta = {theta!r} must be in (0, 1) and w = {w!r} > 0")
+    ps = lyapunov_matrices(modes, theta, w)
+    lam = theta * modes.min(axis=1)
     # mu_ij = max generalised eigenvalue of (P_j, P_i) = lambda_max(L_i^-1 P_j L_i^-T)
     li_inv = np.linalg.inv(np.linalg.cholesky(ps))               # (M, 2, 2)
     mats = np.einsum("iab,jbc,idc->ijad", li_inv, ps, li_inv)    # (M, M, 2, 2)
@@ -103,8 +113,9 @@ def pair_bound(modes: np.ndarray, theta: float = 0.5, w: float = 1.0) -> tuple[f
 
 @dataclass(frozen=True)
 class AxisDwell:
-    """The bound for one axis: the reachable (a, kappa) ranges (1/s), lambda_0 (1/s), mu, and
-    the sufficient dwell time ``tau_d_s`` (s; 0 when the axis is not switched)."""
+    """The bound for one axis: the reachable (a, kappa) ranges (1/s), lambda_0 (1/s), mu, the
+    sufficient dwell time ``tau_d_s`` (s; 0 when the axis is not switched), and the Lyapunov
+    functions that gave it (``theta``, ``w`` of :func:`lyapunov_matrices`; NaN when unswitched)."""
 
     axis: str
     a_range: tuple[float, float]
@@ -112,6 +123,8 @@ class AxisDwell:
     lambda0: float
     mu: float
     tau_d_s: float
+    theta: float = math.nan
+    w: float = math.nan
 
 
 def _axis_params(g: dict[str, np.ndarray], veh: Any) -> dict[str, tuple[np.ndarray, np.ndarray]]:
@@ -174,14 +187,15 @@ def dwell_time_bound(base: SMCGains, scale: float, mask: np.ndarray | None = Non
         kk = np.geomspace(k_lo, k_hi, grid)
         modes = np.array([(a, k) for a in aa for k in kk])
         w0 = math.sqrt(math.sqrt(a_lo * a_hi * k_lo * k_hi))
-        best = (math.inf, math.nan, math.nan)
+        best = (math.inf, math.nan, math.nan, math.nan, math.nan)
         for th in THETAS:
             for f in W_FACTORS:
                 lam0, mu = pair_bound(modes, th, f * w0)
                 tau = max(math.log(mu), 0.0) / lam0
                 if tau < best[0]:
-                    best = (tau, lam0, mu)
-        out[ax] = AxisDwell(ax, (a_lo, a_hi), (k_lo, k_hi), best[1], best[2], best[0])
+                    best = (tau, lam0, mu, th, f * w0)
+        out[ax] = AxisDwell(ax, (a_lo, a_hi), (k_lo, k_hi), best[1], best[2], best[0],
+                            best[3], best[4])
     return out
 
 
