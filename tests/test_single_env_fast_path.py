@@ -1,7 +1,8 @@
 """The single env's per-tick fast paths (issue 8, target 1) give the general path's numbers, bit
-for bit: the fused fan + turbulence wind, the trusted controller observation (no field checks),
-the compiled tick record (outcome, observation and info in one kernel call), the plain-object
-Reference and the direct action accept.
+for bit: the fused env tick (``envs/fused.py``: the whole tick in one kernel call; its own tests
+are in ``tests/test_fused_tick.py``), the fused fan + turbulence wind, the trusted controller
+observation (no field checks), the compiled tick record (outcome, observation and info in one
+kernel call), the plain-object Reference and the direct action accept.
 
 The main test flies 2000-tick closed loops (SMC + observer and PID, ``wind_weight`` scenario,
 MuJoCo, a reset mid-flight included) twice in one process: with the fast paths, and with them
@@ -89,10 +90,12 @@ def _rollout(name: str, ticks: int, fast: bool, monkeypatch: pytest.MonkeyPatch 
         monkeypatch.setattr(flight, "_REF_PLAIN", False)
     env = gym.make(ENV_ID, scenario="wind_weight", backend="mujoco")
     base = env.unwrapped
+    base.fuse_ticks = fast  # the fused tick (one kernel call per step) is the fastest path
     ctrl = CONTROLLERS[name]()
 
     def reset(seed: int) -> tuple[Any, Any]:
         r = env.reset(seed=seed)
+        assert (base._fused is not None) is fast
         if not fast:  # the general path: checked observations, no tick record, numpy accept
             base._trust_obs = False
             base._fast_actions = False

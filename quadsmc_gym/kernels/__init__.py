@@ -32,7 +32,7 @@ from typing import Any, TypeVar
 
 import numba
 
-__all__ = ["KERNELS_ENV", "kernels_enabled", "njit"]
+__all__ = ["KERNELS_ENV", "inline", "kernels_enabled", "njit"]
 
 KERNELS_ENV = "QUADSMC_KERNELS"
 """Environment variable: ``numba`` (default) or ``numpy`` (the reference path)."""
@@ -52,3 +52,11 @@ def kernels_enabled() -> bool:
 def njit(fn: F) -> F:
     """numba.njit with this package's settings (module docstring)."""
     return numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=False)(fn)
+
+
+def inline(fn: F) -> F:
+    """A helper of the kernels, inlined into its callers at numba IR level (:func:`njit`'s
+    settings plus ``inline="always"``): a called helper that takes arrays costs an atomic
+    reference-count pair per call, 20-30 ns per vehicle in the fan kernel."""
+    return numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=False,
+                      inline="always")(fn)

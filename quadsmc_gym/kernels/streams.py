@@ -29,10 +29,9 @@ import math
 from collections.abc import Callable
 from typing import Any, TypeVar
 
-import numba
 import numpy as np
 
-from quadsmc_gym.kernels import njit
+from quadsmc_gym.kernels import inline, njit
 from quadsmc_gym.random_streams import (
     _COS_TAB,
     _GOLDEN,
@@ -52,14 +51,6 @@ __all__ = ["box_muller", "circle_times", "inline", "mix64", "normal_block", "rad
            "uniforms", "unit", "word", "words"]
 
 F = TypeVar("F", bound=Callable[..., Any])
-
-
-def inline(fn: F) -> F:
-    """A helper of the kernels, inlined into its callers at numba IR level (:func:`njit`'s
-    settings plus ``inline="always"``): a called helper that takes arrays costs an atomic
-    reference-count pair per call, 20-30 ns per vehicle in the fan kernel."""
-    return numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=False,
-                      inline="always")(fn)
 
 
 # module-level copies become compile-time constants of the kernels

@@ -740,14 +740,7 @@ class MujocoPlant:
         rc = km.mujoco_tick_begin(cmd, wind, blk, self._par, self._cfg, self._ep_tick, mm.u,
                                   mm._prev_cmd, self._qfrc, self._xfrc, self._ctrl, self._sub)
         if rc != km.RC_OK:
-            if rc == km.RC_BAD_WIND:
-                raise ValueError(f"wind field returned shape {wind.shape} or non-finite values; "
-                                 f"need finite ({n}, 3) m/s")
-            self._wind = wind
-            e = st.euler
-            ground_effect_factor(-(st.pos[:, 2] + np.cos(e[:, 0]) * np.cos(e[:, 1])
-                                   * self._rotor_z))  # raises for the non-finite height
-            raise RuntimeError("ground-effect height check disagrees with the kernel")
+            self._raise_tick_begin(rc, wind, st)
         self._wind = wind
         step = self._step_fn
         step()
@@ -759,6 +752,18 @@ class MujocoPlant:
         self._tick += 1  # (the kernel counted the episode ticks)
         self._state = self._make_state()
         return self._state
+
+    def _raise_tick_begin(self, rc: int, wind: np.ndarray, st: State) -> None:
+        """Raise the error of ``mujoco_tick_begin``'s code ``rc`` (not RC_OK) for the tick that
+        started at ``st`` with ``wind`` (the compiled paths share it)."""
+        if rc == km.RC_BAD_WIND:
+            raise ValueError(f"wind field returned shape {wind.shape} or non-finite values; "
+                             f"need finite ({self.n}, 3) m/s")
+        self._wind = wind
+        e = st.euler
+        ground_effect_factor(-(st.pos[:, 2] + np.cos(e[:, 0]) * np.cos(e[:, 1])
+                               * self._rotor_z))  # raises for the non-finite height
+        raise RuntimeError("ground-effect height check disagrees with the kernel")
 
     # ------------------------------------------------------------------ renderer / analysis
     def get_model(self, i: int = 0) -> mujoco.MjModel:
