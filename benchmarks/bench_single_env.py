@@ -12,8 +12,16 @@ then ``env.step(action)``, with the SMC + disturbance observer + improved mixer
 Rows per controller:
 
 * ``full_tick``: the closed loop above, timed over ``--ticks`` ticks (episode from its reset,
-  take-off included; an episode end resets env and controller, not timed).
-* ``layers``: each layer timed *alone*, replaying what the closed loop recorded:
+  take-off included; an episode end resets env and controller, not timed). The env takes its
+  fused tick (``quadsmc_gym/envs/fused.py``: one compiled call per step); ``path`` says which
+  path ran.
+* ``full_tick_per_component``: the same with ``env.fuse_ticks = False``: the plant's, wind
+  field's, sensors' and bookkeeping's own kernel calls and the Python between them (the same
+  numbers, bit for bit).
+* ``fused_kernel``: the fused tick's kernel call alone, timed inside the closed loop, and
+  ``rest_of_tick_us``: the env's Python, the wrappers and the controller.
+* ``layers_per_component_path``: each layer of the per-component path timed *alone*,
+  replaying what the closed loop recorded:
   ``plant.step`` (a second env's plant fed the recorded commands; it flies the same states),
   ``of_which_wind`` (a copy of the wind field, taken at reset, fed the recorded clocks and
   positions), ``sensors`` (a copy of the sensor model fed the recorded truth),
@@ -61,6 +69,58 @@ from quadsmc_gym.control import PIDController, SMCController
 ENV_IDS = {"hover": "quadsmc_gym/S500Hover-v0", "figure8": "quadsmc_gym/S500Figure8-v0"}
 SCENARIO = "wind_weight"
 CONTROLLERS = {"smc": SMCController, "pid": PIDController}
+
+
+def fused_kernel(task: str, ctrl_name: str, ticks: int, repeats: int,
+                 seed: int = 0) -> dict[str, Any]:
+    """The fused tick's one kernel call (``kernels.tick.mujoco_env_tick``: wind, loads, both
+    ``mj_step``, State, sensors, bookkeeping), timed inside the closed loop (a timer around
+    each call; the best of ``repeats`` runs), and what is left of the full tick: the Python of
+    ``env.step`` and the controller."""
+    import quadsmc_gym.envs.fused as fused_mod
+
+    env = _make(task)
+    base = env.unwrapped
+    ctrl = CONTROLLERS[ctrl_name]()
+    real = fused_mod._tick
+    spent = [0.0]
+    clock = time.perf_counter
+
+    def timed_tick(*a: Any) -> int:
+        t0 = clock()
+        rc = real(*a)
+        spent[0] += clock() - t0
+        return rc
+
+    fused_mod._tick = timed_tick
+    best = None
+    try:
+        for _ in range(repeats + 1):  # the first run warms up
+            env.reset(seed=seed)
+            ctrl.reset(1)
+            spent[0] = 0.0
+            t0 = clock()
+            k = 0
+            while k < ticks:
+                a = ctrl.act(base.controller_observation)
+                _, _, te, tr, _ = env.step(a.reshape(4))
+                k += 1
+                if te or tr:
+                    break
+            total = clock() - t0
+            if base._fused is None or base._fused.ticks != k:
+                return {"layer": "fused_kernel", "error": "the fused tick did not run"}
+            if best is None or spent[0] < best[0]:
+                best = (spent[0], total, k)
+    finally:
+        fused_mod._tick = real
+    env.close()
+    assert best is not None
+    kern, total, k = best
+    return {"layer": "fused_kernel", **_rate(k, kern, base.control_hz),
+            "rest_of_tick_us": round(1e6 * (total - kern) / k, 2),
+            "note": "rest_of_tick: env.step's Python, Gymnasium's wrappers, "
+                    "controller_observation and controller.act"}
 
 
 def _make(task: str) -> gym.Env:
@@ -129,11 +189,15 @@ class _Recorder:
 
 
 def closed_loop(task: str, ctrl_name: str, ticks: int, warmup: int, repeats: int,
-                seed: int = 0) -> tuple[dict[str, Any], _Recorder, dict[str, Any]]:
+                seed: int = 0, fused: bool = True,
+                ) -> tuple[dict[str, Any], _Recorder, dict[str, Any]]:
     """Time the full tick (best of ``repeats`` runs of ``ticks`` ticks, each from the episode's
-    reset); then fly one episode again, recording every layer's inputs."""
+    reset; ``fused``: the env's fused tick where it applies, else ``fuse_ticks = False``, the
+    per-component path); then fly one episode again on the per-component path (the same
+    numbers), recording every layer's inputs."""
     env = _make(task)
     base = env.unwrapped
+    base.fuse_ticks = fused
     ctrl = CONTROLLERS[ctrl_name]()
     control_hz = base.control_hz
 
@@ -168,10 +232,13 @@ def closed_loop(task: str, ctrl_name: str, ticks: int, warmup: int, repeats: int
                 ends += 1
                 episode_start()
         runs.append(elapsed)
+    plan = base._fused
     full = {"layer": "full_tick", **_rate(ticks, min(runs), control_hz, runs),
-            "episode_ends": ends}
+            "episode_ends": ends,
+            "path": "fused" if plan is not None and plan.ticks > 0 else "per-component"}
 
     # the recording pass: one episode from reset (at most `ticks` ticks)
+    base.fuse_ticks = False  # the spies below sit on the per-component path
     rec = _Recorder()
     episode_start()
     plant = base.plant
@@ -462,17 +529,23 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "timing": "each row: the best of --repeats runs (all runs listed), after a warm-up",
         "controllers": {}}
     for name in [c for c in args.controllers.split(",") if c]:
-        full, rec, start = closed_loop(args.task, name, ticks, warmup, repeats)
+        full, _, _ = closed_loop(args.task, name, ticks, warmup, repeats)
+        general, rec, start = closed_loop(args.task, name, ticks, warmup, repeats, fused=False)
+        kern = fused_kernel(args.task, name, ticks, repeats)
         lay = layers(args.task, name, rec, start, repeats)
         raw = raw_physics(args.task, rec, start, repeats)
-        row = {"full_tick": full, "layers": lay, "raw_physics": raw,
+        row = {"full_tick": full, "full_tick_per_component": general, "fused_kernel": kern,
+               "layers_per_component_path": lay, "raw_physics": raw,
                "full_over_raw": round(full["us_per_tick"] / raw["us_per_tick"], 2)
                if raw["us_per_tick"] else None,
                "controller": f"{CONTROLLERS[name].__name__} (defaults: "
                              f"{'observer, ' if name == 'smc' else ''}improved mixer)"}
         result["controllers"][name] = row
         print(f"# {name}: full {full['ticks_per_s']:.0f} ticks/s ({full['x_real_time']:.1f}x "
-              f"real time), raw {raw['ticks_per_s']:.0f}; plant {lay['plant_step']['us_per_tick']}"
+              f"real time, {full['path']} path; per-component path "
+              f"{general['x_real_time']:.1f}x), fused kernel "
+              f"{kern.get('us_per_tick')} us, raw {raw['ticks_per_s']:.0f}; per-component layers:"
+              f" plant {lay['plant_step']['us_per_tick']}"
               f" us (wind {lay['of_which_wind']['us_per_tick']}), sensors "
               f"{lay['sensors']['us_per_tick']}, act {lay['controller_act']['us_per_tick']}, env "
               f"{lay['env_bookkeeping']['us_per_tick']}", file=sys.stderr)

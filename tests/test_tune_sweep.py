@@ -168,8 +168,8 @@ def test_sigkill_midway_then_resume(tmp_path: Path) -> None:
     # enough jobs that the kill lands midway however fast one job is (a job here is ~0.1-0.5 s)
     n_jobs = 40
     flags = ["--out", str(out), "--seed", *map(str, range(n_jobs)), "--budget", "8",
-             "--batch", "4", "--hold-s", "1.0", "--tests", "z", "--trajectory", "none", "--optimizer",
-             "random", "--no-progress", "--json"]
+             "--batch", "4", "--hold-s", "1.0", "--tests", "z", "--trajectory", "none",
+             "--optimizer", "random", "--no-progress", "--json"]
     proc = subprocess.Popen(_cli(*flags), stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     jobs = out / "jobs"
     deadline = time.monotonic() + 90

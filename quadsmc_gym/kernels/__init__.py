@@ -22,6 +22,15 @@ pays numba's reference counting on every call, which measured up to 45 % of a ke
 Every kernel is compiled with :func:`njit`: ``cache=True`` (compiled once per installation, in
 ``__pycache__``), ``error_model="numpy"`` (a division by zero gives inf/nan as in numpy instead
 of raising), no ``fastmath`` (IEEE semantics; results reproducible across runs and processes).
+numba's cache keys a kernel on its own source file only: after editing a kernel module that
+others call (``streams``, ``world``, ``mujoco``, ``control`` are called from ``tick``), delete
+``quadsmc_gym/kernels/__pycache__`` so that the callers recompile.
+
+Modules: ``analytic`` (the analytic plant's tick), ``mujoco`` (the MuJoCo plant around
+``mj_step`` and the envs' bookkeeping), ``world`` and ``streams`` (sensors, fan, turbulence,
+random streams), ``control`` (SMC + DOB, PID, mixers), ``motors`` (the command check),
+``native`` (``mj_step`` and numpy's own ``exp``/``log``/``tanh`` loops called from a kernel) and
+``tick`` (a whole single-env MuJoCo tick in one call, ``quadsmc_gym/envs/fused.py``).
 """
 
 from __future__ import annotations

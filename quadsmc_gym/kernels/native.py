@@ -13,7 +13,10 @@ not be cached on disk (``cache=True``). The addresses are looked up at run time 
 address table (:class:`AddressTable`) the caller keeps alive together with every array it names.
 
 * :func:`mj_step_address`: ``mj_step`` of the ``libmujoco`` the ``mujoco`` package loaded;
-  ``MjModel._address`` / ``MjData._address`` are the struct pointers it takes.
+  ``MjModel._address`` / ``MjData._address`` are the struct pointers it takes. Called this way
+  it behaves as through the binding (warnings land in ``MjData.warning``), except that a fatal
+  ``mju_error`` (a corrupt model, not a diverging flight) would abort the process instead of
+  raising; the env only calls it on the model and data the plant built.
 * :func:`unary_loop_address`: the ``d->d`` inner loop of a numpy ufunc, read from the public
   ``PyUFuncObject`` layout (``numpy/ufuncobject.h``) and checked: the type table must list
   (double, double) at that index, and the loop must reproduce the ufunc bit for bit on a probe
