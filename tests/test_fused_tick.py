@@ -17,6 +17,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 import pytest
+from helpers import assert_identical  # tests/helpers.py
 
 import quadsmc_gym  # noqa: F401  (registers the ids)
 from quadsmc_gym.control import PIDController, SMCController
@@ -36,26 +37,6 @@ HOVER = "quadsmc_gym/S500Hover-v0"
 
 
 STILL = "still"  # the nominal scenario with the plant's wind field removed (plant.wind = None)
-
-
-def _same(a: Any, b: Any, where: str) -> None:
-    """a and b identical: the same structure, types, dtypes, shapes and bytes."""
-    assert type(a) is type(b), f"{where}: {type(a).__name__} != {type(b).__name__}"
-    if isinstance(a, dict):
-        assert list(a) == list(b), f"{where}: keys {list(a)} != {list(b)}"
-        for k in a:
-            _same(a[k], b[k], f"{where}[{k!r}]")
-    elif isinstance(a, tuple | list):
-        assert len(a) == len(b), f"{where}: lengths"
-        for k, (x, y) in enumerate(zip(a, b, strict=True)):
-            _same(x, y, f"{where}[{k}]")
-    elif isinstance(a, np.ndarray):
-        assert a.dtype == b.dtype and a.shape == b.shape, f"{where}: {a.dtype}{a.shape}"
-        assert a.tobytes() == b.tobytes(), f"{where}: {a!r} != {b!r}"
-    elif isinstance(a, float):
-        assert np.float64(a).tobytes() == np.float64(b).tobytes(), f"{where}: {a} != {b}"
-    else:
-        assert a == b, f"{where}: {a!r} != {b!r}"
 
 
 Hook = Callable[[Any, int], Any]  # (env.unwrapped, tick) -> action override or None
@@ -101,8 +82,8 @@ def _compare(ticks: int, **kw: Any) -> int:
     a, fa, n_fused = _fly(True, ticks, **kw)
     b, fb, n_general = _fly(False, ticks, **kw)
     assert n_general == 0
-    _same(a, b, "rollout")
-    _same(fa, fb, "final MuJoCo state")
+    assert_identical(a, b, "rollout")
+    assert_identical(fa, fb, "final MuJoCo state")
     return n_fused
 
 
@@ -126,7 +107,7 @@ def test_fused_tick_pid_figure_eight_with_reset() -> None:
                    hook=crash)
     b, _, _ = _fly(False, 700, env_id="quadsmc_gym/S500Figure8-v0", controller=PIDController,
                    hook=crash)
-    _same(a, b, "rollout")
+    assert_identical(a, b, "rollout")
     ends = [r[4]["termination"] for r in a if len(r) == 6 and r[2]]
     assert ends and set(ends) == {"tilt"}
     assert n == 700
@@ -146,8 +127,8 @@ def test_unusual_actions_take_the_general_path_and_agree() -> None:
 
     a, fa, n = _fly(True, 400, hook=odd)
     b, fb, _ = _fly(False, 400, hook=odd)
-    _same(a, b, "rollout")
-    _same(fa, fb, "final state")
+    assert_identical(a, b, "rollout")
+    assert_identical(fa, fb, "final state")
     assert a[251][4]["termination"] == "invalid_action"
     assert n == 399  # every tick but the NaN one went through the kernel
 
@@ -165,8 +146,8 @@ def test_a_general_tick_between_fused_ticks_keeps_the_state_in_step() -> None:
 
     a, fa, n = _fly(True, 300, hook=general_every_50)
     b, fb, _ = _fly(False, 300)
-    _same(a, b, "rollout")
-    _same(fa, fb, "final state")
+    assert_identical(a, b, "rollout")
+    assert_identical(fa, fb, "final state")
     assert n == 300 - 6
 
 
@@ -185,8 +166,8 @@ def test_mid_flight_changes_are_seen_or_drop_the_fused_tick() -> None:
 
     a, fa, n = _fly(True, 500, hook=meddle)
     b, fb, _ = _fly(False, 500, hook=meddle)
-    _same(a, b, "rollout")
-    _same(fa, fb, "final state")
+    assert_identical(a, b, "rollout")
+    assert_identical(fa, fb, "final state")
     assert n == 400  # after the swap: the general path
 
 

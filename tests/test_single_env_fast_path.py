@@ -22,6 +22,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import pytest
+from helpers import assert_identical  # tests/helpers.py
 
 import quadsmc_gym  # noqa: F401  (registers the ids)
 import quadsmc_gym.envs.flight as flight
@@ -57,26 +58,6 @@ def _flat(x: Any, out: list[np.ndarray]) -> None:
         out.append(np.frombuffer(x.encode(), dtype=np.uint8).astype(float))
     else:
         out.append(np.asarray(x, dtype=float).ravel())
-
-
-def _same(a: Any, b: Any, where: str) -> None:
-    """a and b identical: the same structure, types, dtypes, shapes and bytes."""
-    assert type(a) is type(b), f"{where}: {type(a).__name__} != {type(b).__name__}"
-    if isinstance(a, dict):
-        assert list(a) == list(b), f"{where}: keys {list(a)} != {list(b)}"
-        for k in a:
-            _same(a[k], b[k], f"{where}[{k!r}]")
-    elif isinstance(a, tuple | list):
-        assert len(a) == len(b), f"{where}: lengths {len(a)} != {len(b)}"
-        for k, (x, y) in enumerate(zip(a, b, strict=True)):
-            _same(x, y, f"{where}[{k}]")
-    elif isinstance(a, np.ndarray | np.generic):
-        assert a.dtype == b.dtype and a.shape == b.shape, f"{where}: {a.dtype}{a.shape}"
-        assert a.tobytes() == b.tobytes(), f"{where}: {a!r} != {b!r}"
-    elif isinstance(a, float):
-        assert np.float64(a).tobytes() == np.float64(b).tobytes(), f"{where}: {a} != {b}"
-    else:
-        assert a == b, f"{where}: {a!r} != {b!r}"
 
 
 def _rollout(name: str, ticks: int, fast: bool, monkeypatch: pytest.MonkeyPatch | None = None,
@@ -143,7 +124,7 @@ def test_rollout_fast_equals_general_path(name: str, monkeypatch: pytest.MonkeyP
     assert fast.tobytes() == slow.tobytes()
     assert len(kf) == len(ks)
     for k, (a, b) in enumerate(zip(kf, ks, strict=True)):
-        _same(a, b, f"tick {k}")
+        assert_identical(a, b, f"tick {k}")
     # the outputs are fresh: nothing handed out aliases the env's state or a later tick's
     obs, _, _, _, info, _ = kf[-1]
     assert not np.shares_memory(obs["state"], kf[-2][0]["state"])
