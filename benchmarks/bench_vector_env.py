@@ -90,9 +90,12 @@ def bench_vector(backend: str, n: int, kind: str, budget_s: float, min_steps: in
             "episodes_ended": ended[0], "reset_s": round(reset_s, 4)}
 
 
-def bench_raw_mujoco(n: int, steps: int, warmup: int = 3) -> dict[str, Any]:
+def bench_raw_mujoco(n: int, steps: int, warmup: int = 3, rounds: int = 3) -> dict[str, Any]:
     """The physics limit of a fixed-action MuJoCo row, over one window of ``steps`` vector
-    steps after ``warmup`` (the timed row's window: same scene, same states):
+    steps after ``warmup`` (the timed row's window: same scene, same states), measured in
+    ``rounds`` interleaved rounds (vector window, then each raw replay; a shared machine's load
+    moves every figure by 10-30 % between runs, so the ratio is taken per round and its median
+    reported as ``fraction_of_raw``; the rates are the rounds' medians, all rounds listed):
 
     * ``vector_same_window``: the vector env timed over exactly that window;
     * ``raw_per_substep``: the plant's own inputs of every substep in that window (``ctrl`` and
@@ -101,7 +104,9 @@ def bench_raw_mujoco(n: int, steps: int, warmup: int = 3) -> dict[str, Any]:
     * ``raw_nstep``: the tick's first-substep ``ctrl`` and ``qfrc_applied`` held over the tick,
       one ``Batch.step(nstep=substeps)`` per tick (N > 1).
 
-    ``fraction_of_raw`` of the timed row divides by the faster raw variant."""
+    ``fraction_of_raw`` divides by ``raw_per_substep`` of the same round (the same substeps,
+    the target's measure), ``fraction_of_raw_nstep`` by ``raw_nstep`` (fewer calls, but not the
+    same substeps: the second substep keeps the first one's inputs)."""
     import mujoco
 
     a = np.full((n, 4), S500.hover_throttle)
@@ -114,12 +119,14 @@ def bench_raw_mujoco(n: int, steps: int, warmup: int = 3) -> dict[str, Any]:
             env.step(a)
         return env
 
-    env = make()
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        env.step(a)
-    same_window = time.perf_counter() - t0
-    env.close()
+    def vector_window() -> float:
+        env = make()
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            env.step(a)
+        secs = time.perf_counter() - t0
+        env.close()
+        return secs
 
     env = make()  # the twin: record the plant's inputs of every substep
     plant = env.unwrapped.plants[0]
@@ -167,27 +174,20 @@ def bench_raw_mujoco(n: int, steps: int, warmup: int = 3) -> dict[str, Any]:
     env.close()
     out: dict[str, Any] = {"kind": "raw mujoco", "backend": "mujoco", "num_envs": n,
                            "actions": "fixed (replayed)", "steps": steps, "substeps": nsub,
-                           "warmup_steps": warmup}
-
-    def rate(label: str, secs: float) -> None:
-        out[f"{label}_env_steps_per_s"] = round(n * steps / secs, 1)
-        out[f"{label}_us_per_env_step"] = round(1e6 * secs / (n * steps), 2)
-
-    rate("vector_same_window", same_window)
-    if n == 1:
-        d = mujoco.MjData(m)
-        d.qpos[:], d.qvel[:] = q0[0], v0[0]
-        ctrl, qfrc = d.ctrl, d.qfrc_applied
-        t0 = time.perf_counter()
-        for c, q in inputs:
-            ctrl[:] = c[0]
-            qfrc[:] = q[0]
-            mujoco.mj_step(m, d)
-        rate("raw_per_substep", time.perf_counter() - t0)
-        return out
+                           "warmup_steps": warmup, "rounds": rounds}
     from mujoco.batch import Batch
 
-    for label in ("raw_per_substep", "raw_nstep"):
+    def raw(label: str) -> float:
+        if n == 1:
+            d = mujoco.MjData(m)
+            d.qpos[:], d.qvel[:] = q0[0], v0[0]
+            ctrl, qfrc = d.ctrl, d.qfrc_applied
+            t0 = time.perf_counter()
+            for c, q in inputs:
+                ctrl[:] = c[0]
+                qfrc[:] = q[0]
+                mujoco.mj_step(m, d)
+            return time.perf_counter() - t0
         b = Batch(m, n, 0)
         qpos, qvel, ctrl, qfrc = (b.bind(f) for f in ("qpos", "qvel", "ctrl", "qfrc_applied"))
         b.reset(stage=mujoco.mjtStage.mjSTAGE_NONE)
@@ -203,7 +203,25 @@ def bench_raw_mujoco(n: int, steps: int, warmup: int = 3) -> dict[str, Any]:
                 ctrl[:] = c
                 qfrc[:] = q
                 b.step(nstep=nsub)
-        rate(label, time.perf_counter() - t0)
+        return time.perf_counter() - t0
+
+    labels = ["vector_same_window", "raw_per_substep"] + ([] if n == 1 else ["raw_nstep"])
+    secs: dict[str, list[float]] = {k: [] for k in labels}
+    fractions: dict[str, list[float]] = {label: [] for label in labels[1:]}
+    for _ in range(rounds):
+        secs["vector_same_window"].append(vector_window())
+        for label in labels[1:]:
+            secs[label].append(raw(label))
+            fractions[label].append(secs[label][-1] / secs["vector_same_window"][-1])
+    for label in labels:
+        med = float(np.median(secs[label]))
+        out[f"{label}_env_steps_per_s"] = round(n * steps / med, 1)
+        out[f"{label}_us_per_env_step"] = round(1e6 * med / (n * steps), 2)
+        out[f"{label}_env_steps_per_s_rounds"] = [round(n * steps / x, 1) for x in secs[label]]
+    for label, fr in fractions.items():
+        key = "fraction_of_raw" if label == "raw_per_substep" else f"fraction_of_{label}"
+        out[key] = round(float(np.median(fr)), 3)
+        out[f"{key}_rounds"] = [round(f, 3) for f in fr]
     return out
 
 
@@ -304,11 +322,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                     result["rows"].append(bench_sync(backend, n, kind, budget, min_steps,
                                                      max_steps))
                 if backend == "mujoco" and kind == "fixed":
-                    raw = bench_raw_mujoco(n, min(vec["steps"], 3 if args.quick else 300))
-                    best = max(v for k, v in raw.items()
-                               if k.startswith("raw_") and k.endswith("_env_steps_per_s"))
-                    raw["fraction_of_raw"] = round(raw["vector_same_window_env_steps_per_s"]
-                                                   / best, 3)
+                    raw = bench_raw_mujoco(n, min(vec["steps"], 3 if args.quick else 300),
+                                           rounds=1 if args.quick else 5)
                     result["rows"].append(raw)
                 print(json.dumps(result["rows"][-1]), file=sys.stderr)
     if args.profile:
