@@ -83,7 +83,7 @@ class FusedTick:
         from quadsmc_gym.world.sensors import SensorModel
 
         p, s = env.plant, env.sensors
-        if not (getattr(env, "fuse_ticks", True) and env._trust_obs and type(p) is MujocoPlant
+        if not (env._trust_obs and type(p) is MujocoPlant
                 and p.n == 1 and p._kernels and p._batch is None and p._same_clock
                 and type(s) is SensorModel and s._kern and s.n == 1
                 and s._streams is not None):
