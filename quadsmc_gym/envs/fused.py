@@ -28,6 +28,7 @@ from quadsmc_gym.kernels import tick as kt
 from quadsmc_gym.kernels.native import AddressTable, mj_step_address, native_loops
 from quadsmc_gym.plant.base import state_from_arrays
 from quadsmc_gym.world.sensors import _new_state
+from quadsmc_gym.world.wind import _NO_TIMES
 
 if TYPE_CHECKING:
     from quadsmc_gym.envs.flight import S500FlightEnv
@@ -35,7 +36,6 @@ if TYPE_CHECKING:
 __all__ = ["FusedTick"]
 
 _F64 = np.dtype(np.float64)
-_NO_TIMES = np.empty(0)
 
 
 def _turbulence_of(wind: Any) -> tuple[Any, bool] | None:
@@ -141,7 +141,7 @@ class FusedTick:
         st = s._streams
         for slot, arr in (("s_keys", st.keys), ("s_ctr", st.counters), ("s_rows", s._all_rows),
                           ("s_log_u", s._log_u[:1]), ("s_fs", s._fs), ("s_ring", s._ring),
-                          ("s_head", s._head), ("s_fresh", s._fresh), ("s_cfg", s._kcfg),
+                          ("s_head", s._head), ("s_cfg", s._kcfg),
                           ("s_icfg", s._kicfg), ("book_cfg", env._book._cfg),
                           ("book_high", env._book._high)):
             if not (isinstance(arr, np.ndarray) and arr.flags.c_contiguous):

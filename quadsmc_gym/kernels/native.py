@@ -48,7 +48,6 @@ __all__ = [
     "i64_1d",
     "mj_step_address",
     "native_loops",
-    "u8_1d",
     "u64_1d",
     "unary_loop_address",
 ]
@@ -166,7 +165,6 @@ def _pointer_intrinsic(dtype: Any) -> Any:
 _f64_ptr = _pointer_intrinsic(types.float64)
 _i64_ptr = _pointer_intrinsic(types.int64)
 _u64_ptr = _pointer_intrinsic(types.uint64)
-_u8_ptr = _pointer_intrinsic(types.uint8)
 
 
 @njit
@@ -215,12 +213,6 @@ def u64_1d(tab: np.ndarray, k: int) -> np.ndarray:
     return carray(_u64_ptr(tab[k, 0]), (tab[k, 1],))
 
 
-@inline
-def u8_1d(tab: np.ndarray, k: int) -> np.ndarray:
-    """Slot ``k`` as a uint8 1-D C array (a bool array's bytes)."""
-    return carray(_u8_ptr(tab[k, 0]), (tab[k, 1],))
-
-
 class AddressTable:
     """Rows ``(address, d0, d1, d2)`` (int64) naming C-contiguous arrays for a kernel, in slot
     order; the table keeps every array it names alive (so an address never dangles).
@@ -228,8 +220,7 @@ class AddressTable:
     >>> t = AddressTable(["a", "b"]); t.put("a", np.zeros(3)); t.put("b", np.zeros((2, 2)))
     """
 
-    _KINDS: frozenset = frozenset(np.dtype(t) for t in (np.float64, np.int64, np.uint64,
-                                                         np.bool_))
+    _KINDS: frozenset = frozenset(np.dtype(t) for t in (np.float64, np.int64, np.uint64))
 
     def __init__(self, slots: list[str] | tuple[str, ...]) -> None:
         self.slots = tuple(slots)
@@ -243,7 +234,7 @@ class AddressTable:
             raise KeyError(f"unknown slot {slot!r}; allowed: {', '.join(self.slots)}")
         if not (isinstance(a, np.ndarray) and a.flags.c_contiguous and a.ndim <= 3
                 and a.dtype in self._KINDS):
-            raise ValueError(f"slot {slot!r} needs a C-contiguous float64/int64/uint64/bool "
+            raise ValueError(f"slot {slot!r} needs a C-contiguous float64/int64/uint64 "
                              f"array of at most 3 dimensions, got {type(a).__name__} "
                              f"{getattr(a, 'dtype', None)} {getattr(a, 'shape', None)}")
         k = self._index[slot]

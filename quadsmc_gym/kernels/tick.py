@@ -60,7 +60,7 @@ SLOTS = (
     "turb_th", "turb_a", "turb_lu", "turb_common", "room_keys", "room_ctr", "room_xi",
     "jet_keys", "jet_ctr", "jet_xi",
     # sensors (SensorModel's kernel state)
-    "s_keys", "s_ctr", "s_rows", "s_log_u", "s_fs", "s_ring", "s_head", "s_fresh", "s_cfg",
+    "s_keys", "s_ctr", "s_rows", "s_log_u", "s_fs", "s_ring", "s_head", "s_cfg",
     "s_icfg",
     # env bookkeeping (FlightBook's arrays)
     "book_cfg", "book_high",
@@ -69,7 +69,7 @@ SLOTS = (
  CFG, PAR, EP_TICK, U, PREV_CMD, QPOS, QVEL, QFRC, XFRC, CTRL, SUB,
  NO_TIMES, TURB_TP, TURB_FP, TURB_W, TURB_FLAGS, TURB_T_LAST, TURB_E, TURB_TH, TURB_A, TURB_LU,
  TURB_COMMON, ROOM_KEYS, ROOM_CTR, ROOM_XI, JET_KEYS, JET_CTR, JET_XI,
- S_KEYS, S_CTR, S_ROWS, S_LOG_U, S_FS, S_RING, S_HEAD, S_FRESH, S_CFG, S_ICFG,
+ S_KEYS, S_CTR, S_ROWS, S_LOG_U, S_FS, S_RING, S_HEAD, S_CFG, S_ICFG,
  BOOK_CFG, BOOK_HIGH) = range(len(SLOTS))
 
 # entries of the int64 "opts" slot
