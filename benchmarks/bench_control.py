@@ -26,10 +26,12 @@ from pathlib import Path
 
 import numpy as np
 
-from quadsmc_gym.control import Observation, PIDController, SMCController
+from quadsmc_gym.control import PIDController, SMCController
+
+from quadsmc_gym.contracts import Observation
 from quadsmc_gym.kernels import kernels_enabled
 from quadsmc_gym.plant.analytic import AnalyticPlant
-from quadsmc_gym.trajectories import Reference
+from quadsmc_gym.contracts import Reference
 from quadsmc_gym.vehicle import S500
 
 

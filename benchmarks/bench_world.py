@@ -33,7 +33,7 @@ import numpy as np
 from _common import machine  # benchmarks/_common.py
 
 from quadsmc_gym.kernels import KERNELS_ENV
-from quadsmc_gym.plant.base import State
+from quadsmc_gym.contracts import State
 from quadsmc_gym.world.fan import FanJet
 from quadsmc_gym.world.sensors import SensorModel
 from quadsmc_gym.world.turbulence import ChamberTurbulence
@@ -119,7 +119,7 @@ t0 = time.perf_counter()
 from quadsmc_gym.world.sensors import SensorModel
 from quadsmc_gym.world.fan import FanJet
 from quadsmc_gym.world.turbulence import ChamberTurbulence
-from quadsmc_gym.plant.base import State
+from quadsmc_gym.contracts import State
 import numpy as np
 t1 = time.perf_counter()
 sm = SensorModel(); sm.reset(1, seed=0)

@@ -49,6 +49,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from quadsmc_gym.contracts import Reference
 from quadsmc_gym.vehicle import S500, VehicleParams
 
 __all__ = [
@@ -65,33 +66,6 @@ __all__ = [
     "rectangle",
     "step_test",
 ]
-
-
-@dataclass(frozen=True)
-class Reference:
-    """The reference a controller tracks at time ``t`` for N vehicles.
-
-    Attributes:
-        t: time, s.
-        pos: position, world NED, m, (N, 3).
-        vel: velocity, world NED, m/s, (N, 3).
-        acc: acceleration, world NED, m/s^2, (N, 3).
-        yaw: heading, rad, (N,).
-        yaw_rate: d(yaw)/dt, rad/s, (N,).
-        yaw_acc: d^2(yaw)/dt^2, rad/s^2, (N,).
-    """
-
-    t: float
-    pos: np.ndarray
-    vel: np.ndarray
-    acc: np.ndarray
-    yaw: np.ndarray
-    yaw_rate: np.ndarray
-    yaw_acc: np.ndarray
-
-    @property
-    def n(self) -> int:
-        return self.pos.shape[0]
 
 
 @dataclass(frozen=True)

@@ -5,7 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from quadsmc_gym.control import Observation, SMCController, load_gains
+from quadsmc_gym.control import SMCController, load_gains
+
+from quadsmc_gym.contracts import Observation
 from quadsmc_gym.control.observer import DisturbanceObserver
 from quadsmc_gym.plant.analytic import AnalyticPlant
 from quadsmc_gym.trajectories import make_trajectory
@@ -103,7 +105,7 @@ def test_dob_removes_the_offset_a_constant_force_leaves() -> None:
 
 
 def test_on_the_ground_the_observer_sees_the_floor_and_the_gate_is_closed() -> None:
-    from quadsmc_gym.trajectories import Reference
+    from quadsmc_gym.contracts import Reference
 
     plant = AnalyticPlant(1)
     st = plant.reset()                    # landed, motors off

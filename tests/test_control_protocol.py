@@ -15,8 +15,8 @@ from quadsmc_gym.control import (
 )
 from quadsmc_gym.control.smc import _euler_rate_matrix_dot, inverse_euler_rate_matrix, saturation
 from quadsmc_gym.frames import euler_rate_matrix
-from quadsmc_gym.plant.base import State
-from quadsmc_gym.trajectories import Reference
+from quadsmc_gym.contracts import State
+from quadsmc_gym.contracts import Reference
 from quadsmc_gym.vehicle import S500
 
 CONTROLLERS = [SMCController, PIDController]

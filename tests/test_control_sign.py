@@ -7,11 +7,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from quadsmc_gym.control import Mixer, Observation, PIDController, SMCController
+from quadsmc_gym.control import Mixer, PIDController, SMCController
+
+from quadsmc_gym.contracts import Observation
 from quadsmc_gym.control.observer import model_accelerations
 from quadsmc_gym.plant.analytic import AnalyticPlant
-from quadsmc_gym.plant.base import State
-from quadsmc_gym.trajectories import Reference
+from quadsmc_gym.contracts import State
+from quadsmc_gym.contracts import Reference
 from quadsmc_gym.vehicle import S500
 
 H = S500.hover_throttle

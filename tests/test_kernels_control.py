@@ -27,13 +27,16 @@ from collections.abc import Callable, Iterator
 import numpy as np
 import pytest
 
-from quadsmc_gym.control import Observation, PIDController, PIDGains, SMCController, SMCGains
+from quadsmc_gym.control import PIDController, PIDGains, SMCController, SMCGains
+
+from quadsmc_gym.contracts import Observation
 from quadsmc_gym.control.mixer import Mixer
 from quadsmc_gym.control.observer import DisturbanceObserver
 from quadsmc_gym.kernels import KERNELS_ENV
 from quadsmc_gym.plant.analytic import AnalyticPlant
-from quadsmc_gym.plant.base import State
-from quadsmc_gym.trajectories import Reference, make_trajectory
+from quadsmc_gym.contracts import State
+from quadsmc_gym.trajectories import make_trajectory
+from quadsmc_gym.contracts import Reference
 from quadsmc_gym.vehicle import S500
 
 RTOL = 1e-12

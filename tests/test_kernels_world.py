@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from quadsmc_gym.kernels import streams as kstreams
-from quadsmc_gym.plant.base import State
+from quadsmc_gym.contracts import State
 from quadsmc_gym.random_streams import _COS_TAB, _SIN_TAB, VehicleStreams
 from quadsmc_gym.world.chamber import HOVER_POINT
 from quadsmc_gym.world.fan import FanJet

@@ -28,7 +28,8 @@ import quadsmc_gym  # noqa: F401  (registers the ids)
 import quadsmc_gym.envs.flight as flight
 import quadsmc_gym.world.wind as wind_mod
 from quadsmc_gym.control import PIDController, SMCController
-from quadsmc_gym.control.base import Observation, gather_observation
+from quadsmc_gym.control.base import gather_observation
+from quadsmc_gym.contracts import Observation
 from quadsmc_gym.kernels import kernels_enabled
 from quadsmc_gym.kernels import mujoco as km
 from quadsmc_gym.world.fan import FanJet

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from quadsmc_gym.control import SMCController, SMCGains, default_smc_gains
-from quadsmc_gym.control.base import Observation
+from quadsmc_gym.contracts import Observation
 from quadsmc_gym.trajectories import hover
 from quadsmc_gym.tune.batchflight import make_plant
 from quadsmc_gym.tune.schedule import (

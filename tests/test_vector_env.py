@@ -373,7 +373,7 @@ def test_turbulence_and_sensor_rows_reset_alone():
     with pytest.raises(ValueError, match="backwards"):
         a.velocity(times_a - 1.0, pos)
     # sensors: a reset row starts afresh; the others do not notice
-    from quadsmc_gym.plant.base import State
+    from quadsmc_gym.contracts import State
 
     st = State(0.0, pos, np.zeros((4, 3)), np.zeros((4, 3)), np.zeros((4, 3)),
                np.full((4, 4), H))

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from quadsmc_gym.plant.base import State
+from quadsmc_gym.contracts import State
 from quadsmc_gym.world.sensors import IDEAL, VIO_IMU, SensorConfig, SensorModel, butterworth2
 
 

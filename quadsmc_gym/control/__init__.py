@@ -8,7 +8,8 @@ from __future__ import annotations
 
 from importlib import resources
 
-from quadsmc_gym.control.base import Controller, Observation, PolicyController
+from quadsmc_gym.contracts import Observation
+from quadsmc_gym.control.base import Controller, PolicyController
 from quadsmc_gym.control.gains import PIDGains, SMCGains
 from quadsmc_gym.control.mixer import Mixer, mix_improved, mix_simple
 from quadsmc_gym.control.observer import DisturbanceObserver

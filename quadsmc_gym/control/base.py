@@ -21,33 +21,11 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from quadsmc_gym.plant.base import State
-from quadsmc_gym.trajectories import Reference
+from quadsmc_gym.contracts import Observation, Reference, State
 from quadsmc_gym.vehicle import S500, VehicleParams
 
 __all__ = ["Controller", "ObsArrays", "Observation", "PolicyController", "gather_observation",
            "trusted_observation", "unpack_observation"]
-
-
-@dataclass(frozen=True)
-class Observation:
-    """What a controller sees at one tick.
-
-    Attributes:
-        state: the state *estimate* (a :class:`~quadsmc_gym.plant.base.State`, NED/FRD).
-        ref: the reference to track (:class:`~quadsmc_gym.trajectories.Reference`); a reference
-            with n = 1 is broadcast to every vehicle.
-        motors: measured motor factors (N, 4) in [0, 1] (the observer's u_r, A30); None takes
-            ``state.motors``.
-    """
-
-    state: State
-    ref: Reference
-    motors: np.ndarray | None = None
-
-    @property
-    def n(self) -> int:
-        return self.state.n
 
 
 @dataclass(frozen=True)

@@ -35,9 +35,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from quadsmc_gym.contracts import Observation
 from quadsmc_gym.control.base import (
     ObsArrays,
-    Observation,
     gather_observation,
     unpack_observation,
 )

@@ -67,9 +67,9 @@ from typing import Any
 
 import numpy as np
 
+from quadsmc_gym.contracts import Observation
 from quadsmc_gym.control.base import (
     ObsArrays,
-    Observation,
     gather_observation,
     unpack_observation,
 )

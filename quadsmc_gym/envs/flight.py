@@ -22,13 +22,13 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from quadsmc_gym.control.base import Observation, trusted_observation
-from quadsmc_gym.envs.fused import FusedTick
+from quadsmc_gym.contracts import Observation, Reference, State
+from quadsmc_gym.control.base import trusted_observation
 from quadsmc_gym.frames import wrap_angle
 from quadsmc_gym.kernels import kernels_enabled
 from quadsmc_gym.kernels import mujoco as km
-from quadsmc_gym.plant.base import MOTOR_CLIP_TOLERANCE, State
-from quadsmc_gym.trajectories import TRAJECTORY_NAMES, Reference, Trajectory, make_trajectory
+from quadsmc_gym.plant.base import MOTOR_CLIP_TOLERANCE
+from quadsmc_gym.trajectories import TRAJECTORY_NAMES, Trajectory, make_trajectory
 from quadsmc_gym.vehicle import S500, VehicleParams
 from quadsmc_gym.world.chamber import CHAMBER
 from quadsmc_gym.world.randomization import DomainRandomization
@@ -538,9 +538,6 @@ class S500FlightEnv(gym.Env):
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "human"], "render_fps": 50}
-    fuse_ticks: bool = True
-    """One compiled call per MuJoCo tick where it applies (:mod:`quadsmc_gym.envs.fused`: the
-    same numbers); set False on an env (before ``reset``) to keep the general path."""
 
     def __init__(self, task: str = "hover", scenario: str | Scenario = "nominal",
                  backend: str = "mujoco", render_mode: str | None = None,
@@ -605,7 +602,6 @@ class S500FlightEnv(gym.Env):
         self._book = FlightBook(setup)
         self._fast_actions = self._book.kernels and self.action_type == "motors"
         self._trust_obs = False  # set at reset: the sensors' path is chosen there
-        self._fused: FusedTick | None = None  # set at reset (quadsmc_gym.envs.fused)
         self._refs = ReferenceTable(self.trajectory, self.control_hz, self.max_steps,
                                     block=_REF_BLOCK_TICKS)
         self._ref_rows = self._refs.row(0)
@@ -630,25 +626,13 @@ class S500FlightEnv(gym.Env):
         self._estimate = self.sensors.measure(self._truth)
         self._ref = ref0
         self._ref_rows = self._reference_rows(0)
-        self._fused = FusedTick.build(self) if self.fuse_ticks else None
         info = self._info(np.zeros(4), {}, "")
         return self._obs(), info
 
     def step(self, action: np.ndarray) -> tuple[dict, float, bool, bool, dict]:
-        fused = self._fused
-        if (fused is not None and self._fast_actions and type(action) is np.ndarray
-                and action.dtype is _F64 and action.shape == _ACT_SHAPE):
-            out = fused.step(self, action)  # (the kernel accepts commands in [0, 1] only)
-            if out is not None:
-                return out
         if self._truth is None:
             raise RuntimeError("call reset() before step()")
         motors, problem = self._motors_from_action(action)
-        fused = self._fused
-        if fused is not None and not problem:
-            out = fused.step(self, motors)
-            if out is not None:
-                return out
         if problem:
             terms = {k: 0.0 for k in ("position", "attitude", "effort")}
             terms["crash"] = -self.reward_weights.crash

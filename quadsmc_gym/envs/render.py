@@ -22,8 +22,8 @@ import mujoco
 import numpy as np
 
 from quadsmc_gym import mjcf_names as names
+from quadsmc_gym.contracts import State
 from quadsmc_gym.frames import mj_quat_from_euler, ned_to_mj
-from quadsmc_gym.plant.base import State
 
 __all__ = ["SceneRenderer", "write_video"]
 

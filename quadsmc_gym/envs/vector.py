@@ -34,7 +34,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from quadsmc_gym.control.base import Observation
+from quadsmc_gym.contracts import Observation, Reference, State
 from quadsmc_gym.envs.flight import (
     _REASON_OBJ,
     REASONS,
@@ -51,8 +51,7 @@ from quadsmc_gym.envs.flight import (
     reference_from_rows,
     start_pose,
 )
-from quadsmc_gym.plant.base import MOTOR_CLIP_TOLERANCE, State
-from quadsmc_gym.trajectories import Reference
+from quadsmc_gym.plant.base import MOTOR_CLIP_TOLERANCE
 from quadsmc_gym.vehicle import VehicleParams
 from quadsmc_gym.world.randomization import DomainRandomization
 from quadsmc_gym.world.scenarios import Scenario, get_scenario

@@ -39,7 +39,6 @@ import os
 from collections.abc import Callable
 from typing import Any, TypeVar
 
-import numba
 
 __all__ = ["KERNELS_ENV", "inline", "kernels_enabled", "njit"]
 
@@ -58,14 +57,4 @@ def kernels_enabled() -> bool:
     return v == "numba"
 
 
-def njit(fn: F) -> F:
-    """numba.njit with this package's settings (module docstring)."""
-    return numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=False)(fn)
-
-
-def inline(fn: F) -> F:
-    """A helper of the kernels, inlined into its callers at numba IR level (:func:`njit`'s
-    settings plus ``inline="always"``): a called helper that takes arrays costs an atomic
-    reference-count pair per call, 20-30 ns per vehicle in the fan kernel."""
-    return numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=False,
-                      inline="always")(fn)
+from quadsmc_gym.jit import inline, njit  # noqa: E402  (moved; this package is being dissolved)

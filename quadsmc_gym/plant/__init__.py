@@ -9,7 +9,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from quadsmc_gym.plant.base import Plant, State, check_motor_command
+from quadsmc_gym.contracts import State
+from quadsmc_gym.plant.base import Plant, check_motor_command
 
 __all__ = ["AnalyticPlant", "MujocoPlant", "Plant", "State", "check_motor_command"]
 

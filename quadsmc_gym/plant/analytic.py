@@ -82,14 +82,13 @@ from collections.abc import Sequence
 import numpy as np
 
 from quadsmc_gym import kernels
+from quadsmc_gym.contracts import State, state_from_arrays
 from quadsmc_gym.frames import euler_from_rotmat, euler_rate_matrix, rotmat_from_euler
 from quadsmc_gym.kernels import analytic as _ka
 from quadsmc_gym.plant.base import (
-    State,
     check_motor_command,
     check_reset_arrays,
     check_state_array,
-    state_from_arrays,
 )
 from quadsmc_gym.plant.motors import _EDGE_EPS, MotorModel
 from quadsmc_gym.vehicle import S500, VehicleParams

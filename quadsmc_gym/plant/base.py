@@ -8,78 +8,18 @@ per :meth:`Plant.step`. Positions are world NED [m], velocities world NED [m/s],
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["MOTOR_CLIP_TOLERANCE", "Plant", "State", "check_motor_command", "check_reset_arrays",
-           "check_state_array", "state_from_arrays"]
+from quadsmc_gym.contracts import State
+
+__all__ = ["MOTOR_CLIP_TOLERANCE", "Plant", "check_motor_command", "check_reset_arrays",
+           "check_state_array"]
 
 MOTOR_CLIP_TOLERANCE = 0.05
 """Motor commands within this distance outside [0, 1] are clipped; farther ones are an error."""
 _FLOOR_EPS = 1e-9  # m: tolerance on "at or above the landed height"
-
-
-@dataclass(frozen=True)
-class State:
-    """Truth state of N vehicles at time ``t``.
-
-    Attributes:
-        t: simulation time, s.
-        pos: CM position, world NED, m, (N, 3).
-        vel: CM velocity, world NED, m/s, (N, 3).
-        euler: ZYX Euler angles (roll, pitch, yaw), rad, (N, 3).
-        rates: body angular rates (p, q, r), FRD, rad/s, (N, 3).
-        motors: motor factors actually applied (after PWM latch and motor lag), [0, 1], (N, 4).
-            This is what the paper's A30 calls the measured factors u_r.
-        payload_pos: payload ball position, world NED, m, (N, 3), or None without payload.
-        payload_vel: payload ball velocity, world NED, m/s, (N, 3), or None without payload.
-    """
-
-    t: float
-    pos: np.ndarray
-    vel: np.ndarray
-    euler: np.ndarray
-    rates: np.ndarray
-    motors: np.ndarray
-    payload_pos: np.ndarray | None = None
-    payload_vel: np.ndarray | None = None
-
-    @property
-    def n(self) -> int:
-        """Number of vehicles."""
-        return self.pos.shape[0]
-
-    def is_finite(self) -> np.ndarray:
-        """Per-vehicle flag: every truth component finite, (N,) bool."""
-        parts = [self.pos, self.vel, self.euler, self.rates, self.motors]
-        return np.logical_and.reduce([np.isfinite(p).all(axis=1) for p in parts])
-
-    def select(self, idx: np.ndarray | slice | int) -> State:
-        """The state of a subset of vehicles (keeps the leading axis)."""
-        idx = np.atleast_1d(np.arange(self.n)[idx])
-
-        def pick(a: np.ndarray | None) -> np.ndarray | None:
-            return None if a is None else a[idx].copy()
-
-        return State(self.t, pick(self.pos), pick(self.vel), pick(self.euler), pick(self.rates),
-                     pick(self.motors), pick(self.payload_pos), pick(self.payload_vel))
-
-
-_new_object = object.__new__
-
-
-def state_from_arrays(t: float, pos: np.ndarray, vel: np.ndarray, euler: np.ndarray,
-                      rates: np.ndarray, motors: np.ndarray, payload_pos: np.ndarray | None = None,
-                      payload_vel: np.ndarray | None = None) -> State:
-    """``State(t, pos, ...)`` for per-tick paths: the same frozen object, built without the
-    dataclass ``__init__`` (one ``object.__setattr__`` per field, about 2 us per State). The
-    arrays are taken as they are: pass fresh float arrays of the documented shapes."""
-    s = _new_object(State)
-    s.__dict__.update(t=t, pos=pos, vel=vel, euler=euler, rates=rates, motors=motors,
-                      payload_pos=payload_pos, payload_vel=payload_vel)
-    return s
 
 
 @runtime_checkable

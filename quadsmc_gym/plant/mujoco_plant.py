@@ -60,6 +60,7 @@ import mujoco
 import numpy as np
 
 from quadsmc_gym import mjcf_names as names
+from quadsmc_gym.contracts import State, state_from_arrays
 from quadsmc_gym.frames import (
     FLIP,
     euler_from_rotmat,
@@ -71,11 +72,9 @@ from quadsmc_gym.frames import (
 from quadsmc_gym.kernels import kernels_enabled
 from quadsmc_gym.kernels import mujoco as km
 from quadsmc_gym.plant.base import (
-    State,
     check_motor_command,
     check_reset_arrays,
     check_state_array,
-    state_from_arrays,
 )
 from quadsmc_gym.plant.motors import MotorModel
 from quadsmc_gym.plant.mujoco_scene import STRING_MODELS, build_model, scene_info

@@ -26,9 +26,9 @@ from typing import Any
 
 import numpy as np
 
+from quadsmc_gym.contracts import Observation, Reference
 from quadsmc_gym.control import PIDController, PIDGains, SMCController, SMCGains
-from quadsmc_gym.control.base import Observation
-from quadsmc_gym.trajectories import Reference, Trajectory
+from quadsmc_gym.trajectories import Trajectory
 from quadsmc_gym.vehicle import S500, VehicleParams
 from quadsmc_gym.world.scenarios import Scenario, get_scenario
 

@@ -36,8 +36,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from quadsmc_gym.contracts import Observation
 from quadsmc_gym.control import SMCController, SMCGains
-from quadsmc_gym.control.base import Observation
 from quadsmc_gym.frames import wrap_angle
 from quadsmc_gym.trajectories import make_trajectory
 from quadsmc_gym.tune.batchflight import make_plant, slot_seeds
@@ -192,7 +192,7 @@ class GainSchedulingEnv(gym.Env):
         return self._obs(), {}
 
     def _reference(self, k: int) -> Any:
-        from quadsmc_gym.trajectories import Reference
+        from quadsmc_gym.contracts import Reference
 
         r = self._ref
         return Reference(float(self._t[k]), r["pos"][k], r["vel"][k], r["acc"][k], r["yaw"][k],

@@ -62,10 +62,10 @@ from typing import Any
 
 import numpy as np
 
+from quadsmc_gym.contracts import State
 from quadsmc_gym.kernels import kernels_enabled
 from quadsmc_gym.kernels import streams as _ks
 from quadsmc_gym.kernels import world as _kw
-from quadsmc_gym.plant.base import State
 from quadsmc_gym.random_streams import VehicleStreams
 
 __all__ = ["CHANNELS", "IDEAL", "VIO_IMU", "SensorConfig", "SensorModel", "butterworth2"]

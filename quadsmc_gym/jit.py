@@ -1,0 +1,41 @@
+"""numba compilation settings of the package: every per-tick computation is compiled with these.
+
+Each concept's module (the SMC law in ``control/smc.py``, the observer in
+``control/observer.py``, the plant's tick in ``plant/``, the sensors in ``world/sensors.py``, ...)
+writes its per-tick arithmetic once, as plain loops over the vehicle axis N decorated with
+:func:`njit`. There is no second (numpy) implementation: ``NUMBA_DISABLE_JIT=1`` in the
+environment runs the same functions as plain Python, for debugging with pdb or coverage.
+
+Settings: ``cache=True`` (compiled once per installation, in ``__pycache__``; numba keys a cached
+function on its own source file, so after editing a module that others call, delete the callers'
+``__pycache__`` or ``NUMBA_CACHE_DIR``), ``nogil=True``, ``error_model="numpy"`` (a division by
+zero gives inf/nan, as numpy does, instead of raising), no ``fastmath`` (IEEE semantics: results
+are reproducible across runs and processes).
+
+A vehicle's numbers never depend on N or on its row in the batch: the loops run one vehicle at a
+time, with no BLAS product or pairwise sum across vehicles.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, TypeVar
+
+import numba
+
+__all__ = ["inline", "njit"]
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def njit(fn: F) -> F:
+    """``numba.njit`` with this package's settings (module docstring)."""
+    return numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=False)(fn)
+
+
+def inline(fn: F) -> F:
+    """A helper inlined into its compiled callers at numba IR level (:func:`njit`'s settings plus
+    ``inline="always"``): a called helper taking arrays would otherwise cost a reference-count
+    pair per call, which is measurable inside a loop over vehicles."""
+    return numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=False,
+                      inline="always")(fn)
