@@ -58,16 +58,6 @@ def _cmd_hover(args: argparse.Namespace) -> int:
     return 0
 
 
-def _make_controller(name: str, mixer: str = "improved"):
-    from quadsmc_gym.control import PIDController, SMCController
-
-    if name == "smc":
-        return SMCController(mixer=mixer)
-    if name == "pid":
-        return PIDController(mixer=mixer)
-    raise SystemExit(f"unknown controller {name!r}; allowed: smc, pid")
-
-
 def _cmd_render(args: argparse.Namespace) -> int:
     """Fly a trajectory with a controller and write a PNG frame and an mp4 of the flight."""
     from pathlib import Path
@@ -84,7 +74,12 @@ def _cmd_render(args: argparse.Namespace) -> int:
     env = gym.make(f"quadsmc_gym/{env_id}", scenario=args.scenario, backend=args.backend,
                    render_mode="rgb_array", render_size=(args.height, args.width))
     base = env.unwrapped
-    ctrl = _make_controller(args.controller)
+    from quadsmc_gym.control.factory import make_controller
+
+    try:
+        ctrl = make_controller(args.controller)
+    except ValueError as exc:
+        raise SystemExit(str(exc)) from exc
     env.reset(seed=args.seed)
     ctrl.reset(1)
     every = max(1, round(base.control_hz / args.fps))

@@ -154,74 +154,55 @@ class FlightLog:
         return path
 
 
-def _status_array(status: dict[str, np.ndarray], key: str, width: int) -> np.ndarray:
-    v = status.get(key)
-    if v is None:
-        return np.full(width, np.nan)
-    a = np.asarray(v, dtype=float).reshape(-1)
-    return a[:width] if a.size >= width else np.full(width, np.nan)
-
-
 def rollout(env: Any, controller: Any, seed: int | None = 0, max_steps: int | None = None,
             options: dict[str, Any] | None = None) -> FlightLog:
     """Fly ``controller`` in ``env`` from ``reset(seed)`` to termination or truncation.
+
+    The env's own plant, sensor model, reference and task are flown by the closed-loop driver
+    (:func:`quadsmc_gym.closed_loop.fly`): the numbers are those of stepping the env with the
+    controller's commands, tick by tick (tested), without the Gymnasium bookkeeping of each
+    step. Afterwards the env must be reset before it is stepped again.
 
     Args:
         env: an ``S500FlightEnv`` or a Gymnasium wrapper around one.
         controller: anything with ``reset(n)``, ``act(Observation) -> (1, 4)``, ``status()``.
         seed: the episode seed (wind, sensor noise, domain randomisation).
         max_steps: stop after this many ticks (None: the episode's natural end).
+        options: passed to ``env.reset``.
     """
-    base = env.unwrapped
+    from quadsmc_gym.closed_loop import fly
     from quadsmc_gym.envs.flight import S500FlightEnv
 
+    base = env.unwrapped
     if not isinstance(base, S500FlightEnv):
         raise ValueError(f"rollout needs an S500FlightEnv (or a wrapper of one), got "
                          f"{type(base).__name__}")
-    _, info = env.reset(seed=seed, options=options)
-    controller.reset(1)
-    rows: dict[str, list[np.ndarray]] = {k: [] for k in (
-        "t", "pos", "vel", "euler", "rates", "est_pos", "est_vel", "est_euler", "est_rates",
-        "ref_pos", "ref_vel", "ref_yaw", "motors", "motors_applied", "pwm", "dob_force",
-        "dob_torque", "sliding", "err", "err_rate", "wind", "payload_pos", "payload_vel",
-        "reward")}
-
-    def record(info: dict[str, Any], cmd: np.ndarray, status: dict[str, np.ndarray],
-               reward: float) -> None:
-        est = base.controller_observation.state
-        tr = info["truth"]
-        rows["t"].append(np.asarray(info["t"]))
-        for k in ("pos", "vel", "euler", "rates"):
-            rows[k].append(tr[k])
-            rows[f"est_{k}"].append(getattr(est, k)[0])
-        rows["ref_pos"].append(info["reference"]["pos"])
-        rows["ref_vel"].append(info["reference"]["vel"])
-        rows["ref_yaw"].append(np.asarray(info["reference"]["yaw"]))
-        rows["motors"].append(np.asarray(cmd, dtype=float).reshape(4))
-        rows["motors_applied"].append(info["motors_applied"])
-        rows["pwm"].append(_status_array(status, "pwm", 4))
-        rows["dob_force"].append(_status_array(status, "force_est", 3))
-        rows["dob_torque"].append(_status_array(status, "torque_est", 3))
-        rows["sliding"].append(_status_array(status, "s", 6))
-        rows["err"].append(_status_array(status, "e", 6))
-        rows["err_rate"].append(_status_array(status, "e_dot", 6))
-        rows["wind"].append(info["wind"])
-        nan3 = np.full(3, np.nan)
-        rows["payload_pos"].append(nan3 if info["payload_pos"] is None else info["payload_pos"])
-        rows["payload_vel"].append(nan3 if info["payload_vel"] is None else info["payload_vel"])
-        rows["reward"].append(np.asarray(reward))
-
-    record(info, np.zeros(4), {}, 0.0)
-    terminated = truncated = False
-    steps = 0
     limit = base.max_steps if max_steps is None else int(max_steps)
-    while not (terminated or truncated) and steps < limit:
-        cmd = np.asarray(controller.act(base.controller_observation), dtype=float)
-        status = controller.status()
-        _, reward, terminated, truncated, info = env.step(cmd.reshape(4))
-        steps += 1
-        record(info, cmd, status, float(reward))
-    arrays = {k: np.asarray(v, dtype=float) for k, v in rows.items()}
+    if limit < 0:
+        raise ValueError(f"max_steps = {max_steps!r}; allowed: an integer >= 0 or None")
+    env.reset(seed=seed, options=options)
+    controller.reset(1)
+    ticks = min(limit, base.max_steps)
+    rec = fly(base.plant, base.sensors, controller, base.reference_rows(ticks), base.task_rules,
+              base.truth, ticks=ticks, dt=base.dt_control, estimate=base.estimate, stop="any",
+              record_estimate=True, record_status=True, record_wind=True)
+    base._truth = base._estimate = None  # the env's episode was flown here: reset() to reuse
+    truth = rec.truth
+    nan3 = np.full((rec.t.size, 3), np.nan)
+    arrays = {
+        "t": rec.t,
+        **{k: truth[k][:, 0] for k in ("pos", "vel", "euler", "rates")},
+        **{f"est_{k}": rec.est[k][:, 0] for k in ("pos", "vel", "euler", "rates")},
+        "ref_pos": rec.ref[:, 0, 0:3], "ref_vel": rec.ref[:, 0, 3:6],
+        "ref_yaw": rec.ref[:, 0, 9],
+        "motors": rec.cmd[:, 0], "motors_applied": truth["motors"][:, 0],
+        **{k: v[:, 0] for k, v in rec.status.items()},
+        "wind": rec.wind[:, 0] if rec.wind is not None else nan3,
+        "payload_pos": truth["payload_pos"][:, 0] if "payload_pos" in truth else nan3,
+        "payload_vel": truth["payload_vel"][:, 0] if "payload_vel" in truth else nan3,
+        "reward": rec.reward[:, 0],
+    }
+    terminated = bool(rec.terminated[0])
     from quadsmc_gym import __version__
 
     meta = {
@@ -230,10 +211,11 @@ def rollout(env: Any, controller: Any, seed: int | None = 0, max_steps: int | No
         "env_kwargs": {k: (v if isinstance(v, (int, float, str, bool, type(None))) else repr(v))
                        for k, v in base._init_kwargs.items()},
         "seed": seed,
-        "steps": steps,
-        "terminated": bool(terminated),
-        "truncated": bool(truncated),
-        "termination": info.get("termination", ""),
+        "steps": rec.ticks,
+        "terminated": terminated,
+        "truncated": (not terminated) and rec.ticks >= base.max_steps,
+        "termination": rec.reasons[0],
         "quadsmc_gym_version": __version__,
     }
-    return FlightLog(**arrays, meta=meta)
+    return FlightLog(**{k: np.ascontiguousarray(v, dtype=float) for k, v in arrays.items()},
+                     meta=meta)

@@ -53,9 +53,11 @@ from quadsmc_gym.contracts import Reference
 from quadsmc_gym.vehicle import S500, VehicleParams
 
 __all__ = [
+    "REF_COLUMNS",
     "TRAJECTORY_NAMES",
     "Phase",
     "Reference",
+    "ReferenceTable",
     "StepTest",
     "Trajectory",
     "TrajectoryBatch",
@@ -64,8 +66,16 @@ __all__ = [
     "hover",
     "make_trajectory",
     "rectangle",
+    "reference_from_rows",
     "step_test",
 ]
+
+
+REF_COLUMNS = {"pos": slice(0, 3), "vel": slice(3, 6), "acc": slice(6, 9), "yaw": 9,
+               "yaw_rate": 10, "yaw_acc": 11}
+"""The columns of a reference row (12,): :class:`~quadsmc_gym.contracts.Reference`'s fields
+flattened (NED m, m/s, m/s^2; yaw rad, rad/s, rad/s^2). The envs' observation, the reference
+tables and the tuning flights all use this layout."""
 
 
 @dataclass(frozen=True)
@@ -627,3 +637,64 @@ def make_trajectory(name: str, **kwargs: object) -> Trajectory:
         raise ValueError(f"unknown trajectory {name!r}; valid names: "
                          f"{', '.join(TRAJECTORY_NAMES)}") from None
     return builder(**kwargs)
+
+
+class ReferenceTable:
+    """A trajectory at the control ticks ``k`` (``t = k / control_hz``) as rows
+    ``[pos (3), vel (3), acc (3), yaw, yaw_rate, yaw_acc]``: the numbers ``trajectory(t)`` gives
+    (``Trajectory.sample`` runs the same arithmetic elementwise; tested bit for bit), without a
+    trajectory evaluation per tick.
+
+    ``block=None`` tabulates the whole flight once (``0 ... max_steps + 1``; later ticks hold the
+    final point, as the trajectory does); an int keeps only ``block`` ticks from the last one
+    :meth:`row` missed (a single env's sequential ticks, or a flight too long to tabulate:
+    small memory), and :meth:`rows` then evaluates the distinct ticks asked for.
+    """
+
+    FULL_MAX_TICKS = 1 << 16
+    """Longest flight tabulated whole (65536 ticks, 262 s at 250 Hz: 6.3 MB)."""
+
+    def __init__(self, trajectory: Trajectory, control_hz: float, max_steps: int,
+                 block: int | None = None) -> None:
+        self.trajectory = trajectory
+        self.control_hz = float(control_hz)
+        self._last = int(max_steps) + 1  # every tick beyond is after the end: the final point
+        if block is None and self._last >= self.FULL_MAX_TICKS:
+            block = 4096
+        self._block = block
+        self._k0 = 0
+        self._rows = self._sample(np.arange(0, self._last + 1 if block is None else block))
+
+    def _sample(self, ticks: np.ndarray) -> np.ndarray:
+        smp = self.trajectory.sample(ticks / self.control_hz)
+        return np.concatenate([smp.pos, smp.vel, smp.acc, smp.yaw[:, None],
+                               smp.yaw_rate[:, None], smp.yaw_acc[:, None]], axis=1)
+
+    def row(self, k: int) -> np.ndarray:
+        """The reference of tick ``k`` as a fresh (1, 12) array."""
+        j = k - self._k0
+        if self._block is None:
+            j = min(j, self._last)
+        elif not 0 <= j < self._block:
+            self._k0 = k
+            self._rows = self._sample(np.arange(k, k + self._block))
+            j = 0
+        return self._rows[j:j + 1].copy()
+
+    def rows(self, ticks: np.ndarray) -> np.ndarray:
+        """The references of ticks ``ticks`` (N,) int as a fresh (N, 12) array."""
+        if self._block is None:
+            return self._rows[np.minimum(ticks, self._last)]
+        uniq, inv = np.unique(ticks, return_inverse=True)
+        return self._sample(uniq)[inv]
+
+
+def reference_from_rows(t: float, rows: np.ndarray) -> Reference:
+    """The :class:`~quadsmc_gym.contracts.Reference` of reference rows (N, 12)
+    (:data:`REF_COLUMNS`): views of ``rows`` for one vehicle, contiguous copies for several."""
+    if rows.shape[0] == 1:
+        return Reference(t, rows[:, 0:3], rows[:, 3:6], rows[:, 6:9], rows[:, 9], rows[:, 10],
+                         rows[:, 11])
+    c = np.ascontiguousarray
+    return Reference(t, c(rows[:, 0:3]), c(rows[:, 3:6]), c(rows[:, 6:9]), c(rows[:, 9]),
+                     c(rows[:, 10]), c(rows[:, 11]))

@@ -212,3 +212,31 @@ def test_registry_and_bad_arguments() -> None:
         make_trajectory("hover")(float("nan"))
     with pytest.raises(ValueError, match="not a Trajectory"):
         TrajectoryBatch(["hover"])  # type: ignore[list-item]
+
+
+@pytest.mark.parametrize("task", TRAJECTORY_NAMES)
+def test_reference_table_is_the_trajectory_bit_for_bit(task):
+    """The tabulated rows are ``trajectory(t)`` at every tick (whole table, blocks of 256 ticks,
+    a flight too long to tabulate), including ticks past the end (the final point)."""
+    from quadsmc_gym.trajectories import REF_COLUMNS, ReferenceTable
+
+    kw = {"axis": "yaw"} if task == "step" else {}
+    traj = make_trajectory(task, **kw)
+    hz = 250.0
+    max_steps = int(np.ceil(traj.duration * hz - 1e-9))
+    full = ReferenceTable(traj, hz, max_steps)
+    blocked = ReferenceTable(traj, hz, max_steps, block=256)
+    ticks = np.r_[np.arange(0, max_steps + 40, 7), 255, 256, 257, max_steps, max_steps + 1,
+                  max_steps + 2, 3 * max_steps]
+    got = full.rows(ticks)
+    for j, k in enumerate(ticks.tolist()):
+        r = traj(k / hz)
+        want = np.concatenate([r.pos[0], r.vel[0], r.acc[0], r.yaw, r.yaw_rate, r.yaw_acc])
+        np.testing.assert_array_equal(got[j], want, err_msg=f"tick {k}")
+        np.testing.assert_array_equal(blocked.row(k)[0], want, err_msg=f"tick {k} (blocked)")
+        for name, col in REF_COLUMNS.items():
+            np.testing.assert_array_equal(got[j][col], np.ravel(getattr(r, name)))
+    np.testing.assert_array_equal(blocked.rows(ticks), got)
+    long = ReferenceTable(traj, hz, ReferenceTable.FULL_MAX_TICKS)  # too long: evaluated
+    np.testing.assert_array_equal(long.rows(ticks), got)
+    assert long._rows.shape[0] < ReferenceTable.FULL_MAX_TICKS

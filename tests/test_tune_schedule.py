@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from quadsmc_gym.control import SMCController, SMCGains, default_smc_gains
 from quadsmc_gym.contracts import Observation
+from quadsmc_gym.control import SMCController, SMCGains, default_smc_gains
 from quadsmc_gym.trajectories import hover
-from quadsmc_gym.tune.batchflight import make_plant
+from quadsmc_gym.tune.batchflight import make_tuning_plant
 from quadsmc_gym.tune.schedule import (
     UNSCHEDULED,
     GainSchedulingEnv,
@@ -46,7 +46,7 @@ def test_every_scheduled_gain_set_is_stabilising() -> None:
 
 def _fly(ctrl: SMCController, ticks: int, change: dict[int, SMCGains]) -> np.ndarray:
     sc = get_scenario("nominal")
-    pl = make_plant("analytic", 2, sc, default_smc_gains().vehicle)
+    pl = make_tuning_plant("analytic", 2, sc, default_smc_gains().vehicle)
     tr = hover(hold_s=2.0, takeoff=False, landing=False)
     ref = tr(0.0, n=2)
     st = pl.reset(seed=[1, 1], pos=ref.pos, motors=np.full((2, 4), 0.45))

@@ -4,7 +4,8 @@
 vector env (``gym.make_vec(..., vectorization_mode="vector_entry_point")``).
 """
 
-from quadsmc_gym.envs.flight import RewardWeights, S500FlightEnv
+from quadsmc_gym.envs.flight import S500FlightEnv
 from quadsmc_gym.envs.vector import S500FlightVectorEnv
+from quadsmc_gym.task import RewardWeights
 
 __all__ = ["RewardWeights", "S500FlightEnv", "S500FlightVectorEnv"]

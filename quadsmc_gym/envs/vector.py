@@ -14,8 +14,8 @@ both plants, per-vehicle counter-based random streams in the turbulence and the 
 latch, and partial plant resets that leave the other rows untouched.
 
 Per tick the reference comes from a table of the trajectory at every control tick
-(:class:`~quadsmc_gym.envs.flight.ReferenceTable`), and the crash test, reward terms and
-observation from the :class:`~quadsmc_gym.envs.flight.FlightBook` the single env uses too.
+(:class:`~quadsmc_gym.trajectories.ReferenceTable`), and the crash test, reward terms and
+observation from the :class:`~quadsmc_gym.task.FlightTask` the single env uses too.
 
 Scenarios. ``scenario`` is one name / :class:`~quadsmc_gym.world.scenarios.Scenario` for all
 sub-envs, or a list of N. Sub-envs of the same scenario share one plant and one sensor model
@@ -36,22 +36,14 @@ from gymnasium.vector.utils import batch_space
 
 from quadsmc_gym.contracts import Observation, Reference, State
 from quadsmc_gym.envs.flight import (
-    _REASON_OBJ,
-    REASONS,
-    REF_KEYS,
-    STATE_KEYS,
-    TERMS,
-    FlightBook,
     FlightSetup,
-    ReferenceTable,
-    RewardWeights,
     commands_from_actions,
     flight_setup,
-    make_plant,
-    reference_from_rows,
     start_pose,
 )
 from quadsmc_gym.plant.base import MOTOR_CLIP_TOLERANCE
+from quadsmc_gym.task import REASONS, TERMS, TILT_LIMIT_DEG, RewardWeights
+from quadsmc_gym.trajectories import REF_COLUMNS, ReferenceTable, reference_from_rows
 from quadsmc_gym.vehicle import VehicleParams
 from quadsmc_gym.world.randomization import DomainRandomization
 from quadsmc_gym.world.scenarios import Scenario, get_scenario
@@ -60,10 +52,8 @@ from quadsmc_gym.world.sensors import SensorConfig, SensorModel
 __all__ = ["S500FlightVectorEnv"]
 
 _INVALID = REASONS.index("invalid_action")
-# the Reference fields in the reference rows (envs.flight.ReferenceTable)
-_REF_COLUMNS = {"pos": slice(0, 3), "vel": slice(3, 6), "acc": slice(6, 9), "yaw": 9,
-                "yaw_rate": 10, "yaw_acc": 11}
-assert tuple(_REF_COLUMNS) == REF_KEYS
+_REASON_OBJ = np.array(REASONS, dtype=object)
+STATE_KEYS = ("pos", "vel", "euler", "rates")
 
 
 @dataclass
@@ -141,7 +131,8 @@ class S500FlightVectorEnv(VectorEnv):
                  control_hz: float = 250.0, sensor: str | SensorConfig | dict | None = None,
                  action_type: str = "motors", axis: str | None = None,
                  trajectory_kwargs: dict | None = None,
-                 reward_weights: RewardWeights | None = None, tilt_limit_deg: float = 60.0,
+                 reward_weights: RewardWeights | None = None,
+                 tilt_limit_deg: float = TILT_LIMIT_DEG,
                  physics_dt: float = 0.002, ground_effect: bool = True,
                  render_size: tuple[int, int] = (480, 640),
                  max_episode_steps: int | None = None, **unknown: Any) -> None:
@@ -193,8 +184,7 @@ class S500FlightVectorEnv(VectorEnv):
                                  render_size=render_size,
                                  render_modes=tuple(self.metadata["render_modes"]))
             r = np.array(rows, dtype=np.intp)
-            plant = make_plant(backend, r.size, setup.scenario, setup.vehicle, physics_dt,
-                               ground_effect)
+            plant = setup.make_plant(r.size)
             self._group_of[r] = len(self._groups)
             self._local[r] = np.arange(r.size)
             contiguous = bool((np.diff(r) == 1).all())
@@ -236,7 +226,7 @@ class S500FlightVectorEnv(VectorEnv):
         self._est_motors = np.zeros((n, 4))
         self._wind = np.zeros((n, 3))
         self._ref: Reference | None = None
-        self._book = FlightBook(base)
+        self._task = base.make_task()
         self._refs = ReferenceTable(self.trajectory, self.control_hz, self.max_steps)
         self._ref_rows = self._refs.rows(self._steps)
         self._renderer: Any = None
@@ -301,13 +291,13 @@ class S500FlightVectorEnv(VectorEnv):
         self._steps[live] += 1
         self._elapsed[~resetting] += 1
         self._update_reference()
-        out = self._book.outcome(self._truth_state(), self._ref_rows, motors)
-        codes = out[0].astype(np.intp)
+        codes, vals = self._task.outcome(self._truth_state(), self._ref_rows, motors)
+        codes = codes.astype(np.intp)
         codes[invalid] = _INVALID
         codes[resetting] = 0
         reasons = _REASON_OBJ[codes]
         crashed = codes != 0
-        terms = {k: out[1 + j] for j, k in enumerate(TERMS)}
+        terms = {k: vals[:, j].copy() for j, k in enumerate(TERMS)}
         # the crash term of the final reasons (an invalid action crashes, a reset does not)
         terms["crash"] = -self.reward_weights.crash * crashed.astype(float)
         for k in ("position", "attitude", "effort"):
@@ -500,8 +490,7 @@ class S500FlightVectorEnv(VectorEnv):
             return np.zeros((n, 4)), invalid, messages
         if a.shape != (n, 4):
             raise ValueError(f"actions must have shape ({n}, 4), got {np.shape(actions)}")
-        cmd, finite, outside = commands_from_actions(a, self.action_type, self.vehicle,
-                                                     self._book.kernels)
+        cmd, finite, outside = commands_from_actions(a, self.action_type, self.vehicle)
         invalid = (~finite | outside) & ~skip
         tol = MOTOR_CLIP_TOLERANCE
         for i in np.flatnonzero(invalid).tolist():
@@ -516,8 +505,8 @@ class S500FlightVectorEnv(VectorEnv):
 
     def _obs(self) -> dict[str, np.ndarray]:
         e = self._est
-        state, ref, motors = self._book.observation(e[0], e[1], e[2], e[3], self._est_motors,
-                                                    self._ref_rows)
+        est = State(t=0.0, pos=e[0], vel=e[1], euler=e[2], rates=e[3], motors=self._est_motors)
+        state, ref, motors = self._task.observation(est, self._ref_rows)
         return {"state": state, "reference": ref, "motors": motors}
 
     def _info(self, motors: np.ndarray, terms: dict[str, np.ndarray] | None,
@@ -553,7 +542,7 @@ class S500FlightVectorEnv(VectorEnv):
         }, present)
         info["truth"] = masked({k: tr[k].copy() for k in STATE_KEYS}, present)
         info["_truth"] = present.copy()
-        info["reference"] = masked({k: rows[:, sl].copy() for k, sl in _REF_COLUMNS.items()},
+        info["reference"] = masked({k: rows[:, sl].copy() for k, sl in REF_COLUMNS.items()},
                                    present)
         info["_reference"] = present.copy()
         info.update(masked({"payload_pos": tr["payload_pos"].copy(),

@@ -30,7 +30,7 @@ class FlatObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
             raise ValueError("FlatObservation needs the Dict(state, reference, motors) space of "
                              f"S500FlightEnv, got {env.observation_space}")
         self.relative = bool(relative)
-        from quadsmc_gym.envs.flight import REF_HIGH, STATE_HIGH
+        from quadsmc_gym.task import REF_HIGH, STATE_HIGH
 
         high_state = STATE_HIGH.copy()
         if self.relative:

@@ -17,27 +17,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from quadsmc_gym.control.factory import CONTROLLER_NAMES, make_controller
 from quadsmc_gym.flightlog import FlightLog
 
-__all__ = ["CONTROLLER_NAMES", "TASK_IDS", "Flight", "PaperSettings", "fly_all", "fly_one",
-           "make_controller"]
+__all__ = ["CONTROLLER_NAMES", "TASK_IDS", "Flight", "PaperSettings", "fly_all", "fly_one"]
 
-CONTROLLER_NAMES = ("smc", "pid")
 TASK_IDS = {"hover": "quadsmc_gym/S500Hover-v0", "rectangle": "quadsmc_gym/S500Rectangle-v0",
             "figure8": "quadsmc_gym/S500Figure8-v0", "step": "quadsmc_gym/S500Step-v0"}
 MANOEUVRE_PHASE = {"hover": "hover", "rectangle": "rectangle", "figure8": "figure8",
                    "step": "step"}
-
-
-def make_controller(name: str, mixer: str = "improved", gains: Any = None) -> Any:
-    """``"smc"`` (SMC + DOB) or ``"pid"`` (the PX4-style cascade); gains None: the defaults."""
-    from quadsmc_gym.control import PIDController, SMCController
-
-    if name == "smc":
-        return SMCController(gains=gains, mixer=mixer)
-    if name == "pid":
-        return PIDController(gains=gains, mixer=mixer)
-    raise ValueError(f"unknown controller {name!r}; allowed: {', '.join(CONTROLLER_NAMES)}")
 
 
 @dataclass(frozen=True)

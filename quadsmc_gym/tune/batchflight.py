@@ -26,21 +26,18 @@ from typing import Any
 
 import numpy as np
 
-from quadsmc_gym.contracts import Observation, Reference
-from quadsmc_gym.control import PIDController, PIDGains, SMCController, SMCGains
+from quadsmc_gym.closed_loop import fly
+from quadsmc_gym.control.factory import make_controller
+from quadsmc_gym.control.gains import PIDGains, SMCGains
+from quadsmc_gym.plant.factory import BACKENDS, make_plant
+from quadsmc_gym.task import FlightTask
 from quadsmc_gym.trajectories import Trajectory
 from quadsmc_gym.vehicle import S500, VehicleParams
 from quadsmc_gym.world.scenarios import Scenario, get_scenario
 
-__all__ = ["PLANTS", "BatchFlight", "fly_batch", "make_controller", "make_plant", "slot_seeds"]
+__all__ = ["PLANTS", "BatchFlight", "fly_batch", "make_tuning_plant", "slot_seeds"]
 
-PLANTS = ("analytic", "mujoco")
-TILT_CRASH_RAD = math.radians(80.0)
-"""|roll| or |pitch| beyond this is a crash (the vehicle is lost)."""
-FAR_CRASH_M = 3.0
-"""Farther than this from the trajectory's end point is a crash (diverged; the chamber is 2.2 m)."""
-FLOOR_MARGIN_M = 0.02
-"""Back within this of the landed CM height while flying is a crash."""
+PLANTS = BACKENDS
 
 
 def slot_seeds(seed: int, slots: int, reps: int) -> tuple[list[int], list[int]]:
@@ -57,39 +54,19 @@ def slot_seeds(seed: int, slots: int, reps: int) -> tuple[list[int], list[int]]:
     return wind * reps, sens * reps
 
 
-def make_plant(plant: str, n: int, scenario: Scenario, vehicle: VehicleParams,
-               physics_dt: float | None = None, drag: str = "paper") -> Any:
-    """The batched plant of the tuning objectives for n vehicles.
+def make_tuning_plant(plant: str, n: int, scenario: Scenario, vehicle: VehicleParams,
+                      physics_dt: float | None = None, drag: str = "paper") -> Any:
+    """The batched plant of the tuning objectives for n vehicles
+    (:func:`quadsmc_gym.plant.factory.make_plant`, no ground effect: the step tests fly at 1 m).
 
-    ``analytic``: :class:`~quadsmc_gym.plant.analytic.AnalyticPlant` with the paper's K1 drag
-    (``drag="paper"``, its "purely mathematical model") and the quasi-static payload;
-    ``mujoco``: :class:`~quadsmc_gym.plant.mujoco_plant.MujocoPlant` (swinging payload, drag on
-    airspeed). ``physics_dt`` None: the plant's default substep. ``drag`` (analytic only):
-    ``"paper"`` (K1 on the ground velocity: the wind does not push the vehicle) or
-    ``"airspeed"`` (drag on the air-relative velocity, as the MuJoCo plant).
+    ``analytic``: the paper's K1 drag (``drag="paper"``, its "purely mathematical model") or
+    drag on airspeed (``"airspeed"``), and the quasi-static payload; ``mujoco``: the MJCF scene
+    (swinging payload, drag on airspeed; ``drag`` is ignored).
     """
-    kw: dict[str, Any] = dict(n=n, payload=scenario.make_payload(vehicle), vehicle=vehicle,
-                              wind=scenario.make_wind())
-    if physics_dt is not None:
-        kw["physics_dt"] = float(physics_dt)
     if plant == "analytic":
-        from quadsmc_gym.plant.analytic import AnalyticPlant
-
-        return AnalyticPlant(**kw, drag=drag)
-    if plant == "mujoco":
-        from quadsmc_gym.plant.mujoco_plant import MujocoPlant
-
-        return MujocoPlant(**kw)
-    raise ValueError(f"unknown plant {plant!r}; allowed: {', '.join(PLANTS)}")
-
-
-def make_controller(controller: str, gains: SMCGains | PIDGains, **kwargs: Any) -> Any:
-    """SMCController or PIDController driven by ``gains`` (a batch: one row per vehicle)."""
-    if controller == "smc":
-        return SMCController(gains=gains, **kwargs)
-    if controller == "pid":
-        return PIDController(gains=gains, **kwargs)
-    raise ValueError(f"unknown controller {controller!r}; allowed: smc, pid")
+        return make_plant(plant, n, scenario, vehicle, physics_dt=physics_dt,
+                          ground_effect=False, drag=drag, payload_model="quasistatic")
+    return make_plant(plant, n, scenario, vehicle, physics_dt=physics_dt, ground_effect=False)
 
 
 @dataclass
@@ -115,18 +92,20 @@ class BatchFlight:
     ticks_flown: int
 
 
-def _sample_reference(trajs: Sequence[Trajectory], t: np.ndarray) -> dict[str, np.ndarray]:
-    """Reference arrays (T, J, ...) of every slot's trajectory at times t (T,)."""
-    cols: dict[str, list[np.ndarray]] = {k: [] for k in
-                                         ("pos", "vel", "acc", "yaw", "yaw_rate", "yaw_acc")}
-    cache: dict[int, Any] = {}
-    for tr in trajs:
-        s = cache.get(id(tr))
-        if s is None:
-            s = cache[id(tr)] = tr.sample(t)
-        for k in cols:
-            cols[k].append(np.asarray(getattr(s, k), dtype=float))
-    return {k: np.stack(v, axis=1) for k, v in cols.items()}
+def _reference_rows(trajs: Sequence[Trajectory], t: np.ndarray) -> np.ndarray:
+    """Reference rows (T, J, 12) (:data:`~quadsmc_gym.trajectories.REF_COLUMNS`) of every slot's
+    trajectory at times t (T,)."""
+    out = np.empty((t.size, len(trajs), 12))
+    cache: dict[int, np.ndarray] = {}
+    for j, tr in enumerate(trajs):
+        rows = cache.get(id(tr))
+        if rows is None:
+            s = tr.sample(t)
+            rows = cache[id(tr)] = np.concatenate(
+                [s.pos, s.vel, s.acc, s.yaw[:, None], s.yaw_rate[:, None], s.yaw_acc[:, None]],
+                axis=1)
+        out[:, j] = rows
+    return out
 
 
 def fly_batch(gains: SMCGains | PIDGains, trajectories: Sequence[Trajectory], *,
@@ -149,14 +128,16 @@ def fly_batch(gains: SMCGains | PIDGains, trajectories: Sequence[Trajectory], *,
         duration: flight time, s; default the longest trajectory.
         controller_kwargs: extra controller arguments (e.g. ``mixer="simple"``).
         physics_dt: the plant's substep, s (None: its default).
-        drag: the analytic plant's drag model (:func:`make_plant`).
+        drag: the analytic plant's drag model (:func:`make_tuning_plant`).
         start_hover: start at the reference's first point with the motors at hover throttle
             (True: the step tests and airborne validation flights), else at rest on the floor.
 
     Returns:
-        A :class:`BatchFlight`. A vehicle that crashes (non-finite state, tilt past 80 deg,
-        more than 3 m from its trajectory's end point, back on the floor) gets motors 0 from
-        then on; the flight stops early once every vehicle has crashed.
+        A :class:`BatchFlight`. A vehicle that crashes (the one crash rule of
+        :mod:`quadsmc_gym.task`, as in the envs: non-finite state, tilt past 60 deg, within
+        0.30 m of a wall or the ceiling, back on the floor while it should fly) gets motors 0
+        from then on; the flight stops early once every vehicle has crashed
+        (:func:`quadsmc_gym.closed_loop.fly`).
     """
     sc = get_scenario(scenario)
     trajs = list(trajectories)
@@ -181,68 +162,34 @@ def fly_batch(gains: SMCGains | PIDGains, trajectories: Sequence[Trajectory], *,
     dur = max(tr.duration for tr in trajs) if duration is None else float(duration)
     ticks = math.ceil(dur * hz - 1e-9)
     t = np.arange(ticks + 1) / hz
-    ref = _sample_reference(trajs, t)
+    slot_rows = _reference_rows(trajs, t)                # (T, J, 12)
     slot = np.tile(np.arange(j_slots), p)
+    rows = slot_rows[:, slot]                            # (T, N, 12)
 
     ctrl = make_controller(controller, gains.take(np.repeat(np.arange(p), j_slots)),
                            **(controller_kwargs or {}))
     ctrl.reset(n)
-    pl = make_plant(plant, n, sc, vehicle, physics_dt, drag)
+    pl = make_tuning_plant(plant, n, sc, vehicle, physics_dt, drag)
     sensors = sc.make_sensors()
-    pos0 = ref["pos"][0][slot]
     plant_seeds, sensor_seeds = slot_seeds(seed, j_slots, p)
     if start_hover:
         euler0 = np.zeros((n, 3))
-        euler0[:, 2] = ref["yaw"][0][slot]
-        state = pl.reset(seed=plant_seeds, pos=pos0, euler=euler0,
+        euler0[:, 2] = rows[0, :, 9]
+        state = pl.reset(seed=plant_seeds, pos=rows[0, :, 0:3], euler=euler0,
                          motors=np.full((n, 4), vehicle.hover_throttle))
     else:
         state = pl.reset(seed=plant_seeds)
     sensors.reset(n, sensor_seeds)
-
-    pos = np.empty((ticks + 1, n, 3))
-    eul = np.empty((ticks + 1, n, 3))
-    crashed = np.zeros(n, dtype=bool)
-    crash_time = np.full(n, np.inf)
-    end_pos = np.stack([tr(dur).pos[0] for tr in trajs])[slot]
-    floor_z = -(vehicle.cm_height_landed + FLOOR_MARGIN_M)
-    airborne_ref = -ref["pos"][:, :, 2] > 0.3  # (T, J): the reference is flying
-
-    def record(i: int, st: Any) -> None:
-        pos[i] = st.pos
-        eul[i] = st.euler
-        fin = np.isfinite(st.pos).all(axis=1) & np.isfinite(st.euler).all(axis=1)
-        tilt = np.maximum(np.abs(st.euler[:, 0]), np.abs(st.euler[:, 1]))
-        far = np.linalg.norm(st.pos - end_pos, axis=1) > FAR_CRASH_M
-        floor = (st.pos[:, 2] > floor_z) & airborne_ref[i][slot]
-        bad = ~fin | (tilt > TILT_CRASH_RAD) | far | floor
-        new = bad & ~crashed
-        if new.any():
-            crash_time[new] = t[i]
-            crashed[new] = True
-
-    record(0, state)
-    flown = ticks
-    for i in range(1, ticks + 1):
-        k = i - 1
-        r = Reference(t[k], ref["pos"][k][slot], ref["vel"][k][slot], ref["acc"][k][slot],
-                      ref["yaw"][k][slot], ref["yaw_rate"][k][slot], ref["yaw_acc"][k][slot])
-        est = sensors.measure(state)
-        motors = ctrl.act(Observation(state=est, ref=r, motors=est.motors))
-        if crashed.any():
-            motors = np.where(crashed[:, None], 0.0, motors)
-        state = pl.step(motors)
-        record(i, state)
-        if crashed.all():
-            pos[i + 1:] = pos[i]
-            eul[i + 1:] = eul[i]
-            flown = i
-            break
+    rec = fly(pl, sensors, ctrl, rows, FlightTask(vehicle), state, ticks=ticks, dt=1.0 / hz,
+              stop="all")
     shape = (p, j_slots)
+    crash_time = np.where(rec.terminated, rec.end_tick / hz, np.inf)
+
+    def by_set(a: np.ndarray) -> np.ndarray:
+        return a.transpose(1, 0, 2).reshape(*shape, ticks + 1, 3)
+
     return BatchFlight(
-        t=t,
-        pos=pos.transpose(1, 0, 2).reshape(*shape, ticks + 1, 3),
-        euler=eul.transpose(1, 0, 2).reshape(*shape, ticks + 1, 3),
-        ref_pos=ref["pos"].transpose(1, 0, 2), ref_yaw=ref["yaw"].T,
-        crashed=crashed.reshape(shape), crash_time=crash_time.reshape(shape),
-        ticks_flown=flown)
+        t=t, pos=by_set(rec.truth["pos"]), euler=by_set(rec.truth["euler"]),
+        ref_pos=slot_rows[:, :, 0:3].transpose(1, 0, 2), ref_yaw=slot_rows[:, :, 9].T,
+        crashed=rec.terminated.reshape(shape), crash_time=crash_time.reshape(shape),
+        ticks_flown=rec.ticks)

@@ -40,7 +40,7 @@ from quadsmc_gym.contracts import Observation
 from quadsmc_gym.control import SMCController, SMCGains
 from quadsmc_gym.frames import wrap_angle
 from quadsmc_gym.trajectories import make_trajectory
-from quadsmc_gym.tune.batchflight import make_plant, slot_seeds
+from quadsmc_gym.tune.batchflight import make_tuning_plant, slot_seeds
 from quadsmc_gym.vehicle import S500, VehicleParams
 from quadsmc_gym.world.scenarios import get_scenario
 
@@ -142,7 +142,7 @@ class GainSchedulingEnv(gym.Env):
         self.action_space = spaces.Box(-1.0, 1.0, (self.m,), np.float32)
         n_obs = 3 + 3 + 2 + 1 + 3 + 3 + 3 + 3 + self.m
         self.observation_space = spaces.Box(-10.0, 10.0, (n_obs,), np.float32)
-        self.plant = make_plant(backend, 2, self.scenario, vehicle, drag=drag)
+        self.plant = make_tuning_plant(backend, 2, self.scenario, vehicle, drag=drag)
         self._init_kwargs = dict(scenario=scenario, backend=backend, trajectory=trajectory,
                                  trajectory_kwargs=trajectory_kwargs, gains=gains,
                                  decision_ticks=decision_ticks, scale=scale,
