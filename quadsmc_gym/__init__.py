@@ -14,11 +14,10 @@ import os as _os
 if "MUJOCO_GL" not in _os.environ and not _os.environ.get("DISPLAY"):
     _os.environ["MUJOCO_GL"] = "egl"
 
+from quadsmc_gym._version import __version__
 from quadsmc_gym.envs.registration import ENV_IDS, register_envs
 from quadsmc_gym.flightlog import FlightLog, rollout
 from quadsmc_gym.vehicle import S500, VehicleParams
-
-__version__ = "0.1.0"
 
 register_envs()
 

@@ -203,7 +203,7 @@ def rollout(env: Any, controller: Any, seed: int | None = 0, max_steps: int | No
         "reward": rec.reward[:, 0],
     }
     terminated = bool(rec.terminated[0])
-    from quadsmc_gym import __version__
+    from quadsmc_gym._version import __version__
 
     meta = {
         "controller": type(controller).__name__,

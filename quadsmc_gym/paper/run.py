@@ -139,7 +139,7 @@ def _git_revision() -> str:
             return rev.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
     except (OSError, subprocess.SubprocessError):
         pass
-    from quadsmc_gym import __version__
+    from quadsmc_gym._version import __version__
 
     return f"quadsmc_gym {__version__} (no git checkout)"
 

@@ -115,8 +115,11 @@ def fly_one(flight: Flight, settings: PaperSettings, log_dir: Path | None = None
     """Fly one flight (or load its finished log from ``log_dir``)."""
     import gymnasium as gym
 
-    import quadsmc_gym
     from quadsmc_gym.control import load_gains
+    from quadsmc_gym.envs.registration import register_envs
+    from quadsmc_gym.flightlog import rollout
+
+    register_envs()  # (a spawned worker process has not imported the package face)
 
     path = None if log_dir is None else Path(log_dir) / f"{flight.name}.npz"
     if path is not None and path.exists():
@@ -136,7 +139,7 @@ def fly_one(flight: Flight, settings: PaperSettings, log_dir: Path | None = None
 
         gains = (SMCGains if flight.controller == "smc" else PIDGains).load(flight.gains_file)
     ctrl = make_controller(flight.controller, mixer=flight.mixer, gains=gains)
-    log = quadsmc_gym.rollout(env, ctrl, seed=flight.seed)
+    log = rollout(env, ctrl, seed=flight.seed)
     traj = env.unwrapped.trajectory
     phase = traj.phase(MANOEUVRE_PHASE[flight.task])
     log.meta.update(flight=flight.name, task=flight.task, scenario=flight.scenario,

@@ -105,7 +105,7 @@ def provenance(command: str | None = None) -> dict[str, Any]:
     import gymnasium
     import mujoco
 
-    from quadsmc_gym import __version__
+    from quadsmc_gym._version import __version__
 
     st = git_status()
     return {"command": command if command is not None else " ".join(sys.argv),
