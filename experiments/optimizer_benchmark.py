@@ -4,7 +4,7 @@ Every optimiser searches the same stability-constrained free box on the same ste
 (analytic plant, nominal scenario, noise seed 0) for exactly ``--budget`` evaluations, through the
 same counting wrapper (:mod:`quadsmc_gym.tune.evaluation`), once per seed; each best gain set is
 then validated on the paper's figure eight (flown airborne, no take-off/landing, same scenario).
-The jobs run as a resumable sweep (:mod:`quadsmc_gym.tune.sweep`: one JSON per job, re-running
+The jobs run as a resumable sweep (:mod:`quadsmc_gym.jobs.sweep`: one JSON per job, re-running
 skips finished jobs), so an interrupted benchmark continues where it stopped.
 
     # the full benchmark: 6 optimisers x 5 seeds x 5000 evaluations = 150 000 step-test
@@ -42,7 +42,7 @@ from quadsmc_gym.tune.optimizers import OPTIMIZERS
 
 
 def _load_records(out: Path, ids: list[str]) -> list[dict[str, Any]]:
-    from quadsmc_gym.tune.sweep import read_job
+    from quadsmc_gym.jobs.sweep import read_job
 
     recs = []
     for j in ids:
@@ -149,7 +149,7 @@ def _first_within(rec: dict[str, Any], tol: float) -> float:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from quadsmc_gym.tune.sweep import expand_grid, job_id, run_sweep
+    from quadsmc_gym.jobs.sweep import expand_grid, job_id, run_sweep
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--optimizers", nargs="+", default=list(OPTIMIZERS), choices=OPTIMIZERS)

@@ -230,7 +230,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(full_seeds=1)
     p.set_defaults(func=_cmd_compare)
 
-    from quadsmc_gym.tune.cli import add_sweep_parser, add_tune_parser
+    from quadsmc_gym.jobs.cli import add_sweep_parser, add_tune_parser
 
     add_tune_parser(sub)
     add_sweep_parser(sub)

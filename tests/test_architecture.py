@@ -29,7 +29,8 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("quadsmc_gym.closed_loop",),     # the one closed-loop driver
     ("quadsmc_gym.envs",),            # Gymnasium envs
     ("quadsmc_gym.flightlog",),       # rollout -> FlightLog
-    ("quadsmc_gym.tune",),            # gain search
+    ("quadsmc_gym.tune",),            # gain search: the science
+    ("quadsmc_gym.jobs",),            # sweeps, the tune/sweep CLI: the job machinery
     ("quadsmc_gym.paper",),           # the paper's experiments and reports
     ("quadsmc_gym.cli", "quadsmc_gym.__main__"),
 )

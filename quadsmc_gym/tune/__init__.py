@@ -1,4 +1,5 @@
-"""Gain tuning: the step-test objective, PSO and the optimiser benchmark, sweeps, scheduling.
+"""Gain tuning, the search science: the step-test objective, PSO and the other optimisers,
+scheduling and its dwell-time bound (sweeps and the CLI: :mod:`quadsmc_gym.jobs`).
 
 Public names (imported lazily, so ``import quadsmc_gym.tune`` pulls in neither pyswarms nor
 stable-baselines3):
@@ -8,10 +9,8 @@ stable-baselines3):
   ppo, sac at an equal evaluation budget, one counting wrapper);
 * :class:`StepObjective` (:mod:`.objective`), :class:`TrackingValidation` (:mod:`.validation`),
   :class:`CountingObjective`, :class:`ParallelObjective` (:mod:`.evaluation`);
-* :func:`run_sweep`, :func:`expand_grid`, :func:`load_sweep_file` (:mod:`.sweep`);
 * :class:`GainTuningEnv` (:mod:`.gym_env`, gym id ``quadsmc_gym/S500GainTuning-v0``),
-  :class:`GainSchedulingEnv`, :class:`ScheduledSMC` (:mod:`.schedule`);
-* the CLI hooks :func:`add_tune_parser`, :func:`add_sweep_parser` (:mod:`.cli`).
+  :class:`GainSchedulingEnv`, :class:`ScheduledSMC` (:mod:`.schedule`).
 """
 
 from __future__ import annotations
@@ -23,9 +22,8 @@ _EXPORTS = {
     "run_pso": "pso", "TuneResult": "result", "run_optimizer": "optimizers",
     "OPTIMIZERS": "optimizers", "StepObjective": "objective", "TrackingValidation": "validation",
     "CountingObjective": "evaluation", "ParallelObjective": "evaluation",
-    "BudgetExhausted": "evaluation", "run_sweep": "sweep", "expand_grid": "sweep",
-    "load_sweep_file": "sweep", "GainTuningEnv": "gym_env", "GainSchedulingEnv": "schedule",
-    "ScheduledSMC": "schedule", "add_tune_parser": "cli", "add_sweep_parser": "cli",
+    "BudgetExhausted": "evaluation", "GainTuningEnv": "gym_env",
+    "GainSchedulingEnv": "schedule", "ScheduledSMC": "schedule",
 }
 
 __all__ = sorted(_EXPORTS)

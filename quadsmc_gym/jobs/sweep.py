@@ -20,7 +20,7 @@ setting). An optional ``[options]`` table holds optimiser options (not crossed):
 
 Keys and defaults: :data:`JOB_DEFAULTS`. ``tests`` is itself a list (the step axes): give a
 list of lists to sweep over it. The same grid can be given by command-line flags
-(:func:`~quadsmc_gym.tune.cli.add_sweep_parser`).
+(:func:`~quadsmc_gym.jobs.cli.add_sweep_parser`).
 
 **Store.** ``<out>/jobs/<job_id>.json``, one file per finished job, named by the first 16 hex
 digits of the SHA-256 of the job's canonical spec (sorted-key JSON), written atomically by the

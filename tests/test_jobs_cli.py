@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from quadsmc_gym.control import SMCGains, default_smc_gains
-from quadsmc_gym.tune.cli import add_sweep_parser, add_tune_parser, main
+from quadsmc_gym.jobs.cli import add_sweep_parser, add_tune_parser, main
 
 TINY_TUNE = ["--particles", "3", "--iters", "2", "--hold-s", "0.5", "--tests", "z",
              "--no-progress", "--no-plots"]

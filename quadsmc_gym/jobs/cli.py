@@ -2,12 +2,12 @@
 
 The main parser (:mod:`quadsmc_gym.cli`) registers them with::
 
-    from quadsmc_gym.tune.cli import add_sweep_parser, add_tune_parser
+    from quadsmc_gym.jobs.cli import add_sweep_parser, add_tune_parser
     add_tune_parser(sub)
     add_sweep_parser(sub)
 
 Each sets ``func`` (returning the exit status: 0 success, 1 a sweep job failed, 2 bad input)
-so that ``args.func(args)`` runs it. Standalone: ``python -m quadsmc_gym.tune.cli tune ...``.
+so that ``args.func(args)`` runs it. Standalone: ``python -m quadsmc_gym.jobs.cli tune ...``.
 
 Bad input -- an unknown optimiser, a zero budget, a gain file that violates a stability
 condition, an unreadable sweep file, an unreachable Dask scheduler -- prints ``error: ...`` on
@@ -226,7 +226,7 @@ def add_sweep_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     """Run ``quadsmc sweep``; returns the exit status."""
-    from quadsmc_gym.tune.sweep import expand_grid, job_id, load_sweep_file, run_sweep
+    from quadsmc_gym.jobs.sweep import expand_grid, job_id, load_sweep_file, run_sweep
 
     try:
         doc = load_sweep_file(args.config) if args.config else {"grid": {}, "options": {}}
@@ -270,7 +270,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Standalone entry point: ``python -m quadsmc_gym.tune.cli {tune,sweep} ...``."""
+    """Standalone entry point: ``python -m quadsmc_gym.jobs.cli {tune,sweep} ...``."""
     ap = argparse.ArgumentParser(prog="quadsmc", description="quadsmc_gym tuning commands")
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
     add_tune_parser(sub)

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from quadsmc_gym.tune.sweep import (
+from quadsmc_gym.jobs.sweep import (
     REQUIRED_KEYS,
     expand_grid,
     job_id,
@@ -160,7 +160,7 @@ def _alive(pid: int) -> bool:
 
 
 def _cli(*args: str) -> list[str]:
-    return [sys.executable, "-m", "quadsmc_gym.tune.cli", "sweep", *args]
+    return [sys.executable, "-m", "quadsmc_gym.jobs.cli", "sweep", *args]
 
 
 def test_sigkill_midway_then_resume(tmp_path: Path) -> None:
