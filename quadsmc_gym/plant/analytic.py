@@ -48,18 +48,14 @@ Forces and torques per physics substep (``physics_dt``, default 2 ms: 2 substeps
   exceeds weight and loads). The landing gear geometry is not modelled beyond the CM height: a
   tilted vehicle rests tilted.
 
-Two implementations of the tick, picked once at construction with
-:func:`quadsmc_gym.kernels.kernels_enabled`: the compiled kernel
-:func:`quadsmc_gym.kernels.analytic.analytic_tick` (default: one call per tick does the motor
-latch and lag, every substep, the floor, the Gram-Schmidt pass and the State's arrays, vehicle by
-vehicle), and the vectorised numpy code of this module (``QUADSMC_KERNELS=numpy``), the readable
-reference. The kernel repeats the reference's IEEE operations in the same order, so both
-integrate the same numbers (``tests/test_kernels_analytic.py``); :meth:`AnalyticPlant.derivatives`
-always uses the numpy code.
+The tick is written once, compiled (:func:`analytic_tick`: per vehicle the motor latch and lag
+of :mod:`~quadsmc_gym.plant.motors`, every substep, the floor, the Gram-Schmidt pass and the
+State's arrays); :meth:`AnalyticPlant.derivatives` evaluates the same compiled right-hand side
+(:func:`_rhs`). ``NUMBA_DISABLE_JIT=1`` runs it as plain Python for debugging.
 
-Everything is batch-first: the state is a structure-of-arrays ``(rows, N)`` float64 block so every
-numpy call works on contiguous rows of N vehicles; there is no per-vehicle Python loop. There is no
-randomness inside the plant: a seed only reaches the wind field, and the same seed gives
+Everything is batch-first: one :data:`ANALYTIC_STATE` record and one :data:`ANALYTIC_PARAMS`
+record per vehicle, (N,) structured arrays, and the compiled tick loops over the vehicles.
+There is no randomness inside the plant: a seed only reaches the wind field, and the same seed gives
 bit-identical states. Vehicle i of a batch flies bit-identically to the same vehicle alone
 (fixed-order sums, no BLAS).
 
@@ -75,52 +71,95 @@ as a vehicle alone from the same reset.
 from __future__ import annotations
 
 import dataclasses
-import inspect
 import math
 from collections.abc import Sequence
 
 import numpy as np
 
-from quadsmc_gym import kernels
 from quadsmc_gym.contracts import State, state_from_arrays
-from quadsmc_gym.frames import euler_from_rotmat, euler_rate_matrix, rotmat_from_euler
-from quadsmc_gym.kernels import analytic as _ka
+from quadsmc_gym.frames import euler_rate_matrix, rotmat_from_euler
+from quadsmc_gym.jit import inline, njit
 from quadsmc_gym.plant.base import (
+    PlantBusy,
     check_motor_command,
     check_reset_arrays,
     check_state_array,
+    ground_effect_gain,
 )
-from quadsmc_gym.plant.motors import _EDGE_EPS, MotorModel
+from quadsmc_gym.plant.motors import (
+    MotorModel,
+    motor_command_ok,
+    motor_end_tick,
+    motor_substep,
+    pwm_latch_new,
+)
 from quadsmc_gym.vehicle import S500, VehicleParams
-from quadsmc_gym.world.aero import AIR_DENSITY, ground_effect_factor
+from quadsmc_gym.world.aero import AIR_DENSITY
 from quadsmc_gym.world.payload import Payload, payload_from_name
 from quadsmc_gym.world.wind import WindField, check_ids, reset_field
 
-__all__ = ["DRAG_MODELS", "PAYLOAD_MODELS", "AnalyticPlant"]
+__all__ = ["ANALYTIC_CONFIG", "ANALYTIC_PARAMS", "ANALYTIC_STATE", "DRAG_MODELS",
+           "PAYLOAD_MODELS", "AnalyticPlant", "analytic_derivatives", "analytic_state",
+           "analytic_tick"]
 
 DRAG_MODELS = ("airspeed", "paper")
 PAYLOAD_MODELS = ("quasistatic", "pendulum")
 
-# Row layout of the state block X (rows, N).
-_POS = slice(0, 3)
-_VEL = slice(3, 6)
-_ROT = slice(6, 15)  # R[i, j] at row 6 + 3 j + i: column j of R is the contiguous block C[j]
-_W = slice(15, 18)
-_BPOS = slice(18, 21)  # pendulum ball position, world NED, m
-_BVEL = slice(21, 24)  # pendulum ball velocity, world NED, m/s
-_NX_BODY = 18
-_NX_PEND = 24
+_F8 = np.float64
+ANALYTIC_PARAMS = np.dtype([
+    ("m", _F8),                  # mass, kg
+    ("g", _F8),                  # gravity, m/s^2
+    ("J", _F8, (3,)),            # Jx, Jy, Jz, kg m^2
+    ("gyro", _F8, (3,)),         # ((Jy-Jz)/Jx, (Jz-Jx)/Jy, (Jx-Jy)/Jz)
+    ("k2_over_j", _F8, (3,)),    # K2 / J, 1/rad
+    ("k1_over_m", _F8),          # K1 / m (eq. 1's drag), 1/m
+    ("drag_c", _F8),             # 1/2 rho CdA / m, 1/m
+    ("rotor_z", _F8),            # rotor-hub z in body FRD, m
+    ("h_landed", _F8),           # CM height when landed, m
+    ("wrench", _F8, (4, 4)),     # VehicleParams.wrench_matrix: (T, Mx, My, Mz) = W @ u
+    ("attach", _F8, (3,)),       # payload attach point, body FRD, m
+    ("mp", _F8),                 # payload mass, kg
+    ("p_len", _F8),              # string length, m
+    ("p_radius", _F8),           # ball radius, m
+    ("p_drag_c", _F8),           # 1/2 rho CdA_ball / m_p, 1/m
+    ("k_over_mp", _F8),          # string stiffness / ball mass, 1/s^2
+    ("c_over_mp", _F8),          # string damping / ball mass, 1/s
+    ("ext_force", _F8, (3,)),    # external force, world NED, N
+    ("ext_torque", _F8, (3,)),   # external torque, body FRD, N m
+], align=True)
+"""One vehicle's parameters (and its external-wrench hook) as the compiled tick reads them."""
 
-_CYC1 = np.array([1, 2, 0])  # (y, z, x): used for cross products component-wise
-_CYC2 = np.array([2, 0, 1])  # (z, x, y)
-_ROW2_CYC1 = np.array([11, 14, 8])  # rows of (R21, R22, R20) in the state block
-_ROW2_CYC2 = np.array([14, 8, 11])  # rows of (R22, R20, R21)
+ANALYTIC_STATE = np.dtype([
+    ("pos", _F8, (3,)),          # CM position, world NED, m
+    ("vel", _F8, (3,)),          # CM velocity, world NED, m/s
+    ("rot", _F8, (3, 3)),        # R[i, j], body FRD -> world NED
+    ("rates", _F8, (3,)),        # body rates, FRD, rad/s
+    ("ball_pos", _F8, (3,)),     # pendulum ball position, world NED, m
+    ("ball_vel", _F8, (3,)),     # pendulum ball velocity, world NED, m/s
+    ("landed", np.bool_),        # resting on the floor, held by friction
+], align=True)
+"""One vehicle's integrated state."""
+
+ANALYTIC_CONFIG = np.dtype([
+    ("nsub", np.int64),          # RK4 substeps per control tick
+    ("h", _F8),                  # substep, s
+    ("dt", _F8),                 # control tick, s
+    ("pwm_period", _F8),         # PWM latch period, s (0: no latch)
+    ("paper_drag", np.bool_),    # eq. 1's K1 drag on ground velocity (else drag area, airspeed)
+    ("payload", np.int64),       # PAYLOAD_NONE / _QUASISTATIC / _PENDULUM
+    ("ground_effect", np.bool_),
+    ("floor", np.bool_),
+], align=True)
+"""The plant's configuration, one record (a (1,) array)."""
+
+PAYLOAD_NONE = 0
+PAYLOAD_QUASISTATIC = 1
+PAYLOAD_PENDULUM = 2
 _ORTHO_EVERY = 8  # ticks between Gram-Schmidt passes on R (RK4 drifts ~1e-16 per tick)
 _FLOOR_EPS = 1e-9  # m: tolerance on "at or below the floor height"
-# ground_effect_factor's defaults (the plant calls it with them; the kernel needs the numbers)
-_GE_DEFAULTS = inspect.signature(ground_effect_factor).parameters
-_GE_ROTOR_RADIUS = float(_GE_DEFAULTS["rotor_radius"].default)  # m
-_GE_MAX_FACTOR = float(_GE_DEFAULTS["max_factor"].default)
+_NX_BODY = 18  # local integration vector: pos 0-2, vel 3-5, R column-major 6-14, rates 15-17
+_NX_PEND = 24  # + ball position 18-20, ball velocity 21-23
+_NO_ROWS = np.empty((0, 3))  # the payload outputs without a payload (never read)
 
 
 def _check_n(n: int) -> int:
@@ -129,26 +168,376 @@ def _check_n(n: int) -> int:
     return int(n)
 
 
-def _dot3(a: np.ndarray, b: np.ndarray, out: np.ndarray | None = None,
-          tmp: np.ndarray | None = None) -> np.ndarray:
-    """Column-wise dot product of two (3, N) blocks, (N,), summed in a fixed order.
+# ====================================================================== the compiled tick
+@inline
+def _maximum(a: float, b: float) -> float:
+    """np.maximum of two floats (NaN propagates)."""
+    return a if (a >= b or a != a) else b
 
-    Used instead of ``einsum("in,in->n")``, whose SIMD kernel sums a contiguous (3, 1) block
-    in another order than a strided (3, N) one: vehicle i's result must not depend on N.
-    ``tmp`` (N,) is an optional scratch buffer (no allocation in the hot path).
+
+@inline
+def _load(s: np.ndarray, i: int, x: np.ndarray, nx: int) -> None:
+    """Vehicle i's state record into the local integration vector x (layout at _NX_BODY)."""
+    r = s[i]
+    for a in range(3):
+        x[a] = r.pos[a]
+        x[3 + a] = r.vel[a]
+        x[15 + a] = r.rates[a]
+        for b in range(3):
+            x[6 + 3 * b + a] = r.rot[a, b]
+    if nx == _NX_PEND:
+        for a in range(3):
+            x[18 + a] = r.ball_pos[a]
+            x[21 + a] = r.ball_vel[a]
+
+
+@inline
+def _store(x: np.ndarray, nx: int, s: np.ndarray, i: int) -> None:
+    """The integration vector x back into vehicle i's state record."""
+    r = s[i]
+    for a in range(3):
+        r.pos[a] = x[a]
+        r.vel[a] = x[3 + a]
+        r.rates[a] = x[15 + a]
+        for b in range(3):
+            r.rot[a, b] = x[6 + 3 * b + a]
+    if nx == _NX_PEND:
+        for a in range(3):
+            r.ball_pos[a] = x[18 + a]
+            r.ball_vel[a] = x[21 + a]
+
+
+@inline
+def _substep_loads(x: np.ndarray, p: np.ndarray, i: int, u: np.ndarray, ground: bool,
+                   quasi: bool) -> tuple:
+    """Forces and torques held over one substep with motor factors u[i] (4,): returns
+    ``(hgt, tom, ac0, ac1, ac2, al0, al1, al2, q1x, q1y, q1z, q2x, q2y, q2z)``: the rotor-hub
+    height (m; NaN-checked by the caller), -T/m (m/s^2, along body z), the constant
+    acceleration (gravity, external force, quasi-static weight; NED m/s^2), the constant angular
+    acceleration (motors, external torque; FRD rad/s^2) and the quasi-static payload's torque
+    factors ``a_cyc W / J`` (the torque is ``W a x (R^T e_z)``)."""
+    r = p[i]
+    u0, u1, u2, u3 = u[0], u[1], u[2], u[3]
+    w = r.wrench
+    thrust = ((w[0, 0] * u0 + w[0, 1] * u1) + w[0, 2] * u2) + w[0, 3] * u3  # N
+    mx = ((w[1, 0] * u0 + w[1, 1] * u1) + w[1, 2] * u2) + w[1, 3] * u3  # N m
+    my = ((w[2, 0] * u0 + w[2, 1] * u1) + w[2, 2] * u2) + w[2, 3] * u3
+    mz = ((w[3, 0] * u0 + w[3, 1] * u1) + w[3, 2] * u2) + w[3, 3] * u3
+    hgt = 1.0
+    if ground:  # thrust and the moments made of it scale; the yaw reaction does not
+        hgt = -(x[2] + x[14] * r.rotor_z)
+        if math.isfinite(hgt):
+            ge = ground_effect_gain(hgt)
+            thrust = thrust * ge
+            mx = mx * ge
+            my = my * ge
+    m = r.m
+    tom = -(thrust / m)
+    ac0 = r.ext_force[0] / m
+    ac1 = r.ext_force[1] / m
+    ac2 = r.ext_force[2] / m + r.g
+    al0 = (mx + r.ext_torque[0]) / r.J[0]
+    al1 = (my + r.ext_torque[1]) / r.J[1]
+    al2 = (mz + r.ext_torque[2]) / r.J[2]
+    q1x = q1y = q1z = q2x = q2y = q2z = 0.0
+    if quasi:  # the ball hangs while the attach point is higher than the string is long
+        at0, at1, at2 = r.attach[0], r.attach[1], r.attach[2]
+        a_alt = -(((x[2] + x[8] * at0) + x[11] * at1) + x[14] * at2)
+        w_p = r.mp * r.g * (1.0 if a_alt > r.p_len else 0.0)
+        ac2 += w_p / m
+        wj0, wj1, wj2 = w_p / r.J[0], w_p / r.J[1], w_p / r.J[2]
+        q1x, q1y, q1z = at1 * wj0, at2 * wj1, at0 * wj2  # (a1, a2, a0) W / J
+        q2x, q2y, q2z = at2 * wj0, at0 * wj1, at1 * wj2  # (a2, a0, a1) W / J
+    return hgt, tom, ac0, ac1, ac2, al0, al1, al2, q1x, q1y, q1z, q2x, q2y, q2z
+
+
+@inline
+def _rhs(xs: np.ndarray, k: np.ndarray, p: np.ndarray, i: int, loads: tuple, wx: float,
+         wy: float, wz: float, paper: bool, mode: int) -> None:
+    """Eq. 1's right-hand side at the integration vector xs into k (same layout), with the
+    substep's ``loads`` (:func:`_substep_loads`) and the wind (wx, wy, wz) NED m/s. Position
+    entries of k are written only with the pendulum (else RK4 updates position in closed form).
     """
-    out = np.multiply(a[0], b[0], out=out)
-    tmp = np.multiply(a[1], b[1], out=tmp)
-    out += tmp
-    np.multiply(a[2], b[2], out=tmp)
-    out += tmp
-    return out
+    r = p[i]
+    _, tom, ac0, ac1, ac2, al0, al1, al2, q1x, q1y, q1z, q2x, q2y, q2z = loads
+    v0, v1, v2 = xs[3], xs[4], xs[5]
+    pr, qr, rr = xs[15], xs[16], xs[17]
+    # translation: thrust along -body z (column 2 of R), gravity and constant loads, drag
+    a0 = xs[12] * tom + ac0
+    a1 = xs[13] * tom + ac1
+    a2 = xs[14] * tom + ac2
+    if paper:  # eq. 1: -(K1/m) v|v| per axis, ground velocity
+        k1m = r.k1_over_m
+        a0 -= (abs(v0) * v0) * k1m
+        a1 -= (abs(v1) * v1) * k1m
+        a2 -= (abs(v2) * v2) * k1m
+    else:  # drag area on the airspeed v - wind: opposes the airspeed
+        va0, va1, va2 = v0 - wx, v1 - wy, v2 - wz
+        b = math.sqrt((va0 * va0 + va1 * va1) + va2 * va2) * r.drag_c
+        a0 -= va0 * b
+        a1 -= va1 * b
+        a2 -= va2 * b
+    # attitude: R_dot = R [w]x, column by column
+    for a in range(3):
+        c0, c1, c2 = xs[6 + a], xs[9 + a], xs[12 + a]
+        k[6 + a] = c1 * rr - c2 * qr
+        k[9 + a] = c2 * pr - c0 * rr
+        k[12 + a] = c0 * qr - c1 * pr
+    # rotation: J w_dot = M - w x Jw - K2 w|w|
+    d0 = (qr * rr) * r.gyro[0] - (abs(pr) * pr) * r.k2_over_j[0] + al0
+    d1 = (rr * pr) * r.gyro[1] - (abs(qr) * qr) * r.k2_over_j[1] + al1
+    d2 = (pr * qr) * r.gyro[2] - (abs(rr) * rr) * r.k2_over_j[2] + al2
+    if mode == PAYLOAD_QUASISTATIC:  # torque W a x (R^T e_z); row 2 of R is xs[8], xs[11], xs[14]
+        d0 = (d0 + xs[14] * q1x) - xs[11] * q2x
+        d1 = (d1 + xs[8] * q1y) - xs[14] * q2y
+        d2 = (d2 + xs[11] * q1z) - xs[8] * q2z
+    elif mode == PAYLOAD_PENDULUM:  # ball on an elastic tension-only string
+        at0, at1, at2 = r.attach[0], r.attach[1], r.attach[2]
+        m = r.m
+        wa0 = qr * at2 - rr * at1  # w x a, body FRD
+        wa1 = rr * at0 - pr * at2
+        wa2 = pr * at1 - qr * at0
+        ap0 = ((xs[0] + xs[6] * at0) + xs[9] * at1) + xs[12] * at2  # attach point, NED
+        ap1 = ((xs[1] + xs[7] * at0) + xs[10] * at1) + xs[13] * at2
+        ap2 = ((xs[2] + xs[8] * at0) + xs[11] * at1) + xs[14] * at2
+        av0 = ((v0 + xs[6] * wa0) + xs[9] * wa1) + xs[12] * wa2  # its velocity, NED
+        av1 = ((v1 + xs[7] * wa0) + xs[10] * wa1) + xs[13] * wa2
+        av2 = ((v2 + xs[8] * wa0) + xs[11] * wa1) + xs[14] * wa2
+        e0, e1, e2 = xs[18] - ap0, xs[19] - ap1, xs[20] - ap2
+        dist = math.sqrt((e0 * e0 + e1 * e1) + e2 * e2)
+        dm = _maximum(dist, 1e-9)
+        e0, e1, e2 = e0 / dm, e1 / dm, e2 / dm  # unit string direction, attach -> ball
+        stretch = dist - r.p_len
+        bv0, bv1, bv2 = xs[21], xs[22], xs[23]
+        sdot = ((bv0 - av0) * e0 + (bv1 - av1) * e1) + (bv2 - av2) * e2
+        ten = _maximum(r.k_over_mp * stretch + r.c_over_mp * sdot, 0.0)  # never pushes
+        ten = ten * (1.0 if stretch > 0.0 else 0.0)  # zero while slack; per unit ball mass
+        k[0], k[1], k[2] = v0, v1, v2
+        k[18], k[19], k[20] = bv0, bv1, bv2
+        ba0 = e0 * -ten
+        ba1 = e1 * -ten
+        ba2 = e2 * -ten + r.g
+        w0, w1, w2 = bv0 - wx, bv1 - wy, bv2 - wz
+        sb = math.sqrt((w0 * w0 + w1 * w1) + w2 * w2) * r.p_drag_c
+        k[21] = ba0 - w0 * sb
+        k[22] = ba1 - w1 * sb
+        k[23] = ba2 - w2 * sb
+        tm = ten * r.mp
+        f0, f1, f2 = e0 * tm, e1 * tm, e2 * tm  # string force on the vehicle, NED, N
+        a0 += f0 / m
+        a1 += f1 / m
+        a2 += f2 / m
+        fb0 = (xs[6] * f0 + xs[7] * f1) + xs[8] * f2  # R^T f, body FRD
+        fb1 = (xs[9] * f0 + xs[10] * f1) + xs[11] * f2
+        fb2 = (xs[12] * f0 + xs[13] * f1) + xs[14] * f2
+        d0 += (at1 * fb2 - at2 * fb1) / r.J[0]
+        d1 += (at2 * fb0 - at0 * fb2) / r.J[1]
+        d2 += (at0 * fb1 - at1 * fb0) / r.J[2]
+    k[3], k[4], k[5] = a0, a1, a2
+    k[15], k[16], k[17] = d0, d1, d2
 
 
-def _matvec3(m: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Per-vehicle ``m @ v`` for m (3, 3, N) [i, j, n] and v (3, N): (3, N), fixed order."""
-    return m[:, 0] * v[0] + m[:, 1] * v[1] + m[:, 2] * v[2]
+@inline
+def _orthonormalise(x: np.ndarray) -> None:
+    """Gram-Schmidt on the columns of R (x[6:15], column-major): removes RK4's slow drift."""
+    a0, a1, a2 = x[6], x[7], x[8]
+    b0, b1, b2 = x[9], x[10], x[11]
+    s = math.sqrt((a0 * a0 + a1 * a1) + a2 * a2)
+    a0, a1, a2 = a0 / s, a1 / s, a2 / s
+    d = (a0 * b0 + a1 * b1) + a2 * b2
+    b0, b1, b2 = b0 - a0 * d, b1 - a1 * d, b2 - a2 * d
+    s = math.sqrt((b0 * b0 + b1 * b1) + b2 * b2)
+    b0, b1, b2 = b0 / s, b1 / s, b2 / s
+    x[6], x[7], x[8] = a0, a1, a2
+    x[9], x[10], x[11] = b0, b1, b2
+    x[12] = a1 * b2 - a2 * b1
+    x[13] = a2 * b0 - a0 * b2
+    x[14] = a0 * b1 - a1 * b0
 
+
+@inline
+def _write_state(x: np.ndarray, p: np.ndarray, i: int, mode: int, mot: np.ndarray,
+                 pos: np.ndarray, vel: np.ndarray, euler: np.ndarray, rates: np.ndarray,
+                 ppos: np.ndarray, pvel: np.ndarray, motors: np.ndarray) -> None:
+    """Row i of the State's arrays (each (N, 3), motors (N, 4)) from the integration vector."""
+    for a in range(3):
+        pos[i, a] = x[a]
+        vel[i, a] = x[3 + a]
+        rates[i, a] = x[15 + a]
+    euler[i, 0] = math.atan2(x[11], x[14])  # roll = atan2(R21, R22)
+    s = -x[8]  # -R20, clipped to [-1, 1] (NaN passes)
+    if s < -1.0:
+        s = -1.0
+    elif s > 1.0:
+        s = 1.0
+    euler[i, 1] = math.asin(s)
+    euler[i, 2] = math.atan2(x[7], x[6])  # yaw = atan2(R10, R00)
+    for j in range(4):
+        motors[i, j] = mot[i].u[j]
+    if mode == PAYLOAD_PENDULUM:
+        for a in range(3):
+            ppos[i, a] = x[18 + a]
+            pvel[i, a] = x[21 + a]
+    elif mode == PAYLOAD_QUASISTATIC:
+        # the ball straight below the attach point (on the floor when the string is slack),
+        # moving with the attach point
+        r = p[i]
+        at0, at1, at2 = r.attach[0], r.attach[1], r.attach[2]
+        pr, qr, rr = x[15], x[16], x[17]
+        wa0 = qr * at2 - rr * at1
+        wa1 = rr * at0 - pr * at2
+        wa2 = pr * at1 - qr * at0
+        for a in range(3):
+            aw = (x[6 + a] * at0 + x[9 + a] * at1) + x[12 + a] * at2
+            ppos[i, a] = x[a] + aw
+            pvel[i, a] = x[3 + a] + ((x[6 + a] * wa0 + x[9 + a] * wa1) + x[12 + a] * wa2)
+        z = ppos[i, 2] + r.p_len
+        lo = -r.p_radius
+        ppos[i, 2] = z if (z <= lo or z != z) else lo
+
+
+@njit
+def analytic_state(s: np.ndarray, p: np.ndarray, mode: int, mot: np.ndarray, pos: np.ndarray,
+                   vel: np.ndarray, euler: np.ndarray, rates: np.ndarray, ppos: np.ndarray,
+                   pvel: np.ndarray, motors: np.ndarray) -> None:
+    """The State's arrays of every vehicle (records s, p, mot) without stepping."""
+    nx = _NX_PEND if mode == PAYLOAD_PENDULUM else _NX_BODY
+    x = np.empty(_NX_PEND)
+    for i in range(s.shape[0]):
+        _load(s, i, x, nx)
+        _write_state(x, p, i, mode, mot, pos, vel, euler, rates, ppos, pvel, motors)
+
+
+@njit
+def analytic_derivatives(s: np.ndarray, p: np.ndarray, cfg: np.ndarray, u: np.ndarray,
+                         wind: np.ndarray, acc: np.ndarray, rates_dot: np.ndarray) -> int:
+    """Eq. 1's right-hand side at the current states with motor factors u (N, 4) held, the
+    floor ignored: acceleration (N, 3) world NED m/s^2 into ``acc`` and body angular
+    acceleration (N, 3) FRD rad/s^2 into ``rates_dot``. Returns -1, or the first vehicle whose
+    rotor-hub height is not finite (ground effect on)."""
+    c = cfg[0]
+    mode = c.payload
+    nx = _NX_PEND if mode == PAYLOAD_PENDULUM else _NX_BODY
+    x = np.empty(_NX_PEND)
+    k = np.zeros(_NX_PEND)
+    for i in range(s.shape[0]):
+        _load(s, i, x, nx)
+        loads = _substep_loads(x, p, i, u[i], c.ground_effect, mode == PAYLOAD_QUASISTATIC)
+        if not math.isfinite(loads[0]):
+            return i
+        _rhs(x, k, p, i, loads, wind[i, 0], wind[i, 1], wind[i, 2], c.paper_drag, mode)
+        for a in range(3):
+            acc[i, a] = k[3 + a]
+            rates_dot[i, a] = k[15 + a]
+    return -1
+
+
+@njit
+def analytic_tick(s: np.ndarray, p: np.ndarray, mot: np.ndarray, cfg: np.ndarray,
+                  cmd: np.ndarray, wind: np.ndarray, ep_tick: np.ndarray, pos: np.ndarray,
+                  vel: np.ndarray, euler: np.ndarray, rates: np.ndarray, ppos: np.ndarray,
+                  pvel: np.ndarray, motors: np.ndarray) -> int:
+    """Advance every vehicle by one control tick and write the State's arrays.
+
+    Args:
+        s, p, mot: (N,) :data:`ANALYTIC_STATE`, :data:`ANALYTIC_PARAMS` and motor records
+            (``s`` and ``mot`` updated in place).
+        cfg: (1,) :data:`ANALYTIC_CONFIG`.
+        cmd: (N, 4) motor commands in [0, 1]; wind: (N, 3) wind at the CMs, NED m/s.
+        ep_tick: (N,) int64 episode tick counters (incremented).
+        pos, vel, euler, rates, ppos, pvel: (N, 3) State arrays, filled; motors (N, 4).
+
+    Returns -1, or the first vehicle whose rotor-hub height was not finite with ground effect
+    on (its height then in ``pos[0, 0]``; that vehicle and the later ones are not advanced).
+
+    Per vehicle, per substep: PWM latch and motor lag, loads, one RK4 step, floor contact; per
+    tick: the latch's held command, the episode clock, Gram-Schmidt every 8 episode ticks.
+    """
+    c = cfg[0]
+    nsub = c.nsub
+    h = c.h
+    dt = c.dt
+    period = c.pwm_period
+    paper = c.paper_drag
+    mode = c.payload
+    quasi = mode == PAYLOAD_QUASISTATIC
+    pend = mode == PAYLOAD_PENDULUM
+    ground = c.ground_effect
+    floor = c.floor
+    nx = _NX_PEND if pend else _NX_BODY
+    lo = 0 if pend else 3  # without the pendulum, position is updated in closed form
+    hh = 0.5 * h
+    h6 = h / 6.0
+    x = np.empty(_NX_PEND)
+    xs = np.zeros(_NX_PEND)  # stage state (position entries unused without the pendulum)
+    xb = np.empty(_NX_BODY)  # state before the substep of a landed vehicle
+    K = np.empty((4, _NX_PEND))  # stage derivatives
+    for i in range(s.shape[0]):
+        wx, wy, wz = wind[i, 0], wind[i, 1], wind[i, 2]
+        _load(s, i, x, nx)
+        t_tick = ep_tick[i] * dt
+        for sub in range(nsub):
+            motor_substep(mot, i, cmd, pwm_latch_new(t_tick, t_tick + sub * h, period))
+            loads = _substep_loads(x, p, i, mot[i].u, ground, quasi)
+            if not math.isfinite(loads[0]):
+                pos[0, 0] = loads[0]
+                return i
+            was_landed = floor and s[i].landed
+            if was_landed:
+                for a in range(_NX_BODY):
+                    xb[a] = x[a]
+            # RK4: stage st evaluates the right-hand side at xs into K[st]
+            for st in range(4):
+                if st == 0:
+                    for a in range(lo, nx):
+                        xs[a] = x[a]
+                elif st == 3:
+                    for a in range(lo, nx):
+                        xs[a] = K[2, a] * h + x[a]
+                else:
+                    for a in range(lo, nx):
+                        xs[a] = K[st - 1, a] * hh + x[a]
+                _rhs(xs, K[st], p, i, loads, wx, wy, wz, paper, mode)
+            if lo == 3:  # p += h v0 + h^2/6 (a1 + a2 + a3)
+                for a in range(3):
+                    b = ((K[0, 3 + a] + K[1, 3 + a]) + K[2, 3 + a]) * h6 + x[3 + a]
+                    x[a] += b * h
+            for a in range(lo, nx):
+                x[a] += ((K[0, a] + (K[1, a] + K[2, a]) * 2.0) + K[3, a]) * h6
+            if floor:  # no penetration, no bounce; friction holds a landed vehicle
+                if was_landed:
+                    stay = K[0, 5] >= 0.0  # net vertical force still points down: stay put
+                    if stay:
+                        for a in range(_NX_BODY):
+                            x[a] = xb[a]
+                        for a in range(3):
+                            x[3 + a] = 0.0
+                            x[15 + a] = 0.0
+                    s[i].landed = stay
+                floor_z = -p[i].h_landed
+                if x[2] > floor_z:
+                    x[2] = floor_z
+                    for a in range(3):
+                        x[3 + a] = 0.0
+                        x[15 + a] = 0.0
+                    s[i].landed = True
+                if pend:
+                    bz = -p[i].p_radius
+                    if x[20] > bz:
+                        x[20] = bz
+                        x[21] = 0.0
+                        x[22] = 0.0
+                        x[23] = 0.0
+        motor_end_tick(mot, i, cmd)
+        ep_tick[i] += 1
+        if ep_tick[i] % _ORTHO_EVERY == 0:
+            _orthonormalise(x)
+        _store(x, nx, s, i)
+        _write_state(x, p, i, mode, mot, pos, vel, euler, rates, ppos, pvel, motors)
+    return -1
+
+
+# ====================================================================== the plant
 
 class AnalyticPlant:
     """N quadcopters under eq. 1, advanced one 250 Hz control tick per :meth:`step`.
@@ -221,10 +610,25 @@ class AnalyticPlant:
         self._pendulum = payload is not None and payload_model == "pendulum"
         self._vehicles: list[VehicleParams] = [vehicle] * self.n
         self._pending_vehicles: list[VehicleParams] | None = None
-        self._ext_force = np.zeros((3, self.n))
-        self._ext_torque = np.zeros((3, self.n))
-        # compiled per-tick path (quadsmc_gym.kernels.analytic) or the numpy reference below
-        self._use_kernels = kernels.kernels_enabled()
+        self._busy = PlantBusy("AnalyticPlant")
+        self._par = np.zeros(self.n, dtype=ANALYTIC_PARAMS)
+        self._st = np.zeros(self.n, dtype=ANALYTIC_STATE)
+        self._wind = np.zeros((self.n, 3))  # wind at the CMs for the tick, NED m/s
+        self._ep_tick = np.zeros(self.n, dtype=np.int64)
+        self._tick = 0
+        self.motors = MotorModel(self.n, vehicle.motor_tau, self.pwm_rate_hz, self.physics_dt)
+        cfg = np.zeros(1, dtype=ANALYTIC_CONFIG)
+        cfg["nsub"] = self.n_substeps
+        cfg["h"] = self.physics_dt
+        cfg["dt"] = self.dt
+        cfg["pwm_period"] = self.motors.pwm_period
+        cfg["paper_drag"] = drag == "paper"
+        self._mode = (PAYLOAD_NONE if payload is None else
+                      PAYLOAD_PENDULUM if self._pendulum else PAYLOAD_QUASISTATIC)
+        cfg["payload"] = self._mode
+        cfg["ground_effect"] = self.ground_effect
+        cfg["floor"] = self.floor
+        self._cfg = cfg
         self._apply_vehicles()
         self.reset()
 
@@ -247,137 +651,52 @@ class AnalyticPlant:
         self._pending_vehicles = vs
 
     def _apply_vehicles(self) -> None:
-        """Stack the per-vehicle parameters into (N,) / (3, N) arrays."""
+        """The parameter records and the motor time constants from the per-vehicle parameters
+        (the state records are left alone)."""
         vs = self._vehicles
-        n = self.n
+        par = self._par
 
         def col(name: str) -> np.ndarray:
             return np.array([getattr(v, name) for v in vs], dtype=float)
 
-        self._m = col("m")
-        self._g = col("g")
-        self._J = np.array([col("Jx"), col("Jy"), col("Jz")])  # (3, N)
-        jx, jy, jz = self._J
-        self._gyro = np.array([(jy - jz) / jx, (jz - jx) / jy, (jx - jy) / jz])  # (3, N)
-        self._k2_over_j = col("K2") / self._J  # (3, N)
-        self._k1_over_m = col("K1") / self._m  # (N,)
-        self._drag_c = 0.5 * AIR_DENSITY * col("drag_area") / self._m  # (N,), 1/m
-        self._rotor_z = col("rotor_z")
-        self._h_landed = col("cm_height_landed")
-        self._uniform = all(v == vs[0] for v in vs)
-        # allocation columns: wrench (4, N) = sum_j cols[j] * u[:, j], cols (4, 4, N or 1).
-        # An explicit elementwise sum (no BLAS): vehicle i's wrench is bit-identical for any N.
-        if self._uniform:
-            self._wrench_cols = np.ascontiguousarray(vs[0].wrench_matrix.T[:, :, None])
-        else:
-            self._wrench_cols = np.ascontiguousarray(
-                np.stack([v.wrench_matrix for v in vs]).transpose(2, 1, 0))  # [j, row, n]
-        self._wr = np.empty((4, n))
-        self._wr_tmp = np.empty((4, n))
-        self.motors = MotorModel(n, col("motor_tau"), self.pwm_rate_hz)
-        # payload
+        m = col("m")
+        J = np.column_stack([col("Jx"), col("Jy"), col("Jz")])  # (N, 3)
+        jx, jy, jz = J.T
+        par["m"] = m
+        par["g"] = col("g")
+        par["J"] = J
+        par["gyro"] = np.column_stack([(jy - jz) / jx, (jz - jx) / jy, (jx - jy) / jz])
+        par["k2_over_j"] = col("K2")[:, None] / J
+        par["k1_over_m"] = col("K1") / m
+        par["drag_c"] = 0.5 * AIR_DENSITY * col("drag_area") / m
+        par["rotor_z"] = col("rotor_z")
+        par["h_landed"] = col("cm_height_landed")
+        par["wrench"] = np.stack([v.wrench_matrix for v in vs])
+        self.motors.set_tau(col("motor_tau"))
         self._payload: Payload | None
         if self._payload_spec is None:
             self._payload = None
-            self._attach = np.zeros((3, n))
-            self._mp = np.zeros(n)
-        else:
-            pls = [payload_from_name(self._payload_spec, v) for v in vs]
-            self._payload = pls[0]
-            self._attach = np.array([p.attach for p in pls]).T.copy()  # (3, N) body FRD, m
-            self._mp = np.array([p.mass for p in pls])
-            self._p_len = np.array([p.length for p in pls])
-            self._p_radius = np.array([p.radius for p in pls])
-            self._p_drag_c = 0.5 * AIR_DENSITY * np.array([p.drag_area for p in pls]) / self._mp
-            omega = 2.0 * math.pi * self.string_hz
-            self._k_over_mp = np.full(n, omega**2)  # string stiffness / ball mass, 1/s^2
-            self._c_over_mp = np.full(n, 2.0 * self.string_damping * omega)  # 1/s
-        self._a_cyc1 = self._attach[_CYC1]
-        self._a_cyc2 = self._attach[_CYC2]
-        nx = _NX_PEND if self._pendulum else _NX_BODY
-        # preallocated work buffers (the RK4 loop allocates as little as numpy allows)
-        self._X = np.zeros((nx, n))
-        self._Xs = np.empty((nx, n))
-        self._k = [np.empty((nx, n)) for _ in range(4)]
-        self._b3a = np.empty((3, n))
-        self._b3b = np.empty((3, n))
-        self._b9 = np.empty((3, 3, n))
-        self._c5 = np.empty((15, n))
-        self._w5 = np.empty((5, n))
-        self._build_view_cache()
-        self._b1 = np.empty(n)
-        self._b1t = np.empty(n)
-        self._acc_z_start = np.zeros(n)  # d(vz)/dt at the start of the last substep, m/s^2
-        self._thrust_over_m = np.zeros(n)  # -T/m, m/s^2 (negative: along -body z)
-        self._alpha_const = np.zeros((3, n))  # rad/s^2 held over a substep
-        self._acc_const = np.zeros((3, n))  # m/s^2 held over a substep
-        self._lifted = np.zeros(n)  # 1.0 where the quasi-static payload hangs
-        self._wind_t = np.zeros((3, n))  # wind at the CM this tick, (3, N)
-        if self._use_kernels:
-            self._build_kernel_params()
-
-    def _build_kernel_params(self) -> None:
-        """The compiled path's parameter block P (N, N_PARAMS), vehicle-major, and its
-        configuration vector (layouts in quadsmc_gym.kernels.analytic). Every entry is the
-        reference path's own number (same numpy expressions), so both paths integrate with the
-        same constants."""
-        n = self.n
-        P = np.zeros((n, _ka.N_PARAMS))
-        P[:, _ka.P_M] = self._m
-        P[:, _ka.P_G] = self._g
-        P[:, _ka.P_J:_ka.P_J + 3] = self._J.T
-        P[:, _ka.P_GYRO:_ka.P_GYRO + 3] = self._gyro.T
-        P[:, _ka.P_K2_OVER_J:_ka.P_K2_OVER_J + 3] = self._k2_over_j.T
-        P[:, _ka.P_K1_OVER_M] = self._k1_over_m
-        P[:, _ka.P_DRAG_C] = self._drag_c
-        P[:, _ka.P_ROTOR_Z] = self._rotor_z
-        P[:, _ka.P_H_LANDED] = self._h_landed
-        # wrench_cols[j, row, n] = wrench_matrix[row, j] -> P[n, P_WRENCH + 4 row + j]
-        cols = np.broadcast_to(self._wrench_cols, (4, 4, n))
-        P[:, _ka.P_WRENCH:_ka.P_WRENCH + 16] = cols.transpose(2, 1, 0).reshape(n, 16)
-        P[:, _ka.P_ATTACH:_ka.P_ATTACH + 3] = self._attach.T
-        if self._payload is not None:
-            P[:, _ka.P_MP] = self._mp
-            P[:, _ka.P_P_LEN] = self._p_len
-            P[:, _ka.P_P_RADIUS] = self._p_radius
-            P[:, _ka.P_P_DRAG_C] = self._p_drag_c
-            P[:, _ka.P_K_OVER_MP] = self._k_over_mp
-            P[:, _ka.P_C_OVER_MP] = self._c_over_mp
-        P[:, _ka.P_EXT_FORCE:_ka.P_EXT_FORCE + 3] = self._ext_force.T
-        P[:, _ka.P_EXT_TORQUE:_ka.P_EXT_TORQUE + 3] = self._ext_torque.T
-        P[:, _ka.P_ALPHA] = self.motors.lag_factor(self.physics_dt)
-        self._kP = P
-        cfg = np.zeros(_ka.N_CFG)
-        cfg[_ka.C_NSUB] = self.n_substeps
-        cfg[_ka.C_H] = self.physics_dt
-        cfg[_ka.C_DT] = self.dt
-        cfg[_ka.C_PWM_PERIOD] = self.motors.pwm_period
-        cfg[_ka.C_EDGE_EPS] = _EDGE_EPS
-        cfg[_ka.C_DRAG_PAPER] = float(self.drag == "paper")
-        if self._payload is None:
-            self._kmode = _ka.PAYLOAD_NONE
-        elif self._pendulum:
-            self._kmode = _ka.PAYLOAD_PENDULUM
-        else:
-            self._kmode = _ka.PAYLOAD_QUASISTATIC
-        cfg[_ka.C_PAYLOAD] = self._kmode
-        cfg[_ka.C_GE] = float(self.ground_effect)
-        cfg[_ka.C_FLOOR] = float(self.floor)
-        cfg[_ka.C_GE_RADIUS] = _GE_ROTOR_RADIUS
-        cfg[_ka.C_GE_INV_MAX] = 1.0 / _GE_MAX_FACTOR
-        self._kcfg = cfg
-        self._kout_rows = _ka.OUT_PPOS + (2 if self._payload is not None else 0)
+            return
+        pls = [payload_from_name(self._payload_spec, v) for v in vs]
+        self._payload = pls[0]
+        mp = np.array([pl.mass for pl in pls])
+        par["attach"] = np.array([pl.attach for pl in pls])  # body FRD, m
+        par["mp"] = mp
+        par["p_len"] = [pl.length for pl in pls]
+        par["p_radius"] = [pl.radius for pl in pls]
+        par["p_drag_c"] = 0.5 * AIR_DENSITY * np.array([pl.drag_area for pl in pls]) / mp
+        omega = 2.0 * math.pi * self.string_hz
+        par["k_over_mp"] = omega**2  # string stiffness / ball mass, 1/s^2
+        par["c_over_mp"] = 2.0 * self.string_damping * omega  # 1/s
 
     def set_external_wrench(self, force_ned: np.ndarray | None = None,
                             torque_frd: np.ndarray | None = None) -> None:
         """Extra force (N, 3) [N, world NED, at the CM] and torque (N, 3) [N m, body FRD], held
         until changed; None clears that part. A (3,) array applies to every vehicle."""
-        self._ext_force = check_state_array("force_ned", force_ned, self.n, 3, np.zeros(3)).T.copy()
-        self._ext_torque = check_state_array("torque_frd", torque_frd, self.n, 3,
-                                             np.zeros(3)).T.copy()
-        if self._use_kernels:
-            self._kP[:, _ka.P_EXT_FORCE:_ka.P_EXT_FORCE + 3] = self._ext_force.T
-            self._kP[:, _ka.P_EXT_TORQUE:_ka.P_EXT_TORQUE + 3] = self._ext_torque.T
+        f = check_state_array("force_ned", force_ned, self.n, 3, np.zeros(3))
+        t = check_state_array("torque_frd", torque_frd, self.n, 3, np.zeros(3))
+        self._par["ext_force"] = f
+        self._par["ext_torque"] = t
 
     # ------------------------------------------------------------------ reset / state
     def reset(self, seed: int | Sequence[int] | None = None, pos: np.ndarray | None = None,
@@ -401,50 +720,52 @@ class AnalyticPlant:
             vel: initial CM velocities (M, 3), world NED, m/s (plant-specific extra; default 0).
             rates: initial body rates (M, 3), FRD, rad/s (plant-specific extra; default 0).
         """
+        with self._busy:
+            return self._reset(seed, pos, euler, motors, ids, vel, rates)
+
+    def _reset(self, seed: int | Sequence[int] | None, pos: np.ndarray | None,
+               euler: np.ndarray | None, motors: np.ndarray | None,
+               ids: np.ndarray | Sequence[int] | None, vel: np.ndarray | None,
+               rates: np.ndarray | None) -> State:
         n = self.n
         rows = np.arange(n) if ids is None else check_ids(ids, n)
         full = ids is None
-        m = rows.size
+        self._stale = True  # the records change: the wind is asked at their positions
         if self._pending_vehicles is not None:
             self._take_pending(rows, full)
-        h_landed = self._h_landed[rows]
+        h_landed = self._par["h_landed"][rows]
         p0, e0, v0, w0, u0 = check_reset_arrays(h_landed, pos, euler, motors, vel, rates,
                                                 floor=self.floor, floor_name="floor height")
-        X = self._X
+        st = self._st
         if full:
-            X[...] = 0.0
+            st[...] = np.zeros((), dtype=ANALYTIC_STATE)
             self._tick = 0
-            self._ep_tick = np.zeros(n, dtype=np.int64)
+            self._ep_tick[...] = 0
         else:
-            X[:, rows] = 0.0
+            st[rows] = np.zeros((), dtype=ANALYTIC_STATE)
             self._ep_tick[rows] = 0
-        X[_POS, rows] = p0.T
-        X[_VEL, rows] = v0.T
-        X[_ROT, rows] = rotmat_from_euler(e0).transpose(0, 2, 1).reshape(m, 9).T
-        X[_W, rows] = w0.T
+        landed = (p0[:, 2] >= -h_landed - _FLOOR_EPS) & self.floor
+        v0[landed] = 0.0
+        w0[landed] = 0.0
+        st["pos"][rows] = p0
+        st["vel"][rows] = v0
+        st["rot"][rows] = rotmat_from_euler(e0)
+        st["rates"][rows] = w0
+        st["landed"][rows] = landed
         self._same_clock = bool((self._ep_tick == self._ep_tick[0]).all())
         self.motors.reset(u0, None if full else rows)
-        landed = (p0[:, 2] >= -h_landed - _FLOOR_EPS) & self.floor
-        if full:
-            self._landed = landed
-        else:
-            self._landed[rows] = landed
-        lr = rows[landed]
-        if lr.size:
-            X[_VEL, lr] = 0.0
-            X[_W, lr] = 0.0
-        if self.wind is not None and m:
+        if self.wind is not None and rows.size:
             reset_field(self.wind, n, seed, None if full else rows)
         if full:
             self._update_wind()
-        elif m:
+        elif rows.size:
             # every row is asked (the field's API is all rows); only the reset rows' last_wind
             # changes: the others keep the wind of their last tick. Stateful built-in fields
             # return the others' next-tick value again at the next step (same time, no draw).
-            keep = self._wind_t.copy()
+            keep = self._wind.copy()
             self._update_wind()
-            keep[:, rows] = self._wind_t[:, rows]
-            self._wind_t[...] = keep
+            keep[rows] = self._wind[rows]
+            self._wind = keep
         if self._pendulum:
             self._init_ball(rows)
         self._state = self._make_state()
@@ -452,7 +773,7 @@ class AnalyticPlant:
 
     def _take_pending(self, rows: np.ndarray, full: bool) -> None:
         """Move the pending per-vehicle parameters of ``rows`` into force (all rows on a full
-        reset), rebuilding the parameter arrays but keeping the other rows' state."""
+        reset), keeping the other rows' state."""
         pending = self._pending_vehicles
         assert pending is not None
         if full:
@@ -467,27 +788,18 @@ class AnalyticPlant:
             self._pending_vehicles = None
         if new == self._vehicles:
             return
-        saved = (self._X.copy(), self.motors.u.copy(), self.motors._prev_cmd.copy(),
-                 self._landed.copy(), self._wind_t.copy())
         self._vehicles = new
         self._apply_vehicles()
-        x, u, prev, landed, wind = saved
-        self._X[...] = x
-        self.motors.u[...] = u
-        self.motors._prev_cmd[...] = prev
-        self._landed = landed
-        self._wind_t[...] = wind
 
     def _init_ball(self, rows: np.ndarray) -> None:
-        """Hang each ball of ``rows`` at rest in equilibrium under its attach point (or on the
-        floor)."""
-        X = self._X
-        a_world = _matvec3(self._rot(X), self._attach)
-        b = X[_POS] + a_world
-        b[2] += self._p_len + self._g / self._k_over_mp  # static stretch m g / k
-        b[2] = np.minimum(b[2], -self._p_radius)
-        X[_BPOS, rows] = b[:, rows]
-        X[_BVEL, rows] = 0.0
+        """Hang each pendulum ball of ``rows`` at rest in equilibrium under its attach point
+        (static stretch m g / k), or on the floor."""
+        st, par = self._st[rows], self._par[rows]
+        b = st["pos"] + (st["rot"] * par["attach"][:, None, :]).sum(axis=2)
+        b[:, 2] += par["p_len"] + par["g"] / par["k_over_mp"]
+        b[:, 2] = np.minimum(b[:, 2], -par["p_radius"])
+        self._st["ball_pos"][rows] = b
+        self._st["ball_vel"][rows] = 0.0
 
     @property
     def t(self) -> float:
@@ -500,9 +812,8 @@ class AnalyticPlant:
         return self._ep_tick * self.dt
 
     def _clock(self) -> float | np.ndarray:
-        """The vehicles' episode time for the wind and the PWM latch: a float while every
-        vehicle's clock agrees (bit-identical to the (N,) array the built-in fields would get),
-        else (N,)."""
+        """The vehicles' episode time for the wind: a float while every vehicle's clock agrees
+        (bit-identical to the (N,) array the built-in fields would get), else (N,)."""
         return float(self._ep_tick[0]) * self.dt if self._same_clock else self._ep_tick * self.dt
 
     @property
@@ -513,12 +824,12 @@ class AnalyticPlant:
     @property
     def landed(self) -> np.ndarray:
         """Per-vehicle flag: resting on the floor (held by friction), (N,) bool."""
-        return self._landed.copy()
+        return self._st["landed"].copy()
 
     @property
     def last_wind(self) -> np.ndarray:
         """Wind velocity at each CM used for the last tick, world NED, m/s, (N, 3)."""
-        return self._wind_t.T.copy()
+        return self._wind.copy()
 
     @property
     def vehicles(self) -> list[VehicleParams]:
@@ -527,357 +838,62 @@ class AnalyticPlant:
 
     def _update_wind(self) -> None:
         if self.wind is None:
-            self._wind_t[...] = 0.0
             return
-        w = np.asarray(self.wind.velocity(self._clock(), self._X[_POS].T), dtype=float)
+        w = self.wind.velocity(self._clock(), self._state_pos())
+        if not (type(w) is np.ndarray and w.dtype == np.float64 and w.flags.c_contiguous):
+            w = np.ascontiguousarray(w, dtype=float)
         if w.shape != (self.n, 3) or not np.isfinite(w).all():
             raise ValueError(f"wind field returned {w.shape} / non-finite values; need finite "
                              f"(N, 3) = ({self.n}, 3)")
-        self._wind_t[...] = w.T
+        self._wind = w
+
+    def _state_pos(self) -> np.ndarray:
+        """The CM positions (N, 3) NED m of the current state (the last State's, else the
+        records')."""
+        st = getattr(self, "_state", None)
+        return self._st["pos"].copy() if st is None or self._stale else st.pos
+
+    def _new_outputs(self) -> tuple[np.ndarray, ...]:
+        n = self.n
+        pay = self._mode != PAYLOAD_NONE
+        return (np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)),
+                np.empty((n, 3)) if pay else _NO_ROWS, np.empty((n, 3)) if pay else _NO_ROWS,
+                np.empty((n, 4)))
+
+    def _state_from(self, out: tuple[np.ndarray, ...]) -> State:
+        pos, vel, euler, rates, ppos, pvel, mot = out
+        if self._mode == PAYLOAD_NONE:
+            ppos = pvel = None
+        return state_from_arrays(self._tick * self.dt, pos, vel, euler, rates, mot, ppos, pvel)
 
     def _make_state(self) -> State:
-        if self._use_kernels:
-            out, mot = np.empty((self._kout_rows, self.n, 3)), np.empty((self.n, 4))
-            _ka.analytic_state(self._X, self._kP, self._kmode, self.motors.u, out, mot)
-            return self._state_from_out(out, mot)
-        X = self._X
-        n = self.n
-        rot = X[_ROT].reshape(3, 3, n).transpose(2, 1, 0)  # (N, 3, 3) R[n, i, j]
-        if self._payload is None:
-            ppos = pvel = None
-        elif self._pendulum:
-            ppos, pvel = X[_BPOS].T.copy(), X[_BVEL].T.copy()
-        else:
-            ppos, pvel = self._quasistatic_ball()
-        return State(
-            t=self.t,
-            pos=X[_POS].T.copy(),
-            vel=X[_VEL].T.copy(),
-            euler=euler_from_rotmat(rot),
-            rates=X[_W].T.copy(),
-            motors=self.motors.u.copy(),
-            payload_pos=ppos,
-            payload_vel=pvel,
-        )
+        out = self._new_outputs()
+        analytic_state(self._st, self._par, self._mode, self.motors.rec, *out)
+        self._stale = False
+        return self._state_from(out)
 
-    def _state_from_out(self, out: np.ndarray, mot: np.ndarray) -> State:
-        """The State made of the kernel's fresh output arrays ``out`` (K, N, 3) and ``mot``
-        (N, 4) (allocated per tick; nothing in them is shared with the plant). Its (N, 3)
-        arrays are C-contiguous views of ``out``."""
-        if self._kmode == _ka.PAYLOAD_NONE:
-            ppos = pvel = None
-        else:
-            ppos, pvel = out[_ka.OUT_PPOS], out[_ka.OUT_PVEL]
-        return state_from_arrays(self.t, out[_ka.OUT_POS], out[_ka.OUT_VEL], out[_ka.OUT_EULER],
-                                 out[_ka.OUT_RATES], mot, ppos, pvel)
-
-    def _quasistatic_ball(self) -> tuple[np.ndarray, np.ndarray]:
-        """Where the quasi-static ball is drawn: straight below the attach point (on the floor
-        when the string is slack); velocity of the attach point. (N, 3) each."""
-        X = self._X
-        R = self._rot(X)
-        a_world = _matvec3(R, self._attach)
-        w_x_a = np.cross(X[_W].T, self._attach.T).T
-        a_vel = X[_VEL] + _matvec3(R, w_x_a)
-        b = X[_POS] + a_world
-        b[2] = np.minimum(b[2] + self._p_len, -self._p_radius)
-        return b.T.copy(), a_vel.T.copy()
-
-    # ------------------------------------------------------------------ dynamics
-    def _prepare_substep(self, u: np.ndarray) -> None:
-        """Forces and torques held over one RK4 substep with motor factors ``u`` (N, 4)."""
-        X = self._X
-        cols, uT = self._wrench_cols, u.T
-        wr, tmp = self._wr, self._wr_tmp  # (4, N): thrust N, Mx, My, Mz N m
-        np.multiply(cols[0], uT[0], out=wr)
-        for j in (1, 2, 3):
-            np.multiply(cols[j], uT[j], out=tmp)
-            wr += tmp
-        thrust = wr[0]
-        torque = wr[1:4]
-        if self.ground_effect:
-            # rotor-hub height above the floor: -(z + (R (0, 0, rotor_z))_z)
-            h = -(X[2] + X[14] * self._rotor_z)
-            ge = ground_effect_factor(h)
-            thrust = thrust * ge
-            torque = torque.copy()
-            torque[0:2] *= ge
-        np.divide(thrust, self._m, out=self._thrust_over_m)
-        np.negative(self._thrust_over_m, out=self._thrust_over_m)
-        np.add(torque, self._ext_torque, out=self._alpha_const)
-        self._alpha_const /= self._J
-        np.divide(self._ext_force, self._m, out=self._acc_const)
-        self._acc_const[2] += self._g
-        if self._payload is not None and not self._pendulum:
-            # attach-point altitude > string length: the ball hangs (quasi-static weight)
-            a_alt = -(X[2] + X[8] * self._attach[0] + X[11] * self._attach[1]
-                      + X[14] * self._attach[2])
-            self._lifted = (a_alt > self._p_len).astype(float)
-            w_p = self._mp * self._g * self._lifted  # N
-            self._acc_const[2] += w_p / self._m
-            # torque a x (R^T (0, 0, W)) = W a x R[2, :]; fold W / J into the constants
-            self._qs_c1 = self._a_cyc1 * (w_p / self._J)
-            self._qs_c2 = self._a_cyc2 * (w_p / self._J)
-
-    @staticmethod
-    def _state_views(X: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Views of a state block used by _rhs: vel, rates, R e_z (column 2 of R), R (9 rows),
-        columns 0-1 of R (6 rows), rates p and q."""
-        return X[_VEL], X[_W], X[12:15], X[_ROT], X[6:12], X[15:17]
-
-    @staticmethod
-    def _deriv_views(K: np.ndarray, n: int) -> tuple[np.ndarray, ...]:
-        """Views of a derivative block written by _rhs: acceleration, R_dot as (3, 3, N), w_dot."""
-        return K[_VEL], K[_ROT].reshape(3, 3, n), K[_W]
-
-    def _build_view_cache(self) -> None:
-        """Precompute the views of the persistent buffers (numpy view creation is ~0.2 us each,
-        which adds up over 8 right-hand sides per tick)."""
-        n = self.n
-        self._xv = {id(a): self._state_views(a) for a in (self._X, self._Xs)}
-        self._kv = {id(a): self._deriv_views(a, n) for a in self._k}
-        c5, w5 = self._c5, self._w5
-        self._cyc_views = (c5[0:9], c5[9:15], c5[3:12].reshape(3, 3, n),
-                           c5[6:15].reshape(3, 3, n), w5[0:3], w5[3:5], w5[2:5, None, :],
-                           w5[1:4, None, :], w5[1:4], w5[2:5])
-
-    def _rhs(self, X: np.ndarray, K: np.ndarray) -> None:
-        """Write dX/dt into K for the state block X (both (rows, N)), forces from
-        _prepare_substep. Position rows are neither read nor written (the fast RK4 path updates
-        position in closed form); the pendulum path handles them itself."""
-        xv = self._xv.get(id(X))
-        v, w, rez, rot, rot01, pq = xv if xv is not None else self._state_views(X)
-        kv = self._kv.get(id(K))
-        acc, Cd, wd = kv if kv is not None else self._deriv_views(K, self.n)
-        b3a, b1 = self._b3a, self._b1
-        # --- translation
-        np.multiply(rez, self._thrust_over_m, out=acc)  # thrust along -body z (R e_z)
-        acc += self._acc_const
-        if self.drag == "airspeed":
-            if self.wind is None:
-                va = v
-            else:
-                va = np.subtract(v, self._wind_t, out=self._b3b)
-            _dot3(va, va, out=b1, tmp=self._b1t)
-            np.sqrt(b1, out=b1)
-            b1 *= self._drag_c
-            np.multiply(va, b1, out=b3a)
-            acc -= b3a
-        else:  # eq. 1: -(K1/m) v|v| per axis, ground velocity
-            np.abs(v, out=b3a)
-            b3a *= v
-            b3a *= self._k1_over_m
-            acc -= b3a
-        # --- attitude: R_dot = R [w]x; column j of R_dot is C[j+1] w[j+2] - C[j+2] w[j+1],
-        # using cyclic copies (c0, c1, c2, c0, c1) and (p, q, r, p, q) so all are plain views
-        c5a, c5b, c_1, c_2, w5a, w5b, w_2b, w_1b, w_1, w_2 = self._cyc_views
-        np.copyto(c5a, rot)
-        np.copyto(c5b, rot01)
-        np.copyto(w5a, w)
-        np.copyto(w5b, pq)
-        np.multiply(c_1, w_2b, out=Cd)
-        np.multiply(c_2, w_1b, out=self._b9)
-        Cd -= self._b9
-        # --- rotation: J w_dot = M - w x Jw - K2 w|w|
-        np.multiply(w_1, w_2, out=wd)  # (q r, r p, p q)
-        wd *= self._gyro
-        np.abs(w, out=b3a)
-        b3a *= w
-        b3a *= self._k2_over_j
-        wd -= b3a
-        wd += self._alpha_const
-        if self._payload is not None:
-            if self._pendulum:
-                self._rhs_pendulum(X, K)
-            else:
-                # R^T e_z (row 2 of R) in body FRD is X[8], X[11], X[14]; torque W a x (R^T e_z)
-                np.take(X, _ROW2_CYC2, axis=0, out=b3a)  # (r22, r20, r21)
-                b3a *= self._qs_c1
-                wd += b3a
-                np.take(X, _ROW2_CYC1, axis=0, out=b3a)  # (r21, r22, r20)
-                b3a *= self._qs_c2
-                wd -= b3a
-
-    def _rhs_pendulum(self, X: np.ndarray, K: np.ndarray) -> None:
-        """Ball on an elastic tension-only string: ball states and the reaction on the body."""
-        C = X[_ROT].reshape(3, 3, self.n)  # C[j] = column j of R
-        a = self._attach
-        wxa = self._attach_cross(X[_W])  # w x a, body FRD
-        a_pos = X[_POS] + C[0] * a[0] + C[1] * a[1] + C[2] * a[2]
-        a_vel = X[_VEL] + C[0] * wxa[0] + C[1] * wxa[1] + C[2] * wxa[2]
-        d = X[_BPOS] - a_pos
-        dist = np.sqrt(_dot3(d, d))
-        e = d / np.maximum(dist, 1e-9)
-        stretch = dist - self._p_len
-        sdot = _dot3(X[_BVEL] - a_vel, e)
-        # tension per unit ball mass, m/s^2; zero while slack, never pushes
-        ten = np.maximum(self._k_over_mp * stretch + self._c_over_mp * sdot, 0.0)
-        ten *= stretch > 0.0
-        np.copyto(K[_BPOS], X[_BVEL])
-        bacc = K[_BVEL]
-        np.multiply(e, -ten, out=bacc)
-        bacc[2] += self._g
-        va = X[_BVEL] - self._wind_t
-        bacc -= va * (np.sqrt(_dot3(va, va)) * self._p_drag_c)
-        # reaction on the vehicle: + m_p ten e (world NED) at the attach point
-        f = e * (ten * self._mp)
-        K[_VEL] += f / self._m
-        fb = np.stack([_dot3(C[0], f), _dot3(C[1], f), _dot3(C[2], f)])  # R^T f, body FRD
-        K[_W] += (self._a_cyc1 * fb[_CYC2] - self._a_cyc2 * fb[_CYC1]) / self._J
-
-    def _attach_cross(self, w: np.ndarray) -> np.ndarray:
-        """w x a (3, N), body FRD."""
-        return w[_CYC1] * self._a_cyc2 - w[_CYC2] * self._a_cyc1
-
-    def _rk4(self, h: float) -> None:
-        """One RK4 substep of length h (s) with the substep constants already prepared.
-
-        Without a pendulum the right-hand side does not depend on position, so RK4's position
-        update is exact in closed form: p += h v0 + h^2/6 (a1 + a2 + a3) (a_i: stage
-        accelerations); only velocity, attitude and rates (rows 3:18) go through the stages.
-        """
-        X, Xs = self._X, self._Xs
-        k1, k2, k3, k4 = self._k
-        if self._pendulum:
-            lo = 0
-        else:
-            lo = 3
-        Y, Ys = X[lo:], Xs[lo:]
-        K1, K2, K3, K4 = k1[lo:], k2[lo:], k3[lo:], k4[lo:]
-        if self._pendulum:
-            np.copyto(k1[_POS], X[_VEL])
-        self._rhs(X, k1)
-        np.copyto(self._acc_z_start, k1[5])  # for the take-off test of landed vehicles
-        np.multiply(K1, 0.5 * h, out=Ys)
-        Ys += Y
-        if self._pendulum:
-            np.copyto(k2[_POS], Xs[_VEL])
-        self._rhs(Xs, k2)
-        np.multiply(K2, 0.5 * h, out=Ys)
-        Ys += Y
-        if self._pendulum:
-            np.copyto(k3[_POS], Xs[_VEL])
-        self._rhs(Xs, k3)
-        np.multiply(K3, h, out=Ys)
-        Ys += Y
-        if self._pendulum:
-            np.copyto(k4[_POS], Xs[_VEL])
-        self._rhs(Xs, k4)
-        if not self._pendulum:
-            b = self._b3a
-            np.add(k1[_VEL], k2[_VEL], out=b)
-            b += k3[_VEL]
-            b *= h / 6.0
-            b += X[_VEL]
-            b *= h  # h v0 + (h^2 / 6)(a1 + a2 + a3)
-            X[_POS] += b
-        K2 += K3
-        K2 *= 2.0
-        K1 += K2
-        K1 += K4
-        K1 *= h / 6.0
-        Y += K1
-
-    def _floor_contact(self, x_before: np.ndarray | None, acc_z_start: np.ndarray) -> None:
-        """Apply the floor after a substep (see the module docstring)."""
-        X = self._X
-        if x_before is not None:
-            # landed vehicles whose net vertical force still points down stay put
-            stay = self._landed & (acc_z_start >= 0.0)
-            if stay.any():
-                X[:_NX_BODY, stay] = x_before[:_NX_BODY, stay]
-                X[_VEL][:, stay] = 0.0
-                X[_W][:, stay] = 0.0
-            self._landed &= stay
-        floor_z = -self._h_landed
-        hit = X[2] > floor_z
-        if hit.any():
-            X[2, hit] = floor_z[hit]
-            X[_VEL][:, hit] = 0.0
-            X[_W][:, hit] = 0.0
-            self._landed |= hit
-        if self._pendulum:
-            bz = -self._p_radius
-            bh = X[20] > bz
-            if bh.any():
-                X[20, bh] = bz[bh]
-                X[_BVEL][:, bh] = 0.0
-
-    def _orthonormalise(self, rows: np.ndarray | None = None) -> None:
-        """Gram-Schmidt on the columns of R (removes RK4's slow drift off SO(3)), for all
-        vehicles or the bool mask ``rows``."""
-        C = self._X[_ROT].reshape(3, 3, self.n)  # C[j] = column j
-        if rows is not None:
-            C = C[:, :, rows]
-        c0 = C[0] / np.sqrt(_dot3(C[0], C[0]))
-        c1 = C[1] - c0 * _dot3(c0, C[1])
-        c1 /= np.sqrt(_dot3(c1, c1))
-        c2 = c0[_CYC1] * c1[_CYC2] - c0[_CYC2] * c1[_CYC1]
-        if rows is None:
-            C[0] = c0
-            C[1] = c1
-            C[2] = c2
-        else:
-            self._X[_ROT, :][:, rows] = np.concatenate([c0, c1, c2])
-
-    def _rot(self, X: np.ndarray) -> np.ndarray:
-        """View of R (3, 3, N), R[i, j], body FRD -> world NED, from a state block."""
-        return X[_ROT].reshape(3, 3, self.n).transpose(1, 0, 2)
-
+    # ------------------------------------------------------------------ stepping
     def step(self, motors: np.ndarray) -> State:
         """Advance one control tick with motor commands (N, 4) in [0, 1]; returns the State."""
-        if self._use_kernels:
-            return self._step_kernel(motors)
-        cmd = check_motor_command(motors, self.n)
-        t_tick = self._clock()  # per-vehicle episode time: the PWM latch phase is the vehicle's
-        self._update_wind()
-        h = self.physics_dt
-        for i in range(self.n_substeps):
-            t_sub = t_tick + i * h
-            target = self.motors.latched(cmd, t_tick, t_sub)
-            u = self.motors.advance(target, h)
-            self._prepare_substep(u)
-            if self.floor and self._landed.any():
-                x_before = self._X.copy()
-                self._rk4(h)
-                self._floor_contact(x_before, self._acc_z_start)
+        with self._busy:
+            n = self.n
+            if (type(motors) is np.ndarray and motors.dtype == np.float64
+                    and motors.shape == (n, 4) and motors.flags.c_contiguous
+                    and motor_command_ok(motors)):
+                cmd = motors  # valid as given: check_motor_command would return an equal copy
             else:
-                self._rk4(h)
-                if self.floor:
-                    self._floor_contact(None, self._acc_z_start)
-        self.motors.end_tick(cmd)
-        self._tick += 1
-        self._ep_tick += 1
-        if self._same_clock:
-            if self._ep_tick[0] % _ORTHO_EVERY == 0:
-                self._orthonormalise()
-        else:
-            due = self._ep_tick % _ORTHO_EVERY == 0
-            if due.any():
-                self._orthonormalise(None if due.all() else due)
-        self._state = self._make_state()
-        return self._state
-
-    def _step_kernel(self, motors: np.ndarray) -> State:
-        """:meth:`step` through the compiled kernel (same behaviour as the numpy path)."""
-        n = self.n
-        if (type(motors) is np.ndarray and motors.dtype == np.float64
-                and motors.shape == (n, 4) and motors.flags.c_contiguous
-                and _ka.motor_command_ok(motors)):
-            cmd = motors  # valid as given: check_motor_command would return an equal copy
-        else:
-            cmd = check_motor_command(motors, n)  # raises, or clips within the tolerance
-        self._update_wind()
-        out, mot = np.empty((self._kout_rows, n, 3)), np.empty((n, 4))
-        bad = _ka.analytic_tick(self._X, self._kP, self._kcfg, cmd, self.motors.u,
-                                self.motors._prev_cmd, self._wind_t, self._ep_tick,
-                                self._landed, out, mot)
-        if bad >= 0:
-            # the message ground_effect_factor gives on the reference path
-            raise ValueError(f"rotor height contains a non-finite value: {out[0, 0, 0]!r}")
-        self._tick += 1
-        self._state = self._state_from_out(out, mot)
-        return self._state
+                cmd = check_motor_command(motors, n)  # raises, or clips within the tolerance
+            if self.wind is not None:
+                self._update_wind()
+            out = self._new_outputs()
+            bad = analytic_tick(self._st, self._par, self.motors.rec, self._cfg, cmd,
+                                self._wind, self._ep_tick, *out)
+            if bad >= 0:
+                self._stale = True  # the rows before `bad` advanced: the last State is old
+                raise ValueError(f"rotor height contains a non-finite value: {out[0][0, 0]!r}")
+            self._tick += 1
+            self._state = self._state_from(out)
+            return self._state
 
     # ------------------------------------------------------------------ analysis helpers
     def derivatives(self, motor_factors: np.ndarray | None = None) -> dict[str, np.ndarray]:
@@ -887,15 +903,20 @@ class AnalyticPlant:
         Returns ``acc`` (N, 3) world NED m/s^2, ``rates_dot`` (N, 3) body FRD rad/s^2 and
         ``euler_dot`` (N, 3) rad/s (eq. 1's W(euler) w). Does not change the state.
         """
-        u = self.motors.u if motor_factors is None else check_motor_command(motor_factors, self.n)
-        self._prepare_substep(u)
-        k = np.empty_like(self._X)
-        self._rhs(self._X, k)
+        u = (self.motors.u.copy() if motor_factors is None
+             else check_motor_command(motor_factors, self.n))
+        acc, rates_dot = np.empty((self.n, 3)), np.empty((self.n, 3))
+        bad = analytic_derivatives(self._st, self._par, self._cfg, u, self._wind, acc,
+                                   rates_dot)
+        if bad >= 0:
+            raise ValueError("rotor height contains a non-finite value for vehicle "
+                             f"{bad}: {self._st['pos'][bad].tolist()}")
         euler = self._state.euler
         return {
-            "acc": k[_VEL].T.copy(),
-            "rates_dot": k[_W].T.copy(),
-            "euler_dot": np.einsum("nij,nj->ni", euler_rate_matrix(euler), self._X[_W].T),
+            "acc": acc,
+            "rates_dot": rates_dot,
+            "euler_dot": np.einsum("nij,nj->ni", euler_rate_matrix(euler),
+                                   self._st["rates"]),
         }
 
     def describe(self) -> dict[str, object]:

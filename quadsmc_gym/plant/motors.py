@@ -3,14 +3,17 @@
 The flight controller issues a command every control tick (250 Hz). The ESC latches the newest
 command at each PWM edge (every 1 / pwm_rate_hz s), so a command reaches the motor 0-2.5 ms after
 it is issued. The motor factor then follows the latched value with time constant ``tau``:
-``u(t + dt) = u(t) + (latched - u(t)) (1 - exp(-dt / tau))`` (exact for a held input). Both plants
-call :meth:`MotorModel.advance` once per physics substep and apply thrust ``Tmax u`` over that
-substep, so their motor dynamics are the same by construction.
+``u(t + h) = u(t) + (latched - u(t)) alpha`` with ``alpha = 1 - exp(-h / tau)`` (exact for a
+held input over a substep of ``h`` s).
 
-Times may be per vehicle: ``t_tick`` and ``t_sub`` are floats or (N,) arrays. The plants pass
-each vehicle's episode time, so the latch's phase (PWM edges every 2.5 ms against 4 ms ticks)
-restarts with the vehicle: a vehicle reset in the middle of a batch meets the same edges as a
-vehicle alone. :meth:`MotorModel.reset` can restart a subset of rows (``ids``).
+Both plants call the compiled functions here once per physics substep, from inside their own
+compiled tick (:func:`pwm_latch_new`, :func:`motor_substep`, :func:`motor_end_tick`), so their
+motor dynamics are the same code. Times are each vehicle's episode time: the latch's phase (PWM
+edges every 2.5 ms against 4 ms ticks) restarts with the vehicle.
+
+Per-vehicle state and parameters travel as one record per vehicle (:data:`MOTOR_DTYPE`):
+``u`` the motor factors (4,), ``held`` the command the latch holds until its next edge (4,),
+``alpha`` the lag's step factor for the plant's substep.
 """
 
 from __future__ import annotations
@@ -19,73 +22,133 @@ import math
 
 import numpy as np
 
-__all__ = ["MotorModel"]
+from quadsmc_gym.jit import inline, njit
 
-_EDGE_EPS = 1e-9  # s: a substep that starts on a PWM edge sees that edge
+__all__ = ["EDGE_EPS", "MOTOR_DTYPE", "MotorModel", "motor_command_ok", "motor_end_tick",
+           "motor_substep", "motor_tick", "pwm_latch_new"]
+
+EDGE_EPS = 1e-9
+"""s: a substep that starts on a PWM edge sees that edge."""
+
+MOTOR_DTYPE = np.dtype([
+    ("u", np.float64, (4,)),     # motor factors applied, [0, 1], PX4 quad-x order
+    ("held", np.float64, (4,)),  # command held by the latch (the previous tick's), [0, 1]
+    ("alpha", np.float64),       # lag step factor 1 - exp(-physics_dt / tau), dimensionless
+], align=True)
+"""One vehicle's ESC + motor record."""
+
+
+@inline
+def pwm_latch_new(t_tick: float, t_sub: float, period: float) -> bool:
+    """True when the ESC holds the command issued at ``t_tick`` (s) by ``t_sub`` (s): a PWM edge
+    (every ``period`` s; 0 latches every substep) lies in ``[t_tick, t_sub]``."""
+    if period == 0.0:
+        return True
+    return math.floor((t_sub + EDGE_EPS) / period) * period >= t_tick - EDGE_EPS
+
+
+@inline
+def motor_substep(mot: np.ndarray, i: int, cmd: np.ndarray, new: bool) -> None:
+    """Advance vehicle i's motor factors ``mot[i].u`` over one substep toward the latched
+    command: ``cmd[i]`` (N, 4) when ``new``, else the held one."""
+    r = mot[i]
+    alpha = r.alpha
+    for j in range(4):
+        tgt = cmd[i, j] if new else r.held[j]
+        r.u[j] = r.u[j] + (tgt - r.u[j]) * alpha
+
+
+@inline
+def motor_end_tick(mot: np.ndarray, i: int, cmd: np.ndarray) -> None:
+    """The latch holds the finished tick's command ``cmd[i]`` until its next edge."""
+    r = mot[i]
+    for j in range(4):
+        r.held[j] = cmd[i, j]
+
+
+@njit
+def motor_tick(mot: np.ndarray, cmd: np.ndarray, t_tick: np.ndarray, h: float, nsub: int,
+               period: float, out: np.ndarray) -> None:
+    """One control tick of the motors alone (what both plants do inside their tick).
+
+    Args:
+        mot: (N,) :data:`MOTOR_DTYPE` records, updated in place.
+        cmd: (N, 4) commands issued at the tick start.
+        t_tick: (N,) each vehicle's episode time at the tick start, s.
+        h: substep, s; nsub: substeps per tick; period: PWM period, s (0: no latch).
+        out: (nsub, N, 4) the motor factors after each substep.
+    """
+    for i in range(cmd.shape[0]):
+        for k in range(nsub):
+            motor_substep(mot, i, cmd, pwm_latch_new(t_tick[i], t_tick[i] + k * h, period))
+            for j in range(4):
+                out[k, i, j] = mot[i].u[j]
+        motor_end_tick(mot, i, cmd)
+
+
+@njit
+def motor_command_ok(cmd: np.ndarray) -> bool:
+    """True when every entry of ``cmd`` (N, 4) lies in [0, 1] (so clipping is the identity);
+    False on any NaN or entry outside (the caller then runs the full check, which raises or
+    clips)."""
+    for i in range(cmd.shape[0]):
+        for j in range(4):
+            c = cmd[i, j]
+            if not (c >= 0.0 and c <= 1.0):
+                return False
+    return True
 
 
 class MotorModel:
-    """Batched PWM latch + first-order motor lag for N vehicles x 4 motors.
+    """The (N,) motor records of a plant, with their construction and reset.
 
     Args:
         n: number of vehicles.
         tau: motor time constant, s, scalar or (N,).
         pwm_rate_hz: ESC latch rate, Hz; None or 0 latches every substep (no latch delay).
+        physics_dt: the plant's substep, s (fixes the lag's step factor).
+
+    Attributes:
+        rec: (N,) :data:`MOTOR_DTYPE` records (what the compiled ticks read and write).
+        tau: (N,) time constants, s; pwm_period: s (0: no latch); physics_dt: s.
     """
 
-    def __init__(self, n: int, tau: float | np.ndarray, pwm_rate_hz: float | None) -> None:
+    def __init__(self, n: int, tau: float | np.ndarray, pwm_rate_hz: float | None,
+                 physics_dt: float = 0.002) -> None:
         self.n = int(n)
-        self.tau = np.broadcast_to(np.asarray(tau, dtype=float), (self.n,)).copy()
-        if (self.tau <= 0).any() or not np.isfinite(self.tau).all():
-            raise ValueError(f"motor time constant must be finite and > 0, got {self.tau}")
         if pwm_rate_hz is not None and pwm_rate_hz < 0:
             raise ValueError(f"pwm_rate_hz must be >= 0 or None, got {pwm_rate_hz}")
         self.pwm_period = 1.0 / pwm_rate_hz if pwm_rate_hz else 0.0
-        self.u = np.zeros((self.n, 4))
-        self._prev_cmd = np.zeros((self.n, 4))
+        self.physics_dt = float(physics_dt)
+        self.rec = np.zeros(self.n, dtype=MOTOR_DTYPE)
+        self.set_tau(tau)
+
+    def set_tau(self, tau: float | np.ndarray) -> None:
+        """New time constants (scalar or (N,), s); the lag factor follows."""
+        t = np.broadcast_to(np.asarray(tau, dtype=float), (self.n,)).copy()
+        if (t <= 0).any() or not np.isfinite(t).all():
+            raise ValueError(f"motor time constant must be finite and > 0, got {t}")
+        self.tau = t
+        self.rec["alpha"] = -np.expm1(-self.physics_dt / t)
+
+    @property
+    def u(self) -> np.ndarray:
+        """Motor factors (N, 4) (a view of the records)."""
+        return self.rec["u"]
 
     def reset(self, u0: np.ndarray, ids: np.ndarray | None = None) -> None:
-        """Set the motor factors and the previously latched command to ``u0``: (N, 4) for all
-        rows, or (len(ids), 4) for rows ``ids`` only."""
-        if ids is None:
-            self.u = np.array(u0, dtype=float).reshape(self.n, 4)
-            self._prev_cmd = self.u.copy()
-            return
-        rows = np.asarray(ids, dtype=np.intp).reshape(-1)
-        v = np.array(u0, dtype=float).reshape(rows.size, 4)
-        self.u[rows] = v
-        self._prev_cmd[rows] = v
+        """Set the motor factors and the held command to ``u0``: (N, 4) for all rows, or
+        (len(ids), 4) for rows ``ids`` only."""
+        rows = slice(None) if ids is None else np.asarray(ids, dtype=np.intp).reshape(-1)
+        v = np.asarray(u0, dtype=float).reshape(-1, 4)
+        self.rec["u"][rows] = v
+        self.rec["held"][rows] = v
 
-    def latched(self, cmd: np.ndarray, t_tick: float | np.ndarray,
-                t_sub: float | np.ndarray) -> np.ndarray:
-        """The command the ESC holds at time ``t_sub`` when ``cmd`` was issued at ``t_tick``
-        (s; floats, or (N,) per-vehicle times)."""
-        if self.pwm_period == 0.0:
-            return cmd
-        p = self.pwm_period
-        if not isinstance(t_tick, np.ndarray) and not isinstance(t_sub, np.ndarray):
-            # one clock for all vehicles (the same IEEE operations as the array path)
-            last = math.floor((float(t_sub) + _EDGE_EPS) / p) * p
-            return cmd if last >= float(t_tick) - _EDGE_EPS else self._prev_cmd
-        new = np.floor((np.add(t_sub, _EDGE_EPS)) / p) * p >= np.subtract(t_tick, _EDGE_EPS)
-        new = np.broadcast_to(new, (self.n,))
-        if new.all():
-            return cmd
-        if not new.any():
-            return self._prev_cmd
-        return np.where(new[:, None], cmd, self._prev_cmd)
-
-    def lag_factor(self, dt: float) -> np.ndarray:
-        """The lag's step factor ``1 - exp(-dt / tau)`` (N,) for a step of ``dt`` s (the number
-        :meth:`advance` uses; compiled per-tick paths precompute it with this method)."""
-        return -np.expm1(-dt / self.tau)
-
-    def advance(self, target: np.ndarray, dt: float) -> np.ndarray:
-        """Move the motor factors toward ``target`` (N, 4) over ``dt`` s; return them (N, 4)."""
-        alpha = self.lag_factor(dt)[:, None]
-        self.u = self.u + (target - self.u) * alpha
-        return self.u
-
-    def end_tick(self, cmd: np.ndarray) -> None:
-        """Record the command of the finished tick (the one the latch holds until its next edge)."""
-        self._prev_cmd = np.array(cmd, dtype=float, copy=True)
+    def tick(self, cmd: np.ndarray, t_tick: np.ndarray, nsub: int) -> np.ndarray:
+        """Run one tick of ``nsub`` substeps from episode times ``t_tick`` (N,) s with commands
+        ``cmd`` (N, 4); return the motor factors after each substep (nsub, N, 4)."""
+        out = np.empty((nsub, self.n, 4))
+        motor_tick(self.rec, np.ascontiguousarray(cmd, dtype=float),
+                   np.broadcast_to(np.asarray(t_tick, dtype=float), (self.n,)).copy(),
+                   self.physics_dt, int(nsub), self.pwm_period, out)
+        return out
