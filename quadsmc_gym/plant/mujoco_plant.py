@@ -5,9 +5,9 @@ Physics per control tick (``dt = 1 / control_hz`` = 4 ms), ``n_substeps`` MuJoCo
 
 * **Rotors**: one ``motor`` actuator per rotor site, gear ``(0, 0, 1, 0, 0, -spin Qmax/Tmax)`` in
   the site (body FLU) frame, so ``ctrl = Tmax u`` gives thrust ``Tmax u`` along body up and the
-  reaction torque ``Qmax u`` (FRD sign ``+spin``). ``u`` comes from the shared
-  :class:`~quadsmc_gym.plant.motors.MotorModel` *every substep* (``latched`` -> ``advance`` ->
-  write ctrl -> ``mj_step``), so the motor dynamics equal the analytic plant's exactly.
+  reaction torque ``Qmax u`` (FRD sign ``+spin``). ``u`` comes from the shared compiled motor
+  model of :mod:`quadsmc_gym.plant.motors` *every substep* (PWM latch -> lag -> ctrl ->
+  ``mj_step``), the same code as the analytic plant's.
 * **Drag** on airspeed ``v - wind`` (:func:`~quadsmc_gym.world.aero.drag_force`, the vehicle's
   ``drag_area``), rotational drag ``-K2 w|w|`` (:func:`~quadsmc_gym.world.aero.rotational_drag`)
   and the external force/torque hooks, evaluated once per tick at the tick's start and held over
@@ -28,10 +28,17 @@ Physics per control tick (``dt = 1 / control_hz`` = 4 ms), ``n_substeps`` MuJoCo
   and go slack; ``string="rod"`` a ball joint with a massless rigid link.
 * **Contacts**: floor, walls and ceiling collide with the landing gear, frame and ball.
 
-Per-tick path: the loads, the motor model of every substep and the State's arrays are computed by
-the compiled kernels of :mod:`quadsmc_gym.kernels.mujoco` (the same operations as the numpy code
-here, which stays the reference implementation: ``QUADSMC_KERNELS=numpy`` selects it when the
-plant is constructed). Per substep only the ``ctrl`` copy and ``mj_step`` remain in Python.
+Per-tick path, written once and compiled: :func:`mujoco_tick_begin` (the loads, the motor model
+of every substep) and :func:`mujoco_state` (the State's arrays, with the frame conversion of
+:mod:`quadsmc_gym.frames`); per substep only the ``ctrl`` copy and ``mj_step`` remain in Python.
+Per-vehicle parameters travel as :data:`MUJOCO_PARAMS` records. ``NUMBA_DISABLE_JIT=1`` runs the
+same functions as plain Python for debugging.
+
+An unstable simulation (MuJoCo's warning and automatic reset, e.g. after a huge velocity) is
+detected from MuJoCo's warning counters: that vehicle's State is NaN (never a landed pose at the
+origin) until its next :meth:`MujocoPlant.reset`. A plant is stepped by one thread at a time
+(a second one gets a RuntimeError), and its ``model`` cannot be replaced (build a new plant, or
+use :meth:`MujocoPlant.set_vehicles`).
 
 N = 1 steps one ``MjData`` with ``mj_step``; N > 1 steps a ``mujoco.batch.Batch`` whose qpos,
 qvel, ctrl, qfrc_applied and xfrc_applied are bound as live ``(N, ...)`` views. Only qpos and
@@ -55,36 +62,38 @@ import dataclasses
 import math
 from collections.abc import Sequence
 from functools import partial
+from typing import Any
 
 import mujoco
 import numpy as np
 
 from quadsmc_gym import mjcf_names as names
 from quadsmc_gym.contracts import State, state_from_arrays
-from quadsmc_gym.frames import (
-    FLIP,
-    euler_from_rotmat,
-    mj_quat_from_euler,
-    ned_to_mj,
-    rotmat_from_euler,
-    rotmat_from_mj_quat,
-)
-from quadsmc_gym.kernels import kernels_enabled
-from quadsmc_gym.kernels import mujoco as km
+from quadsmc_gym.frames import mj_quat_from_euler, ned_to_mj, rotmat_from_euler
+from quadsmc_gym.jit import inline, njit
 from quadsmc_gym.plant.base import (
+    PlantBusy,
     check_motor_command,
     check_reset_arrays,
     check_state_array,
+    ground_effect_gain,
 )
-from quadsmc_gym.plant.motors import MotorModel
+from quadsmc_gym.plant.motors import (
+    MotorModel,
+    motor_command_ok,
+    motor_end_tick,
+    motor_substep,
+    pwm_latch_new,
+)
 from quadsmc_gym.plant.mujoco_scene import STRING_MODELS, build_model, scene_info
 from quadsmc_gym.vehicle import S500, VehicleParams
-from quadsmc_gym.world.aero import AIR_DENSITY, drag_force, ground_effect_factor, rotational_drag
+from quadsmc_gym.world.aero import AIR_DENSITY, ground_effect_factor
 from quadsmc_gym.world.chamber import CHAMBER
 from quadsmc_gym.world.payload import Payload, payload_from_name
 from quadsmc_gym.world.wind import WindField, check_ids, reset_field
 
-__all__ = ["CHAMBER_HALF_X", "CHAMBER_HALF_Y", "CHAMBER_HEIGHT", "MujocoPlant"]
+__all__ = ["CHAMBER_HALF_X", "CHAMBER_HALF_Y", "CHAMBER_HEIGHT", "MUJOCO_CONFIG", "MUJOCO_PARAMS",
+           "MujocoPlant", "mujoco_state", "mujoco_tick_begin"]
 
 CHAMBER_HALF_X = CHAMBER.length_x / 2.0
 """Half the chamber's inside length along north, m (from ``world.chamber.CHAMBER``)."""
@@ -93,27 +102,284 @@ CHAMBER_HALF_Y = CHAMBER.width_y / 2.0
 CHAMBER_HEIGHT = CHAMBER.height
 """Chamber floor to ceiling, m."""
 
-_EDGE_EPS = 1e-9  # s: the PWM latch's edge tolerance (plant.motors)
-_GE_RADIUS = 0.127  # m: ground_effect_factor's default rotor radius
-_GE_MAX = 1.5  # its default cap
 _BALL_SHIFT_MARGIN = 0.002  # m: gap between a resting ball and the foot it lies beside
 # Vehicle parameters the model's geometry (not per-vehicle arrays) fixes: equal for all vehicles.
 _SHARED_FIELDS = ("cm_height_landed", "control_hz", "pwm_rate_hz")
 
 
 _F64 = np.dtype(np.float64)
+_NO_ROWS = np.empty((0, 3))  # the payload outputs without a payload (never read)
+
+_F8 = np.float64
+MUJOCO_PARAMS = np.dtype([
+    ("cda", _F8),                # vehicle drag area Cd*A, m^2
+    ("k2", _F8),                 # rotational drag coefficient K2, N m s^2
+    ("tmax", _F8),               # max thrust per rotor, N
+    ("qmax", _F8),               # max reaction torque per rotor, N m
+    ("rotor_z", _F8),            # rotor-hub z in body FRD, m
+    ("spin", _F8, (4,)),         # motor spin signs (+1: FRD +z reaction torque)
+    ("ext_force", _F8, (3,)),    # external force, world NED, N
+    ("ext_torque", _F8, (3,)),   # external torque, body FRD, N m
+    ("p_cda", _F8),              # payload ball drag area, m^2
+    ("attach", _F8, (3,)),       # payload attach point, body FRD, m
+    ("p_len", _F8),              # string / rod length, m
+], align=True)
+"""One vehicle's parameters (and external-wrench hook) as the compiled tick reads them."""
+
+MUJOCO_CONFIG = np.dtype([
+    ("dt", _F8),                 # control tick, s
+    ("h", _F8),                  # physics_dt, s
+    ("nsub", np.int64),          # substeps per tick
+    ("pwm_period", _F8),         # PWM latch period, s (0: no latch)
+    ("ground_effect", np.bool_),
+    ("payload", np.int64),       # PAYLOAD_NONE / _TENDON / _ROD
+    ("qp", np.int64),            # vehicle free joint's first qpos address
+    ("dof", np.int64),           # vehicle free joint's first dof address
+    ("pq", np.int64),            # payload joint's first qpos address
+    ("pd", np.int64),            # payload joint's first dof address
+    ("pbody", np.int64),         # payload body id
+    ("act0", np.int64),          # first of the four consecutive rotor actuators
+], align=True)
+"""The plant's configuration and model addresses, one record (a (1,) array)."""
+
+PAYLOAD_NONE = 0
+PAYLOAD_TENDON = 1
+PAYLOAD_ROD = 2
+RC_OK = 0
+RC_BAD_WIND = 1  # a non-finite wind entry: nothing written
+RC_BAD_HEIGHT = 2  # a non-finite rotor height (ground effect): loads written, motors untouched
+_HALF_RHO = 0.5 * AIR_DENSITY  # kg/m^3
+# MuJoCo's warnings that come with its automatic reset of an unstable simulation
+_UNSTABLE = (int(mujoco.mjtWarning.mjWARN_BADQPOS), int(mujoco.mjtWarning.mjWARN_BADQVEL),
+             int(mujoco.mjtWarning.mjWARN_BADQACC))
+_W0, _W1, _W2 = _UNSTABLE
 
 
-def _matvec(r: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Batched r @ v: (N, 3, 3), (N, 3) -> (N, 3)."""
-    return (r * v[:, None, :]).sum(axis=2)
+@njit
+def mujoco_tick_begin(cmd: np.ndarray, wind: np.ndarray, vel: np.ndarray, euler: np.ndarray,
+                      rates: np.ndarray, pos: np.ndarray, pvel: np.ndarray, par: np.ndarray,
+                      cfg: np.ndarray, ep_tick: np.ndarray, mot: np.ndarray, lost: np.ndarray,
+                      qfrc: np.ndarray, xfrc: np.ndarray, ctrl: np.ndarray,
+                      sub_ctrl: np.ndarray, sub_yaw: np.ndarray) -> int:
+    """The loads held over one tick and the motor factors of every substep; returns ``RC_*``.
+
+    Args:
+        cmd: (N, 4) motor commands; wind: (N, 3) wind at the CMs, NED m/s.
+        vel, euler, rates, pos, pvel: (N, 3) the tick start's State (NED m/s, rad, FRD rad/s,
+            NED m, payload ball NED m/s; ``pvel`` unread without payload).
+        par, cfg: (N,) :data:`MUJOCO_PARAMS` and (1,) :data:`MUJOCO_CONFIG`.
+        ep_tick: (N,) int64 episode ticks (incremented); mot: (N,) motor records (updated);
+        lost: (N,) bool, vehicles whose simulation MuJoCo reset (no loads, no ground effect).
+        qfrc, xfrc, ctrl: the live MuJoCo arrays (N, nv), (N, nbody, 6), (N, nu), written:
+            drag on the airspeed ``v - wind`` (``-1/2 rho CdA |v_air| v_air``, world) and
+            ``-K2 w|w|`` (body) plus the external wrench on the free joint (z-up / FLU), the
+            ball's drag on its body, and substep 0's ``ctrl = Tmax ge u``.
+        sub_ctrl, sub_yaw: (nsub, N, 4) and (nsub, N): the later substeps' ctrl and (with
+            ground effect) the free joint's FLU z torque, copied in by the plant before each
+            further ``mj_step`` (the motor factors do not depend on the physics).
+    """
+    n = cmd.shape[0]
+    for i in range(n):
+        for j in range(3):
+            if not math.isfinite(wind[i, j]):
+                return RC_BAD_WIND
+    c = cfg[0]
+    coef = -_HALF_RHO
+    dof = c.dof
+    ge_on = c.ground_effect
+    bad_height = False
+    for i in range(n):
+        if lost[i]:
+            continue
+        r = par[i]
+        w0, w1, w2 = wind[i, 0], wind[i, 1], wind[i, 2]
+        a0 = vel[i, 0] - w0  # airspeed, NED
+        a1 = vel[i, 1] - w1
+        a2 = vel[i, 2] - w2
+        k = (coef * r.cda) * math.sqrt((a0 * a0 + a1 * a1) + a2 * a2)
+        f0 = k * a0 + r.ext_force[0]
+        f1 = k * a1 + r.ext_force[1]
+        f2 = k * a2 + r.ext_force[2]
+        mk2 = -r.k2
+        r0, r1, r2 = rates[i, 0], rates[i, 1], rates[i, 2]
+        t0 = mk2 * r0 * abs(r0) + r.ext_torque[0]
+        t1 = mk2 * r1 * abs(r1) + r.ext_torque[1]
+        t2 = mk2 * r2 * abs(r2) + r.ext_torque[2]
+        qfrc[i, dof] = f0  # to MuJoCo (world z-up force, body FLU torque): flip y and z
+        qfrc[i, dof + 1] = -f1
+        qfrc[i, dof + 2] = -f2
+        qfrc[i, dof + 3] = t0
+        qfrc[i, dof + 4] = -t1
+        qfrc[i, dof + 5] = -t2
+        if c.payload != PAYLOAD_NONE:
+            b0 = pvel[i, 0] - w0
+            b1 = pvel[i, 1] - w1
+            b2 = pvel[i, 2] - w2
+            kb = (coef * r.p_cda) * math.sqrt((b0 * b0 + b1 * b1) + b2 * b2)
+            xfrc[i, c.pbody, 0] = kb * b0
+            xfrc[i, c.pbody, 1] = -(kb * b1)
+            xfrc[i, c.pbody, 2] = -(kb * b2)
+        if ge_on:
+            h = -(pos[i, 2] + (math.cos(euler[i, 0]) * math.cos(euler[i, 1])) * r.rotor_z)
+            if not math.isfinite(h):
+                bad_height = True
+    if bad_height:
+        return RC_BAD_HEIGHT
+    dt = c.dt
+    hs = c.h
+    period = c.pwm_period
+    act0 = c.act0
+    wz = dof + 5
+    for i in range(n):
+        r = par[i]
+        scale = r.tmax
+        tz_base = 0.0
+        yaw_excess = 0.0
+        use_ge = ge_on and not lost[i]
+        if use_ge:
+            # rotor-hub height -(z + R33 rotor_z); the actuator turns -spin Qmax ge u about FLU
+            # z, the free joint's torque takes the excess (ge - 1) back: yaw is not scaled
+            h = -(pos[i, 2] + (math.cos(euler[i, 0]) * math.cos(euler[i, 1])) * r.rotor_z)
+            ge = ground_effect_gain(h)
+            scale = scale * ge
+            tz_base = -(-r.k2 * rates[i, 2] * abs(rates[i, 2]) + r.ext_torque[2])
+            yaw_excess = (ge - 1.0) * r.qmax
+        t_tick = float(ep_tick[i]) * dt
+        for k in range(c.nsub):
+            motor_substep(mot, i, cmd, pwm_latch_new(t_tick, t_tick + float(k) * hs, period))
+            u = mot[i].u
+            ysum = 0.0
+            for j in range(4):
+                uj = u[j]
+                if k == 0:
+                    ctrl[i, act0 + j] = uj * scale
+                else:
+                    sub_ctrl[k, i, j] = uj * scale
+                if j == 0:
+                    ysum = uj * r.spin[0]
+                else:
+                    ysum = ysum + uj * r.spin[j]
+            if use_ge:
+                yaw = tz_base + yaw_excess * ysum
+                if k == 0:
+                    qfrc[i, wz] = yaw
+                else:
+                    sub_yaw[k, i] = yaw
+            elif ge_on:  # a lost vehicle: no ground-effect correction
+                if k == 0:
+                    qfrc[i, wz] = 0.0
+                else:
+                    sub_yaw[k, i] = 0.0
+        motor_end_tick(mot, i, cmd)
+        ep_tick[i] += 1
+    return RC_OK
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Batched cross product (N, 3) x (N, 3) (np.cross is slow on small arrays)."""
-    return np.column_stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
-                            a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
-                            a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]])
+@inline
+def _rotmat(q: np.ndarray, a: int, r: np.ndarray) -> None:
+    """Rotation body FRD -> world NED (3, 3) into ``r`` from the MuJoCo quaternion q[a:a+4]
+    (FLU -> z-up; normalised here): frames.rotmat_from_mj_quat, i.e. F R_q F, F = diag(1,-1,-1).
+    """
+    qw, qx, qy, qz = q[a], q[a + 1], q[a + 2], q[a + 3]
+    nrm = math.sqrt(((qw * qw + qx * qx) + qy * qy) + qz * qz)
+    w = qw / nrm
+    x = qx / nrm
+    y = qy / nrm
+    z = qz / nrm
+    r[0, 0] = 1 - 2 * (y * y + z * z)
+    r[0, 1] = -(2 * (x * y - w * z))
+    r[0, 2] = -(2 * (x * z + w * y))
+    r[1, 0] = -(2 * (x * y + w * z))
+    r[1, 1] = 1 - 2 * (x * x + z * z)
+    r[1, 2] = 2 * (y * z - w * x)
+    r[2, 0] = -(2 * (x * z - w * y))
+    r[2, 1] = 2 * (y * z + w * x)
+    r[2, 2] = 1 - 2 * (x * x + y * y)
+
+
+@inline
+def _matvec(r: np.ndarray, v0: float, v1: float, v2: float, out: np.ndarray) -> None:
+    """out = r @ v (3,), each row summed left to right."""
+    for a in range(3):
+        out[a] = (r[a, 0] * v0 + r[a, 1] * v1) + r[a, 2] * v2
+
+
+@njit
+def mujoco_state(qpos: np.ndarray, qvel: np.ndarray, par: np.ndarray, cfg: np.ndarray,
+                 mot: np.ndarray, warn: np.ndarray, nbad: np.ndarray, lost: np.ndarray,
+                 pos: np.ndarray, vel: np.ndarray, euler: np.ndarray, rates: np.ndarray,
+                 ppos: np.ndarray, pvel: np.ndarray, motors: np.ndarray) -> None:
+    """The State's arrays from qpos / qvel (N, nq) / (N, nv) (MuJoCo z-up / FLU -> NED / FRD).
+
+    ``warn`` (N, mjNWARNING) are MuJoCo's live warning counters: a change of the unstable-
+    simulation counters since ``nbad`` (N,) means MuJoCo reset that vehicle's simulation; the
+    vehicle is then ``lost`` (N,) and its State is NaN until its next plant reset. Outputs:
+    pos, vel, euler (ZYX, rad), rates (FRD), ppos, pvel (the payload ball; untouched without
+    one), each (N, 3), and motors (N, 4), the applied motor factors.
+    """
+    c = cfg[0]
+    qp, dof, pq, pd = c.qp, c.dof, c.pq, c.pd
+    payload = c.payload
+    rot = np.empty((3, 3))
+    rj = np.empty((3, 3))
+    tmp = np.empty(3)
+    rel = np.empty(3)
+    for i in range(qpos.shape[0]):
+        cnt = (warn[i, _W0] + warn[i, _W1]) + warn[i, _W2]
+        if cnt != nbad[i]:
+            nbad[i] = cnt
+            lost[i] = True
+        for j in range(4):
+            motors[i, j] = mot[i].u[j]
+        if lost[i]:
+            for a in range(3):
+                pos[i, a] = vel[i, a] = euler[i, a] = rates[i, a] = math.nan
+                if payload != PAYLOAD_NONE:
+                    ppos[i, a] = pvel[i, a] = math.nan
+            continue
+        px, py, pz = qpos[i, qp], -qpos[i, qp + 1], -qpos[i, qp + 2]
+        vx, vy, vz = qvel[i, dof], -qvel[i, dof + 1], -qvel[i, dof + 2]
+        wx, wy, wz = qvel[i, dof + 3], -qvel[i, dof + 4], -qvel[i, dof + 5]
+        pos[i, 0], pos[i, 1], pos[i, 2] = px, py, pz
+        vel[i, 0], vel[i, 1], vel[i, 2] = vx, vy, vz
+        rates[i, 0], rates[i, 1], rates[i, 2] = wx, wy, wz
+        _rotmat(qpos[i], qp + 3, rot)
+        s = -rot[2, 0]  # frames.euler_from_rotmat: pitch through the clip of -R31
+        if s < -1.0:
+            s = -1.0
+        elif s > 1.0:
+            s = 1.0
+        euler[i, 0] = math.atan2(rot[2, 1], rot[2, 2])
+        euler[i, 1] = math.asin(s)
+        euler[i, 2] = math.atan2(rot[1, 0], rot[0, 0])
+        if payload == PAYLOAD_TENDON:  # a free ball
+            ppos[i, 0], ppos[i, 1], ppos[i, 2] = qpos[i, pq], -qpos[i, pq + 1], -qpos[i, pq + 2]
+            pvel[i, 0], pvel[i, 1], pvel[i, 2] = qvel[i, pd], -qvel[i, pd + 1], -qvel[i, pd + 2]
+        elif payload == PAYLOAD_ROD:
+            # ball = p + R (a + R_j (0, 0, L)); v = v_cm + R (w x rel + R_j (w_j x (0, 0, L)))
+            length = par[i].p_len
+            at = par[i].attach
+            _rotmat(qpos[i], pq, rj)
+            _matvec(rj, 0.0, 0.0, length, tmp)
+            rel[0] = at[0] + tmp[0]
+            rel[1] = at[1] + tmp[1]
+            rel[2] = at[2] + tmp[2]
+            _matvec(rot, rel[0], rel[1], rel[2], tmp)
+            ppos[i, 0] = px + tmp[0]
+            ppos[i, 1] = py + tmp[1]
+            ppos[i, 2] = pz + tmp[2]
+            jx, jy, jz = qvel[i, pd], -qvel[i, pd + 1], -qvel[i, pd + 2]
+            c0 = jy * length - jz * 0.0  # w_j x (0, 0, L), the zero terms kept
+            c1 = jz * 0.0 - jx * length
+            c2 = jx * 0.0 - jy * 0.0
+            _matvec(rj, c0, c1, c2, tmp)
+            e0 = (wy * rel[2] - wz * rel[1]) + tmp[0]
+            e1 = (wz * rel[0] - wx * rel[2]) + tmp[1]
+            e2 = (wx * rel[1] - wy * rel[0]) + tmp[2]
+            _matvec(rot, e0, e1, e2, tmp)
+            pvel[i, 0] = vx + tmp[0]
+            pvel[i, 1] = vy + tmp[1]
+            pvel[i, 2] = vz + tmp[2]
 
 
 def _check_in_chamber(p0: np.ndarray) -> None:
@@ -193,7 +459,7 @@ class MujocoPlant:
         self._pending: list[VehicleParams] | None = None
         self._ext_force = np.zeros((self.n, 3))
         self._ext_torque = np.zeros((self.n, 3))
-        self._kernels = kernels_enabled()  # compiled per-tick path (else the numpy reference)
+        self._busy = PlantBusy("MujocoPlant")
         self._build(vehicle)
         self._apply_vehicles(rebuild=False)
         self.reset()
@@ -204,7 +470,7 @@ class MujocoPlant:
         self._base = base
         model = build_model(base, self._payload_arg, self.string)
         model.opt.timestep = self.physics_dt
-        self.model = model
+        self._model = model
         self._info = scene_info(model, None if self.payload is None else self.string)
         n = self.n
         if n == 1:
@@ -216,9 +482,11 @@ class MujocoPlant:
             self._ctrl = d.ctrl.reshape(1, -1)
             self._qfrc = d.qfrc_applied.reshape(1, -1)
             self._xfrc = d.xfrc_applied.reshape(1, model.nbody, 6)
+            self._warn = d.warning.number.reshape(1, -1)  # MuJoCo's live warning counters
             for view, field in ((self._qpos, d.qpos), (self._qvel, d.qvel),
                                 (self._ctrl, d.ctrl), (self._qfrc, d.qfrc_applied),
-                                (self._xfrc, d.xfrc_applied)):
+                                (self._xfrc, d.xfrc_applied),
+                                (self._warn, d.warning.number)):
                 if not np.shares_memory(view, field):  # must write through to MjData
                     raise RuntimeError("MjData field reshape made a copy")
         else:
@@ -236,6 +504,7 @@ class MujocoPlant:
             self._ctrl = b.bind("ctrl")
             self._qfrc = b.bind("qfrc_applied")
             self._xfrc = b.bind("xfrc_applied")
+            self._warn = b.warning[:, :, 1]  # (N, mjNWARNING) live counters
         i = self._info
         self._sl_p = slice(i.vehicle_qpos, i.vehicle_qpos + 3)
         self._sl_q = slice(i.vehicle_qpos + 3, i.vehicle_qpos + 7)
@@ -246,62 +515,66 @@ class MujocoPlant:
         if self._act != list(range(i.actuators[0], i.actuators[0] + 4)):
             raise ValueError("rotor actuators must be consecutive in the model")
         self._sl_u = slice(i.actuators[0], i.actuators[0] + 4)
-        if self._kernels:
-            self._build_kernel_buffers()
-
-    def _build_kernel_buffers(self) -> None:
-        """Configuration, parameter and work arrays of the compiled path (after the bindings)."""
-        i = self._info
-        cfg = np.zeros(km.N_CFG)
-        cfg[km.C_DT] = self.dt
-        cfg[km.C_H] = self.physics_dt
-        cfg[km.C_NSUB] = self.n_substeps
-        cfg[km.C_PWM_PERIOD] = 1.0 / self.pwm_rate_hz if self.pwm_rate_hz else 0.0
-        cfg[km.C_EDGE_EPS] = _EDGE_EPS
-        cfg[km.C_GE] = 1.0 if self.ground_effect else 0.0
-        cfg[km.C_GE_RADIUS] = _GE_RADIUS
-        cfg[km.C_GE_INV_MAX] = 1.0 / _GE_MAX
-        cfg[km.C_DRAG_COEF] = -0.5 * AIR_DENSITY
+        cfg = np.zeros(1, dtype=MUJOCO_CONFIG)
+        cfg["dt"] = self.dt
+        cfg["h"] = self.physics_dt
+        cfg["nsub"] = self.n_substeps
+        cfg["pwm_period"] = 1.0 / self.pwm_rate_hz if self.pwm_rate_hz else 0.0
+        cfg["ground_effect"] = self.ground_effect
         if self.payload is None:
-            cfg[km.C_PAYLOAD] = km.PAYLOAD_NONE
+            cfg["payload"] = PAYLOAD_NONE
         else:
-            cfg[km.C_PAYLOAD] = km.PAYLOAD_TENDON if self.string == "tendon" else km.PAYLOAD_ROD
-            cfg[km.C_PQ] = i.payload_qpos
-            cfg[km.C_PD] = i.payload_dof
-            cfg[km.C_PBODY] = i.payload_body
-        cfg[km.C_QP] = i.vehicle_qpos
-        cfg[km.C_DOF] = i.vehicle_dof
-        cfg[km.C_ACT0] = i.actuators[0]
+            cfg["payload"] = PAYLOAD_TENDON if self.string == "tendon" else PAYLOAD_ROD
+            cfg["pq"] = i.payload_qpos
+            cfg["pd"] = i.payload_dof
+            cfg["pbody"] = i.payload_body
+        cfg["qp"] = i.vehicle_qpos
+        cfg["dof"] = i.vehicle_dof
+        cfg["act0"] = i.actuators[0]
         self._cfg = cfg
-        self._par = np.zeros((self.n, km.N_PARAMS))
-        # substeps after the first: ctrl (and the FLU z torque) computed by the kernel, copied
-        # in before their mj_step; (ctrl view, source, qfrc z view or None, source)
-        sub = np.zeros((self.n_substeps, self.n, 5))
-        self._sub = sub
+        self._par = np.zeros(self.n, dtype=MUJOCO_PARAMS)
+        self._lost = np.zeros(self.n, dtype=np.bool_)  # MuJoCo reset the vehicle's simulation
+        self._nbad = np.zeros(self.n, dtype=np.int64)  # its unstable-warning count seen last
+        # substeps after the first: ctrl (and the FLU z torque) computed by mujoco_tick_begin,
+        # copied in before their mj_step
+        self._sub_ctrl = np.zeros((self.n_substeps, self.n, 4))
+        self._sub_yaw = np.zeros((self.n_substeps, self.n))
         ctrl_u = self._ctrl[:, self._sl_u]
         qz = self._qfrc[:, self._wz]
-        self._sub_copies = [(ctrl_u, sub[k, :, :4], qz if self.ground_effect else None,
-                             sub[k, :, 4]) for k in range(1, self.n_substeps)]
-        self._step_fn = (partial(mujoco.mj_step, self.model, self._data)
+        self._sub_copies = [(ctrl_u, self._sub_ctrl[k], qz if self.ground_effect else None,
+                             self._sub_yaw[k]) for k in range(1, self.n_substeps)]
+        self._step_fn = (partial(mujoco.mj_step, model, self._data)
                          if self._batch is None else self._batch.step)
 
+    @property
+    def model(self) -> mujoco.MjModel:
+        """The compiled MjModel (vehicle 0's; per-vehicle values of a Batch: :meth:`get_model`).
+        Read-only: the plant's data, bindings and parameters are built from it."""
+        return self._model
+
+    @model.setter
+    def model(self, value: Any) -> None:
+        raise AttributeError("MujocoPlant.model cannot be replaced (the plant's MjData or Batch, "
+                             "bindings and parameters are built from it); allowed: build a new "
+                             "MujocoPlant, or call set_vehicles(...) and reset() for per-vehicle "
+                             "parameters")
+
     def _refresh_params(self) -> None:
-        """The compiled path's per-vehicle parameter table from the numpy arrays (at every reset
-        and wrench change; the motor lag factor is numpy's, the number MotorModel uses)."""
+        """The per-vehicle parameter records from the parameter arrays (at every reset and
+        wrench change)."""
         par = self._par
-        par[:, km.P_CDA] = self._cda
-        par[:, km.P_K2] = self._k2
-        par[:, km.P_TMAX] = self._tmax
-        par[:, km.P_QMAX] = self._qmax
-        par[:, km.P_ROTOR_Z] = self._rotor_z
-        par[:, km.P_ALPHA] = -np.expm1(-self.physics_dt / self.motors.tau)
-        par[:, km.P_SPIN:km.P_SPIN + 4] = self._spin
-        par[:, km.P_EXT_FORCE:km.P_EXT_FORCE + 3] = self._ext_force
-        par[:, km.P_EXT_TORQUE:km.P_EXT_TORQUE + 3] = self._ext_torque
+        par["cda"] = self._cda
+        par["k2"] = self._k2
+        par["tmax"] = self._tmax
+        par["qmax"] = self._qmax
+        par["rotor_z"] = self._rotor_z
+        par["spin"] = self._spin
+        par["ext_force"] = self._ext_force
+        par["ext_torque"] = self._ext_torque
         if self.payload is not None:
-            par[:, km.P_P_CDA] = self._p_cda
-            par[:, km.P_ATTACH:km.P_ATTACH + 3] = self._attach
-            par[:, km.P_P_LEN] = self._p_len
+            par["p_cda"] = self._p_cda
+            par["attach"] = self._attach
+            par["p_len"] = self._p_len
 
     def set_vehicles(self, vehicles: Sequence[VehicleParams]) -> None:
         """Per-vehicle parameters (domain randomisation): a list of N VehicleParams.
@@ -342,7 +615,7 @@ class MujocoPlant:
         if rebuild:
             self._build(vs[0])
         self._vehicle_arrays()
-        self.motors = MotorModel(self.n, self._tau, self.pwm_rate_hz)
+        self.motors = MotorModel(self.n, self._tau, self.pwm_rate_hz, self.physics_dt)
         if self.n == 1 or all(v == vs[0] for v in vs):
             return  # the model compiled for vehicle 0 is every vehicle's
         self._write_model_rows(None)
@@ -428,7 +701,7 @@ class MujocoPlant:
             return
         self._vehicles = new
         self._vehicle_arrays()
-        self.motors.tau[...] = self._tau
+        self.motors.set_tau(self._tau)
         self._write_model_rows(rows)
 
     def set_external_wrench(self, force_ned: np.ndarray | None = None,
@@ -437,8 +710,7 @@ class MujocoPlant:
         until changed; None clears that part. A (3,) array applies to every vehicle."""
         self._ext_force = check_state_array("force_ned", force_ned, self.n, 3, np.zeros(3))
         self._ext_torque = check_state_array("torque_frd", torque_frd, self.n, 3, np.zeros(3))
-        if self._kernels:
-            self._refresh_params()
+        self._refresh_params()
 
     # ------------------------------------------------------------------ reset / state
     def reset(self, seed: int | Sequence[int] | None = None, pos: np.ndarray | None = None,
@@ -467,6 +739,13 @@ class MujocoPlant:
         (beside the foot for the offset payload; the rod variant lays its ball on the floor at
         the rod's length, pointing away from the vehicle).
         """
+        with self._busy:
+            return self._reset(seed, pos, euler, motors, ids, vel, rates)
+
+    def _reset(self, seed: int | Sequence[int] | None, pos: np.ndarray | None,
+               euler: np.ndarray | None, motors: np.ndarray | None,
+               ids: np.ndarray | Sequence[int] | None, vel: np.ndarray | None,
+               rates: np.ndarray | None) -> State:
         n = self.n
         full = ids is None
         rows = np.arange(n) if full else check_ids(ids, n)
@@ -506,8 +785,10 @@ class MujocoPlant:
             reset_field(self.wind, n, seed, None if full else rows)
         if self._batch is None:
             mujoco.mj_forward(self.model, self._data)
-        if self._kernels:
-            self._refresh_params()
+        self._refresh_params()
+        w = self._warn
+        self._nbad[rows] = (w[rows, _W0].astype(np.int64) + w[rows, _W1]) + w[rows, _W2]
+        self._lost[rows] = False
         self._state = self._make_state()
         # last_wind is the wind at the start pose for the reset rows; the others keep the wind
         # of their last tick (stateful built-in fields give them the same value again at the
@@ -524,7 +805,7 @@ class MujocoPlant:
         """Payload anchors (M, 3) world NED of ``rows`` and their rotations body FRD -> NED
         (M, 3, 3)."""
         r = rotmat_from_euler(e0)
-        return p0 + _matvec(r, self._attach[rows]), r
+        return p0 + (r * self._attach[rows][:, None, :]).sum(axis=2), r
 
     def _init_ball(self, p0: np.ndarray, e0: np.ndarray, rows: np.ndarray) -> None:
         """Place the payload balls of ``rows`` (p0, e0: (M, 3) of those rows) at rest, hanging
@@ -618,41 +899,19 @@ class MujocoPlant:
 
     def _make_state(self) -> State:
         """The State from qpos/qvel (derived MuJoCo fields are not used: a Batch's lag)."""
-        if self._kernels:
-            n = self.n
-            blk = np.empty((6, n, 3))
-            mot = np.empty((n, 4))
-            km.mujoco_state(self._qpos, self._qvel, self.motors.u, self._par, self._cfg, blk,
-                            mot)
-            if self.payload is None:
-                return state_from_arrays(self._tick * self.dt, blk[0], blk[1], blk[2], blk[3],
-                                         mot)
-            return state_from_arrays(self._tick * self.dt, blk[0], blk[1], blk[2], blk[3], mot,
-                                     blk[4], blk[5])
-        qpos, qvel = self._qpos, self._qvel
-        rot = rotmat_from_mj_quat(qpos[:, self._sl_q])  # body FRD -> world NED, (N, 3, 3)
-        pos = qpos[:, self._sl_p] * FLIP
-        vel = qvel[:, self._sl_v] * FLIP
-        rates = qvel[:, self._sl_w] * FLIP
-        bp = bv = None
-        if self.payload is not None:
-            i = self._info
-            if self.string == "tendon":
-                bp = qpos[:, i.payload_qpos:i.payload_qpos + 3] * FLIP
-                bv = qvel[:, i.payload_dof:i.payload_dof + 3] * FLIP
-            else:
-                # rod, in NED/FRD: ball = p + R (a + R_j (0, 0, L)); R_j is the ball joint's
-                # rotation (child -> vehicle body), its qvel the relative rate in the child frame
-                rj = rotmat_from_mj_quat(qpos[:, i.payload_qpos:i.payload_qpos + 4])
-                rod_child = np.zeros((self.n, 3))
-                rod_child[:, 2] = self._p_len
-                rel = self._attach + _matvec(rj, rod_child)  # ball - CM, body FRD
-                bp = pos + _matvec(rot, rel)
-                w_j = qvel[:, i.payload_dof:i.payload_dof + 3] * FLIP
-                v_rel = _cross(rates, rel) + _matvec(rj, _cross(w_j, rod_child))
-                bv = vel + _matvec(rot, v_rel)
-        return State(t=self.t, pos=pos, vel=vel, euler=euler_from_rotmat(rot), rates=rates,
-                     motors=self.motors.u.copy(), payload_pos=bp, payload_vel=bv)
+        n = self.n
+        pos, vel, euler, rates = (np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)),
+                                  np.empty((n, 3)))
+        mot = np.empty((n, 4))
+        if self.payload is None:
+            mujoco_state(self._qpos, self._qvel, self._par, self._cfg, self.motors.rec,
+                         self._warn, self._nbad, self._lost, pos, vel, euler, rates, _NO_ROWS,
+                         _NO_ROWS, mot)
+            return state_from_arrays(self._tick * self.dt, pos, vel, euler, rates, mot)
+        ppos, pvel = np.empty((n, 3)), np.empty((n, 3))
+        mujoco_state(self._qpos, self._qvel, self._par, self._cfg, self.motors.rec, self._warn,
+                     self._nbad, self._lost, pos, vel, euler, rates, ppos, pvel, mot)
+        return state_from_arrays(self._tick * self.dt, pos, vel, euler, rates, mot, ppos, pvel)
 
     # ------------------------------------------------------------------ stepping
     def _update_wind(self, pos_ned: np.ndarray) -> None:
@@ -666,96 +925,46 @@ class MujocoPlant:
 
     def step(self, motors: np.ndarray) -> State:
         """Advance one control tick with motor commands (N, 4) in [0, 1]; returns the State."""
-        if self._kernels:
-            return self._step_compiled(motors)
-        cmd = check_motor_command(motors, self.n)
-        st = self._state  # the tick's start (qpos/qvel are only changed by reset and step)
-        self._update_wind(st.pos)
-        wind = self._wind
-        # loads held over the tick: world-frame force at the CM, body FLU torque (free joint)
-        force = drag_force(st.vel - wind, self._cda)
-        force += self._ext_force
-        torque = rotational_drag(st.rates, self._k2)
-        torque += self._ext_torque
-        d = self._info.vehicle_dof
-        self._qfrc[:, d:d + 3] = force * FLIP
-        self._qfrc[:, d + 3:d + 6] = torque * FLIP
-        if self.payload is not None:
-            self._xfrc[:, self._info.payload_body, 0:3] = \
-                drag_force(st.payload_vel - wind, self._p_cda) * FLIP
-        scale = self._tmax
-        if self.ground_effect:
-            e = st.euler
-            r33 = np.cos(e[:, 0]) * np.cos(e[:, 1])  # body z . world z
-            ge = ground_effect_factor(-(st.pos[:, 2] + r33 * self._rotor_z))
-            scale = scale * ge
-            tz_base = torque[:, 2] * FLIP[2]
-            yaw_excess = (ge - 1.0) * self._qmax  # per unit of sum(spin u)
-        t_tick = self._clock()  # per-vehicle episode time: the PWM latch phase is the vehicle's
-        h = self.physics_dt
-        mm = self.motors
-        ctrl = self._ctrl
-        sl_u = self._sl_u
-        for k in range(self.n_substeps):
-            u = mm.advance(mm.latched(cmd, t_tick, t_tick + k * h), h)
-            ctrl[:, sl_u] = u * scale[:, None]
-            if self.ground_effect:
-                # the actuator turned -spin Qmax ge u about FLU z; keep -spin Qmax u
-                self._qfrc[:, self._wz] = tz_base + yaw_excess * (u * self._spin).sum(axis=1)
-            if self._batch is None:
-                mujoco.mj_step(self.model, self._data)
+        with self._busy:
+            n = self.n
+            cmd = motors
+            if not (type(cmd) is np.ndarray and cmd.dtype is _F64 and cmd.shape == (n, 4)
+                    and motor_command_ok(cmd)):
+                cmd = check_motor_command(motors, n)  # raises, or clips into a new array
+            st = self._state
+            if self.wind is None:
+                wind = self._wind
             else:
-                self._batch.step()
-        mm.end_tick(cmd)
-        self._tick += 1
-        self._ep_tick += 1
-        self._state = self._make_state()
-        return self._state
-
-    def _step_compiled(self, motors: np.ndarray) -> State:
-        """:meth:`step` on the compiled path: the same numbers as the numpy code above."""
-        n = self.n
-        cmd = motors
-        if not (type(cmd) is np.ndarray and cmd.dtype is _F64 and cmd.shape == (n, 4)
-                and km.motor_command_ok(cmd)):
-            cmd = check_motor_command(motors, n)  # raises, or clips into a new array
-        st = self._state
-        blk = st.pos.base  # the (6, N, 3) block of the tick start's State
-        if blk is None or blk.shape != (6, n, 3) or st.vel.base is not blk:
-            blk = np.stack([st.pos, st.vel, st.euler, st.rates,
-                            st.pos if st.payload_vel is None else st.payload_pos,
-                            st.vel if st.payload_vel is None else st.payload_vel])
-        if self.wind is None:
-            wind = self._wind
-        else:
-            wind = self.wind.velocity(float(self._ep_tick[0]) * self.dt if self._same_clock
-                                      else self._ep_tick * self.dt, st.pos)  # self._clock()
-            if not (type(wind) is np.ndarray and wind.dtype is _F64):
-                wind = np.asarray(wind, dtype=float)
-            if wind.shape != (n, 3):
-                raise ValueError(f"wind field returned shape {wind.shape} or non-finite values; "
-                                 f"need finite ({n}, 3) m/s")
-        mm = self.motors
-        rc = km.mujoco_tick_begin(cmd, wind, blk, self._par, self._cfg, self._ep_tick, mm.u,
-                                  mm._prev_cmd, self._qfrc, self._xfrc, self._ctrl, self._sub)
-        if rc != km.RC_OK:
-            self._raise_tick_begin(rc, wind, st)
-        self._wind = wind
-        step = self._step_fn
-        step()
-        for ctrl_u, src_u, qz, src_z in self._sub_copies:
-            ctrl_u[...] = src_u
-            if qz is not None:
-                qz[...] = src_z
+                wind = self.wind.velocity(float(self._ep_tick[0]) * self.dt if self._same_clock
+                                          else self._ep_tick * self.dt, st.pos)  # _clock()
+                if not (type(wind) is np.ndarray and wind.dtype is _F64):
+                    wind = np.asarray(wind, dtype=float)
+                if wind.shape != (n, 3):
+                    raise ValueError(f"wind field returned shape {wind.shape} or non-finite "
+                                     f"values; need finite ({n}, 3) m/s")
+            pvel = st.vel if st.payload_vel is None else st.payload_vel
+            rc = mujoco_tick_begin(cmd, wind, st.vel, st.euler, st.rates, st.pos, pvel,
+                                   self._par, self._cfg, self._ep_tick, self.motors.rec,
+                                   self._lost, self._qfrc, self._xfrc, self._ctrl,
+                                   self._sub_ctrl, self._sub_yaw)
+            if rc != RC_OK:
+                self._raise_tick_begin(rc, wind, st)
+            self._wind = wind
+            step = self._step_fn
             step()
-        self._tick += 1  # (the kernel counted the episode ticks)
-        self._state = self._make_state()
-        return self._state
+            for ctrl_u, src_u, qz, src_z in self._sub_copies:
+                ctrl_u[...] = src_u
+                if qz is not None:
+                    qz[...] = src_z
+                step()
+            self._tick += 1  # (mujoco_tick_begin counted the episode ticks)
+            self._state = self._make_state()
+            return self._state
 
     def _raise_tick_begin(self, rc: int, wind: np.ndarray, st: State) -> None:
         """Raise the error of ``mujoco_tick_begin``'s code ``rc`` (not RC_OK) for the tick that
         started at ``st`` with ``wind`` (the compiled paths share it)."""
-        if rc == km.RC_BAD_WIND:
+        if rc == RC_BAD_WIND:
             raise ValueError(f"wind field returned shape {wind.shape} or non-finite values; "
                              f"need finite ({self.n}, 3) m/s")
         self._wind = wind
