@@ -9,7 +9,6 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from quadsmc_gym.plant.analytic import AnalyticPlant
-from quadsmc_gym.plant.motors import MotorModel
 from quadsmc_gym.vehicle import S500, VehicleParams
 from quadsmc_gym.world.aero import AIR_DENSITY, ground_effect_factor
 from quadsmc_gym.world.wind import Constant, WindField
@@ -180,22 +179,6 @@ def test_gyroscopic_coupling_is_eq1() -> None:
     assert d["rates_dot"][0, 1] == pytest.approx(expect, rel=1e-12)
 
 
-def test_motor_path_is_the_shared_motor_model() -> None:
-    # The applied motor factors must be exactly those of MotorModel driven the same way
-    # (per substep: latched, then advance), so both plants share motor dynamics by construction.
-    plant = airborne(1)
-    ref = MotorModel(1, S500.motor_tau, S500.pwm_rate_hz)
-    ref.reset(np.full((1, 4), H))
-    rng = np.random.default_rng(3)
-    for k in range(20):
-        cmd = rng.uniform(0.2, 0.5, (1, 4))
-        s = plant.step(cmd)
-        for i in range(2):
-            ref.advance(ref.latched(cmd, k * DT, k * DT + i * 0.002), 0.002)
-        ref.end_tick(cmd)
-        np.testing.assert_array_equal(s.motors, ref.u)
-
-
 # ------------------------------------------------------------------ payload
 def test_offset_payload_static_torque() -> None:
     # Paper section 4.3.1: the offset ball (131.7 g) under the right-rear leg gives 0.2278 N m on
@@ -241,7 +224,7 @@ def test_pendulum_period_under_a_fixed_pivot() -> None:
                           floor=False)
     u = (heavy.m + 0.1317) * heavy.g / (4 * heavy.Tmax)
     plant.reset(pos=[0, 0, -1.5], motors=[u] * 4)
-    plant._X[18] += 0.015  # displace the ball north (its string is taut, see the check below)
+    plant._st['ball_pos'][0, 0] += 0.015  # displace the ball north (string taut: see below)
     xs, ts = [], []
     for _ in range(int(5.0 / DT)):
         s = plant.step([u] * 4)
@@ -316,7 +299,7 @@ def test_no_euler_singularity_at_vertical_pitch() -> None:
     for _ in range(50):
         s = plant.step([H] * 4)
     assert s.is_finite().all()
-    rot = plant._X[6:15].reshape(3, 3, 1)[:, :, 0].T
+    rot = plant._st['rot'][0]
     np.testing.assert_allclose(rot @ rot.T, np.eye(3), atol=1e-12)
 
 

@@ -13,7 +13,6 @@ import pytest
 from quadsmc_gym import mjcf_names as names
 from quadsmc_gym.frames import FLIP, mj_to_ned
 from quadsmc_gym.plant.base import Plant
-from quadsmc_gym.plant.motors import MotorModel
 from quadsmc_gym.plant.mujoco_plant import MujocoPlant
 from quadsmc_gym.vehicle import S500
 from quadsmc_gym.world.aero import AIR_DENSITY, ground_effect_factor
@@ -111,26 +110,26 @@ def test_channel_sign_and_magnitude(channel, delta):
 
 
 def test_thrust_follows_the_shared_motor_model_every_substep():
-    """A step command from 0.2 to 0.6: the State's motors equal a standalone MotorModel, and the
-    climb over each tick equals sum over substeps of (4 Tmax u_k / m - g) h (ctrl = Tmax u is
-    written every substep, the latch delay included)."""
+    """A step command from 0.2 to 0.6: the climb over each tick equals the sum over substeps of
+    (4 Tmax u_k / m - g) h, with u_k the latched first-order lag (ctrl = Tmax u is written every
+    substep, the latch delay included). The expected u_k comes from an integer clock in units
+    of 0.5 ms: ticks of 8, substeps of 4, PWM edges every 5."""
     p = MujocoPlant()
-    u0 = np.full((1, 4), 0.2)
-    s = p.reset(pos=UP, motors=u0)
-    ref = MotorModel(1, S500.motor_tau, S500.pwm_rate_hz)
-    ref.reset(u0)
+    s = p.reset(pos=UP, motors=np.full((1, 4), 0.2))
     cmd = np.full((1, 4), 0.6)
     h = p.physics_dt
+    alpha = 1.0 - math.exp(-h / S500.motor_tau)
+    u, held = 0.2, 0.2
     for k in range(10):
-        t_tick = k * p.dt
         vz = s.vel[0, 2]  # NED: the climb is negative
         dv = -0.5 * AIR_DENSITY * S500.drag_area * abs(vz) * vz / S500.m * p.dt  # held drag
         for j in range(p.n_substeps):
-            u = ref.advance(ref.latched(cmd, t_tick, t_tick + j * h), h)
-            dv += (S500.g - 4 * S500.Tmax * u[0, 0] / S500.m) * h
-        ref.end_tick(cmd)
+            t0, ts = 8 * k, 8 * k + 4 * j
+            u = u + ((0.6 if (ts // 5) * 5 >= t0 else held) - u) * alpha
+            dv += (S500.g - 4 * S500.Tmax * u / S500.m) * h
+        held = 0.6
         s_new = p.step(cmd)
-        np.testing.assert_array_equal(s_new.motors, ref.u)
+        np.testing.assert_allclose(s_new.motors, u, rtol=1e-12)
         # explicit Euler with the thrust of each substep: exact to rounding
         assert s_new.vel[0, 2] - vz == pytest.approx(dv, rel=1e-9, abs=1e-12)
         s = s_new
