@@ -31,12 +31,11 @@ turbulence of one wind field) by hashing the keys with the child's index, vector
 
 Every call works on all N rows (or a row subset) at once: no per-vehicle Python loop.
 
-Two implementations, picked once per object at construction
-(:func:`quadsmc_gym.kernels.kernels_enabled`): the numpy code below (the reference,
-``QUADSMC_KERNELS=numpy``) and the compiled kernels of :mod:`quadsmc_gym.kernels.streams`
-(default), a few microseconds per call instead of ~20 at N = 1. They give bit-identical words,
-uniforms and normals: the kernels do the same integer and float operations in the same order
-and leave the logarithm of Box-Muller to numpy's ``np.log`` (``tests/test_kernels_world.py``).
+Implementation: the per-draw arithmetic is written once, as compiled functions
+(:func:`quadsmc_gym.jit.njit`): :func:`word`, :func:`unit`, :func:`circle` and :func:`normals`
+act on one vehicle and are inlined into the per-tick kernels of the world models (turbulence,
+sensors), which draw from these streams inside their own compiled loops; :class:`VehicleStreams`
+calls the array kernels :func:`draw_words`, :func:`draw_uniforms` and :func:`draw_normals`.
 """
 
 from __future__ import annotations
@@ -47,9 +46,10 @@ from typing import Any
 
 import numpy as np
 
-from quadsmc_gym.kernels import kernels_enabled
+from quadsmc_gym.jit import inline, njit
 
-__all__ = ["VehicleStreams", "as_streams", "mix64", "seed_keys"]
+__all__ = ["VehicleStreams", "as_streams", "circle", "draw_normals", "draw_uniforms", "draw_words",
+           "mix64", "normals", "seed_keys", "unit", "unit_circle", "word"]
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -60,93 +60,144 @@ _TWO_PI = 2.0 * np.pi
 _U53 = 2.0**-53
 
 
-# Angles for Box-Muller without libm (numpy's float64 sin/cos are scalar libm calls here, ~20x
-# slower than arithmetic): theta = 2 pi u with u a 53-bit uniform; y = 4096 u splits exactly into
-# a table index a = floor(y) and a remainder, d = 2 pi (y - a) / 4096 in [0, 2 pi / 4096);
-# cos / sin of a come from a table computed once and cos(a + d), sin(a + d) from the angle-sum
-# identities with cos d = 1 - d^2/2 + d^4/24 and sin d = d - d^3/6 + d^5/120 (|d| < 1.6e-3:
-# truncation errors < 1e-20). Only real +, *, floor on float64 arrays: exact IEEE operations
-# elementwise, whatever the array's length or layout (numpy's complex multiply is not: its SIMD
-# loop fuses multiply-adds), so a vehicle's angle never depends on the batch. Absolute error
-# < 1e-15.
+# Angles for Box-Muller without libm's sin/cos: theta = 2 pi u with u a 53-bit uniform;
+# y = 4096 u splits exactly into a table index a = floor(y) and a remainder,
+# d = 2 pi (y - a) / 4096 in [0, 2 pi / 4096); cos / sin of a come from a table computed once and
+# cos(a + d), sin(a + d) from the angle-sum identities with cos d = 1 - d^2/2 + d^4/24 and
+# sin d = d - d^3/6 + d^5/120 (|d| < 1.6e-3: truncation errors < 1e-20). Only +, *, floor:
+# exact IEEE operations (no fastmath, so no fused multiply-adds). Absolute error < 1e-15.
 _TABLE_SIZE = 4096
+_TABLE = float(_TABLE_SIZE)
 _COS_TAB = np.cos(np.arange(_TABLE_SIZE) * (_TWO_PI / _TABLE_SIZE))
 _SIN_TAB = np.sin(np.arange(_TABLE_SIZE) * (_TWO_PI / _TABLE_SIZE))
 _REM_SCALE = _TWO_PI / _TABLE_SIZE
+_C120, _C6, _C24 = 1.0 / 120.0, 1.0 / 6.0, 1.0 / 24.0
 
 
-def _unit(w: np.ndarray) -> np.ndarray:
-    """53-bit uniforms in (0, 1) from uint64 words (new float64 array of w's shape)."""
-    u = (w >> _S11).view(np.int64).astype(np.float64)  # int64 -> float64 is the fast cast
+# ---------------------------------------------------------------------- one vehicle (inlined)
+@inline
+def _mix(z):  # type: ignore[no-untyped-def]
+    """SplitMix64's Mix13 finaliser of one uint64 (wrap-around arithmetic)."""
+    z = (z ^ (z >> _S30)) * _M1
+    z = (z ^ (z >> _S27)) * _M2
+    return z ^ (z >> _S31)
+
+
+@inline
+def word(key, j):  # type: ignore[no-untyped-def]
+    """Word of the stream ``key`` (uint64) with 1-based global index ``j`` (uint64):
+    ``mix64(j G + key)``; word j of a stream whose counter is c has index c + j + 1."""
+    return _mix(j * _GOLDEN + key)
+
+
+@inline
+def unit(w):  # type: ignore[no-untyped-def]
+    """53-bit uniform in (0, 1) from a uint64 word: ``((w >> 11) + 0.5) 2^-53``."""
+    u = np.float64(np.int64(w >> _S11))
     u += 0.5
     u *= _U53
     return u
 
 
-def _unit_circle(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(cos, sin)(2 pi u) for uniforms u in (0, 1) (see the table note above): two new float64
-    arrays of u's shape."""
-    y = u * float(_TABLE_SIZE)  # exact (a power of two)
-    a = np.floor(y)
-    d = y - a  # exact
-    d *= _REM_SCALE
-    idx = a.astype(np.intp)
+@inline
+def circle(u, rad):  # type: ignore[no-untyped-def]
+    """``rad (cos, sin)(2 pi u)`` for a uniform u in (0, 1), from the angle table (above)."""
+    y = u * _TABLE
+    a = math.floor(y)
+    d = (y - a) * _REM_SCALE
+    idx = np.int64(a)
     d2 = d * d
-    sd = d2 * (1.0 / 120.0)
-    sd -= 1.0 / 6.0
-    sd *= d2
-    sd += 1.0
-    sd *= d  # sin d
-    cd = d2 * (1.0 / 24.0)
-    cd -= 0.5
-    cd *= d2
-    cd += 1.0  # cos d
+    sd = (((d2 * _C120 - _C6) * d2) + 1.0) * d
+    cd = ((d2 * _C24 - 0.5) * d2) + 1.0
     ca = _COS_TAB[idx]
     sa = _SIN_TAB[idx]
-    c = ca * cd
-    c -= sa * sd
-    s = sa * cd
-    s += ca * sd
+    return (ca * cd - sa * sd) * rad, (sa * cd + ca * sd) * rad
+
+
+@inline
+def normals(key, ctr, z):  # type: ignore[no-untyped-def]
+    """The next 2m standard normals of one stream (key, counter ``ctr``) into z (2m,), m =
+    len(z) // 2, counter *not* advanced (the caller adds 2m). Box-Muller: words 0..m-1 give the
+    radii ``sqrt(-2 ln u)``, words m..2m-1 the angles ``2 pi u``; z[j] = r_j cos(theta_j),
+    z[m + j] = r_j sin(theta_j)."""
+    m = z.shape[0] // 2
+    for j in range(m):
+        rad = math.sqrt(math.log(unit(word(key, ctr + np.uint64(j + 1)))) * -2.0)
+        z[j], z[m + j] = circle(unit(word(key, ctr + np.uint64(m + j + 1))), rad)
+
+
+# ---------------------------------------------------------------------- arrays (from Python)
+@njit
+def _mix_array(x):  # type: ignore[no-untyped-def]
+    out = np.empty_like(x)
+    for i in range(x.shape[0]):
+        out[i] = _mix(x[i])
+    return out
+
+
+@njit
+def unit_circle(u):  # type: ignore[no-untyped-def]
+    """(cos, sin)(2 pi u) of a 1-D float64 array of uniforms in [0, 1): two new arrays."""
+    c = np.empty_like(u)
+    s = np.empty_like(u)
+    for i in range(u.shape[0]):
+        c[i], s[i] = circle(u[i], 1.0)
     return c, s
 
 
 def mix64(x: np.ndarray) -> np.ndarray:
-    """SplitMix64's finaliser (Mix13), elementwise on a uint64 array; returns a new array."""
-    z = np.array(x, dtype=np.uint64, copy=True)
-    if z.ndim == 0:
-        with np.errstate(over="ignore"):  # numpy scalars warn on wrap-around, arrays do not
-            z = z.reshape(1)
-            _mix_inplace(z)
-            return z[0]
-    _mix_inplace(z)
-    return z
+    """SplitMix64's finaliser (Mix13), elementwise on uint64 values; returns a new array (a
+    uint64 scalar for a scalar)."""
+    z = np.asarray(x, dtype=np.uint64)
+    out = _mix_array(np.ascontiguousarray(z.reshape(-1)))
+    return out[0] if z.ndim == 0 else out.reshape(z.shape)
 
 
-_OFFSETS: dict[tuple[int, ...], np.ndarray] = {}
+@njit
+def draw_words(keys, counters, rows, out):  # type: ignore[no-untyped-def]
+    """out[i, j] = word j of stream rows[i] (int64 indices, negative from the end); advances the
+    counters of those rows by out.shape[1] (a row listed twice draws the same words twice and
+    advances once, as numpy's fancy assignment would)."""
+    n = keys.shape[0]
+    k = out.shape[1]
+    new = np.empty(rows.shape[0], dtype=np.uint64)
+    for i in range(rows.shape[0]):
+        r = rows[i] + n if rows[i] < 0 else rows[i]
+        for j in range(k):
+            out[i, j] = word(keys[r], counters[r] + np.uint64(j + 1))
+        new[i] = counters[r] + np.uint64(k)
+    for i in range(rows.shape[0]):
+        counters[rows[i] + n if rows[i] < 0 else rows[i]] = new[i]
 
 
-def _offsets(shape: tuple[int, ...]) -> np.ndarray:
-    """Word offsets 1..prod(shape) as a uint64 array broadcastable against (R, 1): shape
-    (*shape[:-1], 1, shape[-1]) (cached; read-only)."""
-    j = _OFFSETS.get(shape)
-    if j is None:
-        total = math.prod(shape)
-        j = np.arange(1, total + 1, dtype=np.uint64).reshape(*shape[:-1], 1, shape[-1])
-        j.setflags(write=False)
-        _OFFSETS[shape] = j
-    return j
+@njit
+def draw_uniforms(keys, counters, rows, out):  # type: ignore[no-untyped-def]
+    """out[i, j] = uniform of word j of stream rows[i]; as :func:`draw_words`."""
+    n = keys.shape[0]
+    k = out.shape[1]
+    new = np.empty(rows.shape[0], dtype=np.uint64)
+    for i in range(rows.shape[0]):
+        r = rows[i] + n if rows[i] < 0 else rows[i]
+        for j in range(k):
+            out[i, j] = unit(word(keys[r], counters[r] + np.uint64(j + 1)))
+        new[i] = counters[r] + np.uint64(k)
+    for i in range(rows.shape[0]):
+        counters[rows[i] + n if rows[i] < 0 else rows[i]] = new[i]
 
 
-def _mix_inplace(z: np.ndarray) -> None:
-    """Mix13 in place on a uint64 array (see :func:`mix64`)."""
-    t = z >> _S30
-    z ^= t
-    z *= _M1
-    np.right_shift(z, _S27, out=t)
-    z ^= t
-    z *= _M2
-    np.right_shift(z, _S31, out=t)
-    z ^= t
+@njit
+def draw_normals(keys, counters, rows, out):  # type: ignore[no-untyped-def]
+    """out[i] = the next 2m normals of stream rows[i] (:func:`normals`), out (R, 2m); advances
+    those rows' counters by 2m (as :func:`draw_words`)."""
+    n = keys.shape[0]
+    m2 = out.shape[1]
+    new = np.empty(rows.shape[0], dtype=np.uint64)
+    for i in range(rows.shape[0]):
+        r = rows[i] + n if rows[i] < 0 else rows[i]
+        normals(keys[r], counters[r], out[i])
+        new[i] = counters[r] + np.uint64(m2)
+    for i in range(rows.shape[0]):
+        counters[rows[i] + n if rows[i] < 0 else rows[i]] = new[i]
 
 
 def _check_count(k: int) -> None:
@@ -226,7 +277,6 @@ class VehicleStreams:
             if c.shape != k.shape:
                 raise ValueError(f"counters {c.shape} must match keys {k.shape}")
             self.counters = c
-        self._kern = kernels_enabled()
         self._all: np.ndarray | None = None  # int64 0..N-1 for the kernels (lazy)
 
     def _krows(self, rows: Any) -> np.ndarray:
@@ -291,94 +341,37 @@ class VehicleStreams:
         self.counters[r] = 0
 
     # ------------------------------------------------------------------ draws
-    def _raw(self, shape: tuple[int, ...], rows: Any) -> np.ndarray:
-        """The next prod(shape) words of the selected rows as a (*shape[:-2], rows, shape[-1])
-        uint64 block: word index j = (leading index) * shape[-1] + last index. Advances the
-        rows' counters. Integer array arithmetic wraps silently (no overflow warnings)."""
-        r = _rows(self.n, rows)
-        total = math.prod(shape)
-        j = _offsets(shape)
-        if isinstance(r, slice):
-            ctr, keys = self.counters, self.keys
-        else:
-            ctr, keys = self.counters[r], self.keys[r]
-        x = ctr[:, None] + j  # (lead..., R, last)
-        x *= _GOLDEN
-        x += keys[:, None]
-        _mix_inplace(x)
-        if isinstance(r, slice):
-            self.counters += np.uint64(total)
-        else:
-            self.counters[r] = ctr + np.uint64(total)
-        return x
-
     def words(self, k: int, rows: Any = None) -> np.ndarray:
         """The next ``k`` 64-bit words of each stream (rows: None = all, indices or bool mask),
         (rows, k) uint64; advances those rows' counters by k."""
         _check_count(k)
-        if self._kern:
-            r = self._krows(rows)
-            out = np.empty((r.shape[0], k), dtype=np.uint64)
-            _kernels().words(self.keys, self.counters, r, out)
-            return out
-        return self._raw((k,), rows)
+        r = self._krows(rows)
+        out = np.empty((r.shape[0], k), dtype=np.uint64)
+        draw_words(self.keys, self.counters, r, out)
+        return out
 
     def uniform(self, k: int, rows: Any = None) -> np.ndarray:
         """``k`` uniforms in (0, 1) per stream, 53-bit resolution, (rows, k) float64; uses k
         words per stream."""
         _check_count(k)
-        if self._kern:
-            r = self._krows(rows)
-            out = np.empty((r.shape[0], k))
-            _kernels().uniforms(self.keys, self.counters, r, out)
-            return out
-        return _unit(self._raw((k,), rows))
+        r = self._krows(rows)
+        out = np.empty((r.shape[0], k))
+        draw_uniforms(self.keys, self.counters, r, out)
+        return out
 
     def normal(self, k: int, rows: Any = None) -> np.ndarray:
-        """``k`` standard normals per stream, (rows, k) float64.
-
-        Box-Muller on pairs of 53-bit uniforms: with m = ceil(k / 2), words 0..m-1 give the radii
-        ``sqrt(-2 ln u)``, words m..2m-1 the angles ``2 pi u`` (through the angle table); normal
-        j < m is ``r_j cos(theta_j)``, normal m + j is ``r_j sin(theta_j)``.
-        Uses 2m words per stream (an odd k discards the last sine).
-        """
+        """``k`` standard normals per stream, (rows, k) float64 (Box-Muller, :func:`normals`:
+        with m = ceil(k / 2), normal j < m is ``r_j cos(theta_j)``, normal m + j is
+        ``r_j sin(theta_j)``). Uses 2m words per stream (an odd k discards the last sine)."""
         _check_count(k)
         m = (k + 1) // 2
-        if self._kern:
-            kern = _kernels()
-            rr = self._krows(rows)
-            lu = np.empty((rr.shape[0], m))
-            kern.radius_uniforms(self.keys, self.counters, rr, lu)
-            np.log(lu, out=lu)  # numpy's log, as in the reference (see kernels.streams)
-            z = np.empty((rr.shape[0], 2 * m))
-            kern.box_muller(self.keys, self.counters, rr, lu, z)
-            return z[:, :k] if 2 * m != k else z
-        u = _unit(self._raw((2, m), rows))  # (2, R, m): radius uniforms, angle uniforms
-        r = u[0]
-        np.log(r, out=r)
-        r *= -2.0
-        np.sqrt(r, out=r)
-        c, s = _unit_circle(u[1])
+        r = self._krows(rows)
         out = np.empty((r.shape[0], 2 * m))
-        np.multiply(c, r, out=out[:, :m])
-        np.multiply(s, r, out=out[:, m:])
+        draw_normals(self.keys, self.counters, r, out)
         return out[:, :k] if 2 * m != k else out
 
     def __repr__(self) -> str:
         return f"VehicleStreams(n={self.n})"
-
-
-_KERNELS: Any = None
-
-
-def _kernels() -> Any:
-    """:mod:`quadsmc_gym.kernels.streams` (imported on first use: it imports this module)."""
-    global _KERNELS
-    if _KERNELS is None:
-        from quadsmc_gym.kernels import streams
-
-        _KERNELS = streams
-    return _KERNELS
 
 
 def as_streams(seed: Any, n: int) -> VehicleStreams:

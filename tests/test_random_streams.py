@@ -7,7 +7,7 @@ import pytest
 from scipy import stats
 
 from quadsmc_gym.random_streams import VehicleStreams, as_streams, mix64, seed_keys
-from quadsmc_gym.random_streams import _unit_circle as unit_circle
+from quadsmc_gym.random_streams import unit_circle
 
 
 # ------------------------------------------------------------------ batch independence

@@ -39,11 +39,11 @@ speed there equals the exit speed, 9 m/s ("the maximum wind speed at the positio
 9 m/s", section 4.1). The speed falls off within about 0.1 m to the side of the axis (half-speed
 radius 0.12 m at the hover point): as the paper says, the wind felt depends on the position.
 
-Implementation: :meth:`FanJet.velocity` runs the compiled kernels of
-:mod:`quadsmc_gym.kernels.world` (around numpy's ``exp`` and ``tanh``, so the numbers are
-bit-identical), or the vectorised numpy methods below when ``QUADSMC_KERNELS=numpy`` was set at
-construction; unusual inputs (other dtypes, lists) always take the numpy path, which raises the
-errors.
+Implementation: the per-point model is written once, as compiled functions (:func:`fan_point`,
+:func:`fan_switch`, :func:`fan_velocity`) reading the fan's parameters from one named record
+(:data:`FAN_RECORD`, :attr:`FanJet.record`); :meth:`FanJet.velocity` is one compiled call, and
+the analytic methods (centreline ratio, width, core radius, profile, switch) call the same
+functions on arrays. ``NUMBA_DISABLE_JIT=1`` runs them as plain Python.
 """
 
 from __future__ import annotations
@@ -54,14 +54,12 @@ from functools import cached_property
 
 import numpy as np
 
-from quadsmc_gym.kernels import kernels_enabled
-from quadsmc_gym.kernels import world as _kw
+from quadsmc_gym.jit import inline, njit
 from quadsmc_gym.world.chamber import CHAMBER, Chamber
-from quadsmc_gym.world.wind import WindField, check_pos, check_time, kernel_times
+from quadsmc_gym.world.wind import WindField, as_pos, as_times, check_pos, check_time, npmax, npmin
 
-__all__ = ["CORE_LENGTH_RATIO", "SPREAD_RATE", "FanJet"]
-
-_F64 = np.dtype(np.float64)
+__all__ = ["CORE_LENGTH_RATIO", "FAN_RECORD", "SPREAD_RATE", "FanJet", "fan_point", "fan_switch",
+           "fan_velocity"]
 
 CORE_LENGTH_RATIO = 6.2
 """Potential-core length over nozzle diameter, K (Albertson et al. 1950); also the 1/x decay
@@ -70,6 +68,139 @@ constant: U_c / U0 = K D / x beyond the core."""
 SPREAD_RATE = 0.081
 """Growth of the Gaussian profile's standard deviation with axial distance, C (Albertson et al.
 1950): sigma = C x."""
+
+FAN_RECORD = np.dtype([
+    ("position", np.float64, (3,)),   # nozzle centre p0, world NED, m
+    ("axis", np.float64, (3,)),       # unit jet direction e, world NED
+    ("diameter", np.float64),         # D, m
+    ("core_length", np.float64),      # x_c = K D, m
+    ("spread_rate", np.float64),      # C
+    ("min_width", np.float64),        # floor of sigma, 0.02 D, m
+    ("exit_speed", np.float64),       # U0, m/s
+    ("has_chamber", np.bool_),        # walls confine the flow
+    ("half_extents", np.float64, (2,)),  # chamber half length x, half width y, m
+    ("height", np.float64),           # chamber height, m (floor at z = 0, NED up is -z)
+    ("wall_layer", np.float64),       # wall-normal damping thickness, m
+    ("t_on", np.float64),             # switch-on time, s
+    ("t_off", np.float64),            # switch-off time, s
+    ("ramp_time", np.float64),        # spin-up / spin-down time, s
+], align=True)
+"""One fan's parameters as the compiled functions read them (:attr:`FanJet.record`)."""
+
+
+@inline
+def fan_switch(t, f):  # type: ignore[no-untyped-def]
+    """On/off envelope in [0, 1] of fan record ``f`` at time t (s): 1 between t_on and t_off,
+    linear spin-up / spin-down over ramp_time (0: a step)."""
+    ramp = f.ramp_time
+    on = (t >= f.t_on) and (t < f.t_off + ramp)
+    if ramp == 0.0:
+        return 1.0 if (on and t < f.t_off) else 0.0
+    up = npmin((t - f.t_on) / ramp, 1.0)  # t_on = -inf: inf -> 1
+    down = (f.t_off + ramp - t) / ramp
+    down = 0.0 if down < 0.0 else (1.0 if down > 1.0 else down)
+    return npmin(up, down) if on else 0.0
+
+
+@inline
+def fan_profile(x, r, f):  # type: ignore[no-untyped-def]
+    """The free-jet model at axial x, radial r (m) of fan record ``f``: (centreline ratio
+    U_c / U0, Gaussian width sigma (m), core radius r_c (m), speed / U0)."""
+    xc = f.core_length
+    dia = f.diameter
+    cr = 0.0 if x < 0.0 else xc / npmax(x, xc)             # 1 in the core, x_c / x beyond
+    sig = npmax(f.spread_rate * x, f.min_width)             # sigma = C x, floor 0.02 D
+    # core radius: r_c^2 + sqrt(pi) sigma r_c + sigma^2 = D^2 / 4 (momentum flux conserved)
+    disc = npmax(dia * dia - (4.0 - math.pi) * sig * sig, 0.0)
+    rc = 0.5 * (math.sqrt(disc) - math.sqrt(math.pi) * sig)
+    if x >= xc:
+        rc = 0.0
+    else:
+        rc = 0.0 if rc < 0.0 else (0.5 * dia if rc > 0.5 * dia else rc)
+    excess = npmax(r - rc, 0.0)
+    q = excess / sig
+    arg = npmin(0.5 * (q * q), 300.0)  # no underflow far outside the jet
+    return cr, sig, rc, cr * math.exp(-arg)
+
+
+@inline
+def fan_point(p0, p1, p2, f):  # type: ignore[no-untyped-def]
+    """Steady jet velocity (3 floats, world NED, m/s) at the point (p0, p1, p2) (NED, m), fan
+    fully on, walls applied: ``U0 profile(x, r) e``, each component scaled by
+    ``tanh(d / wall_layer)`` of its two walls, zero outside the chamber."""
+    d0 = p0 - f.position[0]
+    d1 = p1 - f.position[1]
+    d2 = p2 - f.position[2]
+    e0 = f.axis[0]
+    e1 = f.axis[1]
+    e2 = f.axis[2]
+    x = d0 * e0 + d1 * e1 + d2 * e2  # axial distance
+    q0 = d0 - x * e0
+    q1 = d1 - x * e1
+    q2 = d2 - x * e2
+    r = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2)  # radial distance
+    sp = f.exit_speed * fan_profile(x, r, f)[3]
+    v0 = sp * e0
+    v1 = sp * e1
+    v2 = sp * e2
+    if f.has_chamber:
+        hx = f.half_extents[0]
+        hy = f.half_extents[1]
+        wl = f.wall_layer
+        v0 *= math.tanh(npmax(hx - p0, 0.0) / wl) * math.tanh(npmax(hx + p0, 0.0) / wl)
+        v1 *= math.tanh(npmax(hy - p1, 0.0) / wl) * math.tanh(npmax(hy + p1, 0.0) / wl)
+        v2 *= math.tanh(npmax(-p2, 0.0) / wl) * math.tanh(npmax(f.height + p2, 0.0) / wl)
+        dmin = npmin(npmin(npmin(npmin(npmin(hx - p0, hx + p0), hy - p1), hy + p1), -p2),
+                     f.height + p2)
+        if dmin < 0.0:  # outside the chamber
+            v0 = 0.0
+            v1 = 0.0
+            v2 = 0.0
+    return v0, v1, v2
+
+
+@njit
+def fan_velocity(rec, pos, times, t, steady, out):  # type: ignore[no-untyped-def]
+    """:meth:`FanJet.velocity` into out (N, 3), NED m/s, for fan record array ``rec`` (1,) at
+    positions pos (N, 3) NED m and times ``times`` (N,) s, or, ``times`` empty, ``t`` for all
+    (``steady``: the switch ignored). Returns 0, or -1 (a position is not finite) / -2 (a time
+    is not finite) before writing anything."""
+    f = rec[0]
+    n = pos.shape[0]
+    per_row = times.shape[0] > 0
+    for i in range(n):
+        if not (math.isfinite(pos[i, 0]) and math.isfinite(pos[i, 1])
+                and math.isfinite(pos[i, 2])):
+            return -1
+        if per_row and not math.isfinite(times[i]):
+            return -2
+    for i in range(n):
+        s = 1.0 if steady else fan_switch(times[i] if per_row else t, f)
+        if s == 0.0:
+            out[i, 0] = 0.0
+            out[i, 1] = 0.0
+            out[i, 2] = 0.0
+        else:
+            v0, v1, v2 = fan_point(pos[i, 0], pos[i, 1], pos[i, 2], f)
+            out[i, 0] = s * v0
+            out[i, 1] = s * v1
+            out[i, 2] = s * v2
+    return 0
+
+
+@njit
+def _fan_profiles(rec, x, r, out):  # type: ignore[no-untyped-def]
+    """out[:, i] = :func:`fan_profile` of (x[i], r[i]): ratio, sigma, r_c, speed / U0."""
+    f = rec[0]
+    for i in range(x.shape[0]):
+        out[0, i], out[1, i], out[2, i], out[3, i] = fan_profile(x[i], r[i], f)
+
+
+@njit
+def _fan_switches(rec, t, out):  # type: ignore[no-untyped-def]
+    f = rec[0]
+    for i in range(t.shape[0]):
+        out[i] = fan_switch(t[i], f)
 
 
 @dataclass(frozen=True)
@@ -126,27 +257,42 @@ class FanJet(WindField):
         if self.chamber is not None and not bool(
                 self.chamber.contains(np.asarray(self.position, dtype=float))):
             raise ValueError(f"FanJet.position {self.position} is outside the chamber")
-        object.__setattr__(self, "_kern", kernels_enabled())
 
     @cached_property
-    def _kernel_params(self) -> np.ndarray:
-        """The parameter vector of the kernels (layout: ``quadsmc_gym.kernels.world.FAN_PARAMS``),
-        every entry computed as the numpy methods compute it."""
-        e = self.axis
+    def record(self) -> np.ndarray:
+        """The fan's parameters as a (1,) :data:`FAN_RECORD` array (read-only): what the
+        compiled functions read."""
+        rec = np.zeros(1, dtype=FAN_RECORD)
+        r = rec[0]
         ch = self.chamber
-        hx, hy = (ch.half_extents if ch is not None else (0.0, 0.0))
-        v = {"px": self.position[0], "py": self.position[1], "pz": self.position[2],
-             "e0": e[0], "e1": e[1], "e2": e[2], "diameter": self.diameter,
-             "core_length": self.core_length, "spread_rate": self.spread_rate,
-             "min_width": 0.02 * self.diameter, "exit_speed": self.exit_speed,
-             "has_chamber": float(ch is not None), "hx": hx, "hy": hy,
-             "height": ch.height if ch is not None else 0.0, "wall_layer": self.wall_layer,
-             "t_on": self.t_on, "t_off": self.t_off, "ramp_time": self.ramp_time,
-             "four_minus_pi": 4.0 - math.pi, "sqrt_pi": math.sqrt(math.pi),
-             "half_diameter": 0.5 * self.diameter}
-        fp = np.array([float(v[k]) for k in _kw.FAN_PARAMS], dtype=np.float64)
-        fp.setflags(write=False)
-        return fp
+        r["position"] = self.position
+        r["axis"] = self.axis
+        r["diameter"] = self.diameter
+        r["core_length"] = self.core_length
+        r["spread_rate"] = self.spread_rate
+        r["min_width"] = 0.02 * self.diameter
+        r["has_chamber"] = ch is not None
+        r["half_extents"] = ch.half_extents if ch is not None else (0.0, 0.0)
+        r["height"] = ch.height if ch is not None else 0.0
+        r["wall_layer"] = self.wall_layer
+        r["t_on"] = self.t_on
+        r["t_off"] = self.t_off
+        r["ramp_time"] = self.ramp_time
+        # U0 from the model itself: speed_at_target / (centreline ratio at the target)
+        terms = np.empty((4, 1))
+        _fan_profiles(rec, np.array([self.target_distance]), np.zeros(1), terms)
+        r["exit_speed"] = self.speed_at_target / float(terms[0, 0])
+        rec.setflags(write=False)
+        return rec
+
+    def _terms(self, x: np.ndarray | float, r: np.ndarray | float = 0.0) -> np.ndarray:
+        """(4, *shape) compiled :func:`fan_profile` terms at axial x, radial r: centreline ratio,
+        sigma, r_c, speed / U0 (``exit_speed`` is not used)."""
+        xa, ra = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(r, dtype=float))
+        out = np.empty((4, xa.size))
+        _fan_profiles(self.record, np.ascontiguousarray(xa).reshape(-1),
+                      np.ascontiguousarray(ra).reshape(-1), out)
+        return out.reshape((4, *xa.shape))
 
     # ------------------------------------------------------------------ geometry
     @cached_property
@@ -171,28 +317,16 @@ class FanJet(WindField):
     def exit_speed(self) -> float:
         """Nozzle exit speed U0, m/s, such that the centreline speed at the target is
         :attr:`speed_at_target`."""
-        return self.speed_at_target / float(self.centreline_ratio(self.target_distance))
-
-    def local_coords(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Axial distance x (N,) and radial distance r (N,) from the jet axis, m."""
-        d = np.asarray(pos, dtype=float) - np.asarray(self.position, dtype=float)
-        e = self.axis
-        # fixed-order sum (not d @ e: BLAS sums in an N-dependent order), so that a vehicle's
-        # wind does not depend on the batch size
-        x = d[..., 0] * e[0] + d[..., 1] * e[1] + d[..., 2] * e[2]
-        r = np.linalg.norm(d - x[..., None] * self.axis, axis=-1)
-        return x, r
+        return float(self.record[0]["exit_speed"])
 
     # ------------------------------------------------------------------ the model
     def centreline_ratio(self, x: np.ndarray | float) -> np.ndarray:
         """U_c(x) / U0 on the axis: 1 in the core, x_c / x beyond; 0 behind the nozzle."""
-        x = np.asarray(x, dtype=float)
-        xc = self.core_length
-        return np.where(x < 0.0, 0.0, xc / np.maximum(x, xc))
+        return self._terms(x)[0]
 
     def gaussian_width(self, x: np.ndarray | float) -> np.ndarray:
         """Gaussian standard deviation sigma(x) = C x of the radial profile, m (floor 0.02 D)."""
-        return np.maximum(self.spread_rate * np.asarray(x, dtype=float), 0.02 * self.diameter)
+        return self._terms(x)[1]
 
     def core_radius(self, x: np.ndarray | float) -> np.ndarray:
         """Radius of the potential core r_c(x), m (0 from the end of the core on).
@@ -202,94 +336,41 @@ class FanJet(WindField):
         (4 - pi) sigma^2) - sqrt(pi) sigma) / 2``: D/2 at the nozzle, shrinking almost linearly
         to 0 at x = 0.99 x_c (Albertson et al. 1950 draw it linear).
         """
-        x = np.asarray(x, dtype=float)
-        d = self.diameter
-        sig = self.gaussian_width(x)
-        disc = np.maximum(d * d - (4.0 - math.pi) * sig * sig, 0.0)
-        rc = 0.5 * (np.sqrt(disc) - math.sqrt(math.pi) * sig)
-        return np.where(x >= self.core_length, 0.0, np.clip(rc, 0.0, 0.5 * d))
+        return self._terms(x)[2]
 
     def half_width(self, x: np.ndarray | float) -> np.ndarray:
         """Radius where the speed is half the centreline speed, m."""
-        return self.core_radius(x) + math.sqrt(2.0 * math.log(2.0)) * self.gaussian_width(x)
+        t = self._terms(x)
+        return t[2] + math.sqrt(2.0 * math.log(2.0)) * t[1]
 
     def profile(self, x: np.ndarray, r: np.ndarray) -> np.ndarray:
         """Mean speed / U0 at axial x and radial r (steady, free jet, no walls), (N,)."""
-        x = np.asarray(x, dtype=float)
-        excess = np.maximum(np.asarray(r, dtype=float) - self.core_radius(x), 0.0)
-        sig = self.gaussian_width(x)
-        arg = np.minimum(0.5 * (excess / sig) ** 2, 300.0)  # no underflow far outside the jet
-        return self.centreline_ratio(x) * np.exp(-arg)
+        return self._terms(x, r)[3]
 
     def switch(self, t: float | np.ndarray) -> float | np.ndarray:
         """On/off envelope in [0, 1] at time t (linear spin-up/down over ramp_time): a float for
         a float t, (N,) for (N,) per-vehicle times."""
         t = check_time(t)
-        s = self._switch(np.atleast_1d(t))
+        tt = np.atleast_1d(np.asarray(t, dtype=float))
+        s = np.empty(tt.shape[0])
+        _fan_switches(self.record, tt, s)
         return s if isinstance(t, np.ndarray) else float(s[0])
-
-    def _switch(self, t: np.ndarray) -> np.ndarray:
-        on = (t >= self.t_on) & (t < self.t_off + self.ramp_time)
-        if self.ramp_time == 0.0:
-            return (on & (t < self.t_off)).astype(float)
-        up = np.minimum((t - self.t_on) / self.ramp_time, 1.0)  # t_on = -inf: inf -> 1
-        down = np.clip((self.t_off + self.ramp_time - t) / self.ramp_time, 0.0, 1.0)
-        return np.where(on, np.minimum(up, down), 0.0)
 
     def steady_velocity(self, pos: np.ndarray) -> np.ndarray:
         """Mean jet velocity (N, 3), NED m/s, with the fan fully on (walls applied)."""
         p = check_pos(pos)
-        x, r = self.local_coords(p)
-        v = (self.exit_speed * self.profile(x, r))[:, None] * self.axis
-        if self.chamber is not None:
-            d = self.chamber.surface_distances(p)                       # (N, 6)
-            damp = np.tanh(np.maximum(d, 0.0) / self.wall_layer)        # 0 on / beyond a wall
-            # surfaces come in opposite pairs along x, y, z (SURFACE_NORMALS): the normal
-            # component along each axis is scaled by both of its walls' factors
-            v *= damp[:, 0::2] * damp[:, 1::2]
-            v[np.min(d, axis=1) < 0.0] = 0.0                            # outside the chamber
-        return v
-
-    def velocity(self, t: float | np.ndarray, pos: np.ndarray) -> np.ndarray:
-        if self.__dict__.get("_kern", False):
-            v = self._velocity_kernel(t, pos)
-            if v is not None:
-                return v
-        return self._velocity_numpy(t, pos)
-
-    def _velocity_kernel(self, t: float | np.ndarray, pos: np.ndarray) -> np.ndarray | None:
-        """:meth:`velocity` through the kernels; None where the input needs the numpy path
-        (other types, non-finite values: it raises the errors)."""
-        if type(pos) is not np.ndarray or pos.dtype is not _F64 or pos.ndim != 2 \
-                or pos.shape[1] != 3:
-            return None
-        n = pos.shape[0]
-        times = kernel_times(t, n)
-        if times is None:
-            return None
-        tf, tt = times
-        p = np.ascontiguousarray(pos)
-        fp = self._kernel_params
-        w = (np.empty if self.chamber is not None else np.zeros)((_kw.FAN_ROWS, n))
-        code = _kw.fan_prep(p, tt, tf, fp, w)
-        if code < 0:
-            return None
-        if code == 0:
-            return np.zeros_like(pos)
-        np.exp(w[0], out=w[0])
-        if self.chamber is not None:
-            np.tanh(w[1:7], out=w[1:7])
-        out = np.empty((n, 3))
-        _kw.fan_out(p, fp, w, out)
+        out = np.empty((p.shape[0], 3))
+        fan_velocity(self.record, p, _NO_TIMES, 0.0, True, out)
         return out
 
-    def _velocity_numpy(self, t: float | np.ndarray, pos: np.ndarray) -> np.ndarray:
-        """:meth:`velocity`, the vectorised numpy reference."""
-        p = check_pos(pos)
-        tt = check_time(t, p.shape[0])
-        s = self._switch(np.atleast_1d(tt))
-        if not s.any():
-            return np.zeros_like(p)
-        if (s == 1.0).all():
-            return self.steady_velocity(p)
-        return np.broadcast_to(s, p.shape[:1])[:, None] * self.steady_velocity(p)
+    def velocity(self, t: float | np.ndarray, pos: np.ndarray) -> np.ndarray:
+        p = as_pos(pos)
+        tf, tt = as_times(t, p.shape[0])
+        out = np.empty((p.shape[0], 3))
+        if fan_velocity(self.record, p, tt, tf, False, out) != 0:
+            check_pos(p)  # raises the error
+            check_time(t, p.shape[0])
+        return out
+
+
+_NO_TIMES = np.zeros(0)

@@ -45,13 +45,11 @@ filter adds its own group delay (about 7 ms at low frequency). The motor factors
 estimate's ``payload_pos`` / ``payload_vel`` are None: no sensor sees the payload; truth stays
 with the caller (the plant's ``state``) for metrics.
 
-Implementation: :meth:`SensorModel.measure` runs the compiled kernel
-:func:`quadsmc_gym.kernels.world.sensor_measure` (one vehicle at a time, a few microseconds per
-call at N = 1), or the vectorised numpy reference when ``QUADSMC_KERNELS=numpy`` was set at
-:meth:`~SensorModel.reset`. Both give bit-identical estimates (the kernel does the same float
-operations in the same order and leaves the noise's logarithm to numpy;
-``tests/test_kernels_world.py``); unusual inputs (other dtypes, non-(N, 3) arrays) always take
-the reference path, which raises the errors.
+Implementation: one tick of the model is written once, as the compiled :func:`sensor_measure`
+(one vehicle at a time; the configuration as one :data:`SENSOR_RECORD`, each vehicle's noise
+stream, drift, filter, unwrapping and ring position as one :data:`SENSOR_STATE` record);
+:meth:`SensorModel.measure` is one call of it. The estimate's four channels are views of one
+(4, N, 3) block (pos, vel, euler, rates).
 """
 
 from __future__ import annotations
@@ -63,12 +61,12 @@ from typing import Any
 import numpy as np
 
 from quadsmc_gym.contracts import State
-from quadsmc_gym.kernels import kernels_enabled
-from quadsmc_gym.kernels import streams as _ks
-from quadsmc_gym.kernels import world as _kw
-from quadsmc_gym.random_streams import VehicleStreams
+from quadsmc_gym.jit import inline, njit
+from quadsmc_gym.random_streams import VehicleStreams, normals
+from quadsmc_gym.world.wind import check_ids
 
-__all__ = ["CHANNELS", "IDEAL", "VIO_IMU", "SensorConfig", "SensorModel", "butterworth2"]
+__all__ = ["CHANNELS", "IDEAL", "SENSOR_RECORD", "SENSOR_STATE", "VIO_IMU", "SensorConfig",
+           "SensorModel", "butterworth2", "sensor_measure"]
 
 CHANNELS = ("pos", "vel", "euler", "rates")
 
@@ -160,12 +158,173 @@ IDEAL = SensorConfig(pos_std=0.0, pos_drift_std=0.0, vel_std=0.0, euler_std=0.0,
 
 _F64 = np.dtype(np.float64)
 
+SENSOR_RECORD = np.dtype([
+    ("drift_a", np.float64),       # drift's AR(1) factor per tick, exp(-1 / (f_s tau))
+    ("drift_c", np.float64),       # drift's innovation std, sqrt(1 - a^2) pos_drift_std, m
+    ("b", np.float64, (3,)),       # biquad numerator
+    ("a", np.float64, (3,)),       # biquad denominator, a[0] = 1
+    ("has_drift", np.bool_),
+    ("n_noise", np.int64),         # white-noise channels, in the order of their draws
+    ("noise_col", np.int64, (4,)),  # their first column in (pos, vel, euler, rates) (12,)
+    ("noise_std", np.float64, (4,)),
+    ("n_filt", np.int64),          # filtered columns
+    ("filt_col", np.int64, (12,)),
+], align=True)
+"""A :class:`SensorConfig` as the compiled tick reads it."""
+
+SENSOR_STATE = np.dtype([
+    ("scale", np.float64),          # the vehicle's noise scale
+    ("drift", np.float64, (3,)),    # position drift, m
+    ("z1", np.float64, (12,)),      # biquad states of the filtered columns
+    ("z2", np.float64, (12,)),
+    ("euler_prev", np.float64, (3,)),       # last measured (noisy) Euler angles, rad
+    ("euler_unwrapped", np.float64, (3,)),  # their unwrapped value, rad
+    ("head", np.int64),             # ring position of the newest estimate
+    ("fresh", np.bool_),            # no sample since the reset
+    ("key", np.uint64),             # the noise stream (random_streams)
+    ("ctr", np.uint64),
+], align=True)
+"""The per-vehicle state of :class:`SensorModel`, one record per vehicle."""
+
+_PI = math.pi
+_TWO_PI = 2.0 * math.pi
+
+
+@inline
+def wrap_angle(a):  # type: ignore[no-untyped-def]
+    """An angle (rad) to [-pi, pi): ``(a + pi) mod 2 pi - pi`` where ``|a| > pi``, else ``a``
+    unchanged (numpy's float remainder: the result takes the divisor's sign)."""
+    if not abs(a) > _PI:
+        return a
+    mod = np.fmod(a + _PI, _TWO_PI)
+    if mod != 0.0:
+        if mod < 0.0:
+            mod += _TWO_PI
+    else:
+        mod = 0.0
+    return mod - _PI
+
+
+@inline
+def biquad(x, z1, z2, b, a):  # type: ignore[no-untyped-def]
+    """One sample of the biquad (transposed direct form II): (y, z1', z2')."""
+    y = b[0] * x + z1
+    return y, b[1] * x - a[1] * y + z2, b[2] * x - a[2] * y
+
+
+@njit
+def _impulse_energy(b, a, n):  # type: ignore[no-untyped-def]
+    """sum of h[k]^2 over the first n samples of the biquad's impulse response."""
+    z1 = 0.0
+    z2 = 0.0
+    e = 0.0
+    for k in range(n):
+        y, z1, z2 = biquad(1.0 if k == 0 else 0.0, z1, z2, b, a)
+        e += y * y
+    return e
+
+
+@njit
+def sensor_measure(cfg, state, ring, pos, vel, euler, rates, rows, pick,
+                   out):  # type: ignore[no-untyped-def]
+    """One :meth:`SensorModel.measure` of rows ``rows`` (int64, R) into out (4, R, 3): pos (m),
+    vel (m/s), euler (rad), rates (rad/s) of the estimate.
+
+    cfg (1,) SENSOR_RECORD; state (N,) SENSOR_STATE; ring (L, N, 12) the latency buffer;
+    pos/vel/euler/rates the truth (R or N, 3), row ``rows[i]`` if ``pick`` else ``i``. Per
+    vehicle: noise (drift, white), angle unwrapping, the low-pass, wrapping, the delay.
+    """
+    c = cfg[0]
+    L = ring.shape[0]
+    n_draw = 3 * (c.n_noise + (1 if c.has_drift else 0))
+    m = (n_draw + 1) // 2
+    x = np.empty(12)
+    z = np.empty(2 * m)
+    for i in range(rows.shape[0]):
+        r = rows[i]
+        s = state[r]
+        src = r if pick else i
+        for j in range(3):
+            x[j] = pos[src, j]
+            x[3 + j] = vel[src, j]
+            x[6 + j] = euler[src, j]
+            x[9 + j] = rates[src, j]
+        f = s.fresh
+        # 1. noise: the drift's Gauss-Markov step, then white noise per channel
+        if n_draw > 0:
+            normals(s.key, s.ctr, z)
+            s.ctr += np.uint64(2 * m)
+            for j in range(n_draw):
+                z[j] *= s.scale
+            k = 0
+            if c.has_drift:
+                for j in range(3):
+                    z[j] *= c.drift_c
+                    d = s.drift[j] * c.drift_a
+                    d += z[j]
+                    s.drift[j] = d
+                k = 3
+            for j in range(3):
+                x[j] += s.drift[j]
+            for ch in range(c.n_noise):
+                col = c.noise_col[ch]
+                std = c.noise_std[ch]
+                for j in range(3):
+                    x[col + j] += z[k + j] * std
+                k += 3
+        else:
+            for j in range(3):
+                x[j] += s.drift[j]
+        # 2. unwrap the angles (the filter never sees a 2 pi jump)
+        for j in range(3):
+            e = x[6 + j]
+            u = e if f else s.euler_unwrapped[j] + wrap_angle(e - s.euler_prev[j])
+            s.euler_prev[j] = e
+            s.euler_unwrapped[j] = u
+            x[6 + j] = u
+        # 3. the low-pass, in steady state at a vehicle's first sample
+        for q in range(c.n_filt):
+            col = c.filt_col[q]
+            xv = x[col]
+            if f:
+                z1 = (1.0 - c.b[0]) * xv
+                z2 = (c.b[2] - c.a[2]) * xv
+            else:
+                z1 = s.z1[q]
+                z2 = s.z2[q]
+            x[col], s.z1[q], s.z2[q] = biquad(xv, z1, z2, c.b, c.a)
+        for j in range(3):
+            x[6 + j] = wrap_angle(x[6 + j])
+        # 4. latency: a ring of L = latency + 1 estimates; the oldest is the output
+        if L == 1:
+            for ch in range(4):
+                for j in range(3):
+                    out[ch, i, j] = x[3 * ch + j]
+        else:
+            h = s.head + 1
+            if h >= L:
+                h = 0
+            s.head = h
+            for j in range(12):
+                ring[h, r, j] = x[j]
+            if f:  # until a vehicle's buffer has filled, its oldest is repeated
+                for q in range(L):
+                    for j in range(12):
+                        ring[q, r, j] = x[j]
+            o = h + 1
+            if o >= L:
+                o = 0
+            for ch in range(4):
+                for j in range(3):
+                    out[ch, i, j] = ring[o, r, 3 * ch + j]
+        s.fresh = False
+
 
 def _new_state(t: float, pos: np.ndarray, vel: np.ndarray, euler: np.ndarray, rates: np.ndarray,
                motors: np.ndarray) -> State:
     """``State(t, pos, vel, euler, rates, motors)`` without the frozen dataclass's field-by-field
     ``object.__setattr__`` (1 us of the few a kernel measurement costs); the same object
-    (``tests/test_kernels_world.py``). Falls back to the constructor should State ever gain a
+    Falls back to the constructor should State ever gain a
     ``__post_init__`` or ``__slots__``."""
     if _STATE_PLAIN:
         est = object.__new__(State)
@@ -180,48 +339,45 @@ _STATE_PLAIN = ("__post_init__" not in vars(State) and "__slots__" not in vars(S
                                                         "motors", "payload_pos", "payload_vel"])
 
 
-def _wrap(a: np.ndarray) -> np.ndarray:
-    """Angles to [-pi, pi]; values already there are returned unchanged."""
-    return np.where(np.abs(a) > np.pi, (a + np.pi) % (2.0 * np.pi) - np.pi, a)
-
-
 class SensorModel:
     """Stateful estimate generator for N vehicles: ``reset(n, seed)``, ``measure(truth)``.
 
-    Internally the four channels are one (N, 12) block (pos, vel, euler, rates), the filter
-    state two (N, 3 F) blocks for the F filtered channels and the latency buffer an
-    (L + 1, N, 12) ring.
+    Per vehicle one :data:`SENSOR_STATE` record (``_state``, (N,)) and a latency ring
+    (``_ring``, (L + 1, N, 12): pos, vel, euler, rates).
     """
+
+    _kern = True
+    """Read by ``envs/flight.py``'s fast path (the estimate is one (4, N, 3) block); goes with
+    that path."""
 
     def __init__(self, config: SensorConfig = VIO_IMU) -> None:
         if not isinstance(config, SensorConfig):
             raise ValueError(f"config must be a SensorConfig, got {config!r}")
         self.config = config
         self.n: int | None = None
-        self._streams: VehicleStreams | None = None
-        if config.cutoff_hz is not None:
-            self._b, self._a = butterworth2(config.cutoff_hz, config.sample_hz)
-        self._drift_a = math.exp(-1.0 / (config.sample_hz * config.pos_drift_tau))
-        # white-noise channels (std > 0), in the order of their draws: (column slice, std)
-        stds = {"pos": config.pos_std, "vel": config.vel_std, "euler": config.euler_std,
-                "rates": config.rates_std}
-        self._noise = [(slice(3 * i, 3 * i + 3), stds[c]) for i, c in enumerate(CHANNELS)
-                       if stds[c] > 0]
-        self._n_draw = 3 * (len(self._noise) + (config.pos_drift_std > 0))
-        filt = config.filtered if config.cutoff_hz is not None else ()
-        self._fcols = np.array([3 * CHANNELS.index(c) + k for c in CHANNELS if c in filt
-                                for k in range(3)], dtype=np.intp)
-        # the kernel's configuration vectors (quadsmc_gym.kernels.world.sensor_measure)
-        self._m_draw = (self._n_draw + 1) // 2
-        b, a = (self._b, self._a) if config.cutoff_hz is not None else (np.zeros(3), np.zeros(3))
-        has_drift = config.pos_drift_std > 0
-        cols = [cs.start for cs, _ in self._noise]
-        self._kcfg = np.array([self._drift_a, math.sqrt(1 - self._drift_a * self._drift_a)
-                               * config.pos_drift_std, b[0], b[1], b[2], a[1], a[2], 1.0 - b[0],
-                               b[2] - a[2]] + [std for _, std in self._noise], dtype=np.float64)
-        self._kicfg = np.array([int(has_drift), len(self._noise)] + cols + [0] * (4 - len(cols))
-                               + [self._fcols.size] + self._fcols.tolist(), dtype=np.int64)
-        self._kern = False
+        self._state: np.ndarray | None = None
+        c = config
+        rec = np.zeros(1, dtype=SENSOR_RECORD)
+        r = rec[0]
+        if c.cutoff_hz is not None:
+            self._b, self._a = butterworth2(c.cutoff_hz, c.sample_hz)
+            r["b"], r["a"] = self._b, self._a
+        drift_a = math.exp(-1.0 / (c.sample_hz * c.pos_drift_tau))
+        r["drift_a"] = drift_a
+        r["drift_c"] = math.sqrt(1 - drift_a * drift_a) * c.pos_drift_std
+        r["has_drift"] = c.pos_drift_std > 0
+        stds = {"pos": c.pos_std, "vel": c.vel_std, "euler": c.euler_std, "rates": c.rates_std}
+        noise = [(3 * i, stds[ch]) for i, ch in enumerate(CHANNELS) if stds[ch] > 0]
+        r["n_noise"] = len(noise)
+        for k, (col, std) in enumerate(noise):
+            r["noise_col"][k] = col
+            r["noise_std"][k] = std
+        filt = c.filtered if c.cutoff_hz is not None else ()
+        fcols = [3 * CHANNELS.index(ch) + k for ch in CHANNELS if ch in filt for k in range(3)]
+        r["n_filt"] = len(fcols)
+        r["filt_col"][:len(fcols)] = fcols
+        rec.setflags(write=False)
+        self.record = rec
 
     @classmethod
     def ideal(cls) -> SensorModel:
@@ -234,38 +390,7 @@ class SensorModel:
             raise ValueError(f"unknown channel {channel!r}; allowed: {', '.join(CHANNELS)}")
         if self.config.cutoff_hz is None or channel not in self.config.filtered:
             return 1.0
-        # impulse response energy of the biquad
-        h = np.zeros(4000)
-        x = np.zeros(4000)
-        x[0] = 1.0
-        b, a = self._b, self._a
-        for k in range(4000):
-            h[k] = (b[0] * x[k] + (b[1] * x[k - 1] if k >= 1 else 0.0)
-                    + (b[2] * x[k - 2] if k >= 2 else 0.0)
-                    - (a[1] * h[k - 1] if k >= 1 else 0.0) - (a[2] * h[k - 2] if k >= 2 else 0.0))
-        return float(np.sqrt(np.sum(h * h)))
-
-    _FS_VIEWS = ("_scale", "_drift", "_z1", "_z2", "_euler_prev", "_euler_unwrapped")
-
-    def _views(self) -> None:
-        """The per-vehicle state attributes as views of the one block ``_fs``."""
-        fs, nf = self._fs, self._fcols.size
-        self._scale = fs[:, 0:1]
-        self._drift = fs[:, 1:4]
-        self._z1 = fs[:, 4:4 + nf]
-        self._z2 = fs[:, 4 + nf:4 + 2 * nf]
-        self._euler_prev = fs[:, 4 + 2 * nf:7 + 2 * nf]
-        self._euler_unwrapped = fs[:, 7 + 2 * nf:10 + 2 * nf]
-
-    def __getstate__(self) -> dict[str, Any]:
-        # a copy (pickle, deepcopy) would turn the views of _fs into arrays of their own: they
-        # are left out and made again from the copied _fs
-        return {k: v for k, v in self.__dict__.items() if k not in self._FS_VIEWS}
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__dict__.update(state)
-        if "_fs" in state:
-            self._views()
+        return math.sqrt(_impulse_energy(self._b, self._a, 4000))  # the biquad's energy
 
     def reset(self, n: int, seed: Any = None, noise_scale: np.ndarray | None = None,
               ids: np.ndarray | None = None) -> None:
@@ -283,11 +408,9 @@ class SensorModel:
         if ids is None:
             rows = np.arange(n)
         else:
-            if self.n != n or self._streams is None:
+            if self.n != n or self._state is None:
                 raise RuntimeError(f"SensorModel: a partial reset (ids) needs a full reset(n={n}, "
                                    "seed) first")
-            from quadsmc_gym.world.wind import check_ids
-
             rows = check_ids(ids, n)
         m = rows.size
         if noise_scale is None:
@@ -297,32 +420,22 @@ class SensorModel:
             if scale.shape != (m,) or not (np.isfinite(scale).all() and (scale >= 0).all()):
                 raise ValueError(f"noise_scale must be a finite (rows,) = ({m},) array >= 0, got "
                                  f"{noise_scale!r}")
-        streams = VehicleStreams.from_seed(seed, m) if m else None
-        c = self.config
-        if ids is None:
-            assert streams is not None
-            self.n = n
-            self._streams = streams
-            self._kern = kernels_enabled()
-            # every per-vehicle float of the model in one (N, 4 + 2 F + 6) block (one kernel
-            # argument); the attributes below are views of its columns
-            self._fs = np.zeros((n, 10 + 2 * self._fcols.size))
-            self._views()
-            self._scale[...] = scale[:, None]
-            self._drift[...] = c.pos_drift_std * self._scale * streams.normal(3)
-            self._ring = np.zeros((c.latency_ticks + 1, n, 12))
-            self._head = np.zeros(n, dtype=np.intp)  # per-row ring position
-            self._fresh = np.ones(n, dtype=bool)
-            self._all_rows = np.arange(n, dtype=np.int64)
-            self._log_u = np.ones((n, self._m_draw))  # the kernel's radius uniforms
-            return
         if m == 0:
             return
-        assert streams is not None and self._streams is not None
-        self._scale[rows] = scale[:, None]
-        self._drift[rows] = c.pos_drift_std * scale[:, None] * streams.normal(3)
-        self._streams.reseed(rows, streams)
-        self._fresh[rows] = True
+        streams = VehicleStreams.from_seed(seed, m)
+        if ids is None:
+            self.n = n
+            self._state = np.zeros(n, dtype=SENSOR_STATE)
+            self._ring = np.zeros((self.config.latency_ticks + 1, n, 12))
+            self._all_rows = np.arange(n, dtype=np.int64)
+        st = self._state
+        assert st is not None
+        drift0 = streams.normal(3)  # the drift starts in its stationary distribution
+        st["scale"][rows] = scale
+        st["drift"][rows] = self.config.pos_drift_std * scale[:, None] * drift0
+        st["key"][rows] = streams.keys
+        st["ctr"][rows] = streams.counters
+        st["fresh"][rows] = True
 
     def measure(self, state: State, ids: np.ndarray | None = None) -> State:
         """The estimate of ``state`` (truth) the controller sees: a new :class:`State`.
@@ -331,124 +444,29 @@ class SensorModel:
         N rows of which those are taken); the other rows' noise, filters and buffers do not
         move. Returns the estimate of the measured rows.
         """
-        if self._kern:
-            est = self._measure_kernel(state, ids)
-            if est is not None:
-                return est
-        return self._measure_numpy(state, ids)
-
-    def _measure_kernel(self, state: State, ids: np.ndarray | None) -> State | None:
-        """:meth:`measure` through the compiled kernel; None where the input needs the
-        reference path (other dtypes or shapes, wrong row counts: it raises the errors)."""
         n = self.n
-        assert n is not None and self._streams is not None
-        if ids is None:
-            rows = self._all_rows
-        else:
-            from quadsmc_gym.world.wind import check_ids
-
-            rows = check_ids(ids, n).astype(np.int64, copy=False)
+        if n is None or self._state is None:
+            raise RuntimeError("SensorModel.measure called before reset(n, seed)")
+        rows = self._all_rows if ids is None else check_ids(ids, n).astype(np.int64, copy=False)
         m = rows.shape[0]
-        sn = state.pos.shape[0] if isinstance(state.pos, np.ndarray) else -1
+        pos = state.pos
+        sn = pos.shape[0] if type(pos) is np.ndarray and pos.ndim == 2 else -1
         if sn != m and not (ids is not None and sn == n):
-            return None
+            raise ValueError(f"state has {state.n} vehicles, the sensor model was reset for "
+                             f"n = {n}" + ("" if ids is None else f" (measuring {m} rows)"))
         pick = ids is not None and sn == n and m != n
-        shape = (sn, 3)
-        pos, vel, euler, rates = state.pos, state.vel, state.euler, state.rates
-        for a in (pos, vel, euler, rates):
-            if type(a) is not np.ndarray or a.dtype is not _F64 or a.shape != shape:
-                return None
+        truth = [pos, state.vel, state.euler, state.rates]
+        for k, a in enumerate(truth):
+            if type(a) is not np.ndarray or a.dtype is not _F64 or a.shape != (sn, 3):
+                a = np.asarray(a, dtype=float)
+                if a.shape != (sn, 3):
+                    raise ValueError(f"state.{CHANNELS[k]} must have shape ({sn}, 3), got "
+                                     f"{a.shape}")
+                truth[k] = a
         motors = np.array(state.motors, dtype=float, copy=True)
         if pick:
             motors = motors[rows]
-        st = self._streams
-        lu = self._log_u[:m]
-        if self._n_draw:
-            _ks.radius_uniforms(st.keys, st.counters, rows, lu)
-            np.log(lu, out=lu)  # numpy's log, as in the reference (kernels.streams)
         out = np.empty((4, m, 3))
-        asc = np.ascontiguousarray
-        _kw.sensor_measure(asc(pos), asc(vel), asc(euler), asc(rates), rows, pick, st.keys,
-                           st.counters, lu, self._fs, self._ring, self._head, self._fresh,
-                           self._kcfg, self._kicfg, out)
+        sensor_measure(self.record, self._state, self._ring, truth[0], truth[1], truth[2],
+                       truth[3], rows, pick, out)
         return _new_state(state.t, out[0], out[1], out[2], out[3], motors)
-
-    def _measure_numpy(self, state: State, ids: np.ndarray | None = None) -> State:
-        """:meth:`measure`, the vectorised numpy reference."""
-        if self._streams is None or self.n is None:
-            raise RuntimeError("SensorModel.measure called before reset(n, seed)")
-        if ids is None:
-            rows: Any = slice(None)
-            m = self.n
-        else:
-            from quadsmc_gym.world.wind import check_ids
-
-            rows = check_ids(ids, self.n)
-            m = rows.size
-        if state.n != m and not (ids is not None and state.n == self.n):
-            raise ValueError(f"state has {state.n} vehicles, the sensor model was reset for "
-                             f"n = {self.n}" + ("" if ids is None else f" (measuring {m} rows)"))
-        pick = ids is not None and state.n == self.n and m != self.n
-        c = self.config
-        x = np.concatenate([state.pos, state.vel, state.euler, state.rates], axis=1)
-        x = x.astype(float, copy=False)
-        motors = np.array(state.motors, dtype=float, copy=True)
-        if pick:
-            x, motors = x[rows], motors[rows]
-        fresh = self._fresh[rows]
-        any_fresh = bool(fresh.any())
-        drift = self._drift[rows]
-        if self._n_draw:
-            z = self._streams.normal(self._n_draw, rows=None if ids is None else rows)
-            z *= self._scale[rows]
-            k = 0
-            if c.pos_drift_std > 0:
-                a = self._drift_a
-                z[:, 0:3] *= math.sqrt(1 - a * a) * c.pos_drift_std
-                drift *= a
-                drift += z[:, 0:3]
-                self._drift[rows] = drift
-                k = 3
-            x[:, 0:3] += drift
-            for cols, std in self._noise:
-                zz = z[:, k:k + 3]
-                zz *= std
-                x[:, cols] += zz
-                k += 3
-        else:
-            x[:, 0:3] += drift
-        # unwrap the angles so that the filter never sees a 2 pi jump
-        euler = x[:, 6:9].copy()
-        unwrapped = self._euler_unwrapped[rows] + _wrap(euler - self._euler_prev[rows])
-        if any_fresh:
-            unwrapped[fresh] = euler[fresh]
-        self._euler_prev[rows] = euler
-        self._euler_unwrapped[rows] = unwrapped
-        x[:, 6:9] = unwrapped
-        if self._fcols.size:
-            b, a = self._b, self._a
-            xf = x[:, self._fcols]
-            z1, z2 = self._z1[rows], self._z2[rows]
-            if any_fresh:  # steady state at a row's first sample
-                z1[fresh] = (1.0 - b[0]) * xf[fresh]
-                z2[fresh] = (b[2] - a[2]) * xf[fresh]
-            y = b[0] * xf + z1
-            self._z1[rows] = b[1] * xf - a[1] * y + z2
-            self._z2[rows] = b[2] * xf - a[2] * y
-            x[:, self._fcols] = y
-        x[:, 6:9] = _wrap(x[:, 6:9])
-        ring = self._ring
-        L = ring.shape[0]
-        if L == 1:
-            out = x
-        else:
-            idx = np.arange(self.n)[rows]
-            head = (self._head[rows] + 1) % L
-            self._head[rows] = head
-            ring[head, idx] = x
-            if any_fresh:  # until a row's buffer has filled, its oldest is repeated
-                ring[:, idx[fresh]] = x[fresh]
-            out = ring[(head + 1) % L, idx]
-        self._fresh[rows] = False
-        return State(t=state.t, pos=out[:, 0:3].copy(), vel=out[:, 3:6].copy(),
-                     euler=out[:, 6:9].copy(), rates=out[:, 9:12].copy(), motors=motors)

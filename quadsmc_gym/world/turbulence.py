@@ -52,12 +52,18 @@ itself, so its mean at the vehicle's own centre vanishes; what the vehicle feels
 near the floor is the re-ingested turbulence (the ``low_gain`` term) and the ground effect on
 thrust (:func:`quadsmc_gym.world.aero.ground_effect_factor`).
 
-**Implementation.** :meth:`ChamberTurbulence.velocity` runs the compiled kernels of
-:mod:`quadsmc_gym.kernels.world` (three phases around numpy's ``exp``, ``tanh`` and ``log``, so
-that the numbers are bit-identical to the numpy code; a few microseconds per call at N = 1), or
-the vectorised numpy methods below when ``QUADSMC_KERNELS=numpy`` was set at :meth:`reset`.
-Unusual inputs (other dtypes, lists, non-finite values, time going backwards) always take the
-numpy path, which raises the errors. The parameters are read at every call on both paths.
+**Implementation.** The per-vehicle arithmetic is written once, as compiled functions:
+:func:`turbulence_point` (mean flow, intensities and time constants at one point) and
+:func:`turbulence_velocity` (the whole call: validation, clocks, OU steps with the vehicle's own
+streams, the sum). Parameters travel as one :data:`TURB_RECORD`, the per-vehicle state (OU
+states, stream keys and counters, clocks) as an (N,) :data:`TURB_STATE` array. Bad input
+(non-finite positions or times, time going backwards) raises ValueError before any state moves.
+The analytic methods (:meth:`ChamberTurbulence.mean_flow`, ``room_intensity``, the time
+constants) call :func:`turbulence_point` too.
+
+**Fan + turbulence.** ``fan + ChamberTurbulence(jet=fan)`` (the wind scenarios) is one compiled
+pass: the turbulence evaluates the jet anyway, and :meth:`ChamberTurbulence.velocity_after`
+returns ``0 + fan + turbulence`` (the numbers of the field-by-field sum, bit for bit).
 """
 
 from __future__ import annotations
@@ -68,20 +74,167 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from quadsmc_gym.kernels import kernels_enabled
-from quadsmc_gym.kernels import world as _kw
-from quadsmc_gym.random_streams import VehicleStreams
+from quadsmc_gym.jit import inline, njit
+from quadsmc_gym.random_streams import VehicleStreams, normals
 from quadsmc_gym.vehicle import S500
 from quadsmc_gym.world.aero import AIR_DENSITY
 from quadsmc_gym.world.chamber import CHAMBER, Chamber
-from quadsmc_gym.world.fan import FanJet
-from quadsmc_gym.world.wind import WindField, check_ids, check_pos, check_time, kernel_times
+from quadsmc_gym.world.fan import FAN_RECORD, FanJet, fan_point, fan_switch
+from quadsmc_gym.world.wind import (
+    Time,
+    WindField,
+    as_pos,
+    as_times,
+    check_ids,
+    check_pos,
+    check_time,
+    npmax,
+    npmin,
+)
 
-__all__ = ["ChamberTurbulence", "OrnsteinUhlenbeck", "induced_velocity"]
+__all__ = ["TURB_RECORD", "TURB_STATE", "ChamberTurbulence", "induced_velocity",
+           "turbulence_point", "turbulence_velocity"]
+
+TURB_RECORD = np.dtype([
+    ("sigma", np.float64),                  # room rms per axis, m/s
+    ("length_scale", np.float64),           # room L, m
+    ("min_convection_speed", np.float64),   # floor of V, m/s
+    ("wall_gain", np.float64),
+    ("wall_scale", np.float64),             # m
+    ("low_gain", np.float64),
+    ("low_altitude", np.float64),           # m
+    ("jet_intensity", np.float64),          # sigma_jet / |U_jet|
+    ("jet_length_scale", np.float64),       # m
+    ("recirculation", np.bool_),
+    ("recirculation_speed", np.float64),    # U_rec, m/s
+    ("recirculation_layer", np.float64),    # b, m
+    ("half_extents", np.float64, (2,)),     # chamber half length x, half width y, m
+    ("height", np.float64),                 # chamber height, m
+    ("has_jet", np.bool_),
+], align=True)
+"""The parameters of one :class:`ChamberTurbulence` as the compiled functions read them."""
+
+TURB_STATE = np.dtype([
+    ("xi_room", np.float64, (3,)),   # unit-variance OU state of the room turbulence
+    ("xi_jet", np.float64, (3,)),    # ... of the jet turbulence
+    ("key_room", np.uint64),         # the room stream's key and counter (random_streams)
+    ("ctr_room", np.uint64),
+    ("key_jet", np.uint64),
+    ("ctr_jet", np.uint64),
+    ("t_last", np.float64),          # the vehicle's clock at its last call, s (NaN: fresh)
+], align=True)
+"""The per-vehicle state of :class:`ChamberTurbulence`, one record per vehicle."""
 
 
-_F64 = np.dtype(np.float64)
-_NO_FAN = np.zeros(len(_kw.FAN_PARAMS))
+@inline
+def turbulence_point(p0, p1, p2, t, f, fan):  # type: ignore[no-untyped-def]
+    """At the point (p0, p1, p2) (NED, m), time t (s), turbulence record ``f`` and fan record
+    ``fan`` (read only with ``f.has_jet``): (vertical mean flow m_z (m/s), room rms
+    sigma_room (m/s), jet rms sigma_jet (m/s), room time constant tau_room (s), jet time
+    constant tau_jet (s), the jet's velocity v0, v1, v2 (NED, m/s))."""
+    hx = f.half_extents[0]
+    hy = f.half_extents[1]
+    mz = 0.0
+    if f.recirculation:  # upward wall layer: -U_rec exp(-d_side / b)
+        d = npmax(npmin(hx - abs(p0), hy - abs(p1)), 0.0)
+        mz = -f.recirculation_speed * math.exp(-d / f.recirculation_layer)
+    # room intensity: grows near the side walls / ceiling and below low_altitude
+    dw = npmin(npmin(npmin(npmin(hx - p0, hx + p0), hy - p1), hy + p1), f.height + p2)
+    wall = math.exp(-npmax(dw, 0.0) / f.wall_scale)
+    low = npmax(1.0 - npmax(-p2, 0.0) / f.low_altitude, 0.0)
+    s_room = f.sigma * (1.0 + f.wall_gain * wall + f.low_gain * low)
+    vmin = f.min_convection_speed
+    tau_room = f.length_scale / npmax(abs(mz), vmin)  # the recirculation is vertical
+    v0 = v1 = v2 = 0.0
+    u_jet = 0.0
+    if f.has_jet:
+        s = fan_switch(t, fan)
+        if s != 0.0:
+            v0, v1, v2 = fan_point(p0, p1, p2, fan)
+            v0 *= s
+            v1 *= s
+            v2 *= s
+        u_jet = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+    tau_jet = f.jet_length_scale / npmax(u_jet, vmin)
+    return mz, s_room, f.jet_intensity * u_jet, tau_room, tau_jet, v0, v1, v2
+
+
+@inline
+def _ou_step(xi, a, z):  # type: ignore[no-untyped-def]
+    """xi (3,) <- a xi + sqrt(1 - a^2) z[0:3]: the exact OU transition (unit variance)."""
+    s = math.sqrt(npmax(1.0 - a * a, 0.0))
+    xi[0] = a * xi[0] + s * z[0]
+    xi[1] = a * xi[1] + s * z[1]
+    xi[2] = a * xi[2] + s * z[2]
+
+
+@njit
+def turbulence_velocity(rec, fan, state, pos, times, t, add_fan,
+                        out):  # type: ignore[no-untyped-def]
+    """:meth:`ChamberTurbulence.velocity` into out (N, 3), NED m/s: turbulence record array
+    ``rec`` (1,), fan record array ``fan`` (1,), per-vehicle ``state`` (N,) TURB_STATE,
+    positions pos (N, 3) NED m, times (N,) s or (empty) ``t`` for all. ``add_fan``: out =
+    0 + jet velocity + turbulence. Returns (code, row): code 0 ok, 1 bad position, 2 bad time,
+    3 time went backwards; on an error nothing was changed."""
+    f = rec[0]
+    fr = fan[0]
+    n = pos.shape[0]
+    per_row = times.shape[0] > 0
+    for i in range(n):
+        if not (math.isfinite(pos[i, 0]) and math.isfinite(pos[i, 1])
+                and math.isfinite(pos[i, 2])):
+            return 1, i
+        if per_row and not math.isfinite(times[i]):
+            return 2, i
+    for i in range(n):
+        if (times[i] if per_row else t) - state[i].t_last < 0.0:
+            return 3, i
+    z = np.empty(4)  # one Box-Muller draw: normals 0, 1, 2 used (the last sine unused)
+    for i in range(n):
+        s = state[i]
+        ti = times[i] if per_row else t
+        mz, s_room, s_jet, tau_room, tau_jet, v0, v1, v2 = turbulence_point(
+            pos[i, 0], pos[i, 1], pos[i, 2], ti, f, fr)
+        dt = ti - s.t_last  # NaN on a vehicle's first call after its reset: no step
+        s.t_last = ti
+        if dt > 0.0:
+            normals(s.key_room, s.ctr_room, z)
+            s.ctr_room += np.uint64(4)
+            _ou_step(s.xi_room, math.exp(-dt / tau_room), z)
+            if f.has_jet:
+                normals(s.key_jet, s.ctr_jet, z)
+                s.ctr_jet += np.uint64(4)
+                _ou_step(s.xi_jet, math.exp(-dt / tau_jet), z)
+        o0 = 0.0 + s_room * s.xi_room[0]
+        o1 = 0.0 + s_room * s.xi_room[1]
+        o2 = mz + s_room * s.xi_room[2]
+        if f.has_jet:
+            o0 += s_jet * s.xi_jet[0]
+            o1 += s_jet * s.xi_jet[1]
+            o2 += s_jet * s.xi_jet[2]
+            if add_fan:
+                o0 = (0.0 + v0) + o0
+                o1 = (0.0 + v1) + o1
+                o2 = (0.0 + v2) + o2
+        out[i, 0] = o0
+        out[i, 1] = o1
+        out[i, 2] = o2
+    return 0, -1
+
+
+@njit
+def _turbulence_terms(rec, fan, pos, times, t, out):  # type: ignore[no-untyped-def]
+    """out[:, i] = :func:`turbulence_point`'s first five terms at pos[i] (times as above)."""
+    f = rec[0]
+    fr = fan[0]
+    per_row = times.shape[0] > 0
+    for i in range(pos.shape[0]):
+        r = turbulence_point(pos[i, 0], pos[i, 1], pos[i, 2], times[i] if per_row else t, f, fr)
+        for k in range(5):
+            out[k, i] = r[k]
+
+
+_NO_FAN = np.zeros(1, dtype=FAN_RECORD)
 
 
 def induced_velocity(thrust: float, rotor_radius: float = 0.127, n_rotors: int = 4,
@@ -93,44 +246,6 @@ def induced_velocity(thrust: float, rotor_radius: float = 0.127, n_rotors: int =
         raise ValueError(f"need rotor_radius > 0 and n_rotors >= 1, got {rotor_radius}, "
                          f"{n_rotors}")
     return math.sqrt(thrust / (2.0 * rho * n_rotors * math.pi * rotor_radius**2))
-
-
-class OrnsteinUhlenbeck:
-    """Unit-variance OU processes, shape (N, 3), advanced exactly over any step.
-
-    ``advance(dt, tau)`` maps xi to ``a xi + sqrt(1 - a^2) n`` with ``a = exp(-dt / tau)``: the
-    exact transition of ``d xi = -xi / tau dt + sqrt(2 / tau) dW``, stationary N(0, 1). Row i
-    draws its ``n`` from stream i of ``rng`` (any seed :class:`VehicleStreams` takes: a
-    ``Generator`` or an int is turned into N per-vehicle streams).
-    """
-
-    def __init__(self, n: int, rng: Any) -> None:
-        self.streams = VehicleStreams.from_seed(rng, n)
-        self.xi = self.streams.normal(3)  # start in the stationary distribution
-
-    def advance(self, dt: float | np.ndarray, tau: np.ndarray,
-                rows: np.ndarray | None = None) -> np.ndarray:
-        """Advance by ``dt`` [s, scalar or (N,)] with time constants ``tau`` (N,) [s]; only the
-        rows of the bool mask ``rows`` (None: all) move and draw. Returns xi (N, 3)."""
-        a = np.exp(-dt / np.asarray(tau, dtype=float))
-        if a.shape != self.xi.shape[:1]:
-            a = np.broadcast_to(a, self.xi.shape[:1])
-        if rows is None:
-            noise = self.streams.normal(3)
-            self.xi = a[:, None] * self.xi + np.sqrt(np.maximum(1.0 - a * a, 0.0))[:, None] * noise
-            return self.xi
-        idx = np.flatnonzero(rows)
-        noise = self.streams.normal(3, rows=idx)
-        ai = a[idx]
-        self.xi[idx] = (ai[:, None] * self.xi[idx]
-                        + np.sqrt(np.maximum(1.0 - ai * ai, 0.0))[:, None] * noise)
-        return self.xi
-
-    def reset_rows(self, ids: np.ndarray, streams: VehicleStreams) -> None:
-        """Restart rows ``ids`` on ``streams`` (len(ids) rows) with a fresh stationary xi."""
-        fresh = streams.copy()
-        self.xi[ids] = fresh.normal(3)
-        self.streams.reseed(ids, fresh)
 
 
 def _positive(owner: str, name: str, v: float, allow_zero: bool = True) -> None:
@@ -180,12 +295,7 @@ class ChamberTurbulence(WindField):
     chamber: Chamber = CHAMBER
     vehicle_streams: ClassVar[bool] = True
     _n: int | None = field(default=None, init=False, repr=False)
-    _room: OrnsteinUhlenbeck | None = field(default=None, init=False, repr=False)
-    _jet: OrnsteinUhlenbeck | None = field(default=None, init=False, repr=False)
-    _t_last: np.ndarray | None = field(default=None, init=False, repr=False)  # (N,), NaN: fresh
-    _t_common: float | None = field(default=None, init=False, repr=False)  # shared last t
-    _kern: bool = field(default=False, init=False, repr=False)  # the kernels (set at reset)
-    _kp: tuple[Any, ...] | None = field(default=None, init=False, repr=False)  # kernel plan
+    _state: np.ndarray | None = field(default=None, init=False, repr=False)  # (N,) TURB_STATE
 
     def __post_init__(self) -> None:
         o = "ChamberTurbulence"
@@ -197,42 +307,32 @@ class ChamberTurbulence(WindField):
         if self.jet is not None and not isinstance(self.jet, FanJet):
             raise ValueError(f"{o}.jet must be a FanJet or None, got {self.jet!r}")
 
-    def __getstate__(self) -> dict[str, Any]:
-        # the kernel plan holds views of the work block: a copy (pickle, deepcopy) rebuilds it
-        state = dict(self.__dict__)
-        state["_kp"] = None
-        return state
-
     def __setattr__(self, name: str, value: Any) -> None:
         object.__setattr__(self, name, value)
-        if not name.startswith("_"):  # a parameter changed: rebuild the kernels' plan
-            object.__setattr__(self, "_kp", None)
+        if not name.startswith("_"):  # a parameter changed: the record is rebuilt on next use
+            self.__dict__.pop("_rec", None)
 
-    def _kernel_plan(self) -> tuple[Any, ...]:
-        """The kernels' parameter vectors and the views of the work block that numpy's ufuncs
-        run on: (turbulence parameters (layout ``quadsmc_gym.kernels.world.TURB_PARAMS``, each
-        entry as the numpy methods compute it), the fan's, the exp rows, the tanh rows or None,
-        the OU exp rows, the log rows). Cached until a parameter is set or the field reset."""
-        hx, hy = self.chamber.half_extents
-        fan = self.jet
-        v = {"sigma": self.sigma, "length_scale": self.length_scale,
-             "min_convection_speed": self.min_convection_speed,
-             "wall_gain": self.wall_gain, "wall_scale": self.wall_scale,
-             "low_gain": self.low_gain, "low_altitude": self.low_altitude,
-             "jet_intensity": self.jet_intensity, "jet_length_scale": self.jet_length_scale,
-             "recirculation": float(bool(self.recirculation)),
-             "recirculation_speed": self.recirculation_speed,
-             "recirculation_layer": self.recirculation_layer, "hx": hx, "hy": hy,
-             "height": self.chamber.height, "has_jet": float(fan is not None)}
-        tp = np.array([float(v[k]) for k in _kw.TURB_PARAMS], dtype=np.float64)
-        w = self._work
-        j = fan is not None
-        plan = (tp, fan._kernel_params if j else _NO_FAN,
-                w[_kw.TW_EXP:_kw.TW_EXP + (3 if j else 2)],
-                w[_kw.TW_FAN + 1:_kw.TW_FAN + 7] if j and fan.chamber is not None else None,
-                w[_kw.TW_A:_kw.TW_A + (2 if j else 1)], w[_kw.TW_LOG:_kw.TW_LOG + (4 if j else 2)])
-        object.__setattr__(self, "_kp", plan)
-        return plan
+    @property
+    def record(self) -> np.ndarray:
+        """The parameters as a (1,) :data:`TURB_RECORD` array (rebuilt when one is set)."""
+        rec = self.__dict__.get("_rec")
+        if rec is None:
+            rec = np.zeros(1, dtype=TURB_RECORD)
+            r = rec[0]
+            for name in ("sigma", "length_scale", "min_convection_speed", "wall_gain",
+                         "wall_scale", "low_gain", "low_altitude", "jet_intensity",
+                         "jet_length_scale", "recirculation_layer"):
+                r[name] = getattr(self, name)
+            r["recirculation"] = bool(self.recirculation)
+            r["recirculation_speed"] = self.recirculation_speed
+            r["half_extents"] = self.chamber.half_extents
+            r["height"] = self.chamber.height
+            r["has_jet"] = self.jet is not None
+            self.__dict__["_rec"] = rec
+        return rec
+
+    def _fan_record(self) -> np.ndarray:
+        return self.jet.record if self.jet is not None else _NO_FAN
 
     # ------------------------------------------------------------------ deterministic parts
     @property
@@ -243,177 +343,93 @@ class ChamberTurbulence(WindField):
         perimeter = 2.0 * (self.chamber.length_x + self.chamber.width_y)
         return q / (perimeter * self.recirculation_layer)
 
+    def _terms(self, t: Time, pos: np.ndarray) -> np.ndarray:
+        """(5, N) compiled :func:`turbulence_point` terms: m_z, sigma_room, sigma_jet, tau_room,
+        tau_jet."""
+        p = check_pos(pos)
+        tf, tt = as_times(t, p.shape[0])
+        out = np.empty((5, p.shape[0]))
+        _turbulence_terms(self.record, self._fan_record(), p, tt, tf, out)
+        return out
+
     def mean_flow(self, pos: np.ndarray) -> np.ndarray:
         """Recirculation mean flow m(p) (N, 3), NED m/s (zero if recirculation is off)."""
-        return self._mean_flow(check_pos(pos))
-
-    def _mean_flow(self, p: np.ndarray) -> np.ndarray:
-        out = np.zeros_like(p)
-        if self.recirculation:
-            d = np.maximum(self.chamber.side_wall_distance(p), 0.0)
-            out[:, 2] = -self.recirculation_speed * np.exp(-d / self.recirculation_layer)
+        mz = self._terms(0.0, pos)[0]
+        out = np.zeros((mz.shape[0], 3))
+        out[:, 2] = mz
         return out
 
     def room_intensity(self, pos: np.ndarray) -> np.ndarray:
         """sigma_room(p), m/s rms per axis, (N,)."""
-        return self._room_intensity(check_pos(pos))
-
-    def _room_intensity(self, p: np.ndarray) -> np.ndarray:
-        dist = self.chamber.surface_distances(p)
-        d_wall = np.maximum(np.min(dist[:, [0, 1, 2, 3, 5]], axis=1), 0.0)  # sides + ceiling
-        h = np.maximum(self.chamber.altitude(p), 0.0)
-        low = np.maximum(1.0 - h / self.low_altitude, 0.0)
-        return self.sigma * (1.0 + self.wall_gain * np.exp(-d_wall / self.wall_scale)
-                             + self.low_gain * low)
-
-    def _jet_speed(self, t: float | np.ndarray, p: np.ndarray) -> np.ndarray:
-        if self.jet is None:
-            return np.zeros(p.shape[0])
-        return np.linalg.norm(self.jet.velocity(t, p), axis=1)
+        return self._terms(0.0, pos)[1]
 
     def jet_intensity_at(self, t: float | np.ndarray, pos: np.ndarray) -> np.ndarray:
         """sigma_jet(p), m/s rms per axis, (N,)."""
-        return self.jet_intensity * self._jet_speed(check_time(t), check_pos(pos))
+        return self._terms(t, pos)[2]
 
     def room_time_constant(self, pos: np.ndarray) -> np.ndarray:
         """tau_room = L / max(V_min, |m(p)|), s, (N,)."""
-        v = np.linalg.norm(self.mean_flow(pos), axis=1)
-        return self.length_scale / np.maximum(v, self.min_convection_speed)
+        return self._terms(0.0, pos)[3]
 
     def jet_time_constant(self, t: float | np.ndarray, pos: np.ndarray) -> np.ndarray:
         """tau_jet = L_jet / max(V_min, |U_jet(p)|), s, (N,)."""
-        v = self._jet_speed(check_time(t), check_pos(pos))
-        return self.jet_length_scale / np.maximum(v, self.min_convection_speed)
+        return self._terms(t, pos)[4]
 
     # ------------------------------------------------------------------ WindField
     def reset(self, n: int, seed: Any = None, ids: np.ndarray | None = None) -> None:
         """Restart all ``n`` rows (``ids=None``) or only rows ``ids`` (the others untouched):
-        per-vehicle streams from ``seed`` (one per reset row; an int seeds them all), fresh
-        stationary xi, and the row's clock restarts (its next call does not advance it)."""
+        per-vehicle streams from ``seed`` (one per reset row; an int seeds them all; room and
+        jet are children 0 and 1), fresh stationary xi, and the row's clock restarts (its next
+        call does not advance it)."""
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
             raise ValueError(f"n = {n!r} must be a positive integer")
+        n = int(n)
         if ids is None:
-            streams = VehicleStreams.from_seed(seed, int(n))
-            self._n = int(n)
-            self._room = OrnsteinUhlenbeck(self._n, streams.spawn(0))
-            self._jet = OrnsteinUhlenbeck(self._n, streams.spawn(1))
-            self._t_last = np.full(self._n, np.nan)
-            self._t_common = math.nan  # every row fresh
-            self._kern = kernels_enabled()
-            # the kernels' work block (quadsmc_gym.kernels.world.TW_ROWS) and flags
-            self._work = np.zeros((_kw.TW_ROWS, self._n))
-            self._flags = np.zeros(4, dtype=np.int64)
-            self._kp = None
-            return
-        if self._room is None or self._jet is None or self._t_last is None or self._n != n:
-            raise RuntimeError("ChamberTurbulence: a partial reset (ids) needs a full "
-                               f"reset(n={n}, seed) first")
-        rows = check_ids(ids, self._n)
-        if rows.size == 0:
-            return
+            rows = np.arange(n)
+            self._n = n
+            self._state = np.zeros(n, dtype=TURB_STATE)
+        else:
+            if self._state is None or self._n != n:
+                raise RuntimeError("ChamberTurbulence: a partial reset (ids) needs a full "
+                                   f"reset(n={n}, seed) first")
+            rows = check_ids(ids, n)
+            if rows.size == 0:
+                return
         streams = VehicleStreams.from_seed(seed, rows.size)
-        self._room.reset_rows(rows, streams.spawn(0))
-        self._jet.reset_rows(rows, streams.spawn(1))
-        self._t_last[rows] = np.nan
-        self._t_common = math.nan if rows.size == self._n else None
+        st = self._state
+        for name, child in (("room", 0), ("jet", 1)):
+            s = streams.spawn(child)
+            st[f"xi_{name}"][rows] = s.normal(3)  # start in the stationary distribution
+            st[f"key_{name}"][rows] = s.keys
+            st[f"ctr_{name}"][rows] = s.counters
+        st["t_last"][rows] = np.nan
 
     def velocity(self, t: float | np.ndarray, pos: np.ndarray) -> np.ndarray:
-        if self._kern:
-            v = self._velocity_kernel(t, pos)
-            if v is not None:
-                return v
-        return self._velocity_numpy(t, pos)
+        return self._velocity(t, pos, False)
 
-    def _velocity_kernel(self, t: float | np.ndarray, pos: np.ndarray,
-                         add_fan: bool = False) -> np.ndarray | None:
-        """:meth:`velocity` through the kernels; None where the call needs the numpy path
-        (unusual or bad input: it raises the errors, no state was touched). ``add_fan`` (with
-        a jet): return ``0 + jet.velocity(t, pos) + velocity(t, pos)``, the numbers of
-        ``jet + self`` (:class:`~quadsmc_gym.world.wind.SumField`), from the jet evaluation
-        the turbulence makes anyway."""
-        n = self._n
-        room, jet = self._room, self._jet
-        if (type(pos) is not np.ndarray or pos.dtype is not _F64 or pos.shape != (n, 3)
-                or room is None or jet is None or self._t_last is None):
+    def velocity_after(self, other: WindField, t: Time, pos: np.ndarray) -> np.ndarray | None:
+        """``0 + jet.velocity(t, pos) + self.velocity(t, pos)`` in one pass when ``other`` is
+        this field's own jet (a plain :class:`FanJet`); else None."""
+        if other is not self.jet or type(other) is not FanJet:
             return None
-        times = kernel_times(t, n)
-        if times is None:
-            return None
-        tf, tt = times
-        plan = self._kp if self._kp is not None else self._kernel_plan()
-        tp, fp, e, th, a, lu = plan
-        common = self._t_common
-        per_row = common is None or tt.shape[0] > 0
-        p = pos if pos.flags.c_contiguous else np.ascontiguousarray(pos)
-        w, flags = self._work, self._flags
-        rs, js = room.streams, jet.streams
-        _kw.turb_prep(p, tt, tf, per_row, math.nan if common is None else common, self._t_last,
-                      tp, fp, rs.keys, rs.counters, js.keys, js.counters, w, flags)
-        code, _, moving, same = flags.tolist()
-        if code != 0:
-            return None  # the numpy path raises (bad position or time, time going back)
-        # (straight into __dict__: __setattr__ is the parameters' cache invalidation)
-        self.__dict__["_t_common"] = ((tf if not tt.shape[0] else float(tt[0])) if same
-                                      else None)
-        np.exp(e, out=e)
-        if th is not None:
-            np.tanh(th, out=th)
-        _kw.turb_mid(p, tp, fp, w)
-        advance = moving > 0
-        if advance:
-            np.exp(a, out=a)
-            np.log(lu, out=lu)
-        out = np.empty((n, 3))
-        _kw.turb_finish(tp, w, room.xi, rs.keys, rs.counters, jet.xi, js.keys, js.counters,
-                        advance, add_fan, out)
-        return out
+        return self._velocity(t, pos, True)
 
-    def _velocity_numpy(self, t: float | np.ndarray, pos: np.ndarray) -> np.ndarray:
-        """:meth:`velocity`, the vectorised numpy reference."""
-        p = check_pos(pos)
-        if self._room is None or self._jet is None or self._t_last is None:
+    def _velocity(self, t: Time, pos: np.ndarray, add_fan: bool) -> np.ndarray:
+        st = self._state
+        if st is None:
             raise RuntimeError("ChamberTurbulence.velocity called before reset(n, seed)")
-        if p.shape[0] != self._n:
-            raise ValueError(f"positions have {p.shape[0]} rows, the field was reset for "
-                             f"n = {self._n}")
-        t = check_time(t, self._n)
-        mean = self._mean_flow(p)
-        u_jet = self._jet_speed(t, p) if self.jet is not None else None
-        # the time step of every row: a float while every row shares its clock (the common
-        # case), else per row; NaN on a row's first call after its reset (no advance)
-        common = self._t_common
-        if common is not None and not isinstance(t, np.ndarray):
-            dt: float | np.ndarray = t - common if not math.isnan(common) else math.nan
-            if dt < 0.0:
-                raise ValueError(f"time went backwards: t = {t} after {common}; t must be "
-                                 "non-decreasing between resets")
-            moving: np.ndarray | None = None
-            advance = dt > 0.0
-            self._t_common = t
-            self._t_last[...] = t
-        else:
-            tt = t if isinstance(t, np.ndarray) else np.full(self._n, t)
-            dt = tt - self._t_last
-            back = dt < 0.0
-            if back.any():
-                k = int(np.argmax(back))
-                raise ValueError(f"time went backwards: t = {tt[k]} after {self._t_last[k]} "
-                                 f"(row {k}); t must be non-decreasing between resets")
-            mv = dt > 0.0
-            advance = bool(mv.any())
-            moving = None if mv.all() else mv
-            if moving is not None:
-                dt = np.where(mv, dt, 0.0)
-            self._t_last = np.array(tt, dtype=float)
-            self._t_common = float(tt[0]) if (tt == tt[0]).all() else None
-        if advance:
-            # the recirculation is vertical: |m| = |m_z|
-            v_room = np.maximum(np.abs(mean[:, 2]), self.min_convection_speed)
-            self._room.advance(dt, self.length_scale / v_room, moving)
-            if u_jet is not None:
-                v_jet = np.maximum(u_jet, self.min_convection_speed)
-                self._jet.advance(dt, self.jet_length_scale / v_jet, moving)
-        out = mean + self._room_intensity(p)[:, None] * self._room.xi
-        if u_jet is not None:
-            out += (self.jet_intensity * u_jet)[:, None] * self._jet.xi
+        p = as_pos(pos)
+        n = p.shape[0]
+        if n != self._n:
+            raise ValueError(f"positions have {n} rows, the field was reset for n = {self._n}")
+        tf, tt = as_times(t, n)
+        out = np.empty((n, 3))
+        code, row = turbulence_velocity(self.record, self._fan_record(), st, p, tt, tf, add_fan,
+                                        out)
+        if code:
+            check_pos(p)
+            check_time(t, n)
+            tr = float(tt[row]) if tt.shape[0] else tf
+            raise ValueError(f"time went backwards: t = {tr} after {st['t_last'][row]} (row "
+                             f"{row}); t must be non-decreasing between resets")
         return out

@@ -34,12 +34,12 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from quadsmc_gym.kernels import kernels_enabled
-from quadsmc_gym.kernels import world as _kw
+from quadsmc_gym.jit import inline, njit
 from quadsmc_gym.random_streams import VehicleStreams
 
-__all__ = ["Constant", "Gust", "NoWind", "Sinusoid", "SumField", "WindField", "check_ids",
-           "check_pos", "check_time", "reset_field", "supports_partial_reset"]
+__all__ = ["Constant", "Gust", "NoWind", "Sinusoid", "SumField", "WindField", "as_pos",
+           "as_times", "check_ids", "check_pos", "check_time", "npmax", "npmin", "reset_field",
+           "supports_partial_reset"]
 
 _F64 = np.dtype(np.float64)
 
@@ -69,6 +69,13 @@ class WindField:
         ``pos`` (N, 3)."""
         raise NotImplementedError
 
+    def velocity_after(self, other: WindField, t: Time, pos: np.ndarray) -> np.ndarray | None:
+        """``other.velocity(t, pos) + self.velocity(t, pos)`` (0 + other + self, in that order)
+        in one pass, where this field can make it cheaper than the two calls (e.g. turbulence
+        that evaluates its fan jet anyway); None: it cannot. :class:`SumField` of two fields
+        asks its second field."""
+        return None
+
     def __add__(self, other: WindField) -> SumField:
         if not isinstance(other, WindField):
             return NotImplemented
@@ -78,16 +85,54 @@ class WindField:
 _NO_TIMES = np.zeros(0)
 
 
-def kernel_times(t: Any, n: int) -> tuple[float, np.ndarray] | None:
-    """A wind field's time argument as the compiled kernels take it: ``(t, empty)`` for one
-    finite clock (s), ``(0.0, t)`` for a float64 (n,) array of per-vehicle clocks; None for
-    anything else (the caller then takes the numpy path, which validates and raises)."""
-    if isinstance(t, float) or type(t) is int:
+@inline
+def npmax(a, b):  # type: ignore[no-untyped-def]
+    """``np.maximum`` of two floats (NaN propagates; equal values give b)."""
+    if a != a:
+        return a
+    return a if a > b else b
+
+
+@inline
+def npmin(a, b):  # type: ignore[no-untyped-def]
+    """``np.minimum`` of two floats (NaN propagates; equal values give b)."""
+    if a != a:
+        return a
+    return a if a < b else b
+
+
+@njit
+def _all_finite(a):  # type: ignore[no-untyped-def]
+    """``np.isfinite(a).all()`` of a 2-D float64 array."""
+    for i in range(a.shape[0]):
+        for j in range(a.shape[1]):
+            if not math.isfinite(a[i, j]):
+                return False
+    return True
+
+
+def as_pos(pos: Any) -> np.ndarray:
+    """Positions for a compiled field: a float64 (N, 3) ndarray passes as it is (its finiteness
+    is the compiled function's check); anything else goes through :func:`check_pos`."""
+    if type(pos) is np.ndarray and pos.dtype is _F64 and pos.ndim == 2 and pos.shape[1] == 3:
+        return pos
+    return check_pos(pos)
+
+
+def as_times(t: Any, n: int) -> tuple[float, np.ndarray]:
+    """A time argument as the compiled fields take it: ``(t, empty)`` for one clock (s),
+    ``(0.0, t)`` for (n,) per-vehicle clocks (float64; finiteness of an array is the compiled
+    function's check). Other forms go through :func:`check_time` (which raises)."""
+    if type(t) is float or type(t) is int:
         tf = float(t)
-        return (tf, _NO_TIMES) if math.isfinite(tf) else None
-    if type(t) is np.ndarray and t.dtype == np.float64 and t.shape == (n,):
-        return 0.0, np.ascontiguousarray(t)
-    return None
+        if math.isfinite(tf):
+            return tf, _NO_TIMES
+    elif type(t) is np.ndarray and t.dtype is _F64 and t.shape == (n,):
+        return 0.0, t
+    tt = check_time(t, n)
+    if isinstance(tt, np.ndarray):
+        return 0.0, np.ascontiguousarray(tt, dtype=np.float64)
+    return float(tt), _NO_TIMES
 
 
 def check_pos(pos: np.ndarray) -> np.ndarray:
@@ -95,41 +140,18 @@ def check_pos(pos: np.ndarray) -> np.ndarray:
     p = np.asarray(pos, dtype=float)
     if p.ndim != 2 or p.shape[1] != 3:
         raise ValueError(f"positions must have shape (N, 3), got {p.shape}")
-    if not _all_finite(p):
+    if not _finite(p):
         raise ValueError(f"positions contain a non-finite value: {p[~np.isfinite(p)][0]!r}")
     return p
 
 
-_FAST_CHECKS = kernels_enabled()  # read once, at import
-
-
-def _all_finite(p: np.ndarray) -> bool:
-    """``np.isfinite(p).all()`` for a 2-D float64 array; a compiled loop (a quarter of the cost
-    at small N) where p or its transpose is C-contiguous (the plants pass transposed views)."""
-    if _FAST_CHECKS and p.dtype is _F64:
-        if p.flags.c_contiguous:
-            return bool(_kw.all_finite(p))
-        if p.flags.f_contiguous:
-            return bool(_kw.all_finite(p.T))
+def _finite(p: np.ndarray) -> bool:
+    if p.dtype is _F64:
+        return bool(_all_finite(p))
     return bool(np.isfinite(p).all())
 
 
 _check_pos = check_pos
-_FUSABLE: tuple[type, type] | None = None
-
-
-def _fusable(fan: Any, turb: Any) -> bool:
-    """Whether ``fan + turb`` (``turb.jet is fan``) can run as one compiled turbulence pass:
-    exactly a :class:`~quadsmc_gym.world.fan.FanJet` and a
-    :class:`~quadsmc_gym.world.turbulence.ChamberTurbulence`, both on the kernel path."""
-    global _FUSABLE
-    if _FUSABLE is None:
-        from quadsmc_gym.world.fan import FanJet
-        from quadsmc_gym.world.turbulence import ChamberTurbulence
-
-        _FUSABLE = (FanJet, ChamberTurbulence)
-    return (type(fan) is _FUSABLE[0] and type(turb) is _FUSABLE[1]
-            and fan.__dict__.get("_kern", False) and turb.__dict__.get("_kern", False))
 
 
 def check_time(t: Time, n: int | None = None) -> Time:
@@ -363,10 +385,8 @@ class SumField(WindField):
 
     def velocity(self, t: Time, pos: np.ndarray) -> np.ndarray:
         fs = self.fields
-        if len(fs) == 2 and getattr(fs[1], "jet", None) is fs[0] and _fusable(fs[0], fs[1]):
-            # fan + turbulence around that fan (the wind scenarios): the turbulence evaluates
-            # the jet anyway; one kernel pass gives 0 + fan + turbulence, bit for bit
-            v = fs[1]._velocity_kernel(t, pos, True)
+        if len(fs) == 2:  # e.g. a fan + the turbulence around it: one pass (velocity_after)
+            v = fs[1].velocity_after(fs[0], t, pos)
             if v is not None:
                 return v
         p = _check_pos(pos)
