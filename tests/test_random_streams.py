@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from quadsmc_gym.random_streams import VehicleStreams, as_streams, mix64, seed_keys
-from quadsmc_gym.random_streams import unit_circle
+from quadsmc_gym.random_streams import VehicleStreams, as_streams, mix64, seed_keys, unit_circle
 
 
 # ------------------------------------------------------------------ batch independence

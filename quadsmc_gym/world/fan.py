@@ -124,6 +124,14 @@ def fan_profile(x, r, f):  # type: ignore[no-untyped-def]
 
 
 @inline
+def _damp(d, wl):  # type: ignore[no-untyped-def]
+    """Wall factor tanh(max(d, 0) / wl); 1.0 from 20 layers on, where tanh rounds to 1 anyway
+    (1 - tanh(20) = 8e-18 < half an ulp of 1), skipping the libm call."""
+    x = npmax(d, 0.0) / wl
+    return 1.0 if x >= 20.0 else math.tanh(x)
+
+
+@inline
 def fan_point(p0, p1, p2, f):  # type: ignore[no-untyped-def]
     """Steady jet velocity (3 floats, world NED, m/s) at the point (p0, p1, p2) (NED, m), fan
     fully on, walls applied: ``U0 profile(x, r) e``, each component scaled by
@@ -147,9 +155,9 @@ def fan_point(p0, p1, p2, f):  # type: ignore[no-untyped-def]
         hx = f.half_extents[0]
         hy = f.half_extents[1]
         wl = f.wall_layer
-        v0 *= math.tanh(npmax(hx - p0, 0.0) / wl) * math.tanh(npmax(hx + p0, 0.0) / wl)
-        v1 *= math.tanh(npmax(hy - p1, 0.0) / wl) * math.tanh(npmax(hy + p1, 0.0) / wl)
-        v2 *= math.tanh(npmax(-p2, 0.0) / wl) * math.tanh(npmax(f.height + p2, 0.0) / wl)
+        v0 *= _damp(hx - p0, wl) * _damp(hx + p0, wl)
+        v1 *= _damp(hy - p1, wl) * _damp(hy + p1, wl)
+        v2 *= _damp(-p2, wl) * _damp(f.height + p2, wl)
         dmin = npmin(npmin(npmin(npmin(npmin(hx - p0, hx + p0), hy - p1), hy + p1), -p2),
                      f.height + p2)
         if dmin < 0.0:  # outside the chamber
