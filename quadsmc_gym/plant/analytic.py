@@ -84,7 +84,6 @@ from quadsmc_gym.plant.base import (
     check_motor_command,
     check_reset_arrays,
     check_state_array,
-    ground_effect_gain,
 )
 from quadsmc_gym.plant.motors import (
     MotorModel,
@@ -94,7 +93,13 @@ from quadsmc_gym.plant.motors import (
     pwm_latch_new,
 )
 from quadsmc_gym.vehicle import S500, VehicleParams
-from quadsmc_gym.world.aero import AIR_DENSITY
+from quadsmc_gym.world.aero import (
+    AIR_DENSITY,
+    GROUND_EFFECT_MAX,
+    ROTOR_RADIUS,
+    drag_scale,
+    ground_effect_gain,
+)
 from quadsmc_gym.world.payload import Payload, payload_from_name
 from quadsmc_gym.world.wind import WindField, check_ids, reset_field
 
@@ -227,7 +232,7 @@ def _substep_loads(x: np.ndarray, p: np.ndarray, i: int, u: np.ndarray, ground: 
     if ground:  # thrust and the moments made of it scale; the yaw reaction does not
         hgt = -(x[2] + x[14] * r.rotor_z)
         if math.isfinite(hgt):
-            ge = ground_effect_gain(hgt)
+            ge = ground_effect_gain(hgt, ROTOR_RADIUS, 1.0 / GROUND_EFFECT_MAX)
             thrust = thrust * ge
             mx = mx * ge
             my = my * ge
@@ -273,10 +278,10 @@ def _rhs(xs: np.ndarray, k: np.ndarray, p: np.ndarray, i: int, loads: tuple, wx:
         a2 -= (abs(v2) * v2) * k1m
     else:  # drag area on the airspeed v - wind: opposes the airspeed
         va0, va1, va2 = v0 - wx, v1 - wy, v2 - wz
-        b = math.sqrt((va0 * va0 + va1 * va1) + va2 * va2) * r.drag_c
-        a0 -= va0 * b
-        a1 -= va1 * b
-        a2 -= va2 * b
+        b = drag_scale(va0, va1, va2, r.drag_c)
+        a0 += va0 * b
+        a1 += va1 * b
+        a2 += va2 * b
     # attitude: R_dot = R [w]x, column by column
     for a in range(3):
         c0, c1, c2 = xs[6 + a], xs[9 + a], xs[12 + a]
@@ -318,10 +323,10 @@ def _rhs(xs: np.ndarray, k: np.ndarray, p: np.ndarray, i: int, loads: tuple, wx:
         ba1 = e1 * -ten
         ba2 = e2 * -ten + r.g
         w0, w1, w2 = bv0 - wx, bv1 - wy, bv2 - wz
-        sb = math.sqrt((w0 * w0 + w1 * w1) + w2 * w2) * r.p_drag_c
-        k[21] = ba0 - w0 * sb
-        k[22] = ba1 - w1 * sb
-        k[23] = ba2 - w2 * sb
+        sb = drag_scale(w0, w1, w2, r.p_drag_c)
+        k[21] = ba0 + w0 * sb
+        k[22] = ba1 + w1 * sb
+        k[23] = ba2 + w2 * sb
         tm = ten * r.mp
         f0, f1, f2 = e0 * tm, e1 * tm, e2 * tm  # string force on the vehicle, NED, N
         a0 += f0 / m

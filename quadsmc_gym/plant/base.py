@@ -7,7 +7,6 @@ per :meth:`Plant.step`. Positions are world NED [m], velocities world NED [m/s],
 
 from __future__ import annotations
 
-import inspect
 import threading
 from collections.abc import Callable
 from typing import Protocol, runtime_checkable
@@ -15,8 +14,6 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from quadsmc_gym.contracts import State
-from quadsmc_gym.jit import inline
-from quadsmc_gym.world.aero import ground_effect_factor
 
 __all__ = [
     "MOTOR_CLIP_TOLERANCE",
@@ -25,26 +22,11 @@ __all__ = [
     "check_motor_command",
     "check_reset_arrays",
     "check_state_array",
-    "ground_effect_gain",
 ]
 
 MOTOR_CLIP_TOLERANCE = 0.05
 """Motor commands within this distance outside [0, 1] are clipped; farther ones are an error."""
 _FLOOR_EPS = 1e-9  # m: tolerance on "at or above the landed height"
-# ground_effect_factor's defaults (both plants use them; the compiled gain below needs numbers)
-_GE_DEFAULTS = inspect.signature(ground_effect_factor).parameters
-_GE_ROTOR_RADIUS = float(_GE_DEFAULTS["rotor_radius"].default)  # m
-_GE_INV_MAX = 1.0 / float(_GE_DEFAULTS["max_factor"].default)
-
-
-@inline
-def ground_effect_gain(h: float) -> float:
-    """Thrust multiplier in ground effect for a finite rotor-hub height ``h`` (m above the floor):
-    :func:`~quadsmc_gym.world.aero.ground_effect_factor` with its default rotor radius and cap,
-    for one vehicle inside a compiled tick (the caller checks that ``h`` is finite)."""
-    ratio = _GE_ROTOR_RADIUS / (4.0 * (h if h >= 1e-6 else 1e-6))
-    d = 1.0 - ratio * ratio
-    return 1.0 / (d if d >= _GE_INV_MAX else _GE_INV_MAX)
 
 
 class PlantBusy:

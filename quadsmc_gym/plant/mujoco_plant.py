@@ -76,7 +76,6 @@ from quadsmc_gym.plant.base import (
     check_motor_command,
     check_reset_arrays,
     check_state_array,
-    ground_effect_gain,
 )
 from quadsmc_gym.plant.motors import (
     MotorModel,
@@ -87,7 +86,14 @@ from quadsmc_gym.plant.motors import (
 )
 from quadsmc_gym.plant.mujoco_scene import STRING_MODELS, build_model, scene_info
 from quadsmc_gym.vehicle import S500, VehicleParams
-from quadsmc_gym.world.aero import AIR_DENSITY, ground_effect_factor
+from quadsmc_gym.world.aero import (
+    AIR_DENSITY,
+    GROUND_EFFECT_MAX,
+    ROTOR_RADIUS,
+    drag_scale,
+    ground_effect_factor,
+    ground_effect_gain,
+)
 from quadsmc_gym.world.chamber import CHAMBER
 from quadsmc_gym.world.payload import Payload, payload_from_name
 from quadsmc_gym.world.wind import WindField, check_ids, reset_field
@@ -149,6 +155,7 @@ RC_OK = 0
 RC_BAD_WIND = 1  # a non-finite wind entry: nothing written
 RC_BAD_HEIGHT = 2  # a non-finite rotor height (ground effect): loads written, motors untouched
 _HALF_RHO = 0.5 * AIR_DENSITY  # kg/m^3
+_GE_INV_MAX = 1.0 / GROUND_EFFECT_MAX
 # MuJoCo's warnings that come with its automatic reset of an unstable simulation
 _UNSTABLE = (int(mujoco.mjtWarning.mjWARN_BADQPOS), int(mujoco.mjtWarning.mjWARN_BADQVEL),
              int(mujoco.mjtWarning.mjWARN_BADQACC))
@@ -184,7 +191,6 @@ def mujoco_tick_begin(cmd: np.ndarray, wind: np.ndarray, vel: np.ndarray, euler:
             if not math.isfinite(wind[i, j]):
                 return RC_BAD_WIND
     c = cfg[0]
-    coef = -_HALF_RHO
     dof = c.dof
     ge_on = c.ground_effect
     bad_height = False
@@ -196,7 +202,7 @@ def mujoco_tick_begin(cmd: np.ndarray, wind: np.ndarray, vel: np.ndarray, euler:
         a0 = vel[i, 0] - w0  # airspeed, NED
         a1 = vel[i, 1] - w1
         a2 = vel[i, 2] - w2
-        k = (coef * r.cda) * math.sqrt((a0 * a0 + a1 * a1) + a2 * a2)
+        k = drag_scale(a0, a1, a2, _HALF_RHO * r.cda)
         f0 = k * a0 + r.ext_force[0]
         f1 = k * a1 + r.ext_force[1]
         f2 = k * a2 + r.ext_force[2]
@@ -215,7 +221,7 @@ def mujoco_tick_begin(cmd: np.ndarray, wind: np.ndarray, vel: np.ndarray, euler:
             b0 = pvel[i, 0] - w0
             b1 = pvel[i, 1] - w1
             b2 = pvel[i, 2] - w2
-            kb = (coef * r.p_cda) * math.sqrt((b0 * b0 + b1 * b1) + b2 * b2)
+            kb = drag_scale(b0, b1, b2, _HALF_RHO * r.p_cda)
             xfrc[i, c.pbody, 0] = kb * b0
             xfrc[i, c.pbody, 1] = -(kb * b1)
             xfrc[i, c.pbody, 2] = -(kb * b2)
@@ -240,7 +246,7 @@ def mujoco_tick_begin(cmd: np.ndarray, wind: np.ndarray, vel: np.ndarray, euler:
             # rotor-hub height -(z + R33 rotor_z); the actuator turns -spin Qmax ge u about FLU
             # z, the free joint's torque takes the excess (ge - 1) back: yaw is not scaled
             h = -(pos[i, 2] + (math.cos(euler[i, 0]) * math.cos(euler[i, 1])) * r.rotor_z)
-            ge = ground_effect_gain(h)
+            ge = ground_effect_gain(h, ROTOR_RADIUS, _GE_INV_MAX)
             scale = scale * ge
             tz_base = -(-r.k2 * rates[i, 2] * abs(rates[i, 2]) + r.ext_torque[2])
             yaw_excess = (ge - 1.0) * r.qmax

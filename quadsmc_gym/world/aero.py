@@ -1,40 +1,87 @@
-"""Aerodynamic loads the plants apply: drag on airspeed and rotational drag.
+"""Aerodynamic loads the plants apply: drag on airspeed, rotational drag, ground effect.
 
 The plants' translational drag acts on the *airspeed* ``v_air = v - wind``:
 ``F = -1/2 rho CdA |v_air| v_air`` (world NED, N), with the drag area ``CdA =
 VehicleParams.drag_area`` (calibration documented there). The controller's K1 term of eq. 1 is a
 model term on ground velocity and is not used here (paper-notes.md). Rotational drag is the
 paper's ``-K2 w|w|`` per body axis (N m, FRD).
+
+Each law is written once, as a compiled scalar function the plants' ticks call
+(:func:`drag_scale`, :func:`ground_effect_gain`); the array functions below apply the same
+functions to (N, ...) arrays for tests, plots and reports.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-__all__ = ["AIR_DENSITY", "drag_force", "ground_effect_factor", "rotational_drag"]
+from quadsmc_gym.jit import inline, njit
+
+__all__ = ["AIR_DENSITY", "GROUND_EFFECT_MAX", "ROTOR_RADIUS", "drag_force", "drag_scale",
+           "ground_effect_factor", "ground_effect_gain", "rotational_drag"]
 
 AIR_DENSITY = 1.204
 """Air density at 20 degC, sea level, kg/m^3."""
+ROTOR_RADIUS = 0.127
+"""Rotor radius of the ground-effect law, m (a 10-inch S500 propeller)."""
+GROUND_EFFECT_MAX = 1.5
+"""Cap of the ground-effect thrust multiplier (the law diverges near the floor)."""
+
+
+@inline
+def drag_scale(a0: float, a1: float, a2: float, half_rho_cda: float) -> float:
+    """The factor k of quadratic drag ``F = k v_air`` on the airspeed ``(a0, a1, a2)`` (m/s):
+    ``k = -1/2 rho CdA |v_air|``, with ``half_rho_cda`` = 1/2 rho CdA (kg/m; divide by a mass
+    for an acceleration). The force opposes the airspeed: a still vehicle in a wind ``w`` feels
+    ``+1/2 rho CdA |w| w``, downwind."""
+    return -half_rho_cda * math.sqrt((a0 * a0 + a1 * a1) + a2 * a2)
+
+
+@inline
+def ground_effect_gain(h: float, rotor_radius: float, inv_max: float) -> float:
+    """Thrust multiplier in ground effect of a rotor hub at height ``h`` m above the floor
+    (finite; :func:`ground_effect_factor` documents the law), for a rotor of ``rotor_radius`` m,
+    capped at ``1 / inv_max``."""
+    ratio = rotor_radius / (4.0 * (h if h >= 1e-6 else 1e-6))
+    d = 1.0 - ratio * ratio
+    return 1.0 / (d if d >= inv_max else inv_max)
+
+
+@njit
+def _drag_rows(v: np.ndarray, half_rho_cda: np.ndarray, out: np.ndarray) -> None:
+    for i in range(v.shape[0]):
+        k = drag_scale(v[i, 0], v[i, 1], v[i, 2], half_rho_cda[i])
+        for j in range(3):
+            out[i, j] = k * v[i, j]
+
+
+@njit
+def _ground_effect_flat(h: np.ndarray, rotor_radius: float, inv_max: float,
+                        out: np.ndarray) -> None:
+    for i in range(h.shape[0]):
+        out[i] = ground_effect_gain(h[i], rotor_radius, inv_max)
 
 
 def drag_force(vel_air: np.ndarray, drag_area: float | np.ndarray,
                rho: float = AIR_DENSITY) -> np.ndarray:
-    """Quadratic drag (N, 3) [N, world NED] on airspeed ``vel_air`` (N, 3) [m/s].
+    """Quadratic drag (N, 3) [N, world NED] on airspeed ``vel_air`` (N, 3) [m/s]
+    (:func:`drag_scale`).
 
     ``drag_area`` is Cd*A [m^2], scalar or per vehicle (N,), finite and >= 0 (else ValueError).
-    The force points along the wind relative to the vehicle, ``-v_air`` (a still vehicle in a
-    wind ``w`` feels ``+1/2 rho CdA |w| w``: downwind).
     """
-    v = np.asarray(vel_air, dtype=float)
+    v = np.ascontiguousarray(vel_air, dtype=float)
     cda = np.asarray(drag_area, dtype=float)
     if not (np.isfinite(cda).all() and (cda >= 0).all()):
         bad = cda[~(np.isfinite(cda) & (cda >= 0))].ravel()[0]
-        raise ValueError(f"drag_area = {bad!r} m^2 must be finite and >= 0")
-    if v.shape[-1:] != (3,):
+        raise ValueError(f"drag_area = {bad!r} m^2; allowed: finite and >= 0")
+    if v.ndim != 2 or v.shape[1] != 3:
         raise ValueError(f"vel_air must have shape (N, 3), got {v.shape}")
-    if cda.ndim == 1:
-        cda = cda[:, None]
-    return -0.5 * rho * cda * np.linalg.norm(v, axis=-1, keepdims=True) * v
+    coef = np.ascontiguousarray(np.broadcast_to(0.5 * rho * cda, (v.shape[0],)))
+    out = np.empty_like(v)
+    _drag_rows(v, coef, out)
+    return out
 
 
 def rotational_drag(rates: np.ndarray, k2: float | np.ndarray) -> np.ndarray:
@@ -46,8 +93,8 @@ def rotational_drag(rates: np.ndarray, k2: float | np.ndarray) -> np.ndarray:
     return -k * w * np.abs(w)
 
 
-def ground_effect_factor(rotor_height: np.ndarray, rotor_radius: float = 0.127,
-                         max_factor: float = 1.5) -> np.ndarray:
+def ground_effect_factor(rotor_height: np.ndarray, rotor_radius: float = ROTOR_RADIUS,
+                         max_factor: float = GROUND_EFFECT_MAX) -> np.ndarray:
     """Thrust multiplier in ground effect (Cheeseman & Bennett 1955), same shape as the input.
 
     ``T_IGE / T_OGE = 1 / (1 - (R / (4 h))^2)`` for a rotor of radius ``R`` [m] at height ``h`` [m]
@@ -66,9 +113,10 @@ def ground_effect_factor(rotor_height: np.ndarray, rotor_radius: float = 0.127,
     h = np.asarray(rotor_height, dtype=float)
     if not np.isfinite(h).all():
         raise ValueError(f"rotor height contains a non-finite value: {h[~np.isfinite(h)][0]!r}")
-    if rotor_radius <= 0 or max_factor < 1:
-        raise ValueError(
-            f"need rotor_radius > 0 and max_factor >= 1, got {rotor_radius}, {max_factor}")
-    ratio_sq = (rotor_radius / (4.0 * np.maximum(h, 1e-6))) ** 2
-    inv_max = 1.0 / max_factor
-    return 1.0 / np.maximum(1.0 - ratio_sq, inv_max)
+    if not (rotor_radius > 0 and max_factor >= 1):
+        raise ValueError(f"rotor_radius = {rotor_radius!r}, max_factor = {max_factor!r}; "
+                         "allowed: rotor_radius > 0 and max_factor >= 1")
+    flat = np.ascontiguousarray(h.ravel())
+    out = np.empty_like(flat)
+    _ground_effect_flat(flat, float(rotor_radius), 1.0 / float(max_factor), out)
+    return out.reshape(h.shape)
