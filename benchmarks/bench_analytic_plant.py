@@ -2,15 +2,13 @@
 
 Usage:
     python benchmarks/bench_analytic_plant.py [--quick] [--out FILE] [--profile] [--compile-time]
-    QUADSMC_KERNELS=numpy python benchmarks/bench_analytic_plant.py ...  # the numpy reference
 
 Prints one JSON document (also written to --out): the machine, then per configuration and N the
 best and median of ``repeats`` timed runs, in control ticks per second (one tick = 4 ms of flight
 = 2 RK4 substeps) and vehicle-ticks per second (N x ticks/s). Vehicles hover at 1 m with small
 precomputed motor perturbations (the plant's cost does not depend on the values). ``--profile``
 adds the top functions of a cProfile run at N = 1024 (to stderr and under "profile").
-``"kernels"`` says which path ran (``numba``: the compiled tick of quadsmc_gym/kernels/analytic.py,
-the default; ``numpy``: the reference, with ``QUADSMC_KERNELS=numpy``). ``--compile-time`` (on
+Target (issue 13): >= 3M vehicle-ticks/s at N = 1024 (``default``). ``--compile-time`` (on
 by default in a full run) measures, in fresh processes, the first plant construction + step
 with an empty numba cache (compilation) and again with the cache just written (cache load).
 """
@@ -28,9 +26,8 @@ import time
 from typing import Any
 
 import numpy as np
-from _common import first_call_times, machine  # benchmarks/_common.py
+from _common import first_call_times, machine, package_info  # benchmarks/_common.py
 
-from quadsmc_gym.kernels import kernels_enabled
 from quadsmc_gym.plant.analytic import AnalyticPlant
 from quadsmc_gym.vehicle import S500
 from quadsmc_gym.world.wind import Constant
@@ -145,7 +142,8 @@ def main(argv: list[str] | None = None) -> int:
         "benchmark": "analytic_plant",
         "machine": machine(),
         "plant": make_plant(1, "default").describe(),
-        "kernels": "numba" if kernels_enabled() else "numpy",
+        "package": package_info(),
+        "target": ">= 3M vehicle-ticks/s at N = 1024 (default config)",
         "quick": args.quick,
         "results": results,
     }

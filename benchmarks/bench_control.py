@@ -8,8 +8,7 @@ a hover with a different small offset per vehicle (so the mixer's branches are e
 of one simulated tick, controller included, as the PSO tuner sees it. ``status_us_per_tick`` is
 the cost of one ``status()`` call after an act() (paid only by callers that log the status), and
 ``first_act_s`` the first act() of the process for that controller (numba compilation or cache
-load on the compiled path). ``kernels`` says which path ran: the compiled one (default) or the
-numpy reference (``QUADSMC_KERNELS=numpy``).
+load).
 
 Run: ``python benchmarks/bench_control.py [--quick] [--out FILE]``. ``--quick`` (CI smoke) times
 fewer ticks and only N = 1 and 50. Timings on a shared machine are noisy: compare rows of one run.
@@ -19,19 +18,18 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from quadsmc_gym.control import PIDController, SMCController
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import machine, package_info  # benchmarks/_common.py
 
-from quadsmc_gym.contracts import Observation
-from quadsmc_gym.kernels import kernels_enabled
+from quadsmc_gym.contracts import Observation, Reference
+from quadsmc_gym.control import PIDController, SMCController
 from quadsmc_gym.plant.analytic import AnalyticPlant
-from quadsmc_gym.contracts import Reference
 from quadsmc_gym.vehicle import S500
 
 
@@ -97,9 +95,8 @@ def main(argv: list[str] | None = None) -> dict:
                   f"({row['act_us_per_vehicle_tick']:.3f} us/vehicle), closed loop "
                   f"{row['closed_loop_us_per_tick']:.1f} us/tick, status() "
                   f"{row['status_us_per_tick']:.1f} us", file=sys.stderr)
-    result = {"benchmark": "bench_control", "quick": args.quick, "kernels": kernels_enabled(),
-              "python": platform.python_version(), "numpy": np.__version__,
-              "machine": platform.machine(), "rows": rows}
+    result = {"benchmark": "bench_control", "quick": args.quick, "machine": machine(),
+              "package": package_info(), "rows": rows}
     text = json.dumps(result, indent=2)
     print(text)
     if args.out is not None:

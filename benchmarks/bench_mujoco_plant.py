@@ -10,9 +10,7 @@ and with the offset payload (tendon string, and the rigid-rod variant), as JSON 
   loop with no Python per substep: ``mj_step`` twice per tick for N = 1, ``Batch.step(nstep=2)``
   for N > 1 (so both rows fly about the same states: same contacts, same taut string).
 
-``"kernels"`` says which path ran (``numba``: the compiled per-tick path of
-quadsmc_gym/kernels/mujoco.py, the default; ``numpy``: the reference, ``QUADSMC_KERNELS=numpy``);
-every plant takes one untimed step first (first-call costs). ``first_call`` (a full run, or
+Every plant takes one untimed step first (first-call costs). ``first_call`` (a full run, or
 ``--compile-time``) times import and the first steps of N = 1 and N = 4 plants with the payload
 in a fresh process, with an empty numba cache (the compile time) and with the cache it wrote.
 
@@ -30,9 +28,8 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
-from _common import first_call_times, machine  # benchmarks/_common.py
+from _common import first_call_times, machine, package_info  # benchmarks/_common.py
 
-from quadsmc_gym.kernels import kernels_enabled
 from quadsmc_gym.plant.mujoco_plant import MujocoPlant
 from quadsmc_gym.vehicle import S500
 
@@ -173,8 +170,8 @@ def main(argv: list[str] | None = None) -> int:
     result = {
         "benchmark": "bench_mujoco_plant",
         "quick": args.quick,
-        "kernels": "numba" if kernels_enabled() else "numpy",
         "machine": {**machine(), "batch_nthread": args.nthread},
+        "package": package_info(),
         "scene": {"physics_dt_s": 0.002, "substeps_per_tick": 2, "control_hz": S500.control_hz,
                   "integrator": "Euler"},
         "results": rows,

@@ -36,7 +36,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from _common import machine  # benchmarks/_common.py
+from _common import machine, package_info  # benchmarks/_common.py
 
 import quadsmc_gym  # noqa: F401  (registers the ids)
 from quadsmc_gym.vehicle import S500
@@ -90,7 +90,16 @@ def bench_vector(backend: str, n: int, kind: str, budget_s: float, min_steps: in
             "episodes_ended": ended[0], "reset_s": round(reset_s, 4)}
 
 
-def bench_raw_mujoco(n: int, steps: int, warmup: int = 3, rounds: int = 3) -> dict[str, Any]:
+def _record(plant: Any, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Every vehicle's ``qpos``, ``qvel``, ``ctrl``, ``qfrc_applied`` and ``xfrc_applied`` now,
+    through the plant's public ``get_data(i)`` (N, ...)."""
+    ds = [plant.get_data(i) for i in range(n)]
+    return tuple(np.array([getattr(d, f) for d in ds])  # type: ignore[return-value]
+                 for f in ("qpos", "qvel", "ctrl", "qfrc_applied", "xfrc_applied"))
+
+
+def bench_raw_mujoco(n: int, steps: int, warmup: int = 3, rounds: int = 3,
+                     max_reads: int = 10_000) -> dict[str, Any]:
     """The physics limit of a fixed-action MuJoCo row, over one window of ``steps`` vector
     steps after ``warmup`` (the timed row's window: same scene, same states), measured in
     ``rounds`` interleaved rounds (vector window, then each raw replay; a shared machine's load
@@ -98,15 +107,22 @@ def bench_raw_mujoco(n: int, steps: int, warmup: int = 3, rounds: int = 3) -> di
     reported as ``fraction_of_raw``; the rates are the rounds' medians, all rounds listed):
 
     * ``vector_same_window``: the vector env timed over exactly that window;
-    * ``raw_per_substep``: the plant's own inputs of every substep in that window (``ctrl`` and
-      ``qfrc_applied``, recorded from a twin env) replayed from the window's start state with
-      one ``Batch.step()`` per substep (``mj_step`` for N = 1), nothing else;
-    * ``raw_nstep``: the tick's first-substep ``ctrl`` and ``qfrc_applied`` held over the tick,
-      one ``Batch.step(nstep=substeps)`` per tick (N > 1).
+    * ``raw_per_substep``: the plant's own inputs in that window (``ctrl``, ``qfrc_applied``,
+      ``xfrc_applied`` of every vehicle, read from a twin env through the plant's public
+      ``get_data(i)`` after a tick: that tick's last substep's inputs) replayed from the
+      window's start state, written before every substep, one ``Batch.step()`` per substep
+      (``mj_step`` for N = 1), nothing else. ``get_data`` copies a vehicle's model and data
+      (about 1 ms at N > 1), so the inputs are read every ``record_every`` ticks (at most
+      ``max_reads`` reads in all; every tick for small N) and held in between: the fixed-action
+      window is open loop, its inputs change slowly, and ``mj_step``'s cost does not depend on
+      their values;
+    * ``raw_nstep``: the same inputs written once per tick, one ``Batch.step(nstep=substeps)``
+      per tick (N > 1).
 
     ``fraction_of_raw`` divides by ``raw_per_substep`` of the same round (the same substeps,
-    the target's measure), ``fraction_of_raw_nstep`` by ``raw_nstep`` (fewer calls, but not the
-    same substeps: the second substep keeps the first one's inputs)."""
+    the target's measure), ``fraction_of_raw_nstep`` by ``raw_nstep`` (fewer calls).
+    Only public API: ``env.unwrapped.plants[0]`` (``model``, ``n_substeps``, ``get_data``) and
+    ``mujoco.*``; the vehicles' own model values (domain randomisation) are not replayed."""
     import mujoco
 
     a = np.full((n, 4), S500.hover_throttle)
@@ -128,80 +144,58 @@ def bench_raw_mujoco(n: int, steps: int, warmup: int = 3, rounds: int = 3) -> di
         env.close()
         return secs
 
-    env = make()  # the twin: record the plant's inputs of every substep
-    plant = env.unwrapped.plants[0]
-    m, nsub = plant.model, plant.n_substeps
-    q0, v0 = plant._qpos.copy(), plant._qvel.copy()
-    inputs: list[tuple[np.ndarray, np.ndarray]] = []
-    stepper = plant._data if n == 1 else plant._batch
-
-    def recorded_step() -> None:
-        inputs.append((plant._ctrl.copy(), plant._qfrc.copy()))
-        if n == 1:
-            mujoco.mj_step(m, plant._data)
-        else:
-            stepper.step()
-
-    class _Proxy:  # the plant steps through _step_fn (compiled path) or _batch (numpy path)
-        def step(self, nstep: int = 1) -> None:
-            for _ in range(nstep):
-                recorded_step()
-
-        def __getattr__(self, name: str) -> Any:
-            return getattr(stepper, name)
-
-    import quadsmc_gym.plant.mujoco_plant as mp
-
-    class _MujocoProxy:  # the numpy path of N = 1 calls mujoco.mj_step through the module
-        @staticmethod
-        def mj_step(model: Any, data: Any) -> None:
-            recorded_step()
-
-        def __getattr__(self, name: str) -> Any:
-            return getattr(mujoco, name)
-
-    if n > 1:
-        plant._batch = _Proxy()
-    if getattr(plant, "_step_fn", None) is not None:
-        plant._step_fn = recorded_step
-    elif n == 1:
-        mp.mujoco = _MujocoProxy()  # type: ignore[assignment]
-    try:
-        for _ in range(steps):
-            env.step(a)
-    finally:
-        mp.mujoco = mujoco
+    env = make()  # the twin: record the plant's inputs of every tick of the window
+    plants = env.unwrapped.plants
+    if len(plants) != 1:
+        raise RuntimeError(f"the replay expects one plant, the env has {len(plants)}")
+    plant = plants[0]
+    m, nsub = plant.model, int(plant.n_substeps)
+    every = max(1, -(-steps // max(1, max_reads // n - 1)))  # ceil: the reads' budget
+    q0, v0, c0, f0, x0 = _record(plant, n)
+    inputs: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    held = (c0, f0, x0)
+    for k in range(steps):
+        env.step(a)
+        if k % every == 0:
+            held = _record(plant, n)[2:]
+        inputs.append(held)
     env.close()
     out: dict[str, Any] = {"kind": "raw mujoco", "backend": "mujoco", "num_envs": n,
                            "actions": "fixed (replayed)", "steps": steps, "substeps": nsub,
-                           "warmup_steps": warmup, "rounds": rounds}
+                           "warmup_steps": warmup, "rounds": rounds, "record_every": every}
     from mujoco.batch import Batch
 
     def raw(label: str) -> float:
         if n == 1:
             d = mujoco.MjData(m)
             d.qpos[:], d.qvel[:] = q0[0], v0[0]
-            ctrl, qfrc = d.ctrl, d.qfrc_applied
+            ctrl, qfrc, xfrc = d.ctrl, d.qfrc_applied, d.xfrc_applied
             t0 = time.perf_counter()
-            for c, q in inputs:
-                ctrl[:] = c[0]
-                qfrc[:] = q[0]
-                mujoco.mj_step(m, d)
+            for c, q, x in inputs:
+                for _ in range(nsub):
+                    ctrl[:] = c[0]
+                    qfrc[:] = q[0]
+                    xfrc[:] = x[0]
+                    mujoco.mj_step(m, d)
             return time.perf_counter() - t0
         b = Batch(m, n, 0)
-        qpos, qvel, ctrl, qfrc = (b.bind(f) for f in ("qpos", "qvel", "ctrl", "qfrc_applied"))
+        qpos, qvel, ctrl, qfrc, xfrc = (b.bind(f) for f in ("qpos", "qvel", "ctrl",
+                                                            "qfrc_applied", "xfrc_applied"))
         b.reset(stage=mujoco.mjtStage.mjSTAGE_NONE)
         qpos[:], qvel[:] = q0, v0
         t0 = time.perf_counter()
         if label == "raw_per_substep":
-            for c, q in inputs:
-                ctrl[:] = c
-                qfrc[:] = q
-                b.step()
+            for c, q, x in inputs:
+                for _ in range(nsub):
+                    ctrl[:] = c
+                    qfrc[:] = q
+                    xfrc[:] = x
+                    b.step()
         else:
-            for c, q in inputs[::nsub]:
+            for c, q, x in inputs:
                 ctrl[:] = c
                 qfrc[:] = q
+                xfrc[:] = x
                 b.step(nstep=nsub)
         return time.perf_counter() - t0
 
@@ -222,6 +216,7 @@ def bench_raw_mujoco(n: int, steps: int, warmup: int = 3, rounds: int = 3) -> di
         key = "fraction_of_raw" if label == "raw_per_substep" else f"fraction_of_{label}"
         out[key] = round(float(np.median(fr)), 3)
         out[f"{key}_rounds"] = [round(f, 3) for f in fr]
+    out["target"] = "fraction_of_raw >= 0.85 at N = 1024"
     return out
 
 
@@ -309,6 +304,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     max_steps = 20 if args.quick else 4000
     result: dict[str, Any] = {"benchmark": "bench_vector_env", "env_id": ENV_ID,
                               "scenario": "nominal", "machine": machine(),
+                              "package": package_info(),
                               "budget_s_per_config": budget, "quick": args.quick, "rows": []}
     for backend in backends:
         for kind in ("fixed", "random"):

@@ -1,13 +1,12 @@
 """Cost per call of the per-tick world paths: SensorModel.measure and the wind fields' velocity.
 
 Usage:
-    python benchmarks/bench_world.py [--quick] [--out FILE] [--paths numba,numpy]
+    python benchmarks/bench_world.py [--quick] [--out FILE]
 
-Prints one JSON document (also written to --out): the machine, the first-call compile time of
-the kernels (compiled or loaded from numba's cache) and, per path (``numba``: the compiled
-kernels; ``numpy``: the reference implementation, ``QUADSMC_KERNELS=numpy``), per component
-and N, the best and median of ``repeats`` timed runs in microseconds per call and per
-vehicle-call. Components:
+Prints one JSON document (also written to --out): the machine, the first-call time of the
+compiled world code (compiled or loaded from numba's cache) and, per component and N, the best
+and median of ``repeats`` timed runs in microseconds per call and per vehicle-call (after an
+untimed warm-up). Components:
 
 * ``sensors``: :class:`SensorModel` with the default VIO + IMU configuration, one
   ``measure(state)`` per 250 Hz tick on a slowly moving truth;
@@ -15,8 +14,6 @@ vehicle-call. Components:
   per tick (t += 4 ms);
 * ``wind``: the wind scenario's air, ``FanJet() + ChamberTurbulence(jet=fan)``;
 * ``fan``: the ``FanJet`` alone.
-
-The path is read when an object is constructed, so both are timed in one process.
 """
 
 from __future__ import annotations
@@ -30,9 +27,8 @@ import time
 from typing import Any
 
 import numpy as np
-from _common import machine  # benchmarks/_common.py
+from _common import machine, package_info  # benchmarks/_common.py
 
-from quadsmc_gym.kernels import KERNELS_ENV
 from quadsmc_gym.contracts import State
 from quadsmc_gym.world.fan import FanJet
 from quadsmc_gym.world.sensors import SensorModel
@@ -87,13 +83,8 @@ def _make(component: str, n: int) -> tuple[Any, Any]:
     return f, call_w
 
 
-def time_call(component: str, n: int, path: str, min_time: float,
-              repeats: int) -> dict[str, Any]:
-    os.environ[KERNELS_ENV] = path
-    try:
-        _, call = _make(component, n)
-    finally:
-        os.environ.pop(KERNELS_ENV, None)
+def time_call(component: str, n: int, min_time: float, repeats: int) -> dict[str, Any]:
+    _, call = _make(component, n)
     for k in range(20):  # warm-up
         call(k)
     t0 = time.perf_counter()
@@ -108,7 +99,7 @@ def time_call(component: str, n: int, path: str, min_time: float,
             call(k)
         us.append((time.perf_counter() - t0) / calls * 1e6)
     best, med = min(us), float(np.median(us))
-    return {"component": component, "path": path, "n": n, "calls_per_run": calls,
+    return {"component": component, "n": n, "calls_per_run": calls,
             "repeats": repeats, "us_per_call_best": best, "us_per_call_median": med,
             "us_per_vehicle_best": best / n, "us_per_vehicle_median": med / n}
 
@@ -134,12 +125,10 @@ print(t1 - t0, t2 - t1, t3 - t2)
 
 
 def first_call_seconds() -> dict[str, Any]:
-    """Import + first measure() / first wind velocity() in a fresh process (numba path): the
-    compile time on a cold cache, the cache load time on a warm one."""
-    env = dict(os.environ)
-    env.pop(KERNELS_ENV, None)
+    """Import + first measure() / first wind velocity() in a fresh process: the compile time
+    on a cold numba cache, the cache load time on a warm one."""
     proc = subprocess.run([sys.executable, "-c", _COMPILE_SNIPPET], capture_output=True,
-                          text=True, env=env, cwd=os.getcwd(), timeout=900)
+                          text=True, cwd=os.getcwd(), timeout=900)
     if proc.returncode != 0:
         return {"error": proc.stderr[-500:]}
     imp, meas, vel = (float(v) for v in proc.stdout.split())
@@ -150,9 +139,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="tiny smoke run for CI")
     ap.add_argument("--out", help="also write the JSON here")
-    ap.add_argument("--paths", default="numba,numpy", help="comma-separated: numba, numpy")
     args = ap.parse_args(argv)
-    paths = [p.strip() for p in args.paths.split(",") if p.strip()]
     if args.quick:
         ns, comps = (1, 8), ("sensors", "turbulence", "wind")
         min_time, repeats = 0.02, 1
@@ -160,10 +147,11 @@ def main(argv: list[str] | None = None) -> int:
         ns, comps = (1, 50, 1024), ("sensors", "turbulence", "wind", "fan")
         min_time, repeats = 0.5, 3
     first = first_call_seconds()
-    results = [time_call(c, n, p, min_time, repeats) for p in paths for c in comps for n in ns]
+    results = [time_call(c, n, min_time, repeats) for c in comps for n in ns]
     doc: dict[str, Any] = {
         "benchmark": "world",
         "machine": machine(),
+        "package": package_info(),
         "quick": args.quick,
         "first_call": first,
         "results": results,
