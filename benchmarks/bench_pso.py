@@ -21,11 +21,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import sys
 import time
 from pathlib import Path
 from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import machine, package_info  # benchmarks/_common.py
 
 from quadsmc_gym.tune.pso import run_pso
 
@@ -75,8 +77,8 @@ def main(argv: list[str] | None = None) -> int:
             print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
     doc = {"benchmark": "bench_pso", "quick": args.quick, "paper_size": {
         "particles": 50, "iterations": 100, "step_tests": 4, "flight_s": 5.5},
-        "python": platform.python_version(), "cpus": os.cpu_count(),
-        "machine": platform.machine(), "results": rows}
+        "target": "analytic, SMC: paper-sized wall <= 45 s",
+        "machine": machine(), "package": package_info(), "results": rows}
     text = json.dumps(doc, indent=2)
     print(text)
     if args.out:

@@ -35,6 +35,9 @@ from typing import Any
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import machine, package_info  # benchmarks/_common.py
+
 from quadsmc_gym.control import default_smc_gains
 from quadsmc_gym.trajectories import step_test
 from quadsmc_gym.tune.batchflight import fly_batch
@@ -142,8 +145,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.no_dask:
         dask_workers = []
     doc: dict[str, Any] = {"benchmark": "bench_scaling", "quick": args.quick,
-                           "python": platform.python_version(), "cpus": os.cpu_count(),
-                           "machine": platform.machine(), "load_avg_before": os.getloadavg()[0],
+                           "machine": machine(), "package": package_info(),
+                           "load_avg_before": os.getloadavg()[0],
                            "closed_loop": [], "particles": [], "dask": []}
     for n in ns_a:
         doc["closed_loop"].append(_closed_loop("analytic", "nominal", n, dur))
