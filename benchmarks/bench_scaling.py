@@ -71,7 +71,7 @@ def _particles(p: int, hold_s: float) -> dict[str, Any]:
 
 
 def _dask_case(workers: int, out: Path) -> dict[str, Any]:
-    from quadsmc_gym.tune.sweep import expand_grid, run_sweep
+    from quadsmc_gym.jobs.sweep import expand_grid, run_sweep
 
     specs = expand_grid({"controller": "smc", "scenario": "nominal", "trajectory": "none",
                          "seed": [0, 1, 2, 3], "optimizer": "pso", "budget": 640, "batch": 8,
