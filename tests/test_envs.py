@@ -244,3 +244,34 @@ def test_same_seed_same_observations_in_process():
             h.update(obs["state"].tobytes())
         digests.append(h.hexdigest())
     assert digests[0] == digests[1]
+
+
+def test_two_threads_stepping_one_env_get_a_clear_error_not_a_crash():
+    """A second thread entering step() while the first is inside raises RuntimeError (run in a
+    subprocess: a crash there, rc 139, would fail the test instead of the suite)."""
+    import subprocess
+    import sys
+
+    code = """
+import threading, numpy as np, gymnasium as gym, quadsmc_gym
+env = gym.make("quadsmc_gym/S500Hover-v0", scenario="wind_weight")
+env.reset(seed=0)
+errors, start = [], threading.Barrier(2)
+def run():
+    start.wait()
+    try:
+        for _ in range(3000):
+            env.unwrapped.step(np.full(4, 0.33))
+    except RuntimeError as exc:
+        errors.append(str(exc))
+threads = [threading.Thread(target=run) for _ in range(2)]
+[t.start() for t in threads]
+[t.join() for t in threads]
+print(len(errors), errors[0] if errors else "")
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    count, _, message = out.stdout.strip().partition(" ")
+    assert int(count) >= 1, out.stdout
+    assert "another thread" in message
