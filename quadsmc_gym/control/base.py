@@ -19,13 +19,48 @@ from collections.abc import Callable
 from dataclasses import dataclass, fields
 from typing import Any, Protocol, runtime_checkable
 
+import math
+
 import numpy as np
 
 from quadsmc_gym.contracts import Observation, Reference, State
+from quadsmc_gym.jit import inline, njit
 from quadsmc_gym.vehicle import S500, VehicleParams
 
-__all__ = ["Controller", "ObsArrays", "Observation", "PolicyController", "gather_observation",
-           "trusted_observation", "unpack_observation"]
+__all__ = ["OBS_RECORD", "Controller", "ObsArrays", "Observation", "PolicyController",
+           "gather_observation", "gather_rows", "record_dtype", "trusted_observation",
+           "unpack_observation"]
+
+_F8 = np.float64
+
+
+def record_dtype(*field_lists: list[tuple]) -> np.dtype:
+    """An aligned numpy structured dtype (a record numba reads as ``rec.name``) made of the
+    given field lists in order; a field named twice must have the same spec and is kept once
+    (e.g. the mixer's ``mix`` matrix in both the mixer's and the observer's constants)."""
+    seen: dict[str, tuple] = {}
+    out = []
+    for fields_ in field_lists:
+        for f in fields_:
+            if f[0] in seen:
+                if seen[f[0]] != f:
+                    raise ValueError(f"record field {f[0]!r} defined twice differently")
+                continue
+            seen[f[0]] = f
+            out.append(f)
+    return np.dtype(out, align=True)
+
+
+OBS_RECORD = record_dtype([
+    ("pos", _F8, (3,)), ("vel", _F8, (3,)),       # world NED, m and m/s
+    ("euler", _F8, (3,)), ("rates", _F8, (3,)),   # ZYX Euler angles rad, body FRD rad/s
+    ("motors", _F8, (4,)),                        # measured motor factors, clipped to [0, 1]
+    ("ref_pos", _F8, (3,)), ("ref_vel", _F8, (3,)), ("ref_acc", _F8, (3,)),
+    ("ref_yaw", _F8), ("ref_yaw_rate", _F8), ("ref_yaw_acc", _F8),
+    ("sin", _F8, (3,)), ("cos", _F8, (3,)),        # of roll, pitch, yaw
+    ("ok", np.bool_),                             # False: the vehicle's input was not finite
+])
+"""One vehicle's observation as a compiled tick reads it (:func:`gather_rows`)."""
 
 
 @dataclass(frozen=True)
@@ -105,29 +140,83 @@ def unpack_observation(obs: Observation, n: int | None = None) -> ObsArrays:
         t = float(st.t)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"state.t = {st.t!r} is not a number") from exc
-    ok = (np.isfinite(pos).all(1) & np.isfinite(vel).all(1) & np.isfinite(eul).all(1)
-          & np.isfinite(rates).all(1) & np.isfinite(motors).all(1) & np.isfinite(r_pos).all(1)
-          & np.isfinite(r_vel).all(1) & np.isfinite(r_acc).all(1) & np.isfinite(r_yaw)
-          & np.isfinite(r_yr) & np.isfinite(r_ya))
-    if not np.isfinite(t):
-        ok = np.zeros(nn, dtype=bool)
-        t = 0.0
-    if not ok.all():
-        bad = ~ok
+    x = np.empty(nn, dtype=OBS_RECORD)
+    c = np.ascontiguousarray
+    gather_rows(t, c(pos), *(c(a[:1]) if a.strides[0] == 0 else c(a) for a in (
+        vel, eul, rates, motors, r_pos, r_vel, r_acc, r_yaw, r_yr, r_ya)), S500.hover_throttle, x)
+    t = t if np.isfinite(t) else 0.0
+    return ObsArrays(t, x["pos"], x["vel"], x["euler"], x["rates"], x["motors"], x["ref_pos"],
+                     x["ref_vel"], x["ref_acc"], x["ref_yaw"], x["ref_yaw_rate"],
+                     x["ref_yaw_acc"], x["ok"])
 
-        def clean(a: np.ndarray, fill: float = 0.0) -> np.ndarray:
-            a = np.array(a, dtype=float)
-            a[bad] = fill
-            return a
 
-        pos, vel, eul, rates = clean(pos), clean(vel), clean(eul), clean(rates)
-        motors = clean(motors, S500.hover_throttle)
-        r_pos, r_vel, r_acc = clean(r_pos), clean(r_vel), clean(r_acc)
-        r_yaw, r_yr, r_ya = clean(r_yaw), clean(r_yr), clean(r_ya)
-        # a clean hover: the reference equals the state
-    return ObsArrays(t, pos, vel, eul, rates, np.clip(motors, 0.0, 1.0), np.asarray(r_pos),
-                     np.asarray(r_vel), np.asarray(r_acc), np.asarray(r_yaw), np.asarray(r_yr),
-                     np.asarray(r_ya), ok)
+@inline
+def _fin3(a: np.ndarray, i: int) -> bool:
+    return math.isfinite(a[i, 0]) and math.isfinite(a[i, 1]) and math.isfinite(a[i, 2])
+
+
+@njit
+def gather_rows(t: float, pos: np.ndarray, vel: np.ndarray, eul: np.ndarray, rates: np.ndarray,
+                mot: np.ndarray, rpos: np.ndarray, rvel: np.ndarray, racc: np.ndarray,
+                ryaw: np.ndarray, ryr: np.ndarray, rya: np.ndarray, clean_motor: float,
+                x: np.ndarray) -> None:
+    """The observation rule, per vehicle, into the (N,) :data:`OBS_RECORD` array x.
+
+    Inputs as :func:`gather_observation` returns them (state (N, 3) / (N, 4); reference
+    (N, ...) or (1, ...), a one-row reference broadcast). A vehicle is bad (``x[i].ok``
+    False) where any of its inputs, or t, is not finite; its record is then a clean hover at
+    the origin (zeros, motors ``clean_motor``). Otherwise the inputs, motors clipped to [0, 1].
+    Also the sines and cosines of the (sanitised) Euler angles.
+    """
+    n = pos.shape[0]
+    sp_ = 0 if rpos.shape[0] == 1 else 1
+    sv_ = 0 if rvel.shape[0] == 1 else 1
+    sa_ = 0 if racc.shape[0] == 1 else 1
+    sy_ = 0 if ryaw.shape[0] == 1 else 1
+    sr_ = 0 if ryr.shape[0] == 1 else 1
+    sc_ = 0 if rya.shape[0] == 1 else 1
+    tfin = math.isfinite(t)
+    for i in range(n):
+        a, b, e = i * sp_, i * sv_, i * sa_
+        o = x[i]
+        good = (tfin and _fin3(pos, i) and _fin3(vel, i) and _fin3(eul, i) and _fin3(rates, i)
+                and _fin3(mot, i) and math.isfinite(mot[i, 3])
+                and _fin3(rpos, a) and _fin3(rvel, b) and _fin3(racc, e)
+                and math.isfinite(ryaw[i * sy_]) and math.isfinite(ryr[i * sr_])
+                and math.isfinite(rya[i * sc_]))
+        o.ok = good
+        if good:
+            for k in range(3):
+                o.pos[k] = pos[i, k]
+                o.vel[k] = vel[i, k]
+                o.euler[k] = eul[i, k]
+                o.rates[k] = rates[i, k]
+                o.ref_pos[k] = rpos[a, k]
+                o.ref_vel[k] = rvel[b, k]
+                o.ref_acc[k] = racc[e, k]
+            for k in range(4):
+                o.motors[k] = min(max(mot[i, k], 0.0), 1.0)
+            o.ref_yaw = ryaw[i * sy_]
+            o.ref_yaw_rate = ryr[i * sr_]
+            o.ref_yaw_acc = rya[i * sc_]
+        else:
+            for k in range(3):
+                o.pos[k] = 0.0
+                o.vel[k] = 0.0
+                o.euler[k] = 0.0
+                o.rates[k] = 0.0
+                o.ref_pos[k] = 0.0
+                o.ref_vel[k] = 0.0
+                o.ref_acc[k] = 0.0
+            h = min(max(clean_motor, 0.0), 1.0)
+            for k in range(4):
+                o.motors[k] = h
+            o.ref_yaw = 0.0
+            o.ref_yaw_rate = 0.0
+            o.ref_yaw_acc = 0.0
+        for k in range(3):
+            o.sin[k] = math.sin(o.euler[k])
+            o.cos[k] = math.cos(o.euler[k])
 
 
 _F64 = np.dtype(np.float64)

@@ -39,17 +39,47 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quadsmc_gym.kernels import kernels_enabled
+from quadsmc_gym.control.base import record_dtype
+from quadsmc_gym.jit import inline, njit
 from quadsmc_gym.vehicle import S500, VehicleParams
 
-__all__ = ["MIXER_KINDS", "SIMPLE_LIMITS", "MixResult", "Mixer", "mix_improved", "mix_simple",
-           "mixer_constants", "to_pwm"]
+__all__ = ["FLAG_ARRAYS", "MIXER_FIELDS", "MIXER_KINDS", "MIX_STATUS_FIELDS", "SIMPLE_LIMITS",
+           "MixResult", "Mixer", "mix_batch", "mix_improved", "mix_simple", "mix_vehicle", "mixer_constants",
+           "to_pwm"]
 
 MIXER_KINDS = ("simple", "improved")
 SIMPLE_LIMITS = np.array([[0.0, -0.05, -0.05, -0.2], [1.0, 0.05, 0.05, 0.2]])
 """Figure 5 clamps: row 0 lower, row 1 upper bounds of (tau_T, tau_R, tau_P, tau_Y)."""
-_FULL_LIMITS = np.array([[0.0, -1.0, -1.0, -1.0], [1.0, 1.0, 1.0, 1.0]])
-_TOL = 1e-12
+_TOL = 1e-12        # a signal or motor "moved" when it changed by more than this
+_SAT_TOL = 1e-9     # saturation flags: produced signal beyond the request by more than this
+_BIG = 1e9
+
+_F8 = np.float64
+MIXER_FIELDS = [
+    ("mix", _F8, (4, 4)),          # eq. 3: tau = mix @ motors (VehicleParams.mix_matrix)
+    ("unmix", _F8, (4, 4)),        # motors = unmix @ tau (VehicleParams.unmix_matrix)
+    ("simple_lo", _F8, (4,)),      # Figure 5 clamps (SIMPLE_LIMITS)
+    ("simple_hi", _F8, (4,)),
+    ("lower", _F8),                # idle floor of the motor factors
+    ("improved", np.bool_),        # Figure 6 (True) or Figure 5 (False)
+    ("pwm_min_us", _F8),
+    ("pwm_range_us", _F8),         # pwm_max_us - pwm_min_us
+]
+"""The mixer's constants: fields of every controller's constant record (one (1,) array)."""
+MIX_STATUS_FIELDS = [
+    ("tau_cmd", _F8, (4,)),        # the request (tau_T, tau_R, tau_P, tau_Y)
+    ("tau", _F8, (4,)),            # the signals produced, mix @ motors
+    ("pwm", _F8, (4,)),            # us
+    ("sat_pos", np.uint8, (4,)), ("sat_neg", np.uint8, (4,)),   # flags 0 / 1 (numba has no
+    ("rp_scaled", np.bool_), ("thrust_shifted", np.bool_),      # nested bool arrays)
+    ("yaw_reduced", np.bool_),
+    ("motor_clipped", np.bool_), ("bad_obs", np.bool_),
+]
+"""The mixer's part of a controller's per-vehicle status record."""
+FLAG_ARRAYS = ("sat_pos", "sat_neg")
+"""uint8 0 / 1 fields read as bool arrays (``rec[name].view(bool)``)."""
+_MIXER_CONST = record_dtype(MIXER_FIELDS)
+_MIX_STATUS = record_dtype(MIX_STATUS_FIELDS)
 
 
 @dataclass(frozen=True)
@@ -97,103 +127,198 @@ def _patterns(vehicle: VehicleParams) -> np.ndarray:
     return u
 
 
-def _result(vehicle: VehicleParams, v: np.ndarray, req: np.ndarray, rp_scaled: np.ndarray,
-            thrust_shifted: np.ndarray, yaw_reduced: np.ndarray,
-            motor_clipped: np.ndarray) -> MixResult:
-    produced = v @ vehicle.mix_matrix.T
-    tol = 1e-9
-    return MixResult(v, produced, produced < req - tol, produced > req + tol, rp_scaled,
-                     thrust_shifted, yaw_reduced, motor_clipped)
+def mixer_constants(vehicle: VehicleParams, kind: str, lower: float,
+                    dtype: np.dtype = _MIXER_CONST) -> np.ndarray:
+    """A (1,) constant record of ``dtype`` (any record holding :data:`MIXER_FIELDS`) with the
+    mixer's fields filled: the vehicle's allocation, the Figure 5 clamps, the floor, the kind
+    and the PWM range; other fields zero."""
+    if kind not in MIXER_KINDS:
+        raise ValueError(f"mixer = {kind!r}; allowed: {MIXER_KINDS}")
+    c = np.zeros(1, dtype=dtype)
+    c["mix"] = np.asarray(vehicle.mix_matrix, dtype=float)
+    c["unmix"] = _patterns(vehicle)
+    c["simple_lo"] = SIMPLE_LIMITS[0]
+    c["simple_hi"] = SIMPLE_LIMITS[1]
+    c["lower"] = float(lower)
+    c["improved"] = kind == "improved"
+    c["pwm_min_us"] = vehicle.pwm_min_us
+    c["pwm_range_us"] = vehicle.pwm_max_us - vehicle.pwm_min_us
+    return c
+
+
+@inline
+def mix_vehicle(c: np.void, st: np.ndarray, motors: np.ndarray, i: int, good: bool) -> int:
+    """Mix vehicle i's request ``st[i].tau_cmd`` into ``motors[i]`` (module docstring).
+
+    c: a constant record with :data:`MIXER_FIELDS`; st: the controller's (N,) status records
+    (with :data:`MIX_STATUS_FIELDS`), whose mixer part is written here. A bad vehicle
+    (``good`` False) gets a zero request, idle motors and ``bad_obs``. Returns 1 where a good
+    vehicle's request is not finite (the caller raises), else 0.
+    """
+    r = st[i]
+    if not good:
+        for j in range(4):
+            r.tau_cmd[j] = 0.0
+    t0, t1, t2, t3 = r.tau_cmd[0], r.tau_cmd[1], r.tau_cmd[2], r.tau_cmd[3]
+    nonfinite = 0 if (np.isfinite(t0) and np.isfinite(t1) and np.isfinite(t2)
+                      and np.isfinite(t3)) else 1
+    lower = c.lower
+    u = c.unmix
+    if not c.improved:
+        # Figure 5: clamp, unmix, clip
+        tc0 = min(max(t0, c.simple_lo[0]), c.simple_hi[0])
+        tc1 = min(max(t1, c.simple_lo[1]), c.simple_hi[1])
+        tc2 = min(max(t2, c.simple_lo[2]), c.simple_hi[2])
+        tc3 = min(max(t3, c.simple_lo[3]), c.simple_hi[3])
+        clipped = False
+        for j in range(4):
+            raw = u[j, 0] * tc0 + u[j, 1] * tc1 + u[j, 2] * tc2 + u[j, 3] * tc3
+            vj = min(max(raw, lower), 1.0)
+            motors[i, j] = vj
+            if abs(raw - vj) > _TOL:
+                clipped = True
+        f_rp = abs(tc1 - t1) > _TOL or abs(tc2 - t2) > _TOL
+        f_thr = abs(tc0 - t0) > _TOL
+        f_yaw = abs(tc3 - t3) > _TOL
+        f_clip = clipped
+    else:
+        # Figure 6, step 1: clamp
+        width = 1.0 - lower
+        thr = min(max(t0, 0.0), 1.0) * u[0, 0]
+        roll = min(max(t1, -1.0), 1.0)
+        pitch = min(max(t2, -1.0), 1.0)
+        yaw = min(max(t3, -1.0), 1.0)
+        # step 2: roll/pitch first; scaled down (direction kept) only if they fit at no thrust
+        rp0 = roll * u[0, 1] + pitch * u[0, 2]
+        rp1 = roll * u[1, 1] + pitch * u[1, 2]
+        rp2 = roll * u[2, 1] + pitch * u[2, 2]
+        rp3 = roll * u[3, 1] + pitch * u[3, 2]
+        spread = max(max(rp0, rp1), max(rp2, rp3)) - min(min(rp0, rp1), min(rp2, rp3))
+        f_rp = spread > width + _TOL
+        if f_rp:
+            scale = width / max(spread, _TOL)
+            rp0 *= scale
+            rp1 *= scale
+            rp2 *= scale
+            rp3 *= scale
+        # steps 3-5: thrust, then yaw. Write the yaw as y s, y = |yaw| reduced to [0, |yaw|],
+        # s = sign(yaw) unmix[:, 3] = +1 on the motors the yaw raises. a_up / big_up: min / max
+        # of rp over the rising motors, a_dn / big_dn over the falling ones. The motor limits
+        # lower <= T + rp_j + y s_j <= 1 give y <= T - lower + a_dn, y <= 1 - big_up - T,
+        # y >= lower - a_up - T, y >= T - 1 + big_dn.
+        sgn = 1.0 if yaw >= 0.0 else -1.0
+        a_up = _BIG
+        big_up = -_BIG
+        a_dn = _BIG
+        big_dn = -_BIG
+        for j in range(4):
+            rp = rp0 if j == 0 else (rp1 if j == 1 else (rp2 if j == 2 else rp3))
+            if sgn * u[j, 3] > 0:
+                a_up = min(a_up, rp)
+                big_up = max(big_up, rp)
+            else:
+                a_dn = min(a_dn, rp)
+                big_dn = max(big_dn, rp)
+        y_req = abs(yaw)
+        # the largest yaw for which roll/pitch still fit at *some* thrust
+        y_fit = min(max(0.5 * (width - big_up + a_dn), 0.0), y_req)
+        # the thrusts reachable with some y in [0, y_fit]: [t_min, t_max]
+        y1 = min(max(0.5 * (a_dn - a_up), 0.0), y_fit)
+        t_min = max(lower - a_up - y1, lower - a_dn + y1)
+        y2 = min(max(0.5 * (big_dn - big_up), 0.0), y_fit)
+        t_max = min(1.0 - big_up - y2, 1.0 - big_dn + y2)
+        # thrust before yaw: the reachable thrust closest to the request; then the largest
+        # yaw that fits at that thrust
+        thr2 = min(max(thr, t_min), max(t_max, t_min))
+        y = max(min(min(y_req, thr2 - lower + a_dn), 1.0 - big_up - thr2), 0.0)
+        yaw1 = sgn * y
+        motors[i, 0] = min(max(thr2 + rp0 + yaw1 * u[0, 3], lower), 1.0)
+        motors[i, 1] = min(max(thr2 + rp1 + yaw1 * u[1, 3], lower), 1.0)
+        motors[i, 2] = min(max(thr2 + rp2 + yaw1 * u[2, 3], lower), 1.0)
+        motors[i, 3] = min(max(thr2 + rp3 + yaw1 * u[3, 3], lower), 1.0)
+        f_thr = abs(thr2 - thr) > _TOL
+        f_yaw = y < y_req - _TOL
+        f_clip = False
+    # the signals produced (eq. 3) and the saturation flags against the request
+    m = c.mix
+    v0, v1, v2, v3 = motors[i, 0], motors[i, 1], motors[i, 2], motors[i, 3]
+    for j in range(4):
+        p = m[j, 0] * v0 + m[j, 1] * v1 + m[j, 2] * v2 + m[j, 3] * v3
+        req = r.tau_cmd[j]
+        r.tau[j] = p
+        r.sat_pos[j] = p < req - _SAT_TOL
+        r.sat_neg[j] = p > req + _SAT_TOL
+    for j in range(4):
+        if not good:
+            motors[i, j] = lower
+        r.pwm[j] = c.pwm_min_us + c.pwm_range_us * motors[i, j]
+    r.rp_scaled = f_rp
+    r.thrust_shifted = f_thr
+    r.yaw_reduced = f_yaw
+    r.motor_clipped = f_clip
+    r.bad_obs = not good
+    return nonfinite
+
+
+@njit
+def mix_batch(c: np.ndarray, motors: np.ndarray, st: np.ndarray) -> int:
+    """Mix N requests ``st.tau_cmd`` ((N,) mixer status records) into motors (N, 4) with the
+    (1,) constant record c; returns the number of non-finite requests."""
+    cc = c[0]
+    bad = 0
+    for i in range(motors.shape[0]):
+        bad += mix_vehicle(cc, st, motors, i, True)
+    return bad
+
+
+@njit
+def _pwm_batch(c: np.ndarray, motors: np.ndarray, out: np.ndarray) -> None:
+    cc = c[0]
+    for i in range(motors.shape[0]):
+        for j in range(motors.shape[1]):
+            out[i, j] = cc.pwm_min_us + cc.pwm_range_us * motors[i, j]
+
+
+@functools.lru_cache(maxsize=64)
+def _constants(vehicle: VehicleParams, kind: str, lower: float) -> np.ndarray:
+    c = mixer_constants(vehicle, kind, lower)
+    c.flags.writeable = False
+    return c
+
+
+def _mix(tau: np.ndarray, c: np.ndarray) -> MixResult:
+    t = _check_tau(tau)
+    n = t.shape[0]
+    st = np.empty(n, dtype=_MIX_STATUS)
+    st["tau_cmd"] = t
+    motors = np.empty((n, 4))
+    mix_batch(c, motors, st)
+    return MixResult(motors, st["tau"], st["sat_pos"].view(np.bool_),
+                     st["sat_neg"].view(np.bool_), st["rp_scaled"],
+                     st["thrust_shifted"], st["yaw_reduced"], st["motor_clipped"])
 
 
 def mix_simple(tau: np.ndarray, vehicle: VehicleParams = S500, lower: float = 0.0) -> MixResult:
     """Figure 5 mixer: fixed clamps, unmix, clip motors to [lower, 1]. tau (N, 4)."""
-    t = _check_tau(tau)
-    u = _patterns(vehicle)
-    tc = np.clip(t, SIMPLE_LIMITS[0], SIMPLE_LIMITS[1])
-    raw = tc @ u.T
-    v = np.clip(raw, lower, 1.0)
-    clipped = (np.abs(raw - v) > _TOL).any(axis=1)
-    chan = np.abs(tc - t) > _TOL
-    return _result(vehicle, v, t, chan[:, 1] | chan[:, 2], chan[:, 0], chan[:, 3], clipped)
+    return _mix(tau, _constants(vehicle, "simple", float(lower)))
 
 
 def mix_improved(tau: np.ndarray, vehicle: VehicleParams = S500,
                  lower: float = 0.0) -> MixResult:
     """Figure 6 desaturating mixer (module docstring). tau (N, 4) -> motors in [lower, 1]."""
-    t = _check_tau(tau)
+    _check_tau(tau)
     if not 0.0 <= lower < 1.0:
         raise ValueError(f"lower = {lower!r} must be in [0, 1)")
-    u = _patterns(vehicle)
-    ct = u[0, 0]
-    c_r, c_p, c_y = u[:, 1], u[:, 2], u[:, 3]
-    width = 1.0 - lower
-    tc = np.clip(t, _FULL_LIMITS[0], _FULL_LIMITS[1])
-    thr, roll, pitch, yaw = tc[:, 0] * ct, tc[:, 1], tc[:, 2], tc[:, 3]
-
-    # 1-2. roll/pitch first; scaled down (direction kept) only if they fit at no thrust
-    rp = roll[:, None] * c_r + pitch[:, None] * c_p
-    spread = rp.max(axis=1) - rp.min(axis=1)
-    rp_scaled = spread > width + _TOL
-    scale = np.where(rp_scaled, width / np.maximum(spread, _TOL), 1.0)
-    rp = rp * scale[:, None]
-
-    # 3-5. thrust and yaw. Write the yaw as y * s, y = |yaw| scaled down to y' in [0, |yaw|]
-    # (never beyond the request, never reversed), s = sign(yaw) * c_y = +1 on the motors the
-    # yaw raises. Split the motors by s: a_up / A_up = min / max of rp over the rising ones,
-    # a_dn / A_dn over the falling ones. Motor limits lower <= T + rp_i + y s_i <= 1 give
-    #   y <= T - lower + a_dn,  y <= 1 - A_up - T,  y >= lower - a_up - T,  y >= T - 1 + A_dn.
-    sgn = np.where(yaw >= 0.0, 1.0, -1.0)
-    up = (sgn[:, None] * c_y) > 0
-    big = 1e9
-    a_up = np.where(up, rp, big).min(axis=1)
-    big_up = np.where(up, rp, -big).max(axis=1)
-    a_dn = np.where(~up, rp, big).min(axis=1)
-    big_dn = np.where(~up, rp, -big).max(axis=1)
-    y_req = np.abs(yaw)
-    # largest yaw for which roll/pitch still fit at *some* thrust (spread <= width)
-    y_fit = np.clip(0.5 * (width - big_up + a_dn), 0.0, y_req)
-    # the thrusts reachable with some y in [0, y_fit]: [t_min, t_max]
-    y1 = np.clip(0.5 * (a_dn - a_up), 0.0, y_fit)
-    t_min = np.maximum(lower - a_up - y1, lower - a_dn + y1)
-    y2 = np.clip(0.5 * (big_dn - big_up), 0.0, y_fit)
-    t_max = np.minimum(1.0 - big_up - y2, 1.0 - big_dn + y2)
-    # thrust before yaw: the reachable thrust closest to the request ("thrust unsaturated");
-    # then the largest yaw that fits at that thrust ("yaw reduced to the headroom")
-    thr2 = np.clip(thr, t_min, np.maximum(t_max, t_min))
-    y = np.clip(np.minimum.reduce([y_req, thr2 - lower + a_dn, 1.0 - big_up - thr2]), 0.0, None)
-    yaw_reduced = y < y_req - _TOL
-    yaw1 = sgn * y
-    v = np.clip(thr2[:, None] + rp + yaw1[:, None] * c_y, lower, 1.0)
-    thrust_shifted = np.abs(thr2 - thr) > _TOL
-    return _result(vehicle, v, t, rp_scaled, thrust_shifted, yaw_reduced,
-                   np.zeros(len(v), dtype=bool))
+    return _mix(tau, _constants(vehicle, "improved", float(lower)))
 
 
 def to_pwm(motors: np.ndarray, vehicle: VehicleParams = S500) -> np.ndarray:
     """Motor factors (N, 4) in [0, 1] -> PWM pulse widths (N, 4), us."""
-    m = np.asarray(motors, dtype=float)
-    return vehicle.pwm_min_us + (vehicle.pwm_max_us - vehicle.pwm_min_us) * m
-
-
-def mixer_constants(vehicle: VehicleParams, kind: str, lower: float) -> np.ndarray:
-    """The mixer block of a compiled kernel's constant vector (``MX_*`` of
-    :mod:`quadsmc_gym.kernels.control`): mix and unmix matrices, the Figure 5 clamps, the floor,
-    the kind and the PWM range, shape (MX_END,)."""
-    from quadsmc_gym.kernels import control as kc
-
-    if kind not in MIXER_KINDS:
-        raise ValueError(f"mixer = {kind!r}; allowed: {MIXER_KINDS}")
-    c = np.zeros(kc.MX_END)
-    c[kc.MX_MIX:kc.MX_MIX + 16] = np.asarray(vehicle.mix_matrix, dtype=float).ravel()
-    c[kc.MX_UNMIX:kc.MX_UNMIX + 16] = _patterns(vehicle).ravel()
-    c[kc.MX_SLO:kc.MX_SLO + 4] = SIMPLE_LIMITS[0]
-    c[kc.MX_SHI:kc.MX_SHI + 4] = SIMPLE_LIMITS[1]
-    c[kc.MX_LOWER] = float(lower)
-    c[kc.MX_KIND] = 1.0 if kind == "improved" else 0.0
-    c[kc.MX_PWM0] = vehicle.pwm_min_us
-    c[kc.MX_PWMR] = vehicle.pwm_max_us - vehicle.pwm_min_us
-    return c
+    m = np.ascontiguousarray(np.atleast_2d(np.asarray(motors, dtype=float)))
+    out = np.empty_like(m)
+    _pwm_batch(_constants(vehicle, "simple", 0.0), m.reshape(m.shape[0], -1),
+               out.reshape(m.shape[0], -1))
+    return out.reshape(np.shape(motors))
 
 
 class Mixer:
@@ -212,25 +337,10 @@ class Mixer:
         self.kind = kind
         self.vehicle = vehicle
         self.lower = float(vehicle.idle_factor) if idle else 0.0
-        # compiled path (chosen once, here): the same steps per vehicle, kernels/control.py
-        self._c = mixer_constants(vehicle, kind, self.lower) if kernels_enabled() else None
+        self._c = _constants(vehicle, kind, self.lower)
 
     def __call__(self, tau: np.ndarray) -> MixResult:
-        if self._c is not None:
-            from quadsmc_gym.kernels.control import mix_batch
-
-            t = _check_tau(tau)
-            n = t.shape[0]
-            st = np.empty((n, 25))
-            st[:, :4] = t
-            motors = np.empty((n, 4))
-            mix_batch(self._c, np.ones(n, dtype=bool), motors, st)
-            flags = st[:, 12:24] != 0.0
-            return MixResult(motors, st[:, 4:8], flags[:, :4], flags[:, 4:8], flags[:, 8],
-                             flags[:, 9], flags[:, 10], flags[:, 11])
-        if self.kind == "simple":
-            return mix_simple(tau, self.vehicle, self.lower)
-        return mix_improved(tau, self.vehicle, self.lower)
+        return _mix(tau, self._c)
 
     def pwm(self, motors: np.ndarray) -> np.ndarray:
         """PWM (N, 4), us, of motor factors (N, 4)."""

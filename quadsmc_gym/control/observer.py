@@ -29,33 +29,175 @@ Figure 21 reads -12.75 N before take-off). The observer keeps estimating there (
 as the paper's log does); the *controller* decides whether to compensate (gated until airborne,
 see :mod:`quadsmc_gym.control.smc`). :meth:`DisturbanceObserver.reset_rows` restarts chosen
 vehicles at d_hat = 0.
+
+Compiled: :func:`observer_update_vehicle` is the one implementation (the SMC's tick calls it;
+:meth:`DisturbanceObserver.update` runs it over a batch). Constants: :data:`OBSERVER_FIELDS`;
+state: one :data:`OBSERVER_STATE` record per vehicle.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from quadsmc_gym.frames import rotmat_from_euler
-from quadsmc_gym.kernels import kernels_enabled
+from quadsmc_gym.control.base import OBS_RECORD, record_dtype
+from quadsmc_gym.control.mixer import MIXER_FIELDS
+from quadsmc_gym.jit import inline, njit
 from quadsmc_gym.vehicle import S500, VehicleParams
 
-__all__ = ["DisturbanceObserver", "gyroscopic", "model_accelerations", "observer_constants"]
+__all__ = ["OBSERVER_FIELDS", "OBSERVER_STATE", "DisturbanceObserver", "model_accelerations",
+           "model_accelerations_vehicle", "observer_constants", "observer_update_vehicle"]
+
+_F8 = np.float64
+OBSERVER_FIELDS = [
+    MIXER_FIELDS[0],             # mix (4, 4): A30, tau_r = mix @ u_r
+    ("m", _F8),                  # mass, kg
+    ("g", _F8),                  # gravity, m/s^2
+    ("K1", _F8),                 # translational drag coefficient, kg/m
+    ("K2", _F8),                 # rotational drag coefficient, N m s^2
+    ("K1_m", _F8),               # K1 / m, 1/m
+    ("gam", _F8, (4,)),          # channel effectiveness (4 Tmax, 2 sqrt2 l Tmax (2), 4 Qmax)
+    ("J", _F8, (3,)),            # inertia diagonal, kg m^2
+    ("dt", _F8),                 # control period, s
+]
+"""The observer's constants: fields of its (and the SMC's) constant record."""
+OBSERVER_STATE = record_dtype([
+    ("z_f", _F8, (3,)), ("z_t", _F8, (3,)),      # A33 / A36 internal states
+    ("d_f", _F8, (3,)),                          # force estimate, m/s^2, world NED
+    ("d_t", _F8, (3,)),                          # torque estimate, rad/s^2, body FRD
+    ("a_prev", _F8, (3,)), ("alpha_prev", _F8, (3,)),   # last tick's model accelerations
+    ("k_f", _F8, (3,)), ("k_t", _F8, (3,)),      # gains, 1/s
+    ("started", np.bool_),
+])
+"""One vehicle's observer state."""
+_OBSERVER_CONST = record_dtype(OBSERVER_FIELDS)
 
 
-def gyroscopic(w: np.ndarray, j: np.ndarray) -> np.ndarray:
-    """w x (J w) for body rates w (N, 3) and a diagonal inertia j (3,), N m."""
-    p, q, r = w[:, 0], w[:, 1], w[:, 2]
-    out = np.empty_like(w)
-    out[:, 0] = q * r * (j[2] - j[1])
-    out[:, 1] = p * r * (j[0] - j[2])
-    out[:, 2] = p * q * (j[1] - j[0])
-    return out
+def observer_constants(vehicle: VehicleParams, dt: float,
+                       dtype: np.dtype = _OBSERVER_CONST) -> np.ndarray:
+    """A (1,) constant record of ``dtype`` (any record holding :data:`OBSERVER_FIELDS`) with the
+    observer's fields filled; other fields zero."""
+    c = np.zeros(1, dtype=dtype)
+    c["mix"] = np.asarray(vehicle.mix_matrix, dtype=float)
+    c["m"] = vehicle.m
+    c["g"] = vehicle.g
+    c["K1"] = vehicle.K1
+    c["K2"] = vehicle.K2
+    c["K1_m"] = vehicle.K1 / vehicle.m
+    c["gam"] = np.asarray(vehicle.channel_effectiveness)
+    c["J"] = np.asarray(vehicle.inertia)
+    c["dt"] = float(dt)
+    return c
+
+
+@inline
+def model_accelerations_vehicle(c: np.void, o: np.void) -> tuple[float, float, float, float,
+                                                                  float, float]:
+    """A30-A32 for one vehicle: (v_dot world NED m/s^2, w_dot body FRD rad/s^2) as six floats.
+
+    c: a record with :data:`OBSERVER_FIELDS`; o: an :data:`~quadsmc_gym.control.base.OBS_RECORD`
+    (vel, rates, motors and the sines / cosines of the Euler angles are read)."""
+    m = c.mix
+    u0, u1, u2, u3 = o.motors[0], o.motors[1], o.motors[2], o.motors[3]
+    # A30: tau_r = mix_matrix @ u_r
+    tr0 = m[0, 0] * u0 + m[0, 1] * u1 + m[0, 2] * u2 + m[0, 3] * u3
+    tr1 = m[1, 0] * u0 + m[1, 1] * u1 + m[1, 2] * u2 + m[1, 3] * u3
+    tr2 = m[2, 0] * u0 + m[2, 1] * u1 + m[2, 2] * u2 + m[2, 3] * u3
+    tr3 = m[3, 0] * u0 + m[3, 1] * u1 + m[3, 2] * u2 + m[3, 3] * u3
+    sr, cr = o.sin[0], o.cos[0]
+    sp, cp = o.sin[1], o.cos[1]
+    sy, cy = o.sin[2], o.cos[2]
+    # A31, world NED: thrust along the body z axis (third column of R), drag, gravity
+    coef = -(c.gam[0] * tr0 / c.m)
+    k1m = c.K1_m
+    v0, v1, v2 = o.vel[0], o.vel[1], o.vel[2]
+    a0 = coef * (cr * sp * cy + sr * sy) - k1m * v0 * abs(v0)
+    a1 = coef * (cr * sp * sy - sr * cy) - k1m * v1 * abs(v1)
+    a2 = coef * (cr * cp) - k1m * v2 * abs(v2) + c.g
+    # A32, body FRD: J^-1 (Gamma tau_r - w x J w - K2 w|w|)
+    j0, j1, j2 = c.J[0], c.J[1], c.J[2]
+    k2 = c.K2
+    p, q, r = o.rates[0], o.rates[1], o.rates[2]
+    al0 = (c.gam[1] * tr1 - q * r * (j2 - j1) - k2 * p * abs(p)) / j0
+    al1 = (c.gam[2] * tr2 - p * r * (j0 - j2) - k2 * q * abs(q)) / j1
+    al2 = (c.gam[3] * tr3 - p * q * (j1 - j0) - k2 * r * abs(r)) / j2
+    return a0, a1, a2, al0, al1, al2
+
+
+@inline
+def observer_update_vehicle(c: np.void, ob: np.void, o: np.void) -> None:
+    """A33 / A36, one tick of one vehicle, in place on its :data:`OBSERVER_STATE` record ob.
+
+    z_{k+1} = z_k + dt (-k d_hat_k - k a_mid), a_mid the mean of this and the last tick's model
+    acceleration; d_hat = z + k v. The first update after a (re)start sets d_hat = 0."""
+    a0, a1, a2, al0, al1, al2 = model_accelerations_vehicle(c, o)
+    dt = c.dt
+    started = ob.started
+    for k in range(3):
+        kf = ob.k_f[k]
+        kt = ob.k_t[k]
+        a = a0 if k == 0 else (a1 if k == 1 else a2)
+        al = al0 if k == 0 else (al1 if k == 1 else al2)
+        vk = o.vel[k]
+        wk = o.rates[k]
+        if started:
+            zf = ob.z_f[k] + dt * (-kf * ob.d_f[k] - kf * 0.5 * (a + ob.a_prev[k]))
+            zt = ob.z_t[k] + dt * (-kt * ob.d_t[k] - kt * 0.5 * (al + ob.alpha_prev[k]))
+        else:
+            zf = -kf * vk
+            zt = -kt * wk
+        ob.z_f[k] = zf
+        ob.z_t[k] = zt
+        ob.d_f[k] = zf + kf * vk
+        ob.d_t[k] = zt + kt * wk
+        ob.a_prev[k] = a
+        ob.alpha_prev[k] = al
+    ob.started = True
+
+
+@njit
+def _fill(vel: np.ndarray, eul: np.ndarray, rates: np.ndarray, mot: np.ndarray,
+          x: np.ndarray) -> None:
+    for i in range(vel.shape[0]):
+        o = x[i]
+        for k in range(3):
+            o.vel[k] = vel[i, k]
+            o.rates[k] = rates[i, k]
+            o.sin[k] = math.sin(eul[i, k])
+            o.cos[k] = math.cos(eul[i, k])
+        for k in range(4):
+            o.motors[k] = mot[i, k]
+
+
+@njit
+def _model_batch(c: np.ndarray, x: np.ndarray, a: np.ndarray, al: np.ndarray) -> None:
+    cc = c[0]
+    for i in range(x.shape[0]):
+        a[i, 0], a[i, 1], a[i, 2], al[i, 0], al[i, 1], al[i, 2] = \
+            model_accelerations_vehicle(cc, x[i])
+
+
+@njit
+def _update_batch(c: np.ndarray, x: np.ndarray, active: np.ndarray, ob: np.ndarray) -> None:
+    cc = c[0]
+    for i in range(x.shape[0]):
+        if active[i]:
+            observer_update_vehicle(cc, ob[i], x[i])
+
+
+def _inputs(vel: np.ndarray, euler: np.ndarray, rates: np.ndarray,
+            motors: np.ndarray) -> np.ndarray:
+    a = [np.ascontiguousarray(v, dtype=float) for v in (vel, euler, rates, motors)]
+    x = np.zeros(a[0].shape[0], dtype=OBS_RECORD)
+    _fill(*a, x)
+    return x
 
 
 def model_accelerations(vel: np.ndarray, euler: np.ndarray, rates: np.ndarray,
                         motors: np.ndarray, vehicle: VehicleParams = S500
                         ) -> tuple[np.ndarray, np.ndarray]:
-    """Eq. 1 / A31-A32 accelerations from measured motor factors.
+    """Eq. 1 / A31-A32 accelerations from measured motor factors (the observer's model).
 
     Args:
         vel: world NED velocity (N, 3), m/s.
@@ -65,41 +207,19 @@ def model_accelerations(vel: np.ndarray, euler: np.ndarray, rates: np.ndarray,
     Returns:
         (v_dot (N, 3) m/s^2 world NED, w_dot (N, 3) rad/s^2 body FRD).
     """
-    veh = vehicle
-    tau_r = motors @ np.asarray(veh.mix_matrix).T                      # A30, (N, 4)
-    gam = np.asarray(veh.channel_effectiveness)
-    z_body = rotmat_from_euler(euler)[..., :, 2]                        # (u1, u2, c phi c theta)
-    v_dot = -(gam[0] * tau_r[:, :1] / veh.m) * z_body - (veh.K1 / veh.m) * vel * np.abs(vel)
-    v_dot[:, 2] += veh.g
-    j = np.asarray(veh.inertia)
-    w_dot = (gam[1:] * tau_r[:, 1:] - gyroscopic(rates, j) - veh.K2 * rates * np.abs(rates)) / j
-    return v_dot, w_dot
+    x = _inputs(vel, euler, rates, motors)
+    a = np.empty((x.shape[0], 3))
+    al = np.empty((x.shape[0], 3))
+    _model_batch(observer_constants(vehicle, 1.0), x, a, al)
+    return a, al
 
 
-def observer_constants(vehicle: VehicleParams, dt: float) -> np.ndarray:
-    """The constant vector of the observer kernel (kernels/control.py: mixer block with the
-    mix_matrix, then S_M ... S_DT)."""
-    from quadsmc_gym.kernels import control as kc
-
-    c = np.zeros(kc.S_END)
-    c[kc.MX_MIX:kc.MX_MIX + 16] = np.asarray(vehicle.mix_matrix, dtype=float).ravel()
-    c[kc.S_M] = vehicle.m
-    c[kc.S_G] = vehicle.g
-    c[kc.S_K1] = vehicle.K1
-    c[kc.S_K2] = vehicle.K2
-    c[kc.S_K1M] = vehicle.K1 / vehicle.m
-    c[kc.S_GAM:kc.S_GAM + 4] = np.asarray(vehicle.channel_effectiveness)
-    c[kc.S_J:kc.S_J + 3] = np.asarray(vehicle.inertia)
-    c[kc.S_DT] = float(dt)
-    return c
-
-
-def _state_view(lo: int, hi: int) -> property:
+def _state_view(name: str) -> property:
     def get(self: DisturbanceObserver) -> np.ndarray:
-        return self._buf[:, lo:hi]
+        return self._state[name]
 
     def put(self: DisturbanceObserver, value: np.ndarray) -> None:
-        self._buf[:, lo:hi] = value
+        self._state[name] = value
 
     return property(get, put)
 
@@ -113,21 +233,16 @@ class DisturbanceObserver:
         dt: update period, s (the control tick).
         vehicle: the model's parameters (eq. 1, Table 1).
 
-    The state (z_f, z_t, d_f, d_t, the previous model accelerations, the gains, a started flag)
-    lives in one (N, 25) array ``_buf`` (layout ``O_*`` of :mod:`quadsmc_gym.kernels.control`);
-    the attributes ``z_f``, ``d_f``, ... are views of it. The reference path (``QUADSMC_KERNELS=
-    numpy``) builds a fresh buffer every update; the compiled path (and the SMC's kernel, which
-    runs this observer inside its own tick) updates it in place.
+    The state lives in one (N,) :data:`OBSERVER_STATE` record array ``_state``, updated in place
+    (by :meth:`update` or by the SMC's tick); the attributes ``z_f``, ``d_f``, ... are views.
     """
 
-    z_f = _state_view(0, 3)
-    z_t = _state_view(3, 6)
-    d_f = _state_view(6, 9)
-    d_t = _state_view(9, 12)
-    _a_prev = _state_view(12, 15)
-    _al_prev = _state_view(15, 18)
-    k_f = _state_view(18, 21)
-    k_t = _state_view(21, 24)
+    z_f = _state_view("z_f")
+    z_t = _state_view("z_t")
+    d_f = _state_view("d_f")
+    d_t = _state_view("d_t")
+    k_f = _state_view("k_f")
+    k_t = _state_view("k_t")
 
     def __init__(self, k_f: np.ndarray, k_t: np.ndarray, dt: float,
                  vehicle: VehicleParams = S500) -> None:
@@ -141,17 +256,8 @@ class DisturbanceObserver:
             if not (np.isfinite(k).all() and (k > 0).all() and (k * self.dt < 2).all()):
                 raise ValueError(f"{name} must be finite, > 0 and < 2 / dt = {2 / self.dt} "
                                  "(stability of the discrete observer)")
-        self._kernel = kernels_enabled()
-        self._c = observer_constants(vehicle, self.dt) if self._kernel else None
+        self._c = observer_constants(vehicle, self.dt)
         self.reset(max(self._k_f0.shape[0], self._k_t0.shape[0]))
-
-    @property
-    def _started(self) -> np.ndarray:
-        return self._buf[:, 24] != 0.0
-
-    @_started.setter
-    def _started(self, value: np.ndarray) -> None:
-        self._buf[:, 24] = np.asarray(value, dtype=bool)
 
     def reset(self, n: int) -> None:
         """Restart n vehicles at d_hat = 0 (the first update initialises z from v)."""
@@ -159,50 +265,25 @@ class DisturbanceObserver:
             if k.shape[0] not in (1, n):
                 raise ValueError(f"{name} has {k.shape[0]} rows; {n} vehicles need 1 or {n}")
         self.n = int(n)
-        self._buf = np.zeros((n, 25))
-        self.k_f = np.broadcast_to(self._k_f0, (n, 3))
-        self.k_t = np.broadcast_to(self._k_t0, (n, 3))
+        self._state = np.zeros(n, dtype=OBSERVER_STATE)
+        self._state["k_f"] = self._k_f0
+        self._state["k_t"] = self._k_t0
 
     def reset_rows(self, rows: np.ndarray) -> None:
         """Restart the vehicles where ``rows`` (N,) bool is True at d_hat = 0."""
-        self._started = self._started & ~rows
+        rows = np.asarray(rows, dtype=bool)
+        self._state["started"] &= ~rows
         self.d_f[rows] = 0.0
         self.d_t[rows] = 0.0
 
     def update(self, vel: np.ndarray, euler: np.ndarray, rates: np.ndarray, motors: np.ndarray,
                active: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """One tick with the measured state and motor factors; returns (d_f, d_t), (N, 3) each
-        in m/s^2 and rad/s^2. Rows where ``active`` (N,) is False are left unchanged."""
+        """One tick with the measured state and motor factors; returns copies of (d_f, d_t),
+        (N, 3) each in m/s^2 and rad/s^2. Rows where ``active`` (N,) is False are unchanged."""
         act = np.ones(self.n, dtype=bool) if active is None else np.asarray(active, dtype=bool)
-        if self._kernel:
-            from quadsmc_gym.kernels.control import observer_tick
-
-            observer_tick(self._c, *(np.ascontiguousarray(a, dtype=float)
-                                     for a in (vel, euler, rates, motors)),
-                          np.ascontiguousarray(act), self._buf)
-            return self.d_f.copy(), self.d_t.copy()
-        a, al = model_accelerations(vel, euler, rates, motors, self.vehicle)
-        new = act & ~self._started
-        run = act & self._started
-        kf, kt, dt = self.k_f, self.k_t, self.dt
-        # running rows: z_{k+1} = z_k + dt (-k d_hat_k - k a_mid); d_hat = z + k v
-        z_f = self.z_f + dt * (-kf * self.d_f - kf * 0.5 * (a + self._a_prev))
-        z_t = self.z_t + dt * (-kt * self.d_t - kt * 0.5 * (al + self._al_prev))
-        # new rows start at d_hat = 0: z = -k v
-        z_f = np.where(new[:, None], -kf * vel, z_f)
-        z_t = np.where(new[:, None], -kt * rates, z_t)
-        upd = (run | new)[:, None]
-        z_f = np.where(upd, z_f, self.z_f)
-        z_t = np.where(upd, z_t, self.z_t)
-        d_f = np.where(upd, z_f + kf * vel, self.d_f)
-        d_t = np.where(upd, z_t + kt * rates, self.d_t)
-        a_prev = np.where(upd, a, self._a_prev)
-        al_prev = np.where(upd, al, self._al_prev)
-        started = self._started | act
-        # a fresh buffer: arrays returned by earlier updates are never overwritten
-        self._buf = np.concatenate([z_f, z_t, d_f, d_t, a_prev, al_prev, kf, kt,
-                                    started[:, None].astype(float)], axis=1)
-        return self.d_f, self.d_t
+        _update_batch(self._c, _inputs(vel, euler, rates, motors), np.ascontiguousarray(act),
+                      self._state)
+        return self.d_f.copy(), self.d_t.copy()
 
     @property
     def force(self) -> np.ndarray:

@@ -26,6 +26,10 @@ package:
 
 Gains: :class:`~quadsmc_gym.control.gains.PIDGains`, PX4 defaults with the rate gains scaled to
 the S500 by the ratio of control authority to inertia (documented there).
+
+Compiled: :func:`pid_tick` is the whole tick, one call per :meth:`PIDController.act`; constants
+(:data:`PID_CONST`), gains (:data:`PID_GAINS`), state (:data:`PID_STATE`) and status
+(:data:`PID_STATUS`) are named records.
 """
 
 from __future__ import annotations
@@ -36,136 +40,333 @@ from collections.abc import Sequence
 import numpy as np
 
 from quadsmc_gym.contracts import Observation
-from quadsmc_gym.control.base import (
-    ObsArrays,
-    gather_observation,
-    unpack_observation,
-)
-from quadsmc_gym.control.filters import LowPass
+from quadsmc_gym.control.base import OBS_RECORD, gather_observation, gather_rows, record_dtype
+from quadsmc_gym.control.filters import LowPass, lowpass_step
 from quadsmc_gym.control.gains import PIDGains
-from quadsmc_gym.control.mixer import Mixer, mixer_constants
-from quadsmc_gym.control.smc import GATE_H0
-from quadsmc_gym.kernels import control as kc
-from quadsmc_gym.kernels import kernels_enabled
+from quadsmc_gym.control.mixer import MIX_STATUS_FIELDS, MIXER_FIELDS, Mixer, mix_vehicle, \
+    mixer_constants
+from quadsmc_gym.control.smc import GATE_H0, _Status
+from quadsmc_gym.jit import inline, njit
 from quadsmc_gym.vehicle import S500, VehicleParams
 
-__all__ = ["D_CUTOFF_HZ", "THR_MIN", "PIDController"]
+__all__ = ["D_CUTOFF_HZ", "PID_CONST", "PID_GAINS", "PID_STATE", "PID_STATUS", "THR_MIN",
+           "PIDController", "attitude_from_bodyz", "pid_tick", "quat_between",
+           "quat_from_euler", "quat_from_rotmat", "quat_mul"]
 
 D_CUTOFF_HZ = 30.0
 """Low-pass cutoff of the derivative terms (rates and velocity), Hz (paper: 30 Hz filtering)."""
 THR_MIN = 0.12
 """MPC_THR_MIN: the smallest collective thrust the position controller commands."""
 
+_F8 = np.float64
+_B = np.bool_
+PID_CONST = record_dtype(MIXER_FIELDS, [
+    ("g", _F8),                  # gravity, m/s^2
+    ("hover", _F8),              # hover throttle (MPC_THR_HOVER)
+    ("cm_height", _F8),          # CM height when landed, m
+    ("land_h0", _F8),            # height below which the vehicle counts as landed, m
+    ("thr_min", _F8),            # THR_MIN
+    ("dt", _F8),                 # control period, s
+    ("alpha", _F8),              # LowPass factor of the D terms
+    ("tilt_max", _F8),           # rad
+    ("vel_max", _F8, (3,)), ("vel_int_lim", _F8, (3,)),      # m/s, m/s^2
+    ("rate_int_lim", _F8, (3,)), ("rate_max", _F8, (3,)),    # signal, rad/s
+    ("yaw_weight", _F8),
+    ("clean_motor", _F8),        # motor factor of a sanitised (bad) row
+])
+"""The PID's constants: one (1,) record built at reset."""
+PID_GAINS = record_dtype([
+    ("kp", _F8, (3,)), ("kvp", _F8, (3,)), ("kvi", _F8, (3,)), ("kvd", _F8, (3,)),
+    ("att", _F8, (3,)),          # att_p, the yaw gain divided by the yaw weight (PX4)
+    ("rp", _F8, (3,)), ("ri", _F8, (3,)), ("rd", _F8, (3,)),
+])
+"""One vehicle's PID gains (x, y, z or roll, pitch, yaw)."""
+PID_STATE = record_dtype([
+    ("vel_int", _F8, (3,)), ("rate_int", _F8, (3,)),         # integrators
+    ("prev_vel", _F8, (3,)), ("prev_rate", _F8, (3,)),       # last measurements
+    ("vel_d", _F8, (3,)), ("rate_d", _F8, (3,)),             # low-passed derivatives
+    ("sat_pos", np.uint8, (4,)), ("sat_neg", np.uint8, (4,)),  # last mixer saturation flags
+])
+"""One vehicle's PID state."""
+PID_STATUS = record_dtype([
+    ("vel_sp", _F8, (3,)), ("acc_sp", _F8, (3,)), ("rate_sp", _F8, (3,)),
+    ("att_err", _F8, (3,)), ("vel_int", _F8, (3,)), ("rate_int", _F8, (3,)),
+    ("tilt_limited", _B), ("body_z_sp", _F8, (3,)),
+], MIX_STATUS_FIELDS)
+"""One vehicle's status after a tick."""
+_STATUS_KEYS = tuple(k for k in PID_STATUS.names if k != "bad_obs")
+_STATUS_KEYS = (*_STATUS_KEYS[:_STATUS_KEYS.index("pwm")], "motors",
+                *_STATUS_KEYS[_STATUS_KEYS.index("pwm"):], "bad_obs")
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise cross product of (N, 3) arrays (np.cross is slow for small N)."""
-    out = np.empty_like(a)
-    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
-    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
-    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
-    return out
+
+# ----------------------------------------------------------------------------- quaternions
+@inline
+def quat_mul(aw: float, ax: float, ay: float, az: float, bw: float, bx: float, by: float,
+             bz: float) -> tuple[float, float, float, float]:
+    """Hamilton product a b of quaternions (w, x, y, z)."""
+    return (aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw)
 
 
-def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product of (N, 4) quaternions (w, x, y, z)."""
-    aw, ax, ay, az = a[:, 0], a[:, 1], a[:, 2], a[:, 3]
-    bw, bx, by, bz = b[:, 0], b[:, 1], b[:, 2], b[:, 3]
-    out = np.empty_like(a)
-    out[:, 0] = aw * bw - ax * bx - ay * by - az * bz
-    out[:, 1] = aw * bx + ax * bw + ay * bz - az * by
-    out[:, 2] = aw * by - ax * bz + ay * bw + az * bx
-    out[:, 3] = aw * bz + ax * by - ay * bx + az * bw
-    return out
+@inline
+def _qnorm(w: float, x: float, y: float, z: float) -> tuple[float, float, float, float]:
+    s = math.sqrt(w * w + x * x + y * y + z * z)
+    return w / s, x / s, y / s, z / s
 
 
-def _qconj(q: np.ndarray) -> np.ndarray:
-    return q * np.array([1.0, -1.0, -1.0, -1.0])
+@inline
+def _cross(a0: float, a1: float, a2: float, b0: float, b1: float,
+           b2: float) -> tuple[float, float, float]:
+    return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
 
 
-def _quat_from_euler(e: np.ndarray) -> np.ndarray:
-    """ZYX Euler angles (N, 3) -> unit quaternions (N, 4) of R = Rz Ry Rx (body FRD -> NED)."""
-    h = 0.5 * e
-    cr, sr = np.cos(h[:, 0]), np.sin(h[:, 0])
-    cp, sp = np.cos(h[:, 1]), np.sin(h[:, 1])
-    cy, sy = np.cos(h[:, 2]), np.sin(h[:, 2])
-    q = np.empty((e.shape[0], 4))
-    q[:, 0] = cr * cp * cy + sr * sp * sy
-    q[:, 1] = sr * cp * cy - cr * sp * sy
-    q[:, 2] = cr * sp * cy + sr * cp * sy
-    q[:, 3] = cr * cp * sy - sr * sp * cy
-    return q
+@njit
+def quat_from_euler(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    """ZYX Euler angles (rad) -> the unit quaternion (w, x, y, z) of R = Rz Ry Rx (FRD -> NED)."""
+    hr, hp, hy = 0.5 * roll, 0.5 * pitch, 0.5 * yaw
+    chr_, shr = math.cos(hr), math.sin(hr)
+    chp, shp = math.cos(hp), math.sin(hp)
+    chy, shy = math.cos(hy), math.sin(hy)
+    return (chr_ * chp * chy + shr * shp * shy, shr * chp * chy - chr_ * shp * shy,
+            chr_ * shp * chy + shr * chp * shy, chr_ * chp * shy - shr * shp * chy)
 
 
-def _quat_from_rotmat(r: np.ndarray) -> np.ndarray:
-    """Rotation matrices (N, 3, 3) -> unit quaternions (N, 4), w >= 0 (Shepperd's branch choice:
-    the largest of w, x, y, z is computed from the diagonal, the rest from off-diagonals)."""
-    n = r.shape[0]
-    d0, d1, d2 = r[:, 0, 0], r[:, 1, 1], r[:, 2, 2]
+@njit
+def quat_from_rotmat(xb0: float, xb1: float, xb2: float, yb0: float, yb1: float, yb2: float,
+                     zb0: float, zb1: float, zb2: float) -> tuple[float, float, float, float]:
+    """R = [x_b y_b z_b] (its columns, NED) -> unit quaternion (w, x, y, z), w >= 0 (Shepperd:
+    the largest of |w|, |x|, |y|, |z| from the diagonal, the rest from the off-diagonals)."""
+    d0, d1, d2 = xb0, yb1, zb2
     tr = d0 + d1 + d2
-    k = np.argmax(np.stack([tr, d0, d1, d2]), axis=0)
-    s21, s12 = r[:, 2, 1], r[:, 1, 2]
-    s02, s20 = r[:, 0, 2], r[:, 2, 0]
-    s10, s01 = r[:, 1, 0], r[:, 0, 1]
-    cand = np.empty((4, n, 4))
-    big = np.sqrt(np.maximum(np.stack([1.0 + tr, 1.0 + d0 - d1 - d2, 1.0 - d0 + d1 - d2,
-                                       1.0 - d0 - d1 + d2]), 1e-12)) * 2.0   # 4 |q_k|
-    inv = 1.0 / big
-    cand[0, :, 0] = 0.25 * big[0]
-    cand[0, :, 1] = (s21 - s12) * inv[0]
-    cand[0, :, 2] = (s02 - s20) * inv[0]
-    cand[0, :, 3] = (s10 - s01) * inv[0]
-    cand[1, :, 0] = (s21 - s12) * inv[1]
-    cand[1, :, 1] = 0.25 * big[1]
-    cand[1, :, 2] = (s01 + s10) * inv[1]
-    cand[1, :, 3] = (s02 + s20) * inv[1]
-    cand[2, :, 0] = (s02 - s20) * inv[2]
-    cand[2, :, 1] = (s01 + s10) * inv[2]
-    cand[2, :, 2] = 0.25 * big[2]
-    cand[2, :, 3] = (s12 + s21) * inv[2]
-    cand[3, :, 0] = (s10 - s01) * inv[3]
-    cand[3, :, 1] = (s02 + s20) * inv[3]
-    cand[3, :, 2] = (s12 + s21) * inv[3]
-    cand[3, :, 3] = 0.25 * big[3]
-    q = cand[k, np.arange(n)]
-    q /= np.sqrt(np.einsum("ij,ij->i", q, q))[:, None]
-    return np.where(q[:, :1] < 0.0, -q, q)
+    s21, s12 = yb2, zb1
+    s02, s20 = zb0, xb2
+    s10, s01 = xb1, yb0
+    kk = 0
+    best = tr
+    if d0 > best:
+        kk, best = 1, d0
+    if d1 > best:
+        kk, best = 2, d1
+    if d2 > best:
+        kk = 3
+    if kk == 0:
+        big = math.sqrt(max(1.0 + tr, 1e-12)) * 2.0
+        inv = 1.0 / big
+        q0, q1, q2, q3 = 0.25 * big, (s21 - s12) * inv, (s02 - s20) * inv, (s10 - s01) * inv
+    elif kk == 1:
+        big = math.sqrt(max(1.0 + d0 - d1 - d2, 1e-12)) * 2.0
+        inv = 1.0 / big
+        q0, q1, q2, q3 = (s21 - s12) * inv, 0.25 * big, (s01 + s10) * inv, (s02 + s20) * inv
+    elif kk == 2:
+        big = math.sqrt(max(1.0 - d0 + d1 - d2, 1e-12)) * 2.0
+        inv = 1.0 / big
+        q0, q1, q2, q3 = (s02 - s20) * inv, (s01 + s10) * inv, 0.25 * big, (s12 + s21) * inv
+    else:
+        big = math.sqrt(max(1.0 - d0 - d1 + d2, 1e-12)) * 2.0
+        inv = 1.0 / big
+        q0, q1, q2, q3 = (s10 - s01) * inv, (s02 + s20) * inv, (s12 + s21) * inv, 0.25 * big
+    q0, q1, q2, q3 = _qnorm(q0, q1, q2, q3)
+    if q0 < 0.0:
+        return -q0, -q1, -q2, -q3
+    return q0, q1, q2, q3
 
 
-def _quat_between(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Shortest rotation taking unit vectors u to v, (N, 4) (antiparallel: 180 deg turn)."""
-    q = np.empty((u.shape[0], 4))
-    q[:, 0] = 1.0 + np.einsum("ij,ij->i", u, v)
-    q[:, 1:] = _cross(u, v)
-    anti = q[:, 0] < 1e-9
-    if anti.any():
-        # a half turn about any axis orthogonal to u
-        alt = np.where(np.abs(u[:, :1]) < 0.9, np.array([[1.0, 0.0, 0.0]]),
-                       np.array([[0.0, 1.0, 0.0]]))
-        axis = _cross(u, alt)
-        axis /= np.linalg.norm(axis, axis=1, keepdims=True)
-        q[anti, 0] = 0.0
-        q[anti, 1:] = axis[anti]
-    return q / np.sqrt(np.einsum("ij,ij->i", q, q))[:, None]
+@njit
+def quat_between(u0: float, u1: float, u2: float, v0: float, v1: float,
+                 v2: float) -> tuple[float, float, float, float]:
+    """The shortest rotation taking unit u to unit v (antiparallel: a half turn about an axis
+    orthogonal to u)."""
+    bw = 1.0 + (u0 * v0 + u1 * v1 + u2 * v2)
+    bx, by, bz = _cross(u0, u1, u2, v0, v1, v2)
+    if bw < 1e-9:
+        if abs(u0) < 0.9:
+            a0, a1, a2 = _cross(u0, u1, u2, 1.0, 0.0, 0.0)
+        else:
+            a0, a1, a2 = _cross(u0, u1, u2, 0.0, 1.0, 0.0)
+        an = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+        bw, bx, by, bz = 0.0, a0 / an, a1 / an, a2 / an
+    return _qnorm(bw, bx, by, bz)
 
 
-def attitude_from_bodyz(z_b: np.ndarray, yaw: np.ndarray) -> np.ndarray:
-    """Rotation matrices (N, 3, 3) body FRD -> NED with body z axis z_b (unit, NED) and heading
-    yaw (rad) (PX4's bodyzToAttitude construction)."""
-    n = z_b.shape[0]
-    cy, sy = np.cos(yaw), np.sin(yaw)
-    y_c = np.zeros((n, 3))
-    y_c[:, 0], y_c[:, 1] = -sy, cy
-    x_b = _cross(y_c, z_b)
-    nx = np.sqrt(np.einsum("ij,ij->i", x_b, x_b))
-    level = np.zeros((n, 3))
-    level[:, 0], level[:, 1] = cy, sy
-    # z_b horizontal and along y_c: fall back to a level x axis
-    x_b = np.where((nx > 1e-6)[:, None], x_b / np.maximum(nx, 1e-12)[:, None], level)
-    r = np.empty((n, 3, 3))
-    r[:, :, 0] = x_b
-    r[:, :, 1] = _cross(z_b, x_b)
-    r[:, :, 2] = z_b
-    return r
+@njit
+def attitude_from_bodyz(zb0: float, zb1: float, zb2: float,
+                        yaw: float) -> tuple[float, float, float, float, float, float]:
+    """Body x and y axes (NED) of the attitude with body z axis z_b (unit, NED) and heading yaw
+    (rad), PX4's bodyzToAttitude: (x_b, y_b) as six floats; R = [x_b y_b z_b]."""
+    cyr, syr = math.cos(yaw), math.sin(yaw)
+    xb0, xb1, xb2 = _cross(-syr, cyr, 0.0, zb0, zb1, zb2)
+    nx = math.sqrt(xb0 * xb0 + xb1 * xb1 + xb2 * xb2)
+    if nx > 1e-6:
+        dn = max(nx, 1e-12)
+        xb0, xb1, xb2 = xb0 / dn, xb1 / dn, xb2 / dn
+    else:   # z_b horizontal and along the heading's y: a level x axis
+        xb0, xb1, xb2 = cyr, syr, 0.0
+    yb0, yb1, yb2 = _cross(zb0, zb1, zb2, xb0, xb1, xb2)
+    return xb0, xb1, xb2, yb0, yb1, yb2
+
+
+@inline
+def _d_on_measurement(prev: np.ndarray, ydot: np.ndarray, k: int, value: float,
+                      dt: float, alpha: float, first: bool, ok: bool) -> None:
+    """The low-passed derivative of a measurement (D on measurement), channel k, in place."""
+    if first:
+        prev[k] = value
+    du = (value - prev[k]) / dt
+    if first:
+        ydot[k] = du
+    elif ok:
+        ydot[k] = lowpass_step(ydot[k], du, alpha)
+    if ok:
+        prev[k] = value
+
+
+# ----------------------------------------------------------------------------- the tick
+@njit
+def pid_tick(t: float, pos: np.ndarray, vel: np.ndarray, eul: np.ndarray, rates: np.ndarray,
+             mot: np.ndarray, rpos: np.ndarray, rvel: np.ndarray, racc: np.ndarray,
+             ryaw: np.ndarray, ryr: np.ndarray, rya: np.ndarray, const: np.ndarray,
+             gains: np.ndarray, state: np.ndarray, first: bool, motors: np.ndarray,
+             status: np.ndarray) -> int:
+    """One PID tick of N vehicles (module docstring), one vehicle at a time.
+
+    const (1,) :data:`PID_CONST`; gains (N,) :data:`PID_GAINS`; state (N,) :data:`PID_STATE`,
+    updated in place (held for a bad vehicle); ``first``: the first tick after reset (the
+    derivative filters start there). Outputs motors (N, 4) and status (N,) :data:`PID_STATUS`.
+    Returns the number of good vehicles whose mixer request was not finite."""
+    n = pos.shape[0]
+    x = np.empty(n, dtype=OBS_RECORD)
+    c = const[0]
+    gather_rows(t, pos, vel, eul, rates, mot, rpos, rvel, racc, ryaw, ryr, rya, c.clean_motor, x)
+    gz, dt, alpha, tmax, thr_min, wy = c.g, c.dt, c.alpha, c.tilt_max, c.thr_min, c.yaw_weight
+    nonfinite = 0
+    for i in range(n):
+        o, g, ps, st = x[i], gains[i], state[i], status[i]
+        ok = o.ok
+        height = -o.pos[2] - c.cm_height
+        landed = height < c.land_h0
+
+        # 1. position P, velocity limits
+        vs0 = g.kp[0] * (o.ref_pos[0] - o.pos[0]) + o.ref_vel[0]
+        vs1 = g.kp[1] * (o.ref_pos[1] - o.pos[1]) + o.ref_vel[1]
+        vs2 = g.kp[2] * (o.ref_pos[2] - o.pos[2]) + o.ref_vel[2]
+        vxy = math.sqrt(vs0 * vs0 + vs1 * vs1)
+        f = min(1.0, c.vel_max[0] / max(vxy, 1e-12))
+        vs0 = vs0 * f
+        vs1 = vs1 * f
+        vs2 = min(max(vs2, -c.vel_max[2]), 1.5)   # MPC_Z_VEL_MAX_UP / _DN
+
+        # 2. velocity PID, D on measurement (low-passed derivative of the velocity)
+        for k in range(3):
+            _d_on_measurement(ps.prev_vel, ps.vel_d, k, o.vel[k], dt, alpha, first, ok)
+        ev0 = vs0 - o.vel[0]
+        ev1 = vs1 - o.vel[1]
+        ev2 = vs2 - o.vel[2]
+        as0 = g.kvp[0] * ev0 + ps.vel_int[0] - g.kvd[0] * ps.vel_d[0] + o.ref_acc[0]
+        as1 = g.kvp[1] * ev1 + ps.vel_int[1] - g.kvd[1] * ps.vel_d[1] + o.ref_acc[1]
+        as2 = g.kvp[2] * ev2 + ps.vel_int[2] - g.kvd[2] * ps.vel_d[2] + o.ref_acc[2]
+
+        # 3. acceleration -> body z axis (tilt-limited) and collective thrust
+        up = max(gz - as2, 0.1 * gz)              # vertical specific force, > 0
+        h0 = -as0
+        h1 = -as1
+        hn = math.sqrt(h0 * h0 + h1 * h1)
+        tilt_raw = math.atan2(hn, up)
+        tilt_lim = tilt_raw > tmax
+        tilt = min(tilt_raw, tmax)
+        hd = max(hn, 1e-12)
+        stl = math.sin(tilt)
+        ctl = math.cos(tilt)
+        zb0 = h0 / hd * stl
+        zb1 = h1 / hd * stl
+        zb2 = ctl
+        thr_raw = c.hover * up / (gz * ctl)
+        thr = min(max(thr_raw, thr_min), 1.0)
+
+        # velocity integrator with anti-windup (thrust clip, tilt limit, mixer saturation);
+        # NED z: a positive z error asks for less thrust
+        di0 = g.kvi[0] * ev0 * dt
+        di1 = g.kvi[1] * ev1 * dt
+        di2 = g.kvi[2] * ev2 * dt
+        thr_hi = (thr_raw >= 1.0) or ps.sat_pos[0] != 0
+        thr_lo = (thr_raw <= thr_min) or ps.sat_neg[0] != 0
+        if (thr_hi and di2 < 0) or (thr_lo and di2 > 0):
+            di2 = 0.0
+        push_out = di0 * as0 + di1 * as1 > 0
+        if (tilt_lim and push_out) or landed:
+            di0 = 0.0
+            di1 = 0.0
+        if ok:
+            lim = c.vel_int_lim
+            ps.vel_int[0] = min(max(ps.vel_int[0] + di0, -lim[0]), lim[0])
+            ps.vel_int[1] = min(max(ps.vel_int[1] + di1, -lim[1]), lim[1])
+            ps.vel_int[2] = min(max(ps.vel_int[2] + di2, -lim[2]), lim[2])
+
+        # 4. attitude P on the quaternion error with yaw weighting
+        sr, cr = o.sin[0], o.cos[0]
+        sp, cp = o.sin[1], o.cos[1]
+        sy, cy = o.sin[2], o.cos[2]
+        ez0 = cr * sp * cy + sr * sy          # body z in NED: third column of R
+        ez1 = cr * sp * sy - sr * cy
+        ez2 = cr * cp
+        qw, qx, qy, qz = quat_from_euler(o.euler[0], o.euler[1], o.euler[2])
+        xb0, xb1, xb2, yb0, yb1, yb2 = attitude_from_bodyz(zb0, zb1, zb2, o.ref_yaw)
+        q0, q1, q2, q3 = quat_from_rotmat(xb0, xb1, xb2, yb0, yb1, yb2, zb0, zb1, zb2)
+        # reduced attitude (tilt first), then the yaw share of the remaining error
+        bw, bx, by, bz = quat_between(ez0, ez1, ez2, zb0, zb1, zb2)
+        rw, rx, ry, rz = quat_mul(bw, bx, by, bz, qw, qx, qy, qz)
+        mw, mx, my, mz = quat_mul(rw, -rx, -ry, -rz, q0, q1, q2, q3)
+        if mw < 0.0:
+            mw, mx, my, mz = -mw, -mx, -my, -mz
+        cw = min(max(mw, -1.0), 1.0)
+        cz = min(max(mz, -1.0), 1.0)
+        yw = math.cos(wy * math.acos(cw))
+        yz = math.sin(wy * math.asin(cz))
+        dw, dx, dy, dz = quat_mul(rw, rx, ry, rz, yw, 0.0, 0.0, yz)
+        ew, ex, ey, ez = quat_mul(qw, -qx, -qy, -qz, dw, dx, dy, dz)
+        if ew < 0.0:
+            ex, ey, ez = -ex, -ey, -ez
+        eq0, eq1, eq2 = 2.0 * ex, 2.0 * ey, 2.0 * ez
+        # rate setpoint: P on the error + the reference yaw rate about world z (R^T e_z)
+        yr = o.ref_yaw_rate
+        rm = c.rate_max
+        rs0 = min(max(g.att[0] * eq0 + -sp * yr, -rm[0]), rm[0])
+        rs1 = min(max(g.att[1] * eq1 + sr * cp * yr, -rm[1]), rm[1])
+        rs2 = min(max(g.att[2] * eq2 + cr * cp * yr, -rm[2]), rm[2])
+
+        # 5. rate PID, D on measurement; rate integrator with anti-windup
+        for k in range(3):
+            wk = o.rates[k]
+            _d_on_measurement(ps.prev_rate, ps.rate_d, k, wk, dt, alpha, first, ok)
+            rsk = rs0 if k == 0 else (rs1 if k == 1 else rs2)
+            e_w = rsk - wk
+            st.tau_cmd[1 + k] = g.rp[k] * e_w + ps.rate_int[k] - g.rd[k] * ps.rate_d[k]
+            rdint = g.ri[k] * e_w * dt
+            frz = ((ps.sat_pos[1 + k] != 0 and rdint > 0) or (ps.sat_neg[1 + k] != 0 and rdint < 0)
+                   or landed)
+            if ok:
+                rlim = c.rate_int_lim[k]
+                ri = ps.rate_int[k] + (0.0 if frz else rdint)
+                ps.rate_int[k] = min(max(ri, -rlim), rlim)
+
+        # status, then the mixer; its saturation flags feed the next tick's anti-windup
+        st.vel_sp[0], st.vel_sp[1], st.vel_sp[2] = vs0, vs1, vs2
+        st.acc_sp[0], st.acc_sp[1], st.acc_sp[2] = as0, as1, as2
+        st.rate_sp[0], st.rate_sp[1], st.rate_sp[2] = rs0, rs1, rs2
+        st.att_err[0], st.att_err[1], st.att_err[2] = eq0, eq1, eq2
+        for k in range(3):
+            st.vel_int[k] = ps.vel_int[k]
+            st.rate_int[k] = ps.rate_int[k]
+        st.tilt_limited = tilt_lim
+        st.body_z_sp[0], st.body_z_sp[1], st.body_z_sp[2] = zb0, zb1, zb2
+        st.tau_cmd[0] = thr
+        nonfinite += mix_vehicle(c, status, motors, i, ok)
+        if ok:
+            for j in range(4):
+                ps.sat_pos[j] = st.sat_pos[j]
+                ps.sat_neg[j] = st.sat_neg[j]
+    return nonfinite
 
 
 def _as_pid_gains(gains: PIDGains | Sequence[PIDGains] | None) -> PIDGains:
@@ -189,9 +390,7 @@ class PIDController:
         tilt_max_deg: tilt limit, deg.
         vehicle: the controller's vehicle model (hover throttle, mixer); default the gains'.
 
-    A tick runs as one compiled kernel (:func:`quadsmc_gym.kernels.control.pid_tick`) unless
-    ``QUADSMC_KERNELS=numpy`` selects the vectorised reference (:meth:`_act`); the two agree to
-    rounding (``tests/test_kernels_control.py``).
+    A tick is one compiled call, :func:`pid_tick`.
     """
 
     def __init__(self, gains: PIDGains | Sequence[PIDGains] | None = None,
@@ -205,9 +404,7 @@ class PIDController:
         self.tilt_max = math.radians(tilt_max_deg)
         self.dt = 1.0 / self.vehicle.control_hz
         self.n: int | None = None
-        self._status: dict[str, np.ndarray] | kc.KernelStatus = {}
-        # the compiled tick (kernels/control.py) or the numpy reference (_act), chosen here
-        self._kernel = kernels_enabled()
+        self._status: _Status | None = None
         b = self.gains.batch_size
         self.reset(1 if b is None else b)
 
@@ -218,194 +415,56 @@ class PIDController:
             raise ValueError(f"n = {n} must be >= 1")
         self.n = n
         g = self.gains.broadcast(n)
-        self._g = g
-        self._kp = np.stack([g["xy_p"], g["xy_p"], g["z_p"]], axis=1)
-        self._kvp = np.stack([g["xy_vel_p"], g["xy_vel_p"], g["z_vel_p"]], axis=1)
-        self._kvi = np.stack([g["xy_vel_i"], g["xy_vel_i"], g["z_vel_i"]], axis=1)
-        self._kvd = np.stack([g["xy_vel_d"], g["xy_vel_d"], g["z_vel_d"]], axis=1)
-        self._vel_int = np.zeros((n, 3))
-        self._rate_int = np.zeros((n, 3))
-        self._prev_rates: np.ndarray | None = None
-        self._prev_vel: np.ndarray | None = None
-        self._rate_d = LowPass(D_CUTOFF_HZ, self.dt)
-        self._vel_d = LowPass(D_CUTOFF_HZ, self.dt)
-        self._sat_pos = np.zeros((n, 4), dtype=bool)
-        self._sat_neg = np.zeros((n, 4), dtype=bool)
-        self._status = {}
-        # compiled path: gains, constants and state as kernels/control.py lays them out
-        gk = np.empty((n, kc.PG_END))
-        gk[:, kc.PG_KP:kc.PG_KP + 3] = self._kp
-        gk[:, kc.PG_KVP:kc.PG_KVP + 3] = self._kvp
-        gk[:, kc.PG_KVI:kc.PG_KVI + 3] = self._kvi
-        gk[:, kc.PG_KVD:kc.PG_KVD + 3] = self._kvd
+        r = np.zeros(n, dtype=PID_GAINS)
+        r["kp"] = np.stack([g["xy_p"], g["xy_p"], g["z_p"]], axis=1)
+        r["kvp"] = np.stack([g["xy_vel_p"], g["xy_vel_p"], g["z_vel_p"]], axis=1)
+        r["kvi"] = np.stack([g["xy_vel_i"], g["xy_vel_i"], g["z_vel_i"]], axis=1)
+        r["kvd"] = np.stack([g["xy_vel_d"], g["xy_vel_d"], g["z_vel_d"]], axis=1)
+        # PX4 divides the yaw gain by the yaw weight, so that a small yaw error sees MC_YAW_P
         wy = float(self.gains.yaw_weight)
-        gk[:, kc.PG_ATT:kc.PG_ATT + 3] = g["att_p"] * np.array([1.0, 1.0, 1.0 / max(wy, 1e-4)])
-        gk[:, kc.PG_RP:kc.PG_RP + 3] = g["rate_p"]
-        gk[:, kc.PG_RI:kc.PG_RI + 3] = g["rate_i"]
-        gk[:, kc.PG_RD:kc.PG_RD + 3] = g["rate_d"]
-        self._gk = gk
-        self._ck = self._kernel_constants()
-        self._ks = np.zeros((n, kc.PS_END))
-        self._kfirst = True
+        r["att"] = g["att_p"] * np.array([1.0, 1.0, 1.0 / max(wy, 1e-4)])
+        r["rp"], r["ri"], r["rd"] = g["rate_p"], g["rate_i"], g["rate_d"]
+        self._gains = r
+        self._c = self._constants()
+        self._state = np.zeros(n, dtype=PID_STATE)
+        self._first = True
+        self._status = None
 
-    def _kernel_constants(self) -> np.ndarray:
-        """The constant vector of :func:`quadsmc_gym.kernels.control.pid_tick`."""
+    def _constants(self) -> np.ndarray:
+        """The (1,) :data:`PID_CONST` record."""
         veh, gains = self.vehicle, self.gains
-        c = np.zeros(kc.P_END)
-        c[:kc.MX_END] = mixer_constants(veh, self.mixer.kind, self.mixer.lower)
-        c[kc.P_G] = veh.g
-        c[kc.P_G01] = 0.1 * veh.g
-        c[kc.P_HOVER] = veh.hover_throttle
-        c[kc.P_CMH] = veh.cm_height_landed
-        c[kc.P_H0] = GATE_H0
-        c[kc.P_THRMIN] = THR_MIN
-        c[kc.P_DT] = self.dt
-        c[kc.P_ALPHA] = self._vel_d.alpha
-        c[kc.P_TILT] = self.tilt_max
-        c[kc.P_VMAX:kc.P_VMAX + 3] = np.asarray(gains.vel_max, dtype=float)
-        c[kc.P_VLIM:kc.P_VLIM + 3] = np.asarray(gains.vel_int_lim, dtype=float)
-        c[kc.P_RLIM:kc.P_RLIM + 3] = np.asarray(gains.rate_int_lim, dtype=float)
-        c[kc.P_RMAX:kc.P_RMAX + 3] = np.asarray(gains.rate_max, dtype=float)
-        c[kc.P_WY] = float(gains.yaw_weight)
-        c[kc.P_CLEAN] = S500.hover_throttle   # unpack_observation's clean hover
+        c = mixer_constants(veh, self.mixer.kind, self.mixer.lower, PID_CONST)
+        c["g"] = veh.g
+        c["hover"] = veh.hover_throttle
+        c["cm_height"] = veh.cm_height_landed
+        c["land_h0"] = GATE_H0
+        c["thr_min"] = THR_MIN
+        c["dt"] = self.dt
+        c["alpha"] = LowPass(D_CUTOFF_HZ, self.dt).alpha
+        c["tilt_max"] = self.tilt_max
+        c["vel_max"] = np.asarray(gains.vel_max, dtype=float)
+        c["vel_int_lim"] = np.asarray(gains.vel_int_lim, dtype=float)
+        c["rate_int_lim"] = np.asarray(gains.rate_int_lim, dtype=float)
+        c["rate_max"] = np.asarray(gains.rate_max, dtype=float)
+        c["yaw_weight"] = float(gains.yaw_weight)
+        c["clean_motor"] = S500.hover_throttle   # a sanitised row: a clean hover
         return c
 
     def act(self, obs: Observation) -> np.ndarray:
         """One tick: motor factors (N, 4) in [idle, 1] (idle for vehicles with bad input)."""
-        if self._kernel:
-            a = gather_observation(obs, self.n)
-            n = a[1].shape[0]
-            motors = np.empty((n, 4))
-            st = np.empty((n, kc.PID_K))
-            bad = kc.pid_tick(*a, self._ck, self._gk, self._ks, self._kfirst, motors, st)
-            self._kfirst = False
-            if bad:
-                raise ValueError("tau contains a non-finite value")
-            self._status = kc.KernelStatus(kc.PID_VIEWS, st, motors)
-            return motors
-        return self._act(unpack_observation(obs, self.n))
+        a = gather_observation(obs, self.n)
+        n = a[1].shape[0]
+        motors = np.empty((n, 4))
+        st = np.empty(n, dtype=PID_STATUS)
+        bad = pid_tick(*a, self._c, self._gains, self._state, self._first, motors, st)
+        self._first = False
+        if bad:
+            raise ValueError("tau contains a non-finite value")
+        self._status = _Status(st, motors)
+        return motors
 
     def status(self) -> dict[str, np.ndarray]:
+        """The last tick's internals (keys: vel_sp, acc_sp, rate_sp, att_err, vel_int,
+        rate_int, tilt_limited, body_z_sp and the mixer's, as the SMC's), leading axis N."""
         s = self._status
-        return dict(s if isinstance(s, dict) else s.as_dict())
-
-    def _act(self, o: ObsArrays) -> np.ndarray:
-        g, veh, ok, dt = self._g, self.vehicle, o.ok, self.dt
-        gains = self.gains
-        vel_max = np.asarray(gains.vel_max, dtype=float)
-        n = o.n
-        height = -o.pos[:, 2] - veh.cm_height_landed
-        landed = height < GATE_H0
-
-        # 1. position P
-        e_p = o.ref_pos - o.pos
-        v_sp = self._kp * e_p + o.ref_vel
-        vxy = np.linalg.norm(v_sp[:, :2], axis=1, keepdims=True)
-        v_sp[:, :2] *= np.minimum(1.0, vel_max[0] / np.maximum(vxy, 1e-12))
-        v_sp[:, 2] = np.clip(v_sp[:, 2], -vel_max[2], 1.5)  # MPC_Z_VEL_MAX_UP / _DN
-
-        # 2. velocity PID, D on measurement
-        e_v = v_sp - o.vel
-        if self._prev_vel is None:
-            self._prev_vel = o.vel.copy()
-        acc_meas = self._vel_d.update((o.vel - self._prev_vel) / dt, active=ok)
-        self._prev_vel = np.where(ok[:, None], o.vel, self._prev_vel)
-        kvp, kvi, kvd = self._kvp, self._kvi, self._kvd
-        acc_sp = kvp * e_v + self._vel_int - kvd * acc_meas + o.ref_acc
-
-        # 3. acceleration -> body z axis (tilt-limited) and collective thrust
-        gz = veh.g
-        up = np.maximum(gz - acc_sp[:, 2], 0.1 * gz)        # vertical specific force, > 0
-        horiz = -acc_sp[:, :2]
-        hn = np.sqrt(horiz[:, 0] ** 2 + horiz[:, 1] ** 2)
-        tilt_raw = np.arctan2(hn, up)
-        tilt_lim = tilt_raw > self.tilt_max
-        tilt = np.minimum(tilt_raw, self.tilt_max)
-        dir_h = horiz / np.maximum(hn, 1e-12)[:, None]
-        z_b = np.empty((n, 3))
-        z_b[:, :2] = dir_h * np.sin(tilt)[:, None]
-        z_b[:, 2] = np.cos(tilt)
-        thr_raw = veh.hover_throttle * up / (gz * np.cos(tilt))
-        thr = np.clip(thr_raw, THR_MIN, 1.0)
-
-        # velocity integrator with anti-windup (thrust clip, tilt limit, mixer thrust saturation)
-        lim = np.asarray(gains.vel_int_lim, dtype=float)
-        dint = kvi * e_v * dt
-        # NED z: a positive z error asks for less thrust
-        thr_hi = (thr_raw >= 1.0) | self._sat_pos[:, 0]
-        thr_lo = (thr_raw <= THR_MIN) | self._sat_neg[:, 0]
-        freeze_z = (thr_hi & (dint[:, 2] < 0)) | (thr_lo & (dint[:, 2] > 0))
-        push_out = np.sum(dint[:, :2] * acc_sp[:, :2], axis=1) > 0
-        freeze_xy = (tilt_lim & push_out) | landed
-        dint[:, 2] = np.where(freeze_z, 0.0, dint[:, 2])
-        dint[:, :2] = np.where(freeze_xy[:, None], 0.0, dint[:, :2])
-        vel_int = np.clip(self._vel_int + dint, -lim, lim)
-        self._vel_int = np.where(ok[:, None], vel_int, self._vel_int)
-
-        # 4. attitude P on the quaternion error with yaw weighting
-        sr, cr = np.sin(o.euler[:, 0]), np.cos(o.euler[:, 0])
-        sp, cp = np.sin(o.euler[:, 1]), np.cos(o.euler[:, 1])
-        sy, cy = np.sin(o.euler[:, 2]), np.cos(o.euler[:, 2])
-        e_z = np.empty((n, 3))            # body z in NED: third column of R
-        e_z[:, 0] = cr * sp * cy + sr * sy
-        e_z[:, 1] = cr * sp * sy - sr * cy
-        e_z[:, 2] = cr * cp
-        r_row2 = np.empty((n, 3))         # world z in body: third row of R
-        r_row2[:, 0] = -sp
-        r_row2[:, 1] = sr * cp
-        r_row2[:, 2] = cr * cp
-        q = _quat_from_euler(o.euler)
-        qd = _quat_from_rotmat(attitude_from_bodyz(z_b, o.ref_yaw))
-        qd_red = _qmul(_quat_between(e_z, z_b), q)
-        q_mix = _qmul(_qconj(qd_red), qd)
-        q_mix = np.where(q_mix[:, :1] < 0.0, -q_mix, q_mix)
-        wy = float(gains.yaw_weight)
-        qw = np.clip(q_mix[:, 0], -1.0, 1.0)
-        qz = np.clip(q_mix[:, 3], -1.0, 1.0)
-        yaw_part = np.zeros((n, 4))
-        yaw_part[:, 0] = np.cos(wy * np.arccos(qw))
-        yaw_part[:, 3] = np.sin(wy * np.arcsin(qz))
-        qd_w = _qmul(qd_red, yaw_part)
-        qe = _qmul(_qconj(q), qd_w)
-        eq = 2.0 * np.where(qe[:, :1] < 0.0, -qe[:, 1:], qe[:, 1:])
-        # PX4 divides the yaw gain by the yaw weight, so that a small yaw error sees MC_YAW_P
-        att_p = g["att_p"] * np.array([1.0, 1.0, 1.0 / max(wy, 1e-4)])
-        rate_sp = att_p * eq + r_row2 * o.ref_yaw_rate[:, None]  # R^T e_z * yaw rate
-        rmax = np.asarray(gains.rate_max, dtype=float)
-        rate_sp = np.clip(rate_sp, -rmax, rmax)
-
-        # 5. rate PID, D on measurement
-        w = o.rates
-        if self._prev_rates is None:
-            self._prev_rates = w.copy()
-        wdot = self._rate_d.update((w - self._prev_rates) / dt, active=ok)
-        self._prev_rates = np.where(ok[:, None], w, self._prev_rates)
-        e_w = rate_sp - w
-        tau_att = g["rate_p"] * e_w + self._rate_int - g["rate_d"] * wdot
-        rdint = g["rate_i"] * e_w * dt
-        freeze = ((self._sat_pos[:, 1:] & (rdint > 0)) | (self._sat_neg[:, 1:] & (rdint < 0))
-                  | landed[:, None])
-        rlim = np.asarray(gains.rate_int_lim, dtype=float)
-        rate_int = np.clip(self._rate_int + np.where(freeze, 0.0, rdint), -rlim, rlim)
-        self._rate_int = np.where(ok[:, None], rate_int, self._rate_int)
-
-        # mixer
-        tau_cmd = np.empty((n, 4))
-        tau_cmd[:, 0] = thr
-        tau_cmd[:, 1:] = tau_att
-        tau_cmd = np.where(ok[:, None], tau_cmd, 0.0)
-        res = self.mixer(tau_cmd)
-        self._sat_pos = np.where(ok[:, None], res.sat_pos, self._sat_pos)
-        self._sat_neg = np.where(ok[:, None], res.sat_neg, self._sat_neg)
-        motors = np.where(ok[:, None], res.motors, self.mixer.lower)
-        self._status = {
-            "vel_sp": v_sp, "acc_sp": acc_sp, "rate_sp": rate_sp, "att_err": eq,
-            "vel_int": self._vel_int.copy(), "rate_int": self._rate_int.copy(),
-            "tilt_limited": tilt_lim, "body_z_sp": z_b,
-            "tau_cmd": tau_cmd, "tau": res.tau, "motors": motors,
-            "pwm": self.mixer.pwm(motors), "sat_pos": res.sat_pos, "sat_neg": res.sat_neg,
-            "rp_scaled": res.rp_scaled, "thrust_shifted": res.thrust_shifted,
-            "yaw_reduced": res.yaw_reduced, "motor_clipped": res.motor_clipped,
-            "bad_obs": ~ok,
-        }
-        return motors
+        return {} if s is None else dict(s.as_dict(_STATUS_KEYS))
