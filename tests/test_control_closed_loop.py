@@ -11,14 +11,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from quadsmc_gym.contracts import Observation, Reference, State
 from quadsmc_gym.control import PIDController, SMCController, SMCGains
-
-from quadsmc_gym.contracts import Observation
 from quadsmc_gym.frames import wrap_angle
 from quadsmc_gym.plant.analytic import AnalyticPlant
-from quadsmc_gym.contracts import State
 from quadsmc_gym.trajectories import TrajectoryBatch, make_trajectory
-from quadsmc_gym.contracts import Reference
 
 STEP_AXES = ("x", "y", "z", "yaw")
 NAMES = ("hover", "rectangle", "figure8", *(f"step_{a}" for a in STEP_AXES))

@@ -31,8 +31,8 @@ def flights():
 def test_batch_equals_each_alone_mujoco() -> None:
     """SMC and PID flown as a batch of 2 on the MuJoCo plant (mujoco.batch) equal each flown
     alone (a plain MjData): the controllers are row-independent."""
-    from quadsmc_gym.control import PIDController, SMCController
     from quadsmc_gym.contracts import Observation
+    from quadsmc_gym.control import PIDController, SMCController
     from quadsmc_gym.plant.mujoco_plant import MujocoPlant
     from quadsmc_gym.trajectories import make_trajectory
 

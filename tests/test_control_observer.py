@@ -5,9 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from quadsmc_gym.control import SMCController, load_gains
-
 from quadsmc_gym.contracts import Observation
+from quadsmc_gym.control import SMCController, load_gains
 from quadsmc_gym.control.observer import DisturbanceObserver
 from quadsmc_gym.plant.analytic import AnalyticPlant
 from quadsmc_gym.trajectories import make_trajectory

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from quadsmc_gym.contracts import Reference, State
 from quadsmc_gym.control import (
     Controller,
     Observation,
@@ -15,8 +16,6 @@ from quadsmc_gym.control import (
 )
 from quadsmc_gym.control.smc import _euler_rate_matrix_dot, inverse_euler_rate_matrix, saturation
 from quadsmc_gym.frames import euler_rate_matrix
-from quadsmc_gym.contracts import State
-from quadsmc_gym.contracts import Reference
 from quadsmc_gym.vehicle import S500
 
 CONTROLLERS = [SMCController, PIDController]
@@ -239,23 +238,27 @@ def test_policy_controller_wraps_callables_and_sb3_models() -> None:
 
 
 def test_pid_quaternion_helpers() -> None:
-    from quadsmc_gym.control.pid import _quat_from_euler, _quat_from_rotmat, attitude_from_bodyz
+    """The PID's compiled quaternion helpers: Euler -> quaternion equals rotmat -> quaternion of
+    the same rotation; bodyz -> attitude gives an orthonormal right-handed frame with that z
+    axis and, when level, the requested heading."""
+    from quadsmc_gym.control.pid import attitude_from_bodyz, quat_from_euler, quat_from_rotmat
     from quadsmc_gym.frames import rotmat_from_euler
 
     rng = np.random.default_rng(8)
     e = rng.uniform([-3, -1.5, -3], [3, 1.5, 3], size=(200, 3))
-    q1 = _quat_from_euler(e)
-    q2 = _quat_from_rotmat(rotmat_from_euler(e))
-    q1 = np.where(q1[:, :1] < 0, -q1, q1)
-    np.testing.assert_allclose(q1, q2, atol=1e-9)
+    r = rotmat_from_euler(e)
+    for i in range(200):
+        q1 = np.array(quat_from_euler(*e[i]))
+        q1 = -q1 if q1[0] < 0 else q1
+        q2 = np.array(quat_from_rotmat(*r[i, :, 0], *r[i, :, 1], *r[i, :, 2]))
+        np.testing.assert_allclose(q1, q2, atol=1e-9)
     z = rng.normal(size=(200, 3))
     z /= np.linalg.norm(z, axis=1, keepdims=True)
     yaw = rng.uniform(-3, 3, 200)
-    r = attitude_from_bodyz(z, yaw)
-    np.testing.assert_allclose(np.einsum("nji,njk->nik", r, r), np.broadcast_to(np.eye(3),
-                               (200, 3, 3)), atol=1e-9)
-    np.testing.assert_allclose(r[:, :, 2], z, atol=1e-12)
-    np.testing.assert_allclose(np.linalg.det(r), 1.0, atol=1e-9)
-    # level body z: the heading of the body x axis is the requested yaw
-    lv = attitude_from_bodyz(np.tile([0.0, 0.0, 1.0], (200, 1)), yaw)
-    np.testing.assert_allclose(np.arctan2(lv[:, 1, 0], lv[:, 0, 0]), yaw, atol=1e-12)
+    for i in range(200):
+        xb_yb = np.array(attitude_from_bodyz(*z[i], yaw[i]))
+        m = np.column_stack([xb_yb[:3], xb_yb[3:], z[i]])
+        np.testing.assert_allclose(m.T @ m, np.eye(3), atol=1e-9)
+        assert np.linalg.det(m) == pytest.approx(1.0, abs=1e-9)
+        lv = np.array(attitude_from_bodyz(0.0, 0.0, 1.0, yaw[i]))
+        assert np.arctan2(lv[1], lv[0]) == pytest.approx(yaw[i], abs=1e-12)

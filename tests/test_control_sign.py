@@ -7,13 +7,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from quadsmc_gym.contracts import Observation, Reference, State
 from quadsmc_gym.control import Mixer, PIDController, SMCController
-
-from quadsmc_gym.contracts import Observation
 from quadsmc_gym.control.observer import model_accelerations
 from quadsmc_gym.plant.analytic import AnalyticPlant
-from quadsmc_gym.contracts import State
-from quadsmc_gym.contracts import Reference
 from quadsmc_gym.vehicle import S500
 
 H = S500.hover_throttle

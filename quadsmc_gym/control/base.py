@@ -15,11 +15,10 @@ it, and its internal state (filters, integrators, observer) is left as it was.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, fields
 from typing import Any, Protocol, runtime_checkable
-
-import math
 
 import numpy as np
 
@@ -140,7 +139,7 @@ def unpack_observation(obs: Observation, n: int | None = None) -> ObsArrays:
         t = float(st.t)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"state.t = {st.t!r} is not a number") from exc
-    x = np.empty(nn, dtype=OBS_RECORD)
+    x = _new_records(nn)
     c = np.ascontiguousarray
     gather_rows(t, c(pos), *(c(a[:1]) if a.strides[0] == 0 else c(a) for a in (
         vel, eul, rates, motors, r_pos, r_vel, r_acc, r_yaw, r_yr, r_ya)), S500.hover_throttle, x)
@@ -148,6 +147,12 @@ def unpack_observation(obs: Observation, n: int | None = None) -> ObsArrays:
     return ObsArrays(t, x["pos"], x["vel"], x["euler"], x["rates"], x["motors"], x["ref_pos"],
                      x["ref_vel"], x["ref_acc"], x["ref_yaw"], x["ref_yaw_rate"],
                      x["ref_yaw_acc"], x["ok"])
+
+
+@njit
+def _new_records(n: int) -> np.ndarray:
+    """np.empty(n, OBS_RECORD), about 5 us faster than numpy builds it."""
+    return np.empty(n, dtype=OBS_RECORD)
 
 
 @inline

@@ -44,8 +44,8 @@ from quadsmc_gym.jit import inline, njit
 from quadsmc_gym.vehicle import S500, VehicleParams
 
 __all__ = ["FLAG_ARRAYS", "MIXER_FIELDS", "MIXER_KINDS", "MIX_STATUS_FIELDS", "SIMPLE_LIMITS",
-           "MixResult", "Mixer", "mix_batch", "mix_improved", "mix_simple", "mix_vehicle", "mixer_constants",
-           "to_pwm"]
+           "MixResult", "Mixer", "mix_batch", "mix_improved", "mix_simple", "mix_vehicle",
+           "mixer_constants", "to_pwm"]
 
 MIXER_KINDS = ("simple", "improved")
 SIMPLE_LIMITS = np.array([[0.0, -0.05, -0.05, -0.2], [1.0, 0.05, 0.05, 0.2]])
@@ -261,14 +261,19 @@ def mix_vehicle(c: np.void, st: np.ndarray, motors: np.ndarray, i: int, good: bo
 
 
 @njit
-def mix_batch(c: np.ndarray, motors: np.ndarray, st: np.ndarray) -> int:
-    """Mix N requests ``st.tau_cmd`` ((N,) mixer status records) into motors (N, 4) with the
-    (1,) constant record c; returns the number of non-finite requests."""
+def mix_batch(c: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """Mix N requests tau (N, 4) with the (1,) constant record c: motors (N, 4), the (N,)
+    mixer status records and the number of non-finite requests."""
     cc = c[0]
+    n = tau.shape[0]
+    motors = np.empty((n, 4))
+    st = np.empty(n, dtype=_MIX_STATUS)
     bad = 0
-    for i in range(motors.shape[0]):
+    for i in range(n):
+        for j in range(4):
+            st[i].tau_cmd[j] = tau[i, j]
         bad += mix_vehicle(cc, st, motors, i, True)
-    return bad
+    return motors, st, bad
 
 
 @njit
@@ -287,12 +292,7 @@ def _constants(vehicle: VehicleParams, kind: str, lower: float) -> np.ndarray:
 
 
 def _mix(tau: np.ndarray, c: np.ndarray) -> MixResult:
-    t = _check_tau(tau)
-    n = t.shape[0]
-    st = np.empty(n, dtype=_MIX_STATUS)
-    st["tau_cmd"] = t
-    motors = np.empty((n, 4))
-    mix_batch(c, motors, st)
+    motors, st, _ = mix_batch(c, np.ascontiguousarray(_check_tau(tau)))
     return MixResult(motors, st["tau"], st["sat_pos"].view(np.bool_),
                      st["sat_neg"].view(np.bool_), st["rp_scaled"],
                      st["thrust_shifted"], st["yaw_reduced"], st["motor_clipped"])

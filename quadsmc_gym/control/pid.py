@@ -43,8 +43,13 @@ from quadsmc_gym.contracts import Observation
 from quadsmc_gym.control.base import OBS_RECORD, gather_observation, gather_rows, record_dtype
 from quadsmc_gym.control.filters import LowPass, lowpass_step
 from quadsmc_gym.control.gains import PIDGains
-from quadsmc_gym.control.mixer import MIX_STATUS_FIELDS, MIXER_FIELDS, Mixer, mix_vehicle, \
-    mixer_constants
+from quadsmc_gym.control.mixer import (
+    MIX_STATUS_FIELDS,
+    MIXER_FIELDS,
+    Mixer,
+    mix_vehicle,
+    mixer_constants,
+)
 from quadsmc_gym.control.smc import GATE_H0, _Status
 from quadsmc_gym.jit import inline, njit
 from quadsmc_gym.vehicle import S500, VehicleParams
@@ -227,16 +232,18 @@ def _d_on_measurement(prev: np.ndarray, ydot: np.ndarray, k: int, value: float,
 def pid_tick(t: float, pos: np.ndarray, vel: np.ndarray, eul: np.ndarray, rates: np.ndarray,
              mot: np.ndarray, rpos: np.ndarray, rvel: np.ndarray, racc: np.ndarray,
              ryaw: np.ndarray, ryr: np.ndarray, rya: np.ndarray, const: np.ndarray,
-             gains: np.ndarray, state: np.ndarray, first: bool, motors: np.ndarray,
-             status: np.ndarray) -> int:
+             gains: np.ndarray, state: np.ndarray, first: bool
+             ) -> tuple[np.ndarray, np.ndarray, int]:
     """One PID tick of N vehicles (module docstring), one vehicle at a time.
 
     const (1,) :data:`PID_CONST`; gains (N,) :data:`PID_GAINS`; state (N,) :data:`PID_STATE`,
     updated in place (held for a bad vehicle); ``first``: the first tick after reset (the
-    derivative filters start there). Outputs motors (N, 4) and status (N,) :data:`PID_STATUS`.
-    Returns the number of good vehicles whose mixer request was not finite."""
+    derivative filters start there). Returns fresh motors (N, 4), status (N,)
+    :data:`PID_STATUS` and the number of good vehicles whose mixer request was not finite."""
     n = pos.shape[0]
     x = np.empty(n, dtype=OBS_RECORD)
+    motors = np.empty((n, 4))
+    status = np.empty(n, dtype=PID_STATUS)
     c = const[0]
     gather_rows(t, pos, vel, eul, rates, mot, rpos, rvel, racc, ryaw, ryr, rya, c.clean_motor, x)
     gz, dt, alpha, tmax, thr_min, wy = c.g, c.dt, c.alpha, c.tilt_max, c.thr_min, c.yaw_weight
@@ -366,7 +373,7 @@ def pid_tick(t: float, pos: np.ndarray, vel: np.ndarray, eul: np.ndarray, rates:
             for j in range(4):
                 ps.sat_pos[j] = st.sat_pos[j]
                 ps.sat_neg[j] = st.sat_neg[j]
-    return nonfinite
+    return motors, status, nonfinite
 
 
 def _as_pid_gains(gains: PIDGains | Sequence[PIDGains] | None) -> PIDGains:
@@ -452,11 +459,8 @@ class PIDController:
 
     def act(self, obs: Observation) -> np.ndarray:
         """One tick: motor factors (N, 4) in [idle, 1] (idle for vehicles with bad input)."""
-        a = gather_observation(obs, self.n)
-        n = a[1].shape[0]
-        motors = np.empty((n, 4))
-        st = np.empty(n, dtype=PID_STATUS)
-        bad = pid_tick(*a, self._c, self._gains, self._state, self._first, motors, st)
+        motors, st, bad = pid_tick(*gather_observation(obs, self.n), self._c, self._gains,
+                                   self._state, self._first)
         self._first = False
         if bad:
             raise ValueError("tau contains a non-finite value")

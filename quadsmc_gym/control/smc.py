@@ -75,13 +75,27 @@ import numpy as np
 
 from quadsmc_gym.contracts import Observation
 from quadsmc_gym.control.base import OBS_RECORD, gather_observation, gather_rows, record_dtype
-from quadsmc_gym.control.filters import FILTER_FIELDS, SetpointFilter, filter_channel, \
-    filter_constants
+from quadsmc_gym.control.filters import (
+    FILTER_FIELDS,
+    SetpointFilter,
+    filter_channel,
+    filter_constants,
+)
 from quadsmc_gym.control.gains import SMCGains
-from quadsmc_gym.control.mixer import FLAG_ARRAYS, MIX_STATUS_FIELDS, MIXER_FIELDS, Mixer, mix_vehicle, \
-    mixer_constants
-from quadsmc_gym.control.observer import OBSERVER_FIELDS, DisturbanceObserver, \
-    observer_constants, observer_update_vehicle
+from quadsmc_gym.control.mixer import (
+    FLAG_ARRAYS,
+    MIX_STATUS_FIELDS,
+    MIXER_FIELDS,
+    Mixer,
+    mix_vehicle,
+    mixer_constants,
+)
+from quadsmc_gym.control.observer import (
+    OBSERVER_FIELDS,
+    DisturbanceObserver,
+    observer_constants,
+    observer_update_vehicle,
+)
 from quadsmc_gym.jit import inline, njit
 from quadsmc_gym.vehicle import S500, VehicleParams
 
@@ -190,17 +204,20 @@ def inverse_euler_rates(sr: float, cr: float, sp: float, cp: float, b0: float, b
 def smc_tick(t: float, pos: np.ndarray, vel: np.ndarray, eul: np.ndarray, rates: np.ndarray,
              mot: np.ndarray, rpos: np.ndarray, rvel: np.ndarray, racc: np.ndarray,
              ryaw: np.ndarray, ryr: np.ndarray, rya: np.ndarray, const: np.ndarray,
-             gains: np.ndarray, fs: np.ndarray, obs: np.ndarray, motors: np.ndarray,
-             status: np.ndarray) -> int:
+             gains: np.ndarray, fs: np.ndarray, obs: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray, int]:
     """One SMC tick of N vehicles (module docstring), one vehicle at a time.
 
     Inputs: the observation arrays of :func:`~quadsmc_gym.control.base.gather_observation`;
     const (1,) :data:`SMC_CONST`; gains (N,) :data:`SMC_GAINS`; fs (N,) setpoint-filter states
-    and obs (N,) observer states, updated in place (held for a bad vehicle). Outputs: motors
-    (N, 4) and status (N,) :data:`SMC_STATUS`. Returns the number of good vehicles whose mixer
-    request was not finite (the caller raises)."""
+    and obs (N,) observer states, updated in place (held for a bad vehicle). Returns fresh
+    motors (N, 4), status (N,) :data:`SMC_STATUS` and the number of good vehicles whose mixer
+    request was not finite (the caller raises). (The outputs are allocated here: numpy builds
+    a structured array about 5 us slower than numba does.)"""
     n = pos.shape[0]
     x = np.empty(n, dtype=OBS_RECORD)
+    motors = np.empty((n, 4))
+    status = np.empty(n, dtype=SMC_STATUS)
     c = const[0]
     gather_rows(t, pos, vel, eul, rates, mot, rpos, rvel, racc, ryaw, ryr, rya, c.clean_motor, x)
     sgn = c.sgn
@@ -341,7 +358,7 @@ def smc_tick(t: float, pos: np.ndarray, vel: np.ndarray, eul: np.ndarray, rates:
 
         # --- mixer and PWM
         nonfinite += mix_vehicle(c, status, motors, i, ok)
-    return nonfinite
+    return motors, status, nonfinite
 
 
 @njit
@@ -510,12 +527,9 @@ class SMCController:
 
     def act(self, obs: Observation) -> np.ndarray:
         """One tick: motor factors (N, 4) in [idle, 1] (idle for vehicles with bad input)."""
-        a = gather_observation(obs, self.n)
-        n = a[1].shape[0]
-        motors = np.empty((n, 4))
-        st = np.empty(n, dtype=SMC_STATUS)
-        if smc_tick(*a, self._c, self._gains, self._filter._state, self.observer._state,
-                    motors, st):
+        motors, st, bad = smc_tick(*gather_observation(obs, self.n), self._c, self._gains,
+                                   self._filter._state, self.observer._state)
+        if bad:
             raise ValueError("tau contains a non-finite value")
         self._status = _Status(st, motors)
         return motors
