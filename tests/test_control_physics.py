@@ -182,7 +182,8 @@ def test_sliding_variables_and_reaching_laws_on_the_double_integrator() -> None:
     """X and Z of Appendix A on the double integrator x_dd = -(4 Tmax tau_T / m) u1 - (K1/m)
     v|v| (and eq. 1's z): s = a e + e_dot, and the commanded acceleration makes
     s_dot = -k1' sat(s/eps) - c s (A5/A6) and s_z_dot = -(4 Tmax c phi c theta / m) k3' sat."""
-    g = SMCGains()
+    # reaching gains chosen so that the variable parts b|e| + b|e_dot| are the active ones
+    g = SMCGains(k1=(0.05, 0.05), b1=2.0, b2=2.0, k3=0.01, b3=0.5, b4=0.5)
     c = SMCController(g, observer=False)
     c.reset(1)
     e = np.array([0.04, 0.0, -0.03])
@@ -206,7 +207,11 @@ def test_sliding_variables_and_reaching_laws_on_the_double_integrator() -> None:
     want = -(st["k1_eff"][0] * st["sat"][0] + g.c[0] * st["s"][0])
     assert s_dot == pytest.approx(want, rel=1e-9)
     assert want < 0 < st["s"][0]          # reaching: s and s_dot of opposite signs
-    assert st["k1_eff"][0] == pytest.approx(max(g.k1[0], g.b1 * abs(e[0]) + g.b2 * abs(v[0])))
+    k1p = g.b1 * abs(e[0]) + g.b2 * abs(v[0])
+    k3p = g.b3 * abs(e[2]) + g.b4 * abs(v[2])
+    assert k1p > g.k1[0] and k3p > g.k3
+    assert st["k1_eff"][0] == pytest.approx(k1p, rel=1e-14)
+    assert st["k3_eff"] == pytest.approx(k3p, rel=1e-14)
     # Z, level (c phi c theta = 1): z_dd = g - (4 Tmax / m) tau_T - (K1 / m) v|v|
     z_dd = S500.g - gam0 * tau_t / S500.m - S500.K1 / S500.m * v[2] * abs(v[2])
     sz_dot = a2 * v[2] + z_dd
