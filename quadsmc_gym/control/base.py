@@ -20,15 +20,26 @@ from collections.abc import Callable
 from dataclasses import dataclass, fields
 from typing import Any, Protocol, runtime_checkable
 
+import numba
 import numpy as np
 
 from quadsmc_gym.contracts import Observation, Reference, State
 from quadsmc_gym.jit import inline, njit
 from quadsmc_gym.vehicle import S500, VehicleParams
 
-__all__ = ["OBS_RECORD", "Controller", "ObsArrays", "Observation", "PolicyController",
-           "gather_observation", "gather_rows", "record_dtype", "trusted_observation",
-           "unpack_observation"]
+__all__ = [
+    "OBS_RECORD",
+    "Controller",
+    "ObsArrays",
+    "Observation",
+    "PolicyController",
+    "as_records",
+    "gather_observation",
+    "gather_rows",
+    "record_dtype",
+    "trusted_observation",
+    "unpack_observation",
+]
 
 _F8 = np.float64
 
@@ -48,6 +59,18 @@ def record_dtype(*field_lists: list[tuple]) -> np.dtype:
             seen[f[0]] = f
             out.append(f)
     return np.dtype(out, align=True)
+
+
+if numba.config.DISABLE_JIT:
+    def as_records(a: np.ndarray) -> np.ndarray:
+        """A record array whose elements read fields as attributes (``rec[i].name``): with
+        ``NUMBA_DISABLE_JIT=1`` the compiled functions run as Python on np.recarray views."""
+        return a.view(np.recarray)
+else:
+    @inline
+    def as_records(a: np.ndarray) -> np.ndarray:
+        """The record array itself (numba reads ``rec[i].name`` natively)."""
+        return a
 
 
 OBS_RECORD = record_dtype([
@@ -152,7 +175,7 @@ def unpack_observation(obs: Observation, n: int | None = None) -> ObsArrays:
 @njit
 def _new_records(n: int) -> np.ndarray:
     """np.empty(n, OBS_RECORD), about 5 us faster than numpy builds it."""
-    return np.empty(n, dtype=OBS_RECORD)
+    return as_records(np.empty(n, dtype=OBS_RECORD))
 
 
 @inline

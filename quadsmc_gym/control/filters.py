@@ -22,6 +22,7 @@ import math
 
 import numpy as np
 
+from quadsmc_gym.control.base import as_records
 from quadsmc_gym.jit import inline, njit
 
 __all__ = ["FILTER_FIELDS", "LowPass", "SetpointFilter", "filter_channel", "filter_constants",
@@ -73,7 +74,7 @@ class SetpointFilter:
 
     def reset(self, n: int) -> None:
         """Forget every vehicle's state; the next update starts at rest on its input."""
-        self._state = np.zeros(n, dtype=self._dtype)
+        self._state = as_records(np.zeros(n, dtype=self._dtype))
 
     @property
     def x(self) -> np.ndarray:
@@ -120,7 +121,7 @@ def filter_state_dtype(width: int) -> np.dtype:
 def filter_constants(f: SetpointFilter, c: np.ndarray | None = None) -> np.ndarray:
     """Fill the :data:`FILTER_FIELDS` of the (1,) record c (default a new one) from f."""
     if c is None:
-        c = np.zeros(1, dtype=np.dtype(FILTER_FIELDS, align=True))
+        c = as_records(np.zeros(1, dtype=np.dtype(FILTER_FIELDS, align=True)))
     c["phi"] = f.phi
     c["wn2"] = f.wn ** 2
     c["zw2"] = 2.0 * f.zeta * f.wn

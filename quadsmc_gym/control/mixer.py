@@ -39,7 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quadsmc_gym.control.base import record_dtype
+from quadsmc_gym.control.base import as_records, record_dtype
 from quadsmc_gym.jit import inline, njit
 from quadsmc_gym.vehicle import S500, VehicleParams
 
@@ -134,7 +134,7 @@ def mixer_constants(vehicle: VehicleParams, kind: str, lower: float,
     and the PWM range; other fields zero."""
     if kind not in MIXER_KINDS:
         raise ValueError(f"mixer = {kind!r}; allowed: {MIXER_KINDS}")
-    c = np.zeros(1, dtype=dtype)
+    c = as_records(np.zeros(1, dtype=dtype))
     c["mix"] = np.asarray(vehicle.mix_matrix, dtype=float)
     c["unmix"] = _patterns(vehicle)
     c["simple_lo"] = SIMPLE_LIMITS[0]
@@ -267,7 +267,7 @@ def mix_batch(c: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, i
     cc = c[0]
     n = tau.shape[0]
     motors = np.empty((n, 4))
-    st = np.empty(n, dtype=_MIX_STATUS)
+    st = as_records(np.empty(n, dtype=_MIX_STATUS))
     bad = 0
     for i in range(n):
         for j in range(4):

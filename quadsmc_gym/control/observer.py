@@ -41,7 +41,7 @@ import math
 
 import numpy as np
 
-from quadsmc_gym.control.base import OBS_RECORD, record_dtype
+from quadsmc_gym.control.base import OBS_RECORD, as_records, record_dtype
 from quadsmc_gym.control.mixer import MIXER_FIELDS
 from quadsmc_gym.jit import inline, njit
 from quadsmc_gym.vehicle import S500, VehicleParams
@@ -78,7 +78,7 @@ def observer_constants(vehicle: VehicleParams, dt: float,
                        dtype: np.dtype = _OBSERVER_CONST) -> np.ndarray:
     """A (1,) constant record of ``dtype`` (any record holding :data:`OBSERVER_FIELDS`) with the
     observer's fields filled; other fields zero."""
-    c = np.zeros(1, dtype=dtype)
+    c = as_records(np.zeros(1, dtype=dtype))
     c["mix"] = np.asarray(vehicle.mix_matrix, dtype=float)
     c["m"] = vehicle.m
     c["g"] = vehicle.g
@@ -189,7 +189,7 @@ def _update_batch(c: np.ndarray, x: np.ndarray, active: np.ndarray, ob: np.ndarr
 def _inputs(vel: np.ndarray, euler: np.ndarray, rates: np.ndarray,
             motors: np.ndarray) -> np.ndarray:
     a = [np.ascontiguousarray(v, dtype=float) for v in (vel, euler, rates, motors)]
-    x = np.zeros(a[0].shape[0], dtype=OBS_RECORD)
+    x = as_records(np.zeros(a[0].shape[0], dtype=OBS_RECORD))
     _fill(*a, x)
     return x
 
@@ -265,7 +265,7 @@ class DisturbanceObserver:
             if k.shape[0] not in (1, n):
                 raise ValueError(f"{name} has {k.shape[0]} rows; {n} vehicles need 1 or {n}")
         self.n = int(n)
-        self._state = np.zeros(n, dtype=OBSERVER_STATE)
+        self._state = as_records(np.zeros(n, dtype=OBSERVER_STATE))
         self._state["k_f"] = self._k_f0
         self._state["k_t"] = self._k_t0
 

@@ -40,7 +40,13 @@ from collections.abc import Sequence
 import numpy as np
 
 from quadsmc_gym.contracts import Observation
-from quadsmc_gym.control.base import OBS_RECORD, gather_observation, gather_rows, record_dtype
+from quadsmc_gym.control.base import (
+    OBS_RECORD,
+    as_records,
+    gather_observation,
+    gather_rows,
+    record_dtype,
+)
 from quadsmc_gym.control.filters import LowPass, lowpass_step
 from quadsmc_gym.control.gains import PIDGains
 from quadsmc_gym.control.mixer import (
@@ -241,9 +247,9 @@ def pid_tick(t: float, pos: np.ndarray, vel: np.ndarray, eul: np.ndarray, rates:
     derivative filters start there). Returns fresh motors (N, 4), status (N,)
     :data:`PID_STATUS` and the number of good vehicles whose mixer request was not finite."""
     n = pos.shape[0]
-    x = np.empty(n, dtype=OBS_RECORD)
+    x = as_records(np.empty(n, dtype=OBS_RECORD))
     motors = np.empty((n, 4))
-    status = np.empty(n, dtype=PID_STATUS)
+    status = as_records(np.empty(n, dtype=PID_STATUS))
     c = const[0]
     gather_rows(t, pos, vel, eul, rates, mot, rpos, rvel, racc, ryaw, ryr, rya, c.clean_motor, x)
     gz, dt, alpha, tmax, thr_min, wy = c.g, c.dt, c.alpha, c.tilt_max, c.thr_min, c.yaw_weight
@@ -422,7 +428,7 @@ class PIDController:
             raise ValueError(f"n = {n} must be >= 1")
         self.n = n
         g = self.gains.broadcast(n)
-        r = np.zeros(n, dtype=PID_GAINS)
+        r = as_records(np.zeros(n, dtype=PID_GAINS))
         r["kp"] = np.stack([g["xy_p"], g["xy_p"], g["z_p"]], axis=1)
         r["kvp"] = np.stack([g["xy_vel_p"], g["xy_vel_p"], g["z_vel_p"]], axis=1)
         r["kvi"] = np.stack([g["xy_vel_i"], g["xy_vel_i"], g["z_vel_i"]], axis=1)
@@ -433,7 +439,7 @@ class PIDController:
         r["rp"], r["ri"], r["rd"] = g["rate_p"], g["rate_i"], g["rate_d"]
         self._gains = r
         self._c = self._constants()
-        self._state = np.zeros(n, dtype=PID_STATE)
+        self._state = as_records(np.zeros(n, dtype=PID_STATE))
         self._first = True
         self._status = None
 

@@ -74,7 +74,13 @@ from typing import Any
 import numpy as np
 
 from quadsmc_gym.contracts import Observation
-from quadsmc_gym.control.base import OBS_RECORD, gather_observation, gather_rows, record_dtype
+from quadsmc_gym.control.base import (
+    OBS_RECORD,
+    as_records,
+    gather_observation,
+    gather_rows,
+    record_dtype,
+)
 from quadsmc_gym.control.filters import (
     FILTER_FIELDS,
     SetpointFilter,
@@ -215,9 +221,9 @@ def smc_tick(t: float, pos: np.ndarray, vel: np.ndarray, eul: np.ndarray, rates:
     request was not finite (the caller raises). (The outputs are allocated here: numpy builds
     a structured array about 5 us slower than numba does.)"""
     n = pos.shape[0]
-    x = np.empty(n, dtype=OBS_RECORD)
+    x = as_records(np.empty(n, dtype=OBS_RECORD))
     motors = np.empty((n, 4))
-    status = np.empty(n, dtype=SMC_STATUS)
+    status = as_records(np.empty(n, dtype=SMC_STATUS))
     c = const[0]
     gather_rows(t, pos, vel, eul, rates, mot, rpos, rvel, racc, ryaw, ryr, rya, c.clean_motor, x)
     sgn = c.sgn
@@ -513,7 +519,7 @@ class SMCController:
         veh = self.vehicle
         gam = np.asarray(veh.channel_effectiveness)
         j = np.asarray(veh.inertia)
-        r = np.zeros(n, dtype=SMC_GAINS)
+        r = as_records(np.zeros(n, dtype=SMC_GAINS))
         r["a_p"] = np.concatenate([g["a1"], g["a2"][:, None]], axis=1)
         r["a_a"] = np.concatenate([g["a3"], g["a4"][:, None]], axis=1)
         # E1 of the attitude surfaces in rad/s^2: k5 Gamma / J (roll, pitch), k7 Gamma_Y / Jz
