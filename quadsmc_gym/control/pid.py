@@ -384,7 +384,8 @@ def pid_tick(t: float, pos: np.ndarray, vel: np.ndarray, eul: np.ndarray, rates:
 
 def _as_pid_gains(gains: PIDGains | Sequence[PIDGains] | None) -> PIDGains:
     if gains is None:
-        from quadsmc_gym.control import default_pid_gains
+        from quadsmc_gym.control.gain_sets import default_pid_gains
+
         return default_pid_gains()
     if isinstance(gains, PIDGains):
         return gains

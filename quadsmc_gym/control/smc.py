@@ -418,7 +418,8 @@ def _euler_rate_matrix_dot(euler: np.ndarray, eta_dot: np.ndarray) -> np.ndarray
 
 def _as_gains(gains: SMCGains | Sequence[SMCGains] | None) -> SMCGains:
     if gains is None:
-        from quadsmc_gym.control import default_smc_gains
+        from quadsmc_gym.control.gain_sets import default_smc_gains
+
         return default_smc_gains()
     if isinstance(gains, SMCGains):
         return gains

@@ -1,0 +1,56 @@
+"""The shipped gain sets: ``quadsmc_gym/data/gains/<kind>_<name>.json``, their registry and the
+package defaults (the one place that says which set a bare ``SMCController()`` flies)."""
+
+from __future__ import annotations
+
+from importlib import resources
+
+from quadsmc_gym.control.gains import PIDGains, SMCGains
+
+__all__ = ["DEFAULT_GAIN_SET", "GAIN_SETS", "default_gains_path", "default_pid_gains",
+           "default_smc_gains", "gains_path", "load_gains"]
+
+
+GAIN_SETS: dict[str, str] = {
+    "pso": "PSO-tuned on the analytic plant over the nominal and wind_weight step tests with "
+           "drag on airspeed (50 x 100, seed 0): the package default",
+    "pso_paper": "PSO-tuned in the paper's set-up: analytic plant, nominal step tests, the "
+                 "paper's K1 drag (50 x 100, seed 0)",
+    "baseline": "before tuning: hand-tuned SMC gains; PID at PX4's multicopter defaults",
+}
+"""The shipped gain sets, ``quadsmc_gym/data/gains/<kind>_<name>.json`` (each with a ``.md``
+saying how it was made and how it transfers to MuJoCo, except the baseline)."""
+DEFAULT_GAIN_SET = "pso"
+
+
+def gains_path(kind: str, name: str = DEFAULT_GAIN_SET) -> str:
+    """Path of the shipped gain file ``quadsmc_gym/data/gains/<kind>_<name>.json``.
+
+    kind: ``"smc"`` or ``"pid"``; name: one of :data:`GAIN_SETS`.
+    """
+    if kind not in ("smc", "pid"):
+        raise ValueError(f"kind = {kind!r}; allowed: 'smc', 'pid'")
+    if name not in GAIN_SETS:
+        raise ValueError(f"gain set {name!r}; allowed: {', '.join(GAIN_SETS)}")
+    return str(resources.files("quadsmc_gym") / "data" / "gains" / f"{kind}_{name}.json")
+
+
+def default_gains_path(kind: str) -> str:
+    """Path of the package's default gain file (:data:`DEFAULT_GAIN_SET`) for ``kind``."""
+    return gains_path(kind, DEFAULT_GAIN_SET)
+
+
+def load_gains(kind: str, name: str = DEFAULT_GAIN_SET) -> SMCGains | PIDGains:
+    """A shipped gain set (:func:`gains_path`), checked against every stability condition."""
+    cls = SMCGains if kind == "smc" else PIDGains
+    return cls.load(gains_path(kind, name))
+
+
+def default_smc_gains() -> SMCGains:
+    """The package's default SMC gains: the shipped PSO-tuned set (:data:`DEFAULT_GAIN_SET`)."""
+    return SMCGains.load(gains_path("smc"))
+
+
+def default_pid_gains() -> PIDGains:
+    """The package's default PID gains: the shipped PSO-tuned set (:data:`DEFAULT_GAIN_SET`)."""
+    return PIDGains.load(gains_path("pid"))
