@@ -29,7 +29,7 @@ import numpy as np
 
 from quadsmc_gym.contracts import Observation, State
 from quadsmc_gym.task import REASONS, FlightTask
-from quadsmc_gym.trajectories import reference_from_rows
+from quadsmc_gym.trajectories import REF_COLUMNS, reference_from_rows
 
 __all__ = ["STATUS_SERIES", "TRUTH_SERIES", "ClosedLoopRecord", "fly"]
 
@@ -144,6 +144,10 @@ def fly(plant: Any, sensors: Any, controller: Any, ref_rows: np.ndarray, task: F
     ended = np.zeros(n, dtype=bool)
 
     est = sensors.measure(state) if estimate is None else estimate
+    kernels = _kernels(plant, sensors, controller)
+    if kernels is not None:
+        return _fly_compiled(kernels, rows, task, state, est, np.asarray(plant.last_wind), ticks,
+                             dt, stop, record_estimate, record_status, record_wind)
 
     def keep(k: int, st: State, es: State) -> None:
         for key in truth_keys:
@@ -199,3 +203,231 @@ def fly(plant: Any, sensors: Any, controller: Any, ref_rows: np.ndarray, task: F
     return ClosedLoopRecord(t=t, truth=truth, ref=rows, cmd=cmd_series, reward=reward,
                             terms=terms, code=code, end_tick=end_tick, ticks=flown,
                             est=est_series, status=status_series, wind=wind)
+
+
+# ----------------------------------------------------------------------------- compiled ticks
+# Where the plant, its wind field, the sensors and the controller all offer compiled kernels
+# (``kernels()`` / ``kernel()``), the driver composes them into one compiled function per phase
+# of a tick: the same functions their public methods call, in the same order, so the numbers
+# are those of the loop above (tested), at one or two calls per tick instead of a dozen.
+
+_PROGRAMS: dict[tuple[Any, ...], tuple[Any, Any]] = {}
+
+
+def _bookkeeping_py(k, code, terms, reward, ended, end_code,
+                    end_tick):  # type: ignore[no-untyped-def]
+    """The reward of tick k + 1 (the sum of its terms) and the vehicles it ended: their reason
+    and tick kept; returns how many ended at this tick."""
+    new = 0
+    for i in range(code.shape[0]):
+        tr = terms[k + 1, i]
+        reward[k + 1, i] = ((tr[0] + tr[1]) + tr[2]) + tr[3]
+        if code[i] != 0 and not ended[i]:
+            ended[i] = True
+            end_code[i] = code[i]
+            end_tick[i] = k + 1
+            new += 1
+    return new
+
+
+def _program(kind: str, ctrl_fn: Any, wind_fn: Any, sensor_fn: Any, begin_fn: Any,
+             state_fn: Any) -> tuple[Any, Any]:
+    """The compiled (control_and_begin, end) pair of one combination of kernels."""
+    key = (kind, ctrl_fn, wind_fn, sensor_fn, begin_fn, state_fn)
+    if key in _PROGRAMS:
+        return _PROGRAMS[key]
+    from quadsmc_gym.jit import njit
+    from quadsmc_gym.task import task_outcome
+
+    _bookkeeping = njit(_bookkeeping_py)
+
+    @njit
+    def control(k, t, ended, est, e_row, mot, rpos, rvel, racc, ryaw, ryr, rya, cmd_log,
+                status_log, s_row, ctrl_args):  # type: ignore[no-untyped-def]
+        """The controller on the estimate of tick k; the command row k + 1 (0 for vehicles
+        that ended); returns the number of vehicles whose mixer request was not finite."""
+        e = est[e_row]
+        motors, status, bad = ctrl_fn(t, e[0], e[1], e[2], e[3], mot[k], rpos[k], rvel[k],
+                                      racc[k], ryaw[k], ryr[k], rya[k], *ctrl_args)
+        for i in range(motors.shape[0]):
+            status_log[s_row, i] = status[i]
+            for j in range(4):
+                cmd_log[k + 1, i, j] = 0.0 if ended[i] else motors[i, j]
+        return bad
+
+    if kind == "mujoco":
+        @njit
+        def begin(k, t, ended, est, e_row, mot, rpos, rvel, racc, ryaw, ryr, rya, cmd_log,
+                  status_log, s_row, ctrl_args, pos, vel, euler, rates, ppos, pvel, wind_log,
+                  w_row, times, ep_tick, dt, wind_args,
+                  begin_args):  # type: ignore[no-untyped-def]
+            """Control (above), the wind over tick k, the plant's loads and motor inputs."""
+            if control(k, t, ended, est, e_row, mot, rpos, rvel, racc, ryaw, ryr, rya,
+                       cmd_log, status_log, s_row, ctrl_args):
+                return 1
+            w = wind_log[w_row]
+            if wind_fn(pos[k], times, float(ep_tick[0]) * dt, w, *wind_args):
+                return 2
+            pv = pvel[k] if pvel.shape[1] else vel[k]
+            if begin_fn(cmd_log[k + 1], w, vel[k], euler[k], rates[k], pos[k], pv,
+                        *begin_args):
+                return 3
+            return 0
+
+        @njit
+        def end(k, pos, vel, euler, rates, ppos, pvel, mot, est, e_next, rows, cmd_log,
+                task_cfg, code, terms, reward, ended, end_code, end_tick, state_args,
+                sensor_args):  # type: ignore[no-untyped-def]
+            """The State of tick k + 1, its estimate, the crash rule and the reward."""
+            state_fn(*state_args, pos[k + 1], vel[k + 1], euler[k + 1], rates[k + 1],
+                     ppos[k + 1], pvel[k + 1], mot[k + 1])
+            sensor_fn(pos[k + 1], vel[k + 1], euler[k + 1], rates[k + 1], est[e_next],
+                      *sensor_args)
+            task_outcome(pos[k + 1], vel[k + 1], euler[k + 1], rates[k + 1], mot[k + 1],
+                         rows[k + 1], cmd_log[k + 1], task_cfg, code, terms[k + 1])
+            return _bookkeeping(k, code, terms, reward, ended, end_code, end_tick)
+
+    else:
+        @njit
+        def begin(k, t, ended, est, e_row, mot, rpos, rvel, racc, ryaw, ryr, rya, cmd_log,
+                  status_log, s_row, ctrl_args, pos, vel, euler, rates, ppos, pvel, wind_log,
+                  w_row, times, ep_tick, dt, wind_args,
+                  begin_args):  # type: ignore[no-untyped-def]
+            """Control, the wind over tick k and the whole analytic tick (State of k + 1)."""
+            if control(k, t, ended, est, e_row, mot, rpos, rvel, racc, ryaw, ryr, rya,
+                       cmd_log, status_log, s_row, ctrl_args):
+                return 1
+            w = wind_log[w_row]
+            if wind_fn(pos[k], times, float(ep_tick[0]) * dt, w, *wind_args):
+                return 2
+            if begin_fn(*begin_args, cmd_log[k + 1], w, ep_tick, pos[k + 1], vel[k + 1],
+                        euler[k + 1], rates[k + 1], ppos[k + 1], pvel[k + 1], mot[k + 1]) >= 0:
+                return 3
+            return 0
+
+        @njit
+        def end(k, pos, vel, euler, rates, ppos, pvel, mot, est, e_next, rows, cmd_log,
+                task_cfg, code, terms, reward, ended, end_code, end_tick, state_args,
+                sensor_args):  # type: ignore[no-untyped-def]
+            """(analytic: the tick ran in ``tick``) the estimate, crash rule, reward."""
+            sensor_fn(pos[k + 1], vel[k + 1], euler[k + 1], rates[k + 1], est[e_next],
+                      *sensor_args)
+            task_outcome(pos[k + 1], vel[k + 1], euler[k + 1], rates[k + 1], mot[k + 1],
+                         rows[k + 1], cmd_log[k + 1], task_cfg, code, terms[k + 1])
+            return _bookkeeping(k, code, terms, reward, ended, end_code, end_tick)
+
+    _PROGRAMS[key] = (begin, end)
+    return begin, end
+
+
+
+_ERRORS = {1: "the controller's mixer request is not finite (tau contains a non-finite value)",
+           2: "the wind field refused its input (a non-finite position or time)",
+           3: "the plant refused the tick (a non-finite rotor-hub height or wind)"}
+
+
+def _kernels(plant: Any, sensors: Any, controller: Any) -> tuple[Any, ...] | None:
+    """The plant's, the sensors' and the controller's kernels and the controller's status
+    dtype, or None where one of them has no kernel (then :func:`fly` runs its Python loop)."""
+    pk = getattr(plant, "kernels", None)
+    sk = getattr(sensors, "kernel", None)
+    ck = getattr(controller, "kernel", None)
+    dtype = getattr(controller, "status_dtype", None)
+    if pk is None or sk is None or ck is None or dtype is None:
+        return None
+    plant_k = pk()
+    if plant_k is None:
+        return None
+    return plant_k, sk(), ck(), dtype
+
+
+def _fly_compiled(kernels: tuple[Any, ...], rows: np.ndarray, task: FlightTask,
+                  state: State, est: State, wind0: np.ndarray, ticks: int, dt: float, stop: str,
+                  record_estimate: bool, record_status: bool,
+                  record_wind: bool) -> ClosedLoopRecord:
+    """:func:`fly` through the composed kernels (module section above)."""
+    from quadsmc_gym.world.wind import still_air_kernel
+
+    pk, sk, ck, status_dtype = kernels
+    wind_k = pk.wind if pk.wind is not None else type(sk)(still_air_kernel, ())
+    begin, end = _program(pk.kind, ck.fn, wind_k.fn, sk.fn, pk.begin.fn,
+                          pk.state.fn if pk.state is not None else None)
+    n = state.pos.shape[0]
+    size = ticks + 1
+    pw = 3 if pk.payload else 0
+    pos, vel, euler, rates = (np.empty((size, n, 3)) for _ in range(4))
+    ppos, pvel = np.empty((size, n, pw)), np.empty((size, n, pw))
+    mot = np.empty((size, n, 4))
+    pos[0], vel[0], euler[0], rates[0], mot[0] = (state.pos, state.vel, state.euler,
+                                                   state.rates, state.motors)
+    if pk.payload:
+        ppos[0], pvel[0] = state.payload_pos, state.payload_vel
+    est_log = np.empty((size if record_estimate else 2, 4, n, 3))
+    est_log[0] = (est.pos, est.vel, est.euler, est.rates)
+    wind_log = np.zeros((size if record_wind else 2, n, 3))
+    wind_log[0] = wind0
+    cmd = np.zeros((size, n, 4))
+    reward = np.zeros((size, n))
+    terms = np.zeros((size, n, 4))
+    code = np.zeros(n, np.int64)
+    end_code = np.zeros(n, np.int64)
+    end_tick = np.full(n, -1, np.int64)
+    ended = np.zeros(n, dtype=np.bool_)
+    r = {name: np.ascontiguousarray(rows[:, :, col]) for name, col in REF_COLUMNS.items()}
+    status_log = np.zeros((size if record_status else 1, n), dtype=status_dtype)
+    times = np.empty(0)
+    tick0 = round(state.t / dt)
+    state_args = pk.state.args if pk.state is not None else ()
+    flown = ticks
+    physics = pk.physics
+    for k in range(ticks):
+        e_row, e_next = (k, k + 1) if record_estimate else (k & 1, (k + 1) & 1)
+        w_row = k + 1 if record_wind else (k + 1) & 1
+        s_row = k + 1 if record_status else 0
+        rc = begin(k, (tick0 + k) * dt, ended, est_log, e_row, mot, r["pos"], r["vel"],
+                   r["acc"], r["yaw"], r["yaw_rate"], r["yaw_acc"], cmd, status_log, s_row,
+                   ck.args, pos, vel, euler, rates, ppos, pvel, wind_log, w_row, times,
+                   pk.ep_tick, pk.dt, wind_k.args, pk.begin.args)
+        if rc:
+            raise ValueError(f"tick {k}: {_ERRORS[rc]}")
+        if physics is not None:
+            physics()
+        if end(k, pos, vel, euler, rates, ppos, pvel, mot, est_log, e_next, rows, cmd, task.cfg,
+               code, terms, reward, ended, end_code, end_tick, state_args, sk.args) and (
+                stop == "any" or ended.all()):
+            flown = k + 1
+            break
+    last = flown
+    last_motors = cmd[last]
+    pk.finish(last, pos[last].copy(), vel[last].copy(), euler[last].copy(), rates[last].copy(),
+              mot[last].copy(), ppos[last].copy() if pw else None,
+              pvel[last].copy() if pw else None, wind_log[last if record_wind else last & 1].copy())
+    if ck.finish is not None and last > 0:
+        ck.finish(status_log[last if record_status else 0].copy(), last_motors.copy())
+    sl = slice(None, last + 1) if stop == "any" else slice(None)
+    truth = {"pos": pos[sl], "vel": vel[sl], "euler": euler[sl], "rates": rates[sl],
+             "motors": mot[sl]}
+    if pk.payload:
+        truth["payload_pos"], truth["payload_vel"] = ppos[sl], pvel[sl]
+    if stop == "all" and last < ticks:  # the rows after the last termination hold the last one
+        for a in (*truth.values(), est_log if record_estimate else None,
+                  wind_log if record_wind else None):
+            if a is not None:
+                a[last + 1:] = a[last]
+    est_series = ({k: est_log[sl, j] for j, k in enumerate(("pos", "vel", "euler", "rates"))}
+                  if record_estimate else {})
+    status_series: dict[str, np.ndarray] = {}
+    if record_status:
+        for name, (key, w) in STATUS_SERIES.items():
+            a = np.full((size, n, w), np.nan)
+            if key in status_log.dtype.names:
+                v = np.asarray(status_log[key][1:], dtype=float)
+                a[1:] = v.reshape(size - 1, n, -1)[..., :w]
+            if stop == "all" and last < ticks:
+                a[last + 1:] = a[last]
+            status_series[name] = a[sl]
+    t = np.arange(truth["pos"].shape[0]) * dt
+    return ClosedLoopRecord(t=t, truth=truth, ref=rows[sl], cmd=cmd[sl], reward=reward[sl],
+                            terms=terms[sl], code=end_code, end_tick=end_tick, ticks=last,
+                            est=est_series, status=status_series,
+                            wind=wind_log[sl] if record_wind else None)

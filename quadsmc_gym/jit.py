@@ -19,11 +19,11 @@ time, with no BLAS product or pairwise sum across vehicles.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, TypeVar
+from typing import Any, NamedTuple, TypeVar
 
 import numba
 
-__all__ = ["inline", "njit"]
+__all__ = ["Kernel", "inline", "njit"]
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -39,3 +39,20 @@ def inline(fn: F) -> F:
     pair per call, which is measurable inside a loop over vehicles."""
     return numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=False,
                       inline="always")(fn)
+
+
+class Kernel(NamedTuple):
+    """A component's per-tick compiled function and the arrays it works on.
+
+    The closed-loop driver (:mod:`quadsmc_gym.closed_loop`) composes the kernels of a plant, its
+    wind field, its sensors and a controller into one compiled tick, calling each ``fn`` with the
+    tick's inputs followed by ``*args`` (the component's own records and buffers, updated in
+    place). Each component documents its kernel's input convention; ``finish`` (if any) is
+    called with the last tick's outputs once the driver is done, so that the component's Python
+    state (e.g. a controller's ``status()``) is what ``n`` calls of its public method would have
+    left.
+    """
+
+    fn: Callable[..., Any]
+    args: tuple[Any, ...]
+    finish: Callable[..., None] | None = None

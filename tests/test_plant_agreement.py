@@ -235,7 +235,7 @@ def test_two_threads_stepping_one_plant_get_a_clear_error(kind):
     assert r.returncode == 0, r.stderr
     msgs = r.stdout.strip().split("|")
     assert len(msgs) == 2
-    assert all("is being stepped by another thread" in m for m in msgs)
+    assert all("is being stepped or reset by another thread" in m for m in msgs)
 
 
 def test_replacing_the_mujoco_model_is_refused():

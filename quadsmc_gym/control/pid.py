@@ -57,7 +57,7 @@ from quadsmc_gym.control.mixer import (
     mixer_constants,
 )
 from quadsmc_gym.control.smc import GATE_H0, _Status
-from quadsmc_gym.jit import inline, njit
+from quadsmc_gym.jit import Kernel, inline, njit
 from quadsmc_gym.vehicle import S500, VehicleParams
 
 __all__ = ["D_CUTOFF_HZ", "PID_CONST", "PID_GAINS", "PID_STATE", "PID_STATUS", "THR_MIN",
@@ -238,15 +238,18 @@ def _d_on_measurement(prev: np.ndarray, ydot: np.ndarray, k: int, value: float,
 def pid_tick(t: float, pos: np.ndarray, vel: np.ndarray, eul: np.ndarray, rates: np.ndarray,
              mot: np.ndarray, rpos: np.ndarray, rvel: np.ndarray, racc: np.ndarray,
              ryaw: np.ndarray, ryr: np.ndarray, rya: np.ndarray, const: np.ndarray,
-             gains: np.ndarray, state: np.ndarray, first: bool
+             gains: np.ndarray, state: np.ndarray, first_tick: np.ndarray
              ) -> tuple[np.ndarray, np.ndarray, int]:
     """One PID tick of N vehicles (module docstring), one vehicle at a time.
 
     const (1,) :data:`PID_CONST`; gains (N,) :data:`PID_GAINS`; state (N,) :data:`PID_STATE`,
-    updated in place (held for a bad vehicle); ``first``: the first tick after reset (the
-    derivative filters start there). Returns fresh motors (N, 4), status (N,)
-    :data:`PID_STATUS` and the number of good vehicles whose mixer request was not finite."""
+    updated in place (held for a bad vehicle); ``first_tick`` (1,) bool: True on the first tick
+    after reset (the derivative filters start there), cleared here. Returns fresh motors
+    (N, 4), status (N,) :data:`PID_STATUS` and the number of good vehicles whose mixer request
+    was not finite."""
     n = pos.shape[0]
+    first = first_tick[0]
+    first_tick[0] = False
     x = as_records(np.empty(n, dtype=OBS_RECORD))
     motors = np.empty((n, 4))
     status = as_records(np.empty(n, dtype=PID_STATUS))
@@ -407,6 +410,9 @@ class PIDController:
     A tick is one compiled call, :func:`pid_tick`.
     """
 
+    status_dtype = PID_STATUS
+    """The dtype of one vehicle's status record (:meth:`kernel`'s status output)."""
+
     def __init__(self, gains: PIDGains | Sequence[PIDGains] | None = None,
                  mixer: str = "improved", tilt_max_deg: float = 35.0,
                  vehicle: VehicleParams | None = None) -> None:
@@ -441,7 +447,7 @@ class PIDController:
         self._gains = r
         self._c = self._constants()
         self._state = as_records(np.zeros(n, dtype=PID_STATE))
-        self._first = True
+        self._first = np.ones(1, dtype=np.bool_)  # pid_tick clears it
         self._status = None
 
     def _constants(self) -> np.ndarray:
@@ -468,11 +474,19 @@ class PIDController:
         """One tick: motor factors (N, 4) in [idle, 1] (idle for vehicles with bad input)."""
         motors, st, bad = pid_tick(*gather_observation(obs, self.n), self._c, self._gains,
                                    self._state, self._first)
-        self._first = False
         if bad:
             raise ValueError("tau contains a non-finite value")
         self._status = _Status(st, motors)
         return motors
+
+    def kernel(self) -> Kernel:
+        """The compiled tick for the closed-loop driver: :func:`pid_tick` on this controller's
+        records (bound after :meth:`reset`); ``finish(status, motors)`` keeps the last tick's
+        status for :meth:`status`."""
+        return Kernel(pid_tick, (self._c, self._gains, self._state, self._first), self._finish)
+
+    def _finish(self, status: np.ndarray, motors: np.ndarray) -> None:
+        self._status = _Status(status, motors)
 
     def status(self) -> dict[str, np.ndarray]:
         """The last tick's internals (keys: vel_sp, acc_sp, rate_sp, att_err, vel_int,

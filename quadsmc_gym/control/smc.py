@@ -102,7 +102,7 @@ from quadsmc_gym.control.observer import (
     observer_constants,
     observer_update_vehicle,
 )
-from quadsmc_gym.jit import inline, njit
+from quadsmc_gym.jit import Kernel, inline, njit
 from quadsmc_gym.vehicle import S500, VehicleParams
 
 __all__ = [
@@ -463,6 +463,9 @@ class SMCController:
     A tick is one compiled call, :func:`smc_tick`.
     """
 
+    status_dtype = SMC_STATUS
+    """The dtype of one vehicle's status record (:meth:`kernel`'s status output)."""
+
     def __init__(self, gains: SMCGains | Sequence[SMCGains] | None = None, observer: bool = True,
                  mixer: str = "improved", switching: str = "sat", tilt_max_deg: float = 35.0,
                  vehicle: VehicleParams | None = None,
@@ -540,6 +543,16 @@ class SMCController:
             raise ValueError("tau contains a non-finite value")
         self._status = _Status(st, motors)
         return motors
+
+    def kernel(self) -> Kernel:
+        """The compiled tick for the closed-loop driver: :func:`smc_tick` on this controller's
+        records (bound after :meth:`reset`); ``finish(status, motors)`` keeps the last tick's
+        status for :meth:`status`."""
+        return Kernel(smc_tick, (self._c, self._gains, self._filter._state,
+                                 self.observer._state), self._finish)
+
+    def _finish(self, status: np.ndarray, motors: np.ndarray) -> None:
+        self._status = _Status(status, motors)
 
     def status(self) -> dict[str, np.ndarray]:
         """The last tick's internals, arrays with a leading N axis.

@@ -15,7 +15,6 @@ make_plant`, the scenario's sensor model, the reference table
 from __future__ import annotations
 
 import math
-import threading
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -23,6 +22,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from quadsmc_gym._threads import SingleThreaded
 from quadsmc_gym.contracts import Observation, Reference, State
 from quadsmc_gym.plant.base import MOTOR_CLIP_TOLERANCE
 from quadsmc_gym.plant.factory import BACKENDS, make_plant
@@ -373,12 +373,12 @@ class S500FlightEnv(gym.Env):
         self._estimate: State | None = None
         self._refs = ReferenceTable(self.trajectory, self.control_hz, self.max_steps)
         self._ref_rows = self._refs.row(0)
-        self._busy = threading.Lock()
+        self._busy = SingleThreaded("S500FlightEnv")
 
     # ------------------------------------------------------------------ gymnasium API
     def reset(self, *, seed: int | None = None,
               options: dict[str, Any] | None = None) -> tuple[dict, dict]:
-        with self._exclusive("reset"):
+        with self._busy:
             super().reset(seed=seed)
             seeds = self.np_random.integers(0, 2**63 - 1, size=3)
             if self.randomization is not None:
@@ -398,7 +398,7 @@ class S500FlightEnv(gym.Env):
             return self._obs(), self._info(np.zeros(4), {}, "")
 
     def step(self, action: np.ndarray) -> tuple[dict, float, bool, bool, dict]:
-        with self._exclusive("step"):
+        with self._busy:
             if self._truth is None:
                 raise RuntimeError("call reset() before step()")
             motors, problem = self._motors_from_action(action)
@@ -495,22 +495,6 @@ class S500FlightEnv(gym.Env):
         """Rebuild the reference table if :attr:`trajectory` was replaced."""
         if self._refs.trajectory is not self.trajectory:
             self._refs = ReferenceTable(self.trajectory, self.control_hz, self.max_steps)
-
-    def _exclusive(self, what: str) -> Any:
-        """A context that refuses a second thread entering reset/step of this env at once."""
-        env = self
-
-        class _Guard:
-            def __enter__(self) -> None:
-                if not env._busy.acquire(blocking=False):
-                    raise RuntimeError(f"{type(env).__name__}.{what}() was called while another "
-                                       "thread is stepping or resetting this env; an env is "
-                                       "not thread-safe: give each thread its own env")
-
-            def __exit__(self, *exc: object) -> None:
-                env._busy.release()
-
-        return _Guard()
 
     def _motors_from_action(self, action: Any) -> tuple[np.ndarray, str]:
         try:

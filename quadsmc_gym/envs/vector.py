@@ -34,7 +34,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from quadsmc_gym.contracts import Observation, Reference, State
+from quadsmc_gym.contracts import Observation, Reference, State, state_from_arrays
 from quadsmc_gym.envs.flight import (
     FlightSetup,
     commands_from_actions,
@@ -54,6 +54,16 @@ __all__ = ["S500FlightVectorEnv"]
 _INVALID = REASONS.index("invalid_action")
 _REASON_OBJ = np.array(REASONS, dtype=object)
 STATE_KEYS = ("pos", "vel", "euler", "rates")
+_NO_ROWS = np.zeros(0, dtype=np.intp)
+_CRASH = TERMS.index("crash")
+_ZEROED = tuple(TERMS.index(k) for k in ("position", "attitude", "effort"))  # 0 when not flown
+_SUM = tuple(TERMS.index(k) for k in ("position", "attitude", "effort", "crash"))  # reward order
+# the info's reference in two copies (pos/vel/acc, then the three yaw columns) needs this layout
+_REF_FAST = REF_COLUMNS == {"pos": slice(0, 3), "vel": slice(3, 6), "acc": slice(6, 9),
+                            "yaw": 9, "yaw_rate": 10, "yaw_acc": 11}
+_COLS = np.arange(9).reshape(3, 3)  # pos, vel, acc columns (take: faster than a slice copy)
+_TOP_KEYS = ("t", "motors_commanded", "motors_applied", "wind", "termination")
+_N_PRESENT = len(_TOP_KEYS) + len(STATE_KEYS) + 1 + len(REF_COLUMNS) + 1 + 1  # masks of `present`
 
 
 @dataclass
@@ -220,11 +230,24 @@ class S500FlightVectorEnv(VectorEnv):
         self._elapsed = np.zeros(n, dtype=np.int64)  # TimeLimit's count (every step call)
         self._autoreset = np.zeros(n, dtype=bool)
         # the current per-sub-env values (what the single env holds as _truth/_estimate/_ref)
-        self._truth = {k: np.zeros((n, 3)) for k in (*STATE_KEYS, "payload_pos", "payload_vel")}
+        # With one group of all N sub-envs (`_single`) a step that measures every sub-env takes
+        # the plant's fresh State arrays and the sensor model's fresh estimate as these values
+        # without copying them (`_aliased`); they are never handed out (the info copies) and are
+        # copied (`_own`) before anything writes into them in place or a partial update could
+        # keep rows of them (invalid actions, partial resets, several groups).
+        self._truth = {k: np.zeros((n, 3)) for k in STATE_KEYS}
+        self._truth["payload_pos"] = np.full((n, 3), np.nan)  # NaN where there is no payload
+        self._truth["payload_vel"] = np.full((n, 3), np.nan)
         self._truth["motors"] = np.zeros((n, 4))
-        self._est = np.zeros((4, n, 3))  # estimate pos, vel, euler, rates
+        self._est = [np.zeros((n, 3)) for _ in range(4)]  # estimate pos, vel, euler, rates
         self._est_motors = np.zeros((n, 4))
         self._wind = np.zeros((n, 3))
+        self._aliased = False
+        g0 = self._groups[0]
+        self._single = len(self._groups) == 1 and g0.span == slice(0, n)
+        self._any_payload = bool(self._has_payload.any())
+        self._no_invalid = np.zeros(n, dtype=bool)
+        self._no_invalid.flags.writeable = False
         self._ref: Reference | None = None
         self._task = base.make_task()
         self._refs = ReferenceTable(self.trajectory, self.control_hz, self.max_steps)
@@ -261,15 +284,21 @@ class S500FlightVectorEnv(VectorEnv):
         for i in rows.tolist():
             if seeds[i] is not None or self._rngs[i] is None:
                 self._rngs[i], _ = seeding.np_random(seeds[i])
-        self._reset_rows(rows, full=bool(mask.all()))
-        upd = np.zeros(n, dtype=bool)
-        upd[rows] = True
-        self._gather(upd, only=True)  # measure just the reset sub-envs
+        full = rows.size == n
+        if not full:
+            self._own()  # the other sub-envs keep their values
+        self._reset_rows(rows, full=full)
+        if full:
+            self._gather(None, only=True)
+        else:
+            upd = np.zeros(n, dtype=bool)
+            upd[rows] = True
+            self._gather(upd, only=True)  # measure just the reset sub-envs
         self._autoreset[rows] = False
         self._ready = True
         self._update_reference()
         info = self._info(np.zeros((n, 4)), None, np.full(n, "", dtype=object), rows,
-                          np.zeros(n, dtype=bool))
+                          self._no_invalid)
         return self._obs(), info
 
     def step(self, actions: np.ndarray) -> tuple[dict, np.ndarray, np.ndarray, np.ndarray,
@@ -277,37 +306,68 @@ class S500FlightVectorEnv(VectorEnv):
         """Step every sub-env (autoresetting those that ended at the previous step)."""
         if not self._ready:
             raise RuntimeError("call reset() before step()")
-        reset_rows = np.flatnonzero(self._autoreset)
-        resetting = self._autoreset.copy()
-        motors, invalid, messages = self._motors_from_actions(actions, resetting)
-        live = ~resetting & ~invalid  # sub-envs that really step
+        n = self.num_envs
+        resetting = self._autoreset  # replaced (not written) below: no copy needed
+        any_reset = bool(resetting.any())
+        reset_rows = np.flatnonzero(resetting) if any_reset else _NO_ROWS
+        motors, invalid, messages = self._motors_from_actions(actions, resetting, any_reset)
+        any_invalid = messages is not None
+        plain = not (any_reset or any_invalid)  # every sub-env flies: no masks to apply
+        if any_invalid:
+            self._own()  # the invalid sub-envs keep their pre-step values
         # one batched step per scenario group (resetting / invalid rows fly a zero command;
         # their plant rows are reset before they are used again)
-        for g in self._groups:
-            g.plant.step(motors[g.rows])
-        if reset_rows.size:
+        if self._single:
+            self._groups[0].plant.step(motors)
+        else:
+            for g in self._groups:
+                g.plant.step(motors[g.rows])
+        if any_reset:
             self._reset_rows(reset_rows, full=False)
-        self._gather(live | resetting, only=False)  # one measurement of every row
-        self._steps[live] += 1
-        self._elapsed[~resetting] += 1
+        # one measurement of every row (the rows of invalid actions not kept)
+        self._gather(~invalid if any_invalid else None, only=False)
+        if plain:
+            self._steps += 1
+            self._elapsed += 1
+        else:
+            live = ~resetting & ~invalid  # sub-envs that really step
+            self._steps[live] += 1
+            self._elapsed[~resetting] += 1
         self._update_reference()
         codes, vals = self._task.outcome(self._truth_state(), self._ref_rows, motors)
-        codes = codes.astype(np.intp)
-        codes[invalid] = _INVALID
-        codes[resetting] = 0
-        reasons = _REASON_OBJ[codes]
+        codes = codes.astype(np.intp, copy=False)  # a fresh array: written in place
+        if not plain:
+            codes[invalid] = _INVALID
+            codes[resetting] = 0
         crashed = codes != 0
-        terms = {k: vals[:, j].copy() for j, k in enumerate(TERMS)}
+        if crashed.any():
+            reasons = _REASON_OBJ[codes]
+        else:
+            reasons = np.empty(n, dtype=object)
+            reasons[...] = REASONS[0]
+        tv = vals.T.copy()  # the terms as rows of one fresh (4, N) block
         # the crash term of the final reasons (an invalid action crashes, a reset does not)
-        terms["crash"] = -self.reward_weights.crash * crashed.astype(float)
-        for k in ("position", "attitude", "effort"):
-            terms[k][invalid | resetting] = 0.0
-        terms["crash"][resetting] = 0.0
-        reward = 0.0 + terms["position"] + terms["attitude"] + terms["effort"] + terms["crash"]
-        terminated = crashed & ~resetting
-        truncated = ~terminated & live & (self._steps >= self.max_steps)
+        np.multiply(crashed, -self.reward_weights.crash, out=tv[_CRASH])
+        if not plain:
+            not_flown = invalid | resetting
+            for j in _ZEROED:
+                tv[j][not_flown] = 0.0
+            tv[_CRASH][resetting] = 0.0
+        terms = dict(zip(TERMS, tv, strict=True))
+        reward = tv[_SUM[0]] + 0.0
+        for j in _SUM[1:]:
+            reward += tv[j]
+        terminated = crashed if plain else crashed & ~resetting
+        truncated = self._steps >= self.max_steps
+        if truncated.any():
+            truncated &= ~terminated
+            if not plain:
+                truncated &= live
         if self.max_episode_steps is not None:
-            truncated |= ~resetting & (self._elapsed >= self.max_episode_steps)
+            if plain:
+                truncated |= self._elapsed >= self.max_episode_steps
+            else:
+                truncated |= ~resetting & (self._elapsed >= self.max_episode_steps)
         self._autoreset = terminated | truncated
         info = self._info(motors, terms, reasons, reset_rows, invalid, messages)
         return self._obs(), reward, terminated, truncated, info
@@ -419,12 +479,46 @@ class S500FlightVectorEnv(VectorEnv):
         self._steps[rows] = 0
         self._elapsed[rows] = 0
 
-    def _gather(self, upd: np.ndarray, only: bool) -> None:
-        """Measure the plants' truth (one sensor call per group) and copy truth, wind and
-        estimate of the sub-envs of mask ``upd`` into the per-sub-env arrays. ``only``: measure
-        just those sub-envs (the others' sensors do not move); else every row is measured once
-        (a step) and only ``upd`` kept (invalid-action sub-envs keep their pre-step values)."""
+    def _own(self) -> None:
+        """Make the per-sub-env truth and estimate arrays the env's own (copies of the plant's
+        and the sensor model's arrays they are after a step of one group, see ``_aliased``)."""
+        if not self._aliased:
+            return
         tr = self._truth
+        for k in (*STATE_KEYS, "motors", "payload_pos", "payload_vel"):
+            tr[k] = tr[k].copy()
+        self._est = [e.copy() for e in self._est]
+        self._est_motors = self._est_motors.copy()
+        self._wind = self._wind.copy()
+        self._aliased = False
+
+    def _gather(self, upd: np.ndarray | None, only: bool) -> None:
+        """Measure the plants' truth (one sensor call per group) and copy truth, wind and
+        estimate of the sub-envs of mask ``upd`` (None: all) into the per-sub-env arrays.
+        ``only``: measure just those sub-envs (the others' sensors do not move); else every row
+        is measured once (a step) and only ``upd`` kept (invalid-action sub-envs keep their
+        pre-step values). With one group and ``upd`` None the plant's State and the estimate are
+        taken as they are (fresh arrays of this tick: no copy; see ``_aliased``)."""
+        tr = self._truth
+        if upd is None and self._single:
+            g = self._groups[0]
+            st = g.plant.state
+            est = g.sensors.measure(st)
+            tr["pos"], tr["vel"], tr["euler"], tr["rates"] = st.pos, st.vel, st.euler, st.rates
+            tr["motors"] = st.motors
+            if st.payload_pos is not None and st.payload_vel is not None:
+                tr["payload_pos"], tr["payload_vel"] = st.payload_pos, st.payload_vel
+            elif self._any_payload:  # (no payload state from a payload plant: NaN)
+                tr["payload_pos"] = np.full((self.num_envs, 3), np.nan)
+                tr["payload_vel"] = np.full((self.num_envs, 3), np.nan)
+            self._wind = g.plant.last_wind  # a fresh copy
+            self._est = [est.pos, est.vel, est.euler, est.rates]
+            self._est_motors = est.motors
+            self._aliased = True
+            return
+        self._own()  # written in place below
+        if upd is None:
+            upd = np.ones(self.num_envs, dtype=bool)
         for g in self._groups:
             keep = upd[g.rows]
             if not keep.any():
@@ -455,18 +549,18 @@ class S500FlightVectorEnv(VectorEnv):
                 tr["payload_vel"][r] = np.nan
             self._wind[r] = g.plant.last_wind[keep]
             e = self._est
-            e[0, r] = est.pos[est_rows]
-            e[1, r] = est.vel[est_rows]
-            e[2, r] = est.euler[est_rows]
-            e[3, r] = est.rates[est_rows]
+            e[0][r] = est.pos[est_rows]
+            e[1][r] = est.vel[est_rows]
+            e[2][r] = est.euler[est_rows]
+            e[3][r] = est.rates[est_rows]
             self._est_motors[r] = est.motors[est_rows]
 
     def _truth_state(self) -> State:
         tr = self._truth
-        has = self._has_payload
-        return State(t=0.0, pos=tr["pos"], vel=tr["vel"], euler=tr["euler"], rates=tr["rates"],
-                     motors=tr["motors"], payload_pos=tr["payload_pos"] if has.any() else None,
-                     payload_vel=tr["payload_vel"] if has.any() else None)
+        pay = self._any_payload
+        return state_from_arrays(0.0, tr["pos"], tr["vel"], tr["euler"], tr["rates"],
+                                 tr["motors"], tr["payload_pos"] if pay else None,
+                                 tr["payload_vel"] if pay else None)
 
     def _update_reference(self) -> None:
         """The reference of every sub-env at its own tick (rows of the trajectory's table)."""
@@ -475,37 +569,48 @@ class S500FlightVectorEnv(VectorEnv):
         self._ref_rows = self._refs.rows(self._steps)
         self._ref = None  # the Reference object is built when asked for (controller_observation)
 
-    def _motors_from_actions(self, actions: Any, skip: np.ndarray
-                             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Motor commands (N, 4) in [0, 1], the invalid-action mask (N,) and its messages (N,)
-        object; rows in ``skip`` (being reset) are ignored (command 0, never invalid)."""
+    def _motors_from_actions(self, actions: Any, skip: np.ndarray, any_skip: bool = True
+                             ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """Motor commands (N, 4) in [0, 1] (a fresh array), the invalid-action mask (N,) and its
+        messages (N,) object, None where no action is invalid; rows in ``skip`` (being reset)
+        are ignored (command 0, never invalid). ``any_skip``: whether ``skip`` has a row."""
         n = self.num_envs
-        messages = np.full(n, "", dtype=object)
-        try:
-            a = np.asarray(actions, dtype=float)
-        except (TypeError, ValueError):
-            invalid = ~skip
-            for i in np.flatnonzero(invalid).tolist():
-                messages[i] = f"action {actions!r} is not numeric"
-            return np.zeros((n, 4)), invalid, messages
+        tol = MOTOR_CLIP_TOLERANCE
+        a = actions
+        if not (type(a) is np.ndarray and a.dtype == np.float64):
+            try:
+                a = np.asarray(actions, dtype=float)
+            except (TypeError, ValueError):
+                invalid = ~skip
+                messages = np.full(n, "", dtype=object)
+                for i in np.flatnonzero(invalid).tolist():
+                    messages[i] = f"action {actions!r} is not numeric"
+                return np.zeros((n, 4)), invalid, messages if invalid.any() else None
         if a.shape != (n, 4):
             raise ValueError(f"actions must have shape ({n}, 4), got {np.shape(actions)}")
+        if not any_skip and self.action_type == "motors":
+            # the common case, every action finite and within the tolerance (a NaN makes the
+            # min / max NaN and fails the test): the motors of commands_from_actions
+            lo, hi = a.min(), a.max()
+            if lo >= -tol and hi <= 1 + tol:
+                return np.clip(a, 0.0, 1.0), self._no_invalid, None
         cmd, finite, outside = commands_from_actions(a, self.action_type, self.vehicle)
         invalid = (~finite | outside) & ~skip
-        tol = MOTOR_CLIP_TOLERANCE
+        if not invalid.any():
+            return (np.where(skip[:, None], 0.0, cmd) if any_skip else cmd.copy()), invalid, None
+        messages = np.full(n, "", dtype=object)
         for i in np.flatnonzero(invalid).tolist():
             if not finite[i]:
                 messages[i] = f"non-finite action {a[i].tolist()}"
             else:
                 messages[i] = (f"action {a[i].tolist()} outside the action space (beyond the "
                                f"clipping tolerance {tol})")
-        bad = invalid | skip
-        motors = np.where(bad[:, None], 0.0, cmd) if bad.any() else cmd.copy()
+        motors = np.where((invalid | skip)[:, None], 0.0, cmd)
         return motors, invalid, messages
 
     def _obs(self) -> dict[str, np.ndarray]:
         e = self._est
-        est = State(t=0.0, pos=e[0], vel=e[1], euler=e[2], rates=e[3], motors=self._est_motors)
+        est = state_from_arrays(0.0, e[0], e[1], e[2], e[3], self._est_motors)
         state, ref, motors = self._task.observation(est, self._ref_rows)
         return {"state": state, "reference": ref, "motors": motors}
 
@@ -513,49 +618,69 @@ class S500FlightVectorEnv(VectorEnv):
               reasons: np.ndarray, reset_rows: np.ndarray, invalid: np.ndarray,
               messages: np.ndarray | None = None) -> dict[str, Any]:
         """The vector info (see the class docstring). ``reset_rows`` carry reset infos
-        (commanded motors 0, no reward terms); with ``terms`` None only they are present."""
+        (commanded motors 0, no reward terms); with ``terms`` None only they are present.
+        ``terms`` and ``reasons`` are fresh arrays (handed out as they are); ``messages`` None:
+        no invalid action. Every array handed out is fresh; the masks are rows of one block."""
         n = self.num_envs
-        present = np.ones(n, dtype=bool)
+        has_reset = reset_rows.size > 0
+        masks = np.empty((_N_PRESENT + 2 + len(TERMS), n), dtype=bool)
+        present, pay, term_mask = masks[:_N_PRESENT], masks[_N_PRESENT:_N_PRESENT + 2], \
+            masks[_N_PRESENT + 2:]
         if terms is None:
-            present = np.zeros(n, dtype=bool)
-            present[reset_rows] = True
-        cmd = np.array(motors, dtype=float, copy=True)
-        cmd[reset_rows] = 0.0
-        cmd[invalid] = 0.0
+            present[...] = False
+            present[:, reset_rows] = True
+            term_mask[...] = False  # a reset sub-env has no reward terms
+            zeros = np.zeros((len(TERMS), n))
+            terms = dict(zip(TERMS, zeros, strict=True))
+        else:
+            present[...] = True
+            term_mask[...] = True
+            if has_reset:
+                term_mask[:, reset_rows] = False
+        p = iter(present)
+        if self._any_payload:
+            pay[...] = present[0] & self._has_payload
+        else:
+            pay[...] = False
+        cmd = motors.copy()
+        if has_reset:
+            cmd[reset_rows] = 0.0
+        if messages is not None:
+            cmd[invalid] = 0.0
         tr = self._truth
         rows = self._ref_rows
+        if _REF_FAST:
+            yaws = rows[:, 9:12].T.copy()  # (3, N): rows yaw, yaw_rate, yaw_acc
+            ref = {"pos": rows.take(_COLS[0], axis=1), "vel": rows.take(_COLS[1], axis=1),
+                   "acc": rows.take(_COLS[2], axis=1), "yaw": yaws[0], "yaw_rate": yaws[1],
+                   "yaw_acc": yaws[2]}
+        else:
+            ref = {k: rows[:, sl].copy() for k, sl in REF_COLUMNS.items()}
 
-        def masked(values: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, Any]:
+        def masked(values: dict[str, np.ndarray], mask: Any) -> dict[str, Any]:
             out: dict[str, Any] = {}
-            for k, v in values.items():
+            for (k, v), m in zip(values.items(), mask, strict=False):  # mask: rows, or an iterator
                 out[k] = v
-                out[f"_{k}"] = mask.copy()
+                out[f"_{k}"] = m
             return out
 
-        pay = present & self._has_payload
         info: dict[str, Any] = masked({
             "t": self._steps / self.control_hz,
             "motors_commanded": cmd,
             "motors_applied": tr["motors"].copy(),
             "wind": self._wind.copy(),
-            "termination": reasons.astype(object),
-        }, present)
-        info["truth"] = masked({k: tr[k].copy() for k in STATE_KEYS}, present)
-        info["_truth"] = present.copy()
-        info["reference"] = masked({k: rows[:, sl].copy() for k, sl in REF_COLUMNS.items()},
-                                   present)
-        info["_reference"] = present.copy()
+            "termination": reasons,
+        }, p)
+        info["truth"] = masked({k: tr[k].copy() for k in STATE_KEYS}, p)
+        info["_truth"] = next(p)
+        info["reference"] = masked(ref, p)
+        info["_reference"] = next(p)
         info.update(masked({"payload_pos": tr["payload_pos"].copy(),
                             "payload_vel": tr["payload_vel"].copy()}, pay))
-        term_mask = present.copy()
-        term_mask[reset_rows] = False
-        if terms is None:
-            terms = {k: np.zeros(n) for k in TERMS}
         info["reward_terms"] = masked({k: terms[k] for k in TERMS}, term_mask)
-        info["_reward_terms"] = present.copy()
-        if invalid.any():
-            assert messages is not None
-            info.update(masked({"invalid_action": messages}, invalid))
+        info["_reward_terms"] = next(p)
+        if messages is not None:
+            info.update(masked({"invalid_action": messages}, [invalid.copy()]))
         return info
 
     def __repr__(self) -> str:

@@ -76,11 +76,12 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from quadsmc_gym._threads import SingleThreaded
 from quadsmc_gym.contracts import State, state_from_arrays
 from quadsmc_gym.frames import euler_rate_matrix, rotmat_from_euler
-from quadsmc_gym.jit import inline, njit
+from quadsmc_gym.jit import Kernel, inline, njit
 from quadsmc_gym.plant.base import (
-    PlantBusy,
+    PlantKernels,
     check_motor_command,
     check_reset_arrays,
     check_state_array,
@@ -615,7 +616,7 @@ class AnalyticPlant:
         self._pendulum = payload is not None and payload_model == "pendulum"
         self._vehicles: list[VehicleParams] = [vehicle] * self.n
         self._pending_vehicles: list[VehicleParams] | None = None
-        self._busy = PlantBusy("AnalyticPlant")
+        self._busy = SingleThreaded("AnalyticPlant")
         self._par = np.zeros(self.n, dtype=ANALYTIC_PARAMS)
         self._st = np.zeros(self.n, dtype=ANALYTIC_STATE)
         self._wind = np.zeros((self.n, 3))  # wind at the CMs for the tick, NED m/s
@@ -899,6 +900,29 @@ class AnalyticPlant:
             self._tick += 1
             self._state = self._state_from(out)
             return self._state
+
+    def kernels(self) -> PlantKernels | None:
+        """The compiled tick for the closed-loop driver (:class:`~quadsmc_gym.plant.base.
+        PlantKernels`, kind ``"analytic"``: :func:`analytic_tick`), bound to this plant's
+        current records (call after :meth:`reset`); None where it does not apply (vehicles on
+        different clocks, a wind field without a kernel)."""
+        if not self._same_clock or self._stale:
+            return None
+        wind = None if self.wind is None else self.wind.kernel()
+        if self.wind is not None and wind is None:
+            return None
+        begin = Kernel(analytic_tick, (self._st, self._par, self.motors.rec, self._cfg))
+        return PlantKernels("analytic", begin, None, None, wind, self._ep_tick, self.dt,
+                            self._mode != PAYLOAD_NONE, self._finish_kernel_ticks)
+
+    def _finish_kernel_ticks(self, ticks: int, pos: np.ndarray, vel: np.ndarray,
+                             euler: np.ndarray, rates: np.ndarray, motors: np.ndarray,
+                             ppos: np.ndarray | None, pvel: np.ndarray | None,
+                             wind: np.ndarray) -> None:
+        self._tick += ticks
+        self._wind = wind
+        self._state = state_from_arrays(self._tick * self.dt, pos, vel, euler, rates, motors,
+                                        ppos, pvel)
 
     # ------------------------------------------------------------------ analysis helpers
     def derivatives(self, motor_factors: np.ndarray | None = None) -> dict[str, np.ndarray]:

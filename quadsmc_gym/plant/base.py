@@ -7,18 +7,18 @@ per :meth:`Plant.step`. Positions are world NED [m], velocities world NED [m/s],
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Callable
-from typing import Protocol, runtime_checkable
+from typing import Any, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
 from quadsmc_gym.contracts import State
+from quadsmc_gym.jit import Kernel
 
 __all__ = [
     "MOTOR_CLIP_TOLERANCE",
     "Plant",
-    "PlantBusy",
+    "PlantKernels",
     "check_motor_command",
     "check_reset_arrays",
     "check_state_array",
@@ -29,26 +29,35 @@ MOTOR_CLIP_TOLERANCE = 0.05
 _FLOOR_EPS = 1e-9  # m: tolerance on "at or above the landed height"
 
 
-class PlantBusy:
-    """A non-blocking guard of one plant's ``step`` / ``reset``: a second thread entering while
-    the first is inside gets a clear RuntimeError instead of corrupting (or crashing) the
-    simulation. ``with plant._busy: ...``"""
+class PlantKernels(NamedTuple):
+    """A plant's compiled tick, in parts, for the closed-loop driver (``plant.kernels()``).
 
-    __slots__ = ("_acquire", "_name", "release")
+    Attributes:
+        kind: ``"mujoco"``: ``begin.fn(cmd, wind, vel, euler, rates, pos, pvel, *begin.args)
+            -> int`` (0: ok) writes the tick's loads and motor inputs into MuJoCo, ``physics()``
+            runs the tick's ``mj_step`` substeps, ``state.fn(*state.args, pos, vel, euler,
+            rates, ppos, pvel, motors)`` reads the new State; ``"analytic"``: ``begin.fn(
+            *begin.args, cmd, wind, pos, vel, euler, rates, ppos, pvel, motors) -> int`` (-1:
+            ok) is the whole tick (``physics`` and ``state`` None).
+        wind: the wind field's kernel (:meth:`~quadsmc_gym.world.wind.WindField.kernel`), or
+            None for still air.
+        ep_tick: the episode tick counters (N,) int64 the kernels advance (the wind's clock is
+            ``ep_tick[0] * dt``: every vehicle's clock agrees).
+        dt: the control tick, s; payload: the State has payload arrays.
+        finish: ``finish(ticks, pos, vel, euler, rates, motors, ppos, pvel, wind)`` after the
+            driver has flown ``ticks`` ticks: the plant's Python state (``state``,
+            ``last_wind``, its tick count) as that many ``step`` calls would have left it.
+    """
 
-    def __init__(self, name: str) -> None:
-        lock = threading.Lock()
-        self._acquire = lock.acquire
-        self.release = lock.release
-        self._name = name
-
-    def __enter__(self) -> None:
-        if not self._acquire(False):
-            raise RuntimeError(f"this {self._name} is being stepped by another thread; a plant "
-                               "is not thread-safe: give each thread its own plant")
-
-    def __exit__(self, *exc: object) -> None:
-        self.release()
+    kind: str
+    begin: Kernel
+    physics: Any
+    state: Kernel | None
+    wind: Kernel | None
+    ep_tick: np.ndarray
+    dt: float
+    payload: bool
+    finish: Callable[..., None]
 
 
 @runtime_checkable

@@ -68,11 +68,12 @@ import mujoco
 import numpy as np
 
 from quadsmc_gym import mjcf_names as names
+from quadsmc_gym._threads import SingleThreaded
 from quadsmc_gym.contracts import State, state_from_arrays
 from quadsmc_gym.frames import mj_quat_from_euler, ned_to_mj, rotmat_from_euler
-from quadsmc_gym.jit import inline, njit
+from quadsmc_gym.jit import Kernel, inline, njit
 from quadsmc_gym.plant.base import (
-    PlantBusy,
+    PlantKernels,
     check_motor_command,
     check_reset_arrays,
     check_state_array,
@@ -465,7 +466,7 @@ class MujocoPlant:
         self._pending: list[VehicleParams] | None = None
         self._ext_force = np.zeros((self.n, 3))
         self._ext_torque = np.zeros((self.n, 3))
-        self._busy = PlantBusy("MujocoPlant")
+        self._busy = SingleThreaded("MujocoPlant")
         self._build(vehicle)
         self._apply_vehicles(rebuild=False)
         self.reset()
@@ -956,16 +957,48 @@ class MujocoPlant:
             if rc != RC_OK:
                 self._raise_tick_begin(rc, wind, st)
             self._wind = wind
-            step = self._step_fn
-            step()
-            for ctrl_u, src_u, qz, src_z in self._sub_copies:
-                ctrl_u[...] = src_u
-                if qz is not None:
-                    qz[...] = src_z
-                step()
+            self._physics()
             self._tick += 1  # (mujoco_tick_begin counted the episode ticks)
             self._state = self._make_state()
             return self._state
+
+    def kernels(self) -> PlantKernels | None:
+        """The compiled tick in parts for the closed-loop driver (:class:`~quadsmc_gym.plant.
+        base.PlantKernels`), bound to this plant's current arrays (call after :meth:`reset`);
+        None where it does not apply (vehicles on different clocks, a wind field without a
+        kernel)."""
+        if not self._same_clock:
+            return None
+        wind = None if self.wind is None else self.wind.kernel()
+        if self.wind is not None and wind is None:
+            return None
+        rec = self.motors.rec
+        begin = Kernel(mujoco_tick_begin, (self._par, self._cfg, self._ep_tick, rec, self._lost,
+                                           self._qfrc, self._xfrc, self._ctrl, self._sub_ctrl,
+                                           self._sub_yaw))
+        state = Kernel(mujoco_state, (self._qpos, self._qvel, self._par, self._cfg, rec,
+                                      self._warn, self._nbad, self._lost))
+        return PlantKernels("mujoco", begin, self._physics, state, wind, self._ep_tick, self.dt,
+                            self.payload is not None, self._finish_kernel_ticks)
+
+    def _physics(self) -> None:
+        """The tick's ``mj_step`` substeps, the later substeps' inputs copied in between."""
+        step = self._step_fn
+        step()
+        for ctrl_u, src_u, qz, src_z in self._sub_copies:
+            ctrl_u[...] = src_u
+            if qz is not None:
+                qz[...] = src_z
+            step()
+
+    def _finish_kernel_ticks(self, ticks: int, pos: np.ndarray, vel: np.ndarray,
+                             euler: np.ndarray, rates: np.ndarray, motors: np.ndarray,
+                             ppos: np.ndarray | None, pvel: np.ndarray | None,
+                             wind: np.ndarray) -> None:
+        self._tick += ticks
+        self._wind = wind
+        self._state = state_from_arrays(self._tick * self.dt, pos, vel, euler, rates, motors,
+                                        ppos, pvel)
 
     def _raise_tick_begin(self, rc: int, wind: np.ndarray, st: State) -> None:
         """Raise the error of ``mujoco_tick_begin``'s code ``rc`` (not RC_OK) for the tick that

@@ -61,7 +61,7 @@ from typing import Any
 import numpy as np
 
 from quadsmc_gym.contracts import State
-from quadsmc_gym.jit import inline, njit
+from quadsmc_gym.jit import Kernel, inline, njit
 from quadsmc_gym.random_streams import VehicleStreams, normals
 from quadsmc_gym.world.wind import check_ids
 
@@ -222,6 +222,13 @@ def _impulse_energy(b, a, n):  # type: ignore[no-untyped-def]
         y, z1, z2 = biquad(1.0 if k == 0 else 0.0, z1, z2, b, a)
         e += y * y
     return e
+
+
+@njit
+def sensor_kernel(pos, vel, euler, rates, out, cfg, state, ring,
+                  rows):  # type: ignore[no-untyped-def]
+    """:class:`SensorModel`'s kernel (:meth:`SensorModel.kernel`): every row measured."""
+    sensor_measure(cfg, state, ring, pos, vel, euler, rates, rows, False, out)
 
 
 @njit
@@ -436,6 +443,15 @@ class SensorModel:
         st["key"][rows] = streams.keys
         st["ctr"][rows] = streams.counters
         st["fresh"][rows] = True
+
+    def kernel(self) -> Kernel:
+        """The compiled measurement of all N rows (bound after :meth:`reset`), for the
+        closed-loop driver: ``fn(pos, vel, euler, rates, out, *args)`` with the truth (N, 3)
+        arrays and ``out`` (4, N, 3) the estimate's pos, vel, euler, rates; the numbers of
+        :meth:`measure` (whose estimate's motors are the truth's)."""
+        if self._state is None:
+            raise RuntimeError("SensorModel.kernel called before reset(n, seed)")
+        return Kernel(sensor_kernel, (self.record, self._state, self._ring, self._all_rows))
 
     def measure(self, state: State, ids: np.ndarray | None = None) -> State:
         """The estimate of ``state`` (truth) the controller sees: a new :class:`State`.

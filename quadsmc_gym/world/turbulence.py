@@ -74,7 +74,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from quadsmc_gym.jit import inline, njit
+from quadsmc_gym.jit import Kernel, inline, njit
 from quadsmc_gym.random_streams import VehicleStreams, normals
 from quadsmc_gym.vehicle import S500
 from quadsmc_gym.world.aero import AIR_DENSITY
@@ -220,6 +220,14 @@ def turbulence_velocity(rec, fan, state, pos, times, t, add_fan,
         out[i, 1] = o1
         out[i, 2] = o2
     return 0, -1
+
+
+@njit
+def turbulence_kernel(pos, times, t, out, rec, fan, state, add_fan):  # type: ignore[no-untyped-def]
+    """:class:`ChamberTurbulence`'s kernel (:meth:`WindField.kernel`): :func:`turbulence_velocity`
+    in the kernel convention."""
+    code, _ = turbulence_velocity(rec, fan, state, pos, times, t, add_fan, out)
+    return code
 
 
 @njit
@@ -413,6 +421,23 @@ class ChamberTurbulence(WindField):
         if other is not self.jet or type(other) is not FanJet:
             return None
         return self._velocity(t, pos, True)
+
+    def kernel(self) -> Kernel:
+        """:meth:`WindField.kernel`: :func:`turbulence_kernel` on this field's records and
+        per-vehicle state (bound after :meth:`reset`)."""
+        return self._kernel(False)
+
+    def kernel_after(self, other: WindField) -> Kernel | None:
+        """The kernel of ``jet + self`` in one pass, where ``other`` is this field's own jet."""
+        if other is not self.jet or type(other) is not FanJet:
+            return None
+        return self._kernel(True)
+
+    def _kernel(self, add_fan: bool) -> Kernel:
+        if self._state is None:
+            raise RuntimeError("ChamberTurbulence.kernel called before reset(n, seed)")
+        return Kernel(turbulence_kernel, (self.record, self._fan_record(), self._state,
+                                          add_fan))
 
     def _velocity(self, t: Time, pos: np.ndarray, add_fan: bool) -> np.ndarray:
         st = self._state

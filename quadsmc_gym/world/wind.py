@@ -34,7 +34,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from quadsmc_gym.jit import inline, njit
+from quadsmc_gym.jit import Kernel, inline, njit
 from quadsmc_gym.random_streams import VehicleStreams
 
 __all__ = ["Constant", "Gust", "NoWind", "Sinusoid", "SumField", "WindField", "as_pos",
@@ -74,6 +74,17 @@ class WindField:
         in one pass, where this field can make it cheaper than the two calls (e.g. turbulence
         that evaluates its fan jet anyway); None: it cannot. :class:`SumField` of two fields
         asks its second field."""
+        return None
+
+    def kernel(self) -> Kernel | None:
+        """The compiled per-tick velocity of this field, or None where there is none (then the
+        closed-loop driver calls :meth:`velocity`). Its convention:
+        ``fn(pos (N, 3), times (N,) or (0,), t, out (N, 3), *args) -> int`` (0: ok; else the
+        input was bad and nothing moved): the numbers of ``velocity(times or t, pos)``."""
+        return None
+
+    def kernel_after(self, other: WindField) -> Kernel | None:
+        """:meth:`kernel` of ``other + self`` in one pass, as :meth:`velocity_after`."""
         return None
 
     def __add__(self, other: WindField) -> SumField:
@@ -232,6 +243,16 @@ class NoWind(WindField):
         check_time(t, p.shape[0])
         return np.zeros_like(p)
 
+    def kernel(self) -> Kernel:
+        return Kernel(still_air_kernel, ())
+
+
+@njit
+def still_air_kernel(pos: np.ndarray, times: np.ndarray, t: float, out: np.ndarray) -> int:
+    """:class:`NoWind`'s kernel (:meth:`WindField.kernel`): zeros."""
+    out[:] = 0.0
+    return 0
+
 
 @dataclass(frozen=True)
 class Constant(WindField):
@@ -382,6 +403,10 @@ class SumField(WindField):
         for f in self.fields:
             if not isinstance(f, WindField):
                 raise ValueError(f"SumField.fields must be WindField instances, got {f!r}")
+
+    def kernel(self) -> Kernel | None:
+        fs = self.fields
+        return fs[1].kernel_after(fs[0]) if len(fs) == 2 else None
 
     def velocity(self, t: Time, pos: np.ndarray) -> np.ndarray:
         fs = self.fields
