@@ -209,9 +209,69 @@ def fly(plant: Any, sensors: Any, controller: Any, ref_rows: np.ndarray, task: F
 # Where the plant, its wind field, the sensors and the controller all offer compiled kernels
 # (``kernels()`` / ``kernel()``), the driver composes them into one compiled function per phase
 # of a tick: the same functions their public methods call, in the same order, so the numbers
-# are those of the loop above (tested), at one or two calls per tick instead of a dozen.
+# are those of the loop above (tested), at two calls per tick instead of a dozen. The env's
+# ``step`` composes the same phases without the controller (:func:`plant_phases`).
 
-_PROGRAMS: dict[tuple[Any, ...], tuple[Any, Any]] = {}
+_PROGRAMS: dict[tuple[Any, ...], Any] = {}
+
+
+def _cached(key: tuple[Any, ...], build: Any) -> Any:
+    if key not in _PROGRAMS:
+        _PROGRAMS[key] = build()
+    return _PROGRAMS[key]
+
+
+def plant_phases(kind: str, wind_fn: Any, begin_fn: Any, state_fn: Any,
+                 sensor_fn: Any) -> tuple[Any, Any]:
+    """The compiled ``(advance, settle)`` of a plant (kind ``"mujoco"`` or ``"analytic"``, its
+    :class:`~quadsmc_gym.plant.base.PlantKernels`), its wind field and its sensors.
+
+    ``advance(cur, nxt, cmd, pos, vel, euler, rates, ppos, pvel, mot, wind, times, ep_tick, dt,
+    wind_args, begin_args) -> int`` (0: ok; 2: the wind refused, 3: the plant refused): the wind
+    at the State of row ``cur`` into ``wind`` (N, 3), then the plant's tick begin with ``cmd``
+    (N, 4) (MuJoCo: loads and motor inputs, run ``physics()`` next; analytic: the whole tick,
+    the State into row ``nxt``). ``settle(cur, nxt, pos, vel, euler, rates, ppos, pvel, mot,
+    est, state_args, sensor_args)``: (MuJoCo) the State into row ``nxt``, then its estimate into
+    ``est`` (4, N, 3). The State arrays are (R, N, w) with rows ``cur`` and ``nxt``."""
+    from quadsmc_gym.jit import njit
+
+    def build() -> tuple[Any, Any]:
+        if kind == "mujoco":
+            @njit
+            def advance(cur, nxt, cmd, pos, vel, euler, rates, ppos, pvel, mot, wind, times,
+                        ep_tick, dt, wind_args, begin_args):  # type: ignore[no-untyped-def]
+                if wind_fn(pos[cur], times, float(ep_tick[0]) * dt, wind, *wind_args):
+                    return 2
+                pv = pvel[cur] if pvel.shape[2] else vel[cur]
+                if begin_fn(cmd, wind, vel[cur], euler[cur], rates[cur], pos[cur], pv,
+                            *begin_args):
+                    return 3
+                return 0
+
+            @njit
+            def settle(cur, nxt, pos, vel, euler, rates, ppos, pvel, mot, est, state_args,
+                       sensor_args):  # type: ignore[no-untyped-def]
+                state_fn(*state_args, pos[nxt], vel[nxt], euler[nxt], rates[nxt], ppos[nxt],
+                         pvel[nxt], mot[nxt])
+                sensor_fn(pos[nxt], vel[nxt], euler[nxt], rates[nxt], est, *sensor_args)
+        else:
+            @njit
+            def advance(cur, nxt, cmd, pos, vel, euler, rates, ppos, pvel, mot, wind, times,
+                        ep_tick, dt, wind_args, begin_args):  # type: ignore[no-untyped-def]
+                if wind_fn(pos[cur], times, float(ep_tick[0]) * dt, wind, *wind_args):
+                    return 2
+                if begin_fn(*begin_args, cmd, wind, ep_tick, pos[nxt], vel[nxt], euler[nxt],
+                            rates[nxt], ppos[nxt], pvel[nxt], mot[nxt]) >= 0:
+                    return 3
+                return 0
+
+            @njit
+            def settle(cur, nxt, pos, vel, euler, rates, ppos, pvel, mot, est, state_args,
+                       sensor_args):  # type: ignore[no-untyped-def]
+                sensor_fn(pos[nxt], vel[nxt], euler[nxt], rates[nxt], est, *sensor_args)
+        return advance, settle
+
+    return _cached(("phases", kind, wind_fn, begin_fn, state_fn, sensor_fn), build)
 
 
 def _bookkeeping_py(k, code, terms, reward, ended, end_code,
@@ -230,95 +290,49 @@ def _bookkeeping_py(k, code, terms, reward, ended, end_code,
     return new
 
 
-def _program(kind: str, ctrl_fn: Any, wind_fn: Any, sensor_fn: Any, begin_fn: Any,
-             state_fn: Any) -> tuple[Any, Any]:
-    """The compiled (control_and_begin, end) pair of one combination of kernels."""
-    key = (kind, ctrl_fn, wind_fn, sensor_fn, begin_fn, state_fn)
-    if key in _PROGRAMS:
-        return _PROGRAMS[key]
+def _flight_program(kind: str, ctrl_fn: Any, wind_fn: Any, sensor_fn: Any, begin_fn: Any,
+                    state_fn: Any) -> tuple[Any, Any]:
+    """The driver's compiled ``(begin, end)`` of tick k: the controller on the estimate of k and
+    :func:`plant_phases`' advance; settle, the crash rule, the reward and the bookkeeping."""
     from quadsmc_gym.jit import njit
     from quadsmc_gym.task import task_outcome
 
-    _bookkeeping = njit(_bookkeeping_py)
+    advance, settle = plant_phases(kind, wind_fn, begin_fn, state_fn, sensor_fn)
 
-    @njit
-    def control(k, t, ended, est, e_row, mot, rpos, rvel, racc, ryaw, ryr, rya, cmd_log,
-                status_log, s_row, ctrl_args):  # type: ignore[no-untyped-def]
-        """The controller on the estimate of tick k; the command row k + 1 (0 for vehicles
-        that ended); returns the number of vehicles whose mixer request was not finite."""
-        e = est[e_row]
-        motors, status, bad = ctrl_fn(t, e[0], e[1], e[2], e[3], mot[k], rpos[k], rvel[k],
-                                      racc[k], ryaw[k], ryr[k], rya[k], *ctrl_args)
-        for i in range(motors.shape[0]):
-            status_log[s_row, i] = status[i]
-            for j in range(4):
-                cmd_log[k + 1, i, j] = 0.0 if ended[i] else motors[i, j]
-        return bad
+    def build() -> tuple[Any, Any]:
+        bookkeeping = njit(_bookkeeping_py)
 
-    if kind == "mujoco":
         @njit
         def begin(k, t, ended, est, e_row, mot, rpos, rvel, racc, ryaw, ryr, rya, cmd_log,
                   status_log, s_row, ctrl_args, pos, vel, euler, rates, ppos, pvel, wind_log,
                   w_row, times, ep_tick, dt, wind_args,
                   begin_args):  # type: ignore[no-untyped-def]
-            """Control (above), the wind over tick k, the plant's loads and motor inputs."""
-            if control(k, t, ended, est, e_row, mot, rpos, rvel, racc, ryaw, ryr, rya,
-                       cmd_log, status_log, s_row, ctrl_args):
+            e = est[e_row]
+            motors, status, bad = ctrl_fn(t, e[0], e[1], e[2], e[3], mot[k], rpos[k], rvel[k],
+                                          racc[k], ryaw[k], ryr[k], rya[k], *ctrl_args)
+            if bad:
                 return 1
-            w = wind_log[w_row]
-            if wind_fn(pos[k], times, float(ep_tick[0]) * dt, w, *wind_args):
-                return 2
-            pv = pvel[k] if pvel.shape[1] else vel[k]
-            if begin_fn(cmd_log[k + 1], w, vel[k], euler[k], rates[k], pos[k], pv,
-                        *begin_args):
-                return 3
-            return 0
+            cmd = cmd_log[k + 1]
+            for i in range(motors.shape[0]):
+                status_log[s_row, i] = status[i]
+                for j in range(4):
+                    cmd[i, j] = 0.0 if ended[i] else motors[i, j]
+            return advance(k, k + 1, cmd, pos, vel, euler, rates, ppos, pvel, mot,
+                           wind_log[w_row], times, ep_tick, dt, wind_args, begin_args)
 
         @njit
         def end(k, pos, vel, euler, rates, ppos, pvel, mot, est, e_next, rows, cmd_log,
                 task_cfg, code, terms, reward, ended, end_code, end_tick, state_args,
                 sensor_args):  # type: ignore[no-untyped-def]
-            """The State of tick k + 1, its estimate, the crash rule and the reward."""
-            state_fn(*state_args, pos[k + 1], vel[k + 1], euler[k + 1], rates[k + 1],
-                     ppos[k + 1], pvel[k + 1], mot[k + 1])
-            sensor_fn(pos[k + 1], vel[k + 1], euler[k + 1], rates[k + 1], est[e_next],
-                      *sensor_args)
+            settle(k, k + 1, pos, vel, euler, rates, ppos, pvel, mot, est[e_next], state_args,
+                   sensor_args)
             task_outcome(pos[k + 1], vel[k + 1], euler[k + 1], rates[k + 1], mot[k + 1],
                          rows[k + 1], cmd_log[k + 1], task_cfg, code, terms[k + 1])
-            return _bookkeeping(k, code, terms, reward, ended, end_code, end_tick)
+            return bookkeeping(k, code, terms, reward, ended, end_code, end_tick)
 
-    else:
-        @njit
-        def begin(k, t, ended, est, e_row, mot, rpos, rvel, racc, ryaw, ryr, rya, cmd_log,
-                  status_log, s_row, ctrl_args, pos, vel, euler, rates, ppos, pvel, wind_log,
-                  w_row, times, ep_tick, dt, wind_args,
-                  begin_args):  # type: ignore[no-untyped-def]
-            """Control, the wind over tick k and the whole analytic tick (State of k + 1)."""
-            if control(k, t, ended, est, e_row, mot, rpos, rvel, racc, ryaw, ryr, rya,
-                       cmd_log, status_log, s_row, ctrl_args):
-                return 1
-            w = wind_log[w_row]
-            if wind_fn(pos[k], times, float(ep_tick[0]) * dt, w, *wind_args):
-                return 2
-            if begin_fn(*begin_args, cmd_log[k + 1], w, ep_tick, pos[k + 1], vel[k + 1],
-                        euler[k + 1], rates[k + 1], ppos[k + 1], pvel[k + 1], mot[k + 1]) >= 0:
-                return 3
-            return 0
+        return begin, end
 
-        @njit
-        def end(k, pos, vel, euler, rates, ppos, pvel, mot, est, e_next, rows, cmd_log,
-                task_cfg, code, terms, reward, ended, end_code, end_tick, state_args,
-                sensor_args):  # type: ignore[no-untyped-def]
-            """(analytic: the tick ran in ``tick``) the estimate, crash rule, reward."""
-            sensor_fn(pos[k + 1], vel[k + 1], euler[k + 1], rates[k + 1], est[e_next],
-                      *sensor_args)
-            task_outcome(pos[k + 1], vel[k + 1], euler[k + 1], rates[k + 1], mot[k + 1],
-                         rows[k + 1], cmd_log[k + 1], task_cfg, code, terms[k + 1])
-            return _bookkeeping(k, code, terms, reward, ended, end_code, end_tick)
-
-    _PROGRAMS[key] = (begin, end)
-    return begin, end
-
+    return _cached(("flight", kind, ctrl_fn, wind_fn, sensor_fn, begin_fn, state_fn), build)
 
 
 _ERRORS = {1: "the controller's mixer request is not finite (tau contains a non-finite value)",
@@ -350,8 +364,8 @@ def _fly_compiled(kernels: tuple[Any, ...], rows: np.ndarray, task: FlightTask,
 
     pk, sk, ck, status_dtype = kernels
     wind_k = pk.wind if pk.wind is not None else type(sk)(still_air_kernel, ())
-    begin, end = _program(pk.kind, ck.fn, wind_k.fn, sk.fn, pk.begin.fn,
-                          pk.state.fn if pk.state is not None else None)
+    begin, end = _flight_program(pk.kind, ck.fn, wind_k.fn, sk.fn, pk.begin.fn,
+                                 pk.state.fn if pk.state is not None else None)
     n = state.pos.shape[0]
     size = ticks + 1
     pw = 3 if pk.payload else 0
@@ -431,3 +445,64 @@ def _fly_compiled(kernels: tuple[Any, ...], rows: np.ndarray, task: FlightTask,
                             terms=terms[sl], code=end_code, end_tick=end_tick, ticks=last,
                             est=est_series, status=status_series,
                             wind=wind_log[sl] if record_wind else None)
+
+
+# columns of the env's per-step record (:func:`env_step_program`): the observation, the
+# truth and reference of the info, the commanded and applied motors, the wind, the payload,
+# the termination code and the reward terms; one fresh (ENV_COLS,) array per step
+ENV_STATE, ENV_REF, ENV_MOTORS = slice(0, 12), slice(12, 24), slice(24, 28)
+ENV_TRUTH, ENV_ROWS, ENV_CMD, ENV_APPLIED = (slice(28, 40), slice(40, 52), slice(52, 56),
+                                             slice(56, 60))
+ENV_WIND, ENV_PAYLOAD, ENV_CODE, ENV_TERMS = slice(60, 63), slice(63, 69), 69, slice(70, 74)
+ENV_COLS = 74
+
+
+def env_step_program(settle: Any) -> Any:
+    """The env's compiled end of a step around :func:`plant_phases`' ``settle``: the State of
+    row ``nxt`` and its estimate, the crash rule and reward terms (:func:`~quadsmc_gym.task.
+    task_outcome`), the observation (:func:`~quadsmc_gym.task.task_observation`) and the info's
+    arrays, into one fresh record ``out`` (ENV_COLS,) (one vehicle)."""
+    from quadsmc_gym.jit import njit
+    from quadsmc_gym.task import task_observation, task_outcome
+
+    def build() -> Any:
+        @njit
+        def finish(cur, nxt, pos, vel, euler, rates, ppos, pvel, mot, est, rows, cmd, wind,
+                   task_cfg, out, state_args, sensor_args):  # type: ignore[no-untyped-def]
+            settle(cur, nxt, pos, vel, euler, rates, ppos, pvel, mot, est, state_args,
+                   sensor_args)
+            code = np.empty(1, np.int64)
+            terms = np.empty((1, 4))
+            task_outcome(pos[nxt], vel[nxt], euler[nxt], rates[nxt], mot[nxt], rows, cmd,
+                         task_cfg, code, terms)
+            st = np.empty((1, 12))
+            rf = np.empty((1, 12))
+            mo = np.empty((1, 4))
+            task_observation(est[0], est[1], est[2], est[3], mot[nxt], rows, task_cfg, st, rf,
+                             mo)
+            for j in range(12):
+                out[j] = st[0, j]
+                out[12 + j] = rf[0, j]
+                out[40 + j] = rows[0, j]
+            for j in range(4):
+                out[24 + j] = mo[0, j]
+                out[52 + j] = cmd[0, j]
+                out[56 + j] = mot[nxt, 0, j]
+                out[70 + j] = terms[0, j]
+            for j in range(3):
+                out[28 + j] = pos[nxt, 0, j]
+                out[31 + j] = vel[nxt, 0, j]
+                out[34 + j] = euler[nxt, 0, j]
+                out[37 + j] = rates[nxt, 0, j]
+                out[60 + j] = wind[0, j]
+                if ppos.shape[2]:
+                    out[63 + j] = ppos[nxt, 0, j]
+                    out[66 + j] = pvel[nxt, 0, j]
+                else:
+                    out[63 + j] = np.nan
+                    out[66 + j] = np.nan
+            out[69] = code[0]
+
+        return finish
+
+    return _cached(("env", settle), build)

@@ -390,3 +390,56 @@ def test_turbulence_and_sensor_rows_reset_alone():
         e1, e2, e3 = s1.measure(st), s2.measure(st), s3.measure(one)
         np.testing.assert_array_equal(e1.pos[1:], e2.pos[1:])
         np.testing.assert_array_equal(e1.rates[0], e3.rates[0])
+
+
+def _leaves(x):
+    """The arrays of a step's / reset's result (dicts and tuples walked), in a fixed order."""
+    if isinstance(x, dict):
+        return [leaf for k in sorted(x) for leaf in _leaves(x[k])]
+    if isinstance(x, (tuple, list)):
+        return [leaf for v in x for leaf in _leaves(v)]
+    return [x]
+
+
+def _same(x, y):
+    """Bit for bit (NaN-safe), dtype, shape and layout; object arrays by value."""
+    lx, ly = _leaves(x), _leaves(y)
+    assert len(lx) == len(ly)
+    for a, b in zip(lx, ly, strict=True):
+        assert type(a) is type(b) and a.dtype == b.dtype and a.shape == b.shape
+        assert a.flags.c_contiguous == b.flags.c_contiguous
+        assert a.tolist() == b.tolist() if a.dtype == object else a.tobytes() == b.tobytes()
+
+
+@pytest.mark.parametrize("backend", ["analytic", "mujoco"])
+def test_one_scenario_returns_fresh_arrays_and_ignores_writes_into_them(backend):
+    """One scenario (one group: the step takes the plant's and sensors' arrays without copying
+    them): no array returned is written by later steps, partial resets or invalid actions, and
+    writing into every returned array changes nothing the env returns afterwards."""
+    kw = dict(backend=backend, trajectory_kwargs=SHORT, max_episode_steps=30)
+    a, b = make_vec(3, **kw), make_vec(3, **kw)
+    ra, rb = a.reset(seed=1), b.reset(seed=1)
+    returned, kept = [ra], [copy.deepcopy(ra)]
+    for k in range(90):  # through an invalid action, a partial reset and truncations
+        _same(ra, rb)
+        co_a, co_b = a.unwrapped.controller_observation, b.unwrapped.controller_observation
+        _same((co_a.state.pos, co_a.state.rates, co_a.motors),
+              (co_b.state.pos, co_b.state.rates, co_b.motors))
+        for leaf in _leaves(rb):  # scribble over everything b returned
+            leaf[...] = "x" if leaf.dtype == object else ~leaf if leaf.dtype == bool else 1e9
+        act = np.full((3, 4), H)
+        if k in (5, 40):
+            act[1] = np.nan
+        if k == 20:
+            mask = np.array([True, False, True])
+            ra = a.reset(options={"reset_mask": mask})
+            rb = b.reset(options={"reset_mask": mask})
+        else:
+            ra, rb = a.step(act), b.step(act)
+        returned.append(ra)
+        kept.append(copy.deepcopy(ra))
+    steps = [r for r in returned if len(r) == 5]
+    assert sum("invalid_action" in r[4] for r in steps) == 2
+    assert sum(int(r[3].sum()) for r in steps) >= 3  # truncations (and their autoresets)
+    for r, c in zip(returned, kept, strict=True):
+        _same(r, c)

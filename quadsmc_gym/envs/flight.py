@@ -23,9 +23,12 @@ import numpy as np
 from gymnasium import spaces
 
 from quadsmc_gym._threads import SingleThreaded
-from quadsmc_gym.contracts import Observation, Reference, State
+from quadsmc_gym.closed_loop import ENV_COLS, env_step_program, plant_phases
+from quadsmc_gym.contracts import Observation, Reference, State, state_from_arrays
+from quadsmc_gym.control.base import trusted_observation
 from quadsmc_gym.plant.base import MOTOR_CLIP_TOLERANCE
 from quadsmc_gym.plant.factory import BACKENDS, make_plant
+from quadsmc_gym.plant.motors import motor_command_ok
 from quadsmc_gym.task import (
     REASONS,
     REF_HIGH,
@@ -47,12 +50,14 @@ from quadsmc_gym.vehicle import S500, VehicleParams
 from quadsmc_gym.world.randomization import DomainRandomization
 from quadsmc_gym.world.scenarios import Scenario, get_scenario
 from quadsmc_gym.world.sensors import SensorConfig, SensorModel
+from quadsmc_gym.world.wind import still_air_kernel
 
 __all__ = ["ACTION_TYPES", "BACKENDS", "FlightSetup", "S500FlightEnv", "commands_from_actions",
            "flight_setup", "observation_from_dict", "start_pose"]
 
 ACTION_TYPES = ("motors", "pwm")
 _INVALID = REASONS.index("invalid_action")
+_F64 = np.dtype(np.float64)
 
 
 @dataclass(frozen=True)
@@ -374,6 +379,7 @@ class S500FlightEnv(gym.Env):
         self._refs = ReferenceTable(self.trajectory, self.control_hz, self.max_steps)
         self._ref_rows = self._refs.row(0)
         self._busy = SingleThreaded("S500FlightEnv")
+        self._compiled: _CompiledStep | None = None
 
     # ------------------------------------------------------------------ gymnasium API
     def reset(self, *, seed: int | None = None,
@@ -395,13 +401,22 @@ class S500FlightEnv(gym.Env):
             self._estimate = self.sensors.measure(self._truth)
             self._sync_reference_table()
             self._ref_rows = self._refs.row(0)
+            self._compiled = _CompiledStep.build(self)
             return self._obs(), self._info(np.zeros(4), {}, "")
 
     def step(self, action: np.ndarray) -> tuple[dict, float, bool, bool, dict]:
         with self._busy:
             if self._truth is None:
                 raise RuntimeError("call reset() before step()")
+            fast = self._compiled
+            if (fast is not None and type(action) is np.ndarray and action.dtype == _F64
+                    and action.shape == (4,) and self.action_type == "motors"):
+                cmd = action.reshape(1, 4)
+                if motor_command_ok(cmd):  # in [0, 1]: the command as given
+                    return fast.step(self, cmd)
             motors, problem = self._motors_from_action(action)
+            if fast is not None and not problem:
+                return fast.step(self, motors.reshape(1, 4))
             if problem:
                 terms = {k: 0.0 for k in TERMS}
                 terms["crash"] = -self.reward_weights.crash
@@ -483,6 +498,8 @@ class S500FlightEnv(gym.Env):
         Observation` (full precision, not clipped)."""
         est = self.estimate
         ref = reference_from_rows(self._steps / self.control_hz, self._ref_rows)
+        if self._compiled is not None:  # the env's own arrays: the layout a controller wants
+            return trusted_observation(est, ref, est.motors, float(est.t), self._ref_rows)
         return Observation(state=est, ref=ref, motors=est.motors)
 
     def reference_rows(self, ticks: int) -> np.ndarray:
@@ -533,6 +550,101 @@ class S500FlightEnv(gym.Env):
             "reward_terms": terms,
             "termination": reason,
         }
+
+
+class _CompiledStep:
+    """The env's step through the plant's, wind's and sensors' compiled kernels
+    (:func:`quadsmc_gym.closed_loop.plant_phases`): the numbers of ``plant.step``,
+    ``sensors.measure`` and the task's outcome and observation, in two compiled calls around
+    MuJoCo's ``mj_step``. Built at each reset where every component has a kernel."""
+
+    def __init__(self, env: S500FlightEnv, pk: Any, sk: Any) -> None:
+        wind = pk.wind if pk.wind is not None else type(sk)(still_air_kernel, ())
+        state_fn = pk.state.fn if pk.state is not None else None
+        self.advance, settle = plant_phases(pk.kind, wind.fn, pk.begin.fn, state_fn, sk.fn)
+        self.finish = env_step_program(settle)
+        self.plant = pk
+        self.wind_args, self.sensor_args = wind.args, sk.args
+        self.state_args = pk.state.args if pk.state is not None else ()
+        tr = env.truth
+        pw = 3 if pk.payload else 0
+        self.pos, self.vel, self.euler, self.rates = (np.empty((2, 1, 3)) for _ in range(4))
+        self.ppos, self.pvel = np.empty((2, 1, pw)), np.empty((2, 1, pw))
+        self.mot = np.empty((2, 1, 4))
+        self.pos[0], self.vel[0], self.euler[0], self.rates[0] = (tr.pos, tr.vel, tr.euler,
+                                                                  tr.rates)
+        self.mot[0] = tr.motors
+        if pw:
+            self.ppos[0], self.pvel[0] = tr.payload_pos, tr.payload_vel
+        self.cur = 0
+        self.times = np.empty(0)
+        self.task_cfg = env.task_rules.cfg
+
+    @classmethod
+    def build(cls, env: S500FlightEnv) -> _CompiledStep | None:
+        kernels = getattr(env.plant, "kernels", None)
+        pk = kernels() if kernels is not None else None
+        sk = getattr(env.sensors, "kernel", None)
+        if pk is None or sk is None:
+            return None
+        return cls(env, pk, sk())
+
+    def step(self, env: S500FlightEnv, cmd: np.ndarray) -> tuple[dict, float, bool, bool,
+                                                                 dict]:
+        """One env step with the commands ``cmd`` (1, 4) in [0, 1] (a fresh array)."""
+        pk = self.plant
+        cur = self.cur
+        nxt = cur ^ 1
+        wind = np.empty((1, 3))
+        rc = self.advance(cur, nxt, cmd, self.pos, self.vel, self.euler, self.rates, self.ppos,
+                          self.pvel, self.mot, wind, self.times, pk.ep_tick, pk.dt,
+                          self.wind_args, pk.begin.args)
+        if rc:
+            raise ValueError("the wind field refused its input (a non-finite position or time)"
+                             if rc == 2 else "rotor height contains a non-finite value (the "
+                             "plant's state is not finite)")
+        if pk.physics is not None:
+            pk.physics()
+        env._steps += 1
+        rows = env._ref_rows = env._refs.row(env._steps)
+        est = np.empty((4, 1, 3))
+        out = np.empty(ENV_COLS)
+        self.finish(cur, nxt, self.pos, self.vel, self.euler, self.rates, self.ppos, self.pvel,
+                    self.mot, est, rows, cmd, wind, self.task_cfg, out, self.state_args,
+                    self.sensor_args)
+        self.cur = nxt
+        blk = out[28:40].reshape(4, 1, 3)  # the truth's pos, vel, euler, rates (fresh)
+        mot = out[56:60].reshape(1, 4)
+        pay = pk.payload
+        ppos = out[63:66].reshape(1, 3) if pay else None
+        pvel = out[66:69].reshape(1, 3) if pay else None
+        pk.finish(1, blk[0], blk[1], blk[2], blk[3], mot, ppos, pvel, wind)
+        truth = env._truth = env.plant.state
+        env._estimate = state_from_arrays(truth.t, est[0], est[1], est[2], est[3], mot.copy())
+        code = int(out[69])
+        p_, a_, e_, c_ = out[70:74].tolist()
+        terms = {"position": p_, "attitude": a_, "effort": e_, "crash": c_}  # TERMS
+        reason = REASONS[code]
+        terminated = code != 0
+        truncated = (not terminated) and env._steps >= env.max_steps
+        if env.render_mode == "human":
+            env.render()
+        obs = {"state": out[0:12], "reference": out[12:24], "motors": out[24:28]}
+        info: dict[str, Any] = {
+            "t": env._steps / env.control_hz,
+            "truth": {"pos": out[28:31], "vel": out[31:34], "euler": out[34:37],
+                      "rates": out[37:40]},
+            "reference": {"pos": out[40:43], "vel": out[43:46], "acc": out[46:49],
+                          "yaw": out[49], "yaw_rate": out[50], "yaw_acc": out[51]},
+            "motors_commanded": out[52:56],
+            "motors_applied": out[56:60],
+            "wind": out[60:63],
+            "payload_pos": out[63:66] if pay else None,
+            "payload_vel": out[66:69] if pay else None,
+            "reward_terms": terms,
+            "termination": reason,
+        }
+        return obs, ((p_ + a_) + e_) + c_, terminated, truncated, info
 
 
 def _sensor_config(base: SensorConfig, sensor: str | SensorConfig | dict | None) -> SensorConfig:

@@ -353,7 +353,7 @@ class S500FlightVectorEnv(VectorEnv):
             for j in _ZEROED:
                 tv[j][not_flown] = 0.0
             tv[_CRASH][resetting] = 0.0
-        terms = dict(zip(TERMS, tv, strict=True))
+        terms = {k: tv[j] for j, k in enumerate(TERMS)}
         reward = tv[_SUM[0]] + 0.0
         for j in _SUM[1:]:
             reward += tv[j]
@@ -675,8 +675,13 @@ class S500FlightVectorEnv(VectorEnv):
         info["_truth"] = next(p)
         info["reference"] = masked(ref, p)
         info["_reference"] = next(p)
-        info.update(masked({"payload_pos": tr["payload_pos"].copy(),
-                            "payload_vel": tr["payload_vel"].copy()}, pay))
+        if self._any_payload:
+            pp, pv = tr["payload_pos"].copy(), tr["payload_vel"].copy()
+        else:  # NaN everywhere: fill rather than copy
+            pp, pv = np.empty((n, 3)), np.empty((n, 3))
+            pp.fill(np.nan)
+            pv.fill(np.nan)
+        info.update(masked({"payload_pos": pp, "payload_vel": pv}, pay))
         info["reward_terms"] = masked({k: terms[k] for k in TERMS}, term_mask)
         info["_reward_terms"] = next(p)
         if messages is not None:
