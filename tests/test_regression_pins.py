@@ -3,10 +3,10 @@
 SMC + DOB and PID fly one airborne figure-eight loop (6 s) in the ``wind_weight`` scenario (fan,
 turbulence, centred payload; seed 7) on both plants. The pinned figures are eq. 16's position and
 attitude totals, the final position and (SMC) the mean observer Z force. They were recorded on
-this commit's code (numpy 2.4, numba 0.68, MuJoCo 4.2). A change to any per-tick equation moves
-them by far more than the tolerances: each mutation of the issue-13 spot-check (an allocation
-sign, k_f and k_t swapped, the PWM latch off, the drag's airspeed flipped, the payload's attach
-point moved) changes ``pos_total_cm`` by 1 % or more. The tolerances admit what another build
+this commit's code (numpy 2.4, numba 0.68, MuJoCo 4.2). Each mutation of the issue-13
+spot-check fails them (checked: one allocation sign flipped in the mixer, the drag's airspeed
+flipped, the PWM latch off, the payload's attach point moved 5 cm fail all four; k_f and k_t
+swapped fails both SMC pins; the PID has no observer). The tolerances admit what another build
 of the stack may change: the last bits of libm / numpy functions, amplified by a stable closed
 loop over 1500 ticks (1e-6 relative on the analytic plant), and MuJoCo's own numerics across its
 4.x releases (payload tendon constraint, integrator; 2e-3 relative). So the pins run everywhere,
