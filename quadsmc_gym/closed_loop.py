@@ -330,7 +330,35 @@ def _flight_program(kind: str, ctrl_fn: Any, wind_fn: Any, sensor_fn: Any, begin
                          rows[k + 1], cmd_log[k + 1], task_cfg, code, terms[k + 1])
             return bookkeeping(k, code, terms, reward, ended, end_code, end_tick)
 
-        return begin, end
+        @njit
+        def tick(k, stop_any, rec_est, rec_wind, rec_status, t, ended, est, mot, rpos, rvel,
+                 racc, ryaw, ryr, rya, cmd_log, status_log, ctrl_args, pos, vel, euler, rates,
+                 ppos, pvel, wind_log, times, ep_tick, dt, wind_args, begin_args, rows,
+                 task_cfg, code, terms, reward, end_code, end_tick, state_args,
+                 sensor_args):  # type: ignore[no-untyped-def]
+            """``end`` of tick k - 1 (the State of tick k) and ``begin`` of tick k in one
+            call; returns -1 where the flight stops after tick k - 1 (``stop_any`` and a
+            vehicle ended, or every vehicle ended), else ``begin``'s code."""
+            if k > 0:
+                j = k - 1
+                if end(j, pos, vel, euler, rates, ppos, pvel, mot, est,
+                       j + 1 if rec_est else (j + 1) & 1, rows, cmd_log, task_cfg, code, terms,
+                       reward, ended, end_code, end_tick, state_args, sensor_args):
+                    if stop_any:
+                        return -1
+                    done = True
+                    for i in range(ended.shape[0]):
+                        if not ended[i]:
+                            done = False
+                    if done:
+                        return -1
+            return begin(k, t, ended, est, k if rec_est else k & 1, mot, rpos, rvel, racc,
+                         ryaw, ryr, rya, cmd_log, status_log, k + 1 if rec_status else 0,
+                         ctrl_args, pos, vel, euler, rates, ppos, pvel, wind_log,
+                         k + 1 if rec_wind else (k + 1) & 1, times, ep_tick, dt, wind_args,
+                         begin_args)
+
+        return tick, end
 
     return _cached(("flight", kind, ctrl_fn, wind_fn, sensor_fn, begin_fn, state_fn), build)
 
@@ -364,7 +392,7 @@ def _fly_compiled(kernels: tuple[Any, ...], rows: np.ndarray, task: FlightTask,
 
     pk, sk, ck, status_dtype = kernels
     wind_k = pk.wind if pk.wind is not None else type(sk)(still_air_kernel, ())
-    begin, end = _flight_program(pk.kind, ck.fn, wind_k.fn, sk.fn, pk.begin.fn,
+    tick, end = _flight_program(pk.kind, ck.fn, wind_k.fn, sk.fn, pk.begin.fn,
                                  pk.state.fn if pk.state is not None else None)
     n = state.pos.shape[0]
     size = ticks + 1
@@ -394,23 +422,26 @@ def _fly_compiled(kernels: tuple[Any, ...], rows: np.ndarray, task: FlightTask,
     state_args = pk.state.args if pk.state is not None else ()
     flown = ticks
     physics = pk.physics
+    stop_any = stop == "any"
     for k in range(ticks):
-        e_row, e_next = (k, k + 1) if record_estimate else (k & 1, (k + 1) & 1)
-        w_row = k + 1 if record_wind else (k + 1) & 1
-        s_row = k + 1 if record_status else 0
-        rc = begin(k, (tick0 + k) * dt, ended, est_log, e_row, mot, r["pos"], r["vel"],
-                   r["acc"], r["yaw"], r["yaw_rate"], r["yaw_acc"], cmd, status_log, s_row,
-                   ck.args, pos, vel, euler, rates, ppos, pvel, wind_log, w_row, times,
-                   pk.ep_tick, pk.dt, wind_k.args, pk.begin.args)
+        rc = tick(k, stop_any, record_estimate, record_wind, record_status, (tick0 + k) * dt,
+                  ended, est_log, mot, r["pos"], r["vel"], r["acc"], r["yaw"], r["yaw_rate"],
+                  r["yaw_acc"], cmd, status_log, ck.args, pos, vel, euler, rates, ppos, pvel,
+                  wind_log, times, pk.ep_tick, pk.dt, wind_k.args, pk.begin.args, rows,
+                  task.cfg, code, terms, reward, end_code, end_tick, state_args, sk.args)
+        if rc < 0:
+            flown = k
+            break
         if rc:
             raise ValueError(f"tick {k}: {_ERRORS[rc]}")
         if physics is not None:
             physics()
-        if end(k, pos, vel, euler, rates, ppos, pvel, mot, est_log, e_next, rows, cmd, task.cfg,
-               code, terms, reward, ended, end_code, end_tick, state_args, sk.args) and (
-                stop == "any" or ended.all()):
-            flown = k + 1
-            break
+    else:  # the end of the last tick
+        j = ticks - 1
+        if ticks:
+            end(j, pos, vel, euler, rates, ppos, pvel, mot, est_log,
+                ticks if record_estimate else ticks & 1, rows, cmd, task.cfg, code, terms,
+                reward, ended, end_code, end_tick, state_args, sk.args)
     last = flown
     last_motors = cmd[last]
     pk.finish(last, pos[last].copy(), vel[last].copy(), euler[last].copy(), rates[last].copy(),
