@@ -18,6 +18,12 @@ reward 0). A vehicle that terminates (the task's crash rule) gets motor commands
 on; the flight stops once every vehicle has terminated (``stop="all"``, the tuning flights:
 later rows repeat the last one) or once any has (``stop="any"``, a single flight: the series
 end there).
+
+Where every component offers a compiled kernel (the plant's ``kernels()``, its wind field's,
+the sensors' and the controller's ``kernel()``: the functions their public methods call), the
+tick above runs as one compiled call per tick around MuJoCo's ``mj_step`` (section "compiled
+ticks" below); otherwise (e.g. an RL policy as the controller) as the Python loop of
+:func:`fly`. Both give the same numbers.
 """
 
 from __future__ import annotations
