@@ -18,18 +18,46 @@ time, with no BLAS product or pairwise sum across vehicles.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from typing import Any, NamedTuple, TypeVar
 
 import numba
+import numpy as np
 
 __all__ = ["Kernel", "inline", "njit"]
 
 F = TypeVar("F", bound=Callable[..., Any])
 
 
+def _record_views(a: Any) -> Any:
+    """``a`` with every structured array (also inside tuples) viewed as an ``np.recarray``, whose
+    elements read their fields as attributes (``rec[i].name``), as numba's records do."""
+    if isinstance(a, np.ndarray) and a.dtype.names is not None and not isinstance(a,
+                                                                             np.recarray):
+        return a.view(np.recarray)
+    if isinstance(a, tuple):
+        return tuple(_record_views(x) for x in a)
+    return a
+
+
+def _python(fn: F) -> F:
+    """``NUMBA_DISABLE_JIT=1``: ``fn`` runs as Python, its record arguments as recarray views
+    (integer wrap-around, which the random streams rely on, without numpy's overflow warning)."""
+
+    @functools.wraps(fn)
+    def call(*args: Any) -> Any:
+        with np.errstate(over="ignore"):
+            return fn(*(_record_views(a) for a in args))
+
+    call.py_func = fn  # type: ignore[attr-defined]
+    return call  # type: ignore[return-value]
+
+
 def njit(fn: F) -> F:
     """``numba.njit`` with this package's settings (module docstring)."""
+    if numba.config.DISABLE_JIT:
+        return _python(fn)
     return numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=False)(fn)
 
 
@@ -37,6 +65,8 @@ def inline(fn: F) -> F:
     """A helper inlined into its compiled callers at numba IR level (:func:`njit`'s settings plus
     ``inline="always"``): a called helper taking arrays would otherwise cost a reference-count
     pair per call, which is measurable inside a loop over vehicles."""
+    if numba.config.DISABLE_JIT:
+        return _python(fn)
     return numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=False,
                       inline="always")(fn)
 

@@ -135,3 +135,29 @@ def test_bad_reference_rows_are_refused():
     with pytest.raises(ValueError, match="stop"):
         fly(pl, SensorModel.ideal(), _Constant([0.0] * 4), np.zeros((5, 1, 12)),
             FlightTask(S500), st, ticks=4, dt=0.004, stop="never")
+
+
+def test_the_debugging_path_runs_the_same_code_to_the_same_numbers():
+    """``NUMBA_DISABLE_JIT=1`` runs every per-tick function as Python (pdb, coverage): the same
+    flights, bit for bit, on both plants with both controllers (40 ticks each, in a subprocess)."""
+    code = ("import gymnasium as gym, hashlib, numpy as np, quadsmc_gym, warnings\n"
+            "from quadsmc_gym.control import SMCController, PIDController\n"
+            "parts = []\n"
+            "for be in ('analytic', 'mujoco'):\n"
+            "    for C in (SMCController, PIDController):\n"
+            "        env = gym.make('quadsmc_gym/S500Hover-v0', scenario='wind_weight',\n"
+            "                       backend=be)\n"
+            "        log = quadsmc_gym.rollout(env, C(), seed=0, max_steps=40)\n"
+            "        parts += [log.pos.ravel(), log.motors.ravel(), log.est_pos.ravel()]\n"
+            "print(hashlib.sha256(np.concatenate(parts).tobytes()).hexdigest())\n")
+    import os
+
+    digests = []
+    for jit_off in ("1", "0"):
+        env = dict(os.environ, NUMBA_DISABLE_JIT=jit_off)
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                             env=env, timeout=600)
+        assert out.returncode == 0, out.stderr[-2000:]
+        assert "Warning" not in out.stderr, out.stderr[-2000:]
+        digests.append(out.stdout.strip())
+    assert digests[0] == digests[1]
