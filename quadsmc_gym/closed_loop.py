@@ -394,10 +394,8 @@ def _fly_compiled(kernels: tuple[Any, ...], rows: np.ndarray, task: FlightTask,
                   record_estimate: bool, record_status: bool,
                   record_wind: bool) -> ClosedLoopRecord:
     """:func:`fly` through the composed kernels (module section above)."""
-    from quadsmc_gym.world.wind import still_air_kernel
-
     pk, sk, ck, status_dtype = kernels
-    wind_k = pk.wind if pk.wind is not None else type(sk)(still_air_kernel, ())
+    wind_k = pk.wind
     tick, end = _flight_program(pk.kind, ck.fn, wind_k.fn, sk.fn, pk.begin.fn,
                                  pk.state.fn if pk.state is not None else None)
     n = state.pos.shape[0]
@@ -484,21 +482,26 @@ def _fly_compiled(kernels: tuple[Any, ...], rows: np.ndarray, task: FlightTask,
                             wind=wind_log[sl] if record_wind else None)
 
 
-# columns of the env's per-step record (:func:`env_step_program`): the observation, the
-# truth and reference of the info, the commanded and applied motors, the wind, the payload,
-# the termination code and the reward terms; one fresh (ENV_COLS,) array per step
-ENV_STATE, ENV_REF, ENV_MOTORS = slice(0, 12), slice(12, 24), slice(24, 28)
-ENV_TRUTH, ENV_ROWS, ENV_CMD, ENV_APPLIED = (slice(28, 40), slice(40, 52), slice(52, 56),
-                                             slice(56, 60))
-ENV_WIND, ENV_PAYLOAD, ENV_CODE, ENV_TERMS = slice(60, 63), slice(63, 69), 69, slice(70, 74)
-ENV_COLS = 74
+ENV_RECORD = np.dtype([
+    ("state", np.float64, (12,)), ("reference", np.float64, (12,)),   # the observation,
+    ("motors", np.float64, (4,)),                                     # clipped to its bounds
+    ("pos", np.float64, (3,)), ("vel", np.float64, (3,)),             # the truth
+    ("euler", np.float64, (3,)), ("rates", np.float64, (3,)),
+    ("rows", np.float64, (12,)),                                      # the reference row
+    ("cmd", np.float64, (4,)), ("applied", np.float64, (4,)),         # motor factors
+    ("wind", np.float64, (3,)),                                       # at the CM, NED m/s
+    ("payload_pos", np.float64, (3,)), ("payload_vel", np.float64, (3,)),  # NaN: no payload
+    ("code", np.int64), ("terms", np.float64, (4,)),                  # crash rule, reward
+])
+"""One env step of one vehicle as :func:`env_step_program` writes it (a fresh (1,) record per
+step, whose fields the env hands out as its observation and info arrays)."""
 
 
 def env_step_program(settle: Any) -> Any:
     """The env's compiled end of a step around :func:`plant_phases`' ``settle``: the State of
     row ``nxt`` and its estimate, the crash rule and reward terms (:func:`~quadsmc_gym.task.
     task_outcome`), the observation (:func:`~quadsmc_gym.task.task_observation`) and the info's
-    arrays, into one fresh record ``out`` (ENV_COLS,) (one vehicle)."""
+    arrays, into one fresh (1,) :data:`ENV_RECORD` ``out`` (one vehicle)."""
     from quadsmc_gym.jit import njit
     from quadsmc_gym.task import task_observation, task_outcome
 
@@ -517,28 +520,25 @@ def env_step_program(settle: Any) -> Any:
             mo = np.empty((1, 4))
             task_observation(est[0], est[1], est[2], est[3], mot[nxt], rows, task_cfg, st, rf,
                              mo)
+            o = out[0]
             for j in range(12):
-                out[j] = st[0, j]
-                out[12 + j] = rf[0, j]
-                out[40 + j] = rows[0, j]
+                o.state[j] = st[0, j]
+                o.reference[j] = rf[0, j]
+                o.rows[j] = rows[0, j]
             for j in range(4):
-                out[24 + j] = mo[0, j]
-                out[52 + j] = cmd[0, j]
-                out[56 + j] = mot[nxt, 0, j]
-                out[70 + j] = terms[0, j]
+                o.motors[j] = mo[0, j]
+                o.cmd[j] = cmd[0, j]
+                o.applied[j] = mot[nxt, 0, j]
+                o.terms[j] = terms[0, j]
             for j in range(3):
-                out[28 + j] = pos[nxt, 0, j]
-                out[31 + j] = vel[nxt, 0, j]
-                out[34 + j] = euler[nxt, 0, j]
-                out[37 + j] = rates[nxt, 0, j]
-                out[60 + j] = wind[0, j]
-                if ppos.shape[2]:
-                    out[63 + j] = ppos[nxt, 0, j]
-                    out[66 + j] = pvel[nxt, 0, j]
-                else:
-                    out[63 + j] = np.nan
-                    out[66 + j] = np.nan
-            out[69] = code[0]
+                o.pos[j] = pos[nxt, 0, j]
+                o.vel[j] = vel[nxt, 0, j]
+                o.euler[j] = euler[nxt, 0, j]
+                o.rates[j] = rates[nxt, 0, j]
+                o.wind[j] = wind[0, j]
+                o.payload_pos[j] = ppos[nxt, 0, j] if ppos.shape[2] else np.nan
+                o.payload_vel[j] = pvel[nxt, 0, j] if ppos.shape[2] else np.nan
+            o.code = code[0]
 
         return finish
 

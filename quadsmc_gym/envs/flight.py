@@ -23,7 +23,7 @@ import numpy as np
 from gymnasium import spaces
 
 from quadsmc_gym._threads import SingleThreaded
-from quadsmc_gym.closed_loop import ENV_COLS, env_step_program, plant_phases
+from quadsmc_gym.closed_loop import ENV_RECORD, env_step_program, plant_phases
 from quadsmc_gym.contracts import Observation, Reference, State, state_from_arrays
 from quadsmc_gym.control.base import trusted_observation
 from quadsmc_gym.plant.base import MOTOR_CLIP_TOLERANCE
@@ -50,7 +50,6 @@ from quadsmc_gym.vehicle import S500, VehicleParams
 from quadsmc_gym.world.randomization import DomainRandomization
 from quadsmc_gym.world.scenarios import Scenario, get_scenario
 from quadsmc_gym.world.sensors import SensorConfig, SensorModel
-from quadsmc_gym.world.wind import still_air_kernel
 
 __all__ = ["ACTION_TYPES", "BACKENDS", "FlightSetup", "S500FlightEnv", "commands_from_actions",
            "flight_setup", "observation_from_dict", "start_pose"]
@@ -535,21 +534,35 @@ class S500FlightEnv(gym.Env):
 
     def _info(self, motors: np.ndarray, terms: dict[str, float], reason: str) -> dict[str, Any]:
         tr = self.truth
-        rows = self._ref_rows[0].copy()
-        return {
-            "t": self.t,
-            "truth": {"pos": tr.pos[0].copy(), "vel": tr.vel[0].copy(),
-                      "euler": tr.euler[0].copy(), "rates": tr.rates[0].copy()},
-            "reference": {"pos": rows[0:3], "vel": rows[3:6], "acc": rows[6:9], "yaw": rows[9],
-                          "yaw_rate": rows[10], "yaw_acc": rows[11]},
-            "motors_commanded": np.array(motors, dtype=float),
-            "motors_applied": tr.motors[0].copy(),
-            "wind": np.asarray(self.plant.last_wind)[0].copy(),
-            "payload_pos": None if tr.payload_pos is None else tr.payload_pos[0].copy(),
-            "payload_vel": None if tr.payload_vel is None else tr.payload_vel[0].copy(),
-            "reward_terms": terms,
-            "termination": reason,
-        }
+        pay = tr.payload_pos is not None
+        return _info_dict(self.t, tr.pos[0].copy(), tr.vel[0].copy(), tr.euler[0].copy(),
+                         tr.rates[0].copy(), self._ref_rows[0].copy(),
+                         np.array(motors, dtype=float), tr.motors[0].copy(),
+                         np.asarray(self.plant.last_wind)[0].copy(),
+                         tr.payload_pos[0].copy() if pay else None,
+                         tr.payload_vel[0].copy() if pay else None, terms, reason)
+
+
+def _info_dict(t: float, pos: np.ndarray, vel: np.ndarray, euler: np.ndarray, rates: np.ndarray,
+              rows: np.ndarray, cmd: np.ndarray, applied: np.ndarray, wind: np.ndarray,
+              payload_pos: np.ndarray | None, payload_vel: np.ndarray | None,
+              terms: dict[str, float], reason: str) -> dict[str, Any]:
+    """The env's ``info`` (the class docstring) from fresh arrays: the truth (3,) each, the
+    reference row (12,), the commanded and applied motors (4,), the wind (3,), the payload
+    ((3,) or None), the reward terms and the termination reason."""
+    return {
+        "t": t,
+        "truth": {"pos": pos, "vel": vel, "euler": euler, "rates": rates},
+        "reference": {"pos": rows[0:3], "vel": rows[3:6], "acc": rows[6:9], "yaw": rows[9],
+                      "yaw_rate": rows[10], "yaw_acc": rows[11]},
+        "motors_commanded": cmd,
+        "motors_applied": applied,
+        "wind": wind,
+        "payload_pos": payload_pos,
+        "payload_vel": payload_vel,
+        "reward_terms": terms,
+        "termination": reason,
+    }
 
 
 class _CompiledStep:
@@ -559,7 +572,7 @@ class _CompiledStep:
     MuJoCo's ``mj_step``. Built at each reset where every component has a kernel."""
 
     def __init__(self, env: S500FlightEnv, pk: Any, sk: Any) -> None:
-        wind = pk.wind if pk.wind is not None else type(sk)(still_air_kernel, ())
+        wind = pk.wind
         state_fn = pk.state.fn if pk.state is not None else None
         self.advance, settle = plant_phases(pk.kind, wind.fn, pk.begin.fn, state_fn, sk.fn)
         self.finish = env_step_program(settle)
@@ -608,42 +621,33 @@ class _CompiledStep:
         env._steps += 1
         rows = env._ref_rows = env._refs.row(env._steps)
         est = np.empty((4, 1, 3))
-        out = np.empty(ENV_COLS)
+        out = np.empty(1, ENV_RECORD)
         self.finish(cur, nxt, self.pos, self.vel, self.euler, self.rates, self.ppos, self.pvel,
                     self.mot, est, rows, cmd, wind, self.task_cfg, out, self.state_args,
                     self.sensor_args)
         self.cur = nxt
-        blk = out[28:40].reshape(4, 1, 3)  # the truth's pos, vel, euler, rates (fresh)
-        mot = out[56:60].reshape(1, 4)
+        o = out[0]
+        pos, vel, euler, rates, mot = o["pos"], o["vel"], o["euler"], o["rates"], o["applied"]
         pay = pk.payload
-        ppos = out[63:66].reshape(1, 3) if pay else None
-        pvel = out[66:69].reshape(1, 3) if pay else None
-        pk.finish(1, blk[0], blk[1], blk[2], blk[3], mot, ppos, pvel, wind)
+        ppos = o["payload_pos"] if pay else None
+        pvel = o["payload_vel"] if pay else None
+        mot2 = mot.reshape(1, 4)
+        pk.finish(1, pos.reshape(1, 3), vel.reshape(1, 3), euler.reshape(1, 3),
+                  rates.reshape(1, 3), mot2, None if ppos is None else ppos.reshape(1, 3),
+                  None if pvel is None else pvel.reshape(1, 3), wind)
         truth = env._truth = env.plant.state
-        env._estimate = state_from_arrays(truth.t, est[0], est[1], est[2], est[3], mot.copy())
-        code = int(out[69])
-        p_, a_, e_, c_ = out[70:74].tolist()
+        env._estimate = state_from_arrays(truth.t, est[0], est[1], est[2], est[3], mot2.copy())
+        code = int(o["code"])
+        p_, a_, e_, c_ = o["terms"].tolist()
         terms = {"position": p_, "attitude": a_, "effort": e_, "crash": c_}  # TERMS
         reason = REASONS[code]
         terminated = code != 0
         truncated = (not terminated) and env._steps >= env.max_steps
         if env.render_mode == "human":
             env.render()
-        obs = {"state": out[0:12], "reference": out[12:24], "motors": out[24:28]}
-        info: dict[str, Any] = {
-            "t": env._steps / env.control_hz,
-            "truth": {"pos": out[28:31], "vel": out[31:34], "euler": out[34:37],
-                      "rates": out[37:40]},
-            "reference": {"pos": out[40:43], "vel": out[43:46], "acc": out[46:49],
-                          "yaw": out[49], "yaw_rate": out[50], "yaw_acc": out[51]},
-            "motors_commanded": out[52:56],
-            "motors_applied": out[56:60],
-            "wind": out[60:63],
-            "payload_pos": out[63:66] if pay else None,
-            "payload_vel": out[66:69] if pay else None,
-            "reward_terms": terms,
-            "termination": reason,
-        }
+        obs = {"state": o["state"], "reference": o["reference"], "motors": o["motors"]}
+        info = _info_dict(env._steps / env.control_hz, pos, vel, euler, rates, o["rows"],
+                         o["cmd"], mot, o["wind"], ppos, pvel, terms, reason)
         return obs, ((p_ + a_) + e_) + c_, terminated, truncated, info
 
 

@@ -102,7 +102,7 @@ from quadsmc_gym.world.aero import (
     ground_effect_gain,
 )
 from quadsmc_gym.world.payload import Payload, payload_from_name
-from quadsmc_gym.world.wind import WindField, check_ids, reset_field
+from quadsmc_gym.world.wind import NoWind, WindField, check_ids, reset_field
 
 __all__ = ["ANALYTIC_CONFIG", "ANALYTIC_PARAMS", "ANALYTIC_STATE", "DRAG_MODELS",
            "PAYLOAD_MODELS", "AnalyticPlant", "analytic_derivatives", "analytic_state",
@@ -908,8 +908,8 @@ class AnalyticPlant:
         different clocks, a wind field without a kernel)."""
         if not self._same_clock or self._stale:
             return None
-        wind = None if self.wind is None else self.wind.kernel()
-        if self.wind is not None and wind is None:
+        wind = (NoWind() if self.wind is None else self.wind).kernel()
+        if wind is None:
             return None
         begin = Kernel(analytic_tick, (self._st, self._par, self.motors.rec, self._cfg))
         return PlantKernels("analytic", begin, None, None, wind, self._ep_tick, self.dt,

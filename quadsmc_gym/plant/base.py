@@ -39,8 +39,8 @@ class PlantKernels(NamedTuple):
             rates, ppos, pvel, motors)`` reads the new State; ``"analytic"``: ``begin.fn(
             *begin.args, cmd, wind, pos, vel, euler, rates, ppos, pvel, motors) -> int`` (-1:
             ok) is the whole tick (``physics`` and ``state`` None).
-        wind: the wind field's kernel (:meth:`~quadsmc_gym.world.wind.WindField.kernel`), or
-            None for still air.
+        wind: the wind field's kernel (:meth:`~quadsmc_gym.world.wind.WindField.kernel`;
+            :class:`~quadsmc_gym.world.wind.NoWind`'s for a plant without a wind field).
         ep_tick: the episode tick counters (N,) int64 the kernels advance (the wind's clock is
             ``ep_tick[0] * dt``: every vehicle's clock agrees).
         dt: the control tick, s; payload: the State has payload arrays.
@@ -53,7 +53,7 @@ class PlantKernels(NamedTuple):
     begin: Kernel
     physics: Any
     state: Kernel | None
-    wind: Kernel | None
+    wind: Kernel
     ep_tick: np.ndarray
     dt: float
     payload: bool

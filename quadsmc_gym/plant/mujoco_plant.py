@@ -97,7 +97,7 @@ from quadsmc_gym.world.aero import (
 )
 from quadsmc_gym.world.chamber import CHAMBER
 from quadsmc_gym.world.payload import Payload, payload_from_name
-from quadsmc_gym.world.wind import WindField, check_ids, reset_field
+from quadsmc_gym.world.wind import NoWind, WindField, check_ids, reset_field
 
 __all__ = ["CHAMBER_HALF_X", "CHAMBER_HALF_Y", "CHAMBER_HEIGHT", "MUJOCO_CONFIG", "MUJOCO_PARAMS",
            "MujocoPlant", "mujoco_state", "mujoco_tick_begin"]
@@ -969,8 +969,8 @@ class MujocoPlant:
         kernel)."""
         if not self._same_clock:
             return None
-        wind = None if self.wind is None else self.wind.kernel()
-        if self.wind is not None and wind is None:
+        wind = (NoWind() if self.wind is None else self.wind).kernel()
+        if wind is None:
             return None
         rec = self.motors.rec
         begin = Kernel(mujoco_tick_begin, (self._par, self._cfg, self._ep_tick, rec, self._lost,
