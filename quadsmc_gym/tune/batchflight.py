@@ -145,18 +145,6 @@ def fly_batch(gains: SMCGains | PIDGains, trajectories: Sequence[Trajectory], *,
     if j_slots == 0:
         raise ValueError("fly_batch needs at least one trajectory")
     p = 1 if gains.batch_size is None else gains.batch_size
-    if p * j_slots == 1:
-        # A lone vehicle would make the controllers' (N, 4) @ (4, 4) products take BLAS's
-        # matrix-vector path, which rounds differently from the matrix-matrix path of N >= 2
-        # (1e-16, then amplified by the closed loop): fly it twice and keep one, so that a set
-        # scores bit-identically alone and in a batch.
-        two = fly_batch(gains.take([0, 0]), trajs, controller=controller, plant=plant,
-                        scenario=scenario, vehicle=vehicle, seed=seed, duration=duration,
-                        controller_kwargs=controller_kwargs, physics_dt=physics_dt,
-                        start_hover=start_hover, drag=drag)
-        return BatchFlight(t=two.t, pos=two.pos[:1], euler=two.euler[:1], ref_pos=two.ref_pos,
-                           ref_yaw=two.ref_yaw, crashed=two.crashed[:1],
-                           crash_time=two.crash_time[:1], ticks_flown=two.ticks_flown)
     n = p * j_slots
     hz = vehicle.control_hz
     dur = max(tr.duration for tr in trajs) if duration is None else float(duration)
