@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from quadsmc_gym.contracts import Observation, State
+from quadsmc_gym.contracts import Observation, State, state_from_arrays
 from quadsmc_gym.task import REASONS, FlightTask
 from quadsmc_gym.trajectories import REF_COLUMNS, reference_from_rows
 
@@ -448,9 +448,11 @@ def _fly_compiled(kernels: tuple[Any, ...], rows: np.ndarray, task: FlightTask,
                 reward, ended, end_code, end_tick, state_args, sk.args)
     last = flown
     last_motors = cmd[last]
-    pk.finish(last, pos[last].copy(), vel[last].copy(), euler[last].copy(), rates[last].copy(),
-              mot[last].copy(), ppos[last].copy() if pw else None,
-              pvel[last].copy() if pw else None, wind_log[last if record_wind else last & 1].copy())
+    final = (pos[last].copy(), vel[last].copy(), euler[last].copy(), rates[last].copy(),
+             mot[last].copy(), ppos[last].copy() if pw else None,
+             pvel[last].copy() if pw else None)
+    pk.finish(last, wind_log[last if record_wind else last & 1].copy(),
+              lambda t: state_from_arrays(t, *final))
     if ck.finish is not None and last > 0:
         ck.finish(status_log[last if record_status else 0].copy(), last_motors.copy())
     sl = slice(None, last + 1) if stop == "any" else slice(None)
@@ -491,10 +493,17 @@ ENV_RECORD = np.dtype([
     ("cmd", np.float64, (4,)), ("applied", np.float64, (4,)),         # motor factors
     ("wind", np.float64, (3,)),                                       # at the CM, NED m/s
     ("payload_pos", np.float64, (3,)), ("payload_vel", np.float64, (3,)),  # NaN: no payload
-    ("code", np.int64), ("terms", np.float64, (4,)),                  # crash rule, reward
-])
-"""One env step of one vehicle as :func:`env_step_program` writes it (a fresh (1,) record per
-step, whose fields the env hands out as its observation and info arrays)."""
+    ("est", np.float64, (4, 3)),                                      # the estimate's pos, vel,
+                                                                      # euler, rates
+    ("code", np.float64), ("terms", np.float64, (4,)),                # crash rule (the REASONS
+])                                                                    # index), reward terms
+"""One env step of one vehicle as :func:`env_step_program` writes it: a fresh (1,) record per
+step, every field float64, so that the env hands out its observation, info and State arrays as
+slices of one float view (:data:`ENV_SLICES`)."""
+
+ENV_SLICES = {name: slice(off // 8, off // 8 + ENV_RECORD[name].itemsize // 8)
+              for name, (_, off) in ENV_RECORD.fields.items()}
+"""Each :data:`ENV_RECORD` field's slice of the record's float64 view ``out.view(np.float64)``."""
 
 
 def env_step_program(settle: Any) -> Any:
@@ -538,6 +547,8 @@ def env_step_program(settle: Any) -> Any:
                 o.wind[j] = wind[0, j]
                 o.payload_pos[j] = ppos[nxt, 0, j] if ppos.shape[2] else np.nan
                 o.payload_vel[j] = pvel[nxt, 0, j] if ppos.shape[2] else np.nan
+                for r in range(4):
+                    o.est[r, j] = est[r, 0, j]
             o.code = code[0]
 
         return finish

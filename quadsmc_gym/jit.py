@@ -14,11 +14,22 @@ are reproducible across runs and processes).
 
 A vehicle's numbers never depend on N or on its row in the batch: the loops run one vehicle at a
 time, with no BLAS product or pairwise sum across vehicles.
+
+Compositions (the closed-loop driver's programs, :mod:`quadsmc_gym.closed_loop`) are closures
+over the components' compiled functions. numba keys a cached closure on the pickle of its cell
+contents, and a compiled function pickles with a random per-process identity, so without help
+every process would compile each composition again (seconds) and add new files to the cache.
+:func:`njit` therefore gives each compiled function an identity derived from its module,
+qualified name, bytecode and (for a closure) its cells: the same composition has the same key
+in every process and is loaded from the cache.
 """
 
 from __future__ import annotations
 
 import functools
+import hashlib
+import os
+import uuid
 from collections.abc import Callable
 from typing import Any, NamedTuple, TypeVar
 
@@ -54,11 +65,43 @@ def _python(fn: F) -> F:
     return call  # type: ignore[return-value]
 
 
+_IDENTITY = uuid.UUID("5b2f7a4e-9c1d-4e8a-b6f3-2d0c8e1a7f49")  # this package's namespace
+
+
+def _stable_identity(dispatcher: Any, fn: Callable[..., Any]) -> Any:
+    """Give ``dispatcher`` (of ``fn``) a process-independent identity (module docstring):
+    a UUID of the module, qualified name, bytecode, source file stamp (modification time and
+    size, as numba stamps its cache) and pickled closure cells, so that editing a component's
+    file also renews the compositions over it. Where numba offers no way to set it, the
+    dispatcher keeps its random one (a cache miss, not an error)."""
+    set_uuid = getattr(dispatcher, "_set_uuid", None)
+    if set_uuid is None:
+        return dispatcher
+    code = fn.__code__
+    try:
+        st = os.stat(code.co_filename)
+        stamp = f"{st.st_mtime_ns}:{st.st_size}"
+    except OSError:
+        stamp = ""
+    h = hashlib.sha256(f"{fn.__module__}:{fn.__qualname__}:{stamp}".encode())
+    h.update(code.co_code)
+    if fn.__closure__ is not None:
+        from numba.core.serialize import dumps
+
+        h.update(dumps(tuple(c.cell_contents for c in fn.__closure__)))
+    try:
+        set_uuid(str(uuid.uuid5(_IDENTITY, h.hexdigest())))
+    except AssertionError:  # numba already drew one
+        pass
+    return dispatcher
+
+
 def njit(fn: F) -> F:
     """``numba.njit`` with this package's settings (module docstring)."""
     if numba.config.DISABLE_JIT:
         return _python(fn)
-    return numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=False)(fn)
+    return _stable_identity(
+        numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=False)(fn), fn)
 
 
 def inline(fn: F) -> F:
@@ -67,8 +110,8 @@ def inline(fn: F) -> F:
     pair per call, which is measurable inside a loop over vehicles."""
     if numba.config.DISABLE_JIT:
         return _python(fn)
-    return numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=False,
-                      inline="always")(fn)
+    return _stable_identity(numba.njit(cache=True, nogil=True, error_model="numpy",
+                                       fastmath=False, inline="always")(fn), fn)
 
 
 class Kernel(NamedTuple):

@@ -161,3 +161,30 @@ def test_the_debugging_path_runs_the_same_code_to_the_same_numbers():
         assert "Warning" not in out.stderr, out.stderr[-2000:]
         digests.append(out.stdout.strip())
     assert digests[0] == digests[1]
+
+
+def test_a_second_process_loads_the_composed_programs_from_the_cache():
+    """The driver's compositions are closures over the components' compiled functions; their
+    cache key must not change between processes (quadsmc_gym/jit.py), or every process compiles
+    them again and the cache grows by a file per process."""
+    code = ("import gymnasium as gym, quadsmc_gym\n"
+            "from quadsmc_gym.closed_loop import _PROGRAMS\n"
+            "from quadsmc_gym.control import SMCController\n"
+            "env = gym.make('quadsmc_gym/S500Hover-v0', scenario='wind_weight')\n"
+            "quadsmc_gym.rollout(env, SMCController(), seed=0, max_steps=5)\n"
+            "c = SMCController(); env.reset(seed=0); c.reset(1)\n"
+            "env.step(c.act(env.unwrapped.controller_observation))\n"
+            "fns = [f for p in _PROGRAMS.values() for f in (p if isinstance(p, tuple) else (p,))]\n"
+            "hits = sum(sum(f.stats.cache_hits.values()) for f in fns)\n"
+            "misses = sum(sum(f.stats.cache_misses.values()) for f in fns)\n"
+            "print(len(fns), hits, misses)\n")
+    runs = []
+    for _ in range(2):
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                             timeout=600)
+        assert out.returncode == 0, out.stderr[-2000:]
+        runs.append([int(x) for x in out.stdout.split()])
+    n_programs, hits, misses = runs[1]
+    assert n_programs >= 4  # the rollout's begin/end/tick and the env's phases
+    # every program called from Python was loaded (settle is only called from finish)
+    assert misses == 0 and hits >= n_programs - 1, runs

@@ -23,7 +23,7 @@ import numpy as np
 from gymnasium import spaces
 
 from quadsmc_gym._threads import SingleThreaded
-from quadsmc_gym.closed_loop import ENV_RECORD, env_step_program, plant_phases
+from quadsmc_gym.closed_loop import ENV_RECORD, ENV_SLICES, env_step_program, plant_phases
 from quadsmc_gym.contracts import Observation, Reference, State, state_from_arrays
 from quadsmc_gym.control.base import trusted_observation
 from quadsmc_gym.plant.base import MOTOR_CLIP_TOLERANCE
@@ -373,7 +373,7 @@ class S500FlightEnv(gym.Env):
         self.observation_space = setup.observation_space()
         self._renderer: Any = None
         self._steps = 0
-        self._truth: State | None = None
+        self._started = False  # reset() was called; the truth is plant.state
         self._estimate: State | None = None
         self._refs = ReferenceTable(self.trajectory, self.control_hz, self.max_steps)
         self._ref_rows = self._refs.row(0)
@@ -393,11 +393,12 @@ class S500FlightEnv(gym.Env):
             else:
                 noise_scale = None
             _, pos0, euler0, motors0 = start_pose(self.trajectory, self.vehicle)
-            self._truth = self.plant.reset(seed=int(seeds[0]), pos=pos0, euler=euler0,
-                                           motors=motors0)
+            truth = self.plant.reset(seed=int(seeds[0]), pos=pos0, euler=euler0,
+                                     motors=motors0)
+            self._started = True
             self.sensors.reset(1, int(seeds[1]), noise_scale=noise_scale)
             self._steps = 0
-            self._estimate = self.sensors.measure(self._truth)
+            self._estimate = self.sensors.measure(truth)
             self._sync_reference_table()
             self._ref_rows = self._refs.row(0)
             self._compiled = _CompiledStep.build(self)
@@ -405,12 +406,12 @@ class S500FlightEnv(gym.Env):
 
     def step(self, action: np.ndarray) -> tuple[dict, float, bool, bool, dict]:
         with self._busy:
-            if self._truth is None:
+            if not self._started:
                 raise RuntimeError("call reset() before step()")
             fast = self._compiled
             if (fast is not None and type(action) is np.ndarray and action.dtype == _F64
-                    and action.shape == (4,) and self.action_type == "motors"):
-                cmd = action.reshape(1, 4)
+                    and action.size == 4 and action.ndim <= 2 and self.action_type == "motors"):
+                cmd = action.reshape(1, 4)  # (4,) or a controller's (1, 4)
                 if motor_command_ok(cmd):  # in [0, 1]: the command as given
                     return fast.step(self, cmd)
             motors, problem = self._motors_from_action(action)
@@ -423,7 +424,7 @@ class S500FlightEnv(gym.Env):
                 info["invalid_action"] = problem
                 return self._obs(), float(sum(terms.values())), True, False, info
             cmd = motors[None, :]
-            truth = self._truth = self.plant.step(cmd)
+            truth = self.plant.step(cmd)
             self._steps += 1
             rows = self._ref_rows = self._refs.row(self._steps)
             self._estimate = self.sensors.measure(truth)
@@ -446,7 +447,7 @@ class S500FlightEnv(gym.Env):
         if self._renderer is None:
             self._renderer = SceneRenderer(self.plant, self.render_size,
                                            payload=self.scenario.payload)
-        frame = self._renderer.render(self._truth, camera="chase")
+        frame = self._renderer.render(self.truth, camera="chase")
         if self.render_mode == "human":
             self._renderer.show(frame)
             return None
@@ -480,16 +481,19 @@ class S500FlightEnv(gym.Env):
     @property
     def estimate(self) -> State:
         """The state estimate of the current tick (what the observation shows)."""
-        if self._estimate is None:
-            raise RuntimeError("call reset() first")
-        return self._estimate
+        est = self._estimate
+        if est is None:
+            if not self._started:
+                raise RuntimeError("call reset() first")
+            est = self._estimate = self._compiled.estimate(self.plant.t)  # type: ignore[union-attr]
+        return est
 
     @property
     def truth(self) -> State:
-        """The truth state of the current tick."""
-        if self._truth is None:
+        """The truth state of the current tick (the plant's)."""
+        if not self._started:
             raise RuntimeError("call reset() first")
-        return self._truth
+        return self.plant.state
 
     @property
     def controller_observation(self) -> Observation:
@@ -592,6 +596,8 @@ class _CompiledStep:
         self.cur = 0
         self.times = np.empty(0)
         self.task_cfg = env.task_rules.cfg
+        self.est = np.empty((4, 1, 3))  # the sensors' output, copied into the record
+        self.last = np.empty(0)  # the float view of the last step's ENV_RECORD
 
     @classmethod
     def build(cls, env: S500FlightEnv) -> _CompiledStep | None:
@@ -620,35 +626,52 @@ class _CompiledStep:
             pk.physics()
         env._steps += 1
         rows = env._ref_rows = env._refs.row(env._steps)
-        est = np.empty((4, 1, 3))
         out = np.empty(1, ENV_RECORD)
         self.finish(cur, nxt, self.pos, self.vel, self.euler, self.rates, self.ppos, self.pvel,
-                    self.mot, est, rows, cmd, wind, self.task_cfg, out, self.state_args,
+                    self.mot, self.est, rows, cmd, wind, self.task_cfg, out, self.state_args,
                     self.sensor_args)
         self.cur = nxt
-        o = out[0]
-        pos, vel, euler, rates, mot = o["pos"], o["vel"], o["euler"], o["rates"], o["applied"]
-        pay = pk.payload
-        ppos = o["payload_pos"] if pay else None
-        pvel = o["payload_vel"] if pay else None
-        mot2 = mot.reshape(1, 4)
-        pk.finish(1, pos.reshape(1, 3), vel.reshape(1, 3), euler.reshape(1, 3),
-                  rates.reshape(1, 3), mot2, None if ppos is None else ppos.reshape(1, 3),
-                  None if pvel is None else pvel.reshape(1, 3), wind)
-        truth = env._truth = env.plant.state
-        env._estimate = state_from_arrays(truth.t, est[0], est[1], est[2], est[3], mot2.copy())
-        code = int(o["code"])
-        p_, a_, e_, c_ = o["terms"].tolist()
+        f = self.last = out.view(_F64)
+        pk.finish(1, wind, self.truth)
+        env._estimate = None  # built from ``last`` when first read (S500FlightEnv.estimate)
+        code = int(f[_CODE])
+        p_, a_, e_, c_ = f[_TERMS].tolist()
         terms = {"position": p_, "attitude": a_, "effort": e_, "crash": c_}  # TERMS
         reason = REASONS[code]
         terminated = code != 0
         truncated = (not terminated) and env._steps >= env.max_steps
         if env.render_mode == "human":
             env.render()
-        obs = {"state": o["state"], "reference": o["reference"], "motors": o["motors"]}
-        info = _info_dict(env._steps / env.control_hz, pos, vel, euler, rates, o["rows"],
-                         o["cmd"], mot, o["wind"], ppos, pvel, terms, reason)
+        obs = {"state": f[_OBS_STATE], "reference": f[_OBS_REF], "motors": f[_OBS_MOTORS]}
+        pay = pk.payload
+        info = _info_dict(env._steps / env.control_hz, f[_POS], f[_VEL], f[_EULER], f[_RATES],
+                          f[_ROWS], f[_CMD], f[_APPLIED], f[_WIND],
+                          f[_PPOS] if pay else None, f[_PVEL] if pay else None, terms, reason)
         return obs, ((p_ + a_) + e_) + c_, terminated, truncated, info
+
+    def truth(self, t: float) -> State:
+        """The truth State (time ``t``, s) of the last step, (1, w) views of its record."""
+        g = self.last[None, :]
+        pay = self.plant.payload
+        return state_from_arrays(t, g[:, _POS], g[:, _VEL], g[:, _EULER], g[:, _RATES],
+                                 g[:, _APPLIED], g[:, _PPOS] if pay else None,
+                                 g[:, _PVEL] if pay else None)
+
+    def estimate(self, t: float) -> State:
+        """The sensors' estimate (time ``t``, s) of the last step: (1, 3) views of its record,
+        the motors a copy of the applied ones."""
+        g = self.last[None, :]
+        e = _EST.start
+        return state_from_arrays(t, g[:, e:e + 3], g[:, e + 3:e + 6], g[:, e + 6:e + 9],
+                                 g[:, e + 9:e + 12], g[:, _APPLIED].copy())
+
+
+_F = ENV_SLICES
+_OBS_STATE, _OBS_REF, _OBS_MOTORS = _F["state"], _F["reference"], _F["motors"]
+_POS, _VEL, _EULER, _RATES = _F["pos"], _F["vel"], _F["euler"], _F["rates"]
+_ROWS, _CMD, _APPLIED, _WIND = _F["rows"], _F["cmd"], _F["applied"], _F["wind"]
+_PPOS, _PVEL, _EST, _TERMS = _F["payload_pos"], _F["payload_vel"], _F["est"], _F["terms"]
+_CODE = _F["code"].start
 
 
 def _sensor_config(base: SensorConfig, sensor: str | SensorConfig | dict | None) -> SensorConfig:

@@ -72,7 +72,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -825,7 +825,10 @@ class AnalyticPlant:
     @property
     def state(self) -> State:
         """The current truth State."""
-        return self._state
+        s = self._state
+        if type(s) is not State:  # a compiled driver's source (PlantKernels.finish)
+            s = self._state = s(self._tick * self.dt)
+        return s
 
     @property
     def landed(self) -> np.ndarray:
@@ -856,8 +859,9 @@ class AnalyticPlant:
     def _state_pos(self) -> np.ndarray:
         """The CM positions (N, 3) NED m of the current state (the last State's, else the
         records')."""
-        st = getattr(self, "_state", None)
-        return self._st["pos"].copy() if st is None or self._stale else st.pos
+        if getattr(self, "_state", None) is None or self._stale:
+            return self._st["pos"].copy()
+        return self.state.pos
 
     def _new_outputs(self) -> tuple[np.ndarray, ...]:
         n = self.n
@@ -915,14 +919,11 @@ class AnalyticPlant:
         return PlantKernels("analytic", begin, None, None, wind, self._ep_tick, self.dt,
                             self._mode != PAYLOAD_NONE, self._finish_kernel_ticks)
 
-    def _finish_kernel_ticks(self, ticks: int, pos: np.ndarray, vel: np.ndarray,
-                             euler: np.ndarray, rates: np.ndarray, motors: np.ndarray,
-                             ppos: np.ndarray | None, pvel: np.ndarray | None,
-                             wind: np.ndarray) -> None:
+    def _finish_kernel_ticks(self, ticks: int, wind: np.ndarray,
+                             source: Callable[[float], State]) -> None:
         self._tick += ticks
         self._wind = wind
-        self._state = state_from_arrays(self._tick * self.dt, pos, vel, euler, rates, motors,
-                                        ppos, pvel)
+        self._state = source  # built by the state property when first read
 
     # ------------------------------------------------------------------ analysis helpers
     def derivatives(self, motor_factors: np.ndarray | None = None) -> dict[str, np.ndarray]:
@@ -940,7 +941,7 @@ class AnalyticPlant:
         if bad >= 0:
             raise ValueError("rotor height contains a non-finite value for vehicle "
                              f"{bad}: {self._st['pos'][bad].tolist()}")
-        euler = self._state.euler
+        euler = self.state.euler
         return {
             "acc": acc,
             "rates_dot": rates_dot,

@@ -44,9 +44,11 @@ class PlantKernels(NamedTuple):
         ep_tick: the episode tick counters (N,) int64 the kernels advance (the wind's clock is
             ``ep_tick[0] * dt``: every vehicle's clock agrees).
         dt: the control tick, s; payload: the State has payload arrays.
-        finish: ``finish(ticks, pos, vel, euler, rates, motors, ppos, pvel, wind)`` after the
-            driver has flown ``ticks`` ticks: the plant's Python state (``state``,
-            ``last_wind``, its tick count) as that many ``step`` calls would have left it.
+        finish: ``finish(ticks, wind, source)`` after the driver has flown ``ticks`` ticks:
+            the plant's Python state (its tick count, ``last_wind`` = ``wind`` (N, 3) and
+            ``state``) as that many ``step`` calls would have left it. ``source(t) -> State``
+            builds the last tick's State (t the plant's time, s); the plant calls it once, when
+            ``state`` is first read (a driver that never reads it pays nothing).
     """
 
     kind: str

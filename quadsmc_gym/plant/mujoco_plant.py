@@ -60,7 +60,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from functools import partial
 from typing import Any
 
@@ -762,7 +762,7 @@ class MujocoPlant:
         p0, e0, v0, w0, u0 = check_reset_arrays(self._h_landed[rows], pos, euler, motors, vel,
                                                 rates, check_pos=_check_in_chamber)
         if m == 0:
-            return self._state
+            return self.state
 
         if self._batch is None:
             mujoco.mj_resetData(self.model, self._data)
@@ -897,7 +897,10 @@ class MujocoPlant:
     @property
     def state(self) -> State:
         """The current truth State."""
-        return self._state
+        s = self._state
+        if type(s) is not State:  # a compiled driver's source (PlantKernels.finish)
+            s = self._state = s(self._tick * self.dt)
+        return s
 
     @property
     def last_wind(self) -> np.ndarray:
@@ -938,7 +941,7 @@ class MujocoPlant:
             if not (type(cmd) is np.ndarray and cmd.dtype is _F64 and cmd.shape == (n, 4)
                     and motor_command_ok(cmd)):
                 cmd = check_motor_command(motors, n)  # raises, or clips into a new array
-            st = self._state
+            st = self.state
             if self.wind is None:
                 wind = self._wind
             else:
@@ -991,14 +994,11 @@ class MujocoPlant:
                 qz[...] = src_z
             step()
 
-    def _finish_kernel_ticks(self, ticks: int, pos: np.ndarray, vel: np.ndarray,
-                             euler: np.ndarray, rates: np.ndarray, motors: np.ndarray,
-                             ppos: np.ndarray | None, pvel: np.ndarray | None,
-                             wind: np.ndarray) -> None:
+    def _finish_kernel_ticks(self, ticks: int, wind: np.ndarray,
+                             source: Callable[[float], State]) -> None:
         self._tick += ticks
         self._wind = wind
-        self._state = state_from_arrays(self._tick * self.dt, pos, vel, euler, rates, motors,
-                                        ppos, pvel)
+        self._state = source  # built by the state property when first read
 
     def _raise_tick_begin(self, rc: int, wind: np.ndarray, st: State) -> None:
         """Raise the error of ``mujoco_tick_begin``'s code ``rc`` (not RC_OK) for the tick that
