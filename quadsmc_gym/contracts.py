@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Observation", "Reference", "State", "state_from_arrays"]
+__all__ = ["Observation", "Reference", "State", "reference_from_arrays", "state_from_arrays"]
 
 
 @dataclass(frozen=True)
@@ -104,6 +104,16 @@ class Reference:
     @property
     def n(self) -> int:
         return self.pos.shape[0]
+
+
+def reference_from_arrays(t: float, pos: np.ndarray, vel: np.ndarray, acc: np.ndarray,
+                          yaw: np.ndarray, yaw_rate: np.ndarray, yaw_acc: np.ndarray) -> Reference:
+    """``Reference(t, pos, ...)`` for per-tick paths, built as :func:`state_from_arrays` builds
+    a State (the arrays taken as they are)."""
+    r = _new_object(Reference)
+    r.__dict__.update(t=t, pos=pos, vel=vel, acc=acc, yaw=yaw, yaw_rate=yaw_rate,
+                      yaw_acc=yaw_acc)
+    return r
 
 
 @dataclass(frozen=True)

@@ -49,7 +49,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quadsmc_gym.contracts import Reference
+from quadsmc_gym.contracts import Reference, reference_from_arrays
 from quadsmc_gym.vehicle import S500, VehicleParams
 
 __all__ = [
@@ -693,8 +693,8 @@ def reference_from_rows(t: float, rows: np.ndarray) -> Reference:
     """The :class:`~quadsmc_gym.contracts.Reference` of reference rows (N, 12)
     (:data:`REF_COLUMNS`): views of ``rows`` for one vehicle, contiguous copies for several."""
     if rows.shape[0] == 1:
-        return Reference(t, rows[:, 0:3], rows[:, 3:6], rows[:, 6:9], rows[:, 9], rows[:, 10],
-                         rows[:, 11])
+        return reference_from_arrays(t, rows[:, 0:3], rows[:, 3:6], rows[:, 6:9], rows[:, 9],
+                                     rows[:, 10], rows[:, 11])
     c = np.ascontiguousarray
     return Reference(t, c(rows[:, 0:3]), c(rows[:, 3:6]), c(rows[:, 6:9]), c(rows[:, 9]),
                      c(rows[:, 10]), c(rows[:, 11]))
