@@ -42,6 +42,19 @@ def test_check_env_gain_tuning_without_warnings():
     assert [str(w.message) for w in caught] == []
 
 
+def test_every_id_spells_the_plant_backend_and_refuses_the_rest():
+    """One spelling across the ids (issue 16): ``backend`` picks the plant of the flight envs
+    and of the gain-tuning env; ``plant`` and unknown names are refused with the allowed list."""
+    tune = gym.make("quadsmc_gym/S500GainTuning-v0", backend="mujoco", hold_s=1.0,
+                    tests=("x",))
+    assert tune.unwrapped.objective.plant == "mujoco"
+    for env_id in ("quadsmc_gym/S500GainTuning-v0", "quadsmc_gym/S500Hover-v0"):
+        with pytest.raises(ValueError, match=r"unknown argument.*'plant'.*allowed: .*backend"):
+            gym.make(env_id, plant="mujoco")
+        with pytest.raises(ValueError, match=r"unknown argument.*'bogus'"):
+            gym.make(env_id, bogus=1)
+
+
 def test_sb3_check_env_on_flat_wrapper():
     sb3_checker = pytest.importorskip("stable_baselines3.common.env_checker")
     env = SymmetricAction(FlatObservation(gym.make("quadsmc_gym/S500Hover-v0",

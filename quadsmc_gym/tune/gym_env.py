@@ -10,6 +10,8 @@ which stable-baselines3 agents search gains.
 
 from __future__ import annotations
 
+import dataclasses
+
 from typing import Any
 
 import gymnasium as gym
@@ -51,9 +53,17 @@ class GainTuningEnv(gym.Env):
     sub-scores, ``crashed``, the free vector ``x``.
 
     ## Arguments
-    ``controller`` (``"smc"``/``"pid"``), ``plant`` (``"analytic"``/``"mujoco"``),
-    ``scenario``, ``objective`` (a prebuilt StepObjective overrides the rest), and the
-    StepObjective keywords (``tests``, ``pre_s``, ``hold_s``, ``seed``).
+
+    | argument | default | meaning |
+    |---|---|---|
+    | controller | ``"smc"`` | ``smc`` or ``pid`` |
+    | backend | ``"analytic"`` | ``analytic`` (eq. 1) or ``mujoco``, as in every env id |
+    | scenario | ``"nominal"`` | a registered name or a ``Scenario`` |
+    | objective | ``None`` | a prebuilt StepObjective (then no other argument is allowed) |
+    | tests, pre_s, hold_s, seed, ... | | the other :class:`~quadsmc_gym.tune.objective.StepObjective` fields |
+
+    An unknown argument, or ``plant`` (the objective's name for ``backend``), is refused with
+    the allowed list.
 
     ## Version history
     * v0: initial release.
@@ -61,11 +71,22 @@ class GainTuningEnv(gym.Env):
 
     metadata: dict[str, Any] = {"render_modes": []}  # noqa: RUF012
 
-    def __init__(self, controller: str = "smc", plant: str = "analytic",
+    def __init__(self, controller: str = "smc", backend: str = "analytic",
                  scenario: Any = "nominal", objective: StepObjective | None = None,
                  **objective_kwargs: Any) -> None:
         super().__init__()
-        self.objective = objective or StepObjective(controller=controller, plant=plant,
+        allowed = sorted({"controller", "backend", "scenario", "objective"}
+                         | {f.name for f in dataclasses.fields(StepObjective)
+                            if f.init and f.name not in ("plant", "controller", "scenario")})
+        unknown = sorted(set(objective_kwargs) - set(allowed))
+        if unknown:
+            hint = " (the plant is chosen with backend=)" if "plant" in unknown else ""
+            raise ValueError(f"unknown argument(s) {unknown}{hint}; allowed: "
+                             f"{', '.join(allowed)}")
+        if objective is not None and objective_kwargs:
+            raise ValueError("objective= takes a prebuilt StepObjective: pass no other "
+                             f"objective argument, got {sorted(objective_kwargs)}")
+        self.objective = objective or StepObjective(controller=controller, plant=backend,
                                                     scenario=scenario, **objective_kwargs)
         self.lo, self.hi = self.objective.bounds()
         d = self.objective.dimension
