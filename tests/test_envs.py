@@ -288,3 +288,36 @@ print(len(errors), errors[0] if errors else "")
     count, _, message = out.stdout.strip().partition(" ")
     assert int(count) >= 1, out.stdout
     assert "another thread" in message
+
+
+def test_policy_controller_flies_a_policy_on_what_its_wrapped_env_showed_it():
+    """A policy trained on FlatObservation + SymmetricAction, flown by rollout through
+    policy_controller, sees the wrapped env's observations and gives the same flight as stepping
+    the wrapped env with it (bit for bit, analytic backend, 60 ticks)."""
+    from quadsmc_gym.envs import FlatObservation, SymmetricAction, policy_controller
+
+    w = np.linspace(-0.02, 0.02, 28 * 4).reshape(28, 4)
+
+    def policy(x):  # a fixed linear policy around the hover throttle, in [-1, 1]
+        return np.clip(np.asarray(x, dtype=float) @ w - 0.336, -1.0, 1.0)
+
+    def wrapped():
+        return SymmetricAction(FlatObservation(gym.make("quadsmc_gym/S500Hover-v0",
+                                                        backend="analytic")))
+
+    env = wrapped()
+    obs, _ = env.reset(seed=4)
+    seen, applied = [], []
+    for _ in range(60):
+        seen.append(obs)
+        obs, _, term, trunc, info = env.step(policy(obs[None])[0])
+        applied.append(info["motors_commanded"])
+        assert not (term or trunc)
+    shown = []
+    log = quadsmc_gym.rollout(wrapped(), policy_controller(
+        lambda x: (shown.append(x.copy()), policy(x))[1], wrapped()), seed=4, max_steps=60)
+    np.testing.assert_array_equal(np.concatenate(shown), np.asarray(seen, dtype=float))
+    np.testing.assert_array_equal(log.motors[1:], np.asarray(applied))  # commanded, per tick
+    with pytest.raises(ValueError, match="action_type='motors'"):
+        policy_controller(policy, gym.make("quadsmc_gym/S500Hover-v0", backend="analytic",
+                                           action_type="pwm"))

@@ -372,10 +372,17 @@ class PolicyController:
         action_scale: ``"unit"`` (the policy outputs motors in [0, 1]) or ``"symmetric"`` (in
             [-1, 1], mapped to [0, 1] as SB3 policies with a Box(-1, 1) space do).
         vehicle: for the idle factor of bad rows.
+        action_map: policy actions (N, A) -> motor factors (N, 4), applied before
+            ``action_scale`` (e.g. an env's action wrappers); None: the identity.
+
+    A policy trained on a wrapped env (e.g. ``FlatObservation``, ``SymmetricAction``) is built
+    with :func:`quadsmc_gym.envs.policy_controller`, which derives ``features`` and
+    ``action_map`` from the env's wrappers.
     """
 
     def __init__(self, policy: Any, features: Callable[[ObsArrays], np.ndarray] | None = None,
-                 action_scale: str = "unit", vehicle: VehicleParams = S500) -> None:
+                 action_scale: str = "unit", vehicle: VehicleParams = S500,
+                 action_map: Callable[[np.ndarray], np.ndarray] | None = None) -> None:
         if not (callable(policy) or hasattr(policy, "predict")):
             raise ValueError("policy must be callable or have a predict() method")
         if action_scale not in ("unit", "symmetric"):
@@ -384,6 +391,7 @@ class PolicyController:
         self.features = features or self.default_features
         self.action_scale = action_scale
         self.vehicle = vehicle
+        self.action_map = action_map
         self.n: int | None = None
         self._status: dict[str, np.ndarray] = {}
 
@@ -409,6 +417,8 @@ class PolicyController:
             act = out[0] if isinstance(out, tuple) else out
         else:
             act = self.policy(x)
+        if self.action_map is not None:
+            act = self.action_map(np.asarray(act, dtype=float).reshape(o.n, -1))
         a = np.asarray(act, dtype=float).reshape(o.n, -1) if np.size(act) == 4 * o.n \
             else np.asarray(act, dtype=float)
         if a.shape != (o.n, 4):

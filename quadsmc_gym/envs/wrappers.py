@@ -1,4 +1,5 @@
-"""Wrappers for agents that want flat vectors and symmetric actions (stable-baselines3)."""
+"""Wrappers for agents that want flat vectors and symmetric actions (stable-baselines3), and
+:func:`policy_controller`, which flies a policy trained on a wrapped env as a controller."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-__all__ = ["FlatObservation", "SymmetricAction"]
+__all__ = ["FlatObservation", "SymmetricAction", "policy_controller"]
 
 _KEYS = ("state", "reference", "motors")
 
@@ -65,3 +66,60 @@ class SymmetricAction(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
     def action(self, action: Any) -> np.ndarray:
         a = np.asarray(action, dtype=float)
         return self._low + (a + 1.0) * 0.5 * (self._high - self._low)
+
+
+def policy_controller(policy: Any, env: gym.Env) -> Any:
+    """A :class:`~quadsmc_gym.control.PolicyController` that shows ``policy`` what ``env`` shows
+    an agent and sends its actions back through ``env``'s action wrappers.
+
+    ``env`` is the env the policy was trained on: an ``S500FlightEnv`` (from ``gym.make``)
+    inside any chain of Gymnasium ``ObservationWrapper`` and ``ActionWrapper`` (e.g.
+    :class:`FlatObservation`, :class:`SymmetricAction`, or the user's own). Each tick the
+    controller's :class:`~quadsmc_gym.contracts.Observation` becomes the env's Dict observation
+    (the task's clipped ``state``, ``reference``, ``motors``), then passes each observation
+    wrapper's ``observation()`` from the innermost out; the policy's action passes each action
+    wrapper's ``action()`` from the outermost in, giving motor factors in [0, 1]. So the
+    policy flies :func:`quadsmc_gym.rollout` and ``quadsmc compare`` with the inputs it was
+    trained on. Other wrapper kinds (reward, time limit, order) do not change what the policy
+    sees and are passed over. ``policy``: a callable or an SB3-like model with ``predict``.
+    """
+    from quadsmc_gym.contracts import state_from_arrays
+    from quadsmc_gym.control.base import PolicyController
+
+    chain: list[gym.Env] = []
+    e = env
+    while isinstance(e, gym.Wrapper):
+        chain.append(e)
+        e = e.env
+    base = e
+    task = getattr(base, "task_rules", None)
+    if task is None or getattr(base, "action_type", None) != "motors":
+        raise ValueError(f"policy_controller needs an S500FlightEnv with action_type='motors' "
+                         f"at the bottom of the wrappers, got {type(base).__name__}")
+    obs_wrappers = [w for w in reversed(chain) if isinstance(w, gym.ObservationWrapper)]
+    act_wrappers = [w for w in chain if isinstance(w, gym.ActionWrapper)]
+
+    def features(o: Any) -> np.ndarray:
+        est = state_from_arrays(o.t, o.pos, o.vel, o.euler, o.rates, o.motors)
+        rows = np.column_stack([o.ref_pos, o.ref_vel, o.ref_acc, o.ref_yaw, o.ref_yaw_rate,
+                                o.ref_yaw_acc])
+        state, ref, motors = task.observation(est, rows)
+        out = []
+        for i in range(o.n):
+            x: Any = {"state": state[i], "reference": ref[i], "motors": motors[i]}
+            for w in obs_wrappers:
+                x = w.observation(x)
+            out.append(np.asarray(x, dtype=float).reshape(-1))
+        return np.stack(out)
+
+    def action_map(a: np.ndarray) -> np.ndarray:
+        rows = []
+        for i in range(a.shape[0]):
+            x = a[i]
+            for w in act_wrappers:
+                x = w.action(x)
+            rows.append(np.asarray(x, dtype=float).reshape(4))
+        return np.stack(rows)
+
+    return PolicyController(policy, features=features, action_map=action_map,
+                            vehicle=base.vehicle)

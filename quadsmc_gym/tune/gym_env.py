@@ -11,7 +11,6 @@ which stable-baselines3 agents search gains.
 from __future__ import annotations
 
 import dataclasses
-
 from typing import Any
 
 import gymnasium as gym
@@ -60,7 +59,7 @@ class GainTuningEnv(gym.Env):
     | backend | ``"analytic"`` | ``analytic`` (eq. 1) or ``mujoco``, as in every env id |
     | scenario | ``"nominal"`` | a registered name or a ``Scenario`` |
     | objective | ``None`` | a prebuilt StepObjective (then no other argument is allowed) |
-    | tests, pre_s, hold_s, seed, ... | | the other :class:`~quadsmc_gym.tune.objective.StepObjective` fields |
+    | tests, pre_s, hold_s, seed, ... | | the other ``StepObjective`` fields |
 
     An unknown argument, or ``plant`` (the objective's name for ``backend``), is refused with
     the allowed list.

@@ -1,0 +1,110 @@
+"""Compile every per-tick kernel once, ahead of the first flight, with a progress bar.
+
+The package's per-tick code is compiled by numba (:mod:`quadsmc_gym.jit`) on first use and kept
+in numba's cache, so only the first flight after an install pays for it: about a minute on two
+cores, two to three minutes on a loaded machine. :func:`warmup` flies every combination the
+package's commands use for a few ticks (both backends; the SMC and the PID; still room air and
+the fan with the payload; the single env, :func:`~quadsmc_gym.rollout`, the vector env and the
+tuning flights), so that the compilation happens in one announced step. ``quadsmc warmup``
+runs it; the README's install line ends with it. Once everything is cached it takes a few
+seconds (building the MuJoCo scenes), and :func:`is_warm` tells a command whether the step was
+done for this installation (a marker written next to numba's cache).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numba
+import numpy as np
+
+from quadsmc_gym._version import __version__
+
+__all__ = ["is_warm", "warmup", "warmup_steps"]
+
+_BACKENDS = ("mujoco", "analytic")
+_SCENARIOS = ("nominal", "wind_weight")  # room turbulence; + fan jet and payload on a string
+
+
+def _marker() -> Path:
+    """The marker file of a finished warm-up for this package and numba version: next to the
+    package's numba cache (``NUMBA_CACHE_DIR`` when set, else the package's ``__pycache__``,
+    else ``~/.cache/quadsmc_gym``)."""
+    name = f"quadsmc_gym-{__version__}-numba-{numba.__version__}.warm"
+    env = os.environ.get("NUMBA_CACHE_DIR")
+    if env:
+        return Path(env) / name
+    pkg = Path(__file__).resolve().parent / "__pycache__"
+    if os.access(pkg if pkg.exists() else pkg.parent, os.W_OK):
+        return pkg / name
+    return Path.home() / ".cache" / "quadsmc_gym" / name
+
+
+def is_warm() -> bool:
+    """True when :func:`warmup` has completed for this installation (numba's cache may still
+    have been cleared since; then the first flight compiles again)."""
+    return _marker().exists()
+
+
+def warmup_steps(backends: tuple[str, ...] = _BACKENDS) -> list[tuple[str, Callable[[], None]]]:
+    """The warm-up as (label, action) pairs, one per backend x scenario x controller (each
+    action flies the single env, ``rollout``, the vector env and a tuning flight a few ticks)."""
+    import gymnasium as gym
+
+    from quadsmc_gym import rollout
+    from quadsmc_gym.control import PIDController, SMCController
+    from quadsmc_gym.trajectories import step_test
+    from quadsmc_gym.tune.batchflight import fly_batch
+
+    def fly(backend: str, scenario: str, controller: type) -> None:
+        env = gym.make("quadsmc_gym/S500Hover-v0", backend=backend, scenario=scenario)
+        rollout(env, controller(), seed=0, max_steps=3)
+        ctrl = controller()
+        env.reset(seed=0)
+        ctrl.reset(1)
+        for _ in range(2):
+            env.step(ctrl.act(env.unwrapped.controller_observation))
+        env.close()
+        vec = gym.make_vec("quadsmc_gym/S500Hover-v0", num_envs=2, backend=backend,
+                           scenario=scenario, vectorization_mode="vector_entry_point")
+        vec.reset(seed=0)
+        vec.step(np.full((2, 4), 0.5))
+        vec.close()
+        name = "smc" if controller is SMCController else "pid"
+        fly_batch(ctrl.gains, [step_test("z", hold_s=0.02)], controller=name, plant=backend,
+                  scenario=scenario, seed=0, duration=0.02)
+
+    return [(f"{b}, {s}, {c.__name__[:-len('Controller')]}",
+             lambda b=b, s=s, c=c: fly(b, s, c))
+            for b in backends for s in _SCENARIOS for c in (SMCController, PIDController)]
+
+
+def warmup(progress: bool = True, backends: tuple[str, ...] = _BACKENDS) -> float:
+    """Compile (or load from numba's cache) every kernel the commands use; returns the seconds
+    it took. ``progress``: a tqdm bar with an ETA (on stderr)."""
+    steps = warmup_steps(backends)
+    t0 = time.perf_counter()
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(steps), desc="compiling the flight kernels (once per install)",
+                   unit="combination")
+    try:
+        for label, action in steps:
+            if bar is not None:
+                bar.set_postfix_str(label)
+            action()
+            if bar is not None:
+                bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+    if set(backends) == set(_BACKENDS):
+        marker = _marker()
+        marker.parent.mkdir(parents=True, exist_ok=True)
+        marker.write_text(f"{time.perf_counter() - t0:.1f} s\n")
+    return time.perf_counter() - t0
