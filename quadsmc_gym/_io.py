@@ -9,7 +9,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-__all__ = ["atomic_write"]
+__all__ = ["atomic_write", "check_writable_dir"]
 
 
 @contextlib.contextmanager
@@ -32,3 +32,21 @@ def atomic_write(path: str | os.PathLike, mode: str = "w") -> Iterator[Any]:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+
+
+def check_writable_dir(path: str | os.PathLike) -> Path:
+    """Make sure results can be written into directory ``path`` before any work starts: create
+    it (and its parents), write and remove a temporary file there. Raises OSError naming the
+    directory if that fails (a file in the way, no permission, a read-only disk)."""
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path, prefix=".write-test.", suffix=".tmp")
+        try:
+            with os.fdopen(fd, "w") as fh:
+                fh.write("ok\n")
+        finally:
+            os.unlink(tmp)
+    except OSError as exc:
+        raise OSError(f"cannot write into {str(path)!r}: {exc.strerror or exc}") from exc
+    return path

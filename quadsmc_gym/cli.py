@@ -12,7 +12,15 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from quadsmc_gym.jobs.cli import error as _error
+from quadsmc_gym.validation import arg_type, finite_float, positive_int
+
 __all__ = ["main"]
+
+_POSITIVE = arg_type(float, finite_float, low=0.0, low_open=True)  # a finite number > 0
+_NONNEG = arg_type(float, finite_float, low=0.0)                   # a finite number >= 0
+_COUNT = arg_type(int, positive_int)                               # an integer >= 1
+_SEED = arg_type(int, positive_int, minimum=0)                     # an integer >= 0
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
@@ -27,8 +35,6 @@ def _cmd_hover(args: argparse.Namespace) -> int:
     """Open-loop hover at the hover throttle: the plant's equilibrium check."""
     from quadsmc_gym.vehicle import S500
 
-    if args.seconds <= 0:
-        raise SystemExit(f"--seconds must be > 0, got {args.seconds}")
     if args.backend == "mujoco":
         from quadsmc_gym.plant.mujoco_plant import MujocoPlant as PlantCls
     else:
@@ -36,7 +42,10 @@ def _cmd_hover(args: argparse.Namespace) -> int:
     plant = PlantCls(n=1)
     u = np.full((1, 4), S500.hover_throttle)
     start = np.array([[0.0, 0.0, -args.altitude]])
-    state = plant.reset(seed=args.seed, pos=start, motors=u)
+    try:
+        state = plant.reset(seed=args.seed, pos=start, motors=u)
+    except ValueError as exc:
+        return _error(f"--altitude {args.altitude}: {exc}")
     ticks = round(args.seconds / plant.dt)
     for _ in range(ticks):
         state = plant.step(u)
@@ -68,18 +77,18 @@ def _cmd_render(args: argparse.Namespace) -> int:
     from quadsmc_gym.trajectories import TRAJECTORY_NAMES
 
     if args.task not in TRAJECTORY_NAMES:
-        raise SystemExit(f"unknown task {args.task!r}; allowed: {', '.join(TRAJECTORY_NAMES)}")
+        return _error(f"--task {args.task!r}; allowed: {', '.join(TRAJECTORY_NAMES)}")
     env_id = {"hover": "S500Hover-v0", "rectangle": "S500Rectangle-v0",
               "figure8": "S500Figure8-v0", "step": "S500Step-v0"}[args.task]
-    env = gym.make(f"quadsmc_gym/{env_id}", scenario=args.scenario, backend=args.backend,
-                   render_mode="rgb_array", render_size=(args.height, args.width))
-    base = env.unwrapped
     from quadsmc_gym.control.factory import make_controller
 
     try:
+        env = gym.make(f"quadsmc_gym/{env_id}", scenario=args.scenario, backend=args.backend,
+                       render_mode="rgb_array", render_size=(args.height, args.width))
         ctrl = make_controller(args.controller)
     except ValueError as exc:
-        raise SystemExit(str(exc)) from exc
+        return _error(str(exc))
+    base = env.unwrapped
     env.reset(seed=args.seed)
     ctrl.reset(1)
     every = max(1, round(base.control_hz / args.fps))
@@ -132,8 +141,6 @@ def _settings(args: argparse.Namespace):
     from quadsmc_gym.paper.runner import PaperSettings
 
     seeds = args.seeds if args.seeds is not None else (2 if args.quick else args.full_seeds)
-    if seeds < 1:
-        raise SystemExit(f"--seeds must be >= 1, got {seeds}")
     return PaperSettings(quick=args.quick, backend=args.backend, seeds=seeds,
                          base_seed=args.seed, workers=args.workers,
                          gains=getattr(args, "gains", "pso_paper"))
@@ -148,7 +155,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         res = compare(args.trajectory, scenarios, controllers, _settings(args), args.out,
                       progress=_progress_bar("compare"))
     except ValueError as exc:
-        raise SystemExit(str(exc)) from None
+        return _error(str(exc))
     print(f"RMS error, {args.trajectory} ({args.backend}, {args.seeds} seed(s), mean ± std):")
     print(res["table"])
     print(f"wrote {args.out}/{args.trajectory}.csv, {args.trajectory}_summary.json and logs/")
@@ -159,8 +166,11 @@ def _cmd_paper(args: argparse.Namespace) -> int:
     from quadsmc_gym.paper.run import run_paper
 
     cmd = "quadsmc " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("quadsmc") else None
-    path = run_paper(args.out, _settings(args), progress=_progress_bar("paper"),
-                     command=cmd or f"quadsmc paper{' --quick' if args.quick else ''}")
+    try:
+        path = run_paper(args.out, _settings(args), progress=_progress_bar("paper"),
+                         command=cmd or f"quadsmc paper{' --quick' if args.quick else ''}")
+    except ValueError as exc:
+        return _error(str(exc))
     print(f"wrote {path}")
     text = path.read_text()
     claims = text.split("## Claims", 1)[1].split("## Tables", 1)[0].strip()
@@ -170,13 +180,13 @@ def _cmd_paper(args: argparse.Namespace) -> int:
 
 def _add_run_options(p: argparse.ArgumentParser, seeds: int, quick_help: str) -> None:
     p.add_argument("--quick", action="store_true", help=quick_help)
-    p.add_argument("--seeds", type=int, default=None,
+    p.add_argument("--seeds", type=_COUNT, default=None,
                    help=f"seeds per cell (default {seeds}; 2 with --quick)")
     p.set_defaults(full_seeds=seeds)
-    p.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
+    p.add_argument("--seed", type=_SEED, default=0, help="first seed (default 0)")
     p.add_argument("--backend", choices=("mujoco", "analytic"), default="mujoco")
-    p.add_argument("--workers", type=int, default=None,
-                   help="processes (default: all CPUs)")
+    p.add_argument("--workers", type=_COUNT, default=None,
+                   help="processes, >= 1 (default: omit it for all CPUs)")
     from quadsmc_gym.control import GAIN_SETS
 
     p.add_argument("--gains", choices=tuple(GAIN_SETS), default="pso_paper",
@@ -199,23 +209,26 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("hover", help="open-loop hover at the hover throttle; prints the drift")
     p.add_argument("--backend", choices=("mujoco", "analytic"), default="mujoco")
-    p.add_argument("--seconds", type=float, default=10.0, help="flight time, s (default 10)")
-    p.add_argument("--altitude", type=float, default=1.0, help="start altitude, m (default 1)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seconds", type=_POSITIVE, default=10.0,
+                   help="flight time, s (default 10)")
+    p.add_argument("--altitude", type=_POSITIVE, default=1.0,
+                   help="start altitude, m (default 1; inside the chamber)")
+    p.add_argument("--seed", type=_SEED, default=0)
     p.add_argument("--json", action="store_true", help="also print the result as JSON")
     p.set_defaults(func=_cmd_hover)
 
     p = sub.add_parser("render", help="fly a trajectory and write a PNG frame and an mp4")
-    p.add_argument("--task", default="figure8", help="hover, rectangle, figure8, step")
+    p.add_argument("--task", default="figure8", choices=("hover", "rectangle", "figure8", "step"))
     p.add_argument("--scenario", default="weight_offset")
     p.add_argument("--controller", default="smc", choices=("smc", "pid"))
     p.add_argument("--backend", default="mujoco", choices=("mujoco", "analytic"))
-    p.add_argument("--seconds", type=float, default=None, help="flight time (default: all)")
-    p.add_argument("--fps", type=float, default=25.0)
-    p.add_argument("--png-time", type=float, default=20.0, help="time of the PNG frame, s")
-    p.add_argument("--width", type=int, default=640)
-    p.add_argument("--height", type=int, default=480)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seconds", type=_POSITIVE, default=None,
+                   help="flight time, s (default: all)")
+    p.add_argument("--fps", type=_POSITIVE, default=25.0, help="video frames per second")
+    p.add_argument("--png-time", type=_NONNEG, default=20.0, help="time of the PNG frame, s")
+    p.add_argument("--width", type=_COUNT, default=640, help="pixels")
+    p.add_argument("--height", type=_COUNT, default=480, help="pixels")
+    p.add_argument("--seed", type=_SEED, default=0)
     p.add_argument("--out", default="runs/render")
     p.set_defaults(func=_cmd_render)
 

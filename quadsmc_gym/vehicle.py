@@ -23,6 +23,8 @@ from functools import cached_property
 
 import numpy as np
 
+from quadsmc_gym.validation import finite_float
+
 __all__ = ["S500", "VehicleParams"]
 
 
@@ -99,9 +101,7 @@ class VehicleParams:
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            if not math.isfinite(value):
-                raise ValueError(f"VehicleParams.{f.name} = {value!r} must be finite")
+            finite_float(f"VehicleParams.{f.name}", getattr(self, f.name))
         for name in ("m", "g", "l", "Jx", "Jy", "Jz", "Tmax", "Qmax", "motor_tau",
                      "pwm_rate_hz", "control_hz"):
             if getattr(self, name) <= 0.0:

@@ -25,6 +25,7 @@ import numpy as np
 
 from quadsmc_gym.contracts import Observation, Reference, State
 from quadsmc_gym.jit import inline, njit
+from quadsmc_gym.validation import positive_int
 from quadsmc_gym.vehicle import S500, VehicleParams
 
 __all__ = [
@@ -396,7 +397,7 @@ class PolicyController:
                               axis=1)
 
     def reset(self, n: int = 1) -> None:
-        self.n = int(n)
+        self.n = positive_int("n", n)
         self._status = {}
 
     def act(self, obs: Observation) -> np.ndarray:

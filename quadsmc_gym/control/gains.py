@@ -47,6 +47,7 @@ from typing import Any, ClassVar, TypeVar
 import numpy as np
 
 from quadsmc_gym._io import atomic_write
+from quadsmc_gym.validation import ArgumentTypeError, finite_float, finite_vector
 from quadsmc_gym.vehicle import S500, VehicleParams
 
 __all__ = ["FORMAT_VERSION", "GainSet", "PIDGains", "SMCGains", "gain"]
@@ -83,6 +84,22 @@ def gain(default: float | Sequence[float], lo: float, hi: float, unit: str, doc:
     return field(default_factory=lambda: arr.copy(), metadata=meta)
 
 
+def _vehicle_from_dict(block: Any) -> VehicleParams:
+    """The ``vehicle`` block of a gain file as VehicleParams (ValueError naming what is wrong:
+    not an object, unknown or missing fields, a bad value)."""
+    known = [f.name for f in dataclasses.fields(VehicleParams)]
+    if not isinstance(block, Mapping):
+        raise ValueError(f"vehicle block {block!r} is not an object of VehicleParams fields")
+    unknown = sorted(set(block) - set(known))
+    if unknown:
+        raise ValueError(f"vehicle block has unknown field(s) {unknown}; allowed: "
+                         f"{', '.join(known)}")
+    try:
+        return VehicleParams(**block)
+    except ValueError as exc:  # ArgumentTypeError (a wrong type) included
+        raise ValueError(f"vehicle block refused: {exc}") from exc
+
+
 def _readonly(a: np.ndarray) -> np.ndarray:
     a = np.array(a, dtype=float)
     a.setflags(write=False)
@@ -103,10 +120,14 @@ class GainSet:
             shape = f.metadata["shape"]
             raw = getattr(self, f.name)
             try:
+                kind = np.asarray(raw).dtype.kind
                 arr = np.array(raw, dtype=float)
-            except (TypeError, ValueError) as exc:
-                raise ValueError(
-                    f"{type(self).__name__}.{f.name} = {raw!r} is not numeric") from exc
+            except (TypeError, ValueError):
+                kind = "O"
+            if kind not in "iuf":  # strings, bools, None, objects: refused, not converted
+                raise ArgumentTypeError(
+                    f"{type(self).__name__}.{f.name} = {raw!r} is not numeric; allowed: finite "
+                    f"numbers of shape {shape} or (B, *{shape})")
             if arr.shape == shape:
                 pass
             elif arr.ndim == len(shape) + 1 and arr.shape[1:] == shape:
@@ -332,7 +353,7 @@ class GainSet:
         kwargs: dict[str, Any] = {k: np.asarray(v, dtype=float) for k, v in gains.items()}
         names = {f.name for f in dataclasses.fields(cls)}
         if "vehicle" in d and "vehicle" in names:
-            kwargs["vehicle"] = VehicleParams(**d["vehicle"])
+            kwargs["vehicle"] = _vehicle_from_dict(d["vehicle"])
         out = cls(**kwargs)
         dep = cls.dependent_equalities()
         for k, v in dict(d.get("dependent", {})).items():
@@ -456,7 +477,8 @@ class SMCGains(GainSet):
 
     def _check_extra(self) -> None:
         if not isinstance(self.vehicle, VehicleParams):
-            raise ValueError(f"SMCGains.vehicle must be a VehicleParams, got {self.vehicle!r}")
+            raise ArgumentTypeError(f"SMCGains.vehicle must be a VehicleParams, got "
+                                    f"{self.vehicle!r}")
 
 
 # ====================================================================== PID
@@ -572,3 +594,31 @@ class PIDGains(GainSet):
         (math.radians(220.0), math.radians(220.0), math.radians(200.0)), "rad/s",
         "MC_ROLLRATE_MAX, MC_PITCHRATE_MAX, MC_YAWRATE_MAX")
     vehicle: VehicleParams = field(default=S500, metadata={"gain": False})
+
+    _SETTING_RANGES: ClassVar[dict[str, tuple[float, float | None, bool]]] = {
+        # name -> (low, high, low excluded): PX4's documented ranges, 0 excluded where the
+        # controller divides by the setting or a zero limit would stop the vehicle
+        "yaw_weight": (0.0, 1.0, True),
+        "rate_int_lim": (0.0, None, False),
+        "vel_int_lim": (0.0, None, False),
+        "vel_max": (0.0, None, True),
+        "rate_max": (0.0, None, True),
+    }
+
+    def _check_extra(self) -> None:
+        """The fixed settings: ``yaw_weight`` in (0, 1] (PX4's MC_YAW_WEIGHT; the yaw gain is
+        divided by it), ``rate_int_lim`` and ``vel_int_lim`` three finite numbers >= 0,
+        ``vel_max`` and ``rate_max`` three finite numbers > 0 (ValueError or TypeError naming
+        the field)."""
+        if not isinstance(self.vehicle, VehicleParams):
+            raise ArgumentTypeError(f"PIDGains.vehicle must be a VehicleParams, got "
+                                    f"{self.vehicle!r}")
+        for name, (low, high, low_open) in self._SETTING_RANGES.items():
+            raw = getattr(self, name)
+            label = f"PIDGains.{name}"
+            if name == "yaw_weight":
+                object.__setattr__(self, name, finite_float(label, raw, low, high,
+                                                            low_open=low_open))
+                continue
+            vec = finite_vector(label, raw, (3,), low=low, low_open=low_open)
+            object.__setattr__(self, name, tuple(float(v) for v in vec))

@@ -58,6 +58,7 @@ from quadsmc_gym.control.mixer import (
 )
 from quadsmc_gym.control.smc import GATE_H0, _Status
 from quadsmc_gym.jit import Kernel, inline, njit
+from quadsmc_gym.validation import positive_int
 from quadsmc_gym.vehicle import S500, VehicleParams
 
 __all__ = ["D_CUTOFF_HZ", "PID_CONST", "PID_GAINS", "PID_STATE", "PID_STATUS", "THR_MIN",
@@ -430,9 +431,7 @@ class PIDController:
 
     def reset(self, n: int = 1) -> None:
         """Forget integrators, filters and saturation history; prepare for n vehicles."""
-        n = int(n)
-        if n < 1:
-            raise ValueError(f"n = {n} must be >= 1")
+        n = positive_int("n", n)
         self.n = n
         g = self.gains.broadcast(n)
         r = as_records(np.zeros(n, dtype=PID_GAINS))

@@ -103,6 +103,7 @@ from quadsmc_gym.control.observer import (
     observer_update_vehicle,
 )
 from quadsmc_gym.jit import Kernel, inline, njit
+from quadsmc_gym.validation import positive_int
 from quadsmc_gym.vehicle import S500, VehicleParams
 
 __all__ = [
@@ -512,9 +513,7 @@ class SMCController:
     # ------------------------------------------------------------------ protocol
     def reset(self, n: int = 1) -> None:
         """Forget all state (filters, observer, status) and prepare for n vehicles."""
-        n = int(n)
-        if n < 1:
-            raise ValueError(f"n = {n} must be >= 1")
+        n = positive_int("n", n)
         g = self.gains.broadcast(n)
         self.n = n
         self._filter.reset(n)

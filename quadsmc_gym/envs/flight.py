@@ -46,13 +46,23 @@ from quadsmc_gym.trajectories import (
     make_trajectory,
     reference_from_rows,
 )
+from quadsmc_gym.validation import (
+    bool_flag,
+    check_options,
+    choice,
+    finite_float,
+    finite_vector,
+    positive_int,
+)
 from quadsmc_gym.vehicle import S500, VehicleParams
+from quadsmc_gym.world.chamber import CHAMBER
 from quadsmc_gym.world.randomization import DomainRandomization
 from quadsmc_gym.world.scenarios import Scenario, get_scenario
 from quadsmc_gym.world.sensors import SensorConfig, SensorModel
 
-__all__ = ["ACTION_TYPES", "BACKENDS", "FlightSetup", "S500FlightEnv", "commands_from_actions",
-           "flight_setup", "observation_from_dict", "start_pose"]
+__all__ = ["ACTION_TYPES", "BACKENDS", "RESET_OPTIONS", "FlightSetup", "S500FlightEnv",
+           "check_start_positions", "commands_from_actions", "flight_setup",
+           "observation_from_dict", "start_pose"]
 
 ACTION_TYPES = ("motors", "pwm")
 _INVALID = REASONS.index("invalid_action")
@@ -131,27 +141,24 @@ def flight_setup(task: str = "hover", scenario: str | Scenario = "nominal",
                  render_modes: tuple[str, ...] = ("rgb_array", "human")) -> FlightSetup:
     """Validate a flight env's arguments (see :class:`S500FlightEnv`) and derive its setup;
     bad values raise ValueError naming the allowed ones."""
-    if task not in TRAJECTORY_NAMES:
-        raise ValueError(f"unknown task {task!r}; allowed: {', '.join(TRAJECTORY_NAMES)}")
-    if backend not in BACKENDS:
-        raise ValueError(f"unknown backend {backend!r}; allowed: {', '.join(BACKENDS)}")
-    if render_mode is not None and render_mode not in render_modes:
-        raise ValueError(f"unknown render_mode {render_mode!r}; allowed: None, "
-                         f"{', '.join(render_modes)}")
-    if action_type not in ACTION_TYPES:
-        raise ValueError(f"unknown action_type {action_type!r}; allowed: "
-                         f"{', '.join(ACTION_TYPES)}")
-    if not (math.isfinite(control_hz) and control_hz > 0):
-        raise ValueError(f"control_hz = {control_hz!r} must be finite and > 0")
-    if not (math.isfinite(tilt_limit_deg) and 0 < tilt_limit_deg < 90):
-        raise ValueError(f"tilt_limit_deg = {tilt_limit_deg!r} must be in (0, 90)")
+    choice("task", task, TRAJECTORY_NAMES)
+    choice("backend", backend, BACKENDS)
+    choice("render_mode", render_mode, (None, *render_modes))
+    choice("action_type", action_type, ACTION_TYPES)
+    control_hz = finite_float("control_hz", control_hz, 0.0, low_open=True)
+    tilt_limit_deg = finite_float("tilt_limit_deg", tilt_limit_deg, 0.0, 90.0, low_open=True,
+                                  high_open=True)
+    ground_effect = bool_flag("ground_effect", ground_effect)
+    if not isinstance(render_size, (tuple, list)) or len(render_size) != 2:
+        raise ValueError(f"render_size = {render_size!r}; allowed: (height, width) in pixels")
+    render_size = (positive_int("render_size[0] (height)", render_size[0]),
+                   positive_int("render_size[1] (width)", render_size[1]))
     traj_kw = dict(trajectory_kwargs or {})
     if task == "step":
         traj_kw["axis"] = "x" if axis is None else axis
     elif axis is not None:
         raise ValueError(f"axis = {axis!r} is only for task='step' (got task={task!r})")
     scen = get_scenario(scenario)
-    control_hz = float(control_hz)
     vehicle = S500.replace(control_hz=control_hz)
     trajectory = make_trajectory(task, vehicle=vehicle, **traj_kw)
     randomization: DomainRandomization | None
@@ -170,24 +177,47 @@ def flight_setup(task: str = "hover", scenario: str | Scenario = "nominal",
         vehicle=vehicle, trajectory=trajectory,
         reward_weights=reward_weights or RewardWeights(),
         tilt_limit=math.radians(tilt_limit_deg), wall_margin=WALL_MARGIN_M,
-        render_size=tuple(int(x) for x in render_size), randomization=randomization,
+        render_size=render_size, randomization=randomization,
         sensor_config=_sensor_config(scen.sensors, sensor), physics_dt=physics_dt,
         ground_effect=ground_effect,
         max_steps=math.ceil(trajectory.duration * control_hz - 1e-9))
 
 
-def start_pose(trajectory: Trajectory,
-               vehicle: VehicleParams) -> tuple[Reference, np.ndarray, np.ndarray,
-                                                np.ndarray | None]:
-    """Where an episode starts: the reference at t = 0, the pose (pos (1, 3) NED m, euler
-    (1, 3) rad: level at the reference yaw) and the initial motor factors ((1, 4), or None for
-    0). A trajectory that starts airborne (take-off disabled) starts with the motors at the
-    hover throttle, so that the vehicle does not drop while they spin up."""
+def start_pose(trajectory: Trajectory, vehicle: VehicleParams, pos: np.ndarray | None = None
+               ) -> tuple[Reference, np.ndarray, np.ndarray, np.ndarray | None]:
+    """Where an episode starts: the reference at t = 0, the pose (pos (M, 3) NED m, euler
+    (M, 3) rad: level at the reference yaw) and the initial motor factors ((M, 4), or None for
+    0). The position is the trajectory's first point (M = 1) unless ``pos`` (M, 3) is given
+    (``reset(options={"pos": ...})``). A start in the air (take-off disabled, or an airborne
+    ``pos``) has the motors at the hover throttle, so that the vehicle does not drop while
+    they spin up."""
     ref0 = trajectory(0.0)
-    airborne = -ref0.pos[0, 2] > vehicle.cm_height_landed + 0.01
-    motors = np.full((1, 4), vehicle.hover_throttle) if airborne else None
-    euler = np.array([[0.0, 0.0, float(ref0.yaw[0])]])
-    return ref0, ref0.pos, euler, motors
+    p = ref0.pos if pos is None else np.asarray(pos, dtype=float).reshape(-1, 3)
+    airborne = -p[:, 2] > vehicle.cm_height_landed + 0.01
+    motors = np.where(airborne[:, None], np.full((p.shape[0], 4), vehicle.hover_throttle),
+                      0.0) if airborne.any() else None
+    euler = np.zeros((p.shape[0], 3))
+    euler[:, 2] = float(ref0.yaw[0])
+    return ref0, p, euler, motors
+
+
+RESET_OPTIONS = ("pos",)
+"""The keys of ``reset(options=...)`` of the single env (the vector env adds ``reset_mask``)."""
+
+
+def check_start_positions(name: str, pos: Any, n: int, vehicle: VehicleParams) -> np.ndarray:
+    """A start position option: finite, shape (3,) (every vehicle) or (n, 3), inside the
+    chamber and not below the landed height; returns it as (n, 3) NED m (ValueError or
+    TypeError naming ``name`` and what is allowed)."""
+    shape = (3,) if np.ndim(pos) <= 1 else (n, 3)
+    p = np.broadcast_to(finite_vector(name, pos, shape), (n, 3)).copy()
+    CHAMBER.require_inside(p, name)
+    low = p[:, 2] > -vehicle.cm_height_landed + 1e-9
+    if low.any():
+        k = int(np.argmax(low))
+        raise ValueError(f"{name} z = {float(p[k, 2])!r} m is below the landed height; allowed: "
+                         f"z <= -cm_height_landed = {-vehicle.cm_height_landed!r} (NED, z down)")
+    return p
 
 
 def commands_from_actions(a: np.ndarray, action_type: str,
@@ -277,6 +307,11 @@ class S500FlightEnv(gym.Env):
     air at its first point with the motors at the hover throttle. With ``domain_randomization``
     the vehicle parameters and noise levels are drawn per episode from
     :class:`~quadsmc_gym.world.randomization.DomainRandomization`.
+
+    ``reset(options={"pos": (x, y, z)})`` starts that episode at rest at another CM position
+    (NED, m; finite, inside the chamber, not below the landed height; in the air the motors start
+    at the hover throttle); the reference is unchanged. Any other option key is refused
+    (ValueError listing the allowed ones, :data:`RESET_OPTIONS`).
 
     ## Episode end
 
@@ -384,6 +419,9 @@ class S500FlightEnv(gym.Env):
     def reset(self, *, seed: int | None = None,
               options: dict[str, Any] | None = None) -> tuple[dict, dict]:
         with self._busy:
+            opts = check_options("reset option(s)", options, RESET_OPTIONS)
+            start = None if "pos" not in opts else check_start_positions(
+                "options['pos']", opts["pos"], 1, self.vehicle)
             super().reset(seed=seed)
             seeds = self.np_random.integers(0, 2**63 - 1, size=3)
             if self.randomization is not None:
@@ -392,7 +430,7 @@ class S500FlightEnv(gym.Env):
                 noise_scale = draw.noise_scale
             else:
                 noise_scale = None
-            _, pos0, euler0, motors0 = start_pose(self.trajectory, self.vehicle)
+            _, pos0, euler0, motors0 = start_pose(self.trajectory, self.vehicle, start)
             truth = self.plant.reset(seed=int(seeds[0]), pos=pos0, euler=euler0,
                                      motors=motors0)
             self._started = True

@@ -36,7 +36,9 @@ from gymnasium.vector.utils import batch_space
 
 from quadsmc_gym.contracts import Observation, Reference, State, state_from_arrays
 from quadsmc_gym.envs.flight import (
+    RESET_OPTIONS,
     FlightSetup,
+    check_start_positions,
     commands_from_actions,
     flight_setup,
     start_pose,
@@ -44,6 +46,7 @@ from quadsmc_gym.envs.flight import (
 from quadsmc_gym.plant.base import MOTOR_CLIP_TOLERANCE
 from quadsmc_gym.task import REASONS, TERMS, TILT_LIMIT_DEG, RewardWeights
 from quadsmc_gym.trajectories import REF_COLUMNS, ReferenceTable, reference_from_rows
+from quadsmc_gym.validation import check_options
 from quadsmc_gym.vehicle import VehicleParams
 from quadsmc_gym.world.randomization import DomainRandomization
 from quadsmc_gym.world.scenarios import Scenario, get_scenario
@@ -100,7 +103,9 @@ class S500FlightVectorEnv(VectorEnv):
     ``metadata["autoreset_mode"] = AutoresetMode.NEXT_STEP`` (Gymnasium's default): after a
     sub-env terminates or truncates, the *next* ``step`` resets it (its action is ignored) and
     returns its reset observation with reward 0, ``terminated = truncated = False`` and its reset
-    info. ``reset(options={"reset_mask": mask})`` resets only the masked sub-envs.
+    info. ``reset(options={"reset_mask": mask})`` resets only the masked sub-envs;
+    ``options={"pos": p}`` starts the reset sub-envs at p, (3,) for all or (N, 3) one row per
+    sub-env (as the single env's option); any other key is refused.
 
     ## Seeding
 
@@ -270,9 +275,12 @@ class S500FlightVectorEnv(VectorEnv):
             if len(seeds) != n:
                 raise ValueError(f"If seeds are passed as a list the length must match "
                                  f"num_envs={n} but got length={len(seeds)}.")
+        opts = check_options("reset option(s)", options, (*RESET_OPTIONS, "reset_mask"))
         mask = np.ones(n, dtype=bool)
-        if options is not None and "reset_mask" in options:
-            mask = options["reset_mask"]
+        start = None if "pos" not in opts else check_start_positions(
+            "options['pos']", opts["pos"], n, self.vehicle)
+        if "reset_mask" in opts:
+            mask = opts["reset_mask"]
             if not isinstance(mask, np.ndarray) or mask.shape != (n,) or mask.dtype != np.bool_:
                 raise ValueError(f"options['reset_mask'] must be a bool numpy array of shape "
                                  f"({n},), got {mask!r}")
@@ -287,7 +295,7 @@ class S500FlightVectorEnv(VectorEnv):
         full = rows.size == n
         if not full:
             self._own()  # the other sub-envs keep their values
-        self._reset_rows(rows, full=full)
+        self._reset_rows(rows, full=full, start=None if start is None else start[rows])
         if full:
             self._gather(None, only=True)
         else:
@@ -447,9 +455,18 @@ class S500FlightVectorEnv(VectorEnv):
             out[k] = rng.integers(0, 2**63 - 1, size=3)
         return out
 
-    def _reset_rows(self, rows: np.ndarray, full: bool) -> None:
-        """Start a new episode in sub-envs ``rows`` (a full reset of every plant if ``full``)."""
+    def _reset_rows(self, rows: np.ndarray, full: bool, start: np.ndarray | None = None
+                    ) -> None:
+        """Start a new episode in sub-envs ``rows`` (a full reset of every plant if ``full``),
+        at the trajectory's start or at ``start`` (len(rows), 3) NED m (``options["pos"]``)."""
         seeds = self._draw_seeds(rows)
+        pos = np.repeat(self._pos0, rows.size, 0)
+        euler = np.repeat(self._euler0, rows.size, 0)
+        motors = None if self._motors0 is None else np.repeat(self._motors0, rows.size, 0)
+        if start is not None:
+            _, pos, euler, motors = start_pose(self.trajectory, self.vehicle, start)
+        at = np.empty(self.num_envs, dtype=np.intp)
+        at[rows] = np.arange(rows.size)  # sub-env -> its row in pos, euler, motors
         seed_of = np.empty((self.num_envs, 3), dtype=np.int64)
         seed_of[rows] = seeds
         for g in self._groups:
@@ -470,10 +487,9 @@ class S500FlightVectorEnv(VectorEnv):
                 g.plant.set_vehicles(g.vehicles)
                 noise = g.noise_scale[local].copy()
             ids = None if whole else local
-            g.plant.reset(seed=[int(s) for s in gs[:, 0]], pos=np.repeat(self._pos0, m, 0),
-                          euler=np.repeat(self._euler0, m, 0),
-                          motors=None if self._motors0 is None
-                          else np.repeat(self._motors0, m, 0), ids=ids)
+            at_g = at[g.rows[local]]
+            g.plant.reset(seed=[int(s) for s in gs[:, 0]], pos=pos[at_g], euler=euler[at_g],
+                          motors=None if motors is None else motors[at_g], ids=ids)
             g.sensors.reset(g.rows.size, [int(s) for s in gs[:, 1]], noise_scale=noise,
                             ids=ids)
         self._steps[rows] = 0

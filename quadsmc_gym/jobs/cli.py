@@ -23,9 +23,15 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["add_sweep_parser", "add_tune_parser", "cmd_sweep", "cmd_tune", "main"]
+from quadsmc_gym._io import check_writable_dir
+from quadsmc_gym.validation import arg_type, finite_float, positive_int
+
+__all__ = ["add_sweep_parser", "add_tune_parser", "cmd_sweep", "cmd_tune", "error", "main"]
 
 _OPTIMIZERS = ("pso", "cmaes", "de", "random", "ppo", "sac")
+_POSITIVE = arg_type(float, finite_float, low=0.0, low_open=True)  # a finite number > 0
+_COUNT = arg_type(int, positive_int)                               # an integer >= 1
+_SEED = arg_type(int, positive_int, minimum=0)                     # an integer >= 0
 
 
 def _parse_options(items: Sequence[str] | None) -> dict[str, Any]:
@@ -42,7 +48,8 @@ def _parse_options(items: Sequence[str] | None) -> dict[str, Any]:
     return out
 
 
-def _error(msg: str) -> int:
+def error(msg: str) -> int:
+    """Print ``error: msg`` on stderr (one line); return 2, the exit status of bad input."""
     print(f"error: {msg}", file=sys.stderr)
     return 2
 
@@ -68,26 +75,29 @@ def add_tune_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--drag", choices=("paper", "airspeed"), default="paper",
                    help="analytic plant drag: paper (K1 on ground speed, wind has no effect) or "
                         "airspeed (as MuJoCo: the wind pushes)")
-    p.add_argument("--seed", type=int, default=0, help="optimiser seed")
-    p.add_argument("--particles", type=int, default=50,
+    p.add_argument("--seed", type=_SEED, default=0, help="optimiser seed")
+    p.add_argument("--particles", type=_COUNT, default=50,
                    help="PSO swarm size = batch of the other optimisers")
-    p.add_argument("--iters", type=int, default=100, help="PSO iterations")
-    p.add_argument("--budget", type=int, default=None,
+    p.add_argument("--iters", type=_COUNT, default=100, help="PSO iterations")
+    p.add_argument("--budget", type=_COUNT, default=None,
                    help="evaluations (default particles x iters = 5000)")
-    p.add_argument("--workers", type=int, default=1, help="evaluation processes")
-    p.add_argument("--hold-s", type=float, default=5.0, help="step-test hold, s")
+    p.add_argument("--workers", type=_COUNT, default=1, help="evaluation processes")
+    p.add_argument("--hold-s", type=_POSITIVE, default=5.0, help="step-test hold, s")
     p.add_argument("--tests", nargs="+", default=["x", "y", "z", "yaw"],
                    help="step axes of the objective")
-    p.add_argument("--n-noise", type=int, default=1, help="noise realisations per test")
-    p.add_argument("--objective-seed", type=int, default=0, help="noise seed of the objective")
+    p.add_argument("--n-noise", type=_COUNT, default=1, help="noise realisations per test")
+    p.add_argument("--objective-seed", type=_SEED, default=0,
+                   help="noise seed of the objective")
     p.add_argument("--init-gains", default=None, metavar="FILE",
                    help="start from this gain file (PSO particle 0, CMA-ES mean, ...)")
     p.add_argument("--option", action="append", metavar="KEY=VALUE",
-                   help="optimiser option (repeatable), e.g. c1=1.5, sigma0=0.2")
+                   help="optimiser option (repeatable), e.g. c1=1.5, sigma0=0.2; the allowed "
+                        "names per optimiser: tune.optimizers.OPTIMIZER_OPTIONS")
     p.add_argument("--validate", action="store_true",
                    help="fly the figure eight with the best gains and record the RMS errors")
     p.add_argument("--out", default=None,
-                   help="output directory (default runs/tune/<controller>_<optimizer>_seed<seed>)")
+                   help="output directory (default runs/tune/<controller>_<optimizer>_seed<seed>;"
+                        " checked writable before the search)"),
     p.add_argument("--quick", action="store_true",
                    help="smoke run: 10 particles x 5 iterations, 2 s hold")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
@@ -108,10 +118,9 @@ def cmd_tune(args: argparse.Namespace) -> int:
         if args.quick:
             particles, iters, hold = 10, 5, 2.0
         budget = args.budget if args.budget is not None else particles * iters
-        if budget < 1 or particles < 1 or iters < 1:
-            raise ValueError(f"budget = {budget} (particles {particles} x iters {iters}) must "
-                             "be >= 1 evaluation")
-        options = _parse_options(args.option)
+        from quadsmc_gym.tune.optimizers import check_optimizer_options
+
+        options = check_optimizer_options(args.optimizer, _parse_options(args.option))
         init = None
         if args.init_gains is not None:
             cls = SMCGains if args.controller == "smc" else PIDGains
@@ -119,7 +128,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
                 init = cls.load(args.init_gains)
             except FileNotFoundError as exc:
                 raise ValueError(f"gain file {args.init_gains} not found") from exc
-            except ValueError as exc:
+            except (ValueError, OSError) as exc:  # OSError: a directory, no permission
                 raise ValueError(f"gain file {args.init_gains} refused: {exc}") from exc
         from quadsmc_gym.tune.pso import make_objective
 
@@ -127,10 +136,11 @@ def cmd_tune(args: argparse.Namespace) -> int:
         obj = make_objective(args.controller, args.plant, scen if len(scen) > 1 else scen[0],
                              tests=tuple(args.tests), hold_s=hold, n_noise=args.n_noise,
                              seed=args.objective_seed, drag=args.drag)
-    except ValueError as exc:
-        return _error(str(exc))
-    out = Path(args.out) if args.out else Path("runs/tune") / (
-        f"{args.controller}_{args.optimizer}_seed{args.seed}")
+        out = Path(args.out) if args.out else Path("runs/tune") / (
+            f"{args.controller}_{args.optimizer}_seed{args.seed}")
+        check_writable_dir(out)  # before the search, not after it (the result would be lost)
+    except (ValueError, OSError) as exc:
+        return error(str(exc) if isinstance(exc, ValueError) else f"--out: {exc}")
     command = "quadsmc " + " ".join(sys.argv[1:]) if sys.argv else "quadsmc tune"
     try:
         if args.optimizer == "pso" and args.budget is None:
@@ -150,7 +160,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
                                 options=options, initial_gains=init,
                                 progress=not args.no_progress, command=command)
     except (ValueError, ImportError) as exc:
-        return _error(str(exc))
+        return error(str(exc))
     if args.validate:
         from quadsmc_gym.tune.validation import TrackingValidation
 
@@ -197,21 +207,21 @@ def add_sweep_parser(subparsers: Any) -> argparse.ArgumentParser:
     g.add_argument("--scenario", nargs="+", help="scenario names")
     g.add_argument("--trajectory", nargs="+",
                    help="validation flight: figure8, rectangle, hover, none")
-    g.add_argument("--seed", nargs="+", type=int, help="optimiser seeds")
+    g.add_argument("--seed", nargs="+", type=_SEED, help="optimiser seeds")
     g.add_argument("--optimizer", nargs="+", help=", ".join(_OPTIMIZERS))
-    g.add_argument("--budget", nargs="+", type=int, help="evaluations per job")
-    g.add_argument("--batch", nargs="+", type=int, help="batch / swarm size")
+    g.add_argument("--budget", nargs="+", type=_COUNT, help="evaluations per job")
+    g.add_argument("--batch", nargs="+", type=_COUNT, help="batch / swarm size")
     g.add_argument("--plant", nargs="+", help="analytic, mujoco")
-    g.add_argument("--hold-s", nargs="+", type=float, help="step-test hold, s")
-    g.add_argument("--objective-seed", nargs="+", type=int, help="objective noise seeds")
-    g.add_argument("--n-noise", nargs="+", type=int, help="noise realisations per test")
+    g.add_argument("--hold-s", nargs="+", type=_POSITIVE, help="step-test hold, s")
+    g.add_argument("--objective-seed", nargs="+", type=_SEED, help="objective noise seeds")
+    g.add_argument("--n-noise", nargs="+", type=_COUNT, help="noise realisations per test")
     g.add_argument("--tests", nargs="+", help="step axes (one value: the list of axes)")
     g.add_argument("--option", action="append", metavar="KEY=VALUE",
                    help="optimiser option for every job (repeatable)")
     e = p.add_argument_group("execution")
-    e.add_argument("--jobs", type=int, default=None,
+    e.add_argument("--jobs", type=_COUNT, default=None,
                    help="local worker processes (default: one per CPU; 1: no pool)")
-    e.add_argument("--dask-local", type=int, default=None, metavar="N",
+    e.add_argument("--dask-local", type=_COUNT, default=None, metavar="N",
                    help="run on a Dask LocalCluster of N worker processes")
     e.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
                    help="run on an existing Dask cluster")
@@ -240,12 +250,14 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         options = dict(doc["options"])
         options.update(_parse_options(args.option))
         specs = expand_grid(grid, options)
+        from quadsmc_gym.tune.optimizers import check_optimizer_options
+
+        for spec in specs:  # each job's options against its optimiser, before any job runs
+            check_optimizer_options(spec["optimizer"], spec.get("options"))
         if args.dask_local is not None and args.scheduler is not None:
             raise ValueError("give either --dask-local or --scheduler, not both")
-        if args.jobs is not None and args.jobs < 1:
-            raise ValueError(f"--jobs {args.jobs} must be >= 1")
     except ValueError as exc:
-        return _error(str(exc))
+        return error(str(exc))
     if args.dry_run:
         for s in specs:
             print(job_id(s), json.dumps(s, sort_keys=True))
@@ -256,7 +268,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                         scheduler=args.scheduler, scheduler_timeout=args.scheduler_timeout,
                         progress=not args.no_progress, grid=grid)
     except (ValueError, ConnectionError, ImportError) as exc:
-        return _error(str(exc))
+        return error(str(exc))
     d = rep.as_dict()
     if args.json:
         print(json.dumps(d, indent=2))

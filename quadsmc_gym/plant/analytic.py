@@ -93,6 +93,7 @@ from quadsmc_gym.plant.motors import (
     motor_substep,
     pwm_latch_new,
 )
+from quadsmc_gym.validation import bool_flag
 from quadsmc_gym.vehicle import S500, VehicleParams
 from quadsmc_gym.world.aero import (
     AIR_DENSITY,
@@ -101,6 +102,7 @@ from quadsmc_gym.world.aero import (
     drag_scale,
     ground_effect_gain,
 )
+from quadsmc_gym.world.chamber import CHAMBER
 from quadsmc_gym.world.payload import Payload, payload_from_name
 from quadsmc_gym.world.wind import NoWind, WindField, check_ids, reset_field
 
@@ -604,13 +606,13 @@ class AnalyticPlant:
             raise ValueError(f"string_damping = {string_damping!r} must be finite and >= 0")
         self.vehicle = vehicle
         self.wind = wind
-        self.ground_effect = bool(ground_effect)
+        self.ground_effect = bool_flag("ground_effect", ground_effect)
         self.pwm_rate_hz = vehicle.pwm_rate_hz if pwm_rate_hz is None else pwm_rate_hz
         self.drag = drag
         self.payload_model = payload_model
         self.string_hz = float(string_hz)
         self.string_damping = float(string_damping)
-        self.floor = bool(floor)
+        self.floor = bool_flag("floor", floor)
         self._payload_spec = payload
         payload_from_name(payload, vehicle)  # validates the name now, not at the first reset
         self._pendulum = payload is not None and payload_model == "pendulum"
@@ -715,7 +717,9 @@ class AnalyticPlant:
             seed: seeds the wind field (the plant itself draws nothing): an int, a Generator, or
                 one seed per reset row (a sequence; row i's wind then depends on its seed only).
             pos: CM positions (M, 3) or (3,), world NED, m, for the M reset rows; default landed
-                at the floor centre ``(0, 0, -cm_height_landed)``. Below the floor is an error.
+                at the floor centre ``(0, 0, -cm_height_landed)``. Below the floor or outside the
+                chamber (:meth:`Chamber.require_inside`) is an error (without ``floor``: free
+                flight anywhere).
             euler: ZYX Euler angles (M, 3) or (3,), rad; default level, yaw 0.
             motors: initial motor factors (M, 4) or (4,) in [0, 1] (the motor lag and the PWM
                 latch start there); default 0.
@@ -741,7 +745,9 @@ class AnalyticPlant:
             self._take_pending(rows, full)
         h_landed = self._par["h_landed"][rows]
         p0, e0, v0, w0, u0 = check_reset_arrays(h_landed, pos, euler, motors, vel, rates,
-                                                floor=self.floor, floor_name="floor height")
+                                                floor=self.floor, floor_name="floor height",
+                                                check_pos=CHAMBER.require_inside if self.floor
+                                                else None)
         st = self._st
         if full:
             st[...] = np.zeros((), dtype=ANALYTIC_STATE)

@@ -86,6 +86,7 @@ from quadsmc_gym.plant.motors import (
     pwm_latch_new,
 )
 from quadsmc_gym.plant.mujoco_scene import STRING_MODELS, build_model, scene_info
+from quadsmc_gym.validation import bool_flag
 from quadsmc_gym.vehicle import S500, VehicleParams
 from quadsmc_gym.world.aero import (
     AIR_DENSITY,
@@ -389,17 +390,6 @@ def mujoco_state(qpos: np.ndarray, qvel: np.ndarray, par: np.ndarray, cfg: np.nd
             pvel[i, 2] = vz + tmp[2]
 
 
-def _check_in_chamber(p0: np.ndarray) -> None:
-    """Reset positions (M, 3) NED must lie inside the chamber (ValueError naming the first)."""
-    lim = np.array([CHAMBER_HALF_X, CHAMBER_HALF_Y])
-    outside = (np.abs(p0[:, :2]) >= lim).any(axis=1) | (p0[:, 2] <= -CHAMBER_HEIGHT)
-    if outside.any():
-        k = int(np.argmax(outside))
-        raise ValueError(f"pos[{k}] = {p0[k].tolist()} m is outside the chamber; allowed: "
-                         f"|x| < {CHAMBER_HALF_X}, |y| < {CHAMBER_HALF_Y}, "
-                         f"-{CHAMBER_HEIGHT} < z (NED)")
-
-
 def _check_n(n: int) -> int:
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
         raise ValueError(f"n = {n!r} must be an integer >= 1")
@@ -456,7 +446,7 @@ class MujocoPlant:
         self.n_substeps = int(n_sub)
         self.vehicle = vehicle
         self.wind = wind
-        self.ground_effect = bool(ground_effect)
+        self.ground_effect = bool_flag("ground_effect", ground_effect)
         self.pwm_rate_hz = vehicle.pwm_rate_hz if pwm_rate_hz is None else float(pwm_rate_hz)
         self.string = string
         self.nthread = int(nthread)
@@ -760,7 +750,7 @@ class MujocoPlant:
         if self._pending is not None:
             self._take_pending(rows, full)
         p0, e0, v0, w0, u0 = check_reset_arrays(self._h_landed[rows], pos, euler, motors, vel,
-                                                rates, check_pos=_check_in_chamber)
+                                                rates, check_pos=CHAMBER.require_inside)
         if m == 0:
             return self.state
 

@@ -38,13 +38,67 @@ from quadsmc_gym.tune.evaluation import (
     check_budget,
 )
 from quadsmc_gym.tune.isolation import isolated_global_rng, stream
-from quadsmc_gym.tune.pso import _plot_objective, make_objective, pso_search
+from quadsmc_gym.tune.pso import (
+    PSO_OPTIONS,
+    OptionCheck,
+    _plot_objective,
+    check_option_values,
+    clip_start,
+    make_objective,
+    pso_search,
+)
 from quadsmc_gym.tune.result import TuneResult, provenance
+from quadsmc_gym.validation import choice, finite_float, finite_vector, positive_int
 
-__all__ = ["OPTIMIZERS", "run_optimizer"]
+__all__ = ["OPTIMIZERS", "OPTIMIZER_OPTIONS", "check_optimizer_options", "run_optimizer"]
 
 OPTIMIZERS = ("pso", "cmaes", "de", "random", "ppo", "sac")
 """Names accepted by :func:`run_optimizer` (and ``quadsmc tune --optimizer``)."""
+
+DE_STRATEGIES = ("best1bin", "best1exp", "rand1bin", "rand1exp", "rand2bin", "rand2exp",
+                 "randtobest1bin", "randtobest1exp", "currenttobest1bin", "currenttobest1exp",
+                 "best2exp", "best2bin")
+"""scipy's ``differential_evolution`` strategies."""
+
+
+def _de_mutation(label: str, v: Any) -> float | tuple[float, float]:
+    """scipy's dithering range (lo, hi) with 0 <= lo <= hi < 2, or one constant in [0, 2)."""
+    if isinstance(v, (list, tuple)):
+        lo, hi = finite_vector(label, v, (2,), 0.0, 2.0, high_open=True)
+        if lo > hi:
+            raise ValueError(f"{label} = {list(v)}; allowed: (lo, hi) with lo <= hi")
+        return float(lo), float(hi)
+    return finite_float(label, v, 0.0, 2.0, high_open=True)
+
+
+def _int_at_least(minimum: int) -> OptionCheck:
+    return lambda label, v: positive_int(label, v, minimum)
+
+
+OPTIMIZER_OPTIONS: dict[str, dict[str, OptionCheck]] = {
+    "pso": PSO_OPTIONS,
+    "cmaes": {"sigma0": lambda label, v: finite_float(label, v, 0.0, 1.0, low_open=True),
+              "popsize": _int_at_least(2)},
+    "de": {"popsize": _int_at_least(1), "mutation": _de_mutation,
+           "recombination": lambda label, v: finite_float(label, v, 0.0, 1.0),
+           "strategy": lambda label, v: choice(label, v, DE_STRATEGIES)},
+    "random": {},
+}
+"""Per optimiser, its options (``run_optimizer(options=...)``, ``quadsmc tune --option``) and
+their checks: pso ``c1, c2, w`` (finite >= 0), ``bh_strategy``, ``velocity_clamp`` in (0, 1];
+cmaes ``sigma0`` in (0, 1] (fraction of the box), ``popsize`` >= 2; de ``popsize`` >= 1 (times
+D), ``mutation`` in [0, 2) or a (lo, hi) range, ``recombination`` in [0, 1], ``strategy``;
+random: none. PPO and SAC take the keywords of the stable-baselines3 constructor (refused there
+if unknown)."""
+
+
+def check_optimizer_options(optimizer: str, options: dict[str, Any] | None) -> dict[str, Any]:
+    """``options`` of ``optimizer`` checked (:data:`OPTIMIZER_OPTIONS`): an unknown name or a
+    bad value (NaN, out of range, wrong type) is a ValueError naming it and what is allowed."""
+    choice("optimizer", optimizer, OPTIMIZERS)
+    if optimizer in ("ppo", "sac"):
+        return dict(options or {})
+    return check_option_values(optimizer, options, OPTIMIZER_OPTIONS[optimizer])
 
 
 def _search_random(counter: CountingObjective, lo: np.ndarray, hi: np.ndarray, seed: int,
@@ -176,10 +230,12 @@ def run_optimizer(optimizer: str, controller: str = "smc", budget: int = 5000, s
         seed: the optimiser's seed (the objective's noise seed is its own, default 0).
         batch: vectors per objective call where the method allows it (PSO particles, random
             search batch, DE population ~ batch, SB3 n_envs; CMA-ES uses its own population).
-        workers: evaluation processes. options: method-specific settings (module docstring).
+        workers: evaluation processes. options: method-specific settings
+            (:data:`OPTIMIZER_OPTIONS`; an unknown name or a bad value is a ValueError).
         initial_gains: a gain set to start from, evaluated first (PSO: particle 0; CMA-ES: the
             first point and the initial mean; DE: in the first population; random search: the
-            first point; PPO/SAC: not supported).
+            first point; PPO/SAC: not supported); outside the search box it is clipped into
+            it with a UserWarning naming the coordinates.
         progress: tqdm bar over evaluations with the best cost and an ETA.
         out_dir: save the result there (:meth:`TuneResult.save`).
 
@@ -188,6 +244,9 @@ def run_optimizer(optimizer: str, controller: str = "smc", budget: int = 5000, s
     """
     if optimizer not in _SEARCHES:
         raise ValueError(f"unknown optimizer {optimizer!r}; allowed: {', '.join(OPTIMIZERS)}")
+    if options is not None and "x0" in options:
+        raise ValueError("give the start point as initial_gains, not options['x0']")
+    opts = check_optimizer_options(optimizer, options)
     budget = check_budget(budget)
     if isinstance(batch, bool) or not isinstance(batch, (int, np.integer)) or batch < 1:
         raise ValueError(f"batch = {batch!r} must be an integer >= 1")
@@ -197,15 +256,13 @@ def run_optimizer(optimizer: str, controller: str = "smc", budget: int = 5000, s
         controller, plant, scenario, **(objective_kwargs or {}))
     controller = getattr(obj, "controller", controller)
     lo, hi = (np.asarray(b, dtype=float) for b in obj.bounds())
-    opts = dict(options or {})
-    if "x0" in opts:
-        raise ValueError("give the start point as initial_gains, not options['x0']")
     if initial_gains is not None:
         if optimizer in ("ppo", "sac"):
             raise ValueError(f"optimizer {optimizer!r} does not take initial gains")
         if not isinstance(initial_gains, obj.gains_cls) or initial_gains.batch_size is not None:
             raise ValueError(f"initial_gains must be one {obj.gains_cls.__name__} set")
-        opts["x0"] = np.clip(initial_gains.to_free(), lo, hi)
+        opts["x0"] = clip_start(initial_gains.to_free(), lo, hi, obj.gains_cls.free_names(),
+                                "the initial gains")
 
     bar: Any = None
     if progress:

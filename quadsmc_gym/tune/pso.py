@@ -23,6 +23,8 @@ processes (``workers``); the result does not depend on their number.
 from __future__ import annotations
 
 import time
+import warnings
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
@@ -36,14 +38,66 @@ from quadsmc_gym.tune.isolation import (
 )
 from quadsmc_gym.tune.objective import StepObjective
 from quadsmc_gym.tune.result import TuneResult, provenance
+from quadsmc_gym.validation import choice, finite_float
 
-__all__ = ["BH_STRATEGIES", "DEFAULT_OPTIONS", "make_objective", "pso_search", "run_pso"]
+__all__ = ["BH_STRATEGIES", "DEFAULT_OPTIONS", "PSO_OPTIONS", "check_option_values",
+           "clip_start", "make_objective", "pso_search", "run_pso"]
 
 DEFAULT_OPTIONS = {"c1": 1.49618, "c2": 1.49618, "w": 0.7298}
 """Clerc-Kennedy constriction coefficients (pyswarms' ``options``)."""
 BH_STRATEGIES = ("reflective", "nearest", "shrink", "random", "intermediate")
 """pyswarms' non-periodic boundary strategies (``periodic`` would wrap log-gains around)."""
 INITS = ("random", "default", "baseline")
+
+OptionCheck = Callable[[str, Any], Any]
+"""``check(label, value) -> value``: one option's test (ValueError / TypeError if refused)."""
+
+
+def _nonneg(label: str, v: Any) -> float:
+    return finite_float(label, v, 0.0)
+
+
+def _fraction(label: str, v: Any) -> float:
+    return finite_float(label, v, 0.0, 1.0, low_open=True)
+
+
+PSO_OPTIONS: dict[str, OptionCheck] = {
+    "c1": _nonneg, "c2": _nonneg, "w": _nonneg,
+    "bh_strategy": lambda label, v: choice(label, v, BH_STRATEGIES),
+    "velocity_clamp": _fraction,
+}
+"""PSO's options and their checks: pyswarms' c1, c2, w (finite, >= 0), the boundary strategy
+(:data:`BH_STRATEGIES`) and the velocity clamp (a fraction of each range, in (0, 1])."""
+
+
+def check_option_values(optimizer: str, options: Mapping[str, Any] | None,
+                        checks: Mapping[str, OptionCheck]) -> dict[str, Any]:
+    """``options`` checked against ``checks`` (name -> test): an unknown name is a ValueError
+    listing the allowed ones; each value passes its test (finite, in range, one of ...)."""
+    out: dict[str, Any] = {}
+    given = dict(options or {})
+    unknown = sorted(set(given) - set(checks))
+    if unknown:
+        raise ValueError(f"unknown {optimizer} option(s) {unknown}; allowed: "
+                         f"{', '.join(checks) or 'none'}")
+    for k, v in given.items():
+        out[k] = checks[k](f"{optimizer} option {k}", v)
+    return out
+
+
+def clip_start(x: np.ndarray, lo: np.ndarray, hi: np.ndarray, names: list[str],
+               what: str) -> np.ndarray:
+    """A start point (D,) in free coordinates, clipped into the box [lo, hi] with a warning
+    naming every coordinate that lay outside (and its bounds)."""
+    x = np.asarray(x, dtype=float)
+    out = (x < lo) | (x > hi)
+    if out.any():
+        items = ", ".join(f"{names[j]} = {x[j]:.4g} not in [{lo[j]:.4g}, {hi[j]:.4g}]"
+                          for j in np.flatnonzero(out))
+        warnings.warn(f"{what} lie outside the search box (free coordinates: log10 of log-scaled "
+                      f"gains): {items}; the search starts from them clipped into the box",
+                      UserWarning, stacklevel=3)
+    return np.clip(x, lo, hi)
 
 
 def make_objective(controller: str = "smc", plant: str = "analytic",
@@ -142,22 +196,14 @@ def run_pso(controller: str = "smc", n_particles: int = 50, iters: int = 100,
     if isinstance(iters, bool) or not isinstance(iters, (int, np.integer)) or iters < 1:
         raise ValueError(f"iters = {iters!r} must be an integer >= 1")
     budget = check_budget(int(n_particles) * int(iters), "n_particles x iters")
-    if bh_strategy not in BH_STRATEGIES:
-        raise ValueError(f"bh_strategy = {bh_strategy!r}; allowed: {', '.join(BH_STRATEGIES)} "
-                         "(non-periodic)")
-    if not (isinstance(velocity_clamp, (int, float)) and 0.0 < velocity_clamp <= 1.0):
-        raise ValueError(f"velocity_clamp = {velocity_clamp!r} must be in (0, 1] (fraction of "
-                         "each coordinate's range)")
+    checked = check_option_values("pso", options, {k: PSO_OPTIONS[k] for k in DEFAULT_OPTIONS})
+    bh_strategy = PSO_OPTIONS["bh_strategy"]("bh_strategy", bh_strategy)
+    velocity_clamp = PSO_OPTIONS["velocity_clamp"]("velocity_clamp", velocity_clamp)
     if isinstance(init, str) and init not in INITS:
         raise ValueError(f"init = {init!r}; allowed: {', '.join(INITS)} or a gain set")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed = {seed!r} must be an integer >= 0")
-    opts = dict(DEFAULT_OPTIONS)
-    if options:
-        unknown = set(options) - set(DEFAULT_OPTIONS)
-        if unknown:
-            raise ValueError(f"unknown PSO option(s) {sorted(unknown)}; allowed: c1, c2, w")
-        opts.update({k: float(v) for k, v in options.items()})
+    opts = dict(DEFAULT_OPTIONS, **checked)
     obj = objective if objective is not None else make_objective(
         controller, plant, scenario, **(objective_kwargs or {}))
     controller = getattr(obj, "controller", controller)
@@ -169,13 +215,15 @@ def run_pso(controller: str = "smc", n_particles: int = 50, iters: int = 100,
     init_pos = rng.uniform(lo, hi, size=(p, d))
     if isinstance(init, str):
         if init != "random":
-            init_pos[0] = np.clip(_shipped_free(obj, init), lo, hi)
+            init_pos[0] = clip_start(_shipped_free(obj, init), lo, hi,
+                                     obj.gains_cls.free_names(), f"the {init!r} gains")
         init_label: Any = init
     else:
         if not isinstance(init, obj.gains_cls) or init.batch_size is not None:
             raise ValueError(f"init must be 'random', 'default' or one {obj.gains_cls.__name__} "
                              f"set, got {type(init).__name__}")
-        init_pos[0] = np.clip(init.to_free(), lo, hi)
+        init_pos[0] = clip_start(init.to_free(), lo, hi, obj.gains_cls.free_names(),
+                                 "the initial gains")
         init_label = init.to_dict(False)
 
     bar: Any = None

@@ -80,6 +80,19 @@ class Chamber:
         """True where a position is inside the chamber (surfaces included), (N,) bool."""
         return self.wall_distance(pos) >= 0.0
 
+    def require_inside(self, pos: np.ndarray, name: str = "pos") -> None:
+        """Refuse start positions (M, 3) NED that are not strictly inside the side walls and
+        below the ceiling (ValueError naming the first and the bounds). The floor is each
+        caller's own test (a vehicle's landed height)."""
+        p = np.asarray(pos, dtype=float).reshape(-1, 3)
+        hx, hy = self.half_extents
+        outside = ((np.abs(p[:, 0]) >= hx) | (np.abs(p[:, 1]) >= hy)
+                   | (p[:, 2] <= -self.height) | ~np.isfinite(p).all(axis=1))
+        if outside.any():
+            k = int(np.argmax(outside))
+            raise ValueError(f"{name}[{k}] = {p[k].tolist()} m is outside the chamber; allowed: "
+                             f"|x| < {hx:g}, |y| < {hy:g}, -{self.height:g} < z (NED)")
+
     def outline_xy(self) -> np.ndarray:
         """The floor outline as a closed polygon (5, 2) of (x, y), m, for plots."""
         hx, hy = self.half_extents
