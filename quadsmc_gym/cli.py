@@ -257,7 +257,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # a usage error (status 2, its message printed) or --help (0)
+        return int(exc.code or 0) if not isinstance(exc.code, str) else 2
     return int(args.func(args) or 0)
 
 

@@ -8,7 +8,9 @@ physics, task and environment apart in the same way):
   reference is above ``AIRBORNE_REF_M`` (0.3 m) altitude, i.e. while it should be flying;
   ``wall`` -- the CM within ``wall_margin`` (0.30 m) of a chamber wall or the ceiling;
   ``tilt`` -- |roll| or |pitch| beyond ``tilt_limit`` (60 deg); ``nan`` -- a non-finite truth
-  state. (``invalid_action`` is the env's: an action it cannot fly.)
+  state; ``unstable`` -- a ``nan`` whose plant reports it lost the simulation (the plant's
+  ``unstable`` mask, :func:`mark_unstable`). (``invalid_action`` is the env's: an action it
+  cannot fly.)
 * **Reward** per tick, the sum of :data:`TERMS`: ``position`` = -w_p |p - p_ref| (m),
   ``attitude`` = -w_a |(roll, pitch, wrap(yaw - yaw_ref))| (rad, roll and pitch against level),
   ``effort`` = -w_e sum_i (v_i - v_hover)^2 over the commanded motor factors, ``crash`` =
@@ -32,15 +34,21 @@ import numpy as np
 from quadsmc_gym.contracts import State
 from quadsmc_gym.jit import njit
 from quadsmc_gym.trajectories import REF_COLUMNS
+from quadsmc_gym.validation import finite_float
 from quadsmc_gym.vehicle import VehicleParams
 from quadsmc_gym.world.chamber import CHAMBER, Chamber
 
 __all__ = ["AIRBORNE_REF_M", "FLOOR_MARGIN_M", "REASONS", "REF_HIGH", "STATE_HIGH", "TASK_DTYPE",
-           "TERMS", "TILT_LIMIT_DEG", "WALL_MARGIN_M", "FlightTask", "RewardWeights",
-           "task_observation", "task_outcome"]
+           "TERMS", "TILT_LIMIT_DEG", "UNSTABLE_WARNING", "WALL_MARGIN_M", "FlightTask",
+           "RewardWeights", "mark_unstable", "task_observation", "task_outcome"]
 
-REASONS = ("", "floor", "wall", "tilt", "nan", "invalid_action")
-"""Termination reasons by code (0: none; 1-4 the crash rule; 5 an invalid action)."""
+REASONS = ("", "floor", "wall", "tilt", "nan", "invalid_action", "unstable")
+"""Termination reasons by code (0: none; 1-4 the crash rule; 5 an invalid action; 6 the plant
+lost its simulation: :func:`mark_unstable` turns a ``nan`` into it)."""
+UNSTABLE_WARNING = ("the physics simulation became unstable (MuJoCo reset it, or the integration "
+                    "diverged): the state is NaN until reset; the commands or the start state "
+                    "were beyond what the simulator can integrate")
+"""The env's ``info["warning"]`` on an ``"unstable"`` termination."""
 TERMS = ("position", "attitude", "effort", "crash")
 """The reward terms, in the order of :meth:`FlightTask.outcome`'s columns."""
 TILT_LIMIT_DEG = 60.0
@@ -73,10 +81,19 @@ TASK_DTYPE = np.dtype([
 """The task's constants as one record (:func:`task_outcome`, :func:`task_observation`)."""
 
 # reason codes inside the kernels (REASONS' indices)
-_NONE, _FLOOR, _WALL, _TILT, _NAN = 0, 1, 2, 3, 4
+_NONE, _FLOOR, _WALL, _TILT, _NAN, _UNSTABLE = 0, 1, 2, 3, 4, 6
 _TWO_PI = 2.0 * math.pi
 _YAW = REF_COLUMNS["yaw"]
-assert REASONS[_NAN] == "nan" and REASONS[_FLOOR] == "floor"
+assert REASONS[_NAN] == "nan" and REASONS[_FLOOR] == "floor" and REASONS[_UNSTABLE] == "unstable"
+
+
+def mark_unstable(code: np.ndarray, plant: object) -> np.ndarray:
+    """Reason codes (N,) with ``nan`` replaced by ``unstable`` where ``plant.unstable`` (N,)
+    says the simulation was lost (in place; a plant without that mask leaves them alone)."""
+    lost = getattr(plant, "unstable", None)
+    if lost is not None:
+        code[(code == _NAN) & np.asarray(lost, dtype=bool)] = _UNSTABLE
+    return code
 
 
 @dataclass(frozen=True)
@@ -97,9 +114,7 @@ class RewardWeights:
 
     def __post_init__(self) -> None:
         for k in ("position", "attitude", "effort", "crash"):
-            v = getattr(self, k)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"RewardWeights.{k} = {v!r}; allowed: a finite number >= 0")
+            object.__setattr__(self, k, finite_float(f"RewardWeights.{k}", getattr(self, k), 0.0))
 
 
 @njit

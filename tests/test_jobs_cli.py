@@ -63,7 +63,7 @@ def test_bad_input_exits_2_and_writes_nothing(tmp_path: Path, capsys) -> None:
         (["tune", *TINY_TUNE, "--init-gains", str(tmp_path / "nope.json")], "not found"),
         (["tune", *TINY_TUNE, "--optimizer", "adam"], "unknown optimizer"),
         (["tune", *TINY_TUNE, "--budget", "0"], "budget"),
-        (["tune", *TINY_TUNE, "--iters", "0"], "budget"),
+        (["tune", *TINY_TUNE, "--iters", "0"], "argument --iters: value = 0"),
         (["sweep", "--budget", "0"], "budget"),
         (["sweep", "--optimizer", "adam"], "unknown optimizer"),
         (["sweep", "--config", str(tmp_path / "missing.toml")], "cannot read"),

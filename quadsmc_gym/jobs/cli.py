@@ -287,7 +287,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
     add_tune_parser(sub)
     add_sweep_parser(sub)
-    args = ap.parse_args(argv)
+    try:
+        args = ap.parse_args(argv)
+    except SystemExit as exc:  # a usage error (status 2, its message printed) or --help (0)
+        return int(exc.code or 0) if not isinstance(exc.code, str) else 2
     return int(args.func(args) or 0)
 
 

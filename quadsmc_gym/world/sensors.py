@@ -63,6 +63,7 @@ import numpy as np
 from quadsmc_gym.contracts import State
 from quadsmc_gym.jit import Kernel, inline, njit
 from quadsmc_gym.random_streams import VehicleStreams, normals
+from quadsmc_gym.validation import ArgumentTypeError, finite_float, positive_int
 from quadsmc_gym.world.wind import check_ids
 
 __all__ = ["CHANNELS", "IDEAL", "SENSOR_RECORD", "SENSOR_STATE", "VIO_IMU", "SensorConfig",
@@ -115,22 +116,24 @@ class SensorConfig:
 
     def __post_init__(self) -> None:
         for k in ("pos_std", "pos_drift_std", "vel_std", "euler_std", "rates_std"):
-            v = getattr(self, k)
-            if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"SensorConfig.{k} = {v!r} must be finite and >= 0")
+            object.__setattr__(self, k, finite_float(f"SensorConfig.{k}", getattr(self, k), 0.0))
         for k in ("pos_drift_tau", "sample_hz"):
-            v = getattr(self, k)
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"SensorConfig.{k} = {v!r} must be finite and > 0")
+            object.__setattr__(self, k, finite_float(f"SensorConfig.{k}", getattr(self, k), 0.0,
+                                                     low_open=True))
         if self.cutoff_hz is not None:
+            object.__setattr__(self, "cutoff_hz", finite_float("SensorConfig.cutoff_hz",
+                                                               self.cutoff_hz, 0.0, low_open=True))
             butterworth2(self.cutoff_hz, self.sample_hz)  # validates the range
+        if isinstance(self.filtered, str) or not isinstance(self.filtered, (tuple, list)):
+            raise ArgumentTypeError(f"SensorConfig.filtered = {self.filtered!r}; allowed: a tuple "
+                                    f"of channel names ({', '.join(CHANNELS)})")
         bad = [c for c in self.filtered if c not in CHANNELS]
         if bad:
             raise ValueError(f"SensorConfig.filtered has unknown channels {bad}; allowed: "
                              f"{', '.join(CHANNELS)}")
-        if not isinstance(self.latency_ticks, (int, np.integer)) or self.latency_ticks < 0:
-            raise ValueError(f"SensorConfig.latency_ticks = {self.latency_ticks!r} must be an "
-                             "integer >= 0")
+        object.__setattr__(self, "filtered", tuple(self.filtered))
+        object.__setattr__(self, "latency_ticks",
+                           positive_int("SensorConfig.latency_ticks", self.latency_ticks, 0))
 
     def scaled(self, factor: float) -> SensorConfig:
         """The same configuration with every noise level multiplied by ``factor`` (>= 0)."""
