@@ -79,8 +79,8 @@ def test_compare_cli_prints_the_table(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "X (cm)" in out and "SMC" in out and "PID" in out
     assert (tmp_path / "hover.csv").exists()
-    with pytest.raises(SystemExit, match="unknown scenario 'storm'"):
-        main(["compare", "--scenario", "storm", "--out", str(tmp_path)])
+    assert main(["compare", "--scenario", "storm", "--out", str(tmp_path)]) == 2
+    assert "error: unknown scenario 'storm'" in capsys.readouterr().err
 
 
 def test_the_gain_set_is_flown_recorded_and_part_of_the_cache_key(tmp_path):
