@@ -473,8 +473,6 @@ def test_mark_unstable_turns_nan_into_unstable_where_the_plant_lost_it():
     assert mark_unstable(np.array([nan]), object()).tolist() == [nan]  # no mask: unchanged
 
 
-@pytest.mark.xfail(strict=True, reason="F6 wiring in the env's step path (flight.py step / "
-                                      "_CompiledStep, vector step, closed_loop) is pending")
 def test_env_terminates_an_unstable_mujoco_simulation_with_its_own_reason():
     env = S500FlightEnv(backend="mujoco", trajectory_kwargs={"takeoff": False})
     env.reset(seed=0)
@@ -483,3 +481,27 @@ def test_env_terminates_an_unstable_mujoco_simulation_with_its_own_reason():
     _, _, term, _, info = env.step(np.full(4, S500.hover_throttle))
     assert term and info["termination"] == "unstable" and "unstable" in info["warning"]
     assert np.isfinite(env.step(np.full(4, 0.5))[0]["state"]).all()
+
+
+def test_vector_env_and_rollout_report_an_unstable_simulation_and_recover():
+    """F6 on the other drivers: a sub-env whose MuJoCo simulation blows up (a 1e200 N push)
+    ends with "unstable" and a warning, the others fly on, and the next step autoresets it to
+    a finite observation; rollout records the same reason."""
+    ve = gym.make_vec("quadsmc_gym/S500Hover-v0", num_envs=3, backend="mujoco",
+                      vectorization_mode="vector_entry_point")
+    ve.reset(seed=0)
+    push = np.zeros((3, 3))
+    push[1, 2] = -1e200
+    ve.unwrapped.plants[0].set_external_wrench(force_ned=push)
+    _, _, term, _, info = ve.step(np.full((3, 4), 0.4))
+    assert term.tolist() == [False, True, False]
+    assert info["termination"].tolist() == ["", "unstable", ""]
+    assert info["_warning"].tolist() == [False, True, False] and "unstable" in info["warning"][1]
+    obs, _, term, _, _ = ve.step(np.full((3, 4), 0.4))  # the autoreset step
+    assert np.isfinite(obs["state"]).all() and not term.any()
+
+    env = gym.make("quadsmc_gym/S500Hover-v0", backend="mujoco")
+    env.reset(seed=0)
+    env.unwrapped.plant.set_external_wrench(force_ned=np.array([[0.0, 0.0, -1e200]]))
+    log = quadsmc_gym.rollout(env, SMCController(), seed=0, max_steps=50)
+    assert log.meta["termination"] == "unstable" and log.crashed

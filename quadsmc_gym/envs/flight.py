@@ -35,9 +35,11 @@ from quadsmc_gym.task import (
     STATE_HIGH,
     TERMS,
     TILT_LIMIT_DEG,
+    UNSTABLE_WARNING,
     WALL_MARGIN_M,
     FlightTask,
     RewardWeights,
+    mark_unstable,
 )
 from quadsmc_gym.trajectories import (
     TRAJECTORY_NAMES,
@@ -318,8 +320,11 @@ class S500FlightEnv(gym.Env):
     Termination on a crash (the one crash rule of :mod:`quadsmc_gym.task`, which the tuning
     flights use too): non-finite state, |roll| or |pitch| > ``tilt_limit_deg``, the CM within
     0.30 m of a wall or the ceiling, back on the floor while it should fly; or an invalid action
-    (``info["termination"]`` names it). Truncation at the end of the trajectory (the
-    registered ``max_episode_steps``, and the env itself at ``t >= duration``).
+    (``info["termination"]`` names it). A simulation that became unstable (MuJoCo reset it, or
+    the integration diverged) ends with ``"unstable"`` and ``info["warning"]``; until the next
+    ``reset()`` further steps return that terminal step again (reward 0, nothing simulated).
+    Truncation at the end of the trajectory (the registered ``max_episode_steps``, and the env
+    itself at ``t >= duration``).
 
     ## Arguments
 
@@ -411,6 +416,7 @@ class S500FlightEnv(gym.Env):
         self._renderer: Any = None
         self._steps = 0
         self._started = False  # reset() was called; the truth is plant.state
+        self._lost = ""  # "nan" / "unstable": the simulation is gone until reset()
         self._estimate: State | None = None
         self._refs = ReferenceTable(self.trajectory, self.control_hz, self.max_steps)
         self._ref_rows = self._refs.row(0)
@@ -436,6 +442,7 @@ class S500FlightEnv(gym.Env):
             truth = self.plant.reset(seed=int(seeds[0]), pos=pos0, euler=euler0,
                                      motors=motors0)
             self._started = True
+            self._lost = ""
             self.sensors.reset(1, int(seeds[1]), noise_scale=noise_scale)
             self._steps = 0
             self._estimate = self.sensors.measure(truth)
@@ -448,6 +455,11 @@ class S500FlightEnv(gym.Env):
         with self._busy:
             if not self._started:
                 raise RuntimeError("call reset() before step()")
+            if self._lost:  # nothing left to simulate: the terminal step again, reward 0
+                info = self._info(np.zeros(4), {k: 0.0 for k in TERMS}, self._lost)
+                info["warning"] = (UNSTABLE_WARNING if self._lost == "unstable" else
+                                   "the state is not finite") + "; call reset()"
+                return self._obs(), 0.0, True, False, info
             fast = self._compiled
             if (fast is not None and type(action) is np.ndarray and action.dtype == _F64
                     and action.size == 4 and action.ndim <= 2 and self.action_type == "motors"):
@@ -470,13 +482,18 @@ class S500FlightEnv(gym.Env):
             self._estimate = self.sensors.measure(truth)
             code, vals = self.task_rules.outcome(truth, rows, cmd)
             terms = dict(zip(TERMS, vals[0].tolist(), strict=True))
-            reason = REASONS[int(code[0])]
+            reason = REASONS[int(mark_unstable(code, self.plant)[0]) if code[0] == _NAN
+                             else int(code[0])]
             terminated = reason != ""
             truncated = (not terminated) and self._steps >= self.max_steps
             if self.render_mode == "human":
                 self.render()
-            return (self._obs(), float(vals[0].sum()), terminated, truncated,
-                    self._info(motors, terms, reason))
+            info = self._info(motors, terms, reason)
+            if reason in ("nan", "unstable"):
+                self._lost = reason
+                if reason == "unstable":
+                    info["warning"] = UNSTABLE_WARNING
+            return self._obs(), float(vals[0].sum()), terminated, truncated, info
 
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:
@@ -675,6 +692,9 @@ class _CompiledStep:
         pk.finish(1, wind, self.truth)
         env._estimate = None  # built from ``last`` when first read (S500FlightEnv.estimate)
         code = int(f[_CODE])
+        if code == _NAN:  # "unstable" where the plant lost the simulation
+            code = int(mark_unstable(np.array([code]), env.plant)[0])
+            env._lost = REASONS[code]
         p_, a_, e_, c_ = f[_TERMS].tolist()
         terms = {"position": p_, "attitude": a_, "effort": e_, "crash": c_}  # TERMS
         reason = REASONS[code]
@@ -687,6 +707,8 @@ class _CompiledStep:
         info = _info_dict(env._steps / env.control_hz, f[_POS], f[_VEL], f[_EULER], f[_RATES],
                           f[_ROWS], f[_CMD], f[_APPLIED], f[_WIND],
                           f[_PPOS] if pay else None, f[_PVEL] if pay else None, terms, reason)
+        if reason == "unstable":
+            info["warning"] = UNSTABLE_WARNING
         return obs, ((p_ + a_) + e_) + c_, terminated, truncated, info
 
     def truth(self, t: float) -> State:
@@ -712,6 +734,7 @@ _POS, _VEL, _EULER, _RATES = _F["pos"], _F["vel"], _F["euler"], _F["rates"]
 _ROWS, _CMD, _APPLIED, _WIND = _F["rows"], _F["cmd"], _F["applied"], _F["wind"]
 _PPOS, _PVEL, _EST, _TERMS = _F["payload_pos"], _F["payload_vel"], _F["est"], _F["terms"]
 _CODE = _F["code"].start
+_NAN = REASONS.index("nan")
 
 
 def _sensor_config(base: SensorConfig, sensor: str | SensorConfig | dict | None) -> SensorConfig:

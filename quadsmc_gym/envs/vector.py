@@ -44,7 +44,14 @@ from quadsmc_gym.envs.flight import (
     start_pose,
 )
 from quadsmc_gym.plant.base import MOTOR_CLIP_TOLERANCE
-from quadsmc_gym.task import REASONS, TERMS, TILT_LIMIT_DEG, RewardWeights
+from quadsmc_gym.task import (
+    REASONS,
+    TERMS,
+    TILT_LIMIT_DEG,
+    UNSTABLE_WARNING,
+    RewardWeights,
+    mark_unstable,
+)
 from quadsmc_gym.trajectories import REF_COLUMNS, ReferenceTable, reference_from_rows
 from quadsmc_gym.validation import check_options
 from quadsmc_gym.vehicle import VehicleParams
@@ -55,6 +62,7 @@ from quadsmc_gym.world.sensors import SensorConfig, SensorModel
 __all__ = ["S500FlightVectorEnv"]
 
 _INVALID = REASONS.index("invalid_action")
+_NAN, _UNSTABLE = REASONS.index("nan"), REASONS.index("unstable")
 _REASON_OBJ = np.array(REASONS, dtype=object)
 STATE_KEYS = ("pos", "vel", "euler", "rates")
 _NO_ROWS = np.zeros(0, dtype=np.intp)
@@ -325,6 +333,8 @@ class S500FlightVectorEnv(VectorEnv):
             self._own()  # the invalid sub-envs keep their pre-step values
         # one batched step per scenario group (resetting / invalid rows fly a zero command;
         # their plant rows are reset before they are used again)
+        if any_reset:
+            self._restore_lost(reset_rows)
         if self._single:
             self._groups[0].plant.step(motors)
         else:
@@ -344,6 +354,12 @@ class S500FlightVectorEnv(VectorEnv):
         self._update_reference()
         codes, vals = self._task.outcome(self._truth_state(), self._ref_rows, motors)
         codes = codes.astype(np.intp, copy=False)  # a fresh array: written in place
+        unstable = None
+        if (codes == _NAN).any():  # "unstable" where a plant lost the simulation
+            for g in self._groups:
+                sub = codes[g.rows]
+                codes[g.rows] = mark_unstable(sub, g.plant)
+            unstable = codes == _UNSTABLE
         if not plain:
             codes[invalid] = _INVALID
             codes[resetting] = 0
@@ -378,6 +394,9 @@ class S500FlightVectorEnv(VectorEnv):
                 truncated |= ~resetting & (self._elapsed >= self.max_episode_steps)
         self._autoreset = terminated | truncated
         info = self._info(motors, terms, reasons, reset_rows, invalid, messages)
+        if unstable is not None and unstable.any():
+            info["warning"] = np.where(unstable, UNSTABLE_WARNING, "").astype(object)
+            info["_warning"] = unstable
         return self._obs(), reward, terminated, truncated, info
 
     def render(self) -> np.ndarray | None:
@@ -454,6 +473,24 @@ class S500FlightVectorEnv(VectorEnv):
                 self._rngs[i] = rng
             out[k] = rng.integers(0, 2**63 - 1, size=3)
         return out
+
+    def _restore_lost(self, rows: np.ndarray) -> None:
+        """Give the plant rows among ``rows`` whose state is not finite (a lost simulation,
+        about to be reset) a finite start pose, so that the batched step before their reset
+        does not feed NaN to the wind field; seed 0, no draw from the env's generator (their
+        real reset follows in the same step)."""
+        for g in self._groups:
+            local = np.flatnonzero(np.isin(g.rows, rows))
+            if not local.size:
+                continue
+            pos = g.plant.state.pos[local]
+            lost = local[~np.isfinite(pos).all(axis=1)]
+            if lost.size:
+                m = lost.size
+                g.plant.reset(seed=[0] * m, pos=np.repeat(self._pos0, m, 0),
+                              euler=np.repeat(self._euler0, m, 0),
+                              motors=None if self._motors0 is None
+                              else np.repeat(self._motors0, m, 0), ids=lost)
 
     def _reset_rows(self, rows: np.ndarray, full: bool, start: np.ndarray | None = None
                     ) -> None:
