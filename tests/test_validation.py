@@ -18,7 +18,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import quadsmc_gym  # noqa: F401  (registers the ids)
+import quadsmc_gym
 from quadsmc_gym.cli import main as quadsmc
 from quadsmc_gym.control import PIDGains, SMCGains
 from quadsmc_gym.control.base import PolicyController
