@@ -67,6 +67,15 @@ def _cmd_hover(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_warmup(args: argparse.Namespace) -> int:
+    """Compile (or load) every flight kernel now, with a progress bar."""
+    from quadsmc_gym.warmup import warmup
+
+    secs = warmup(progress=not args.quiet)
+    print(f"flight kernels compiled or loaded from numba's cache in {secs:.1f} s")
+    return 0
+
+
 def _cmd_render(args: argparse.Namespace) -> int:
     """Fly a trajectory with a controller and write a PNG frame and an mp4 of the flight."""
     from pathlib import Path
@@ -88,6 +97,11 @@ def _cmd_render(args: argparse.Namespace) -> int:
         ctrl = make_controller(args.controller)
     except ValueError as exc:
         return _error(str(exc))
+    from quadsmc_gym.warmup import ensure_warm
+
+    ensure_warm()
+    from tqdm import tqdm
+
     base = env.unwrapped
     env.reset(seed=args.seed)
     ctrl.reset(1)
@@ -97,14 +111,18 @@ def _cmd_render(args: argparse.Namespace) -> int:
     done = False
     step = 0
     t_end = base.trajectory.duration if args.seconds is None else args.seconds
+    bar = tqdm(total=round(t_end, 2), desc="render", unit="s flown",
+               bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s flown [{elapsed}<{remaining}]")
     while not done and step * base.dt_control < t_end:
         _, _, term, trunc, info = env.step(ctrl.act(base.controller_observation)[0])
         step += 1
         done = term or trunc
         if step % every == 0:
             frames.append(env.render())
+            bar.update(every * base.dt_control)
         if png is None and step * base.dt_control >= t_png:
             png = env.render()
+    bar.close()
     if png is None:
         png = env.render()
     out = Path(args.out)
@@ -151,6 +169,9 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
     scenarios = [s for s in args.scenario.split(",") if s]
     controllers = [c for c in args.controllers.split(",") if c]
+    from quadsmc_gym.warmup import ensure_warm
+
+    ensure_warm()
     try:
         res = compare(args.trajectory, scenarios, controllers, _settings(args), args.out,
                       progress=_progress_bar("compare"))
@@ -166,6 +187,9 @@ def _cmd_paper(args: argparse.Namespace) -> int:
     from quadsmc_gym.paper.run import run_paper
 
     cmd = "quadsmc " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("quadsmc") else None
+    from quadsmc_gym.warmup import ensure_warm
+
+    ensure_warm()
     try:
         path = run_paper(args.out, _settings(args), progress=_progress_bar("paper"),
                          command=cmd or f"quadsmc paper{' --quick' if args.quick else ''}")
@@ -206,6 +230,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("info", help="print the S500 parameters (Table 1 and assumptions)")
     p.set_defaults(func=_cmd_info)
+
+    p = sub.add_parser("warmup", help="compile the flight kernels once after an install "
+                                      "(the other commands do it on their first run)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_warmup)
 
     p = sub.add_parser("hover", help="open-loop hover at the hover throttle; prints the drift")
     p.add_argument("--backend", choices=("mujoco", "analytic"), default="mujoco")

@@ -23,7 +23,7 @@ import numpy as np
 
 from quadsmc_gym._version import __version__
 
-__all__ = ["is_warm", "warmup", "warmup_steps"]
+__all__ = ["ensure_warm", "is_warm", "warmup", "warmup_steps"]
 
 _BACKENDS = ("mujoco", "analytic")
 _SCENARIOS = ("nominal", "wind_weight")  # room turbulence; + fan jet and payload on a string
@@ -54,7 +54,7 @@ def warmup_steps(backends: tuple[str, ...] = _BACKENDS) -> list[tuple[str, Calla
     action flies the single env, ``rollout``, the vector env and a tuning flight a few ticks)."""
     import gymnasium as gym
 
-    from quadsmc_gym import rollout
+    from quadsmc_gym.flightlog import rollout
     from quadsmc_gym.control import PIDController, SMCController
     from quadsmc_gym.trajectories import step_test
     from quadsmc_gym.tune.batchflight import fly_batch
@@ -108,3 +108,15 @@ def warmup(progress: bool = True, backends: tuple[str, ...] = _BACKENDS) -> floa
         marker.parent.mkdir(parents=True, exist_ok=True)
         marker.write_text(f"{time.perf_counter() - t0:.1f} s\n")
     return time.perf_counter() - t0
+
+
+def ensure_warm() -> None:
+    """Before a long command: if :func:`warmup` has not run for this installation, say so on
+    stderr and run it with its progress bar (the compilation is then out of the command's own
+    progress bar and ETA)."""
+    if not is_warm():
+        import sys
+
+        print("first run after this install: compiling the flight kernels once (1-3 min on 2 "
+              "cores; `quadsmc warmup` does it ahead of time)", file=sys.stderr, flush=True)
+        warmup(progress=True)

@@ -31,6 +31,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("quadsmc_gym.envs",),            # Gymnasium envs
     ("quadsmc_gym.flightlog",),       # rollout -> FlightLog
     ("quadsmc_gym.tune",),            # gain search: the science
+    ("quadsmc_gym.warmup",),          # compile every kernel once, announced
     ("quadsmc_gym.jobs",),            # sweeps, the tune/sweep CLI: the job machinery
     ("quadsmc_gym.paper",),           # the paper's experiments and reports
     ("quadsmc_gym.cli", "quadsmc_gym.__main__"),

@@ -142,6 +142,9 @@ def cmd_tune(args: argparse.Namespace) -> int:
     except (ValueError, OSError) as exc:
         return error(str(exc) if isinstance(exc, ValueError) else f"--out: {exc}")
     command = "quadsmc " + " ".join(sys.argv[1:]) if sys.argv else "quadsmc tune"
+    from quadsmc_gym.warmup import ensure_warm
+
+    ensure_warm()
     try:
         if args.optimizer == "pso" and args.budget is None:
             from quadsmc_gym.tune.pso import run_pso
@@ -263,6 +266,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             print(job_id(s), json.dumps(s, sort_keys=True))
         print(f"{len(specs)} job(s)")
         return 0
+    from quadsmc_gym.warmup import ensure_warm
+
+    ensure_warm()
     try:
         rep = run_sweep(specs, args.out, jobs=args.jobs, dask_local=args.dask_local,
                         scheduler=args.scheduler, scheduler_timeout=args.scheduler_timeout,
