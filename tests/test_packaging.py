@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import sysconfig
 import venv
 import zipfile
 from pathlib import Path
@@ -50,21 +51,33 @@ def test_wheel_contains_assets_and_type_marker(wheel: Path):
     assert "quadsmc_gym/py.typed" in names
 
 
+def _run(cmd: list[str], **kw) -> subprocess.CompletedProcess:
+    """Run ``cmd``; on a failure, fail with its output (pytest would hide the child's stderr)."""
+    out = subprocess.run(cmd, capture_output=True, text=True, **kw)
+    assert out.returncode == 0, (f"{' '.join(map(str, cmd))} exited {out.returncode}\n"
+                                 f"stdout:\n{out.stdout[-3000:]}\nstderr:\n{out.stderr[-3000:]}")
+    return out
+
+
 def test_installed_wheel_loads_scene_outside_checkout(wheel: Path, tmp_path: Path):
-    # A plain `pip install .` into a fresh environment (dependencies from this interpreter),
-    # imported from a directory that is not the checkout.
+    # A plain `pip install .` into a fresh environment, imported from a directory that is not
+    # the checkout. The dependencies come from the environment running the tests (a venv or
+    # not): its site-packages are listed in a .pth of the new venv, after the venv's own (so the
+    # wheel is imported, and the running environment's editable install is not processed).
     env_dir = tmp_path / "venv"
-    venv.create(env_dir, system_site_packages=True, with_pip=True)
+    venv.create(env_dir, with_pip=True)
     py = env_dir / "bin" / "python"
-    subprocess.run([str(py), "-m", "pip", "install", "-q", "--no-deps", "--no-index",
-                    str(wheel)], check=True)
+    child_site = _run([str(py), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"]
+                      ).stdout.strip()
+    here = dict.fromkeys(sysconfig.get_paths()[k] for k in ("purelib", "platlib"))
+    (Path(child_site) / "_tests_parent_env.pth").write_text("\n".join(here) + "\n")
+    _run([str(py), "-m", "pip", "install", "-q", "--no-deps", "--no-index", str(wheel)])
     code = (
         "import quadsmc_gym, mujoco; from quadsmc_gym.assets import asset_dir, asset_path;"
         "import pathlib; d = asset_dir(); print(quadsmc_gym.__file__); print(d);"
         "m = mujoco.MjModel.from_xml_path(str(asset_path('s500.xml'))); print(m.nbody)"
     )
-    out = subprocess.run([str(py), "-I", "-c", code], check=True, capture_output=True, text=True,
-                         cwd=tmp_path).stdout.split("\n")
+    out = _run([str(py), "-I", "-c", code], cwd=tmp_path).stdout.split("\n")
     pkg_file, found_dir, nbody = out[0], out[1], int(out[2])
     assert str(env_dir) in pkg_file, pkg_file
     assert found_dir.startswith(str(env_dir)) and found_dir.endswith("quadsmc_gym/assets")
