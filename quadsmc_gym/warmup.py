@@ -54,8 +54,8 @@ def warmup_steps(backends: tuple[str, ...] = _BACKENDS) -> list[tuple[str, Calla
     action flies the single env, ``rollout``, the vector env and a tuning flight a few ticks)."""
     import gymnasium as gym
 
-    from quadsmc_gym.flightlog import rollout
     from quadsmc_gym.control import PIDController, SMCController
+    from quadsmc_gym.flightlog import rollout
     from quadsmc_gym.trajectories import step_test
     from quadsmc_gym.tune.batchflight import fly_batch
 
