@@ -76,6 +76,45 @@ def _cmd_warmup(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_scenario_options(p: argparse.ArgumentParser) -> None:
+    """The options that vary a named scenario (world.scenarios.custom_scenario)."""
+    g = p.add_argument_group("scenario changes (applied to each --scenario)")
+    g.add_argument("--payload", choices=("none", "cm", "offset"), default=None,
+                   help="replace the scenario's payload: none, cm (under the CM) or offset "
+                        "(under the right-rear leg)")
+    g.add_argument("--payload-mass", type=_POSITIVE, default=None, metavar="KG",
+                   help="ball mass, kg (paper: 0.1317; adds the centred ball if none)")
+    g.add_argument("--payload-length", type=_POSITIVE, default=None, metavar="M",
+                   help="string length, m (paper: 0.35)")
+    g.add_argument("--fan-speed", type=_NONNEG, default=None, metavar="M/S",
+                   help="fan jet speed at the hover point, m/s (paper: 9; 0: no fan; adds the "
+                        "paper's fan if the scenario has none)")
+    g.add_argument("--fan-position", default=None, metavar="X,Y,Z",
+                   help="fan nozzle centre, world NED, m (paper: 0.9,0.345,-1.0)")
+
+
+def _scenario(name: str, args: argparse.Namespace) -> object:
+    """``name`` as given, or changed by the scenario options (ValueError on a bad one)."""
+    keys = ("payload", "payload_mass", "payload_length", "fan_speed", "fan_position")
+    if all(getattr(args, k, None) is None for k in keys):
+        return name
+    from quadsmc_gym.world.scenarios import custom_scenario
+
+    pos = None
+    if args.fan_position is not None:
+        try:
+            pos = [float(v) for v in args.fan_position.split(",")]
+        except ValueError:
+            pos = []
+        if len(pos) != 3 or not np.isfinite(pos).all():
+            raise ValueError(f"--fan-position {args.fan_position!r}; allowed: three finite "
+                             "numbers X,Y,Z (m, world NED)")
+    payload = True if args.payload is None else (None if args.payload == "none" else args.payload)
+    return custom_scenario(name, payload=payload, payload_mass=args.payload_mass,
+                           payload_length=args.payload_length, fan_speed=args.fan_speed,
+                           fan_position=pos)
+
+
 def _cmd_render(args: argparse.Namespace) -> int:
     """Fly a trajectory with a controller and write a PNG frame and an mp4 of the flight."""
     from pathlib import Path
@@ -92,7 +131,8 @@ def _cmd_render(args: argparse.Namespace) -> int:
     from quadsmc_gym.control.factory import make_controller
 
     try:
-        env = gym.make(f"quadsmc_gym/{env_id}", scenario=args.scenario, backend=args.backend,
+        scenario = _scenario(args.scenario, args)
+        env = gym.make(f"quadsmc_gym/{env_id}", scenario=scenario, backend=args.backend,
                        render_mode="rgb_array", render_size=(args.height, args.width))
         ctrl = make_controller(args.controller)
     except ValueError as exc:
@@ -119,7 +159,8 @@ def _cmd_render(args: argparse.Namespace) -> int:
         done = term or trunc
         if step % every == 0:
             frames.append(env.render())
-            bar.update(every * base.dt_control)
+            bar.n = min(round(step * base.dt_control, 2), bar.total)
+            bar.refresh()
         if png is None and step * base.dt_control >= t_png:
             png = env.render()
     bar.close()
@@ -127,7 +168,8 @@ def _cmd_render(args: argparse.Namespace) -> int:
         png = env.render()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    stem = f"{args.task}_{args.scenario}_{args.controller}_{args.backend}"
+    label = scenario if isinstance(scenario, str) else scenario.name  # type: ignore[attr-defined]
+    stem = f"{args.task}_{label}_{args.controller}_{args.backend}".replace(",", "_")
     import imageio.v2 as imageio
 
     imageio.imwrite(out / f"{stem}.png", png)
@@ -259,6 +301,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--height", type=_COUNT, default=480, help="pixels")
     p.add_argument("--seed", type=_SEED, default=0)
     p.add_argument("--out", default="runs/render")
+    _add_scenario_options(p)
     p.set_defaults(func=_cmd_render)
 
     p = sub.add_parser("compare", help="fly SMC and PID on a trajectory; print the paper's table")

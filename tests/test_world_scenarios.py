@@ -146,3 +146,50 @@ def test_randomised_inertias_stay_physical():
     j = np.array([[v.Jx, v.Jy, v.Jz] for v in draw.vehicles])
     assert (j[:, 0] + j[:, 1] >= j[:, 2]).all()
     assert (j[:, 2] < 0.029 * 1.1).all() and (j[:, 2] > 0.029 * 0.9).all()
+
+
+def test_a_custom_scenario_flies_its_payload_and_fan_through_gym_make():
+    """custom_scenario (issue 16): a 300 g ball on 0.5 m and a 12 m/s fan, through gym.make on
+    both plants. Physics: the ball hangs its string length below the attachment point once the
+    vehicle holds a hover; the jet blows 12 m/s at the hover point."""
+    import gymnasium as gym
+
+    import quadsmc_gym
+    from quadsmc_gym.control import SMCController
+    from quadsmc_gym.world.payload import Payload
+    from quadsmc_gym.world.scenarios import custom_scenario
+
+    sc = custom_scenario("wind", payload=Payload(mass=0.3, length=0.5), fan_speed=12.0)
+    assert sc.name == "wind+payload-cm-300g-50cm+fan12"
+    assert pickle.loads(pickle.dumps(sc)) == sc  # worker processes get it whole
+    fan = sc.make_wind().fields[0]
+    np.testing.assert_allclose(np.linalg.norm(fan.velocity(0.0, np.array([HOVER_POINT]))), 12.0,
+                               rtol=1e-9)
+    for backend in ("analytic", "mujoco"):
+        env = gym.make("quadsmc_gym/S500Hover-v0", scenario=sc, backend=backend,
+                       trajectory_kwargs={"takeoff": False})
+        assert env.unwrapped.plant.payload == sc.payload
+        log = quadsmc_gym.rollout(env, SMCController(), seed=0, max_steps=1500)
+        assert not log.crashed
+        drop = log.payload_pos[-1] - log.pos[-1]  # NED: the ball below the CM, z positive
+        # 0.05 m attach below the CM + 0.5 m string; swing and tilt within 5 cm
+        assert abs(drop[2] - 0.55) < 0.05, (backend, drop)
+
+
+def test_custom_scenario_names_every_change_and_refuses_bad_values():
+    from quadsmc_gym.world.scenarios import custom_scenario
+
+    assert custom_scenario("wind_weight", payload_mass=0.3).name == \
+        "wind_weight+payload-cm-300g-35cm"
+    assert custom_scenario("weight_offset", payload=None).payload is None
+    no_fan = custom_scenario("wind", fan_speed=0.0)
+    assert no_fan.name == "wind+nofan" and isinstance(no_fan.make_wind(), ChamberTurbulence)
+    moved = custom_scenario("nominal", fan_speed=5.0, fan_position=(0.9, -0.3, -1.0))
+    assert moved.make_wind().fields[0].position == (0.9, -0.3, -1.0)
+    assert custom_scenario("wind").name == "wind"  # nothing changed
+    with pytest.raises(ValueError, match="mass"):
+        custom_scenario("wind", payload_mass=-1.0)
+    with pytest.raises(ValueError, match="fan_speed"):
+        custom_scenario("wind", fan_speed=float("nan"))
+    with pytest.raises(ValueError, match="unknown scenario"):
+        custom_scenario("windy")

@@ -855,6 +855,12 @@ class AnalyticPlant:
                  & np.isfinite(st["rot"]).all(axis=(1, 2)) & np.isfinite(st["rates"]).all(axis=1))
 
     @property
+    def payload(self) -> Payload | None:
+        """The payload (vehicle 0's: its attachment follows each vehicle's geometry), or None;
+        as :attr:`MujocoPlant.payload`."""
+        return self._payload
+
+    @property
     def vehicles(self) -> list[VehicleParams]:
         """The per-vehicle parameters in use (length N)."""
         return list(self._vehicles)

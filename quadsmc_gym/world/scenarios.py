@@ -16,13 +16,21 @@ wind_weight     cm         as wind
 ==============  =========  ===========================================================
 
 Every scenario uses the VIO + IMU sensor model (:data:`~quadsmc_gym.world.sensors.VIO_IMU`).
-Users add their own with :func:`register_scenario`. This module imports nothing from ``plant``
-beyond the ``State`` type the sensors use.
+Users add their own with :func:`register_scenario`, or vary one of the paper's with
+:func:`custom_scenario` (another payload mass, string length or attachment; another fan speed
+or position)::
+
+    sc = custom_scenario("wind", payload=Payload(mass=0.3, length=0.5), fan_speed=12.0)
+    env = gym.make("quadsmc_gym/S500Hover-v0", scenario=sc)
+
+This module imports nothing from ``plant`` beyond the ``State`` type the sensors use.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import dataclasses
+import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 from quadsmc_gym.vehicle import S500, VehicleParams
@@ -33,8 +41,9 @@ from quadsmc_gym.world.sensors import VIO_IMU, SensorConfig, SensorModel
 from quadsmc_gym.world.turbulence import ChamberTurbulence
 from quadsmc_gym.world.wind import WindField
 
-__all__ = ["SCENARIO_NAMES", "Scenario", "fan_wind", "get_scenario", "list_scenarios",
-           "register_scenario", "room_air", "unregister_scenario"]
+__all__ = ["SCENARIO_NAMES", "FanWind", "Scenario", "custom_scenario", "fan_wind",
+           "get_scenario", "list_scenarios", "register_scenario", "room_air",
+           "unregister_scenario"]
 
 
 def room_air() -> WindField:
@@ -45,8 +54,23 @@ def room_air() -> WindField:
 def fan_wind() -> WindField:
     """The wind scenario's air: the default :class:`FanJet` + chamber turbulence with the jet's
     own turbulence."""
-    fan = FanJet()
-    return fan + ChamberTurbulence(jet=fan)
+    return FanWind()()
+
+
+@dataclass(frozen=True)
+class FanWind:
+    """A wind factory (:attr:`Scenario.wind`) for a given fan: ``fan`` + chamber turbulence with
+    the jet's own turbulence, as the paper's wind scenario, with any :class:`FanJet` (its speed
+    at the aim point, position, aim, switch-on time, ...). Picklable (worker processes)."""
+
+    fan: FanJet = field(default_factory=FanJet)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.fan, FanJet):
+            raise ValueError(f"FanWind.fan must be a FanJet, got {self.fan!r}")
+
+    def __call__(self) -> WindField:
+        return self.fan + ChamberTurbulence(jet=self.fan)
 
 
 @dataclass(frozen=True)
@@ -55,7 +79,8 @@ class Scenario:
 
     Attributes:
         name: registry key.
-        payload: None, ``"cm"`` or ``"offset"`` (paper section 4.1).
+        payload: None, ``"cm"`` or ``"offset"`` (paper section 4.1), or a :class:`Payload`
+            (any mass, string length, attachment point).
         wind: factory returning a fresh :class:`WindField` per episode (module-level functions
             keep scenarios picklable for worker processes).
         sensors: the state-estimate configuration.
@@ -64,7 +89,7 @@ class Scenario:
     """
 
     name: str
-    payload: str | None = None
+    payload: str | Payload | None = None
     wind: Callable[[], WindField] = field(default=room_air)
     sensors: SensorConfig = VIO_IMU
     randomization: DomainRandomization | None = None
@@ -73,9 +98,10 @@ class Scenario:
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
             raise ValueError(f"Scenario.name must be a non-empty string, got {self.name!r}")
-        if self.payload is not None and self.payload not in PAYLOAD_NAMES:
+        if not (self.payload is None or isinstance(self.payload, Payload)
+                or self.payload in PAYLOAD_NAMES):
             raise ValueError(f"Scenario.payload = {self.payload!r}; allowed: None, "
-                             f"{', '.join(map(repr, PAYLOAD_NAMES))}")
+                             f"{', '.join(map(repr, PAYLOAD_NAMES))} or a Payload")
         if not callable(self.wind):
             raise ValueError(f"Scenario.wind must be a callable returning a WindField, got "
                              f"{self.wind!r}")
@@ -114,6 +140,66 @@ def register_scenario(scenario: Scenario, overwrite: bool = False) -> Scenario:
                          "overwrite=True to replace it")
     _REGISTRY[scenario.name] = scenario
     return scenario
+
+
+def custom_scenario(base: str | Scenario = "nominal", *,
+                    payload: str | Payload | bool | None = True,
+                    payload_mass: float | None = None, payload_length: float | None = None,
+                    fan_speed: float | None = None,
+                    fan_position: Sequence[float] | None = None,
+                    name: str | None = None) -> Scenario:
+    """One of the scenarios with another payload or fan.
+
+    Args:
+        base: the scenario to start from (a registered name or a Scenario).
+        payload: True keeps the base's; None removes it; ``"cm"``, ``"offset"`` or a
+            :class:`Payload` replaces it.
+        payload_mass: ball mass, kg, and payload_length: string length, m, applied to the
+            payload chosen above (the centred one, ``"cm"``, where the base has none).
+        fan_speed: mean jet speed at the aim point, m/s (0: no fan; the base's turbulence
+            kept); a base without a fan gets the paper's fan at this speed.
+        fan_position: the nozzle centre, world NED, m (3,), aimed at the same point.
+        name: the scenario's name; default the base's with the changes appended (e.g.
+            ``wind+fan12+payload300g``), so that logs and caches tell them apart.
+
+    The sensors and randomisation are the base's. The result is not registered (pass it to
+    ``gym.make(..., scenario=...)``, or register it with :func:`register_scenario`).
+    """
+    sc = get_scenario(base)
+    tags: list[str] = []
+    pl = sc.payload if payload is True else payload
+    if payload_mass is not None or payload_length is not None:
+        obj = payload_from_name("cm" if pl is None else pl, S500)
+        changes: dict[str, float] = {}
+        if payload_mass is not None:
+            changes["mass"] = float(payload_mass)
+        if payload_length is not None:
+            changes["length"] = float(payload_length)
+        pl = dataclasses.replace(obj, **changes)  # Payload validates the values
+    if payload_from_name(pl, S500) != payload_from_name(sc.payload, S500):
+        p = payload_from_name(pl, S500)
+        tags.append("nopayload" if p is None else
+                    f"payload-{p.name}-{1000 * p.mass:g}g-{100 * p.length:g}cm")
+    wind = sc.wind
+    if fan_speed is not None or fan_position is not None:
+        speed = None if fan_speed is None else float(fan_speed)
+        if speed is not None and not (math.isfinite(speed) and speed >= 0.0):
+            raise ValueError(f"fan_speed = {fan_speed!r}; allowed: a finite speed >= 0 m/s")
+        fan = wind.fan if isinstance(wind, FanWind) else FanJet()
+        if fan_position is not None:
+            fan = dataclasses.replace(fan, position=tuple(float(v) for v in fan_position))
+            tags.append("fan@" + ",".join(f"{float(v):g}" for v in fan_position))
+        if speed == 0.0:
+            wind = room_air
+            tags.append("nofan")
+        else:
+            if speed is not None:
+                fan = dataclasses.replace(fan, speed_at_target=speed)
+                tags.append(f"fan{speed:g}")
+            wind = FanWind(fan)
+    label = name if name is not None else "+".join([sc.name, *tags])
+    return dataclasses.replace(sc, name=label, payload=pl, wind=wind,
+                               description=f"{sc.description} ({', '.join(tags) or 'as is'})")
 
 
 def unregister_scenario(name: str) -> None:
