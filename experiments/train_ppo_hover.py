@@ -7,7 +7,7 @@ velocity, attitude and rates, the reference, the measured motors) and acts throu
 env's (position, attitude and effort terms, -100 on a crash). Episodes start in the air at the
 hover point (``trajectory_kwargs={"takeoff": False}``) and last ``--episode-s`` seconds, on the
 analytic plant in the ``nominal`` scenario (room turbulence, VIO + IMU sensors). Training runs
-``--n-envs`` envs in a DummyVecEnv, seeded (``--seed``), with SB3's progress bar.
+``--n-envs`` envs in a DummyVecEnv, seeded (``--seed``), with a progress bar.
 
 The trained policy is then flown by :func:`quadsmc_gym.envs.policy_controller` (the same
 wrappers, so it sees the inputs it was trained on) over ``--eval-seeds`` seeds of the same
@@ -18,7 +18,7 @@ Outputs under ``--out``: ``ppo_hover.zip`` (the model), ``learning_curve.csv`` a
 ``learning_curve.png`` (mean episode return and length against environment steps),
 ``compare.md`` / ``compare.json`` (the table).
 
-    python experiments/train_ppo_hover.py                          # 300k steps, ~5 min
+    python experiments/train_ppo_hover.py                          # 200k steps, 10-15 min
     python experiments/train_ppo_hover.py --steps 20000 --quick    # smoke run, ~40 s
 
 Needs the ``rl`` extra (``pip install torch==2.13.0`` first, then ``.[rl]``).
@@ -51,12 +51,34 @@ def make_env(episode_s: float, backend: str, scenario: str) -> gym.Env:
         max_episode_steps=steps)))
 
 
+def _progress(total: int) -> Any:
+    """A tqdm bar over the environment steps (SB3's own needs the ``rich`` package)."""
+    from stable_baselines3.common.callbacks import BaseCallback
+    from tqdm import tqdm
+
+    class Bar(BaseCallback):
+        def _on_training_start(self) -> None:
+            self.bar = tqdm(total=total, desc="PPO", unit="step")
+
+        def _on_step(self) -> bool:
+            self.bar.update(min(self.num_timesteps, total) - self.bar.n)
+            return True
+
+        def _on_training_end(self) -> None:
+            self.bar.close()
+
+    return Bar()
+
+
 def train(args: argparse.Namespace, out: Path) -> Any:
     """PPO with SB3's defaults for continuous control (a 64x64 MLP), seeded; returns the model
     and writes the learning curve (one row per finished episode)."""
+    import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.monitor import Monitor
+
+    torch.set_num_threads(1)  # a 64x64 MLP: threads cost more than they give
 
     vec = make_vec_env(lambda: make_env(args.episode_s, args.backend, args.scenario),
                        n_envs=args.n_envs, seed=args.seed, monitor_dir=str(out / "monitor"),
@@ -64,7 +86,7 @@ def train(args: argparse.Namespace, out: Path) -> Any:
     assert isinstance(vec.envs[0], Monitor)
     model = PPO("MlpPolicy", vec, seed=args.seed, n_steps=1024, batch_size=256,
                 learning_rate=3e-4, gamma=0.995, verbose=0, device="cpu")
-    model.learn(total_timesteps=args.steps, progress_bar=True)
+    model.learn(total_timesteps=args.steps, callback=_progress(args.steps))
     model.save(out / "ppo_hover.zip")
     rows = []
     for i, m in enumerate(vec.envs):
@@ -119,7 +141,8 @@ def evaluate(model: Any, args: argparse.Namespace) -> dict[str, dict[str, float]
             env = make_env(args.episode_s, args.backend, args.scenario)
             ctrl = (policy_controller(model, env) if name == "ppo"
                     else SMCController() if name == "smc" else PIDController())
-            log = quadsmc_gym.rollout(env, ctrl, seed=1000 + seed)
+            log = quadsmc_gym.rollout(env, ctrl, seed=1000 + seed,
+                                      max_steps=round(args.episode_s * 250))
             m = log.metrics()
             m["flown_s"] = float(log.t[-1])
             per_seed.append(m)
@@ -132,7 +155,7 @@ def evaluate(model: Any, args: argparse.Namespace) -> dict[str, dict[str, float]
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--steps", type=int, default=300_000, help="environment steps to train")
+    ap.add_argument("--steps", type=int, default=200_000, help="environment steps to train")
     ap.add_argument("--n-envs", type=int, default=8)
     ap.add_argument("--episode-s", type=float, default=4.0, help="episode length, s")
     ap.add_argument("--backend", default="analytic", choices=("analytic", "mujoco"))

@@ -1,0 +1,31 @@
+"""experiments/train_ppo_hover.py end to end at a toy size (issue 16: RL on the motors)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_ppo_example_trains_writes_its_curve_and_flies_beside_smc_and_pid(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    out = tmp_path / "ppo"
+    run = subprocess.run([sys.executable, str(ROOT / "experiments" / "train_ppo_hover.py"),
+                          "--steps", "1024", "--n-envs", "2", "--episode-s", "0.4",
+                          "--eval-seeds", "1", "--out", str(out)],
+                         capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr[-3000:]
+    for name in ("ppo_hover.zip", "learning_curve.csv", "learning_curve.png", "compare.md"):
+        assert (out / name).is_file(), name
+    table = json.loads((out / "compare.json").read_text())["table"]
+    assert set(table) == {"ppo", "smc", "pid"}
+    # the tuned controllers hold a 0.4 s hover from the air; every row flew the same flight
+    assert table["smc"]["crashes"] == table["pid"]["crashes"] == 0
+    assert table["smc"]["flown_s"] == table["pid"]["flown_s"] == pytest.approx(0.4)
+    assert table["ppo"]["flown_s"] <= 0.4 + 1e-9
+    assert len((out / "learning_curve.csv").read_text().splitlines()) > 1  # episodes logged
