@@ -151,6 +151,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         raise SystemExit(str(exc)) from None
     print(f"RMS error, {args.trajectory} ({args.backend}, {args.seeds} seed(s), mean ± std):")
     print(res["table"])
+    print(res["flights"])
     print(f"wrote {args.out}/{args.trajectory}.csv, {args.trajectory}_summary.json and logs/")
     return 0
 

@@ -7,14 +7,16 @@
 :class:`~quadsmc_gym.envs.flight.S500FlightEnv` (made by ``gym.make``; wrappers are looked
 through). The log holds time series as arrays with a leading time axis T and saves to an open
 format: ``.npz`` (NumPy; every array under its name plus a JSON ``meta`` string) with a CSV export
-of the scalar columns.
+of the scalar columns. Logs are read without pickle (``allow_pickle=False``): loading a file
+runs no code from it. A file that cannot be read as a complete log of this format -- empty,
+truncated, a flipped byte, a missing or misshapen array, unreadable ``meta`` -- raises
+:class:`CorruptLogError` naming the file.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import zipfile
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -24,9 +26,21 @@ import numpy as np
 from quadsmc_gym._io import atomic_write
 from quadsmc_gym.metrics import time_mask, tracking_rms
 
-__all__ = ["FlightLog", "rollout"]
+__all__ = ["CorruptLogError", "FlightLog", "rollout"]
 
 FORMAT_VERSION = 1
+_COLUMNS = {"t": 0, "ref_yaw": 0, "reward": 0, "motors": 4, "motors_applied": 4, "pwm": 4,
+            "sliding": 6, "err": 6, "err_rate": 6}
+"""Columns of each series that is not (T, 3): 0 for a 1-D series (T,)."""
+
+
+class CorruptLogError(ValueError):
+    """A file is not a readable, complete :class:`FlightLog`; ``path`` names it."""
+
+    def __init__(self, path: str | os.PathLike, reason: str) -> None:
+        self.path = Path(path)
+        self.reason = reason
+        super().__init__(f"{self.path} is not a readable FlightLog (.npz): {reason}")
 
 
 @dataclass
@@ -118,22 +132,44 @@ class FlightLog:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> FlightLog:
-        """Read a log written by :meth:`save`; a truncated or foreign file is a clear error."""
+        """Read a log written by :meth:`save`, without pickle.
+
+        Raises:
+            FileNotFoundError, PermissionError: no such file / not allowed to read it.
+            CorruptLogError: anything else that keeps the file from being a complete log of
+                this format (module docstring).
+        """
         path = Path(path)
         try:
             with np.load(path, allow_pickle=False) as z:
+                if not isinstance(z, np.lib.npyio.NpzFile):
+                    raise CorruptLogError(path, "not an .npz archive")
                 data = {k: z[k] for k in z.files}
-        except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
-            raise ValueError(f"{path} is not a readable FlightLog (.npz): {exc}") from exc
+        except (FileNotFoundError, PermissionError, CorruptLogError):
+            raise
+        except Exception as exc:  # zlib.error, BadZipFile, EOFError, ValueError, MemoryError...
+            raise CorruptLogError(path, f"{type(exc).__name__}: {exc}") from exc
         names = [f.name for f in fields(cls) if f.name != "meta"]
         missing = [n for n in names if n not in data]
         if "meta" not in data or missing:
-            raise ValueError(f"{path} is not a FlightLog: missing {missing or ['meta']}")
-        meta = json.loads(str(data["meta"]))
+            raise CorruptLogError(path, f"missing {missing or ['meta']}")
+        try:
+            meta = json.loads(str(data["meta"]))
+        except ValueError as exc:
+            raise CorruptLogError(path, f"meta is not JSON ({exc})") from exc
+        if not isinstance(meta, dict):
+            raise CorruptLogError(path, "meta is not a JSON object")
         if meta.get("format_version") != FORMAT_VERSION:
-            raise ValueError(f"{path}: FlightLog format {meta.get('format_version')!r}, this "
-                             f"version reads {FORMAT_VERSION}")
-        return cls(**{n: data[n] for n in names}, meta=meta)
+            raise CorruptLogError(path, f"FlightLog format {meta.get('format_version')!r}, this "
+                                        f"version reads {FORMAT_VERSION}")
+        n = data["t"].shape[0] if data["t"].ndim == 1 else -1
+        for k in names:
+            a, cols = data[k], _COLUMNS.get(k, 3)
+            want = (n,) if cols == 0 else (n, cols)
+            if a.shape != want or a.dtype.kind != "f":
+                raise CorruptLogError(path, f"{k} has shape {a.shape} dtype {a.dtype}, expected "
+                                            f"{want} float")
+        return cls(**{k: data[k] for k in names}, meta=meta)
 
     def to_csv(self, path: str | os.PathLike) -> Path:
         """Export every series as columns (``pos_x``, ``motors_1``, ...) to a CSV file."""

@@ -18,8 +18,8 @@ PACKAGE = Path(__file__).resolve().parents[1] / "quadsmc_gym"
 
 LAYERS: tuple[tuple[str, ...], ...] = (
     # the ground floor: contracts, numbers and conventions every layer shares
-    ("quadsmc_gym._io", "quadsmc_gym._threads", "quadsmc_gym._version", "quadsmc_gym.jit",
-     "quadsmc_gym.contracts", "quadsmc_gym.vehicle", "quadsmc_gym.frames",
+    ("quadsmc_gym._io", "quadsmc_gym._pool", "quadsmc_gym._threads", "quadsmc_gym._version",
+     "quadsmc_gym.jit", "quadsmc_gym.contracts", "quadsmc_gym.vehicle", "quadsmc_gym.frames",
      "quadsmc_gym.mjcf_names", "quadsmc_gym.assets", "quadsmc_gym.random_streams"),
     ("quadsmc_gym.trajectories", "quadsmc_gym.metrics"),
     ("quadsmc_gym.world",),           # wind, payload, sensors, chamber, scenarios

@@ -33,12 +33,22 @@ write, a hand edit, another version -- is moved aside to ``<job_id>.json.corrupt
 run again. Re-running a sweep therefore skips every finished job and redoes the rest: killing it
 (even with SIGKILL) loses at most the jobs in flight.
 
-**Execution.** By default a ``ProcessPoolExecutor`` of one spawned process per CPU (``jobs=N``:
-N processes; ``jobs=1``: in this process, one after another). ``dask_local=N``: a
-``distributed.LocalCluster`` of N single-threaded worker processes.
-``scheduler="tcp://host:port"``: an existing Dask cluster; connecting is bounded by
-``scheduler_timeout`` seconds and an unreachable scheduler is a ``ConnectionError`` before
-anything is written. Dask runs the very same job function; workers return the record and the
+**Execution.** By default a process pool of one spawned process per CPU (``jobs=N``: N processes;
+``jobs=1``: in this process, one after another), made by :func:`quadsmc_gym._pool.process_pool`:
+killing the sweep ends its workers within 2 s. A worker that dies (a crash, ``os._exit``, a kill,
+out of memory) costs only its own job: the pool is made anew and the jobs that were not finished
+are submitted again. The jobs that were in flight beside others when it died are each rerun alone,
+to find the one that killed it; a job fails (is reported, with no result file) once its worker has
+died twice, at least once while it ran alone -- so a job that kills its worker is retried once, and
+the rest of the sweep goes on. A job that raises is reported failed at once (its traceback in
+``<job_id>.error.txt``, removed once the job has run well). Temporary files of a killed run are
+removed on the next. ``dask_local=N``: a ``distributed.LocalCluster`` of N single-threaded worker
+processes, its scheduler listening on 127.0.0.1 only. ``scheduler="tcp://host:port"``: an existing
+Dask cluster; connecting must succeed within ``scheduler_timeout`` seconds (a finite number > 0),
+else -- no answer, a refused connection, a server that is not a Dask scheduler -- it is a
+``ConnectionError`` naming the address, before anything is written. Share a scheduler only with
+trusted machines: Dask sends pickled functions and results, so whoever can reach it can run code on
+its workers and the driver. Dask runs the very same job function; workers return the record and the
 driver writes it, so remote workers need no shared file system. Every job runs its optimiser
 single-process (the parallelism is across jobs). A tqdm bar shows the progress with an ETA.
 """
@@ -50,22 +60,28 @@ import csv
 import hashlib
 import itertools
 import json
-import multiprocessing as mp
+import math
 import os
+import threading
 import time
 import traceback
+from collections import deque
 from collections.abc import Callable, Iterable, Mapping
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Future, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from quadsmc_gym._io import remove_stale_temp_files
+from quadsmc_gym._pool import process_pool
 from quadsmc_gym.tune.result import _jsonable, atomic_write, provenance
 
-__all__ = ["JOB_DEFAULTS", "REQUIRED_KEYS", "SWEEP_FORMAT_VERSION", "SweepReport", "expand_grid",
-           "job_id", "load_sweep_file", "read_job", "run_job", "run_sweep"]
+__all__ = ["JOB_DEFAULTS", "REQUIRED_KEYS", "SWEEP_FORMAT_VERSION", "SweepReport",
+           "check_timeout", "expand_grid", "job_id", "load_sweep_file", "read_job", "run_job",
+           "run_sweep"]
 
 SWEEP_FORMAT_VERSION = 1
 JOB_DEFAULTS: dict[str, Any] = {
@@ -344,9 +360,81 @@ def write_table(out_dir: Path, ids: Iterable[str]) -> Path:
     return out_dir / "results.csv"
 
 
+def check_timeout(timeout: Any, name: str = "scheduler_timeout") -> float:
+    """``timeout`` (s) as a float, else ValueError: it must be a finite number > 0."""
+    if isinstance(timeout, bool) or not isinstance(timeout, (int, float, np.floating, np.integer)) \
+            or not math.isfinite(timeout) or timeout <= 0:
+        raise ValueError(f"{name} = {timeout!r} must be a finite number of seconds > 0")
+    return float(timeout)
+
+
+def _client_within(address: str, timeout: float) -> Any:
+    """A ``distributed.Client`` of the scheduler at ``address``, connected within ``timeout`` s.
+
+    Dask's own timeout does not bound every way a connection can stall (a server that accepts
+    and never answers), so the client is made in a helper thread that is given up after
+    ``timeout``; a client that connects after that is closed. Any failure -- refused, no answer,
+    an answer that is not Dask's (read as a message of absurd length) -- is a ConnectionError
+    naming the address.
+    """
+    import asyncio
+
+    from distributed import Client
+    from distributed.comm import connect as dask_connect
+
+    box: dict[str, Any] = {}
+    lock = threading.Lock()
+    given_up = False
+
+    async def probe() -> None:
+        # A Dask handshake and an identity call first: a Client whose own connection fails
+        # leaves a half-made object that stalls the interpreter's exit.
+        comm = await dask_connect(address, timeout=timeout)
+        try:
+            await comm.write({"op": "identity", "reply": True})
+            answer = await comm.read()
+        finally:
+            comm.abort()
+        if not isinstance(answer, dict) or answer.get("type") != "Scheduler":
+            raise ConnectionError(f"the server there is not a Dask scheduler (it answered "
+                                  f"{str(answer)[:100]!r})")
+
+    def connect() -> None:
+        try:
+            asyncio.run(asyncio.wait_for(probe(), timeout))
+            client = Client(address, timeout=f"{timeout}s")
+        except BaseException as exc:  # reported to the caller below
+            box["error"] = exc
+            return
+        with lock:
+            late = given_up
+            if not late:
+                box["client"] = client
+        if late:
+            with contextlib.suppress(Exception):
+                client.close()
+
+    t = threading.Thread(target=connect, name="dask-connect", daemon=True)
+    t.start()
+    t.join(timeout)
+    with lock:
+        if "client" in box:
+            return box["client"]
+        given_up = True
+    exc = box.get("error")
+    if exc is None:
+        why = f"no Dask answer within {timeout:g} s"
+    elif isinstance(exc, MemoryError):  # a length prefix read from a foreign protocol
+        why = f"the server there does not speak Dask's protocol ({str(exc)[:200]})"
+    else:
+        why = f"{type(exc).__name__}: {str(exc)[:300]}"
+    raise ConnectionError(f"cannot reach the Dask scheduler at {address} ({why}); nothing was run "
+                          "or written") from exc
+
+
 def _connect_dask(scheduler: str | None, dask_local: int | None, timeout: float) -> Any:
     try:
-        from distributed import Client, LocalCluster
+        import distributed
     except ImportError as exc:
         raise ImportError("Dask execution needs the 'dist' extra: pip install "
                           "'quadsmc_gym[dist]'") from exc
@@ -354,18 +442,73 @@ def _connect_dask(scheduler: str | None, dask_local: int | None, timeout: float)
         if not isinstance(scheduler, str) or "://" not in scheduler:
             raise ValueError(f"scheduler = {scheduler!r} must be an address like "
                              "tcp://host:port")
-        try:
-            return Client(scheduler, timeout=f"{float(timeout)}s")
-        except (OSError, TimeoutError) as exc:
-            raise ConnectionError(f"cannot reach the Dask scheduler at {scheduler} within "
-                                  f"{timeout:g} s ({type(exc).__name__}: {exc}); nothing was "
-                                  "run or written") from exc
+        return _client_within(scheduler, timeout)
     assert dask_local is not None
-    cluster = LocalCluster(n_workers=int(dask_local), threads_per_worker=1, processes=True,
-                           dashboard_address=None)
-    client = Client(cluster)
+    cluster = distributed.LocalCluster(n_workers=int(dask_local), threads_per_worker=1,
+                                       processes=True, host="127.0.0.1", dashboard_address=None)
+    client = distributed.Client(cluster)
     client._quadsmc_cluster = cluster  # closed with the client
     return client
+
+
+def _run_in_pool(todo: Iterable[str], by_id: Mapping[str, dict[str, Any]], jobs: int,
+                 job_fn: Callable[[dict[str, Any]], dict[str, Any]],
+                 done: Callable[[str, dict[str, Any] | None, str | None], None]) -> None:
+    """Run the jobs ``todo`` in ``jobs`` worker processes; a dead worker costs only its own job
+    (module docstring). ``done(job_id, record, error)`` is called once per job."""
+    shared = deque(todo)            # run beside others
+    alone: deque[str] = deque()     # in flight when a worker died: run with nothing beside
+    deaths: dict[str, int] = {}
+    died_alone: set[str] = set()
+    idle_breaks = 0
+    while shared or alone:
+        pool = process_pool(jobs)
+        pending: dict[Future, str] = {}
+        broken = False
+        try:
+            while (shared or alone or pending) and not broken:
+                queue = alone if alone else shared
+                try:
+                    if queue is shared:
+                        while shared and len(pending) < jobs:
+                            j = shared.popleft()
+                            pending[pool.submit(job_fn, by_id[j])] = j
+                    elif not pending:
+                        j = alone.popleft()
+                        pending[pool.submit(job_fn, by_id[j])] = j
+                except BrokenProcessPool:  # a worker died between two jobs
+                    queue.appendleft(j)
+                    broken = True
+                if not broken:
+                    finished = wait(list(pending), return_when=FIRST_COMPLETED).done
+                    broken = any(isinstance(f.exception(), BrokenProcessPool) for f in finished)
+                if broken:  # every job in flight ends with the pool
+                    finished = wait(list(pending)).done
+                in_flight = []
+                for fut in [f for f in pending if f in finished]:  # in submission order
+                    j = pending.pop(fut)
+                    exc = fut.exception()
+                    if exc is None:
+                        done(j, fut.result(), None)
+                    elif isinstance(exc, BrokenProcessPool):
+                        in_flight.append(j)
+                    else:
+                        done(j, None, "".join(traceback.format_exception(exc)))
+                idle_breaks = idle_breaks + 1 if broken and not in_flight else 0
+                if idle_breaks > 3:
+                    raise RuntimeError("the worker pool broke 4 times without running a job")
+                for j in in_flight:
+                    deaths[j] = deaths.get(j, 0) + 1
+                    if len(in_flight) == 1:
+                        died_alone.add(j)
+                    if j in died_alone and deaths[j] >= 2:
+                        done(j, None, f"the worker process running this job died {deaths[j]} "
+                                      "times, at least once while it ran alone (a crash, "
+                                      "os._exit, a kill or out of memory); not retried again")
+                    else:
+                        alone.append(j)
+        finally:
+            pool.shutdown(wait=not pending, cancel_futures=True)
 
 
 def run_sweep(specs: list[dict[str, Any]], out_dir: str | os.PathLike, *,
@@ -382,15 +525,17 @@ def run_sweep(specs: list[dict[str, Any]], out_dir: str | os.PathLike, *,
         jobs: local worker processes (None: one per CPU; 1: in this process, no pool).
         dask_local: run on a Dask LocalCluster of this many worker processes instead.
         scheduler: run on the Dask cluster at this address (``tcp://host:port``) instead.
-        scheduler_timeout: seconds to wait for the scheduler before a ConnectionError.
+        scheduler_timeout: seconds (finite, > 0) to wait for the scheduler before a
+            ConnectionError.
         progress: tqdm bar with ETA.
         grid: the grid as given (recorded in ``sweep.json``).
         job_fn: the job function (tests substitute one).
 
     Returns:
-        A :class:`SweepReport`. Failed jobs are listed, not raised; a failed job leaves no file
-        and runs again on the next call.
+        A :class:`SweepReport`. Failed jobs are listed, not raised; a failed job leaves no
+        result file (its error in ``<job_id>.error.txt``) and runs again on the next call.
     """
+    scheduler_timeout = check_timeout(scheduler_timeout)
     if not specs:
         raise ValueError("the sweep has no jobs")
     if dask_local is not None and scheduler is not None:
@@ -426,6 +571,11 @@ def run_sweep(specs: list[dict[str, Any]], out_dir: str | os.PathLike, *,
 
     try:
         jobs_dir.mkdir(parents=True, exist_ok=True)
+        remove_stale_temp_files(jobs_dir)  # a killed run's unfinished writes
+        remove_stale_temp_files(out)
+        for j in report.skipped:  # an old failure's error file beside a good result
+            with contextlib.suppress(FileNotFoundError):
+                (jobs_dir / f"{j}.error.txt").unlink()
         for j in corrupt:
             p = jobs_dir / f"{j}.json"
             os.replace(p, p.with_name(p.name + ".corrupt"))
@@ -446,6 +596,8 @@ def run_sweep(specs: list[dict[str, Any]], out_dir: str | os.PathLike, *,
             if rec is not None:
                 _write_job(jobs_dir, rec)
                 report.computed.append(j)
+                with contextlib.suppress(FileNotFoundError):
+                    (jobs_dir / f"{j}.error.txt").unlink()
             else:
                 report.failed[j] = err or "unknown error"
                 with contextlib.suppress(OSError), atomic_write(jobs_dir / f"{j}.error.txt") \
@@ -476,21 +628,7 @@ def run_sweep(specs: list[dict[str, Any]], out_dir: str | os.PathLike, *,
                     else:
                         done(j, rec, None)
             else:
-                from quadsmc_gym.tune.evaluation import exit_with_parent
-
-                with ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn"),
-                                         initializer=exit_with_parent) as pool:
-                    pending: dict[Future, str] = {pool.submit(job_fn, by_id[j]): j
-                                                  for j in todo}
-                    while pending:
-                        finished, _ = wait(list(pending), return_when=FIRST_COMPLETED)
-                        for fut in finished:
-                            j = pending.pop(fut)
-                            exc = fut.exception()
-                            if exc is None:
-                                done(j, fut.result(), None)
-                            else:
-                                done(j, None, "".join(traceback.format_exception(exc)))
+                _run_in_pool(todo, by_id, jobs, job_fn, done)
         finally:
             if bar is not None:
                 bar.close()

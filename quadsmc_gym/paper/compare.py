@@ -35,7 +35,12 @@ def format_table(summary: dict, trajectory: str, scenarios: Sequence[str],
 def compare(trajectory: str, scenarios: Sequence[str], controllers: Sequence[str],
             settings: PaperSettings, out: str | Path,
             progress: Callable[[int, int, str], None] | None = None) -> dict[str, Any]:
-    """Fly every (scenario, controller, seed); write logs, CSV and JSON under ``out``."""
+    """Fly every (scenario, controller, seed); write logs, CSV and JSON under ``out``.
+
+    Returns ``rows``, ``summary``, ``table`` (text) and ``flights`` (one sentence: how many were
+    loaded from earlier logs, flown and re-flown, :meth:`~quadsmc_gym.paper.runner.FlightLogs.
+    summary`).
+    """
     if trajectory not in TASK_IDS or trajectory == "step":
         raise ValueError(f"unknown trajectory {trajectory!r}; allowed: hover, rectangle, figure8")
     from quadsmc_gym.world.scenarios import get_scenario
@@ -55,4 +60,5 @@ def compare(trajectory: str, scenarios: Sequence[str], controllers: Sequence[str
     (out / f"{trajectory}_summary.json").write_text(json.dumps(
         {"|".join(k): v for k, v in summary.items()}, indent=1))
     return {"rows": rows, "summary": summary,
-            "table": format_table(summary, trajectory, scenarios, controllers)}
+            "table": format_table(summary, trajectory, scenarios, controllers),
+            "flights": logs.summary()}

@@ -153,7 +153,6 @@ def run_paper(out: str | Path = "runs/paper", settings: PaperSettings | None = N
     t_start = time.perf_counter()
     groups = paper_flights(settings)
     flights = [f for g in groups.values() for f in g]
-    cached = sum((out / "logs" / f"{f.name}.npz").exists() for f in flights)
     logs = fly_all(flights, settings, out / "logs", progress=progress)
     wall = time.perf_counter() - t_start
     paper = load_paper_results()
@@ -218,7 +217,7 @@ def run_paper(out: str | Path = "runs/paper", settings: PaperSettings | None = N
     obs = observer_readings(logs, s0)
     (out / "tables" / "observer.json").write_text(json.dumps(obs, indent=1))
     report = _report(settings, summary, md_tables, figs, obs, mix, paper, out, wall, command,
-                     len(flights), cached)
+                     logs.summary())
     path = out / "REPORT.md"
     with atomic_write(path) as fh:
         fh.write(report)
@@ -326,7 +325,7 @@ def _observer_remark(gain_set: str) -> str:
 
 def _report(settings: PaperSettings, summary: dict, md_tables: dict[str, str],
             figs: dict[str, Path], obs: dict, mix: dict[str, FlightLog], paper: dict,
-            out: Path, wall: float, command: str | None, n_flights: int, cached: int = 0) -> str:
+            out: Path, wall: float, command: str | None, flights: str) -> str:
     from quadsmc_gym.control import GAIN_SETS
 
     rel = {k: os.path.relpath(p, out) for k, p in figs.items()}
@@ -337,10 +336,7 @@ def _report(settings: PaperSettings, summary: dict, md_tables: dict[str, str],
         f"`{command or 'quadsmc paper'}`; git revision {_git_revision()}; backend "
         f"{settings.backend}; gain set `{settings.gains}`; "
         f"{'quick' if settings.quick else 'full'} flights; seeds "
-        f"{settings.seed_list()}; {n_flights} flights"
-        + (f" ({cached} loaded from the logs of an earlier run of the same command)"
-           if cached else "")
-        + f"; {wall:.0f} s wall time on "
+        f"{settings.seed_list()}; {flights}; {wall:.0f} s wall time on "
         f"{os.cpu_count()} cores ({platform.processor() or platform.machine()}, Python "
         f"{sys.version.split()[0]}).",
         "",

@@ -2,25 +2,42 @@
 
 A *flight* is one (trajectory, scenario, controller, seed) combination flown in an
 :class:`~quadsmc_gym.envs.flight.S500FlightEnv` with :func:`quadsmc_gym.rollout`. Flights are
-independent processes' work (a process pool over the 2 cores); each writes its
-:class:`~quadsmc_gym.flightlog.FlightLog` atomically to ``<out>/logs/<name>.npz``. A re-run loads
-the finished logs instead of flying them again; an unreadable (partial) file is flown again.
+independent processes' work (a process pool over the 2 cores, :func:`quadsmc_gym._pool.
+process_pool`: its workers die with the run); each writes its
+:class:`~quadsmc_gym.flightlog.FlightLog` atomically to ``<out>/logs/<name>.npz``.
+
+**Cache.** A re-run loads a finished log instead of flying it again only if the log's cache key
+(:func:`cache_key`: everything that changes the flight -- package version, backend, world,
+task and trajectory settings, scenario parameters, controller, mixer, the gain values, seed,
+extra env arguments) equals the key of the flight asked for; any other log under that name is
+flown again. An unreadable log (truncated, corrupted: :class:`~quadsmc_gym.flightlog.
+CorruptLogError`) is flown again with a warning. :func:`fly_all` returns the logs with what it
+did (:class:`FlightLogs`: loaded, flown, re-flown and why), which the reports print.
 """
 
 from __future__ import annotations
 
 import concurrent.futures as cf
-import multiprocessing as mp
+import dataclasses
+import hashlib
+import json
 import os
-from collections.abc import Callable, Sequence
+import warnings
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from quadsmc_gym._io import remove_stale_temp_files
+from quadsmc_gym._pool import process_pool
 from quadsmc_gym.control.factory import CONTROLLER_NAMES, make_controller
-from quadsmc_gym.flightlog import FlightLog
+from quadsmc_gym.flightlog import CorruptLogError, FlightLog
 
-__all__ = ["CONTROLLER_NAMES", "TASK_IDS", "Flight", "PaperSettings", "fly_all", "fly_one"]
+__all__ = ["CONTROLLER_NAMES", "TASK_IDS", "Flight", "FlightLogs", "PaperSettings", "cache_key",
+           "fly_all", "fly_one"]
+
+CACHE_FORMAT = 1
+"""Version of :func:`cache_key`'s layout (a change re-flies every cached log)."""
 
 TASK_IDS = {"hover": "quadsmc_gym/S500Hover-v0", "rectangle": "quadsmc_gym/S500Rectangle-v0",
             "figure8": "quadsmc_gym/S500Figure8-v0", "step": "quadsmc_gym/S500Step-v0"}
@@ -100,45 +117,110 @@ def _gain_source(flight: Flight, settings: PaperSettings) -> str:
     return flight.gains_file if flight.gains_file is not None else f"set:{settings.gains}"
 
 
-def _cached(path: Path, flight: Flight, settings: PaperSettings) -> FlightLog | None:
-    """The finished log of ``flight`` at ``path`` if it is complete and flew the same gains."""
+def _gains(flight: Flight, settings: PaperSettings) -> Any:
+    """The gains ``flight`` flies (its gain file, else the settings' shipped set)."""
+    from quadsmc_gym.control import PIDGains, SMCGains, load_gains
+
+    if flight.gains_file is not None:
+        return (SMCGains if flight.controller == "smc" else PIDGains).load(flight.gains_file)
+    return load_gains(flight.controller, settings.gains)
+
+
+def _key_value(obj: Any) -> Any:
+    """``obj`` as plain JSON data for a cache key (dataclasses by field, functions by name)."""
+    import numpy as np
+
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: _key_value(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, Mapping):
+        return {str(k): _key_value(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_key_value(v) for v in obj]
+    if isinstance(obj, np.ndarray | np.generic):
+        return _key_value(obj.tolist())
+    if obj is None or isinstance(obj, (bool, int, float, str)):
+        return obj
+    if callable(obj) and hasattr(obj, "__qualname__"):
+        return f"{obj.__module__}.{obj.__qualname__}"
+    raise ValueError(f"cannot make a cache key of {type(obj).__name__} {obj!r}")
+
+
+def cache_key(flight: Flight, settings: PaperSettings) -> dict[str, Any]:
+    """Everything that changes the log of ``flight`` flown under ``settings``, as JSON data.
+
+    A cached log is reused only if the key it was flown with equals this one. The code of the
+    plant, controllers and wind models is covered by the package version.
+    """
+    from quadsmc_gym._version import __version__
+    from quadsmc_gym.world.scenarios import get_scenario
+
+    return _key_value({
+        "cache_format": CACHE_FORMAT,
+        "quadsmc_gym_version": __version__,
+        "backend": settings.backend,
+        # The room the vehicle flies in. There is one today (the paper's chamber, part of the
+        # package version); a selectable world enters the key here.
+        "world": None,
+        "task": flight.task,
+        "axis": flight.axis,
+        "trajectory_kwargs": settings.trajectory_kwargs(flight.task),
+        "scenario": get_scenario(flight.scenario),
+        "controller": flight.controller,
+        "mixer": flight.mixer,
+        "gains": _gains(flight, settings).to_dict(include_vehicle=True),
+        "seed": flight.seed,
+        "env_kwargs": flight.env_kwargs,
+    })
+
+
+def _digest(key: Mapping[str, Any]) -> str:
+    """SHA-256 of the canonical (sorted-key) JSON of a cache key."""
+    return hashlib.sha256(json.dumps(key, sort_keys=True, separators=(",", ":"))
+                          .encode()).hexdigest()
+
+
+def _cached(path: Path, key: Mapping[str, Any]) -> tuple[FlightLog | None, str]:
+    """The log at ``path`` if it was flown with ``key``, else None and why not.
+
+    Raises:
+        CorruptLogError: the file exists but is not a readable log.
+    """
     try:
         log = FlightLog.load(path)
-    except ValueError:
-        return None  # missing, partial or foreign
-    if log.meta.get("gain_source") != _gain_source(flight, settings):
-        return None  # flown with other gains (another --gains into the same --out)
-    return log
+    except FileNotFoundError:
+        return None, "no log"
+    if log.meta.get("cache_key") == _digest(key):
+        return log, "same key"
+    old = log.meta.get("cache_params")
+    if not isinstance(old, dict):
+        return None, "flown without a cache key (an older version)"
+    diff = sorted(k for k in set(key) | set(old) if key.get(k) != old.get(k))
+    return None, "flown with another " + ", ".join(diff)
 
 
-def fly_one(flight: Flight, settings: PaperSettings, log_dir: Path | None = None) -> FlightLog:
-    """Fly one flight (or load its finished log from ``log_dir``)."""
+@dataclass
+class _Job:
+    flight: Flight
+    settings: PaperSettings
+    key: dict[str, Any]
+
+
+def _fly(job: _Job) -> FlightLog:
+    """Fly one flight (no cache), its cache key in the log's meta."""
     import gymnasium as gym
 
-    from quadsmc_gym.control import load_gains
     from quadsmc_gym.envs.registration import register_envs
     from quadsmc_gym.flightlog import rollout
 
     register_envs()  # (a spawned worker process has not imported the package face)
-
-    path = None if log_dir is None else Path(log_dir) / f"{flight.name}.npz"
-    if path is not None and path.exists():
-        log = _cached(path, flight, settings)
-        if log is not None:
-            return log
-        path.unlink()  # partial, foreign or other gains: fly it again
+    flight, settings = job.flight, job.settings
     kw: dict[str, Any] = dict(scenario=flight.scenario, backend=settings.backend,
                               trajectory_kwargs=settings.trajectory_kwargs(flight.task))
     if flight.axis is not None:
         kw["axis"] = flight.axis
     kw.update(flight.env_kwargs)
     env = gym.make(TASK_IDS[flight.task], **kw)
-    gains = load_gains(flight.controller, settings.gains)
-    if flight.gains_file is not None:
-        from quadsmc_gym.control import PIDGains, SMCGains
-
-        gains = (SMCGains if flight.controller == "smc" else PIDGains).load(flight.gains_file)
-    ctrl = make_controller(flight.controller, mixer=flight.mixer, gains=gains)
+    ctrl = make_controller(flight.controller, mixer=flight.mixer, gains=_gains(flight, settings))
     log = rollout(env, ctrl, seed=flight.seed)
     traj = env.unwrapped.trajectory
     phase = traj.phase(MANOEUVRE_PHASE[flight.task])
@@ -147,44 +229,112 @@ def fly_one(flight: Flight, settings: PaperSettings, log_dir: Path | None = None
                     window=[phase.t_start, phase.t_end], quick=settings.quick,
                     backend=settings.backend, label=flight.label,
                     gain_source=_gain_source(flight, settings),
-                    step_time=getattr(traj, "step_time", None))
+                    step_time=getattr(traj, "step_time", None),
+                    cache_key=_digest(job.key), cache_params=job.key)
     env.close()
-    if path is not None:
+    return log
+
+
+def fly_one(flight: Flight, settings: PaperSettings, log_dir: Path | None = None) -> FlightLog:
+    """Fly one flight, or load its log from ``log_dir`` if that was flown with the same
+    :func:`cache_key`; a flown log is saved there. An unreadable log is flown again with a
+    warning."""
+    job = _Job(flight, settings, cache_key(flight, settings))
+    if log_dir is None:
+        return _fly(job)
+    path = Path(log_dir) / f"{flight.name}.npz"
+    try:
+        log, _ = _cached(path, job.key)
+    except CorruptLogError as exc:
+        warnings.warn(f"{exc}; flying it again", stacklevel=2)
+        log = None
+    if log is None:
+        log = _fly(job)
         log.save(path)
     return log
 
 
-def _fly_job(args: tuple[Flight, PaperSettings, str | None]) -> tuple[str, str]:
-    flight, settings, log_dir = args
-    fly_one(flight, settings, None if log_dir is None else Path(log_dir))
-    return flight.name, "ok"
+def _fly_job(job: _Job, path: str) -> str:
+    """Worker: fly and save one flight; return its name."""
+    _fly(job).save(path)
+    return job.flight.name
+
+
+class FlightLogs(dict[str, FlightLog]):
+    """Flight name -> log, and what :func:`fly_all` did to get them.
+
+    Attributes:
+        loaded: names of the logs loaded from an earlier run (same cache key).
+        flown: names of the flights flown now (including the re-flown ones).
+        reflown: name -> why, for each flight flown again over an existing log (unreadable,
+            or flown with another cache key).
+    """
+
+    def __init__(self, logs: Iterable[tuple[str, FlightLog]] = (), loaded: Sequence[str] = (),
+                 flown: Sequence[str] = (), reflown: Mapping[str, str] | None = None) -> None:
+        super().__init__(logs)
+        self.loaded = list(loaded)
+        self.flown = list(flown)
+        self.reflown = dict(reflown or {})
+
+    def summary(self) -> str:
+        """One sentence: how many flights were loaded, flown, and re-flown (why)."""
+        text = f"{len(self)} flights: {len(self.loaded)} loaded from the logs of an earlier run " \
+               f"with the same settings, {len(self.flown)} flown"
+        if self.reflown:
+            bad = sum(v.startswith("unreadable") for v in self.reflown.values())
+            text += (f" ({len(self.reflown)} of them over an existing log: {bad} unreadable, "
+                     f"{len(self.reflown) - bad} flown with other settings)")
+        return text
 
 
 def fly_all(flights: Sequence[Flight], settings: PaperSettings, log_dir: Path,
-            progress: Callable[[int, int, str], None] | None = None) -> dict[str, FlightLog]:
-    """Fly every flight (in parallel processes), skipping finished logs; return name -> log."""
+            progress: Callable[[int, int, str], None] | None = None) -> FlightLogs:
+    """Fly every flight (in parallel processes), loading the logs flown with the same cache key
+    (module docstring); return name -> log with what was done (:class:`FlightLogs`).
+
+    An unreadable log is flown again with a warning; so is one flown with another key,
+    silently (both are listed in ``reflown``)."""
     log_dir = Path(log_dir)
     log_dir.mkdir(parents=True, exist_ok=True)
-    todo = [f for f in flights if _cached(log_dir / f"{f.name}.npz", f, settings) is None]
+    remove_stale_temp_files(log_dir)  # a killed writer's partial file (never a log)
+    loaded: dict[str, FlightLog] = {}
+    reflown: dict[str, str] = {}
+    todo: list[_Job] = []
+    for f in flights:
+        job = _Job(f, settings, cache_key(f, settings))
+        try:
+            log, why = _cached(log_dir / f"{f.name}.npz", job.key)
+        except CorruptLogError as exc:
+            warnings.warn(f"{exc}; flying it again", stacklevel=2)
+            log, why = None, f"unreadable ({exc.reason})"
+        if log is not None:
+            loaded[f.name] = log
+            continue
+        if why != "no log":
+            reflown[f.name] = why
+        todo.append(job)
     workers = settings.workers or os.cpu_count() or 1
-    done = len(flights) - len(todo)
+    done = len(loaded)
     if progress:
         progress(done, len(flights), "cached")
     if todo:
+        paths = {j.flight.name: str(log_dir / f"{j.flight.name}.npz") for j in todo}
         if workers == 1 or len(todo) == 1:
-            for f in todo:
-                fly_one(f, settings, log_dir)
+            for j in todo:
+                _fly_job(j, paths[j.flight.name])
                 done += 1
                 if progress:
-                    progress(done, len(flights), f.name)
+                    progress(done, len(flights), j.flight.name)
         else:
-            ctx = mp.get_context("spawn")
-            with cf.ProcessPoolExecutor(max_workers=min(workers, len(todo)),
-                                        mp_context=ctx) as pool:
-                futs = [pool.submit(_fly_job, (f, settings, str(log_dir))) for f in todo]
+            with process_pool(min(workers, len(todo))) as pool:
+                futs = [pool.submit(_fly_job, j, paths[j.flight.name]) for j in todo]
                 for fut in cf.as_completed(futs):
-                    name, _ = fut.result()
+                    name = fut.result()
                     done += 1
                     if progress:
                         progress(done, len(flights), name)
-    return {f.name: FlightLog.load(log_dir / f"{f.name}.npz") for f in flights}
+    flown = [j.flight.name for j in todo]
+    logs = ((f.name, loaded[f.name] if f.name in loaded else
+             FlightLog.load(log_dir / f"{f.name}.npz")) for f in flights)
+    return FlightLogs(logs, loaded=list(loaded), flown=flown, reflown=reflown)

@@ -1,9 +1,10 @@
 """Evaluation plumbing shared by every optimiser: process-parallel batches and one counting wrapper.
 
 * :class:`ParallelObjective` evaluates a batch of free vectors (B, D) in ``workers`` processes
-  (``concurrent.futures.ProcessPoolExecutor``, spawn context), each worker holding its own copy
-  of the objective. The batch is cut into contiguous chunks; because the objective's cost of a
-  vector does not depend on the batch it is flown in (common random numbers,
+  (:func:`quadsmc_gym._pool.process_pool`: spawned workers that die with their parent), each
+  worker holding its own copy of the objective. The batch is cut into contiguous chunks;
+  because the objective's cost of a vector does not depend on the batch it is flown in (common
+  random numbers,
   :mod:`quadsmc_gym.tune.batchflight`), the costs are bit-identical for any number of workers
   (tested).
 * :class:`CountingObjective` is the single door through which PSO, CMA-ES, DE, random search and
@@ -16,8 +17,6 @@
 from __future__ import annotations
 
 import math
-import multiprocessing as mp
-import os
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
@@ -25,8 +24,9 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["BudgetExhausted", "CountingObjective", "ParallelObjective", "check_budget",
-           "exit_with_parent"]
+from quadsmc_gym._pool import process_pool
+
+__all__ = ["BudgetExhausted", "CountingObjective", "ParallelObjective", "check_budget"]
 
 
 class BudgetExhausted(Exception):
@@ -44,29 +44,8 @@ def check_budget(budget: Any, name: str = "budget") -> int:
 _WORKER_OBJECTIVE: Any = None
 
 
-def exit_with_parent(poll_s: float = 0.5) -> None:
-    """Worker-process initializer: exit as soon as the parent process is gone.
-
-    A ``ProcessPoolExecutor`` worker whose parent is killed (SIGKILL) would otherwise wait on
-    its task queue forever (its sibling holds the pipe open); a daemon thread polls the parent
-    id and ends the orphan.
-    """
-    import threading
-
-    parent = os.getppid()
-
-    def watch() -> None:
-        while True:
-            time.sleep(poll_s)
-            if os.getppid() != parent:
-                os._exit(1)
-
-    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
-
-
 def _worker_init(objective: Any) -> None:
     global _WORKER_OBJECTIVE
-    exit_with_parent()
     _WORKER_OBJECTIVE = objective
 
 
@@ -95,8 +74,8 @@ class ParallelObjective:
         self.evaluations = 0
         self._pool: ProcessPoolExecutor | None = None
         if self.workers > 1:
-            self._pool = ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn"),
-                                             initializer=_worker_init, initargs=(objective,))
+            self._pool = process_pool(self.workers, initializer=_worker_init,
+                                      initargs=(objective,))
 
     def __getattr__(self, name: str) -> Any:
         # bounds(), dimension, spec(), gains_cls ... of the wrapped objective

@@ -288,7 +288,7 @@ class TuneResult:
             if not p.exists() or sha256_file(p) != f["sha256"]:
                 raise ValueError(f"{p}: missing or modified (checksum of {k} does not match)")
         cls_g = gains_cls_for(doc["controller"])
-        with np.load(out / "history.npz") as z:
+        with np.load(out / "history.npz", allow_pickle=False) as z:
             history = {k: z[k] for k in z.files if k != "particle_cost"}
 
         def num(v: Any) -> float:  # inf/nan are stored as strings
