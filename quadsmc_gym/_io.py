@@ -9,7 +9,10 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-__all__ = ["atomic_write", "check_writable_dir"]
+__all__ = ["atomic_write", "check_writable_dir", "remove_stale_temp_files"]
+
+
+_TMP_SUFFIX = ".tmp"
 
 
 @contextlib.contextmanager
@@ -21,7 +24,7 @@ def atomic_write(path: str | os.PathLike, mode: str = "w") -> Iterator[Any]:
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=_TMP_SUFFIX)
     try:
         with os.fdopen(fd, mode) as fh:
             yield fh
@@ -41,7 +44,7 @@ def check_writable_dir(path: str | os.PathLike) -> Path:
     path = Path(path)
     try:
         path.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path, prefix=".write-test.", suffix=".tmp")
+        fd, tmp = tempfile.mkstemp(dir=path, prefix=".write-test.", suffix=_TMP_SUFFIX)
         try:
             with os.fdopen(fd, "w") as fh:
                 fh.write("ok\n")
@@ -50,3 +53,16 @@ def check_writable_dir(path: str | os.PathLike) -> Path:
     except OSError as exc:
         raise OSError(f"cannot write into {str(path)!r}: {exc.strerror or exc}") from exc
     return path
+
+
+def remove_stale_temp_files(folder: str | os.PathLike) -> list[Path]:
+    """Remove the temporary files :func:`atomic_write` left in ``folder`` (its writer was killed
+    before the rename); return their paths. Call it only while no writer uses ``folder``."""
+    removed = []
+    folder = Path(folder)
+    if folder.is_dir():
+        for p in folder.glob(f".*{_TMP_SUFFIX}"):
+            with contextlib.suppress(FileNotFoundError):
+                p.unlink()
+                removed.append(p)
+    return removed

@@ -221,6 +221,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         return _error(str(exc))
     print(f"RMS error, {args.trajectory} ({args.backend}, {args.seeds} seed(s), mean ± std):")
     print(res["table"])
+    print(res["flights"])
     print(f"wrote {args.out}/{args.trajectory}.csv, {args.trajectory}_summary.json and logs/")
     return 0
 
