@@ -68,7 +68,8 @@ class FlightSetup:
         task, axis, scenario, backend, render_mode, action_type: the validated arguments.
         control_hz: control rate, Hz; vehicle: the S500 at that rate.
         trajectory: the reference; max_steps: its length in control ticks.
-        reward_weights, tilt_limit (rad), wall_margin (m), render_size (height, width).
+        reward_weights: the reward terms' weights; tilt_limit: crash tilt, rad.
+        wall_margin: crash distance to a wall, m; render_size: (height, width), pixels.
         randomization: the per-episode draws or None; sensor_config: the estimate's model.
         physics_dt (s), ground_effect: plant options.
     """

@@ -421,9 +421,11 @@ class MujocoPlant:
         nthread: worker threads of the Batch for n > 1 (0: all CPUs).
 
     Attributes:
-        n, dt (control tick, s), physics_dt (s), n_substeps, wind, payload (the Payload or None),
-        string, motors (the MotorModel), model (the MjModel; per-vehicle values of a Batch are
-        in :meth:`get_model`).
+        n: vehicles; dt: control tick, s; physics_dt: MuJoCo timestep, s.
+        n_substeps: physics steps per control tick; wind: the wind field or None.
+        payload: the Payload or None; string: ``"tendon"`` or ``"rod"``.
+        motors: the MotorModel; model: the MjModel (per-vehicle values of a Batch are in
+            :meth:`get_model`).
     """
 
     def __init__(self, n: int = 1, payload: str | Payload | None = None,
