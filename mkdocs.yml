@@ -53,6 +53,8 @@ plugins:
             show_submodules: false
             merge_init_into_class: true
             show_signature_annotations: true
+            separate_signature: true
+            line_length: 88
             show_if_no_docstring: false
             heading_level: 2
 
