@@ -4,12 +4,29 @@ from __future__ import annotations
 
 import contextlib
 import os
-import tempfile
+import secrets
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 __all__ = ["atomic_write"]
+
+_FILE_MODE = 0o666
+"""Permission bits asked for when the temporary file is created; the process umask is applied
+by the operating system, as for any file opened with ``open(path, "w")`` (e.g. 644 for umask
+022). ``tempfile.mkstemp`` would give 600 whatever the umask."""
+
+
+def _create_temp(directory: Path, name: str) -> tuple[int, Path]:
+    """Create a new, unique temporary file next to ``name`` in ``directory``: (fd, path)."""
+    flags = os.O_RDWR | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0)
+    for _ in range(100):
+        tmp = directory / f".{name}.{secrets.token_hex(6)}.tmp"
+        try:
+            return os.open(tmp, flags, _FILE_MODE), tmp
+        except FileExistsError:
+            continue
+    raise FileExistsError(f"no free temporary name for {name!r} in {directory}")
 
 
 @contextlib.contextmanager
@@ -17,11 +34,12 @@ def atomic_write(path: str | os.PathLike, mode: str = "w") -> Iterator[Any]:
     """Open a temporary file next to ``path``; on success rename it onto ``path``.
 
     On any exception the temporary file is removed and ``path`` is untouched, so a reader never
-    sees a partial file.
+    sees a partial file. The file gets the permissions of a normally created one (0o666 less
+    the umask).
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    fd, tmp = _create_temp(path.parent, path.name)
     try:
         with os.fdopen(fd, mode) as fh:
             yield fh

@@ -84,13 +84,13 @@ class FlightLog:
         """True if the episode terminated (crash or invalid action) before its end."""
         return bool(self.meta.get("terminated", False))
 
-    def metrics(self, window: tuple[float, float] | None = None) -> dict[str, float]:
+    def metrics(self, window: tuple[float, float] | None = None) -> dict[str, float | bool]:
         """The paper's table entries over ``window`` (s; default the whole flight).
 
         Keys ``rms_x_cm, rms_y_cm, rms_z_cm, rms_roll_deg, rms_pitch_deg, rms_yaw_deg``
         (roll and pitch errors are against level, as the paper's logs report the attitude
         error of a vehicle that should fly level), ``pos_total_cm, att_total_deg`` (eq. 16) and
-        ``crashed`` (1.0 or 0.0).
+        ``crashed`` (bool).
         """
         mask = None if window is None else time_mask(self.t, *window)
         ref_att = np.zeros_like(self.euler)
@@ -98,7 +98,7 @@ class FlightLog:
         rms = tracking_rms(self.pos, self.ref_pos, self.euler, ref_att, mask=mask).as_dict()
         out = {("rms_" + k if not k.endswith("total_cm") and not k.endswith("total_deg") else k):
                float(v) for k, v in rms.items()}
-        out["crashed"] = float(self.crashed)
+        out["crashed"] = self.crashed
         return out
 
     # ------------------------------------------------------------------ persistence

@@ -176,7 +176,7 @@ def test_rollout_figure8_offset_weight_mujoco(controller, tmp_path):
     env = gym.make("quadsmc_gym/S500Figure8-v0", scenario="weight_offset")
     log = quadsmc_gym.rollout(env, controller(), seed=0)
     m = log.metrics()
-    assert m["crashed"] == 0.0 and log.meta["truncated"]
+    assert m["crashed"] is False and log.meta["truncated"]
     # The paper's SMC keeps every position RMS below 10 cm (its PID too on the figure eight).
     for axis in ("rms_x_cm", "rms_y_cm", "rms_z_cm"):
         assert m[axis] < 10.0, (axis, m)
