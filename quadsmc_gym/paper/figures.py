@@ -15,15 +15,19 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.ticker import MaxNLocator
 
 from quadsmc_gym.flightlog import FlightLog
 from quadsmc_gym.frames import wrap_angle
+from quadsmc_gym.vehicle import S500
 
 __all__ = ["error_scatter", "mixer_comparison", "observer_estimates", "phase_portraits",
-           "step_responses", "tracking", "wind_polar"]
+           "rolling_mean", "step_responses", "tracking", "wind_polar"]
 
 COLORS = {"smc": "tab:red", "pid": "tab:blue", "ref": "k"}
 AXIS_NAMES = ("X", "Y", "Z", "roll", "pitch", "yaw")
+MOTOR_NAMES = ("front-right", "rear-left", "front-left", "rear-right")
+"""PX4 quad-x positions of motors 1-4."""
 
 
 def _save(fig: plt.Figure, path: str | Path) -> Path:
@@ -34,6 +38,41 @@ def _save(fig: plt.Figure, path: str | Path) -> Path:
     plt.close(fig)
     os.replace(tmp, path)
     return path
+
+
+def rolling_mean(y: np.ndarray, n: int) -> np.ndarray:
+    """Centred moving average of ``y`` (T, ...) over ``n`` samples along axis 0, NaN-aware;
+    near the ends the window shrinks to the samples that exist."""
+    y = np.asarray(y, dtype=float)
+    n = max(int(n), 1)
+    ok = np.isfinite(y)
+    pad = [(1, 0)] + [(0, 0)] * (y.ndim - 1)
+    c = np.pad(np.cumsum(np.where(ok, y, 0.0), axis=0), pad)
+    k = np.pad(np.cumsum(ok, axis=0), pad)
+    idx = np.arange(y.shape[0])
+    lo = np.clip(idx - n // 2, 0, y.shape[0])
+    hi = np.clip(idx - n // 2 + n, 0, y.shape[0])
+    total, count = c[hi] - c[lo], k[hi] - k[lo]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(count > 0, total / np.maximum(count, 1), np.nan)
+
+
+def _samples(log: FlightLog, seconds: float) -> int:
+    """Samples of ``log`` in ``seconds``."""
+    dt = float(np.median(np.diff(log.t))) if log.t.size > 1 else 1.0
+    return max(round(seconds / dt), 1)
+
+
+def _shared_legend(fig: plt.Figure, axes: Sequence[plt.Axes], ncol: int | None = None) -> None:
+    """One legend for the whole figure, below the axes, with each label once."""
+    seen: dict[str, object] = {}
+    for ax in axes:
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+            if not lab.startswith("_"):
+                seen.setdefault(lab, h)
+    if seen:
+        fig.legend(list(seen.values()), list(seen), loc="outside lower center",
+                   ncol=ncol or len(seen), frameon=False)
 
 
 def _window(log: FlightLog) -> np.ndarray:
@@ -83,60 +122,72 @@ def phase_portraits(step_logs: Mapping[str, FlightLog], slopes: Mapping[str, flo
 
 
 def tracking(logs: Mapping[str, FlightLog], path: str | Path, title: str) -> Path:
-    """Figures 18-20, 24-25, 28-29: X, Y, Z, yaw vs time and the XY path, per controller."""
-    fig, axes = plt.subplots(2, 3, figsize=(14, 7))
+    """Figures 18-20, 24-25, 28-29: X, Y, altitude, yaw and the position error vs time, and the
+    XY path, per controller. Every length is in cm, angles in deg; one legend below."""
+    fig, axes = plt.subplots(2, 3, figsize=(14, 7.5), layout="constrained")
     ax_xy = axes[0, 0]
     first = next(iter(logs.values()))
-    ax_xy.plot(first.ref_pos[:, 1], first.ref_pos[:, 0], color=COLORS["ref"], lw=1, ls="--",
-               label="reference")
+    cm = 100.0
+    ax_xy.plot(first.ref_pos[:, 1] * cm, first.ref_pos[:, 0] * cm, color=COLORS["ref"], lw=1,
+               ls="--", label="reference")
+    series = [(axes[0, 1], "north X [cm]"), (axes[0, 2], "east Y [cm]"),
+              (axes[1, 0], "altitude -Z [cm]")]
     for ctrl, log in logs.items():
         c = COLORS.get(ctrl)
-        ax_xy.plot(log.pos[:, 1], log.pos[:, 0], color=c, lw=0.8, label=ctrl.upper())
-        for k, (ax, lab) in enumerate(zip([axes[0, 1], axes[0, 2], axes[1, 0]],
-                                          ["X [m]", "Y [m]", "altitude -Z [m]"], strict=True)):
+        ax_xy.plot(log.pos[:, 1] * cm, log.pos[:, 0] * cm, color=c, lw=0.8, label=ctrl.upper())
+        for k, (ax, lab) in enumerate(series):
             sign = -1.0 if k == 2 else 1.0
-            ax.plot(log.t, sign * log.pos[:, k], color=c, lw=0.8, label=ctrl.upper())
+            ax.plot(log.t, sign * log.pos[:, k] * cm, color=c, lw=0.8, label=ctrl.upper())
             ax.set_ylabel(lab)
         yaw = log.ref_yaw + wrap_angle(log.euler[:, 2] - log.ref_yaw)  # continuous beside ref
         axes[1, 1].plot(log.t, np.degrees(yaw), color=c, lw=0.8, label=ctrl.upper())
-        err = np.linalg.norm(log.pos - log.ref_pos, axis=1) * 100.0
+        err = np.linalg.norm(log.pos - log.ref_pos, axis=1) * cm
         axes[1, 2].plot(log.t, err, color=c, lw=0.8, label=ctrl.upper())
-    for k, ax in enumerate([axes[0, 1], axes[0, 2], axes[1, 0]]):
+    for k, (ax, _) in enumerate(series):
         sign = -1.0 if k == 2 else 1.0
-        ax.plot(first.t, sign * first.ref_pos[:, k], color="k", lw=0.8, ls="--", label="ref")
-    axes[1, 1].plot(first.t, np.degrees(first.ref_yaw), "k--", lw=0.8, label="ref")
+        ax.plot(first.t, sign * first.ref_pos[:, k] * cm, color="k", lw=0.8, ls="--",
+                label="reference")
+    axes[1, 1].plot(first.t, np.degrees(first.ref_yaw), "k--", lw=0.8, label="reference")
     axes[1, 1].set_ylabel("yaw [deg]")
     axes[1, 2].set_ylabel("|position error| [cm]")
-    ax_xy.set_xlabel("east Y [m]")
-    ax_xy.set_ylabel("north X [m]")
+    ax_xy.set_xlabel("east Y [cm]")
+    ax_xy.set_ylabel("north X [cm]")
     ax_xy.set_aspect("equal", adjustable="datalim")
     for ax in axes.ravel()[1:]:
         ax.set_xlabel("t [s]")
     for ax in axes.ravel():
-        ax.legend(fontsize=7)
+        ax.xaxis.set_major_locator(MaxNLocator(nbins=6))
+        ax.yaxis.set_major_locator(MaxNLocator(nbins=6))
         ax.grid(alpha=0.3)
+    _shared_legend(fig, axes.ravel())
     fig.suptitle(title)
-    fig.tight_layout()
     return _save(fig, path)
 
 
-def observer_estimates(logs: Mapping[str, FlightLog], path: str | Path, title: str) -> Path:
-    """Figures 21, 26, 30: the DOB's force (N) and torque (N m) estimates per scenario (SMC)."""
-    fig, axes = plt.subplots(2, 3, figsize=(14, 7), sharex=True)
+def observer_estimates(logs: Mapping[str, FlightLog], path: str | Path, title: str,
+                       mean_s: float = 0.5) -> Path:
+    """Figures 21, 26, 30: the DOB's force (N) and torque (N m) estimates per scenario (SMC):
+    every tick (thin) and a ``mean_s`` rolling mean (bold); one legend below."""
+    fig, axes = plt.subplots(2, 3, figsize=(14, 7.5), sharex=True, layout="constrained")
     labels = ["F_x [N]", "F_y [N]", "F_z [N]", "roll torque [N m]", "pitch torque [N m]",
               "yaw torque [N m]"]
-    for scen, log in logs.items():
-        for k in range(3):
-            axes[0, k].plot(log.t, log.dob_force[:, k], lw=0.7, label=scen)
-            axes[1, k].plot(log.t, log.dob_torque[:, k], lw=0.7, label=scen)
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for j, (scen, log) in enumerate(logs.items()):
+        c = colors[j % len(colors)]
+        n = _samples(log, mean_s)
+        for row, est in ((0, log.dob_force), (1, log.dob_torque)):
+            for k in range(3):
+                ax = axes[row, k]
+                ax.plot(log.t, est[:, k], color=c, lw=0.3, alpha=0.25)
+                ax.plot(log.t, rolling_mean(est[:, k], n), color=c, lw=1.3, label=scen)
     for ax, lab in zip(axes.ravel(), labels, strict=True):
         ax.set_ylabel(lab)
+        ax.yaxis.set_major_locator(MaxNLocator(nbins=6))
         ax.grid(alpha=0.3)
     for ax in axes[1]:
         ax.set_xlabel("t [s]")
-    axes[0, 0].legend(fontsize=7)
-    fig.suptitle(title)
-    fig.tight_layout()
+    _shared_legend(fig, axes.ravel())
+    fig.suptitle(f"{title}\n(thin: every control tick; bold: {mean_s:g} s rolling mean)")
     return _save(fig, path)
 
 
@@ -215,55 +266,124 @@ def _convex_hull(p: np.ndarray) -> np.ndarray:
     return np.array([*hull, hull[0]])
 
 
-def mixer_comparison(simple: FlightLog, improved: FlightLog, path: str | Path) -> Path:
-    """Figure 7: the figure eight with the hanging weight, simple vs improved mixer: path and
-    PWM traces."""
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.5))
-    for log, name, c in ((simple, "simple", "tab:orange"), (improved, "improved", "tab:green")):
+def mixer_comparison(simple: FlightLog, improved: FlightLog, path: str | Path,
+                     window_s: float = 8.0, mean_s: float = 0.2) -> Path:
+    """Figure 7: the figure eight with the hanging weight, simple vs improved mixer.
+
+    Left, the flown paths. Right, one panel per motor and mixer: the PWM of every control tick
+    (grey) and its ``mean_s`` rolling mean, over ``window_s`` seconds in the middle of the
+    manoeuvre (ending where the simple-mixer flight ended if it crashed earlier), with the idle
+    and maximum PWM; one legend below.
+    """
+    fig = plt.figure(figsize=(15, 9), layout="constrained")
+    gs = fig.add_gridspec(4, 3, width_ratios=(1.2, 1.0, 1.0))
+    ax_xy = fig.add_subplot(gs[:, 0])
+    mixers = ((simple, "simple", "tab:orange"), (improved, "improved", "tab:green"))
+    for log, name, c in mixers:
         end = log.meta.get("termination") or "completed"
-        axes[0].plot(log.pos[:, 1], log.pos[:, 0], color=c, lw=0.8, label=f"{name} ({end})")
-    axes[0].plot(improved.ref_pos[:, 1], improved.ref_pos[:, 0], "k--", lw=0.6, label="ref")
-    axes[0].set_xlabel("east Y [m]")
-    axes[0].set_ylabel("north X [m]")
-    axes[0].set_aspect("equal", adjustable="datalim")
-    axes[0].legend(fontsize=7)
-    for ax, log, name in ((axes[1], simple, "simple"), (axes[2], improved, "improved")):
+        ax_xy.plot(log.pos[:, 1] * 100, log.pos[:, 0] * 100, color=c, lw=0.8,
+                   label=f"{name} mixer ({end})")
+    ax_xy.plot(improved.ref_pos[:, 1] * 100, improved.ref_pos[:, 0] * 100, "k--", lw=0.6,
+               label="reference path")
+    ax_xy.set_xlabel("east Y [cm]")
+    ax_xy.set_ylabel("north X [cm]")
+    ax_xy.set_aspect("equal", adjustable="datalim")
+    ax_xy.grid(alpha=0.3)
+    ax_xy.set_title("path")
+
+    w = improved.meta.get("window") or (float(improved.t[0]), float(improved.t[-1]))
+    mid = 0.5 * (w[0] + w[1])
+    t1 = min(mid + 0.5 * window_s, float(simple.t[-1]), float(improved.t[-1]))
+    t0 = t1 - window_s
+    vehicle = S500
+    axes: list[plt.Axes] = [ax_xy]
+    first: plt.Axes | None = None
+    for col, (log, name, c) in enumerate(mixers):
+        sel = (log.t >= t0) & (log.t <= t1)
+        mean = rolling_mean(log.pwm, _samples(log, mean_s))
         for k in range(4):
-            ax.plot(log.t, log.pwm[:, k], lw=0.5, label=f"motor {k + 1}")
-        ax.set_title(f"PWM, {name} mixer")
-        ax.set_xlabel("t [s]")
-        ax.set_ylabel("PWM [us]")
-        ax.legend(fontsize=6)
-    fig.suptitle("Fig. 7: simple vs improved mixer, figure eight with hanging weight")
-    fig.tight_layout()
+            ax = fig.add_subplot(gs[k, col + 1], sharex=first, sharey=first)
+            first = first or ax
+            ax.plot(log.t[sel], log.pwm[sel, k], color="0.6", lw=0.4,
+                    label="PWM, every control tick")
+            ax.plot(log.t[sel], mean[sel, k], color=c, lw=1.5,
+                    label=f"{name} mixer, {mean_s:g} s rolling mean")
+            ax.axhline(vehicle.pwm_idle_us, color="k", ls=":", lw=0.8, label="idle PWM")
+            ax.axhline(vehicle.pwm_max_us, color="k", ls="--", lw=0.8, label="maximum PWM")
+            ax.grid(alpha=0.3)
+            ax.yaxis.set_major_locator(MaxNLocator(nbins=5))
+            if k == 0:
+                ax.set_title(f"{name} mixer")
+            if k == 3:
+                ax.set_xlabel("t [s]")
+            else:
+                ax.tick_params(labelbottom=False)
+            if col == 0:
+                ax.set_ylabel(f"motor {k + 1}\n{MOTOR_NAMES[k]}\nPWM [µs]")
+            else:
+                ax.tick_params(labelleft=False)
+            axes.append(ax)
+    if first is not None:
+        first.set_ylim(vehicle.pwm_min_us - 20.0, vehicle.pwm_max_us + 20.0)
+    _shared_legend(fig, axes, ncol=4)
+    fig.suptitle("Fig. 7: simple vs improved mixer, figure eight with hanging weight "
+                 f"(motors: {t0:.0f}-{t1:.0f} s)")
     return _save(fig, path)
 
 
+STEP_LABELS = {"x": ("X step", "m north"), "y": ("Y step", "m east"),
+               "z": ("Z step", "m up"), "yaw": ("yaw step", "deg")}
+
+
+def _step_series(log: FlightLog, axis: str) -> tuple[np.ndarray, np.ndarray, float]:
+    """(response, reference, step size) of a step log in physical units (m, altitude up;
+    yaw deg, continuous beside the reference)."""
+    if axis == "yaw":
+        r = np.degrees(log.ref_yaw)
+        y = r + np.degrees(wrap_angle(log.euler[:, 2] - log.ref_yaw))
+    else:
+        k = "xyz".index(axis)
+        sign = -1.0 if axis == "z" else 1.0
+        y, r = sign * log.pos[:, k], sign * log.ref_pos[:, k]
+    return y, r, float(r[-1] - r[0]) if r.size else 0.0
+
+
 def step_responses(before: Mapping[str, FlightLog], after: Mapping[str, FlightLog] | None,
-                   path: str | Path, title: str) -> Path:
-    """Figure 8: step responses on X, Y, Z, yaw, before and after tuning (normalised)."""
-    fig, axes = plt.subplots(1, 4, figsize=(16, 3.8))
+                   path: str | Path, title: str, band: float = 0.05) -> Path:
+    """Figure 8: step responses on X, Y, Z and yaw before and after tuning, each normalised by
+    its step (0 before, 1 at the new set-point; the step sizes with units in the titles), over
+    the step phase, with the ±``band`` settling band; one legend below."""
+    fig, axes = plt.subplots(1, 4, figsize=(16, 4.2), sharey=True, layout="constrained")
     for ax, axis in zip(axes, ("x", "y", "z", "yaw"), strict=True):
-        for logs, name, ls in ((before, "before", "--"), (after, "after", "-")):
+        size_txt = ""
+        for logs, name, ls, c in ((before, "before PSO", "--", "tab:blue"),
+                                  (after, "after PSO", "-", "tab:red")):
             if not logs or axis not in logs:
                 continue
             log = logs[axis]
-            t0 = log.meta.get("step_time", 0.0)
-            if axis == "yaw":
-                y = np.degrees(wrap_angle(log.euler[:, 2]))
-                r = np.degrees(wrap_angle(log.ref_yaw))
-            else:
-                k = "xyz".index(axis)
-                sign = -1.0 if axis == "z" else 1.0
-                y, r = sign * log.pos[:, k], sign * log.ref_pos[:, k]
-            ax.plot(log.t - t0, y, ls=ls, lw=1, label=name)
-            if name == "before":
-                ax.plot(log.t - t0, r, "k:", lw=0.8, label="reference")
+            t0 = float(log.meta.get("step_time") or 0.0)
+            w = log.meta.get("window")
+            t_end = float(w[1]) if w else float(log.t[-1])
+            sel = (log.t >= t0 - 0.5) & (log.t <= t_end)
+            y, r, _ = _step_series(log, axis)
+            pre = log.t < t0
+            r0 = float(r[pre][-1]) if pre.any() else float(r[0])
+            r1 = float(r[sel][-1])
+            size = r1 - r0 if r1 != r0 else 1.0
+            size_txt = f"{r1 - r0:+.2f} {STEP_LABELS[axis][1]}" if axis != "yaw" else \
+                f"{r1 - r0:+.0f} deg"
+            ax.plot(log.t[sel] - t0, (y[sel] - r0) / size, ls=ls, color=c, lw=1.1, label=name)
+            if name == "before PSO":
+                ax.plot(log.t[sel] - t0, (r[sel] - r0) / size, "k:", lw=0.9, label="reference")
+        ax.axhspan(1 - band, 1 + band, color="0.5", alpha=0.15,
+                   label=f"settling band (±{band:.0%})")
         ax.set_xlim(-0.5, None)
-        ax.set_title(f"{axis} step")
+        ax.set_title(f"{STEP_LABELS[axis][0]} ({size_txt})" if size_txt else
+                     STEP_LABELS[axis][0])
         ax.set_xlabel("t after step [s]")
+        ax.xaxis.set_major_locator(MaxNLocator(nbins=6))
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
+    axes[0].set_ylabel("response / step size [-]")
+    _shared_legend(fig, axes)
     fig.suptitle(title)
-    fig.tight_layout()
     return _save(fig, path)
