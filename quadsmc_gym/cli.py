@@ -209,8 +209,11 @@ def _settings(args: argparse.Namespace):
 def _cmd_compare(args: argparse.Namespace) -> int:
     from quadsmc_gym.paper.compare import compare
 
-    scenarios = [s for s in args.scenario.split(",") if s]
     controllers = [c for c in args.controllers.split(",") if c]
+    try:
+        scenarios = [_scenario(s, args) for s in args.scenario.split(",") if s]
+    except ValueError as exc:
+        return _error(str(exc))
     from quadsmc_gym.warmup import ensure_warm
 
     ensure_warm()
@@ -313,6 +316,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--controllers", default="smc,pid", help="comma-separated: smc, pid")
     p.add_argument("--out", default="runs/compare")
     _add_run_options(p, 1, "shorter flights without take-off/landing")
+    _add_scenario_options(p)
     p.set_defaults(full_seeds=1)
     p.set_defaults(func=_cmd_compare)
 

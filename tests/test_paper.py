@@ -98,3 +98,21 @@ def test_the_gain_set_is_flown_recorded_and_part_of_the_cache_key(tmp_path):
     assert not np.array_equal(b.pos, a.pos)
     with pytest.raises(ValueError, match="allowed: pso, pso_paper, baseline"):
         PaperSettings(gains="tuned")
+
+
+def test_compare_table_is_aligned_and_shows_one_seed_without_a_spread():
+    from quadsmc_gym.paper.compare import format_table
+
+    metrics = ("rms_x_cm", "rms_y_cm", "rms_z_cm", "rms_roll_deg", "rms_pitch_deg",
+               "rms_yaw_deg", "pos_total_cm", "att_total_deg")
+    one = {m: (1.234, 0.0, 1) for m in metrics}
+    three = {m: (10.5, 2.25, 3) for m in metrics}
+    summary = {("hover", "nominal", "smc"): one, ("hover", "nominal", "pid"): one,
+               ("hover", "wind+payload-cm-300g-35cm+fan12", "smc"): three,
+               ("hover", "wind+payload-cm-300g-35cm+fan12", "pid"): three}
+    text = format_table(summary, "hover", ["nominal", "wind+payload-cm-300g-35cm+fan12"],
+                        ["smc", "pid"])
+    lines = text.splitlines()
+    assert len({len(line) for line in lines}) == 1  # every row as wide as the header
+    assert "1.23 " in lines[1] and "1.23 ±" not in text and "10.50 ± 2.25" in lines[1]
+    assert lines[-1].startswith("                ") and "att total (deg)" in lines[-2]

@@ -9,6 +9,7 @@ from typing import Any
 
 from quadsmc_gym.paper.runner import CONTROLLER_NAMES, TASK_IDS, Flight, PaperSettings, fly_all
 from quadsmc_gym.paper.tables import AXES, metric_rows, summarize, write_rows_csv
+from quadsmc_gym.world.scenarios import Scenario
 
 __all__ = ["compare", "format_table"]
 
@@ -16,26 +17,39 @@ __all__ = ["compare", "format_table"]
 def format_table(summary: dict, trajectory: str, scenarios: Sequence[str],
                  controllers: Sequence[str]) -> str:
     """Plain-text table in the paper's layout: rows axis x controller, columns scenarios,
-    cells ``mean ± std`` over seeds (cm, deg)."""
-    w = 16
-    lines = [f"{'':<12}{'':<6}" + "".join(f"{s:>{w}}" for s in scenarios)]
-    for key, label in (*AXES, ("pos_total", "pos total cm"), ("att_total", "att total deg")):
+    cells ``mean ± std`` over seeds (cm, deg; the mean alone for one seed), every column
+    aligned to its widest entry."""
+    labels = [*AXES, ("pos_total", "pos total (cm)"), ("att_total", "att total (deg)")]
+    body: list[tuple[str, str, list[str]]] = []
+    for key, label in labels:
         metric = f"{key}_cm" if key == "pos_total" else (
             f"{key}_deg" if key == "att_total" else f"rms_{key}")
         for i, c in enumerate(controllers):
             cells = []
             for s in scenarios:
                 d = summary.get((trajectory, s, c))
-                cells.append(f"{d[metric][0]:.2f} ± {d[metric][1]:.2f}" if d else "n/a")
-            lines.append(f"{label if i == 0 else '':<12}{c.upper():<6}"
-                         + "".join(f"{x:>{w}}" for x in cells))
+                if not d:
+                    cells.append("n/a")
+                else:
+                    mean, std, n = d[metric]
+                    cells.append(f"{mean:.2f}" if n < 2 else f"{mean:.2f} ± {std:.2f}")
+            body.append((label if i == 0 else "", c.upper(), cells))
+    w_label = max(len(lab) for _, lab in labels) + 2
+    w_ctrl = max(len(c) for c in controllers) + 2
+    widths = [max(len(s), *(len(row[2][j]) for row in body)) + 2
+              for j, s in enumerate(scenarios)]
+    lines = [" " * (w_label + w_ctrl) + "".join(f"{s:>{w}}"
+                                                for s, w in zip(scenarios, widths, strict=True))]
+    lines += [f"{lab:<{w_label}}{c:<{w_ctrl}}" + "".join(
+        f"{x:>{w}}" for x, w in zip(cells, widths, strict=True)) for lab, c, cells in body]
     return "\n".join(lines)
 
 
-def compare(trajectory: str, scenarios: Sequence[str], controllers: Sequence[str],
+def compare(trajectory: str, scenarios: Sequence[str | Scenario], controllers: Sequence[str],
             settings: PaperSettings, out: str | Path,
             progress: Callable[[int, int, str], None] | None = None) -> dict[str, Any]:
     """Fly every (scenario, controller, seed); write logs, CSV and JSON under ``out``.
+    ``scenarios``: registered names or Scenario objects (e.g. from ``custom_scenario``).
 
     Returns ``rows``, ``summary``, ``table`` (text) and ``flights`` (one sentence: how many were
     loaded from earlier logs, flown and re-flown, :meth:`~quadsmc_gym.paper.runner.FlightLogs.
@@ -59,6 +73,7 @@ def compare(trajectory: str, scenarios: Sequence[str], controllers: Sequence[str
     summary = summarize(rows)
     (out / f"{trajectory}_summary.json").write_text(json.dumps(
         {"|".join(k): v for k, v in summary.items()}, indent=1))
+    names = [s if isinstance(s, str) else s.name for s in scenarios]
     return {"rows": rows, "summary": summary,
-            "table": format_table(summary, trajectory, scenarios, controllers),
+            "table": format_table(summary, trajectory, names, controllers),
             "flights": logs.summary()}

@@ -32,6 +32,7 @@ from quadsmc_gym._io import remove_stale_temp_files
 from quadsmc_gym._pool import process_pool
 from quadsmc_gym.control.factory import CONTROLLER_NAMES, make_controller
 from quadsmc_gym.flightlog import CorruptLogError, FlightLog
+from quadsmc_gym.world.scenarios import Scenario
 
 __all__ = ["CONTROLLER_NAMES", "TASK_IDS", "Flight", "FlightLogs", "PaperSettings", "cache_key",
            "fly_all", "fly_one"]
@@ -93,7 +94,7 @@ class Flight:
     """One flight to fly."""
 
     task: str
-    scenario: str
+    scenario: str | Scenario  # a registered name, or a Scenario (e.g. custom_scenario's)
     controller: str
     seed: int
     axis: str | None = None
@@ -103,8 +104,13 @@ class Flight:
     env_kwargs: dict[str, Any] = field(default_factory=dict)
 
     @property
+    def scenario_name(self) -> str:
+        """The scenario's name (its own for a Scenario object)."""
+        return self.scenario if isinstance(self.scenario, str) else self.scenario.name
+
+    @property
     def name(self) -> str:
-        parts = [self.task + (f"-{self.axis}" if self.axis else ""), self.scenario,
+        parts = [self.task + (f"-{self.axis}" if self.axis else ""), self.scenario_name,
                  self.controller + ("" if self.mixer == "improved" else f"-{self.mixer}"),
                  f"s{self.seed}"]
         if self.label:
@@ -224,7 +230,7 @@ def _fly(job: _Job) -> FlightLog:
     log = rollout(env, ctrl, seed=flight.seed)
     traj = env.unwrapped.trajectory
     phase = traj.phase(MANOEUVRE_PHASE[flight.task])
-    log.meta.update(flight=flight.name, task=flight.task, scenario=flight.scenario,
+    log.meta.update(flight=flight.name, task=flight.task, scenario=flight.scenario_name,
                     controller_name=flight.controller, mixer=flight.mixer, axis=flight.axis,
                     window=[phase.t_start, phase.t_end], quick=settings.quick,
                     backend=settings.backend, label=flight.label,
