@@ -4,7 +4,9 @@ four motor commands, then flies beside the SMC + DOB and the PID through ``quads
 The agent sees what ``FlatObservation`` shows (28 numbers: the estimate's tracking errors,
 velocity, attitude and rates, the reference, the measured motors) and acts through
 ``SymmetricAction`` (four numbers in [-1, 1] -> motor factors in [0, 1]); the reward is the
-env's (position, attitude and effort terms, -100 on a crash). Episodes start in the air at the
+env's (position, attitude and effort terms, -100 on a crash) plus, for training only, an alive
+bonus of ``--alive-bonus`` per tick (without it a random policy's episodes, which crash within
+a second, all score about the same and PPO has little to climb). Episodes start in the air at the
 hover point (``trajectory_kwargs={"takeoff": False}``) and last ``--episode-s`` seconds, on the
 analytic plant in the ``nominal`` scenario (room turbulence, VIO + IMU sensors). Training runs
 ``--n-envs`` envs in a DummyVecEnv, seeded (``--seed``), with a progress bar.
@@ -18,7 +20,7 @@ Outputs under ``--out``: ``ppo_hover.zip`` (the model), ``learning_curve.csv`` a
 ``learning_curve.png`` (mean episode return and length against environment steps),
 ``compare.md`` / ``compare.json`` (the table).
 
-    python experiments/train_ppo_hover.py                          # 200k steps, 10-15 min
+    python experiments/train_ppo_hover.py                          # 1M steps, 5-15 min
     python experiments/train_ppo_hover.py --steps 20000 --quick    # smoke run, ~40 s
 
 Needs the ``rl`` extra (``pip install torch==2.13.0`` first, then ``.[rl]``).
@@ -43,12 +45,16 @@ from quadsmc_gym.envs import FlatObservation, SymmetricAction, policy_controller
 ENV_ID = "quadsmc_gym/S500Hover-v0"
 
 
-def make_env(episode_s: float, backend: str, scenario: str) -> gym.Env:
-    """The training / evaluation env: hover from the air, ``episode_s`` long, wrapped for SB3."""
+def make_env(episode_s: float, backend: str, scenario: str, alive_bonus: float = 0.0) -> gym.Env:
+    """The training / evaluation env: hover from the air, ``episode_s`` long, wrapped for SB3
+    (``alive_bonus`` added to every tick's reward)."""
     steps = round(episode_s * 250)
-    return SymmetricAction(FlatObservation(gym.make(
+    env: gym.Env = SymmetricAction(FlatObservation(gym.make(
         ENV_ID, backend=backend, scenario=scenario, trajectory_kwargs={"takeoff": False},
         max_episode_steps=steps)))
+    if alive_bonus:
+        env = gym.wrappers.TransformReward(env, lambda r: r + alive_bonus)
+    return env
 
 
 def _progress(total: int) -> Any:
@@ -80,7 +86,8 @@ def train(args: argparse.Namespace, out: Path) -> Any:
 
     torch.set_num_threads(1)  # a 64x64 MLP: threads cost more than they give
 
-    vec = make_vec_env(lambda: make_env(args.episode_s, args.backend, args.scenario),
+    vec = make_vec_env(lambda: make_env(args.episode_s, args.backend, args.scenario,
+                                        args.alive_bonus),
                        n_envs=args.n_envs, seed=args.seed, monitor_dir=str(out / "monitor"),
                        wrapper_class=None)
     assert isinstance(vec.envs[0], Monitor)
@@ -120,7 +127,7 @@ def write_curve(rows: list[tuple[int, float, int, float]], n_envs: int, out: Pat
     fig, ax = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
     ax[0].plot(steps, ret, ".", ms=2, alpha=0.4, label="episode")
     ax[0].plot(steps[k - 1:], smooth, lw=2, label=f"running mean of {k}")
-    ax[0].set_ylabel("episode return (env reward)")
+    ax[0].set_ylabel("episode return\n(env reward + alive bonus)")
     ax[0].legend(loc="lower right")
     ax[1].plot(steps, length, ".", ms=2, alpha=0.4)
     ax[1].plot(steps[k - 1:], smooth_len, lw=2)
@@ -155,12 +162,14 @@ def evaluate(model: Any, args: argparse.Namespace) -> dict[str, dict[str, float]
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--steps", type=int, default=200_000, help="environment steps to train")
+    ap.add_argument("--steps", type=int, default=1_000_000, help="environment steps to train")
     ap.add_argument("--n-envs", type=int, default=8)
     ap.add_argument("--episode-s", type=float, default=4.0, help="episode length, s")
     ap.add_argument("--backend", default="analytic", choices=("analytic", "mujoco"))
     ap.add_argument("--scenario", default="nominal")
     ap.add_argument("--eval-seeds", type=int, default=5)
+    ap.add_argument("--alive-bonus", type=float, default=1.0,
+                    help="training reward added per tick (0: the env's reward alone)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--quick", action="store_true", help="2 evaluation seeds")
     ap.add_argument("--out", default="runs/ppo_hover")

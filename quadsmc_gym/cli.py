@@ -9,9 +9,11 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
+from quadsmc_gym.jobs.cli import HelpFormatter
 from quadsmc_gym.jobs.cli import error as _error
 from quadsmc_gym.validation import arg_type, finite_float, positive_int
 
@@ -266,6 +268,11 @@ def _add_run_options(p: argparse.ArgumentParser, seeds: int, quick_help: str) ->
                         "(untuned)")
 
 
+def _subcommand(sub: Any, name: str, **kwargs: Any) -> argparse.ArgumentParser:
+    """A sub-command's parser, its help listing each default once (:class:`HelpFormatter`)."""
+    return sub.add_parser(name, formatter_class=HelpFormatter, **kwargs)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="quadsmc",
@@ -274,15 +281,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    p = sub.add_parser("info", help="print the S500 parameters (Table 1 and assumptions)")
+    p = _subcommand(sub, "info", help="print the S500 parameters (Table 1 and assumptions)")
     p.set_defaults(func=_cmd_info)
 
-    p = sub.add_parser("warmup", help="compile the flight kernels once after an install "
+    p = _subcommand(sub, "warmup", help="compile the flight kernels once after an install "
                                       "(the other commands do it on their first run)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_warmup)
 
-    p = sub.add_parser("hover", help="open-loop hover at the hover throttle; prints the drift")
+    p = _subcommand(sub, "hover", help="open-loop hover at the hover throttle; prints the drift")
     p.add_argument("--backend", choices=("mujoco", "analytic"), default="mujoco")
     p.add_argument("--seconds", type=_POSITIVE, default=10.0,
                    help="flight time, s (default 10)")
@@ -292,7 +299,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="also print the result as JSON")
     p.set_defaults(func=_cmd_hover)
 
-    p = sub.add_parser("render", help="fly a trajectory and write a PNG frame and an mp4")
+    p = _subcommand(sub, "render", help="fly a trajectory and write a PNG frame and an mp4")
     p.add_argument("--task", default="figure8", choices=("hover", "rectangle", "figure8", "step"))
     p.add_argument("--scenario", default="weight_offset")
     p.add_argument("--controller", default="smc", choices=("smc", "pid"))
@@ -308,7 +315,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scenario_options(p)
     p.set_defaults(func=_cmd_render)
 
-    p = sub.add_parser("compare", help="fly SMC and PID on a trajectory; print the paper's table")
+    p = _subcommand(sub, "compare", help="fly SMC and PID on a trajectory; print the paper's table")
     p.add_argument("--trajectory", default="hover", help="hover, rectangle or figure8")
     p.add_argument("--scenario", default="nominal",
                    help="comma-separated scenarios (nominal, weight_cm, weight_offset, wind, "
@@ -325,7 +332,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_tune_parser(sub)
     add_sweep_parser(sub)
 
-    p = sub.add_parser("paper", help="regenerate section 4: Tables 2-4, figures, REPORT.md")
+    p = _subcommand(sub, "paper", help="regenerate section 4: Tables 2-4, figures, REPORT.md")
     p.add_argument("--out", default="runs/paper")
     _add_run_options(p, 3, "fewer seeds, shorter flights (a few minutes on 2 cores)")
     p.set_defaults(func=_cmd_paper)

@@ -96,3 +96,34 @@ def test_sweep_dry_run_and_run(tmp_path: Path, capsys) -> None:
     rep = json.loads(capsys.readouterr().out)
     assert len(rep["computed"]) == 2
     assert (out / "results.csv").read_text().count("\n") == 3
+
+
+def test_every_command_spells_the_plant_backend_and_prints_each_default_once(capsys) -> None:
+    """Issue 16: ``--backend`` in tune and sweep as in paper/compare/render/hover (``--plant``
+    still accepted), and no option's help that states its default gets a second one."""
+    import re
+
+    from quadsmc_gym.cli import build_parser
+
+    parser = build_parser()
+    for argv in (["tune", "--backend", "mujoco"], ["tune", "--plant", "mujoco"]):
+        assert parser.parse_args(argv).plant == "mujoco"
+    assert parser.parse_args(["sweep", "--backend", "analytic", "mujoco"]).plant == \
+        ["analytic", "mujoco"]
+    for cmd in ("tune", "sweep", "paper", "compare", "render", "hover", "warmup"):
+        with pytest.raises(SystemExit):
+            parser.parse_args([cmd, "--help"])
+        text = " ".join(capsys.readouterr().out.split())
+        for entry in re.split(r"\s(?=--[a-z])", text):
+            assert entry.count("default") <= 1, (cmd, entry)
+            assert "(default: None)" not in entry and "(default: False)" not in entry
+
+
+def test_sweep_quick_makes_every_job_smoke_sized(capsys) -> None:
+    assert main(["sweep", "--controller", "smc", "pid", "--budget", "5000", "--quick",
+                 "--dry-run"]) == 0
+    jobs = [json.loads(line.split(" ", 1)[1]) for line in capsys.readouterr().out.splitlines()
+            if line.startswith(tuple("0123456789abcdef")) and "{" in line]
+    assert len(jobs) == 2
+    assert all(j["budget"] == 50 and j["batch"] == 10 and j["hold_s"] == 2.0
+               and j["trajectory"] == "none" for j in jobs)

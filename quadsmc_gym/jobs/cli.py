@@ -54,6 +54,18 @@ def error(msg: str) -> int:
     return 2
 
 
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Appends ``(default: X)`` to an option's help once: not where the help already says its
+    default, and not for options without a value to show (None, False, help suppressed)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if ("default" in text or action.default in (None, False)
+                or action.default is argparse.SUPPRESS):
+            return text
+        return super()._get_help_string(action) or text
+
+
 # ---------------------------------------------------------------------- tune
 def add_tune_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Register ``tune`` on an ``argparse`` sub-parsers object; returns its parser."""
@@ -63,12 +75,14 @@ def add_tune_parser(subparsers: Any) -> argparse.ArgumentParser:
         description="Search the stability-constrained gains of the SMC or the PID on the "
                     "paper's step tests (X 0.5 m, Y 0.5 m, Z 0.3 m, yaw 90 deg) and write the "
                     "result (best_gains.json, history, convergence and step-response plots).",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+        formatter_class=HelpFormatter)
     p.add_argument("--controller", choices=("smc", "pid"), default="smc")
     p.add_argument("--optimizer", default="pso",
                    help=f"one of {', '.join(_OPTIMIZERS)}")
-    p.add_argument("--plant", choices=("analytic", "mujoco"), default="analytic",
-                   help="analytic: the paper's mathematical model; mujoco: payload physics")
+    p.add_argument("--backend", "--plant", dest="plant", choices=("analytic", "mujoco"),
+                   default="analytic",
+                   help="analytic: the paper's mathematical model; mujoco: payload physics "
+                        "(--plant: the former spelling)")
     p.add_argument("--scenario", default="nominal",
                    help="nominal, weight_cm, weight_offset, wind, wind_weight; comma-separated: "
                         "the mean cost over them (robust tuning)")
@@ -183,6 +197,9 @@ def cmd_tune(args: argparse.Namespace) -> int:
 
 
 # ---------------------------------------------------------------------- sweep
+_QUICK = {"budget": 50, "batch": 10, "hold_s": 2.0}
+"""``sweep --quick``: each job 50 evaluations in batches of 10 on 2 s step holds, no validation."""
+
 _GRID_FLAGS = {  # flag dest -> (grid key, type)
     "controller": ("controller", str), "scenario": ("scenario", str),
     "trajectory": ("trajectory", str), "seed": ("seed", int), "optimizer": ("optimizer", str),
@@ -201,7 +218,7 @@ def add_sweep_parser(subparsers: Any) -> argparse.ArgumentParser:
                     "and/or flags (flags replace the file's axis). One JSON file per finished "
                     "job (named by the hash of its spec) plus results.csv; re-running skips "
                     "finished jobs and redoes corrupted ones.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+        formatter_class=HelpFormatter)
     p.add_argument("--config", default=None, metavar="FILE",
                    help="sweep file (.toml or .json) with a [grid] and an [options] table")
     p.add_argument("--out", default="runs/sweep", help="results store")
@@ -214,7 +231,8 @@ def add_sweep_parser(subparsers: Any) -> argparse.ArgumentParser:
     g.add_argument("--optimizer", nargs="+", help=", ".join(_OPTIMIZERS))
     g.add_argument("--budget", nargs="+", type=_COUNT, help="evaluations per job")
     g.add_argument("--batch", nargs="+", type=_COUNT, help="batch / swarm size")
-    g.add_argument("--plant", nargs="+", help="analytic, mujoco")
+    g.add_argument("--backend", "--plant", dest="plant", nargs="+",
+                   help="analytic, mujoco (--plant: the former spelling)")
     g.add_argument("--hold-s", nargs="+", type=_POSITIVE, help="step-test hold, s")
     g.add_argument("--objective-seed", nargs="+", type=_SEED, help="objective noise seeds")
     g.add_argument("--n-noise", nargs="+", type=_COUNT, help="noise realisations per test")
@@ -231,6 +249,9 @@ def add_sweep_parser(subparsers: Any) -> argparse.ArgumentParser:
     e.add_argument("--scheduler-timeout", type=float, default=10.0,
                    help="seconds to wait for the Dask scheduler")
     e.add_argument("--dry-run", action="store_true", help="list the jobs and exit")
+    e.add_argument("--quick", action="store_true",
+                   help="smoke run: each job 50 evaluations (batches of 10), 2 s step holds, "
+                        "no validation flight")
     e.add_argument("--no-progress", action="store_true", help="no progress bar")
     e.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(func=cmd_sweep)
@@ -250,6 +271,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                 grid[key] = list(v)
         if args.tests is not None:
             grid["tests"] = list(args.tests)
+        if args.quick:  # every job at smoke size, the rest of the grid as given
+            grid.update(budget=[_QUICK["budget"]], batch=[_QUICK["batch"]],
+                        hold_s=[_QUICK["hold_s"]], trajectory=["none"])
         options = dict(doc["options"])
         options.update(_parse_options(args.option))
         specs = expand_grid(grid, options)
