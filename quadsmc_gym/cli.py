@@ -212,6 +212,8 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     from quadsmc_gym.paper.compare import compare
 
     controllers = [c for c in args.controllers.split(",") if c]
+    if args.policy is not None and "policy" not in controllers:
+        controllers.append("policy")
     try:
         scenarios = [_scenario(s, args) for s in args.scenario.split(",") if s]
     except ValueError as exc:
@@ -221,7 +223,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     ensure_warm()
     try:
         res = compare(args.trajectory, scenarios, controllers, _settings(args), args.out,
-                      progress=_progress_bar("compare"))
+                      progress=_progress_bar("compare"), policy=args.policy)
     except ValueError as exc:
         return _error(str(exc))
     print(f"RMS error, {args.trajectory} ({args.backend}, {args.seeds} seed(s), mean ± std):")
@@ -320,7 +322,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", default="nominal",
                    help="comma-separated scenarios (nominal, weight_cm, weight_offset, wind, "
                         "wind_weight)")
-    p.add_argument("--controllers", default="smc,pid", help="comma-separated: smc, pid")
+    p.add_argument("--controllers", default="smc,pid",
+                   help="comma-separated: smc, pid, policy (with --policy)")
+    p.add_argument("--policy", default=None, metavar="MODEL.zip",
+                   help="also fly this stable-baselines3 model (trained on FlatObservation + "
+                        "SymmetricAction, e.g. by experiments/train_ppo_hover.py)")
     p.add_argument("--out", default="runs/compare")
     _add_run_options(p, 1, "shorter flights without take-off/landing")
     _add_scenario_options(p)

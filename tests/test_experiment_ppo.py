@@ -29,3 +29,32 @@ def test_ppo_example_trains_writes_its_curve_and_flies_beside_smc_and_pid(tmp_pa
     assert table["smc"]["flown_s"] == table["pid"]["flown_s"] == pytest.approx(0.4)
     assert table["ppo"]["flown_s"] <= 0.4 + 1e-9
     assert len((out / "learning_curve.csv").read_text().splitlines()) > 1  # episodes logged
+
+
+def test_compare_flies_a_policy_file_beside_smc_and_pid(tmp_path, capsys):
+    """``quadsmc compare --policy model.zip`` (issue 16): a stable-baselines3 model trained on
+    FlatObservation + SymmetricAction flies the compare flights beside the SMC and the PID; a
+    missing file or a file that is no model is one error line."""
+    pytest.importorskip("stable_baselines3")
+    import gymnasium as gym
+    from stable_baselines3 import PPO
+
+    from quadsmc_gym.cli import main
+    from quadsmc_gym.envs import FlatObservation, SymmetricAction
+
+    env = SymmetricAction(FlatObservation(gym.make("quadsmc_gym/S500Hover-v0",
+                                                   backend="analytic")))
+    model = PPO("MlpPolicy", env, n_steps=64, batch_size=64, seed=0, device="cpu")
+    model.save(tmp_path / "tiny.zip")
+    out = tmp_path / "cmp"
+    assert main(["compare", "--quick", "--seeds", "1", "--backend", "analytic",
+                 "--policy", str(tmp_path / "tiny.zip"), "--out", str(out)]) == 0
+    table = capsys.readouterr().out
+    assert "POLICY" in table and "SMC" in table and "PID" in table
+    rows = (out / "hover.csv").read_text()
+    assert rows.count("policy") >= 1
+    assert main(["compare", "--quick", "--policy", str(tmp_path / "nope.zip")]) == 2
+    (tmp_path / "bad.zip").write_bytes(b"not a model")
+    assert main(["compare", "--quick", "--policy", str(tmp_path / "bad.zip")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("error:") == 2 and "not found" in err and "not a stable-baselines3" in err

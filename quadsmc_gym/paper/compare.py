@@ -7,7 +7,15 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from quadsmc_gym.paper.runner import CONTROLLER_NAMES, TASK_IDS, Flight, PaperSettings, fly_all
+from quadsmc_gym.paper.runner import (
+    CONTROLLER_NAMES,
+    POLICY,
+    TASK_IDS,
+    Flight,
+    PaperSettings,
+    fly_all,
+    load_policy,
+)
 from quadsmc_gym.paper.tables import AXES, metric_rows, summarize, write_rows_csv
 from quadsmc_gym.world.scenarios import Scenario
 
@@ -47,9 +55,13 @@ def format_table(summary: dict, trajectory: str, scenarios: Sequence[str],
 
 def compare(trajectory: str, scenarios: Sequence[str | Scenario], controllers: Sequence[str],
             settings: PaperSettings, out: str | Path,
-            progress: Callable[[int, int, str], None] | None = None) -> dict[str, Any]:
+            progress: Callable[[int, int, str], None] | None = None,
+            policy: str | Path | None = None) -> dict[str, Any]:
     """Fly every (scenario, controller, seed); write logs, CSV and JSON under ``out``.
-    ``scenarios``: registered names or Scenario objects (e.g. from ``custom_scenario``).
+    ``scenarios``: registered names or Scenario objects (e.g. from ``custom_scenario``);
+    ``controllers``: ``smc``, ``pid`` and ``policy`` (the stable-baselines3 model file
+    ``policy``, flown through the package's agent wrappers: :data:`~quadsmc_gym.paper.runner.
+    POLICY`).
 
     Returns ``rows``, ``summary``, ``table`` (text) and ``flights`` (one sentence: how many were
     loaded from earlier logs, flown and re-flown, :meth:`~quadsmc_gym.paper.runner.FlightLogs.
@@ -62,11 +74,17 @@ def compare(trajectory: str, scenarios: Sequence[str | Scenario], controllers: S
     for s in scenarios:
         get_scenario(s)  # clear error listing the known names
     for c in controllers:
-        if c not in CONTROLLER_NAMES:
-            raise ValueError(f"unknown controller {c!r}; allowed: {', '.join(CONTROLLER_NAMES)}")
+        if c not in (*CONTROLLER_NAMES, POLICY):
+            raise ValueError(f"unknown controller {c!r}; allowed: "
+                             f"{', '.join((*CONTROLLER_NAMES, POLICY))}")
+    if (POLICY in controllers) != (policy is not None):
+        raise ValueError(f"the controller {POLICY!r} needs a policy file, and a policy file "
+                         f"needs {POLICY!r} among the controllers")
+    if policy is not None:
+        load_policy(policy)  # a clear error now, not in every worker
     out = Path(out)
-    flights = [Flight(trajectory, s, c, seed) for s in scenarios for c in controllers
-               for seed in settings.seed_list()]
+    flights = [Flight(trajectory, s, c, seed, policy=str(policy) if c == POLICY else None)
+               for s in scenarios for c in controllers for seed in settings.seed_list()]
     logs = fly_all(flights, settings, out / "logs", progress=progress)
     rows = metric_rows(logs[f.name] for f in flights)
     write_rows_csv(rows, out / f"{trajectory}.csv")

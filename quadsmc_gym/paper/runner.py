@@ -102,6 +102,12 @@ class Flight:
     gains_file: str | None = None
     label: str = ""
     env_kwargs: dict[str, Any] = field(default_factory=dict)
+    policy: str | None = None  # controller "policy": a stable-baselines3 model file (.zip)
+
+    def __post_init__(self) -> None:
+        if (self.controller == POLICY) != (self.policy is not None):
+            raise ValueError(f"controller {self.controller!r} with policy={self.policy!r}: "
+                             f"the controller {POLICY!r} flies a policy file, and only it")
 
     @property
     def scenario_name(self) -> str:
@@ -121,6 +127,41 @@ class Flight:
 def _gain_source(flight: Flight, settings: PaperSettings) -> str:
     """What a flight's gains are: its own gain file, else the settings' shipped set."""
     return flight.gains_file if flight.gains_file is not None else f"set:{settings.gains}"
+
+
+POLICY = "policy"
+"""The controller name of a learned policy (:attr:`Flight.policy`), flown by
+:func:`quadsmc_gym.envs.policy_controller` through the package's agent wrappers
+(``FlatObservation`` then ``SymmetricAction``, as ``experiments/train_ppo_hover.py`` trains)."""
+
+_SB3_ALGORITHMS = ("PPO", "SAC", "TD3", "A2C", "DDPG")
+
+
+def load_policy(path: str | os.PathLike) -> Any:
+    """The stable-baselines3 model saved at ``path`` (``model.save``; the algorithm, one of
+    PPO, SAC, TD3, A2C, DDPG, is found by trying each). Needs the ``rl`` extra."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"policy file {str(path)!r} not found")
+    try:
+        import stable_baselines3 as sb3
+    except ImportError as exc:
+        raise ValueError("flying a policy needs stable-baselines3 (pip install torch==2.13.0, "
+                         "then the 'rl' extra)") from exc
+    errors = []
+    for name in _SB3_ALGORITHMS:
+        try:
+            return getattr(sb3, name).load(str(path), device="cpu")
+        except Exception as exc:
+            errors.append(f"{name}: {type(exc).__name__}")
+    raise ValueError(f"{str(path)!r} is not a stable-baselines3 model of "
+                     f"{', '.join(_SB3_ALGORITHMS)} ({'; '.join(errors)})")
+
+
+def _policy_controller(path: str, env: Any) -> Any:
+    from quadsmc_gym.envs import FlatObservation, SymmetricAction, policy_controller
+
+    return policy_controller(load_policy(path), SymmetricAction(FlatObservation(env)))
 
 
 def _gains(flight: Flight, settings: PaperSettings) -> Any:
@@ -173,7 +214,10 @@ def cache_key(flight: Flight, settings: PaperSettings) -> dict[str, Any]:
         "scenario": get_scenario(flight.scenario),
         "controller": flight.controller,
         "mixer": flight.mixer,
-        "gains": _gains(flight, settings).to_dict(include_vehicle=True),
+        "gains": (None if flight.policy is not None
+                  else _gains(flight, settings).to_dict(include_vehicle=True)),
+        "policy": None if flight.policy is None else hashlib.sha256(
+            Path(flight.policy).read_bytes()).hexdigest(),
         "seed": flight.seed,
         "env_kwargs": flight.env_kwargs,
     })
@@ -226,7 +270,8 @@ def _fly(job: _Job) -> FlightLog:
         kw["axis"] = flight.axis
     kw.update(flight.env_kwargs)
     env = gym.make(TASK_IDS[flight.task], **kw)
-    ctrl = make_controller(flight.controller, mixer=flight.mixer, gains=_gains(flight, settings))
+    ctrl = (_policy_controller(flight.policy, env) if flight.policy is not None else
+            make_controller(flight.controller, mixer=flight.mixer, gains=_gains(flight, settings)))
     log = rollout(env, ctrl, seed=flight.seed)
     traj = env.unwrapped.trajectory
     phase = traj.phase(MANOEUVRE_PHASE[flight.task])
@@ -234,7 +279,8 @@ def _fly(job: _Job) -> FlightLog:
                     controller_name=flight.controller, mixer=flight.mixer, axis=flight.axis,
                     window=[phase.t_start, phase.t_end], quick=settings.quick,
                     backend=settings.backend, label=flight.label,
-                    gain_source=_gain_source(flight, settings),
+                    gain_source=(f"policy:{flight.policy}" if flight.policy is not None
+                                 else _gain_source(flight, settings)),
                     step_time=getattr(traj, "step_time", None),
                     cache_key=_digest(job.key), cache_params=job.key)
     env.close()
