@@ -318,6 +318,47 @@ def test_killing_compare_ends_its_flight_workers_within_2_s(tmp_path: Path) -> N
         proc.kill()
 
 
+@pytest.mark.slow  # ~20 s each: 12 flights flown uninterrupted and killed-then-resumed
+@pytest.mark.parametrize("kill_after", [1, 4])
+def test_a_killed_and_resumed_compare_equals_an_uninterrupted_run(tmp_path: Path,
+                                                                  kill_after: int) -> None:
+    """Kill the runner (the one behind ``quadsmc paper`` and ``compare``) once ``kill_after``
+    of its 12 flight logs (3 scenarios x 2 controllers x 2 seeds) are written, run it again: it keeps the finished logs, flies the
+    rest, and the table and every log's arrays equal an uninterrupted run's (the CSV byte for
+    byte)."""
+    import numpy as np
+
+    from quadsmc_gym.flightlog import FlightLog
+
+    def cmd(out: Path) -> list[str]:
+        return [sys.executable, "-m", "quadsmc_gym.cli", "compare", "--trajectory", "hover",
+                "--scenario", "nominal,wind,weight_cm", "--backend", "analytic", "--quick",
+                "--workers", "2", "--out", str(out)]
+
+    whole, resumed = tmp_path / "whole", tmp_path / "resumed"
+    subprocess.run(cmd(whole), check=True, capture_output=True, timeout=600)
+    proc = subprocess.Popen(cmd(resumed), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        assert _wait_until(lambda: len(list((resumed / "logs").glob("*.npz"))) >= kill_after,
+                           300)
+        proc.kill()
+        proc.wait(timeout=10)
+    finally:
+        proc.kill()
+    kept = {p.name for p in (resumed / "logs").glob("*.npz")}
+    assert kill_after <= len(kept) < 12 and not (resumed / "hover.csv").exists()
+    again = subprocess.run(cmd(resumed), check=True, capture_output=True, text=True,
+                           timeout=600)
+    assert f"{len(kept)} loaded" in again.stdout, again.stdout
+    assert (resumed / "hover.csv").read_bytes() == (whole / "hover.csv").read_bytes()
+    names = sorted(p.name for p in (whole / "logs").glob("*.npz"))
+    assert names == sorted(p.name for p in (resumed / "logs").glob("*.npz")) and len(names) == 12
+    for name in names:
+        a, b = FlightLog.load(whole / "logs" / name), FlightLog.load(resumed / "logs" / name)
+        for field in ("t", "pos", "vel", "euler", "rates", "motors", "est_pos"):
+            np.testing.assert_array_equal(getattr(a, field), getattr(b, field), err_msg=name)
+
+
 # ---------------------------------------------------------------------- F4: a dead sweep worker
 def _fake_job(spec: dict) -> dict:
     """A job record made at once from the spec (no flight), valid for the store."""
