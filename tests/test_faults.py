@@ -323,9 +323,9 @@ def test_killing_compare_ends_its_flight_workers_within_2_s(tmp_path: Path) -> N
 def test_a_killed_and_resumed_compare_equals_an_uninterrupted_run(tmp_path: Path,
                                                                   kill_after: int) -> None:
     """Kill the runner (the one behind ``quadsmc paper`` and ``compare``) once ``kill_after``
-    of its 12 flight logs (3 scenarios x 2 controllers x 2 seeds) are written, run it again: it keeps the finished logs, flies the
-    rest, and the table and every log's arrays equal an uninterrupted run's (the CSV byte for
-    byte)."""
+    of its 12 flight logs (3 scenarios x 2 controllers x 2 seeds) are written, run it again:
+    it keeps the finished logs, flies the rest, and the table and every log's arrays equal an
+    uninterrupted run's (the CSV byte for byte)."""
     import numpy as np
 
     from quadsmc_gym.flightlog import FlightLog
