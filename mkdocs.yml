@@ -73,6 +73,7 @@ nav:
       - The paper run (REPORT.md): paper/REPORT.md
       - The three reports compared: paper/README.md
       - Tuning results: tuning/README.md
+      - "RL on the motors (PPO)": rl/README.md
   - API reference:
       - quadsmc_gym: reference/quadsmc_gym.md
       - envs: reference/envs.md
