@@ -23,6 +23,7 @@ _POSITIVE = arg_type(float, finite_float, low=0.0, low_open=True)  # a finite nu
 _NONNEG = arg_type(float, finite_float, low=0.0)                   # a finite number >= 0
 _COUNT = arg_type(int, positive_int)                               # an integer >= 1
 _SEED = arg_type(int, positive_int, minimum=0)                     # an integer >= 0
+_QUICK_RENDER_S = 10.0  # render --quick: flight time, s
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
@@ -152,7 +153,9 @@ def _cmd_render(args: argparse.Namespace) -> int:
     frames, png = [], None
     done = False
     step = 0
-    t_end = base.trajectory.duration if args.seconds is None else args.seconds
+    t_end = (base.trajectory.duration if args.seconds is None else args.seconds)
+    if args.quick:
+        t_end = min(t_end, _QUICK_RENDER_S)
     bar = tqdm(total=round(t_end, 2), desc="render", unit="s flown",
                bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s flown [{elapsed}<{remaining}]")
     while not done and step * base.dt_control < t_end:
@@ -314,6 +317,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--height", type=_COUNT, default=480, help="pixels")
     p.add_argument("--seed", type=_SEED, default=0)
     p.add_argument("--out", default="runs/render")
+    p.add_argument("--quick", action="store_true",
+                   help=f"the first {_QUICK_RENDER_S:g} s of the flight only")
     _add_scenario_options(p)
     p.set_defaults(func=_cmd_render)
 

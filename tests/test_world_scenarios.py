@@ -193,3 +193,20 @@ def test_custom_scenario_names_every_change_and_refuses_bad_values():
         custom_scenario("wind", fan_speed=float("nan"))
     with pytest.raises(ValueError, match="unknown scenario"):
         custom_scenario("windy")
+
+
+def test_render_cli_flies_a_custom_scenario_quick_with_progress(tmp_path, capsys):
+    """``quadsmc render --quick`` with the scenario options (issue 16): the 300 g ball and the
+    12 m/s fan on the analytic backend, 10 s flown, a PNG and an mp4 written, progress shown."""
+    pytest.importorskip("imageio")
+    from quadsmc_gym.cli import main
+
+    rc = main(["render", "--quick", "--task", "hover", "--backend", "analytic", "--scenario",
+               "wind", "--payload-mass", "0.3", "--fan-speed", "12", "--width", "64",
+               "--height", "48", "--fps", "5", "--out", str(tmp_path)])
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    stem = "hover_wind+payload-cm-300g-35cm+fan12_smc_analytic"
+    assert (tmp_path / f"{stem}.png").stat().st_size > 0
+    assert (tmp_path / f"{stem}.mp4").stat().st_size > 0
+    assert "10.0 s flown" in out and "render" in err  # the tqdm bar is on stderr
