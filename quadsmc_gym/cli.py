@@ -345,7 +345,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = _subcommand(sub, "paper", help="regenerate section 4: Tables 2-4, figures, REPORT.md")
     p.add_argument("--out", default="runs/paper")
-    _add_run_options(p, 3, "fewer seeds, shorter flights (a few minutes on 2 cores)")
+    _add_run_options(p, 3, "2 seeds, shorter flights (about 20 s on 2 cores)")
     p.set_defaults(func=_cmd_paper)
     return parser
 
