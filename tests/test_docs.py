@@ -90,3 +90,20 @@ def test_sphinx_roles_become_code() -> None:
             ":meth:`FlightLog.metrics`; ``x`` stays")
     assert mod.convert_roles(text) == ("see `S500FlightEnv`, `fly` and `FlightLog.metrics`; "
                                        "``x`` stays")
+
+
+def _first_bash_block(text: str) -> str:
+    m = re.search(r"```bash\n(.*?)```", text, flags=re.S)
+    assert m, "no bash block"
+    return m.group(1)
+
+
+def test_getting_started_shows_the_readmes_three_commands() -> None:
+    """The README's three commands are the one source; the docs page repeats them verbatim
+    (its second bash block), and its install line is the README's."""
+    readme = _first_bash_block((ROOT / "README.md").read_text())
+    page = (ROOT / "docs" / "getting-started.md").read_text()
+    blocks = re.findall(r"```bash\n(.*?)```", page, flags=re.S)
+    assert readme in blocks, "docs/getting-started.md no longer shows the README's commands"
+    install = readme.splitlines()[0].split("  #")[0].strip()
+    assert blocks[0].strip() == install
