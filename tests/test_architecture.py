@@ -164,3 +164,29 @@ def test_base_modules_do_not_import_their_subclasses_or_siblings_above(module):
     pkg = module.rpartition(".")[0]
     inside = sorted(d for d in graph[module] if d.startswith(pkg + ".") and d != module)
     assert not inside, f"{module} imports {inside}"
+
+
+def test_contributing_lists_the_layers_as_written_here():
+    """CONTRIBUTING.md's layer table repeats LAYERS for readers: every module of LAYERS appears
+    in it, in a row of its own layer, and the rows run bottom first."""
+    text = (PACKAGE.parent / "CONTRIBUTING.md").read_text()
+    rows = [line for line in text.splitlines() if line.startswith("| ") and "`" in line
+            and not line.startswith("| layer")]
+    short = {n.removeprefix("quadsmc_gym."): i for i, names in enumerate(LAYERS) for n in names}
+    seen: dict[str, int] = {}
+    last = -1
+    for row in rows:
+        cells = row.split("|")
+        if len(cells) < 4:
+            continue
+        names = [n.strip("`/ ") for n in cells[2].split(",")]
+        layers = {short[n] for n in names if n in short}
+        if not layers:
+            continue
+        assert len(layers) == 1, f"one CONTRIBUTING row spans several layers: {row}"
+        (layer,) = layers
+        assert layer > last, f"CONTRIBUTING's rows are not bottom first at: {row}"
+        last = layer
+        seen.update(dict.fromkeys(names, layer))
+    missing = sorted(set(short) - set(seen))
+    assert not missing, f"modules of LAYERS missing from CONTRIBUTING.md: {missing}"
