@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from quadsmc_gym.contracts import Observation, State, state_from_arrays
-from quadsmc_gym.task import REASONS, FlightTask, mark_unstable
+from quadsmc_gym.task import REASONS, FlightTask
 from quadsmc_gym.trajectories import REF_COLUMNS, reference_from_rows
 
 __all__ = ["STATUS_SERIES", "TRUTH_SERIES", "ClosedLoopRecord", "fly"]
@@ -152,10 +152,8 @@ def fly(plant: Any, sensors: Any, controller: Any, ref_rows: np.ndarray, task: F
     est = sensors.measure(state) if estimate is None else estimate
     kernels = _kernels(plant, sensors, controller)
     if kernels is not None:
-        rec = _fly_compiled(kernels, rows, task, state, est, np.asarray(plant.last_wind), ticks,
-                            dt, stop, record_estimate, record_status, record_wind)
-        mark_unstable(rec.code, plant)
-        return rec
+        return _fly_compiled(kernels, rows, task, state, est, np.asarray(plant.last_wind), ticks,
+                             dt, stop, record_estimate, record_status, record_wind)
 
     def keep(k: int, st: State, es: State) -> None:
         for key in truth_keys:
@@ -208,7 +206,6 @@ def fly(plant: Any, sensors: Any, controller: Any, ref_rows: np.ndarray, task: F
             if wind is not None:
                 wind[flown + 1:] = wind[flown]
     t = np.arange(rows.shape[0]) * dt
-    mark_unstable(code, plant)  # "nan" -> "unstable" where the plant lost the simulation
     return ClosedLoopRecord(t=t, truth=truth, ref=rows, cmd=cmd_series, reward=reward,
                             terms=terms, code=code, end_tick=end_tick, ticks=flown,
                             est=est_series, status=status_series, wind=wind)

@@ -7,10 +7,10 @@ physics, task and environment apart in the same way):
   ``floor`` -- the CM back within ``FLOOR_MARGIN_M`` (2 cm) of its landed height while the
   reference is above ``AIRBORNE_REF_M`` (0.3 m) altitude, i.e. while it should be flying;
   ``wall`` -- the CM within ``wall_margin`` (0.30 m) of a chamber wall or the ceiling;
-  ``tilt`` -- |roll| or |pitch| beyond ``tilt_limit`` (60 deg); ``nan`` -- a non-finite truth
-  state; ``unstable`` -- a ``nan`` whose plant reports it lost the simulation (the plant's
-  ``unstable`` mask, :func:`mark_unstable`). (``invalid_action`` is the env's: an action it
-  cannot fly.)
+  ``tilt`` -- |roll| or |pitch| beyond ``tilt_limit`` (60 deg); ``unstable`` -- a non-finite
+  truth state: the simulation was lost (the analytic integration diverged, or MuJoCo found it
+  unstable and reset it, which the MuJoCo plant reports as a NaN State). (``invalid_action`` is
+  the env's: an action it cannot fly.)
 * **Reward** per tick, the sum of :data:`TERMS`: ``position`` = -w_p |p - p_ref| (m),
   ``attitude`` = -w_a |(roll, pitch, wrap(yaw - yaw_ref))| (rad, roll and pitch against level),
   ``effort`` = -w_e sum_i (v_i - v_hover)^2 over the commanded motor factors, ``crash`` =
@@ -40,11 +40,11 @@ from quadsmc_gym.world.chamber import CHAMBER, Chamber
 
 __all__ = ["AIRBORNE_REF_M", "FLOOR_MARGIN_M", "REASONS", "REF_HIGH", "STATE_HIGH", "TASK_DTYPE",
            "TERMS", "TILT_LIMIT_DEG", "UNSTABLE_WARNING", "WALL_MARGIN_M", "FlightTask",
-           "RewardWeights", "mark_unstable", "task_observation", "task_outcome"]
+           "RewardWeights", "task_observation", "task_outcome"]
 
-REASONS = ("", "floor", "wall", "tilt", "nan", "invalid_action", "unstable")
-"""Termination reasons by code (0: none; 1-4 the crash rule; 5 an invalid action; 6 the plant
-lost its simulation: :func:`mark_unstable` turns a ``nan`` into it)."""
+REASONS = ("", "floor", "wall", "tilt", "unstable", "invalid_action")
+"""Termination reasons by code (0: none; 1-4 the crash rule, 4 a non-finite state; 5 an invalid
+action)."""
 UNSTABLE_WARNING = ("the physics simulation became unstable (MuJoCo reset it, or the integration "
                     "diverged): the state is NaN until reset; the commands or the start state "
                     "were beyond what the simulator can integrate")
@@ -81,19 +81,10 @@ TASK_DTYPE = np.dtype([
 """The task's constants as one record (:func:`task_outcome`, :func:`task_observation`)."""
 
 # reason codes inside the kernels (REASONS' indices)
-_NONE, _FLOOR, _WALL, _TILT, _NAN, _UNSTABLE = 0, 1, 2, 3, 4, 6
+_NONE, _FLOOR, _WALL, _TILT, _UNSTABLE = 0, 1, 2, 3, 4
 _TWO_PI = 2.0 * math.pi
 _YAW = REF_COLUMNS["yaw"]
-assert REASONS[_NAN] == "nan" and REASONS[_FLOOR] == "floor" and REASONS[_UNSTABLE] == "unstable"
-
-
-def mark_unstable(code: np.ndarray, plant: object) -> np.ndarray:
-    """Reason codes (N,) with ``nan`` replaced by ``unstable`` where ``plant.unstable`` (N,)
-    says the simulation was lost (in place; a plant without that mask leaves them alone)."""
-    lost = getattr(plant, "unstable", None)
-    if lost is not None:
-        code[(code == _NAN) & np.asarray(lost, dtype=bool)] = _UNSTABLE
-    return code
+assert REASONS[_FLOOR] == "floor" and REASONS[_UNSTABLE] == "unstable"
 
 
 @dataclass(frozen=True)
@@ -158,7 +149,7 @@ def task_outcome(pos: np.ndarray, vel: np.ndarray, euler: np.ndarray, rates: np.
             if abs(roll) > c.tilt_limit or abs(pitch) > c.tilt_limit:
                 k = _TILT
         else:
-            k = _NAN
+            k = _UNSTABLE
         dx, dy, dz = x - ref[i, 0], y - ref[i, 1], z - ref[i, 2]
         e_pos = math.sqrt(dx * dx + dy * dy + dz * dz)
         wy = (yaw - ref[i, _YAW] + math.pi) % _TWO_PI - math.pi

@@ -86,9 +86,9 @@ def test_nan_wins_over_every_other_reason_and_rows_are_independent():
     st = _state([[0.0, 0.0, -1.0], [HALF_X, 0.0, -1.0], [0.0, 0.0, -1.0]],
                 euler=(1.5, 0.0, 0.0))
     st.vel[2, 1] = np.nan
-    assert _reason(st) == ["tilt", "tilt", "nan"]
+    assert _reason(st) == ["tilt", "tilt", "unstable"]
     st.euler[:] = 0.0
-    assert _reason(st) == ["", "wall", "nan"]
+    assert _reason(st) == ["", "wall", "unstable"]
 
 
 def test_reward_terms_are_the_documented_formulas():
@@ -114,7 +114,7 @@ def test_reward_terms_are_the_documented_formulas():
 def test_a_lost_vehicle_counts_as_on_the_reference_and_level():
     st = _state([np.nan, 0.0, -1.0], euler=(0.3, 0.3, 0.3))
     code, terms = TASK.outcome(st, _rows(1, pos=(0.2, 0.1, -1.0)), np.full((1, 4), 0.3))
-    assert REASONS[int(code[0])] == "nan"
+    assert REASONS[int(code[0])] == "unstable"
     assert terms[0, 0] == 0.0 and terms[0, 1] == 0.0
 
 

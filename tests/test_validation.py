@@ -26,7 +26,7 @@ from quadsmc_gym.control.pid import PIDController
 from quadsmc_gym.control.smc import SMCController
 from quadsmc_gym.envs import S500FlightEnv
 from quadsmc_gym.plant.analytic import AnalyticPlant
-from quadsmc_gym.task import REASONS, mark_unstable
+from quadsmc_gym.task import REASONS
 from quadsmc_gym.tune.optimizers import check_optimizer_options, run_optimizer
 from quadsmc_gym.tune.pso import clip_start, run_pso
 from quadsmc_gym.validation import (
@@ -445,32 +445,27 @@ def test_reward_weights_refuse_bools_and_nan():
 
 
 # ---------------------------------------------------------------------- F6: unstable simulation
-def test_plants_report_an_unstable_simulation():
+def test_a_lost_simulation_is_a_nan_state_and_the_task_calls_it_unstable():
+    """Both plants report a simulation they lost (MuJoCo's automatic reset, a diverged
+    integration) as a NaN State for that vehicle only, until its reset; the crash rule's reason
+    for a non-finite state is ``"unstable"``."""
     from quadsmc_gym.plant.mujoco_plant import MujocoPlant
+    from quadsmc_gym.task import FlightTask
 
     h = S500.hover_throttle
     p = MujocoPlant(n=2)
     p.reset(pos=[[0.0, 0.0, -1.0]] * 2, motors=np.full((2, 4), h),
             vel=[[0.0, 0.0, 0.0], [0.0, 0.0, 1e300]])
-    assert not p.unstable.any()
-    p.step(np.full((2, 4), h))
-    np.testing.assert_array_equal(p.unstable, [False, True])
-    p.reset(pos=[[0.0, 0.0, -1.0]] * 2, motors=np.full((2, 4), h))
-    assert not p.unstable.any()
+    st = p.step(np.full((2, 4), h))
+    assert st.is_finite().tolist() == [True, False]
+    rows = np.zeros((2, 12))
+    rows[:, 2] = -1.0  # the reference at the start point, 1 m up
+    code, _ = FlightTask(S500).outcome(st, rows, np.full((2, 4), h))
+    assert [REASONS[c] for c in code] == ["", "unstable"]
+    assert p.reset(pos=[[0.0, 0.0, -1.0]] * 2, motors=np.full((2, 4), h)).is_finite().all()
     a = AnalyticPlant(n=1)
     a.reset(pos=[0.0, 0.0, -1.0], vel=[0.0, 0.0, 1e300], motors=[h] * 4)
-    a.step(np.full((1, 4), h))
-    assert a.unstable.tolist() == [True]
-
-
-def test_mark_unstable_turns_nan_into_unstable_where_the_plant_lost_it():
-    class Lost:
-        unstable = np.array([True, False, True])
-
-    nan, unstable = REASONS.index("nan"), REASONS.index("unstable")
-    code = np.array([nan, nan, 0])
-    assert mark_unstable(code, Lost()).tolist() == [unstable, nan, 0]
-    assert mark_unstable(np.array([nan]), object()).tolist() == [nan]  # no mask: unchanged
+    assert not a.step(np.full((1, 4), h)).is_finite().any()
 
 
 def test_env_terminates_an_unstable_mujoco_simulation_with_its_own_reason():

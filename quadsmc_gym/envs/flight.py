@@ -39,7 +39,6 @@ from quadsmc_gym.task import (
     WALL_MARGIN_M,
     FlightTask,
     RewardWeights,
-    mark_unstable,
 )
 from quadsmc_gym.trajectories import (
     TRAJECTORY_NAMES,
@@ -319,7 +318,7 @@ class S500FlightEnv(gym.Env):
     ## Episode end
 
     Termination on a crash (the one crash rule of :mod:`quadsmc_gym.task`, which the tuning
-    flights use too): non-finite state, |roll| or |pitch| > ``tilt_limit_deg``, the CM within
+    flights use too): |roll| or |pitch| > ``tilt_limit_deg``, the CM within
     0.30 m of a wall or the ceiling, back on the floor while it should fly; or an invalid action
     (``info["termination"]`` names it). A simulation that became unstable (MuJoCo reset it, or
     the integration diverged) ends with ``"unstable"`` and ``info["warning"]``; until the next
@@ -417,7 +416,7 @@ class S500FlightEnv(gym.Env):
         self._renderer: Any = None
         self._steps = 0
         self._started = False  # reset() was called; the truth is plant.state
-        self._lost = ""  # "nan" / "unstable": the simulation is gone until reset()
+        self._lost = False  # the simulation is gone ("unstable") until reset()
         self._estimate: State | None = None
         self._refs = ReferenceTable(self.trajectory, self.control_hz, self.max_steps)
         self._ref_rows = self._refs.row(0)
@@ -443,7 +442,7 @@ class S500FlightEnv(gym.Env):
             truth = self.plant.reset(seed=int(seeds[0]), pos=pos0, euler=euler0,
                                      motors=motors0)
             self._started = True
-            self._lost = ""
+            self._lost = False
             self.sensors.reset(1, int(seeds[1]), noise_scale=noise_scale)
             self._steps = 0
             self._estimate = self.sensors.measure(truth)
@@ -457,9 +456,8 @@ class S500FlightEnv(gym.Env):
             if not self._started:
                 raise RuntimeError("call reset() before step()")
             if self._lost:  # nothing left to simulate: the terminal step again, reward 0
-                info = self._info(np.zeros(4), {k: 0.0 for k in TERMS}, self._lost)
-                info["warning"] = (UNSTABLE_WARNING if self._lost == "unstable" else
-                                   "the state is not finite") + "; call reset()"
+                info = self._info(np.zeros(4), {k: 0.0 for k in TERMS}, "unstable")
+                info["warning"] = UNSTABLE_WARNING + "; call reset()"
                 return self._obs(), 0.0, True, False, info
             fast = self._compiled
             if (fast is not None and type(action) is np.ndarray and action.dtype == _F64
@@ -483,17 +481,13 @@ class S500FlightEnv(gym.Env):
             self._estimate = self.sensors.measure(truth)
             code, vals = self.task_rules.outcome(truth, rows, cmd)
             terms = dict(zip(TERMS, vals[0].tolist(), strict=True))
-            reason = REASONS[int(mark_unstable(code, self.plant)[0]) if code[0] == _NAN
-                             else int(code[0])]
+            reason = REASONS[int(code[0])]
             terminated = reason != ""
             truncated = (not terminated) and self._steps >= self.max_steps
             if self.render_mode == "human":
                 self.render()
             info = self._info(motors, terms, reason)
-            if reason in ("nan", "unstable"):
-                self._lost = reason
-                if reason == "unstable":
-                    info["warning"] = UNSTABLE_WARNING
+            self._note_unstable(reason, info)
             return self._obs(), float(vals[0].sum()), terminated, truncated, info
 
     def render(self) -> np.ndarray | None:
@@ -573,6 +567,13 @@ class S500FlightEnv(gym.Env):
         """Rebuild the reference table if :attr:`trajectory` was replaced."""
         if self._refs.trajectory is not self.trajectory:
             self._refs = ReferenceTable(self.trajectory, self.control_hz, self.max_steps)
+
+    def _note_unstable(self, reason: str, info: dict[str, Any]) -> None:
+        """After a step that ended ``reason``: a lost simulation is remembered until reset and
+        gets the warning in ``info``."""
+        if reason == "unstable":
+            self._lost = True
+            info["warning"] = UNSTABLE_WARNING
 
     def _motors_from_action(self, action: Any) -> tuple[np.ndarray, str]:
         try:
@@ -693,9 +694,6 @@ class _CompiledStep:
         pk.finish(1, wind, self.truth)
         env._estimate = None  # built from ``last`` when first read (S500FlightEnv.estimate)
         code = int(f[_CODE])
-        if code == _NAN:  # "unstable" where the plant lost the simulation
-            code = int(mark_unstable(np.array([code]), env.plant)[0])
-            env._lost = REASONS[code]
         p_, a_, e_, c_ = f[_TERMS].tolist()
         terms = {"position": p_, "attitude": a_, "effort": e_, "crash": c_}  # TERMS
         reason = REASONS[code]
@@ -708,8 +706,7 @@ class _CompiledStep:
         info = _info_dict(env._steps / env.control_hz, f[_POS], f[_VEL], f[_EULER], f[_RATES],
                           f[_ROWS], f[_CMD], f[_APPLIED], f[_WIND],
                           f[_PPOS] if pay else None, f[_PVEL] if pay else None, terms, reason)
-        if reason == "unstable":
-            info["warning"] = UNSTABLE_WARNING
+        env._note_unstable(reason, info)
         return obs, ((p_ + a_) + e_) + c_, terminated, truncated, info
 
     def truth(self, t: float) -> State:
@@ -735,7 +732,6 @@ _POS, _VEL, _EULER, _RATES = _F["pos"], _F["vel"], _F["euler"], _F["rates"]
 _ROWS, _CMD, _APPLIED, _WIND = _F["rows"], _F["cmd"], _F["applied"], _F["wind"]
 _PPOS, _PVEL, _EST, _TERMS = _F["payload_pos"], _F["payload_vel"], _F["est"], _F["terms"]
 _CODE = _F["code"].start
-_NAN = REASONS.index("nan")
 
 
 def _sensor_config(base: SensorConfig, sensor: str | SensorConfig | dict | None) -> SensorConfig:

@@ -50,7 +50,6 @@ from quadsmc_gym.task import (
     TILT_LIMIT_DEG,
     UNSTABLE_WARNING,
     RewardWeights,
-    mark_unstable,
 )
 from quadsmc_gym.trajectories import REF_COLUMNS, ReferenceTable, reference_from_rows
 from quadsmc_gym.validation import check_options
@@ -62,7 +61,7 @@ from quadsmc_gym.world.sensors import SensorConfig, SensorModel
 __all__ = ["S500FlightVectorEnv"]
 
 _INVALID = REASONS.index("invalid_action")
-_NAN, _UNSTABLE = REASONS.index("nan"), REASONS.index("unstable")
+_UNSTABLE = REASONS.index("unstable")
 _REASON_OBJ = np.array(REASONS, dtype=object)
 STATE_KEYS = ("pos", "vel", "euler", "rates")
 _NO_ROWS = np.zeros(0, dtype=np.intp)
@@ -354,12 +353,7 @@ class S500FlightVectorEnv(VectorEnv):
         self._update_reference()
         codes, vals = self._task.outcome(self._truth_state(), self._ref_rows, motors)
         codes = codes.astype(np.intp, copy=False)  # a fresh array: written in place
-        unstable = None
-        if (codes == _NAN).any():  # "unstable" where a plant lost the simulation
-            for g in self._groups:
-                sub = codes[g.rows]
-                codes[g.rows] = mark_unstable(sub, g.plant)
-            unstable = codes == _UNSTABLE
+        unstable = codes == _UNSTABLE
         if not plain:
             codes[invalid] = _INVALID
             codes[resetting] = 0
@@ -394,7 +388,7 @@ class S500FlightVectorEnv(VectorEnv):
                 truncated |= ~resetting & (self._elapsed >= self.max_episode_steps)
         self._autoreset = terminated | truncated
         info = self._info(motors, terms, reasons, reset_rows, invalid, messages)
-        if unstable is not None and unstable.any():
+        if unstable.any():
             info["warning"] = np.where(unstable, UNSTABLE_WARNING, "").astype(object)
             info["_warning"] = unstable
         return self._obs(), reward, terminated, truncated, info

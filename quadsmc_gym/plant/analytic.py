@@ -847,14 +847,6 @@ class AnalyticPlant:
         return self._wind.copy()
 
     @property
-    def unstable(self) -> np.ndarray:
-        """(N,) bool: the vehicles whose integration diverged (a non-finite state since their
-        last reset; the task's reason ``"unstable"``)."""
-        st = self._st
-        return ~(np.isfinite(st["pos"]).all(axis=1) & np.isfinite(st["vel"]).all(axis=1)
-                 & np.isfinite(st["rot"]).all(axis=(1, 2)) & np.isfinite(st["rates"]).all(axis=1))
-
-    @property
     def payload(self) -> Payload | None:
         """The payload (vehicle 0's: its attachment follows each vehicle's geometry), or None;
         as :attr:`MujocoPlant.payload`."""

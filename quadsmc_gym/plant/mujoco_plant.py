@@ -899,12 +899,6 @@ class MujocoPlant:
         """Wind velocity at each CM used over the last tick, (N, 3), world NED, m/s."""
         return self._wind.copy()
 
-    @property
-    def unstable(self) -> np.ndarray:
-        """(N,) bool, a copy: the vehicles whose simulation MuJoCo found unstable and reset since
-        their last :meth:`reset` (their State is NaN; the task's reason ``"unstable"``)."""
-        return self._lost.copy()
-
     def _make_state(self) -> State:
         """The State from qpos/qvel (derived MuJoCo fields are not used: a Batch's lag)."""
         n = self.n
