@@ -105,13 +105,11 @@ def _scenario(name: str, args: argparse.Namespace) -> object:
 
     pos = None
     if args.fan_position is not None:
-        try:
+        try:  # custom_scenario checks the numbers
             pos = [float(v) for v in args.fan_position.split(",")]
         except ValueError:
-            pos = []
-        if len(pos) != 3 or not np.isfinite(pos).all():
-            raise ValueError(f"--fan-position {args.fan_position!r}; allowed: three finite "
-                             "numbers X,Y,Z (m, world NED)")
+            raise ValueError(f"--fan-position {args.fan_position!r}; allowed: three numbers "
+                             "X,Y,Z (m, world NED)") from None
     payload = True if args.payload is None else (None if args.payload == "none" else args.payload)
     return custom_scenario(name, payload=payload, payload_mass=args.payload_mass,
                            payload_length=args.payload_length, fan_speed=args.fan_speed,

@@ -29,10 +29,10 @@ This module imports nothing from ``plant`` beyond the ``State`` type the sensors
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
+from quadsmc_gym.validation import finite_float, finite_vector
 from quadsmc_gym.vehicle import S500, VehicleParams
 from quadsmc_gym.world.fan import FanJet
 from quadsmc_gym.world.payload import PAYLOAD_NAMES, Payload, payload_from_name
@@ -176,19 +176,18 @@ def custom_scenario(base: str | Scenario = "nominal", *,
         if payload_length is not None:
             changes["length"] = float(payload_length)
         pl = dataclasses.replace(obj, **changes)  # Payload validates the values
-    if payload_from_name(pl, S500) != payload_from_name(sc.payload, S500):
-        p = payload_from_name(pl, S500)
-        tags.append("nopayload" if p is None else
-                    f"payload-{p.name}-{1000 * p.mass:g}g-{100 * p.length:g}cm")
+    new = payload_from_name(pl, S500)
+    if new != payload_from_name(sc.payload, S500):
+        tags.append("nopayload" if new is None else
+                    f"payload-{new.name}-{1000 * new.mass:g}g-{100 * new.length:g}cm")
     wind = sc.wind
     if fan_speed is not None or fan_position is not None:
-        speed = None if fan_speed is None else float(fan_speed)
-        if speed is not None and not (math.isfinite(speed) and speed >= 0.0):
-            raise ValueError(f"fan_speed = {fan_speed!r}; allowed: a finite speed >= 0 m/s")
+        speed = None if fan_speed is None else finite_float("fan_speed", fan_speed, 0.0)
         fan = wind.fan if isinstance(wind, FanWind) else FanJet()
         if fan_position is not None:
-            fan = dataclasses.replace(fan, position=tuple(float(v) for v in fan_position))
-            tags.append("fan@" + ",".join(f"{float(v):g}" for v in fan_position))
+            xyz = tuple(finite_vector("fan_position", fan_position, (3,)).tolist())
+            fan = dataclasses.replace(fan, position=xyz)
+            tags.append("fan@" + ",".join(f"{v:g}" for v in xyz))
         if speed == 0.0:
             wind = room_air
             tags.append("nofan")
