@@ -72,7 +72,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -81,6 +81,7 @@ from quadsmc_gym.contracts import State, state_from_arrays
 from quadsmc_gym.frames import euler_rate_matrix, rotmat_from_euler
 from quadsmc_gym.jit import Kernel, inline, njit
 from quadsmc_gym.plant.base import (
+    KernelTicks,
     PlantKernels,
     check_motor_command,
     check_reset_arrays,
@@ -547,7 +548,7 @@ def analytic_tick(s: np.ndarray, p: np.ndarray, mot: np.ndarray, cfg: np.ndarray
 
 # ====================================================================== the plant
 
-class AnalyticPlant:
+class AnalyticPlant(KernelTicks):
     """N quadcopters under eq. 1, advanced one 250 Hz control tick per :meth:`step`.
 
     Args:
@@ -829,14 +830,6 @@ class AnalyticPlant:
         return float(self._ep_tick[0]) * self.dt if self._same_clock else self._ep_tick * self.dt
 
     @property
-    def state(self) -> State:
-        """The current truth State."""
-        s = self._state
-        if type(s) is not State:  # a compiled driver's source (PlantKernels.finish)
-            s = self._state = s(self._tick * self.dt)
-        return s
-
-    @property
     def landed(self) -> np.ndarray:
         """Per-vehicle flag: resting on the floor (held by friction), (N,) bool."""
         return self._st["landed"].copy()
@@ -930,12 +923,6 @@ class AnalyticPlant:
         begin = Kernel(analytic_tick, (self._st, self._par, self.motors.rec, self._cfg))
         return PlantKernels("analytic", begin, None, None, wind, self._ep_tick, self.dt,
                             self._mode != PAYLOAD_NONE, self._finish_kernel_ticks)
-
-    def _finish_kernel_ticks(self, ticks: int, wind: np.ndarray,
-                             source: Callable[[float], State]) -> None:
-        self._tick += ticks
-        self._wind = wind
-        self._state = source  # built by the state property when first read
 
     # ------------------------------------------------------------------ analysis helpers
     def derivatives(self, motor_factors: np.ndarray | None = None) -> dict[str, np.ndarray]:

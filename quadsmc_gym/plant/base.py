@@ -17,6 +17,7 @@ from quadsmc_gym.jit import Kernel
 
 __all__ = [
     "MOTOR_CLIP_TOLERANCE",
+    "KernelTicks",
     "Plant",
     "PlantKernels",
     "check_motor_command",
@@ -60,6 +61,32 @@ class PlantKernels(NamedTuple):
     dt: float
     payload: bool
     finish: Callable[..., None]
+
+
+class KernelTicks:
+    """What both plants share after the closed-loop driver flew their compiled tick: the
+    :attr:`state` property and ``PlantKernels.finish`` (``_finish_kernel_ticks``). A plant sets
+    ``_tick`` (ticks since its reset), ``dt`` (s), ``_wind`` and ``_state`` (a State, or the
+    driver's source of one, built on first read)."""
+
+    _tick: int
+    dt: float
+    _wind: np.ndarray
+    _state: State | Callable[[float], State]
+
+    @property
+    def state(self) -> State:
+        """The current truth State."""
+        s = self._state
+        if type(s) is not State:  # a compiled driver's source (PlantKernels.finish)
+            s = self._state = s(self._tick * self.dt)
+        return s
+
+    def _finish_kernel_ticks(self, ticks: int, wind: np.ndarray,
+                             source: Callable[[float], State]) -> None:
+        self._tick += ticks
+        self._wind = wind
+        self._state = source  # built by the state property when first read
 
 
 @runtime_checkable

@@ -60,7 +60,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from functools import partial
 from typing import Any
 
@@ -73,6 +73,7 @@ from quadsmc_gym.contracts import State, state_from_arrays
 from quadsmc_gym.frames import mj_quat_from_euler, ned_to_mj, rotmat_from_euler
 from quadsmc_gym.jit import Kernel, inline, njit
 from quadsmc_gym.plant.base import (
+    KernelTicks,
     PlantKernels,
     check_motor_command,
     check_reset_arrays,
@@ -396,7 +397,7 @@ def _check_n(n: int) -> int:
     return int(n)
 
 
-class MujocoPlant:
+class MujocoPlant(KernelTicks):
     """N S500 quadcopters in MuJoCo, advanced one 250 Hz control tick per :meth:`step`.
 
     Args:
@@ -887,14 +888,6 @@ class MujocoPlant:
         return float(self._ep_tick[0]) * self.dt if self._same_clock else self._ep_tick * self.dt
 
     @property
-    def state(self) -> State:
-        """The current truth State."""
-        s = self._state
-        if type(s) is not State:  # a compiled driver's source (PlantKernels.finish)
-            s = self._state = s(self._tick * self.dt)
-        return s
-
-    @property
     def last_wind(self) -> np.ndarray:
         """Wind velocity at each CM used over the last tick, (N, 3), world NED, m/s."""
         return self._wind.copy()
@@ -985,12 +978,6 @@ class MujocoPlant:
             if qz is not None:
                 qz[...] = src_z
             step()
-
-    def _finish_kernel_ticks(self, ticks: int, wind: np.ndarray,
-                             source: Callable[[float], State]) -> None:
-        self._tick += ticks
-        self._wind = wind
-        self._state = source  # built by the state property when first read
 
     def _raise_tick_begin(self, rc: int, wind: np.ndarray, st: State) -> None:
         """Raise the error of ``mujoco_tick_begin``'s code ``rc`` (not RC_OK) for the tick that
