@@ -720,10 +720,8 @@ class _CompiledStep:
     def estimate(self, t: float) -> State:
         """The sensors' estimate (time ``t``, s) of the last step: (1, 3) views of its record,
         the motors a copy of the applied ones."""
-        g = self.last[None, :]
-        e = _EST.start
-        return state_from_arrays(t, g[:, e:e + 3], g[:, e + 3:e + 6], g[:, e + 6:e + 9],
-                                 g[:, e + 9:e + 12], g[:, _APPLIED].copy())
+        pos, vel, euler, rates = self.last[_EST].reshape(4, 1, 3)  # ENV_RECORD's est (4, 3)
+        return state_from_arrays(t, pos, vel, euler, rates, self.last[None, _APPLIED].copy())
 
 
 _F = ENV_SLICES
