@@ -15,7 +15,11 @@ and returns (3,)).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+
+from quadsmc_gym.jit import inline
 
 __all__ = [
     "FLIP",
@@ -26,6 +30,7 @@ __all__ = [
     "mj_to_ned",
     "ned_to_mj",
     "rotmat_from_euler",
+    "rotmat_from_euler_into",
     "rotmat_from_mj_quat",
     "wrap_angle",
 ]
@@ -66,6 +71,23 @@ def rotmat_from_euler(euler: np.ndarray) -> np.ndarray:
     r[..., 2, 1] = sr * cp
     r[..., 2, 2] = cr * cp
     return r
+
+
+@inline
+def rotmat_from_euler_into(roll: float, pitch: float, yaw: float, r: np.ndarray) -> None:
+    """Compiled :func:`rotmat_from_euler` of one attitude (rad) into ``r`` (3, 3)."""
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    r[0, 0] = cp * cy
+    r[0, 1] = sr * sp * cy - cr * sy
+    r[0, 2] = cr * sp * cy + sr * sy
+    r[1, 0] = cp * sy
+    r[1, 1] = sr * sp * sy + cr * cy
+    r[1, 2] = cr * sp * sy - sr * cy
+    r[2, 0] = -sp
+    r[2, 1] = sr * cp
+    r[2, 2] = cr * cp
 
 
 def euler_from_rotmat(r: np.ndarray) -> np.ndarray:
