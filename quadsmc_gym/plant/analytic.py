@@ -104,6 +104,7 @@ from quadsmc_gym.world.aero import (
     ground_effect_gain,
 )
 from quadsmc_gym.world.chamber import CHAMBER
+from quadsmc_gym.world.lab import World, get_world
 from quadsmc_gym.world.payload import Payload, payload_from_name
 from quadsmc_gym.world.wind import NoWind, WindField, check_ids, reset_field
 
@@ -569,6 +570,9 @@ class AnalyticPlant(KernelTicks):
             well below 2.8.
         string_damping: damping ratio of that stretch mode (acts only while the string is taut).
         floor: model the floor contact (False: free flight through z = 0, for analysis).
+        world: ``"ideal"`` (eq. 1-2 as written), ``"lab"`` or a
+            :class:`~quadsmc_gym.world.lab.World` (per-rotor aerodynamics and the real
+            vehicle's mismatches, :mod:`quadsmc_gym.world.rotors`).
     """
 
     def __init__(self, n: int = 1, payload: str | Payload | None = None,
@@ -576,8 +580,10 @@ class AnalyticPlant(KernelTicks):
                  ground_effect: bool = False, physics_dt: float = 0.002,
                  pwm_rate_hz: float | None = None, *, drag: str = "airspeed",
                  payload_model: str = "quasistatic", string_hz: float = 60.0,
-                 string_damping: float = 0.7, floor: bool = True) -> None:
+                 string_damping: float = 0.7, floor: bool = True,
+                 world: str | World = "ideal") -> None:
         self.n = _check_n(n)
+        self.world = get_world(world)
         if not isinstance(vehicle, VehicleParams):
             raise ValueError(f"vehicle must be a VehicleParams, got {type(vehicle).__name__}")
         if wind is not None and not isinstance(wind, WindField):

@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 from quadsmc_gym.vehicle import VehicleParams
+from quadsmc_gym.world.lab import World, get_world, world_air
 from quadsmc_gym.world.scenarios import Scenario, get_scenario
 
 __all__ = ["BACKENDS", "make_plant"]
@@ -15,7 +16,8 @@ BACKENDS = ("mujoco", "analytic")
 
 def make_plant(backend: str, n: int, scenario: str | Scenario, vehicle: VehicleParams, *,
                physics_dt: float | None = None, ground_effect: bool = True,
-               drag: str | None = None, payload_model: str | None = None) -> Any:
+               drag: str | None = None, payload_model: str | None = None,
+               world: str | World = "ideal") -> Any:
     """The plant of ``backend`` for ``n`` vehicles in ``scenario`` (its payload and a fresh wind
     field).
 
@@ -31,12 +33,17 @@ def make_plant(backend: str, n: int, scenario: str | Scenario, vehicle: VehicleP
             paper's "purely mathematical model": the wind does not push the vehicle).
         payload_model: analytic plant only: ``"pendulum"`` (a swinging ball) or
             ``"quasistatic"`` (the ball's weight at the attach point); default the pendulum.
+        world: ``"ideal"`` (the controllers' model), ``"lab"`` or a
+            :class:`~quadsmc_gym.world.lab.World`: the plant's physics and the scenario's air
+            as that world has them (:func:`~quadsmc_gym.world.lab.world_air`).
     """
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; allowed: {', '.join(BACKENDS)}")
     sc = get_scenario(scenario)
+    w = get_world(world)
     kw: dict[str, Any] = dict(n=n, payload=sc.make_payload(vehicle), vehicle=vehicle,
-                              wind=sc.make_wind(), ground_effect=ground_effect)
+                              wind=world_air(w, sc.make_wind(), vehicle),
+                              ground_effect=ground_effect, world=w)
     if physics_dt is not None:
         kw["physics_dt"] = float(physics_dt)
     if backend == "mujoco":

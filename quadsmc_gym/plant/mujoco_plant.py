@@ -98,6 +98,7 @@ from quadsmc_gym.world.aero import (
     ground_effect_gain,
 )
 from quadsmc_gym.world.chamber import CHAMBER
+from quadsmc_gym.world.lab import World, get_world
 from quadsmc_gym.world.payload import Payload, payload_from_name
 from quadsmc_gym.world.wind import NoWind, WindField, check_ids, reset_field
 
@@ -410,6 +411,9 @@ class MujocoPlant(KernelTicks):
         pwm_rate_hz: ESC latch rate, Hz (default ``vehicle.pwm_rate_hz``; 0: no latch).
         string: ``"tendon"`` (slack-capable string, default) or ``"rod"`` (rigid link).
         nthread: worker threads of the Batch for n > 1 (0: all CPUs).
+        world: ``"ideal"`` (thrust Tmax u at each rotor), ``"lab"`` or a
+            :class:`~quadsmc_gym.world.lab.World` (per-rotor aerodynamics and the real
+            vehicle's mismatches, :mod:`quadsmc_gym.world.rotors`).
 
     Attributes:
         n: vehicles; dt: control tick, s; physics_dt: MuJoCo timestep, s.
@@ -423,8 +427,9 @@ class MujocoPlant(KernelTicks):
                  vehicle: VehicleParams = S500, wind: WindField | None = None,
                  ground_effect: bool = False, physics_dt: float = 0.002,
                  pwm_rate_hz: float | None = None, *, string: str = "tendon",
-                 nthread: int = 0) -> None:
+                 nthread: int = 0, world: str | World = "ideal") -> None:
         self.n = _check_n(n)
+        self.world = get_world(world)
         if not isinstance(vehicle, VehicleParams):
             raise ValueError(f"vehicle must be a VehicleParams, got {type(vehicle).__name__}")
         if wind is not None and not isinstance(wind, WindField):
