@@ -223,8 +223,8 @@ class LabAir:
 
     Attributes:
         jet_miss: distance, m, by which the paper's fan jet axis passes beside the hover point
-            (to the jet's right looking downstream: east of the vehicle for a jet blowing
-            south-west). Fixed by the wind reading (0.54 N at about 21 deg, section 4.3.1):
+            (to the jet's left looking downstream: east of the vehicle for the paper's jet, which
+            blows south-south-west). Fixed by the wind reading (0.54 N at about 21 deg, section 4.3.1):
             the vehicle sits in the jet's flank, which also gives the positive yaw torque the
             paper reports ("a misalignment of the center of the UAV and the center curve of the
             wind", section 4.3.1). A fan you place yourself is left where you put it.
@@ -330,9 +330,9 @@ def _lab_fan(fan: FanJet, a: LabAir) -> FanJet:
         return fan
     axis = np.subtract(fan.target, fan.position)
     axis = axis / np.linalg.norm(axis)
-    right = np.cross(axis, (0.0, 0.0, 1.0))  # NED: axis x down = the jet's right, horizontal
-    right /= np.linalg.norm(right)
-    shift = a.jet_miss * right
+    left = np.cross(axis, (0.0, 0.0, 1.0))  # NED: axis x down = the jet's left, horizontal
+    left /= np.linalg.norm(left)
+    shift = a.jet_miss * left
     return dataclasses.replace(fan, position=tuple(np.add(fan.position, shift).tolist()),
                                target=tuple(np.add(fan.target, shift).tolist()))
 
