@@ -106,6 +106,7 @@ from quadsmc_gym.world.aero import (
 from quadsmc_gym.world.chamber import CHAMBER
 from quadsmc_gym.world.lab import World, get_world
 from quadsmc_gym.world.payload import Payload, payload_from_name
+from quadsmc_gym.world.rotors import LOAD_WIDTH, fan_records, hub_winds, rotor_loads, rotor_params
 from quadsmc_gym.world.wind import NoWind, WindField, check_ids, reset_field
 
 __all__ = ["ANALYTIC_CONFIG", "ANALYTIC_PARAMS", "ANALYTIC_STATE", "DRAG_MODELS",
@@ -159,6 +160,7 @@ ANALYTIC_CONFIG = np.dtype([
     ("payload", np.int64),       # PAYLOAD_NONE / _QUASISTATIC / _PENDULUM
     ("ground_effect", np.bool_),
     ("floor", np.bool_),
+    ("lab", np.bool_),           # per-rotor loads of world.rotors (else eq. 2's Tmax u)
 ], align=True)
 """The plant's configuration, one record (a (1,) array)."""
 
@@ -218,26 +220,58 @@ def _store(x: np.ndarray, nx: int, s: np.ndarray, i: int) -> None:
 
 
 @inline
+def _rot_from_x(x: np.ndarray, rot: np.ndarray) -> None:
+    """R (body FRD -> world NED) from the integration vector (column-major at 6-14)."""
+    for a in range(3):
+        for b in range(3):
+            rot[a, b] = x[6 + 3 * b + a]
+
+
+@inline
 def _substep_loads(x: np.ndarray, p: np.ndarray, i: int, u: np.ndarray, ground: bool,
-                   quasi: bool) -> tuple:
+                   quasi: bool, lab: bool, rp: np.ndarray, t: float, wx: float, wy: float,
+                   wz: float, hub: np.ndarray, rot: np.ndarray, lo: np.ndarray) -> tuple:
     """Forces and torques held over one substep with motor factors u[i] (4,): returns
     ``(hgt, tom, ac0, ac1, ac2, al0, al1, al2, q1x, q1y, q1z, q2x, q2y, q2z)``: the rotor-hub
     height (m; NaN-checked by the caller), -T/m (m/s^2, along body z), the constant
     acceleration (gravity, external force, quasi-static weight; NED m/s^2), the constant angular
     acceleration (motors, external torque; FRD rad/s^2) and the quasi-static payload's torque
-    factors ``a_cyc W / J`` (the torque is ``W a x (R^T e_z)``)."""
+    factors ``a_cyc W / J`` (the torque is ``W a x (R^T e_z)``); then, in the lab world only
+    (``lab``; else zeros), the H-forces' body acceleration (hx, hy; FRD m/s^2) and the airframe
+    drag's acceleration (dx, dy, dz; NED m/s^2), held over the substep like the rest. The lab
+    loads (:func:`~quadsmc_gym.world.rotors.rotor_loads`) read ``rp``, the episode time ``t``
+    (s), the CM wind (wx, wy, wz), the hub winds ``hub`` (4, 3) and scratch ``rot``, ``lo``."""
     r = p[i]
     u0, u1, u2, u3 = u[0], u[1], u[2], u[3]
-    w = r.wrench
-    thrust = ((w[0, 0] * u0 + w[0, 1] * u1) + w[0, 2] * u2) + w[0, 3] * u3  # N
-    mx = ((w[1, 0] * u0 + w[1, 1] * u1) + w[1, 2] * u2) + w[1, 3] * u3  # N m
-    my = ((w[2, 0] * u0 + w[2, 1] * u1) + w[2, 2] * u2) + w[2, 3] * u3
-    mz = ((w[3, 0] * u0 + w[3, 1] * u1) + w[3, 2] * u2) + w[3, 3] * u3
     hgt = 1.0
-    if ground:  # thrust and the moments made of it scale; the yaw reaction does not
+    ge = 1.0
+    if ground:  # thrust and the moments made of it scale; the ideal yaw reaction does not
         hgt = -(x[2] + x[14] * r.rotor_z)
         if math.isfinite(hgt):
             ge = ground_effect_gain(hgt, ROTOR_RADIUS, 1.0 / GROUND_EFFECT_MAX)
+    hx = hy = dx = dy = dz = 0.0
+    w = r.wrench
+    if lab:  # per-rotor thrusts T_j in the allocation in place of Tmax u_j, plus the rest
+        _rot_from_x(x, rot)
+        rotor_loads(rp, i, u, t, rot, x[3], x[4], x[5], x[15], x[16], x[17], wx, wy, wz, hub,
+                    ge, lo)
+        t0, t1, t2, t3 = lo[0], lo[1], lo[2], lo[3]
+        tm = w[0, 0]  # the allocation's rows are Tmax times the thrust's lever and spin
+        thrust = ((t0 + t1) + t2) + t3
+        mx = (((w[1, 0] * t0 + w[1, 1] * t1) + w[1, 2] * t2) + w[1, 3] * t3) / tm + lo[7]
+        my = (((w[2, 0] * t0 + w[2, 1] * t1) + w[2, 2] * t2) + w[2, 3] * t3) / tm + lo[8]
+        mz = (((w[3, 0] * t0 + w[3, 1] * t1) + w[3, 2] * t2) + w[3, 3] * t3) / tm + lo[9]
+        hx = lo[4] / r.m
+        hy = lo[5] / r.m
+        dx = lo[10] / r.m
+        dy = lo[11] / r.m
+        dz = lo[12] / r.m
+    else:
+        thrust = ((w[0, 0] * u0 + w[0, 1] * u1) + w[0, 2] * u2) + w[0, 3] * u3  # N
+        mx = ((w[1, 0] * u0 + w[1, 1] * u1) + w[1, 2] * u2) + w[1, 3] * u3  # N m
+        my = ((w[2, 0] * u0 + w[2, 1] * u1) + w[2, 2] * u2) + w[2, 3] * u3
+        mz = ((w[3, 0] * u0 + w[3, 1] * u1) + w[3, 2] * u2) + w[3, 3] * u3
+        if ground and math.isfinite(hgt):
             thrust = thrust * ge
             mx = mx * ge
             my = my * ge
@@ -258,25 +292,31 @@ def _substep_loads(x: np.ndarray, p: np.ndarray, i: int, u: np.ndarray, ground: 
         wj0, wj1, wj2 = w_p / r.J[0], w_p / r.J[1], w_p / r.J[2]
         q1x, q1y, q1z = at1 * wj0, at2 * wj1, at0 * wj2  # (a1, a2, a0) W / J
         q2x, q2y, q2z = at2 * wj0, at0 * wj1, at1 * wj2  # (a2, a0, a1) W / J
-    return hgt, tom, ac0, ac1, ac2, al0, al1, al2, q1x, q1y, q1z, q2x, q2y, q2z
+    return (hgt, tom, ac0, ac1, ac2, al0, al1, al2, q1x, q1y, q1z, q2x, q2y, q2z, hx, hy, dx,
+            dy, dz)
 
 
 @inline
 def _rhs(xs: np.ndarray, k: np.ndarray, p: np.ndarray, i: int, loads: tuple, wx: float,
-         wy: float, wz: float, paper: bool, mode: int) -> None:
+         wy: float, wz: float, paper: bool, mode: int, lab: bool) -> None:
     """Eq. 1's right-hand side at the integration vector xs into k (same layout), with the
     substep's ``loads`` (:func:`_substep_loads`) and the wind (wx, wy, wz) NED m/s. Position
     entries of k are written only with the pendulum (else RK4 updates position in closed form).
     """
     r = p[i]
-    _, tom, ac0, ac1, ac2, al0, al1, al2, q1x, q1y, q1z, q2x, q2y, q2z = loads
+    _, tom, ac0, ac1, ac2, al0, al1, al2, q1x, q1y, q1z, q2x, q2y, q2z, hx, hy, dx, dy, dz = \
+        loads
     v0, v1, v2 = xs[3], xs[4], xs[5]
     pr, qr, rr = xs[15], xs[16], xs[17]
     # translation: thrust along -body z (column 2 of R), gravity and constant loads, drag
     a0 = xs[12] * tom + ac0
     a1 = xs[13] * tom + ac1
     a2 = xs[14] * tom + ac2
-    if paper:  # eq. 1: -(K1/m) v|v| per axis, ground velocity
+    if lab:  # the H-forces (body x, y: columns 0 and 1 of R) and the substep's airframe drag
+        a0 += (xs[6] * hx + xs[9] * hy) + dx
+        a1 += (xs[7] * hx + xs[10] * hy) + dy
+        a2 += (xs[8] * hx + xs[11] * hy) + dz
+    elif paper:  # eq. 1: -(K1/m) v|v| per axis, ground velocity
         k1m = r.k1_over_m
         a0 -= (abs(v0) * v0) * k1m
         a1 -= (abs(v1) * v1) * k1m
@@ -419,23 +459,34 @@ def analytic_state(s: np.ndarray, p: np.ndarray, mode: int, mot: np.ndarray, pos
 
 
 @njit
-def analytic_derivatives(s: np.ndarray, p: np.ndarray, cfg: np.ndarray, u: np.ndarray,
-                         wind: np.ndarray, acc: np.ndarray, rates_dot: np.ndarray) -> int:
+def analytic_derivatives(s: np.ndarray, p: np.ndarray, cfg: np.ndarray, rp: np.ndarray,
+                         fans: np.ndarray, t: np.ndarray, u: np.ndarray, wind: np.ndarray,
+                         acc: np.ndarray, rates_dot: np.ndarray) -> int:
     """Eq. 1's right-hand side at the current states with motor factors u (N, 4) held, the
     floor ignored: acceleration (N, 3) world NED m/s^2 into ``acc`` and body angular
-    acceleration (N, 3) FRD rad/s^2 into ``rates_dot``. Returns -1, or the first vehicle whose
+    acceleration (N, 3) FRD rad/s^2 into ``rates_dot``; ``rp``, ``fans`` and the episode times
+    ``t`` (N,) s feed the lab world's rotor loads. Returns -1, or the first vehicle whose
     rotor-hub height is not finite (ground effect on)."""
     c = cfg[0]
     mode = c.payload
+    lab = c.lab
     nx = _NX_PEND if mode == PAYLOAD_PENDULUM else _NX_BODY
     x = np.empty(_NX_PEND)
     k = np.zeros(_NX_PEND)
+    rot = np.empty((3, 3))
+    hub = np.empty((4, 3))
+    loads_buf = np.empty(LOAD_WIDTH)
     for i in range(s.shape[0]):
         _load(s, i, x, nx)
-        loads = _substep_loads(x, p, i, u[i], c.ground_effect, mode == PAYLOAD_QUASISTATIC)
+        wx, wy, wz = wind[i, 0], wind[i, 1], wind[i, 2]
+        if lab:
+            _rot_from_x(x, rot)
+            hub_winds(fans, t[i], x[0:3], rot, rp, i, wx, wy, wz, hub)
+        loads = _substep_loads(x, p, i, u[i], c.ground_effect, mode == PAYLOAD_QUASISTATIC,
+                               lab, rp, t[i], wx, wy, wz, hub, rot, loads_buf)
         if not math.isfinite(loads[0]):
             return i
-        _rhs(x, k, p, i, loads, wind[i, 0], wind[i, 1], wind[i, 2], c.paper_drag, mode)
+        _rhs(x, k, p, i, loads, wx, wy, wz, c.paper_drag, mode, lab)
         for a in range(3):
             acc[i, a] = k[3 + a]
             rates_dot[i, a] = k[15 + a]
@@ -444,6 +495,7 @@ def analytic_derivatives(s: np.ndarray, p: np.ndarray, cfg: np.ndarray, u: np.nd
 
 @njit
 def analytic_tick(s: np.ndarray, p: np.ndarray, mot: np.ndarray, cfg: np.ndarray,
+                  rp: np.ndarray, fans: np.ndarray,
                   cmd: np.ndarray, wind: np.ndarray, ep_tick: np.ndarray, pos: np.ndarray,
                   vel: np.ndarray, euler: np.ndarray, rates: np.ndarray, ppos: np.ndarray,
                   pvel: np.ndarray, motors: np.ndarray) -> int:
@@ -453,6 +505,9 @@ def analytic_tick(s: np.ndarray, p: np.ndarray, mot: np.ndarray, cfg: np.ndarray
         s, p, mot: (N,) :data:`ANALYTIC_STATE`, :data:`ANALYTIC_PARAMS` and motor records
             (``s`` and ``mot`` updated in place).
         cfg: (1,) :data:`ANALYTIC_CONFIG`.
+        rp, fans: (N,) :data:`~quadsmc_gym.world.rotors.ROTOR_PARAMS` and (K,) fan records
+            (the lab world's rotors and the jets whose gradient the hubs feel; unread in the
+            ideal world).
         cmd: (N, 4) motor commands in [0, 1]; wind: (N, 3) wind at the CMs, NED m/s.
         ep_tick: (N,) int64 episode tick counters (incremented).
         pos, vel, euler, rates, ppos, pvel: (N, 3) State arrays, filled; motors (N, 4).
@@ -474,6 +529,7 @@ def analytic_tick(s: np.ndarray, p: np.ndarray, mot: np.ndarray, cfg: np.ndarray
     pend = mode == PAYLOAD_PENDULUM
     ground = c.ground_effect
     floor = c.floor
+    lab = c.lab
     nx = _NX_PEND if pend else _NX_BODY
     lo = 0 if pend else 3  # without the pendulum, position is updated in closed form
     hh = 0.5 * h
@@ -482,13 +538,21 @@ def analytic_tick(s: np.ndarray, p: np.ndarray, mot: np.ndarray, cfg: np.ndarray
     xs = np.zeros(_NX_PEND)  # stage state (position entries unused without the pendulum)
     xb = np.empty(_NX_BODY)  # state before the substep of a landed vehicle
     K = np.empty((4, _NX_PEND))  # stage derivatives
+    rot = np.empty((3, 3))
+    hub = np.empty((4, 3))  # the lab world's air at the hubs over the tick, NED m/s
+    loads_buf = np.empty(LOAD_WIDTH)
     for i in range(s.shape[0]):
         wx, wy, wz = wind[i, 0], wind[i, 1], wind[i, 2]
         _load(s, i, x, nx)
         t_tick = ep_tick[i] * dt
+        if lab:
+            _rot_from_x(x, rot)
+            hub_winds(fans, t_tick, x[0:3], rot, rp, i, wx, wy, wz, hub)
         for sub in range(nsub):
-            motor_substep(mot, i, cmd, pwm_latch_new(t_tick, t_tick + sub * h, period))
-            loads = _substep_loads(x, p, i, mot[i].u, ground, quasi)
+            t_sub = t_tick + sub * h
+            motor_substep(mot, i, cmd, pwm_latch_new(t_tick, t_sub, period))
+            loads = _substep_loads(x, p, i, mot[i].u, ground, quasi, lab, rp, t_sub, wx, wy, wz,
+                                   hub, rot, loads_buf)
             if not math.isfinite(loads[0]):
                 pos[0, 0] = loads[0]
                 return i
@@ -507,7 +571,7 @@ def analytic_tick(s: np.ndarray, p: np.ndarray, mot: np.ndarray, cfg: np.ndarray
                 else:
                     for a in range(lo, nx):
                         xs[a] = K[st - 1, a] * hh + x[a]
-                _rhs(xs, K[st], p, i, loads, wx, wy, wz, paper, mode)
+                _rhs(xs, K[st], p, i, loads, wx, wy, wz, paper, mode, lab)
             if lo == 3:  # p += h v0 + h^2/6 (a1 + a2 + a3)
                 for a in range(3):
                     b = ((K[0, 3 + a] + K[1, 3 + a]) + K[2, 3 + a]) * h6 + x[3 + a]
@@ -643,7 +707,9 @@ class AnalyticPlant(KernelTicks):
         cfg["payload"] = self._mode
         cfg["ground_effect"] = self.ground_effect
         cfg["floor"] = self.floor
+        cfg["lab"] = self.world.rotors is not None
         self._cfg = cfg
+        self._fans = fan_records(wind)
         self._apply_vehicles()
         self.reset()
 
@@ -687,6 +753,11 @@ class AnalyticPlant(KernelTicks):
         par["rotor_z"] = col("rotor_z")
         par["h_landed"] = col("cm_height_landed")
         par["wrench"] = np.stack([v.wrench_matrix for v in vs])
+        rp = rotor_params(self.world, vs)
+        if getattr(self, "_rp", None) is None:
+            self._rp = rp
+        else:  # in place: compiled kernels handed out hold this array
+            self._rp[...] = rp
         self.motors.set_tau(col("motor_tau"))
         self._payload: Payload | None
         if self._payload_spec is None:
@@ -907,8 +978,8 @@ class AnalyticPlant(KernelTicks):
             if self.wind is not None:
                 self._update_wind()
             out = self._new_outputs()
-            bad = analytic_tick(self._st, self._par, self.motors.rec, self._cfg, cmd,
-                                self._wind, self._ep_tick, *out)
+            bad = analytic_tick(self._st, self._par, self.motors.rec, self._cfg, self._rp,
+                                self._fans, cmd, self._wind, self._ep_tick, *out)
             if bad >= 0:
                 self._stale = True  # the rows before `bad` advanced: the last State is old
                 raise ValueError(f"rotor height contains a non-finite value: {out[0][0, 0]!r}")
@@ -926,7 +997,8 @@ class AnalyticPlant(KernelTicks):
         wind = (NoWind() if self.wind is None else self.wind).kernel()
         if wind is None:
             return None
-        begin = Kernel(analytic_tick, (self._st, self._par, self.motors.rec, self._cfg))
+        begin = Kernel(analytic_tick, (self._st, self._par, self.motors.rec, self._cfg, self._rp,
+                                       self._fans))
         return PlantKernels("analytic", begin, None, None, wind, self._ep_tick, self.dt,
                             self._mode != PAYLOAD_NONE, self._finish_kernel_ticks)
 
@@ -941,8 +1013,8 @@ class AnalyticPlant(KernelTicks):
         u = (self.motors.u.copy() if motor_factors is None
              else check_motor_command(motor_factors, self.n))
         acc, rates_dot = np.empty((self.n, 3)), np.empty((self.n, 3))
-        bad = analytic_derivatives(self._st, self._par, self._cfg, u, self._wind, acc,
-                                   rates_dot)
+        bad = analytic_derivatives(self._st, self._par, self._cfg, self._rp, self._fans,
+                                   self.episode_t, u, self._wind, acc, rates_dot)
         if bad >= 0:
             raise ValueError("rotor height contains a non-finite value for vehicle "
                              f"{bad}: {self._st['pos'][bad].tolist()}")

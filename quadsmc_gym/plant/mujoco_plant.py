@@ -70,7 +70,12 @@ import numpy as np
 from quadsmc_gym import mjcf_names as names
 from quadsmc_gym._threads import SingleThreaded
 from quadsmc_gym.contracts import State, state_from_arrays
-from quadsmc_gym.frames import mj_quat_from_euler, ned_to_mj, rotmat_from_euler
+from quadsmc_gym.frames import (
+    mj_quat_from_euler,
+    ned_to_mj,
+    rotmat_from_euler,
+    rotmat_from_euler_into,
+)
 from quadsmc_gym.jit import Kernel, inline, njit
 from quadsmc_gym.plant.base import (
     KernelTicks,
@@ -100,6 +105,14 @@ from quadsmc_gym.world.aero import (
 from quadsmc_gym.world.chamber import CHAMBER
 from quadsmc_gym.world.lab import World, get_world
 from quadsmc_gym.world.payload import Payload, payload_from_name
+from quadsmc_gym.world.rotors import (
+    LOAD_WIDTH,
+    fan_records,
+    hub_winds,
+    rotor_loads,
+    rotor_params,
+    rotor_thrust,
+)
 from quadsmc_gym.world.wind import NoWind, WindField, check_ids, reset_field
 
 __all__ = ["CHAMBER_HALF_X", "CHAMBER_HALF_Y", "CHAMBER_HEIGHT", "MUJOCO_CONFIG", "MUJOCO_PARAMS",
@@ -149,6 +162,7 @@ MUJOCO_CONFIG = np.dtype([
     ("pd", np.int64),            # payload joint's first dof address
     ("pbody", np.int64),         # payload body id
     ("act0", np.int64),          # first of the four consecutive rotor actuators
+    ("lab", np.bool_),           # per-rotor loads of world.rotors (else Tmax u and drag on cda)
 ], align=True)
 """The plant's configuration and model addresses, one record (a (1,) array)."""
 
@@ -166,12 +180,84 @@ _UNSTABLE = (int(mujoco.mjtWarning.mjWARN_BADQPOS), int(mujoco.mjtWarning.mjWARN
 _W0, _W1, _W2 = _UNSTABLE
 
 
+@inline
+def _ideal_loads(i: int, w0: float, w1: float, w2: float, vel: np.ndarray, rates: np.ndarray,
+                 r: np.ndarray, dof: int, qfrc: np.ndarray) -> None:
+    """Vehicle i's free-joint loads in the ideal world: drag on the airspeed ``v - wind``
+    (``-1/2 rho CdA |v_air| v_air``, world), ``-K2 w|w|`` (body) and the external wrench."""
+    a0 = vel[i, 0] - w0  # airspeed, NED
+    a1 = vel[i, 1] - w1
+    a2 = vel[i, 2] - w2
+    k = drag_scale(a0, a1, a2, _HALF_RHO * r.cda)
+    f0 = k * a0 + r.ext_force[0]
+    f1 = k * a1 + r.ext_force[1]
+    f2 = k * a2 + r.ext_force[2]
+    mk2 = -r.k2
+    r0, r1, r2 = rates[i, 0], rates[i, 1], rates[i, 2]
+    t0 = mk2 * r0 * abs(r0) + r.ext_torque[0]
+    t1 = mk2 * r1 * abs(r1) + r.ext_torque[1]
+    t2 = mk2 * r2 * abs(r2) + r.ext_torque[2]
+    qfrc[i, dof] = f0  # to MuJoCo (world z-up force, body FLU torque): flip y and z
+    qfrc[i, dof + 1] = -f1
+    qfrc[i, dof + 2] = -f2
+    qfrc[i, dof + 3] = t0
+    qfrc[i, dof + 4] = -t1
+    qfrc[i, dof + 5] = -t2
+
+
+@inline
+def _lab_loads(i: int, wind: np.ndarray, vel: np.ndarray, euler: np.ndarray, rates: np.ndarray,
+               pos: np.ndarray, par: np.ndarray, c: Any, ep_tick: np.ndarray, mot: np.ndarray,
+               qfrc: np.ndarray, rp: np.ndarray, fans: np.ndarray, ratio: np.ndarray,
+               rot: np.ndarray, hub: np.ndarray, lo: np.ndarray) -> bool:
+    """Vehicle i's loads in the lab world at the tick's start (:func:`~quadsmc_gym.world.
+    rotors.rotor_loads`): the free joint's force (airframe drag, H-forces, external) and torque
+    (the rotor loads' moments, ``-K2 w|w|``, external), and each rotor's thrust ratio
+    ``T_j / T_static(u_j)`` into ``ratio[i]``. Returns True when the rotor-hub height is not
+    finite (ground effect on); nothing is written then."""
+    r = par[i]
+    w0, w1, w2 = wind[i, 0], wind[i, 1], wind[i, 2]
+    rotmat_from_euler_into(euler[i, 0], euler[i, 1], euler[i, 2], rot)
+    ge = 1.0
+    if c.ground_effect:
+        h = -(pos[i, 2] + rot[2, 2] * r.rotor_z)
+        if not math.isfinite(h):
+            return True
+        ge = ground_effect_gain(h, ROTOR_RADIUS, _GE_INV_MAX)
+    t = float(ep_tick[i]) * c.dt
+    u = mot[i].u
+    hub_winds(fans, t, pos[i], rot, rp, i, w0, w1, w2, hub)
+    rotor_loads(rp, i, u, t, rot, vel[i, 0], vel[i, 1], vel[i, 2], rates[i, 0], rates[i, 1],
+                rates[i, 2], w0, w1, w2, hub, ge, lo)
+    for j in range(4):
+        ts = rotor_thrust(rp, i, j, u[j], t)
+        ratio[i, j] = lo[j] / ts if ts > 1e-9 else ge
+    hx, hy = lo[4], lo[5]
+    f0 = ((lo[10] + rot[0, 0] * hx) + rot[0, 1] * hy) + r.ext_force[0]
+    f1 = ((lo[11] + rot[1, 0] * hx) + rot[1, 1] * hy) + r.ext_force[1]
+    f2 = ((lo[12] + rot[2, 0] * hx) + rot[2, 1] * hy) + r.ext_force[2]
+    mk2 = -r.k2
+    r0, r1, r2 = rates[i, 0], rates[i, 1], rates[i, 2]
+    t0 = (lo[7] + mk2 * r0 * abs(r0)) + r.ext_torque[0]
+    t1 = (lo[8] + mk2 * r1 * abs(r1)) + r.ext_torque[1]
+    t2 = (lo[9] + mk2 * r2 * abs(r2)) + r.ext_torque[2]
+    dof = c.dof
+    qfrc[i, dof] = f0
+    qfrc[i, dof + 1] = -f1
+    qfrc[i, dof + 2] = -f2
+    qfrc[i, dof + 3] = t0
+    qfrc[i, dof + 4] = -t1
+    qfrc[i, dof + 5] = -t2
+    return False
+
+
 @njit
 def mujoco_tick_begin(cmd: np.ndarray, wind: np.ndarray, vel: np.ndarray, euler: np.ndarray,
                       rates: np.ndarray, pos: np.ndarray, pvel: np.ndarray, par: np.ndarray,
                       cfg: np.ndarray, ep_tick: np.ndarray, mot: np.ndarray, lost: np.ndarray,
                       qfrc: np.ndarray, xfrc: np.ndarray, ctrl: np.ndarray,
-                      sub_ctrl: np.ndarray, sub_yaw: np.ndarray) -> int:
+                      sub_ctrl: np.ndarray, sub_yaw: np.ndarray, rp: np.ndarray,
+                      fans: np.ndarray, ratio: np.ndarray) -> int:
     """The loads held over one tick and the motor factors of every substep; returns ``RC_*``.
 
     Args:
@@ -188,6 +274,13 @@ def mujoco_tick_begin(cmd: np.ndarray, wind: np.ndarray, vel: np.ndarray, euler:
         sub_ctrl, sub_yaw: (nsub, N, 4) and (nsub, N): the later substeps' ctrl and (with
             ground effect) the free joint's FLU z torque, copied in by the plant before each
             further ``mj_step`` (the motor factors do not depend on the physics).
+        rp, fans, ratio: the lab world (``cfg.lab``): (N,) rotor records, (K,) fan records and
+            an (N, 4) scratch. Its rotor loads (:func:`~quadsmc_gym.world.rotors.rotor_loads`)
+            are evaluated at the tick's start with the motor factors then applied: each
+            rotor's thrust over its static thrust (inflow and ground effect) is held over the
+            tick, so substep k's ``ctrl_j = T_static(u_jk) ratio_j``; the H-forces, moments and
+            airframe drag go to the free joint (in place of the ideal drag on ``cda``); the
+            reaction torque follows ctrl through the actuator's gear.
     """
     n = cmd.shape[0]
     for i in range(n):
@@ -197,30 +290,22 @@ def mujoco_tick_begin(cmd: np.ndarray, wind: np.ndarray, vel: np.ndarray, euler:
     c = cfg[0]
     dof = c.dof
     ge_on = c.ground_effect
+    lab = c.lab
     bad_height = False
+    rot = np.empty((3, 3))
+    hub = np.empty((4, 3))
+    lo = np.empty(LOAD_WIDTH)
     for i in range(n):
         if lost[i]:
             continue
         r = par[i]
         w0, w1, w2 = wind[i, 0], wind[i, 1], wind[i, 2]
-        a0 = vel[i, 0] - w0  # airspeed, NED
-        a1 = vel[i, 1] - w1
-        a2 = vel[i, 2] - w2
-        k = drag_scale(a0, a1, a2, _HALF_RHO * r.cda)
-        f0 = k * a0 + r.ext_force[0]
-        f1 = k * a1 + r.ext_force[1]
-        f2 = k * a2 + r.ext_force[2]
-        mk2 = -r.k2
-        r0, r1, r2 = rates[i, 0], rates[i, 1], rates[i, 2]
-        t0 = mk2 * r0 * abs(r0) + r.ext_torque[0]
-        t1 = mk2 * r1 * abs(r1) + r.ext_torque[1]
-        t2 = mk2 * r2 * abs(r2) + r.ext_torque[2]
-        qfrc[i, dof] = f0  # to MuJoCo (world z-up force, body FLU torque): flip y and z
-        qfrc[i, dof + 1] = -f1
-        qfrc[i, dof + 2] = -f2
-        qfrc[i, dof + 3] = t0
-        qfrc[i, dof + 4] = -t1
-        qfrc[i, dof + 5] = -t2
+        if lab:
+            if _lab_loads(i, wind, vel, euler, rates, pos, par, c, ep_tick, mot, qfrc, rp,
+                          fans, ratio, rot, hub, lo):
+                bad_height = True
+        else:
+            _ideal_loads(i, w0, w1, w2, vel, rates, r, dof, qfrc)
         if c.payload != PAYLOAD_NONE:
             b0 = pvel[i, 0] - w0
             b1 = pvel[i, 1] - w1
@@ -229,7 +314,7 @@ def mujoco_tick_begin(cmd: np.ndarray, wind: np.ndarray, vel: np.ndarray, euler:
             xfrc[i, c.pbody, 0] = kb * b0
             xfrc[i, c.pbody, 1] = -(kb * b1)
             xfrc[i, c.pbody, 2] = -(kb * b2)
-        if ge_on:
+        if ge_on and not lab:
             h = -(pos[i, 2] + (math.cos(euler[i, 0]) * math.cos(euler[i, 1])) * r.rotor_z)
             if not math.isfinite(h):
                 bad_height = True
@@ -241,6 +326,23 @@ def mujoco_tick_begin(cmd: np.ndarray, wind: np.ndarray, vel: np.ndarray, euler:
     act0 = c.act0
     wz = dof + 5
     for i in range(n):
+        if lab and not lost[i]:
+            t_tick = float(ep_tick[i]) * dt
+            for k in range(c.nsub):
+                t_sub = t_tick + float(k) * hs
+                motor_substep(mot, i, cmd, pwm_latch_new(t_tick, t_sub, period))
+                u = mot[i].u
+                for j in range(4):
+                    tj = rotor_thrust(rp, i, j, u[j], t_sub) * ratio[i, j]
+                    if k == 0:
+                        ctrl[i, act0 + j] = tj
+                    else:
+                        sub_ctrl[k, i, j] = tj
+                if ge_on and k > 0:  # the plant copies sub_yaw in: keep the tick's torque
+                    sub_yaw[k, i] = qfrc[i, wz]
+            motor_end_tick(mot, i, cmd)
+            ep_tick[i] += 1
+            continue
         r = par[i]
         scale = r.tmax
         tz_base = 0.0
@@ -536,7 +638,10 @@ class MujocoPlant(KernelTicks):
         cfg["qp"] = i.vehicle_qpos
         cfg["dof"] = i.vehicle_dof
         cfg["act0"] = i.actuators[0]
+        cfg["lab"] = self.world.rotors is not None
         self._cfg = cfg
+        self._fans = fan_records(self.wind)
+        self._lab_ratio = np.ones((self.n, 4))
         self._par = np.zeros(self.n, dtype=MUJOCO_PARAMS)
         self._lost = np.zeros(self.n, dtype=np.bool_)  # MuJoCo reset the vehicle's simulation
         self._nbad = np.zeros(self.n, dtype=np.int64)  # its unstable-warning count seen last
@@ -642,6 +747,11 @@ class MujocoPlant(KernelTicks):
         self._h_landed = col("cm_height_landed")
         self._tau = col("motor_tau")
         self._spin = np.array([v.motor_spin for v in vs])  # (N, 4)
+        rp = rotor_params(self.world, vs)
+        if getattr(self, "_rp", None) is None:
+            self._rp = rp
+        else:  # in place: compiled kernels handed out hold this array
+            self._rp[...] = rp
         pls = [payload_from_name(self._payload_arg, v) for v in vs]
         if self.payload is not None:
             self._attach = np.array([p.attach for p in pls])  # (N, 3) body FRD, m
@@ -946,7 +1056,8 @@ class MujocoPlant(KernelTicks):
             rc = mujoco_tick_begin(cmd, wind, st.vel, st.euler, st.rates, st.pos, pvel,
                                    self._par, self._cfg, self._ep_tick, self.motors.rec,
                                    self._lost, self._qfrc, self._xfrc, self._ctrl,
-                                   self._sub_ctrl, self._sub_yaw)
+                                   self._sub_ctrl, self._sub_yaw, self._rp, self._fans,
+                                   self._lab_ratio)
             if rc != RC_OK:
                 self._raise_tick_begin(rc, wind, st)
             self._wind = wind
@@ -968,7 +1079,8 @@ class MujocoPlant(KernelTicks):
         rec = self.motors.rec
         begin = Kernel(mujoco_tick_begin, (self._par, self._cfg, self._ep_tick, rec, self._lost,
                                            self._qfrc, self._xfrc, self._ctrl, self._sub_ctrl,
-                                           self._sub_yaw))
+                                           self._sub_yaw, self._rp, self._fans,
+                                           self._lab_ratio))
         state = Kernel(mujoco_state, (self._qpos, self._qvel, self._par, self._cfg, rec,
                                       self._warn, self._nbad, self._lost))
         return PlantKernels("mujoco", begin, self._physics, state, wind, self._ep_tick, self.dt,

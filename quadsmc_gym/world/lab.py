@@ -184,7 +184,8 @@ class RealVehicle:
         u = self.hover_command(vehicle)
         x = (u - self.dead_band) / (1.0 - self.dead_band)
         dx = 1.0 / (1.0 - self.dead_band)
-        return 4.0 * self.full_thrust(vehicle) * ((1.0 - self.curvature) + 2 * self.curvature * x) * dx
+        k = self.curvature
+        return 4.0 * self.full_thrust(vehicle) * ((1.0 - k) + 2.0 * k * x) * dx
 
 
 @dataclass(frozen=True)
@@ -224,9 +225,9 @@ class LabAir:
     Attributes:
         jet_miss: distance, m, by which the paper's fan jet axis passes beside the hover point
             (to the jet's left looking downstream: east of the vehicle for the paper's jet, which
-            blows south-south-west). Fixed by the wind reading (0.54 N at about 21 deg, section 4.3.1):
-            the vehicle sits in the jet's flank, which also gives the positive yaw torque the
-            paper reports ("a misalignment of the center of the UAV and the center curve of the
+            blows south-south-west). Fixed by the wind reading (0.54 N at about 21 deg, section
+            4.3.1): the vehicle sits in the jet's flank, which also gives the positive yaw torque
+            the paper reports ("a misalignment of the center of the UAV and the center curve of the
             wind", section 4.3.1). A fan you place yourself is left where you put it.
         turbulence_per_induced: room turbulence rms per axis over the rotors' hover induced
             velocity (5.1 m/s for the S500): the vehicle's own downwash, recirculating in the
@@ -303,7 +304,7 @@ def estimate_config(world: str | World, base: SensorConfig,
     if e is None:
         return base
     thrust = vehicle.weight + (w.vehicle.hover_offset_z if w.vehicle is not None else 0.0)
-    ticks = int(round(e.vio_latency_s * base.sample_hz))
+    ticks = round(e.vio_latency_s * base.sample_hz)
     return dataclasses.replace(base, euler_bias=e.attitude_bias(thrust),
                                vio_latency_ticks=ticks)
 
