@@ -1,4 +1,5 @@
-"""Sensor model: ideal preset, noise levels, 30 Hz filter, latency, angle wrap, determinism."""
+"""Sensor model: ideal preset, noise levels, 30 Hz filter, latency, angle wrap, determinism, the
+Euler bias and the VIO latency."""
 
 import math
 
@@ -145,3 +146,148 @@ def test_bad_use_raises():
     with pytest.raises(ValueError):
         VIO_IMU.scaled(-1.0)
     assert VIO_IMU.scaled(2.0).vel_std == 2 * VIO_IMU.vel_std
+
+
+# ---------------------------------------------------------------- estimate errors beyond noise
+QUIET = dict(pos_std=0, pos_drift_std=0, vel_std=0, euler_std=0, rates_std=0)
+
+PINNED_DEFAULT = [0.7424142861660935, 0.9765219474206737, 0.3012461534634017,  # pos x
+                  0.9505300097800109, 0.7099407051526349, 0.262048036941205,  # vel y
+                  -1.7670713245857215, -1.6641207024286093, -1.5629125764468021,  # yaw
+                  -0.1555385779065076, -0.49355956334810025, -0.3491563142067533]  # roll rate
+
+
+def _truth(k, n=3):
+    """A deterministic truth: smooth motion of every channel, the yaw wrapping through +pi."""
+    t = k * 0.004
+    i = np.arange(n)[:, None]
+    j = np.arange(3)[None, :]
+    euler = 0.3 * np.sin(2.0 * t + i + j)
+    euler[:, 2] = (math.pi - 0.4 + 1.5 * t + 0.1 * i[:, 0] + math.pi) % (2 * math.pi) - math.pi
+    return State(t=t, pos=np.sin(0.7 * t + i + 0.3 * j), vel=np.cos(1.1 * t + 0.5 * i - j),
+                 euler=euler, rates=0.5 * np.sin(5.0 * t - i + 2 * j),
+                 motors=np.full((n, 4), 0.3))
+
+
+def test_default_estimate_is_pinned():
+    # The default estimate (VIO_IMU, no bias, no VIO latency) recorded before euler_bias and
+    # vio_latency_ticks existed (the full 300 ticks x 5 configurations hashed the same bit for
+    # bit after they were added). Tolerance: another libm may change the last bits of the
+    # Box-Muller log / cos; the filter is stable, so they stay ~1e-16 relative.
+    s = SensorModel(VIO_IMU)
+    s.reset(3, 11, noise_scale=np.array([1.0, 0.5, 2.0]))
+    for k in range(300):
+        if k == 150:
+            s.reset(3, 5, ids=np.array([1]))
+        est = s.measure(_truth(k), ids=np.array([0, 2]) if k % 50 == 25 else None)
+    got = [*est.pos[:, 0], *est.vel[:, 1], *est.euler[:, 2], *est.rates[:, 0]]
+    np.testing.assert_allclose(got, PINNED_DEFAULT, rtol=1e-12, atol=1e-15)
+
+
+def test_euler_bias_adds_to_the_truth_exactly():
+    # Dyadic truth and bias (multiples of 2^-12 and 2^-10, |x| < 1): truth + bias and the angle
+    # unwrapping's running sum of differences are exact in floating point, so "exactly" is bitwise.
+    bias = (3 / 64, -13 / 1024, 13 / 128)
+    cfg = SensorConfig(**QUIET, cutoff_hz=None, latency_ticks=0, euler_bias=bias)
+    assert not cfg.is_ideal and cfg.scaled(2.0).euler_bias == bias
+    s = SensorModel(cfg)
+    s.reset(2, 0)
+    rng = np.random.default_rng(3)
+    for k in range(50):
+        truth = _state(k * 0.004, euler=rng.integers(-3000, 3000, (2, 3)) / 4096.0,
+                       pos=rng.uniform(-1, 1, (2, 3)), rates=rng.uniform(-1, 1, (2, 3)))
+        est = s.measure(truth)
+        np.testing.assert_array_equal(est.euler, truth.euler + np.array(bias))
+        np.testing.assert_array_equal(est.pos, truth.pos)  # the bias is on the attitude only
+        np.testing.assert_array_equal(est.rates, truth.rates)
+
+
+def test_euler_bias_passes_the_30_hz_filter_whole():
+    # The Butterworth's DC gain is 1: after the step's transient (poles of radius 0.59 at
+    # 30 / 250 Hz: 0.59^100 ~ 1e-23 left after 100 ticks) a constant truth reads truth + bias.
+    # What is left is the biquad's rounding, a few ulp of |x| ~ 1 damped by the same poles:
+    # ~1e-15; 1e-12 leaves margin.
+    bias = (0.02, 0.077, -0.1)
+    s = SensorModel(SensorConfig(**QUIET, latency_ticks=1, euler_bias=bias))
+    s.reset(1, 0)
+    truth = np.array([[0.3, -0.2, 1.0]])
+    for k in range(300):
+        est = s.measure(_state(k * 0.004, 1, euler=np.zeros((1, 3)) if k < 10 else truth))
+        if k < 10:
+            np.testing.assert_allclose(est.euler, [bias], rtol=0, atol=1e-12)
+        elif k >= 110:
+            np.testing.assert_allclose(est.euler, truth + np.array(bias), rtol=0, atol=1e-12)
+
+
+def test_biased_yaw_near_pi_wraps():
+    # yaw pi - 0.05 with +0.1 of bias reads -pi + 0.05, filtered or not, with no 2 pi excursion
+    for cutoff in (None, 30.0):
+        s = SensorModel(SensorConfig(**QUIET, cutoff_hz=cutoff, euler_bias=(0.0, 0.0, 0.1)))
+        s.reset(1, 0)
+        for k in range(100):
+            est = s.measure(_state(k * 0.004, 1, euler=np.array([[0.0, 0.0, math.pi - 0.05]])))
+            assert est.euler[0, 2] == pytest.approx(-math.pi + 0.05, abs=1e-12), (cutoff, k)
+
+
+def test_vio_latency_delays_only_position_and_velocity():
+    # A ramp on every channel (dyadic steps, exact through the unwrapping): pos / vel lag
+    # latency + VIO latency = 5 ticks, euler / rates latency = 2; before a delay has filled, the
+    # first estimate is repeated.
+    lat, vio = 2, 3
+    cfg = SensorConfig(**QUIET, cutoff_hz=None, latency_ticks=lat, vio_latency_ticks=vio)
+    assert cfg.channel_delays == (5, 5, 2, 2) and not cfg.is_ideal
+    assert cfg.scaled(0.5).vio_latency_ticks == vio
+    s = SensorModel(cfg)
+    s.reset(1, 0)
+    ramp = np.arange(30) / 1024.0
+    seen = {c: [] for c in ("pos", "vel", "euler", "rates")}
+    for k, v in enumerate(ramp):
+        x = np.full((1, 3), v)
+        est = s.measure(_state(k * 0.004, 1, pos=x, vel=2 * x, euler=-x, rates=3 * x))
+        for c in seen:
+            seen[c].append(getattr(est, c)[0].copy())
+    idx = np.arange(30)
+    for c, gain, lag in (("pos", 1, lat + vio), ("vel", 2, lat + vio), ("euler", -1, lat),
+                         ("rates", 3, lat)):
+        expected = gain * ramp[np.maximum(idx - lag, 0)]
+        np.testing.assert_array_equal(np.asarray(seen[c]), np.repeat(expected[:, None], 3, 1),
+                                      err_msg=c)
+
+
+def test_partial_reset_restarts_only_those_rows_vio_buffer():
+    lat, vio, k_reset = 1, 3, 12
+    s = SensorModel(SensorConfig(**QUIET, cutoff_hz=None, latency_ticks=lat,
+                                 vio_latency_ticks=vio))
+    s.reset(3, 0)
+    for k in range(25):
+        if k == k_reset:
+            s.reset(3, 1, ids=np.array([1]))
+        x = np.full((3, 3), k / 64.0)
+        est = s.measure(_state(k * 0.004, 3, pos=x, euler=x))
+        for row in range(3):
+            start = k_reset if row == 1 and k >= k_reset else 0  # row 1 starts afresh
+            assert est.pos[row, 0] == max(k - lat - vio, start) / 64.0, (k, row)
+            assert est.euler[row, 0] == max(k - lat, start) / 64.0, (k, row)
+
+
+@pytest.mark.parametrize("kwargs,field", [
+    (dict(euler_bias=(float("nan"), 0.0, 0.0)), "euler_bias"),
+    (dict(euler_bias=(0.0, 1.0, 0.0)), "euler_bias"),
+    (dict(euler_bias=(0.0, 0.0)), "euler_bias"),
+    (dict(euler_bias="0.1"), "euler_bias"),
+    (dict(vio_latency_ticks=-1), "vio_latency_ticks"),
+    (dict(vio_latency_ticks="8"), "vio_latency_ticks"),
+    (dict(vio_latency_ticks=2.5), "vio_latency_ticks"),
+])
+def test_bad_estimate_errors_are_refused(kwargs, field):
+    with pytest.raises(ValueError, match=f"SensorConfig.{field}"):
+        SensorConfig(**kwargs)
+
+
+def test_estimate_errors_are_stored_as_plain_values():
+    cfg = SensorConfig(euler_bias=np.array([0.01, -0.2, 0.0]), vio_latency_ticks=np.int64(8))
+    assert cfg.euler_bias == (0.01, -0.2, 0.0) and type(cfg.euler_bias[0]) is float
+    assert cfg.vio_latency_ticks == 8 and type(cfg.vio_latency_ticks) is int
+    assert VIO_IMU.euler_bias == (0.0, 0.0, 0.0) and VIO_IMU.vio_latency_ticks == 0
+    assert IDEAL.is_ideal and not SensorConfig(**QUIET, cutoff_hz=None, latency_ticks=0,
+                                               vio_latency_ticks=1).is_ideal

@@ -1,12 +1,13 @@
-"""The state estimate the controller sees: truth + VIO/IMU-like noise, a 30 Hz low-pass, latency.
+"""The state estimate the controller sees: truth + bias + VIO/IMU-like noise, a 30 Hz low-pass,
+latency.
 
 The paper's vehicle estimates its state with PX4's EKF from a visual-inertial odometry (VIO)
 system and three IMUs, "with a cutoff frequency of 30 Hz for the IMU/GYRO sensor" (sections 1
 and 4.1), at the 250 Hz control rate. :class:`SensorModel` reproduces the effect of that chain on
 what the controller reads, not its internals. Per call (once per control tick, ``sample_hz``):
 
-1. noise: white Gaussian noise on every channel, plus a slow position drift (a first-order
-   Gauss-Markov bias, the VIO drift);
+1. bias and noise: the constant ``euler_bias`` on the Euler angles, white Gaussian noise on
+   every channel, plus a slow position drift (a first-order Gauss-Markov bias, the VIO drift);
 2. low-pass: a second-order Butterworth filter at ``cutoff_hz`` sampled at ``sample_hz`` (the
    bilinear transform with pre-warping, -3 dB exactly at the cutoff: the form of PX4's
    ``LowPassFilter2p`` behind ``IMU_GYRO_CUTOFF``) on the channels in ``filtered``; by default the
@@ -15,8 +16,24 @@ what the controller reads, not its internals. Per call (once per control tick, `
    filtered (the VIO fix enters the EKF unfiltered). Angles are unwrapped before filtering and
    wrapped back to [-pi, pi] after. The filter starts in steady state at the first sample (no
    start-up transient);
-3. latency: the estimate is delayed by ``latency_ticks`` control ticks (a ring buffer; until it
+3. latency: the estimate is delayed by ``latency_ticks`` control ticks, its position and
+   velocity (the VIO part) by ``vio_latency_ticks`` more (one ring buffer; until a channel's delay
    has filled, the oldest estimate is repeated).
+
+Estimate errors beyond noise (both 0 by default, in every preset and scenario; the lab world of
+:mod:`quadsmc_gym.world.lab` sets them through its ``estimate_config``):
+
+* ``euler_bias``: a constant (roll, pitch, yaw) bias, rad, added to the measured ZYX Euler angles
+  before the low-pass and the latency -- a mounting misalignment of the VIO camera / IMU: the
+  estimate is truth + bias + noise (the filter's DC gain is 1, so it passes the bias whole; the
+  bias is not noise, so ``noise_scale`` and :meth:`SensorConfig.scaled` leave it alone). The
+  lab world derives it from the paper's nominal-hover observer readings (X +0.75 N, Y -0.2 N:
+  ``d = T_model sin(bias)`` with the model's hover thrust: 0.077 rad pitch, 0.021 rad roll on the
+  S500);
+* ``vio_latency_ticks``: an extra delay of the position and velocity only, control ticks, so they
+  lag ``latency_ticks + vio_latency_ticks`` while the Euler angles and body rates (the IMU part)
+  lag ``latency_ticks``. The lab world sets the VIO latency of a RealSense T265 fused by PX4's
+  EKF, 32 ms = 8 ticks at 250 Hz.
 
 Default noise levels (:data:`VIO_IMU`, per 250 Hz sample, before filtering; 1 sigma per axis):
 
@@ -48,8 +65,10 @@ with the caller (the plant's ``state``) for metrics.
 Implementation: one tick of the model is written once, as the compiled :func:`sensor_measure`
 (one vehicle at a time; the configuration as one :data:`SENSOR_RECORD`, each vehicle's noise
 stream, drift, filter, unwrapping and ring position as one :data:`SENSOR_STATE` record);
-:meth:`SensorModel.measure` is one call of it. The estimate's four channels are views of one
-(4, N, 3) block (pos, vel, euler, rates).
+:meth:`SensorModel.measure` is one call of it. The ring holds the last
+``latency_ticks + vio_latency_ticks + 1`` estimates of each vehicle (96 bytes each, so no upper
+bound on the delays is needed); each channel reads the slot its own delay back. The estimate's
+four channels are views of one (4, N, 3) block (pos, vel, euler, rates).
 """
 
 from __future__ import annotations
@@ -63,13 +82,17 @@ import numpy as np
 from quadsmc_gym.contracts import State
 from quadsmc_gym.jit import Kernel, inline, njit
 from quadsmc_gym.random_streams import VehicleStreams, normals
-from quadsmc_gym.validation import ArgumentTypeError, finite_float, positive_int
+from quadsmc_gym.validation import ArgumentTypeError, finite_float, finite_vector, positive_int
 from quadsmc_gym.world.wind import check_ids
 
-__all__ = ["CHANNELS", "IDEAL", "SENSOR_RECORD", "SENSOR_STATE", "VIO_IMU", "SensorConfig",
-           "SensorModel", "butterworth2", "sensor_measure"]
+__all__ = ["CHANNELS", "IDEAL", "MAX_EULER_BIAS", "SENSOR_RECORD", "SENSOR_STATE", "VIO_IMU",
+           "SensorConfig", "SensorModel", "butterworth2", "sensor_measure"]
 
 CHANNELS = ("pos", "vel", "euler", "rates")
+
+MAX_EULER_BIAS = 0.2
+"""Largest ``|SensorConfig.euler_bias|`` per axis, rad (11.5 deg: far beyond a mounting error, so
+a value in degrees is refused)."""
 
 
 def butterworth2(cutoff_hz: float, sample_hz: float) -> tuple[np.ndarray, np.ndarray]:
@@ -101,6 +124,11 @@ class SensorConfig:
         sample_hz: rate of :meth:`SensorModel.measure` calls, Hz (the 250 Hz control rate).
         filtered: channels passed through the low-pass, a subset of ``CHANNELS``.
         latency_ticks: delay of the estimate, control ticks (>= 0).
+        euler_bias: constant (roll, pitch, yaw) bias added to the measured Euler angles before
+            the low-pass and the latency, rad, each ``|b| <= 0.2`` (default 0: none; the lab
+            world's attitude bias). Not scaled by :meth:`scaled` or ``noise_scale``.
+        vio_latency_ticks: extra delay of the position and velocity (the VIO part), control
+            ticks (>= 0), on top of ``latency_ticks`` (default 0; the lab world: 8 = 32 ms).
     """
 
     pos_std: float = 0.003
@@ -113,6 +141,8 @@ class SensorConfig:
     sample_hz: float = 250.0
     filtered: tuple[str, ...] = ("vel", "euler", "rates")
     latency_ticks: int = 1
+    euler_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    vio_latency_ticks: int = 0
 
     def __post_init__(self) -> None:
         for k in ("pos_std", "pos_drift_std", "vel_std", "euler_std", "rates_std"):
@@ -134,9 +164,15 @@ class SensorConfig:
         object.__setattr__(self, "filtered", tuple(self.filtered))
         object.__setattr__(self, "latency_ticks",
                            positive_int("SensorConfig.latency_ticks", self.latency_ticks, 0))
+        bias = finite_vector("SensorConfig.euler_bias", self.euler_bias, (3,), -MAX_EULER_BIAS,
+                             MAX_EULER_BIAS)
+        object.__setattr__(self, "euler_bias", tuple(float(b) for b in bias))
+        object.__setattr__(self, "vio_latency_ticks", positive_int(
+            "SensorConfig.vio_latency_ticks", self.vio_latency_ticks, 0))
 
     def scaled(self, factor: float) -> SensorConfig:
-        """The same configuration with every noise level multiplied by ``factor`` (>= 0)."""
+        """The same configuration with every noise level multiplied by ``factor`` (>= 0); the
+        bias and the latencies are kept."""
         if not (math.isfinite(factor) and factor >= 0):
             raise ValueError(f"noise scale factor = {factor!r} must be finite and >= 0")
         return replace(self, pos_std=self.pos_std * factor,
@@ -145,10 +181,17 @@ class SensorConfig:
 
     @property
     def is_ideal(self) -> bool:
-        """True when the estimate equals the truth (no noise, no filter, no latency)."""
+        """True when the estimate equals the truth (no noise, no bias, no filter, no latency)."""
         return (self.pos_std == self.pos_drift_std == self.vel_std == self.euler_std
                 == self.rates_std == 0.0 and (self.cutoff_hz is None or not self.filtered)
-                and self.latency_ticks == 0)
+                and self.latency_ticks == 0 and self.vio_latency_ticks == 0
+                and not any(self.euler_bias))
+
+    @property
+    def channel_delays(self) -> tuple[int, int, int, int]:
+        """Delay of each of ``CHANNELS`` (pos, vel, euler, rates), control ticks."""
+        vio = self.latency_ticks + self.vio_latency_ticks
+        return (vio, vio, self.latency_ticks, self.latency_ticks)
 
 
 VIO_IMU = SensorConfig()
@@ -172,6 +215,9 @@ SENSOR_RECORD = np.dtype([
     ("noise_std", np.float64, (4,)),
     ("n_filt", np.int64),          # filtered columns
     ("filt_col", np.int64, (12,)),
+    ("has_bias", np.bool_),
+    ("euler_bias", np.float64, (3,)),  # added to the measured Euler angles, rad
+    ("delay", np.int64, (4,)),     # delay of (pos, vel, euler, rates), ticks; ring length - 1 = max
 ], align=True)
 """A :class:`SensorConfig` as the compiled tick reads it."""
 
@@ -240,9 +286,10 @@ def sensor_measure(cfg, state, ring, pos, vel, euler, rates, rows, pick,
     """One :meth:`SensorModel.measure` of rows ``rows`` (int64, R) into out (4, R, 3): pos (m),
     vel (m/s), euler (rad), rates (rad/s) of the estimate.
 
-    cfg (1,) SENSOR_RECORD; state (N,) SENSOR_STATE; ring (L, N, 12) the latency buffer;
-    pos/vel/euler/rates the truth (R or N, 3), row ``rows[i]`` if ``pick`` else ``i``. Per
-    vehicle: noise (drift, white), angle unwrapping, the low-pass, wrapping, the delay.
+    cfg (1,) SENSOR_RECORD; state (N,) SENSOR_STATE; ring (L, N, 12) the latency buffer, L =
+    the longest channel delay + 1; pos/vel/euler/rates the truth (R or N, 3), row ``rows[i]`` if
+    ``pick`` else ``i``. Per vehicle: the Euler bias, noise (drift, white), angle unwrapping, the
+    low-pass, wrapping, each channel's delay.
     """
     c = cfg[0]
     L = ring.shape[0]
@@ -259,6 +306,9 @@ def sensor_measure(cfg, state, ring, pos, vel, euler, rates, rows, pick,
             x[3 + j] = vel[src, j]
             x[6 + j] = euler[src, j]
             x[9 + j] = rates[src, j]
+        if c.has_bias:  # the VIO's mounting misalignment: truth + bias (+ noise below)
+            for j in range(3):
+                x[6 + j] += c.euler_bias[j]
         f = s.fresh
         # 1. noise: the drift's Gauss-Markov step, then white noise per channel
         if n_draw > 0:
@@ -305,7 +355,8 @@ def sensor_measure(cfg, state, ring, pos, vel, euler, rates, rows, pick,
             x[col], s.z1[q], s.z2[q] = biquad(xv, z1, z2, c.b, c.a)
         for j in range(3):
             x[6 + j] = wrap_angle(x[6 + j])
-        # 4. latency: a ring of L = latency + 1 estimates; the oldest is the output
+        # 4. latency: a ring of the last L estimates (newest at head); channel ch reads the one
+        # delay[ch] ticks back (pos, vel: latency + VIO latency; euler, rates: latency)
         if L == 1:
             for ch in range(4):
                 for j in range(3):
@@ -321,10 +372,10 @@ def sensor_measure(cfg, state, ring, pos, vel, euler, rates, rows, pick,
                 for q in range(L):
                     for j in range(12):
                         ring[q, r, j] = x[j]
-            o = h + 1
-            if o >= L:
-                o = 0
             for ch in range(4):
+                o = h - c.delay[ch]
+                if o < 0:
+                    o += L
                 for j in range(3):
                     out[ch, i, j] = ring[o, r, 3 * ch + j]
         s.fresh = False
@@ -353,7 +404,7 @@ class SensorModel:
     """Stateful estimate generator for N vehicles: ``reset(n, seed)``, ``measure(truth)``.
 
     Per vehicle one :data:`SENSOR_STATE` record (``_state``, (N,)) and a latency ring
-    (``_ring``, (L + 1, N, 12): pos, vel, euler, rates).
+    (``_ring``, (latency_ticks + vio_latency_ticks + 1, N, 12): pos, vel, euler, rates).
     """
 
     _kern = True
@@ -386,6 +437,9 @@ class SensorModel:
         fcols = [3 * CHANNELS.index(ch) + k for ch in CHANNELS if ch in filt for k in range(3)]
         r["n_filt"] = len(fcols)
         r["filt_col"][:len(fcols)] = fcols
+        r["has_bias"] = any(c.euler_bias)
+        r["euler_bias"] = c.euler_bias
+        r["delay"] = c.channel_delays
         rec.setflags(write=False)
         self.record = rec
 
@@ -436,7 +490,7 @@ class SensorModel:
         if ids is None:
             self.n = n
             self._state = np.zeros(n, dtype=SENSOR_STATE)
-            self._ring = np.zeros((self.config.latency_ticks + 1, n, 12))
+            self._ring = np.zeros((max(self.config.channel_delays) + 1, n, 12))
             self._all_rows = np.arange(n, dtype=np.int64)
         st = self._state
         assert st is not None
