@@ -229,13 +229,13 @@ def test_biased_yaw_near_pi_wraps():
             assert est.euler[0, 2] == pytest.approx(-math.pi + 0.05, abs=1e-12), (cutoff, k)
 
 
-def test_vio_latency_delays_only_position_and_velocity():
-    # A ramp on every channel (dyadic steps, exact through the unwrapping): pos / vel lag
-    # latency + VIO latency = 5 ticks, euler / rates latency = 2; before a delay has filled, the
+def test_vio_latency_delays_only_the_position():
+    # A ramp on every channel (dyadic steps, exact through the unwrapping): pos lags latency +
+    # VIO latency = 5 ticks, vel / euler / rates latency = 2; before a delay has filled, the
     # first estimate is repeated.
     lat, vio = 2, 3
     cfg = SensorConfig(**QUIET, cutoff_hz=None, latency_ticks=lat, vio_latency_ticks=vio)
-    assert cfg.channel_delays == (5, 5, 2, 2) and not cfg.is_ideal
+    assert cfg.channel_delays == (5, 2, 2, 2) and not cfg.is_ideal
     assert cfg.scaled(0.5).vio_latency_ticks == vio
     s = SensorModel(cfg)
     s.reset(1, 0)
@@ -247,7 +247,7 @@ def test_vio_latency_delays_only_position_and_velocity():
         for c in seen:
             seen[c].append(getattr(est, c)[0].copy())
     idx = np.arange(30)
-    for c, gain, lag in (("pos", 1, lat + vio), ("vel", 2, lat + vio), ("euler", -1, lat),
+    for c, gain, lag in (("pos", 1, lat + vio), ("vel", 2, lat), ("euler", -1, lat),
                          ("rates", 3, lat)):
         expected = gain * ramp[np.maximum(idx - lag, 0)]
         np.testing.assert_array_equal(np.asarray(seen[c]), np.repeat(expected[:, None], 3, 1),

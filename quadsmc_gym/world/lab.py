@@ -20,7 +20,7 @@ defaults and ranges:
   (real full thrust, a residual curvature, the ESC's dead band), battery sag over the flight,
   per-motor thrust spread and a CM offset from the geometric centre.
 * :class:`EstimateErrors` -- the VIO + IMU estimate: an attitude bias and the VIO latency of
-  position and velocity.
+  the position.
 * :class:`LabAir` -- the chamber air: the paper's fan at its calibrated place (its axis passing
   beside the vehicle) and room turbulence scaled by the rotors' induced velocity.
 
@@ -200,8 +200,9 @@ class EstimateErrors:
             through the rotor drag because the reading stayed constant while the vehicle moved
             through a flow that varies over centimetres; the alternative would need a 1.6 m/s
             steady draught at the hover point.
-        vio_latency_s: delay of the VIO position and velocity, s (20-60 ms for a RealSense
-            T265 fused by PX4's EKF); the attitude and rates keep the one-tick hand-over.
+        vio_latency_s: delay of the VIO position, s (20-60 ms for a RealSense T265 fused by
+            PX4's EKF, which carries the velocity forward with the IMU); the velocity, attitude
+            and rates keep the one-tick hand-over.
     """
 
     hover_offset_xy: tuple[float, float] = (0.75, -0.2)

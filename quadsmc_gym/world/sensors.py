@@ -17,7 +17,7 @@ what the controller reads, not its internals. Per call (once per control tick, `
    wrapped back to [-pi, pi] after. The filter starts in steady state at the first sample (no
    start-up transient);
 3. latency: the estimate is delayed by ``latency_ticks`` control ticks, its position and
-   velocity (the VIO part) by ``vio_latency_ticks`` more (one ring buffer; until a channel's delay
+   position (the VIO part) by ``vio_latency_ticks`` more (one ring buffer; until a channel's delay
    has filled, the oldest estimate is repeated).
 
 Estimate errors beyond noise (both 0 by default, in every preset and scenario; the lab world of
@@ -30,9 +30,12 @@ Estimate errors beyond noise (both 0 by default, in every preset and scenario; t
   lab world derives it from the paper's nominal-hover observer readings (X +0.75 N, Y -0.2 N:
   ``d = T_model sin(bias)`` with the model's hover thrust: 0.077 rad pitch, 0.021 rad roll on the
   S500);
-* ``vio_latency_ticks``: an extra delay of the position and velocity only, control ticks, so they
-  lag ``latency_ticks + vio_latency_ticks`` while the Euler angles and body rates (the IMU part)
-  lag ``latency_ticks``. The lab world sets the VIO latency of a RealSense T265 fused by PX4's
+* ``vio_latency_ticks``: an extra delay of the position only, control ticks, so it lags
+  ``latency_ticks + vio_latency_ticks`` while the velocity, Euler angles and body rates lag
+  ``latency_ticks``: PX4's EKF fuses the late VIO fix at its own time stamp and carries the
+  velocity forward with the IMU, so what reaches the controller late is the position's
+  correction (a 32 ms delay on the velocity too would be an EKF that ignores the time stamp,
+  and it makes the paper's SMC hit a wall within 6 s). The lab world sets the VIO latency of a RealSense T265 fused by PX4's
   EKF, 32 ms = 8 ticks at 250 Hz.
 
 Default noise levels (:data:`VIO_IMU`, per 250 Hz sample, before filtering; 1 sigma per axis):
@@ -127,8 +130,8 @@ class SensorConfig:
         euler_bias: constant (roll, pitch, yaw) bias added to the measured Euler angles before
             the low-pass and the latency, rad, each ``|b| <= 0.2`` (default 0: none; the lab
             world's attitude bias). Not scaled by :meth:`scaled` or ``noise_scale``.
-        vio_latency_ticks: extra delay of the position and velocity (the VIO part), control
-            ticks (>= 0), on top of ``latency_ticks`` (default 0; the lab world: 8 = 32 ms).
+        vio_latency_ticks: extra delay of the position (the VIO part), control ticks (>= 0),
+            on top of ``latency_ticks`` (default 0; the lab world: 8 = 32 ms).
     """
 
     pos_std: float = 0.003
@@ -191,7 +194,7 @@ class SensorConfig:
     def channel_delays(self) -> tuple[int, int, int, int]:
         """Delay of each of ``CHANNELS`` (pos, vel, euler, rates), control ticks."""
         vio = self.latency_ticks + self.vio_latency_ticks
-        return (vio, vio, self.latency_ticks, self.latency_ticks)
+        return (vio, self.latency_ticks, self.latency_ticks, self.latency_ticks)
 
 
 VIO_IMU = SensorConfig()
