@@ -18,9 +18,10 @@ import pytest
 from quadsmc_gym.plant.analytic import AnalyticPlant
 from quadsmc_gym.plant.mujoco_plant import MujocoPlant
 from quadsmc_gym.vehicle import S500
+from quadsmc_gym.world.lab import LAB, RealVehicle
 
 
-def _sequence(ticks: int, seed: int) -> np.ndarray:
+def _sequence(ticks: int, seed: int, hover: float = S500.hover_throttle) -> np.ndarray:
     """Hover throttle plus small, smooth perturbations on every channel (ticks, 4)."""
     rng = np.random.default_rng(seed)
     t = np.arange(ticks) * S500.control_hz ** -1
@@ -28,17 +29,25 @@ def _sequence(ticks: int, seed: int) -> np.ndarray:
     for ch, amp in ((0, 0.005), (1, 0.0005), (2, 0.0005), (3, 0.005)):
         f, ph = rng.uniform(0.5, 2.0), rng.uniform(0, 2 * np.pi)
         tau[:, ch] = amp * np.sin(2 * np.pi * f * t + ph)
-    tau[:, 0] += S500.hover_throttle
+    tau[:, 0] += hover
     return tau @ np.asarray(S500.unmix_matrix).T
 
 
+@pytest.mark.parametrize("world", ["ideal", "lab"])
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_open_loop_sequence_ends_within_2cm_and_1deg(seed):
+def test_open_loop_sequence_ends_within_2cm_and_1deg(seed, world):
+    # the lab world (rotor aerodynamics, thrust curve, battery sag) on a balanced vehicle: with
+    # its CM offset and motor spread uncancelled, the open-loop vehicle flips within 1 s and the
+    # comparison would measure wall contacts; it hovers at its own command
+    if world == "lab":
+        world = LAB.replace(vehicle=RealVehicle(cm_offset=(0.0, 0.0, 0.0),
+                                                motor_spread=(1.0, 1.0, 1.0, 1.0)))
+    u_hover = world.vehicle.hover_command() if world != "ideal" else S500.hover_throttle
     ticks = round(2.0 * S500.control_hz)
-    u = np.clip(_sequence(ticks, seed), 0.0, 1.0)
+    u = np.clip(_sequence(ticks, seed, u_hover), 0.0, 1.0)
     start = np.array([[0.0, 0.0, -1.0]])
-    hover = np.full((1, 4), S500.hover_throttle)
-    plants = [MujocoPlant(n=1), AnalyticPlant(n=1)]
+    hover = np.full((1, 4), u_hover)
+    plants = [MujocoPlant(n=1, world=world), AnalyticPlant(n=1, world=world)]
     states = [p.reset(pos=start, motors=hover) for p in plants]
     for k in range(ticks):
         states = [p.step(u[k:k + 1]) for p in plants]

@@ -103,7 +103,7 @@ class RotorAero:
     """
 
     inflow_slope: float = 0.85
-    rotor_drag: float = 0.35
+    rotor_drag: float = 0.2
     flap_moment: float = 0.002
     body_drag_area: float = 0.008
     arm_drag_area: float = 0.005
@@ -235,7 +235,7 @@ class LabAir:
             closed box, is the room's turbulence. Assumption 0.10 (0.51 m/s), range 0.05-0.2.
     """
 
-    jet_miss: float = 0.16
+    jet_miss: float = 0.32
     turbulence_per_induced: float = 0.10
 
     def __post_init__(self) -> None:

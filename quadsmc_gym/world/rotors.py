@@ -52,6 +52,7 @@ import math
 
 import numpy as np
 
+from quadsmc_gym.frames import rotmat_from_euler_into
 from quadsmc_gym.jit import inline, njit
 from quadsmc_gym.vehicle import VehicleParams
 from quadsmc_gym.world.aero import AIR_DENSITY
@@ -60,7 +61,8 @@ from quadsmc_gym.world.lab import World
 from quadsmc_gym.world.wind import SumField, WindField
 
 __all__ = ["LOAD_WIDTH", "NEWTON_STEPS", "ROTOR_PARAMS", "fan_records", "hub_winds",
-           "rotor_loads", "rotor_params", "rotor_thrust", "thrust_ratio", "thrust_ratios"]
+           "loads_at", "rotor_loads", "rotor_params", "rotor_thrust", "thrust_ratio",
+           "thrust_ratios"]
 
 _F8 = np.float64
 ROTOR_PARAMS = np.dtype([
@@ -305,3 +307,68 @@ def thrust_ratios(climb_over_vh: np.ndarray, inplane_over_vh: np.ndarray,
     out = np.empty_like(flat_lc)
     _thrust_ratios(flat_lc, np.ascontiguousarray(mu.ravel()), float(slope), out)
     return out.reshape(lc.shape)
+
+
+@njit
+def _loads_at(rp: np.ndarray, fans: np.ndarray, pos: np.ndarray, euler: np.ndarray,
+              vel: np.ndarray, rates: np.ndarray, wind: np.ndarray, u: np.ndarray, t: float,
+              hub: np.ndarray, given: np.ndarray, out: np.ndarray) -> None:
+    rot = np.empty((3, 3))
+    rotmat_from_euler_into(euler[0], euler[1], euler[2], rot)
+    if given.shape[0] == 4:
+        hub[:, :] = given
+    else:
+        hub_winds(fans, t, pos, rot, rp, 0, wind[0], wind[1], wind[2], hub)
+    rotor_loads(rp, 0, u, t, rot, vel[0], vel[1], vel[2], rates[0], rates[1], rates[2], wind[0],
+                wind[1], wind[2], hub, 1.0, out)
+
+
+def loads_at(world: World, vehicle: VehicleParams, air: WindField | None, pos: np.ndarray,
+             u: np.ndarray, *, euler: np.ndarray | None = None, vel: np.ndarray | None = None,
+             rates: np.ndarray | None = None, wind: np.ndarray | None = None,
+             hub_wind: np.ndarray | None = None, t: float = 0.0) -> dict[str, np.ndarray]:
+    """The lab world's loads on one vehicle at a pose, for analysis, tests and figures.
+
+    Args:
+        world: a world with rotors; vehicle: its parameters; air: the wind field whose fan jets
+            the hubs see (None: no jet); pos (3,) NED m; u (4,) motor factors; euler (3,) rad,
+            vel (3,) NED m/s, rates (3,) FRD rad/s (default 0); wind: the air at the CM (3,)
+            NED m/s (default: the fans' mean jet there, at full speed); hub_wind: (4, 3) NED m/s,
+            the air at the hubs in place of :func:`hub_winds` (e.g. a prescribed gradient);
+            t: episode time, s.
+
+    Returns ``thrust`` (4,) N, ``hub_wind`` (4, 3) NED m/s, ``force`` (3,) the total force
+    (rotors, H-forces, airframe drag; world NED, N, gravity excluded) and ``torque`` (3,) about
+    the CM (body FRD, N m: thrust levers with the CM offset, reaction torques, H-force,
+    flapping and arm-drag moments), without ground effect.
+    """
+    if world.rotors is None:
+        raise ValueError(f"world {world.name!r} has no rotor model; allowed: a world with rotors")
+    from quadsmc_gym.frames import rotmat_from_euler
+
+    z3 = np.zeros(3)
+    e = z3 if euler is None else np.asarray(euler, dtype=float)
+    p = np.asarray(pos, dtype=float)
+    fans = fan_records(air)
+    if wind is None:
+        w = np.zeros(3)
+        for f in ([air] if type(air) is FanJet else
+                  [g for g in getattr(air, "fields", ()) if type(g) is FanJet]):
+            w += f.steady_velocity(p[None])[0]
+    else:
+        w = np.asarray(wind, dtype=float)
+    rp = rotor_params(world, [vehicle])
+    hub = np.empty((4, 3))
+    out = np.empty(LOAD_WIDTH)
+    _loads_at(rp, fans, p, e, z3 if vel is None else np.asarray(vel, dtype=float),
+              z3 if rates is None else np.asarray(rates, dtype=float), w,
+              np.asarray(u, dtype=float), float(t), hub,
+              np.empty((0, 3)) if hub_wind is None else np.asarray(hub_wind, dtype=float), out)
+    thrust = out[:4].copy()
+    rot = rotmat_from_euler(e)
+    arm_geo = vehicle.motor_positions_frd
+    f_body = np.array([out[4], out[5], -thrust.sum()])
+    m_thrust = np.cross(arm_geo, np.column_stack([np.zeros(4), np.zeros(4), -thrust])).sum(0)
+    m_thrust[2] += float(np.sum(vehicle.motor_spin * vehicle.Qmax / vehicle.Tmax * thrust))
+    return {"thrust": thrust, "hub_wind": hub, "force": rot @ f_body + out[10:13],
+            "torque": m_thrust + out[7:10]}

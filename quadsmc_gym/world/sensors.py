@@ -35,8 +35,8 @@ Estimate errors beyond noise (both 0 by default, in every preset and scenario; t
   ``latency_ticks``: PX4's EKF fuses the late VIO fix at its own time stamp and carries the
   velocity forward with the IMU, so what reaches the controller late is the position's
   correction (a 32 ms delay on the velocity too would be an EKF that ignores the time stamp,
-  and it makes the paper's SMC hit a wall within 6 s). The lab world sets the VIO latency of a RealSense T265 fused by PX4's
-  EKF, 32 ms = 8 ticks at 250 Hz.
+  and it makes the paper's SMC hit a wall within 6 s). The lab world sets the VIO latency of a
+  RealSense T265 fused by PX4's EKF, 32 ms = 8 ticks at 250 Hz.
 
 Default noise levels (:data:`VIO_IMU`, per 250 Hz sample, before filtering; 1 sigma per axis):
 
