@@ -23,6 +23,7 @@ MACHINE = {"platform", "cpu_count", "python", "numpy", "numba", "mujoco"}
 EXPECTED: dict[str, dict[str, Any]] = {
     "bench_analytic_plant": {"keys": {"plant", "results"},
                              "rows": {"results": {"config", "n", "vehicle_ticks_per_s_best"}}},
+    "bench_lab_world": {"keys": {"cases"}},
     "bench_control": {"keys": {"rows"},
                       "rows": {"rows": {"controller", "n", "act_us_per_tick"}}},
     "bench_mujoco_plant": {"keys": {"scene", "results"},
