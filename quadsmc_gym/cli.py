@@ -13,9 +13,10 @@ from typing import Any
 
 import numpy as np
 
-from quadsmc_gym.jobs.cli import HelpFormatter
+from quadsmc_gym.jobs.cli import HelpFormatter, add_world_option
 from quadsmc_gym.jobs.cli import error as _error
 from quadsmc_gym.validation import arg_type, finite_float, positive_int
+from quadsmc_gym.world.lab import DEFAULT_WORLD
 
 __all__ = ["main"]
 
@@ -134,7 +135,8 @@ def _cmd_render(args: argparse.Namespace) -> int:
     try:
         scenario = _scenario(args.scenario, args)
         env = gym.make(f"quadsmc_gym/{env_id}", scenario=scenario, backend=args.backend,
-                       render_mode="rgb_array", render_size=(args.height, args.width))
+                       render_mode="rgb_array", render_size=(args.height, args.width),
+                       world=args.world)
         ctrl = make_controller(args.controller)
     except ValueError as exc:
         return _error(str(exc))
@@ -206,7 +208,7 @@ def _settings(args: argparse.Namespace):
     seeds = args.seeds if args.seeds is not None else (2 if args.quick else args.full_seeds)
     return PaperSettings(quick=args.quick, backend=args.backend, seeds=seeds,
                          base_seed=args.seed, workers=args.workers,
-                         gains=getattr(args, "gains", "pso_paper"))
+                         gains=getattr(args, "gains", "pso_paper"), world=args.world)
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
@@ -227,7 +229,8 @@ def _cmd_compare(args: argparse.Namespace) -> int:
                       progress=_progress_bar("compare"), policy=args.policy)
     except ValueError as exc:
         return _error(str(exc))
-    print(f"RMS error, {args.trajectory} ({args.backend}, {args.seeds} seed(s), mean ± std):")
+    print(f"RMS error, {args.trajectory} ({args.backend}, world {res['world']}, {args.seeds} "
+          "seed(s), mean ± std):")
     print(res["table"])
     print(res["flights"])
     print(f"wrote {args.out}/{args.trajectory}.csv, {args.trajectory}_summary.json and logs/")
@@ -269,6 +272,7 @@ def _add_run_options(p: argparse.ArgumentParser, seeds: int, quick_help: str) ->
                         "protocol: both PSO-tuned on the analytic model, nominal step tests), "
                         "pso (the package defaults, tuned with wind and payload), baseline "
                         "(untuned)")
+    add_world_option(p, DEFAULT_WORLD, "every flight flies")
 
 
 def _subcommand(sub: Any, name: str, **kwargs: Any) -> argparse.ArgumentParser:
@@ -317,6 +321,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="runs/render")
     p.add_argument("--quick", action="store_true",
                    help=f"the first {_QUICK_RENDER_S:g} s of the flight only")
+    add_world_option(p, DEFAULT_WORLD, "the flight flies")
     _add_scenario_options(p)
     p.set_defaults(func=_cmd_render)
 

@@ -11,6 +11,12 @@ of the scalar columns. Logs are read without pickle (``allow_pickle=False``): lo
 runs no code from it. A file that cannot be read as a complete log of this format -- empty,
 truncated, a flipped byte, a missing or misshapen array, unreadable ``meta`` -- raises
 :class:`CorruptLogError` naming the file.
+
+The world the flight flew in (:mod:`quadsmc_gym.world.lab`) is in ``meta["world"]``: its
+:meth:`~quadsmc_gym.world.lab.World.describe` as JSON data (``name`` and every part's fields).
+A log written before the world was recorded has no such key: :attr:`FlightLog.world` is then
+None (unknown, not assumed ``"ideal"``), and the paper runner's cache treats such a log as
+flown with other settings (its cache key differs) and flies it again.
 """
 
 from __future__ import annotations
@@ -26,7 +32,7 @@ import numpy as np
 from quadsmc_gym._io import atomic_write
 from quadsmc_gym.metrics import time_mask, tracking_rms
 
-__all__ = ["CorruptLogError", "FlightLog", "rollout"]
+__all__ = ["CorruptLogError", "FlightLog", "rollout", "world_record"]
 
 FORMAT_VERSION = 1
 _COLUMNS = {"t": 0, "ref_yaw": 0, "reward": 0, "motors": 4, "motors_applied": 4, "pwm": 4,
@@ -64,7 +70,7 @@ class FlightLog:
         wind: air velocity at the vehicle, NED m/s, (T, 3).
         payload_pos, payload_vel: payload ball, NED, (T, 3) (NaN without a payload).
         reward: reward of the tick that ended at this row, (T,) (row 0: 0).
-        meta: controller, env id and kwargs, seed, termination, package version.
+        meta: controller, env id and kwargs, world, seed, termination, package version.
     """
 
     t: np.ndarray
@@ -92,6 +98,13 @@ class FlightLog:
     payload_vel: np.ndarray
     reward: np.ndarray
     meta: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def world(self) -> dict[str, Any] | None:
+        """The world flown, as :meth:`~quadsmc_gym.world.lab.World.describe` data (``["name"]``:
+        ``"lab"``, ``"ideal"``, ...), or None for a log that did not record it."""
+        w = self.meta.get("world")
+        return w if isinstance(w, dict) else None
 
     @property
     def crashed(self) -> bool:
@@ -246,6 +259,7 @@ def rollout(env: Any, controller: Any, seed: int | None = 0, max_steps: int | No
         "env": getattr(getattr(env, "spec", None), "id", None),
         "env_kwargs": {k: (v if isinstance(v, (int, float, str, bool, type(None))) else repr(v))
                        for k, v in base._init_kwargs.items()},
+        "world": world_record(base.world),
         "seed": seed,
         "steps": rec.ticks,
         "terminated": terminated,
@@ -255,3 +269,11 @@ def rollout(env: Any, controller: Any, seed: int | None = 0, max_steps: int | No
     }
     return FlightLog(**{k: np.ascontiguousarray(v, dtype=float) for k, v in arrays.items()},
                      meta=meta)
+
+
+def world_record(world: Any) -> dict[str, Any]:
+    """A world's :meth:`~quadsmc_gym.world.lab.World.describe` as plain JSON data (tuples as
+    lists), as a log's ``meta["world"]`` holds it before and after a save/load round trip."""
+    from quadsmc_gym.world.lab import get_world
+
+    return json.loads(json.dumps(get_world(world).describe()))

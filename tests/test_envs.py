@@ -186,7 +186,8 @@ def test_deepcopy_and_pickle_keep_every_kwarg():
 
 @pytest.mark.parametrize("controller", [SMCController, PIDController])
 def test_rollout_figure8_offset_weight_mujoco(controller, tmp_path):
-    env = gym.make("quadsmc_gym/S500Figure8-v0", scenario="weight_offset")
+    # the ideal world (the controllers' model): the RMS bounds are that plant's
+    env = gym.make("quadsmc_gym/S500Figure8-v0", scenario="weight_offset", world="ideal")
     log = quadsmc_gym.rollout(env, controller(), seed=0)
     m = log.metrics()
     assert m["crashed"] is False and log.meta["truncated"]

@@ -200,6 +200,8 @@ def test_the_cache_key_holds_everything_that_changes_a_flight(monkeypatch) -> No
         "mixer": cache_key(Flight("hover", "nominal", "smc", 0, mixer="simple"), ANALYTIC),
         "env_kwargs": cache_key(Flight("hover", "nominal", "smc", 0, env_kwargs=SHORT),
                                 ANALYTIC),
+        "world": cache_key(f, PaperSettings(quick=True, seeds=1, backend="analytic", workers=1,
+                                            world="ideal")),
     }
     for field, key in variants.items():
         assert key[field] != base[field] and key != base, field

@@ -1,4 +1,7 @@
-"""`quadsmc paper --quick` end to end (one seed, quick flights), and `quadsmc compare`."""
+"""`quadsmc paper --quick` end to end (one seed, quick flights), and `quadsmc compare`.
+
+The report's run flies the ``"ideal"`` world (the controllers' model): its observer check is
+that plant's number; the lab world's are in quadsmc_gym/world/lab.py."""
 
 from __future__ import annotations
 
@@ -18,7 +21,7 @@ from quadsmc_gym.paper.tables import TABLES, load_paper_results
 @pytest.fixture(scope="module")
 def paper_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("paper")
-    run_paper(out, PaperSettings(quick=True, seeds=1), command="pytest quick")
+    run_paper(out, PaperSettings(quick=True, seeds=1, world="ideal"), command="pytest quick")
     return out
 
 
@@ -57,6 +60,7 @@ def test_report_states_every_claim_with_a_verdict(paper_dir):
         assert key in claims, key
     assert claims.count("Verdict") >= 6
     assert "git revision" in report and "seeds [0]" in report
+    assert "world `ideal`" in report.split("## Claims", 1)[0]  # the header names the world
     obs = json.loads((paper_dir / "tables" / "observer.json").read_text())
     # the observer reads the ball's weight (1.292 N) within 10 % on the hover
     assert obs["payload_weight"]["observer_N"] == pytest.approx(1.292, rel=0.10)
@@ -67,7 +71,7 @@ def test_rerun_reuses_the_logs_and_redoes_a_partial_one(paper_dir):
     before = {p.name: p.stat().st_mtime_ns for p in logs}
     victim = logs[0]
     victim.write_bytes(victim.read_bytes()[:100])  # a partial file must not be trusted
-    run_paper(paper_dir, PaperSettings(quick=True, seeds=1))
+    run_paper(paper_dir, PaperSettings(quick=True, seeds=1, world="ideal"))
     after = {p.name: p.stat().st_mtime_ns for p in sorted((paper_dir / "logs").glob("*.npz"))}
     changed = [n for n in before if after[n] != before[n]]
     assert changed == [victim.name]
@@ -78,6 +82,7 @@ def test_compare_cli_prints_the_table(tmp_path, capsys):
                  "--backend", "analytic", "--out", str(tmp_path), "--workers", "1"]) == 0
     out = capsys.readouterr().out
     assert "X (cm)" in out and "SMC" in out and "PID" in out
+    assert "world lab" in out.splitlines()[0]  # the default world, named in the header
     assert (tmp_path / "hover.csv").exists()
     assert main(["compare", "--scenario", "storm", "--out", str(tmp_path)]) == 2
     assert "error: unknown scenario 'storm'" in capsys.readouterr().err

@@ -2,6 +2,8 @@
 lengths in one unit (cm); labelled axes with units; per-motor PWM panels; normalised steps.
 
 Short analytic flights stand in for the paper's MuJoCo logs; the figure functions are the same.
+They fly the ``"ideal"`` world (the controllers' model): the step-response checks are that
+plant's.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from quadsmc_gym.paper import figures
 
 def _fly(env_id: str, controller: str = "smc", mixer: str = "improved",
          **kw: object) -> FlightLog:
-    env = gym.make(env_id, backend="analytic", **kw)
+    env = gym.make(env_id, backend="analytic", world="ideal", **kw)
     log = quadsmc_gym.rollout(env, make_controller(controller, mixer=mixer), seed=0)
     traj = env.unwrapped.trajectory
     phase = traj.phases[-1]

@@ -2,15 +2,16 @@
 
 SMC + DOB and PID fly one airborne figure-eight loop (6 s) in the ``wind_weight`` scenario (fan,
 turbulence, centred payload; seed 7) on both plants. The pinned figures are eq. 16's position and
-attitude totals, the final position and (SMC) the mean observer Z force. They were recorded on
-this commit's code (numpy 2.4, numba 0.68, MuJoCo 4.2). Each mutation of the issue-13
+attitude totals, the final position and (SMC) the mean observer Z force. They were recorded on this
+commit's code (numpy 2.4, numba 0.68, MuJoCo 4.2), in the ``"ideal"`` world (the controllers'
+model, quadsmc_gym/world/lab.py): the pins keep that plant's numbers. Each mutation of the issue-13
 spot-check fails them (checked: one allocation sign flipped in the mixer, the drag's airspeed
 flipped, the PWM latch off, the payload's attach point moved 5 cm fail all four; k_f and k_t
-swapped fails both SMC pins; the PID has no observer). The tolerances admit what another build
-of the stack may change: the last bits of libm / numpy functions, amplified by a stable closed
-loop over 1500 ticks (1e-6 relative on the analytic plant), and MuJoCo's own numerics across its
-4.x releases (payload tendon constraint, integrator; 2e-3 relative). So the pins run everywhere,
-with no version gate.
+swapped fails both SMC pins; the PID has no observer). The tolerances admit what another build of
+the stack may change: the last bits of libm / numpy functions, amplified by a stable closed loop
+over 1500 ticks (1e-6 relative on the analytic plant), and MuJoCo's own numerics across its 4.x
+releases (payload tendon constraint, integrator; 2e-3 relative). So the pins run everywhere, with
+no version gate.
 """
 
 from __future__ import annotations
@@ -37,7 +38,8 @@ RTOL = {"analytic": 1e-6, "mujoco": 2e-3}
 
 def _figures(backend: str, controller: str) -> list[float]:
     env = gym.make("quadsmc_gym/S500Figure8-v0", scenario="wind_weight", backend=backend,
-                   trajectory_kwargs={"takeoff": False, "landing": False, "loops": 1})
+                   trajectory_kwargs={"takeoff": False, "landing": False, "loops": 1},
+                   world="ideal")
     ctrl = SMCController() if controller == "smc" else PIDController()
     log = quadsmc_gym.rollout(env, ctrl, seed=7, max_steps=1500)
     m = log.metrics()

@@ -353,6 +353,10 @@ def _usage_error(argv, capsys) -> str:
     (["sweep", "--optimizer", "random", "--option", "c1=1", "--dry-run"],
      r"unknown random option\(s\) \['c1'\]"),
     (["sweep", "--jobs", "0", "--dry-run"], "argument --jobs"),
+    *[([cmd, "--world", "moon"], r"argument --world: invalid choice: 'moon' \(choose from "
+                                 r"'?lab'?, '?ideal'?\)")
+      for cmd in ("paper", "compare", "render", "tune")],
+    (["sweep", "--world", "ideal", "moon", "--dry-run"], "argument --world: invalid choice"),
 ])
 def test_cli_usage_errors_exit_2_with_one_error_line(argv, msg, capsys):
     import re

@@ -5,7 +5,8 @@ starting state, episode end, arguments, version history).
 
 The env composes, and the native vector env (:mod:`quadsmc_gym.envs.vector`) shares with it:
 :class:`FlightSetup` (the validated arguments), the plant of :func:`quadsmc_gym.plant.factory.
-make_plant`, the scenario's sensor model, the reference table
+make_plant` in the setup's world (:mod:`quadsmc_gym.world.lab`), the scenario's sensor model with
+that world's estimate errors, the reference table
 (:class:`~quadsmc_gym.trajectories.ReferenceTable`) and the task
 (:class:`~quadsmc_gym.task.FlightTask`: crash rule, reward terms, observation bounds).
 :func:`quadsmc_gym.rollout` flies the same components with the closed-loop driver
@@ -57,6 +58,7 @@ from quadsmc_gym.validation import (
 )
 from quadsmc_gym.vehicle import S500, VehicleParams
 from quadsmc_gym.world.chamber import CHAMBER
+from quadsmc_gym.world.lab import DEFAULT_WORLD, World, estimate_config, get_world
 from quadsmc_gym.world.randomization import DomainRandomization
 from quadsmc_gym.world.scenarios import Scenario, get_scenario
 from quadsmc_gym.world.sensors import SensorConfig, SensorModel
@@ -81,8 +83,11 @@ class FlightSetup:
         trajectory: the reference; max_steps: its length in control ticks.
         reward_weights: the reward terms' weights; tilt_limit: crash tilt, rad.
         wall_margin: crash distance to a wall, m; render_size: (height, width), pixels.
-        randomization: the per-episode draws or None; sensor_config: the estimate's model.
+        randomization: the per-episode draws or None; sensor_config: the estimate's model
+            (the scenario's sensors with the world's estimate errors, then the ``sensor``
+            argument).
         physics_dt (s), ground_effect: plant options.
+        world: the :class:`~quadsmc_gym.world.lab.World` the plant flies in.
     """
 
     task: str
@@ -103,6 +108,7 @@ class FlightSetup:
     physics_dt: float
     ground_effect: bool
     max_steps: int
+    world: World
 
     def action_space(self) -> spaces.Box:
         """The single env's action space."""
@@ -116,9 +122,10 @@ class FlightSetup:
 
     def make_plant(self, n: int) -> Any:
         """The plant of this setup for ``n`` vehicles (:func:`quadsmc_gym.plant.factory.
-        make_plant`; the analytic backend flies its payload as a pendulum)."""
+        make_plant` in :attr:`world`; the analytic backend flies its payload as a pendulum)."""
         return make_plant(self.backend, n, self.scenario, self.vehicle,
-                          physics_dt=self.physics_dt, ground_effect=self.ground_effect)
+                          physics_dt=self.physics_dt, ground_effect=self.ground_effect,
+                          world=self.world)
 
     @staticmethod
     def observation_space() -> spaces.Dict:
@@ -140,9 +147,11 @@ def flight_setup(task: str = "hover", scenario: str | Scenario = "nominal",
                  tilt_limit_deg: float = TILT_LIMIT_DEG,
                  physics_dt: float = 0.002, ground_effect: bool = True,
                  render_size: tuple[int, int] = (480, 640),
-                 render_modes: tuple[str, ...] = ("rgb_array", "human")) -> FlightSetup:
+                 render_modes: tuple[str, ...] = ("rgb_array", "human"),
+                 world: str | World = DEFAULT_WORLD) -> FlightSetup:
     """Validate a flight env's arguments (see :class:`S500FlightEnv`) and derive its setup;
     bad values raise ValueError naming the allowed ones."""
+    world = get_world(world)
     choice("task", task, TRAJECTORY_NAMES)
     choice("backend", backend, BACKENDS)
     choice("render_mode", render_mode, (None, *render_modes))
@@ -180,9 +189,9 @@ def flight_setup(task: str = "hover", scenario: str | Scenario = "nominal",
         reward_weights=reward_weights or RewardWeights(),
         tilt_limit=math.radians(tilt_limit_deg), wall_margin=WALL_MARGIN_M,
         render_size=render_size, randomization=randomization,
-        sensor_config=_sensor_config(scen.sensors, sensor), physics_dt=physics_dt,
-        ground_effect=ground_effect,
-        max_steps=math.ceil(trajectory.duration * control_hz - 1e-9))
+        sensor_config=_sensor_config(estimate_config(world, scen.sensors, vehicle), sensor),
+        physics_dt=physics_dt, ground_effect=ground_effect,
+        max_steps=math.ceil(trajectory.duration * control_hz - 1e-9), world=world)
 
 
 def start_pose(trajectory: Trajectory, vehicle: VehicleParams, pos: np.ndarray | None = None
@@ -337,7 +346,7 @@ class S500FlightEnv(gym.Env):
     | render_mode | ``None`` | ``rgb_array`` or ``human`` |
     | domain_randomization | ``False`` | True, or a ``DomainRandomization`` |
     | control_hz | 250 | control rate, Hz |
-    | sensor | ``None`` | ``"ideal"``, a ``SensorConfig`` or a dict of its fields |
+    | sensor | ``None`` | ``"ideal"``, a ``SensorConfig`` or a dict of its fields (below) |
     | action_type | ``"motors"`` | ``motors`` ([0, 1]) or ``pwm`` (us) |
     | trajectory_kwargs | ``None`` | extra arguments of the trajectory builder |
     | reward_weights | ``None`` | a :class:`RewardWeights` |
@@ -345,6 +354,16 @@ class S500FlightEnv(gym.Env):
     | physics_dt | 0.002 | physics substep, s |
     | ground_effect | True | thrust gain near the floor |
     | render_size | (480, 640) | frame height, width in pixels |
+    | world | ``DEFAULT_WORLD`` (``"lab"``) | ``lab``, ``ideal`` or a ``World`` (below) |
+
+    Worlds (:mod:`quadsmc_gym.world.lab`): the physics the plant adds to the controllers'
+    model. ``"lab"`` is the paper's chamber and real vehicle (per-rotor aerodynamics, a vehicle
+    that differs from the model, an estimate with attitude bias and VIO latency, the chamber's
+    air); ``"ideal"`` is the controllers' model itself (the plant before the lab world). The
+    env's world is ``env.unwrapped.world`` (a ``World``); :func:`quadsmc_gym.rollout` records it
+    in the log. The estimate is the scenario's sensors with the world's estimate errors, and
+    ``sensor`` overrides it: a dict replaces those fields, a ``SensorConfig`` or ``"ideal"``
+    (the truth) replaces it whole.
 
     Scenarios (:mod:`quadsmc_gym.world.scenarios`): ``nominal``, ``weight_cm``,
     ``weight_offset``, ``wind``, ``wind_weight`` and any registered with ``register_scenario``.
@@ -366,7 +385,8 @@ class S500FlightEnv(gym.Env):
                  reward_weights: RewardWeights | None = None,
                  tilt_limit_deg: float = TILT_LIMIT_DEG,
                  physics_dt: float = 0.002, ground_effect: bool = True,
-                 render_size: tuple[int, int] = (480, 640), **unknown: Any) -> None:
+                 render_size: tuple[int, int] = (480, 640),
+                 world: str | World = DEFAULT_WORLD, **unknown: Any) -> None:
         super().__init__()
         if unknown:
             import inspect
@@ -382,8 +402,9 @@ class S500FlightEnv(gym.Env):
                              trajectory_kwargs=trajectory_kwargs, reward_weights=reward_weights,
                              tilt_limit_deg=tilt_limit_deg, physics_dt=physics_dt,
                              ground_effect=ground_effect, render_size=render_size,
-                             render_modes=tuple(self.metadata["render_modes"]))
+                             render_modes=tuple(self.metadata["render_modes"]), world=world)
         self.setup = setup
+        self.world: World = setup.world
         self.task = setup.task
         self.axis = setup.axis
         self.scenario = setup.scenario
@@ -406,7 +427,7 @@ class S500FlightEnv(gym.Env):
                                  axis=axis, trajectory_kwargs=trajectory_kwargs,
                                  reward_weights=reward_weights, tilt_limit_deg=tilt_limit_deg,
                                  physics_dt=physics_dt, ground_effect=ground_effect,
-                                 render_size=render_size)
+                                 render_size=render_size, world=world)
         self.plant = setup.make_plant(1)
         self.sensors = SensorModel(self.sensor_config)
         self.task_rules = setup.make_task()

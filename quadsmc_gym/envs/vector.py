@@ -54,6 +54,7 @@ from quadsmc_gym.task import (
 from quadsmc_gym.trajectories import REF_COLUMNS, ReferenceTable, reference_from_rows
 from quadsmc_gym.validation import check_options
 from quadsmc_gym.vehicle import VehicleParams
+from quadsmc_gym.world.lab import DEFAULT_WORLD, World
 from quadsmc_gym.world.randomization import DomainRandomization
 from quadsmc_gym.world.scenarios import Scenario, get_scenario
 from quadsmc_gym.world.sensors import SensorConfig, SensorModel
@@ -136,7 +137,9 @@ class S500FlightVectorEnv(VectorEnv):
 
     Those of the single env, plus ``num_envs`` and ``max_episode_steps`` (the registered limit,
     applied as Gymnasium's ``TimeLimit`` would: counting every step call), and ``scenario`` may be
-    a list of N scenarios. ``render_mode="rgb_array"`` renders sub-env 0 (chase camera).
+    a list of N scenarios. ``world`` (default ``DEFAULT_WORLD``, ``"lab"``) is one world for all
+    sub-envs (``self.world``, a :class:`~quadsmc_gym.world.lab.World`).
+    ``render_mode="rgb_array"`` renders sub-env 0 (chase camera).
 
     ## Version history
 
@@ -157,7 +160,8 @@ class S500FlightVectorEnv(VectorEnv):
                  tilt_limit_deg: float = TILT_LIMIT_DEG,
                  physics_dt: float = 0.002, ground_effect: bool = True,
                  render_size: tuple[int, int] = (480, 640),
-                 max_episode_steps: int | None = None, **unknown: Any) -> None:
+                 max_episode_steps: int | None = None, world: str | World = DEFAULT_WORLD,
+                 **unknown: Any) -> None:
         if unknown:
             import inspect
 
@@ -188,7 +192,8 @@ class S500FlightVectorEnv(VectorEnv):
                                  axis=axis, trajectory_kwargs=trajectory_kwargs,
                                  reward_weights=reward_weights, tilt_limit_deg=tilt_limit_deg,
                                  physics_dt=physics_dt, ground_effect=ground_effect,
-                                 render_size=render_size, max_episode_steps=max_episode_steps)
+                                 render_size=render_size, max_episode_steps=max_episode_steps,
+                                 world=world)
         distinct: dict[Scenario, list[int]] = {}
         for i, sc in enumerate(scenarios):
             distinct.setdefault(sc, []).append(i)
@@ -204,7 +209,8 @@ class S500FlightVectorEnv(VectorEnv):
                                  reward_weights=reward_weights, tilt_limit_deg=tilt_limit_deg,
                                  physics_dt=physics_dt, ground_effect=ground_effect,
                                  render_size=render_size,
-                                 render_modes=tuple(self.metadata["render_modes"]))
+                                 render_modes=tuple(self.metadata["render_modes"]),
+                                 world=world)
             r = np.array(rows, dtype=np.intp)
             plant = setup.make_plant(r.size)
             self._group_of[r] = len(self._groups)
@@ -216,6 +222,7 @@ class S500FlightVectorEnv(VectorEnv):
                                        else None))
         base = self._groups[0].setup
         self.setup = base
+        self.world: World = base.world
         self.num_envs = n
         self.task = base.task
         self.backend = base.backend
@@ -737,4 +744,5 @@ class S500FlightVectorEnv(VectorEnv):
 
     def __repr__(self) -> str:
         return (f"S500FlightVectorEnv(num_envs={self.num_envs}, task={self.task!r}, "
-                f"backend={self.backend!r}, groups={len(self._groups)})")
+                f"backend={self.backend!r}, world={self.world.name!r}, "
+                f"groups={len(self._groups)})")

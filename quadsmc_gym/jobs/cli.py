@@ -25,8 +25,10 @@ from typing import Any
 
 from quadsmc_gym._io import check_writable_dir
 from quadsmc_gym.validation import arg_type, finite_float, positive_int
+from quadsmc_gym.world.lab import WORLD_NAMES
 
-__all__ = ["add_sweep_parser", "add_tune_parser", "cmd_sweep", "cmd_tune", "error", "main"]
+__all__ = ["add_sweep_parser", "add_tune_parser", "add_world_option", "cmd_sweep", "cmd_tune",
+           "error", "main"]
 
 _OPTIMIZERS = ("pso", "cmaes", "de", "random", "ppo", "sac")
 _POSITIVE = arg_type(float, finite_float, low=0.0, low_open=True)  # a finite number > 0
@@ -66,6 +68,18 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
         return super()._get_help_string(action) or text
 
 
+def add_world_option(p: argparse.ArgumentParser | argparse._ArgumentGroup, default: str,
+                     what: str, axis: bool = False) -> None:
+    """``--world {lab,ideal}``: the world ``what`` flies in (``quadsmc_gym/world/lab.py``),
+    ``default`` stated in the help. ``axis``: a sweep's grid axis (several values; unset, the
+    sweep file's axis or the job default ``default`` holds)."""
+    p.add_argument("--world", choices=WORLD_NAMES, default=None if axis else default,
+                   nargs="+" if axis else None,
+                   help=f"the world {what} in (default {default}): lab (the paper's chamber and "
+                        "real vehicle) or ideal (the controllers' own model); see "
+                        "quadsmc_gym/world/lab.py")
+
+
 # ---------------------------------------------------------------------- tune
 def add_tune_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Register ``tune`` on an ``argparse`` sub-parsers object; returns its parser."""
@@ -102,6 +116,9 @@ def add_tune_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--n-noise", type=_COUNT, default=1, help="noise realisations per test")
     p.add_argument("--objective-seed", type=_SEED, default=0,
                    help="noise seed of the objective")
+    from quadsmc_gym.tune.batchflight import TUNING_WORLD
+
+    add_world_option(p, TUNING_WORLD, "the step tests and --validate fly")
     p.add_argument("--init-gains", default=None, metavar="FILE",
                    help="start from this gain file (PSO particle 0, CMA-ES mean, ...)")
     p.add_argument("--option", action="append", metavar="KEY=VALUE",
@@ -149,7 +166,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
         scen = [s.strip() for s in args.scenario.split(",") if s.strip()]
         obj = make_objective(args.controller, args.plant, scen if len(scen) > 1 else scen[0],
                              tests=tuple(args.tests), hold_s=hold, n_noise=args.n_noise,
-                             seed=args.objective_seed, drag=args.drag)
+                             seed=args.objective_seed, drag=args.drag, world=args.world)
         out = Path(args.out) if args.out else Path("runs/tune") / (
             f"{args.controller}_{args.optimizer}_seed{args.seed}")
         check_writable_dir(out)  # before the search, not after it (the result would be lost)
@@ -182,7 +199,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
         from quadsmc_gym.tune.validation import TrackingValidation
 
         val = TrackingValidation(args.controller, plant=args.plant, scenario=scen[-1],
-                                 seed=args.objective_seed)
+                                 seed=args.objective_seed, world=args.world)
         m = val.evaluate_gains(res.best_gains)
         res.extra["validation_figure8"] = {k: float(v[0]) for k, v in m.items()}
     from quadsmc_gym.tune.pso import _plot_objective
@@ -205,7 +222,7 @@ _GRID_FLAGS = {  # flag dest -> (grid key, type)
     "trajectory": ("trajectory", str), "seed": ("seed", int), "optimizer": ("optimizer", str),
     "budget": ("budget", int), "batch": ("batch", int), "plant": ("plant", str),
     "hold_s": ("hold_s", float), "objective_seed": ("objective_seed", int),
-    "n_noise": ("n_noise", int),
+    "n_noise": ("n_noise", int), "world": ("world", str),
 }
 
 
@@ -237,6 +254,9 @@ def add_sweep_parser(subparsers: Any) -> argparse.ArgumentParser:
     g.add_argument("--objective-seed", nargs="+", type=_SEED, help="objective noise seeds")
     g.add_argument("--n-noise", nargs="+", type=_COUNT, help="noise realisations per test")
     g.add_argument("--tests", nargs="+", help="step axes (one value: the list of axes)")
+    from quadsmc_gym.jobs.sweep import JOB_DEFAULTS
+
+    add_world_option(g, JOB_DEFAULTS["world"], "each job's search and validation fly", axis=True)
     g.add_argument("--option", action="append", metavar="KEY=VALUE",
                    help="optimiser option for every job (repeatable)")
     e = p.add_argument_group("execution")

@@ -15,12 +15,14 @@ setting). An optional ``[options]`` table holds optimiser options (not crossed):
     plant      = "analytic"
     hold_s     = 5.0                  # StepObjective settings: hold_s, pre_s, tests, n_noise,
                                       # objective_seed
+    world      = "ideal"              # the world of search and validation: ideal, lab
     [options]                         # passed to run_optimizer(options=...)
     velocity_clamp = 0.2
 
-Keys and defaults: :data:`JOB_DEFAULTS`. ``tests`` is itself a list (the step axes): give a
-list of lists to sweep over it. The same grid can be given by command-line flags
-(:func:`~quadsmc_gym.jobs.cli.add_sweep_parser`).
+Keys and defaults: :data:`JOB_DEFAULTS` (``world``: ``"ideal"``,
+:data:`~quadsmc_gym.tune.batchflight.TUNING_WORLD`; ``"lab"``: :mod:`quadsmc_gym.world.lab`).
+``tests`` is itself a list (the step axes): give a list of lists to sweep over it. The same
+grid can be given by command-line flags (:func:`~quadsmc_gym.jobs.cli.add_sweep_parser`).
 
 **Store.** ``<out>/jobs/<job_id>.json``, one file per finished job, named by the first 16 hex
 digits of the SHA-256 of the job's canonical spec (sorted-key JSON), written atomically by the
@@ -77,6 +79,7 @@ import numpy as np
 
 from quadsmc_gym._io import remove_stale_temp_files
 from quadsmc_gym._pool import process_pool
+from quadsmc_gym.tune.batchflight import TUNING_WORLD
 from quadsmc_gym.tune.result import _jsonable, atomic_write, provenance
 
 __all__ = ["JOB_DEFAULTS", "REQUIRED_KEYS", "SWEEP_FORMAT_VERSION", "SweepReport",
@@ -98,6 +101,7 @@ JOB_DEFAULTS: dict[str, Any] = {
     "tests": ["x", "y", "z", "yaw"],
     "n_noise": 1,
     "objective_seed": 0,
+    "world": TUNING_WORLD,
 }
 """Every job key and its default (a job spec holds all of them, plus ``options``)."""
 LIST_VALUED = {"tests"}
@@ -163,6 +167,7 @@ def _axis_values(key: str, value: Any) -> list[Any]:
 def _validate_spec(spec: dict[str, Any]) -> None:
     from quadsmc_gym.tune.objective import CONTROLLERS, PLANTS, TEST_AXES
     from quadsmc_gym.tune.optimizers import OPTIMIZERS
+    from quadsmc_gym.world.lab import WORLD_NAMES
     from quadsmc_gym.world.scenarios import get_scenario
 
     if spec["controller"] not in CONTROLLERS:
@@ -173,6 +178,8 @@ def _validate_spec(spec: dict[str, Any]) -> None:
     if spec["plant"] not in PLANTS:
         raise ValueError(f"plant {spec['plant']!r}; allowed: {', '.join(PLANTS)}")
     get_scenario(spec["scenario"])
+    if spec["world"] not in WORLD_NAMES:
+        raise ValueError(f"world {spec['world']!r}; allowed: {', '.join(WORLD_NAMES)}")
     if spec["trajectory"] not in ("figure8", "rectangle", "hover", "none"):
         raise ValueError(f"trajectory {spec['trajectory']!r}; allowed: figure8, rectangle, "
                          "hover, none")
@@ -247,7 +254,7 @@ def run_job(spec: dict[str, Any]) -> dict[str, Any]:
 
     t0 = time.perf_counter()
     okw = {"hold_s": spec["hold_s"], "pre_s": spec["pre_s"], "tests": tuple(spec["tests"]),
-           "n_noise": spec["n_noise"], "seed": spec["objective_seed"]}
+           "n_noise": spec["n_noise"], "seed": spec["objective_seed"], "world": spec["world"]}
     res = run_optimizer(spec["optimizer"], spec["controller"], budget=spec["budget"],
                         seed=spec["seed"], plant=spec["plant"], scenario=spec["scenario"],
                         batch=spec["batch"], objective_kwargs=okw,
@@ -256,7 +263,7 @@ def run_job(spec: dict[str, Any]) -> dict[str, Any]:
     if spec["trajectory"] != "none":
         val = TrackingValidation(spec["controller"], plant=spec["plant"],
                                  scenario=spec["scenario"], trajectory=spec["trajectory"],
-                                 seed=spec["objective_seed"])
+                                 seed=spec["objective_seed"], world=spec["world"])
         m = val.evaluate_gains(res.best_gains)
         validation = {k: (bool(v[0]) if k == "crashed" else float(v[0])) for k, v in m.items()}
     record: dict[str, Any] = {

@@ -63,9 +63,11 @@ def compare(trajectory: str, scenarios: Sequence[str | Scenario], controllers: S
     ``policy``, flown through the package's agent wrappers: :data:`~quadsmc_gym.paper.runner.
     POLICY`).
 
-    Returns ``rows``, ``summary``, ``table`` (text) and ``flights`` (one sentence: how many were
+    Every flight flies in ``settings.world`` (:mod:`quadsmc_gym.world.lab`).
+
+    Returns ``rows``, ``summary``, ``table`` (text), ``flights`` (one sentence: how many were
     loaded from earlier logs, flown and re-flown, :meth:`~quadsmc_gym.paper.runner.FlightLogs.
-    summary`).
+    summary`) and ``world`` (the world's name).
     """
     if trajectory not in TASK_IDS or trajectory == "step":
         raise ValueError(f"unknown trajectory {trajectory!r}; allowed: hover, rectangle, figure8")
@@ -94,4 +96,4 @@ def compare(trajectory: str, scenarios: Sequence[str | Scenario], controllers: S
     names = [s if isinstance(s, str) else s.name for s in scenarios]
     return {"rows": rows, "summary": summary,
             "table": format_table(summary, trajectory, names, controllers),
-            "flights": logs.summary()}
+            "flights": logs.summary(), "world": settings.world_name}

@@ -302,6 +302,19 @@ def _claims(summary: dict, obs: dict, mix: dict[str, FlightLog], paper: dict) ->
     return out
 
 
+def _world_remark(world: str) -> str:
+    """One report line: what the flown world is (:mod:`quadsmc_gym.world.lab`)."""
+    if world == "ideal":
+        return ("- World `ideal`: the simulated vehicle is the paper's own model (Table 1) with "
+                "documented assumptions (motor lag 30 ms, drag area calibrated to the paper's "
+                "observer reading, VIO/IMU noise levels); the real S500 has unmodelled effects "
+                "(flexible frame, battery sag, propeller wear, asymmetric mass).")
+    return (f"- World `{world}`: the controllers fly the paper's model (Table 1) while the plant "
+            "adds what `quadsmc_gym/world/lab.py` documents for the paper's chamber and vehicle, "
+            "calibrated to the paper's observer readings only, never to Tables 2-4; effects "
+            "beyond it (flexible frame, propeller wear) stay unmodelled.")
+
+
 def _observer_remark(gain_set: str) -> str:
     """One report line: the flown SMC set's observer gains and what a slow axis means."""
     from quadsmc_gym.control import load_gains
@@ -333,7 +346,8 @@ def _report(settings: PaperSettings, summary: dict, md_tables: dict[str, str],
         "# quadsmc_gym: the paper's section 4 in simulation",
         "",
         f"Generated {_dt.datetime.now(_dt.timezone.utc).strftime('%Y-%m-%d %H:%M UTC')} by "
-        f"`{command or 'quadsmc paper'}`; git revision {_git_revision()}; backend "
+        f"`{command or 'quadsmc paper'}`; git revision {_git_revision()}; world "
+        f"`{settings.world_name}` (`quadsmc_gym/world/lab.py`); backend "
         f"{settings.backend}; gain set `{settings.gains}`; "
         f"{'quick' if settings.quick else 'full'} flights; seeds "
         f"{settings.seed_list()}; {flights}; {wall:.0f} s wall time on "
@@ -359,10 +373,7 @@ def _report(settings: PaperSettings, summary: dict, md_tables: dict[str, str],
     for k, p in rel.items():
         lines += [f"![{k}]({p})", ""]
     lines += ["## Where and why simulation and paper differ", "",
-              "- The simulated vehicle is the paper's own model (Table 1) with documented "
-              "assumptions (motor lag 30 ms, drag area calibrated to the paper's observer "
-              "reading, VIO/IMU noise levels); the real S500 has unmodelled effects (flexible "
-              "frame, battery sag, propeller wear, asymmetric mass).",
+              _world_remark(settings.world_name),
               "- The room turbulence and the fan jet are models calibrated to the paper's "
               "description and its observer readings, not measurements of the chamber.",
               "- Nominal hover is limited by the state estimate, not by the controller: both "

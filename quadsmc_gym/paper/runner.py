@@ -7,10 +7,11 @@ process_pool`: its workers die with the run); each writes its
 :class:`~quadsmc_gym.flightlog.FlightLog` atomically to ``<out>/logs/<name>.npz``.
 
 **Cache.** A re-run loads a finished log instead of flying it again only if the log's cache key
-(:func:`cache_key`: everything that changes the flight -- package version, backend, world,
-task and trajectory settings, scenario parameters, controller, mixer, the gain values, seed,
-extra env arguments) equals the key of the flight asked for; any other log under that name is
-flown again. An unreadable log (truncated, corrupted: :class:`~quadsmc_gym.flightlog.
+(:func:`cache_key`: everything that changes the flight -- package version, backend, the world
+with every parameter of it, task and trajectory settings, scenario parameters, controller,
+mixer, the gain values, seed, extra env arguments) equals the key of the flight asked for; any
+other log under that name is flown again (a log from before the world was recorded too: its key
+has no world). An unreadable log (truncated, corrupted: :class:`~quadsmc_gym.flightlog.
 CorruptLogError`) is flown again with a warning. :func:`fly_all` returns the logs with what it
 did (:class:`FlightLogs`: loaded, flown, re-flown and why), which the reports print.
 """
@@ -31,11 +32,21 @@ from typing import Any
 from quadsmc_gym._io import remove_stale_temp_files
 from quadsmc_gym._pool import process_pool
 from quadsmc_gym.control.factory import CONTROLLER_NAMES, make_controller
-from quadsmc_gym.flightlog import CorruptLogError, FlightLog
+from quadsmc_gym.flightlog import CorruptLogError, FlightLog, world_record
+from quadsmc_gym.world.lab import DEFAULT_WORLD, World, get_world
 from quadsmc_gym.world.scenarios import Scenario
 
-__all__ = ["CONTROLLER_NAMES", "TASK_IDS", "Flight", "FlightLogs", "PaperSettings", "cache_key",
-           "fly_all", "fly_one"]
+__all__ = [
+    "CONTROLLER_NAMES",
+    "TASK_IDS",
+    "Flight",
+    "FlightLogs",
+    "PaperSettings",
+    "cache_key",
+    "flight_world",
+    "fly_all",
+    "fly_one",
+]
 
 CACHE_FORMAT = 1
 """Version of :func:`cache_key`'s layout (a change re-flies every cached log)."""
@@ -61,6 +72,9 @@ class PaperSettings:
             ``"pso_paper"`` (default: the paper's protocol, both controllers PSO-tuned on the
             analytic model in the nominal step tests), ``"pso"`` (the package defaults, tuned
             with the wind and payload) or ``"baseline"`` (untuned).
+        world: the world every flight flies in (:mod:`quadsmc_gym.world.lab`): ``"lab"``
+            (``DEFAULT_WORLD``), ``"ideal"`` or a ``World``; a flight's ``env_kwargs["world"]``
+            overrides it.
     """
 
     quick: bool = False
@@ -69,12 +83,19 @@ class PaperSettings:
     base_seed: int = 0
     workers: int | None = None
     gains: str = "pso_paper"
+    world: str | World = DEFAULT_WORLD
 
     def __post_init__(self) -> None:
         from quadsmc_gym.control import GAIN_SETS
 
         if self.gains not in GAIN_SETS:
             raise ValueError(f"gains = {self.gains!r}; allowed: {', '.join(GAIN_SETS)}")
+        get_world(self.world)  # ValueError naming the allowed worlds
+
+    @property
+    def world_name(self) -> str:
+        """The name of :attr:`world`."""
+        return get_world(self.world).name
 
     def trajectory_kwargs(self, task: str, axis: str | None = None) -> dict[str, Any]:
         """Trajectory builder arguments of ``task`` under these settings."""
@@ -192,6 +213,11 @@ def _key_value(obj: Any) -> Any:
     raise ValueError(f"cannot make a cache key of {type(obj).__name__} {obj!r}")
 
 
+def flight_world(flight: Flight, settings: PaperSettings) -> World:
+    """The world ``flight`` flies in: its ``env_kwargs["world"]``, else the settings'."""
+    return get_world(flight.env_kwargs.get("world", settings.world))
+
+
 def cache_key(flight: Flight, settings: PaperSettings) -> dict[str, Any]:
     """Everything that changes the log of ``flight`` flown under ``settings``, as JSON data.
 
@@ -205,9 +231,8 @@ def cache_key(flight: Flight, settings: PaperSettings) -> dict[str, Any]:
         "cache_format": CACHE_FORMAT,
         "quadsmc_gym_version": __version__,
         "backend": settings.backend,
-        # The room the vehicle flies in. There is one today (the paper's chamber, part of the
-        # package version); a selectable world enters the key here.
-        "world": None,
+        # every parameter of the world (a changed lab parameter re-flies)
+        "world": world_record(flight_world(flight, settings)),
         "task": flight.task,
         "axis": flight.axis,
         "trajectory_kwargs": settings.trajectory_kwargs(flight.task),
@@ -265,7 +290,8 @@ def _fly(job: _Job) -> FlightLog:
     register_envs()  # (a spawned worker process has not imported the package face)
     flight, settings = job.flight, job.settings
     kw: dict[str, Any] = dict(scenario=flight.scenario, backend=settings.backend,
-                              trajectory_kwargs=settings.trajectory_kwargs(flight.task))
+                              trajectory_kwargs=settings.trajectory_kwargs(flight.task),
+                              world=settings.world)
     if flight.axis is not None:
         kw["axis"] = flight.axis
     kw.update(flight.env_kwargs)

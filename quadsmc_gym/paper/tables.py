@@ -46,7 +46,8 @@ def load_paper_results() -> dict[str, Any]:
 
 
 def metric_rows(logs: Iterable[FlightLog]) -> list[dict[str, Any]]:
-    """One tidy row per flight: trajectory, scenario, controller, seed and the table metrics."""
+    """One tidy row per flight: trajectory, scenario, controller, mixer, world (its name; None
+    for a log that did not record it), seed and the table metrics."""
     rows = []
     for log in logs:
         m = log.meta
@@ -54,7 +55,8 @@ def metric_rows(logs: Iterable[FlightLog]) -> list[dict[str, Any]]:
         met = log.metrics(window=window)
         rows.append({"flight": m.get("flight"), "trajectory": m["task"],
                      "scenario": m["scenario"], "controller": m["controller_name"],
-                     "mixer": m.get("mixer", "improved"), "seed": m["seed"], **met})
+                     "mixer": m.get("mixer", "improved"),
+                     "world": (log.world or {}).get("name"), "seed": m["seed"], **met})
     return rows
 
 

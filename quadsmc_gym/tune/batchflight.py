@@ -15,6 +15,11 @@ every vehicle of slot j the same per-vehicle seed, whatever its gain set: every 
 exactly the same disturbances, whatever P is and wherever it sits in the batch, so the cost is a
 function of the gains alone (tested: a set scores the same alone and in any slot of a batch, bit
 for bit, which also needs the plants' per-vehicle arithmetic to be independent of N).
+
+**World.** The tuning flights fly :data:`TUNING_WORLD` (``"ideal"``, the controllers' own
+model: the paper tuned on "a purely mathematical model", section 3.4) unless given another
+(``world="lab"``, :mod:`quadsmc_gym.world.lab`): the plant's physics, the scenario's air and the
+estimate's errors (:func:`~quadsmc_gym.world.lab.estimate_config`) all follow it.
 """
 
 from __future__ import annotations
@@ -33,11 +38,18 @@ from quadsmc_gym.plant.factory import BACKENDS, make_plant
 from quadsmc_gym.task import FlightTask
 from quadsmc_gym.trajectories import Trajectory
 from quadsmc_gym.vehicle import S500, VehicleParams
+from quadsmc_gym.world.lab import World, estimate_config, get_world
 from quadsmc_gym.world.scenarios import Scenario, get_scenario
+from quadsmc_gym.world.sensors import SensorModel
 
-__all__ = ["PLANTS", "BatchFlight", "fly_batch", "make_tuning_plant", "slot_seeds"]
+__all__ = ["PLANTS", "TUNING_WORLD", "BatchFlight", "fly_batch", "make_tuning_plant",
+           "make_tuning_sensors", "slot_seeds"]
 
 PLANTS = BACKENDS
+TUNING_WORLD = "ideal"
+"""The world of the tuning objectives, ``quadsmc tune`` and ``quadsmc sweep`` unless told
+otherwise (module docstring); the envs and the paper's runs fly
+:data:`~quadsmc_gym.world.lab.DEFAULT_WORLD`."""
 
 
 def slot_seeds(seed: int, slots: int, reps: int) -> tuple[list[int], list[int]]:
@@ -55,8 +67,9 @@ def slot_seeds(seed: int, slots: int, reps: int) -> tuple[list[int], list[int]]:
 
 
 def make_tuning_plant(plant: str, n: int, scenario: Scenario, vehicle: VehicleParams,
-                      physics_dt: float | None = None, drag: str = "paper") -> Any:
-    """The batched plant of the tuning objectives for n vehicles
+                      physics_dt: float | None = None, drag: str = "paper",
+                      world: str | World = TUNING_WORLD) -> Any:
+    """The batched plant of the tuning objectives for n vehicles in ``world``
     (:func:`quadsmc_gym.plant.factory.make_plant`, no ground effect: the step tests fly at 1 m).
 
     ``analytic``: the paper's K1 drag (``drag="paper"``, its "purely mathematical model") or
@@ -65,8 +78,17 @@ def make_tuning_plant(plant: str, n: int, scenario: Scenario, vehicle: VehiclePa
     """
     if plant == "analytic":
         return make_plant(plant, n, scenario, vehicle, physics_dt=physics_dt,
-                          ground_effect=False, drag=drag, payload_model="quasistatic")
-    return make_plant(plant, n, scenario, vehicle, physics_dt=physics_dt, ground_effect=False)
+                          ground_effect=False, drag=drag, payload_model="quasistatic",
+                          world=world)
+    return make_plant(plant, n, scenario, vehicle, physics_dt=physics_dt, ground_effect=False,
+                      world=world)
+
+
+def make_tuning_sensors(scenario: Scenario, vehicle: VehicleParams,
+                        world: str | World = TUNING_WORLD) -> SensorModel:
+    """A fresh sensor model of the tuning flights: the scenario's sensors with ``world``'s
+    estimate errors (:func:`~quadsmc_gym.world.lab.estimate_config`); reset it before use."""
+    return SensorModel(estimate_config(world, scenario.sensors, vehicle))
 
 
 @dataclass
@@ -114,7 +136,7 @@ def fly_batch(gains: SMCGains | PIDGains, trajectories: Sequence[Trajectory], *,
               seed: int = 0, duration: float | None = None,
               controller_kwargs: dict[str, Any] | None = None,
               physics_dt: float | None = None, start_hover: bool = True,
-              drag: str = "paper") -> BatchFlight:
+              drag: str = "paper", world: str | World = TUNING_WORLD) -> BatchFlight:
     """Fly P gain sets (a batched set; a single set is P = 1) in J slots.
 
     Args:
@@ -129,6 +151,8 @@ def fly_batch(gains: SMCGains | PIDGains, trajectories: Sequence[Trajectory], *,
         controller_kwargs: extra controller arguments (e.g. ``mixer="simple"``).
         physics_dt: the plant's substep, s (None: its default).
         drag: the analytic plant's drag model (:func:`make_tuning_plant`).
+        world: ``"ideal"`` (:data:`TUNING_WORLD`), ``"lab"`` or a
+            :class:`~quadsmc_gym.world.lab.World`: the plant and the estimate's errors.
         start_hover: start at the reference's first point with the motors at hover throttle
             (True: the step tests and airborne validation flights), else at rest on the floor.
 
@@ -140,6 +164,7 @@ def fly_batch(gains: SMCGains | PIDGains, trajectories: Sequence[Trajectory], *,
         (:func:`quadsmc_gym.closed_loop.fly`).
     """
     sc = get_scenario(scenario)
+    w = get_world(world)
     trajs = list(trajectories)
     j_slots = len(trajs)
     if j_slots == 0:
@@ -157,8 +182,8 @@ def fly_batch(gains: SMCGains | PIDGains, trajectories: Sequence[Trajectory], *,
     ctrl = make_controller(controller, gains.take(np.repeat(np.arange(p), j_slots)),
                            **(controller_kwargs or {}))
     ctrl.reset(n)
-    pl = make_tuning_plant(plant, n, sc, vehicle, physics_dt, drag)
-    sensors = sc.make_sensors()
+    pl = make_tuning_plant(plant, n, sc, vehicle, physics_dt, drag, w)
+    sensors = make_tuning_sensors(sc, vehicle, w)
     plant_seeds, sensor_seeds = slot_seeds(seed, j_slots, p)
     if start_hover:
         euler0 = np.zeros((n, 3))

@@ -59,7 +59,13 @@ class GainTuningEnv(gym.Env):
     | backend | ``"analytic"`` | ``analytic`` (eq. 1) or ``mujoco``, as in every env id |
     | scenario | ``"nominal"`` | a registered name or a ``Scenario`` |
     | objective | ``None`` | a prebuilt StepObjective (then no other argument is allowed) |
+    | world | ``"ideal"`` | ``ideal``, ``lab`` or a ``World`` (below) |
     | tests, pre_s, hold_s, seed, ... | | the other ``StepObjective`` fields |
+
+    Worlds (:mod:`quadsmc_gym.world.lab`): unlike the flight ids (default ``DEFAULT_WORLD``,
+    ``"lab"``: the paper's chamber and real vehicle), this id tunes in
+    :data:`~quadsmc_gym.tune.batchflight.TUNING_WORLD`, ``"ideal"`` (the controllers' own model,
+    as the paper tuned), unless told otherwise.
 
     An unknown argument, or ``plant`` (the objective's name for ``backend``), is refused with
     the allowed list.

@@ -44,10 +44,12 @@ from typing import Any
 import numpy as np
 
 from quadsmc_gym.control import PIDGains, SMCGains
+from quadsmc_gym.flightlog import world_record
 from quadsmc_gym.metrics import step_info
 from quadsmc_gym.trajectories import step_test
-from quadsmc_gym.tune.batchflight import PLANTS, BatchFlight, fly_batch
+from quadsmc_gym.tune.batchflight import PLANTS, TUNING_WORLD, BatchFlight, fly_batch
 from quadsmc_gym.vehicle import S500, VehicleParams
+from quadsmc_gym.world.lab import get_world
 from quadsmc_gym.world.scenarios import get_scenario
 
 __all__ = ["CONTROLLERS", "CRASH_COST", "PLANTS", "SUBSCORE_CAP", "TEST_AXES", "MixedObjective",
@@ -91,6 +93,9 @@ class StepObjective:
             scenario's wind pushes the vehicle).
         controller_kwargs: extra arguments of the controller (e.g. ``mixer="simple"``).
         vehicle: the vehicle (plant and controller model).
+        world: the world the step tests fly in: ``"ideal"`` (default,
+            :data:`~quadsmc_gym.tune.batchflight.TUNING_WORLD`: the controllers' model, as the
+            paper tuned), ``"lab"`` or a :class:`~quadsmc_gym.world.lab.World`.
 
     Attributes:
         evaluations: gain vectors evaluated through :meth:`__call__` / :meth:`fly` so far.
@@ -110,9 +115,11 @@ class StepObjective:
     drag: str = "paper"
     controller_kwargs: dict[str, Any] = field(default_factory=dict)
     vehicle: VehicleParams = S500
+    world: Any = TUNING_WORLD
 
     def __post_init__(self) -> None:
         self.gains_cls = gains_class(self.controller)
+        self.world_obj = get_world(self.world)
         if self.plant not in PLANTS:
             raise ValueError(f"unknown plant {self.plant!r}; allowed: {', '.join(PLANTS)}")
         self.tests = tuple(self.tests)
@@ -158,7 +165,8 @@ class StepObjective:
                 "hold_s": self.hold_s, "seed": int(self.seed), "itae_ref": self.itae_ref,
                 "settle_band": self.settle_band,
                 "n_noise": int(self.n_noise), "physics_dt": self.physics_dt, "drag": self.drag,
-                "controller_kwargs": dict(self.controller_kwargs)}
+                "controller_kwargs": dict(self.controller_kwargs),
+                "world": world_record(self.world_obj)}
 
     # ------------------------------------------------------------------ flying
     def fly(self, gains: SMCGains | PIDGains) -> dict[str, Any]:
@@ -173,7 +181,7 @@ class StepObjective:
         fl = fly_batch(gains, self.slots, controller=self.controller, plant=self.plant,
                        scenario=self.scenario_obj, vehicle=self.vehicle, seed=int(self.seed),
                        duration=self.duration, controller_kwargs=self.controller_kwargs,
-                       physics_dt=self.physics_dt, drag=self.drag)
+                       physics_dt=self.physics_dt, drag=self.drag, world=self.world_obj)
         self.evaluations += p
         return self._series(fl)
 

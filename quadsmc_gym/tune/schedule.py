@@ -40,8 +40,14 @@ from quadsmc_gym.contracts import Observation
 from quadsmc_gym.control import SMCController, SMCGains
 from quadsmc_gym.frames import wrap_angle
 from quadsmc_gym.trajectories import make_trajectory
-from quadsmc_gym.tune.batchflight import make_tuning_plant, slot_seeds
+from quadsmc_gym.tune.batchflight import (
+    TUNING_WORLD,
+    make_tuning_plant,
+    make_tuning_sensors,
+    slot_seeds,
+)
 from quadsmc_gym.vehicle import S500, VehicleParams
+from quadsmc_gym.world.lab import World, get_world
 from quadsmc_gym.world.scenarios import get_scenario
 
 __all__ = ["UNSCHEDULED", "GainSchedulingEnv", "ScheduledSMC", "base_gains", "scheduled_mask"]
@@ -104,6 +110,8 @@ class GainSchedulingEnv(gym.Env):
         action_cost: weight of |a - a_prev|^2 in the reward. crash_penalty: one-off penalty.
         drag: analytic plant drag, ``"airspeed"`` (default: the wind pushes the vehicle, as in
             MuJoCo) or ``"paper"`` (the paper's model, blind to the wind).
+        world: ``"ideal"`` (default, :data:`~quadsmc_gym.tune.batchflight.TUNING_WORLD`),
+            ``"lab"`` or a :class:`~quadsmc_gym.world.lab.World`: the plant and the estimate.
     """
 
     metadata: dict[str, Any] = {"render_modes": []}  # noqa: RUF012
@@ -112,13 +120,15 @@ class GainSchedulingEnv(gym.Env):
                  trajectory: str = "hover", trajectory_kwargs: dict[str, Any] | None = None,
                  gains: SMCGains | None = None, decision_ticks: int = 25, scale: float = 0.1,
                  action_cost: float = 0.01, crash_penalty: float = 50.0,
-                 drag: str = "airspeed", vehicle: VehicleParams = S500) -> None:
+                 drag: str = "airspeed", vehicle: VehicleParams = S500,
+                 world: str | World = TUNING_WORLD) -> None:
         super().__init__()
         if decision_ticks < 1:
             raise ValueError(f"decision_ticks = {decision_ticks!r} must be >= 1")
         if not 0.0 < scale <= 1.0:
             raise ValueError(f"scale = {scale!r} must be in (0, 1]")
         self.scenario = get_scenario(scenario)
+        self.world = get_world(world)
         self.backend = backend
         self.vehicle = vehicle
         kw = dict(trajectory_kwargs or ({"hold_s": 10.0} if trajectory == "hover" else {}))
@@ -142,12 +152,13 @@ class GainSchedulingEnv(gym.Env):
         self.action_space = spaces.Box(-1.0, 1.0, (self.m,), np.float32)
         n_obs = 3 + 3 + 2 + 1 + 3 + 3 + 3 + 3 + self.m
         self.observation_space = spaces.Box(-10.0, 10.0, (n_obs,), np.float32)
-        self.plant = make_tuning_plant(backend, 2, self.scenario, vehicle, drag=drag)
+        self.plant = make_tuning_plant(backend, 2, self.scenario, vehicle, drag=drag,
+                                       world=self.world)
         self._init_kwargs = dict(scenario=scenario, backend=backend, trajectory=trajectory,
                                  trajectory_kwargs=trajectory_kwargs, gains=gains,
                                  decision_ticks=decision_ticks, scale=scale,
                                  action_cost=action_cost, crash_penalty=crash_penalty,
-                                 drag=drag, vehicle=vehicle)
+                                 drag=drag, vehicle=vehicle, world=world)
 
     # two vehicles fly the same thing (row 1 is a copy): a lone vehicle's (1, 4) @ (4, 4)
     # products round differently from a batch's; the env then equals a batch of them
@@ -183,7 +194,7 @@ class GainSchedulingEnv(gym.Env):
         euler0[:, 2] = ref0.yaw
         self.state = self.plant.reset(seed=wind, pos=ref0.pos, euler=euler0,
                                       motors=np.full((2, 4), self.vehicle.hover_throttle))
-        self.sensors = self.scenario.make_sensors()
+        self.sensors = make_tuning_sensors(self.scenario, self.vehicle, self.world)
         self.sensors.reset(2, sens)
         self.k = 0
         self.a_prev = np.zeros(self.m)

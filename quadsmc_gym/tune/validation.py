@@ -22,9 +22,10 @@ import numpy as np
 from quadsmc_gym.control import PIDGains, SMCGains
 from quadsmc_gym.metrics import time_mask, tracking_rms
 from quadsmc_gym.trajectories import make_trajectory
-from quadsmc_gym.tune.batchflight import fly_batch
+from quadsmc_gym.tune.batchflight import TUNING_WORLD, fly_batch
 from quadsmc_gym.tune.objective import gains_class
 from quadsmc_gym.vehicle import S500, VehicleParams
+from quadsmc_gym.world.lab import get_world
 
 __all__ = ["CRASH_POS_CM", "TrackingValidation"]
 
@@ -43,6 +44,8 @@ class TrackingValidation:
             landing); trajectory_kwargs: extra builder arguments (e.g. ``loops=1``).
         phase: the phase the figures are computed over (default: the manoeuvre's own).
         seed: noise seed.
+        world: ``"ideal"`` (default, :data:`~quadsmc_gym.tune.batchflight.TUNING_WORLD`),
+            ``"lab"`` or a :class:`~quadsmc_gym.world.lab.World`.
     """
 
     controller: str = "smc"
@@ -54,9 +57,11 @@ class TrackingValidation:
     seed: int = 0
     vehicle: VehicleParams = S500
     controller_kwargs: dict[str, Any] = field(default_factory=dict)
+    world: Any = TUNING_WORLD
 
     def __post_init__(self) -> None:
         self.gains_cls = gains_class(self.controller)
+        self.world_obj = get_world(self.world)
         kw = {"takeoff": False, "landing": False, **self.trajectory_kwargs}
         self.traj = make_trajectory(self.trajectory, vehicle=self.vehicle, **kw)
         name = self.phase or self.trajectory
@@ -72,7 +77,7 @@ class TrackingValidation:
         """
         fl = fly_batch(gains, [self.traj], controller=self.controller, plant=self.plant,
                        scenario=self.scenario, vehicle=self.vehicle, seed=int(self.seed),
-                       controller_kwargs=self.controller_kwargs)
+                       controller_kwargs=self.controller_kwargs, world=self.world_obj)
         mask = time_mask(fl.t, *self.window)
         pos = np.where(np.isfinite(fl.pos[:, 0]), fl.pos[:, 0], 0.0)
         eul = np.where(np.isfinite(fl.euler[:, 0]), fl.euler[:, 0], 0.0)
