@@ -74,6 +74,7 @@ nav:
       - The three reports compared: paper/README.md
       - Tuning results: tuning/README.md
       - "RL on the motors (PPO)": rl/README.md
+      - "The lab world: calibration and validation": lab/README.md
   - API reference:
       - quadsmc_gym: reference/quadsmc_gym.md
       - envs: reference/envs.md

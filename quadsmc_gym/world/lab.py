@@ -25,23 +25,29 @@ defaults and ranges:
   beside the vehicle) and room turbulence scaled by the rotors' induced velocity.
 
 Calibration (only to the paper's observer readings and to physical sources, never to Tables 2-4;
-:func:`calibration_table` prints every reading beside the parameter it fixes):
+``experiments/lab_world.py`` flies every reading beside the parameter it fixes):
 
-==============================  ======================================  =====================
+==============================  ======================================  =======================
 observer reading (sec. 4.3)     mechanism                                fixes
-==============================  ======================================  =====================
+==============================  ======================================  =======================
 Z -3 N in nominal hover         real thrust exceeds the model's Tmax u   ``RealVehicle.
-(constant)                      at the commanded factor                  hover_offset_z``
-centred payload read ~1 N       same mismatch: the observer scales a     (prediction: 0.94 N)
-(true 1.29 N)                   thrust change by Tmax / (dT/du)
+(constant)                      at the commanded factor (the secant)     hover_offset_z``
+centred payload read ~1 N       the observer scales a thrust change by   ``RealVehicle.
+(true 1.29 N)                   4 Tmax / (dT/du): the real slope         curvature``,
+                                                                         ``dead_band``
 X +0.75 N, Y -0.2 N nominal     attitude bias of the estimate            ``EstimateErrors.
 (constant)                      (d = T_model sin(bias))                  hover_offset_xy``
-offset payload ~0.2 N m         same mismatch on the torque              (prediction)
+offset payload ~0.2 N m         the same slope on the torque             (prediction)
 (true 0.2278 N m)
 wind -0.5 N X, -0.2 N Y,        the jet's axis passes beside the         ``LabAir.jet_miss``
-~21 deg, surge then settle      vehicle (frame and hubs in its flank)     (and the 21 deg axis)
-positive yaw torque in wind     the east rotors sit deeper in the jet    (prediction)
-==============================  ======================================  =====================
+~21 deg, surge then settle      vehicle (frame and hubs in its flank)    (and the 21 deg axis)
+positive yaw torque in wind     the rotors on the jet's side feel more   (prediction: sign)
+                                rotor drag than the others
+==============================  ======================================  =======================
+
+The flown numbers (SMC with k_f = k_t = 5 /s, MuJoCo, three seeds) are in ``docs/lab/`` and
+``experiments/lab_world.py`` reproduces them. Where the lab world still misses the paper is
+stated there.
 """
 
 from __future__ import annotations
@@ -131,10 +137,16 @@ class RealVehicle:
         hover_offset_z: the observer's nominal-hover Z reading this vehicle reproduces, N (NED;
             paper: -3 N). It fixes :meth:`full_thrust`, the real thrust of one rotor at u = 1.
         curvature: residual curvature of the thrust in the motor factor after PX4's
-            linearisation (``THR_MDL_FAC``'s model ``(1 - k) x + k x^2``); default 0.1, range
-            0-0.5. With 0.1 the centred payload reads 0.94 N (paper: about 1 N).
+            linearisation (``THR_MDL_FAC``'s model ``(1 - k) x + k x^2``); range 0-0.5.
         dead_band: motor factor below which the ESC does not turn the motor (the idle offset;
-            ``x = (u - dead_band) / (1 - dead_band)``); default 0.03, range 0-0.1.
+            ``x = (u - dead_band) / (1 - dead_band)``); range 0-0.1.
+
+            Both are fixed by the centred-payload reading: the observer reads a thrust change
+            through the model's slope 4 Tmax, so it reads the payload's 1.29 N times 4 Tmax /
+            (dT/du) at hover. "About 1 N" needs the real slope close to the secant that the
+            -3 N fixes, i.e. a thrust nearly proportional to the command (PX4's linearisation
+            doing its job): curvature 0.05 and no dead band read 0.97 N; curvature 0.1 with a
+            3 % dead band would read 0.84 N.
         battery_start_v, battery_sag_v_per_min: 4S pack voltage at take-off and its fall under
             the hover load (5000 mAh at about 12 A: 0.12 V/min in the flat part of the
             discharge curve); the thrust at a fixed motor factor scales with ``(V / V0)^2``
@@ -147,8 +159,8 @@ class RealVehicle:
     """
 
     hover_offset_z: float = -3.0
-    curvature: float = 0.1
-    dead_band: float = 0.03
+    curvature: float = 0.05
+    dead_band: float = 0.0
     battery_start_v: float = 16.4
     battery_sag_v_per_min: float = 0.12
     motor_spread: tuple[float, float, float, float] = (1.02, 0.985, 1.01, 0.985)
@@ -226,16 +238,20 @@ class LabAir:
     Attributes:
         jet_miss: distance, m, by which the paper's fan jet axis passes beside the hover point
             (to the jet's left looking downstream: east of the vehicle for the paper's jet, which
-            blows south-south-west). Fixed by the wind reading (0.54 N at about 21 deg, section
-            4.3.1): the vehicle sits in the jet's flank, which also gives the positive yaw torque
-            the paper reports ("a misalignment of the center of the UAV and the center curve of the
-            wind", section 4.3.1). A fan you place yourself is left where you put it.
+            blows south-south-west), so that the vehicle sits in the jet's flank, as the paper
+            says ("a misalignment of the center of the UAV and the center curve of the wind",
+            section 4.3.1, with the positive yaw torque it reports). Meant to be fixed by the
+            wind reading (0.54 N at about 21 deg); in this model the rotors on the jet's side
+            then carry a yaw torque the SMC cannot hold: at 0.30-0.31 m it reads 1.1 N and
+            turns 35-40 deg off its heading, which the paper's vehicle did not. 0.33 m is the
+            smallest miss at which it keeps its heading; it then reads 0.32 N at 0-10 deg
+            (docs/lab). A fan you place yourself is left where you put it.
         turbulence_per_induced: room turbulence rms per axis over the rotors' hover induced
             velocity (5.1 m/s for the S500): the vehicle's own downwash, recirculating in the
             closed box, is the room's turbulence. Assumption 0.10 (0.51 m/s), range 0.05-0.2.
     """
 
-    jet_miss: float = 0.32
+    jet_miss: float = 0.33
     turbulence_per_induced: float = 0.10
 
     def __post_init__(self) -> None:
