@@ -8,8 +8,11 @@ median of ``repeats`` timed runs in microseconds per tick, for ``world="ideal"``
 ``world="lab"`` measured in turn in the same process, and their ratio (the issue's bound: lab at
 most 1.25x ideal). Cases:
 
-* ``mujoco_plant``: ``make_plant("mujoco", 1, "wind", ...)`` stepped at the hover command;
-* ``analytic_plant_1024``: ``make_plant("analytic", 1024, "wind", ...)``, per vehicle-tick;
+* ``mujoco_plant``: ``make_plant("mujoco", 1, "wind", ...)`` stepped open loop from the hover
+  point at each world's hover command (the lab vehicle's is 0.78 of the model's), 250 ticks
+  (1 s, before the open-loop vehicle strays far) per timed run;
+* ``analytic_plant_1024``: ``make_plant("analytic", 1024, "wind", ...)``, the same, per
+  vehicle-tick;
 * ``rollout``: ``quadsmc_gym.rollout`` of the SMC in ``gym.make("quadsmc_gym/S500Hover-v0",
   scenario="wind", world=...)``, per tick, FlightLog recorded.
 """
@@ -30,13 +33,16 @@ from quadsmc_gym.control.smc import SMCController
 from quadsmc_gym.flightlog import rollout
 from quadsmc_gym.plant.factory import make_plant
 from quadsmc_gym.vehicle import S500
+from quadsmc_gym.world.lab import get_world
 
 WORLDS = ("ideal", "lab")
 
 
 def _plant_runner(backend: str, n: int, world: str, ticks: int) -> Any:
     plant = make_plant(backend, n, "wind", S500, ground_effect=True, world=world)
-    u = np.full((n, 4), S500.hover_throttle * 0.78)  # about the lab vehicle's hover command
+    real = get_world(world).vehicle
+    hover = S500.hover_throttle if real is None else real.hover_command(S500)
+    u = np.full((n, 4), hover)
 
     def run() -> float:
         plant.reset(seed=0, pos=np.tile([0.0, 0.0, -1.0], (n, 1)), motors=u)
@@ -81,14 +87,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="tiny smoke run for CI")
     ap.add_argument("--out", help="also write the JSON here")
     a = ap.parse_args(argv)
-    ticks, big, repeats = (50, 5, 2) if a.quick else (2000, 100, 7)
+    ticks, big, flight, repeats = (50, 5, 50, 2) if a.quick else (250, 100, 2000, 9)
     doc = {"benchmark": "lab_world", "quick": a.quick, "machine": machine(),
            "package": package_info(),
            "cases": {
                "mujoco_plant": _case(lambda w: _plant_runner("mujoco", 1, w, ticks), repeats),
                "analytic_plant_1024": _case(
                    lambda w: _plant_runner("analytic", 1024, w, big), repeats),
-               "rollout": _case(lambda w: _rollout_runner(w, ticks), repeats),
+               "rollout": _case(lambda w: _rollout_runner(w, flight), repeats),
            }}
     text = json.dumps(doc, indent=2)
     print(text)

@@ -85,7 +85,7 @@ def readings(means: dict[str, dict[str, dict[str, np.ndarray]]]) -> list[dict[st
         ("nominal hover, Z force (N)", -3.0, nom("force", 2),
          "RealVehicle.hover_offset_z (real full thrust)"),
         ("centred payload, Z force - nominal (N; true 1.29)", 1.0, diff("weight_cm", "force", 2),
-         "prediction (thrust curve: RealVehicle.curvature)"),
+         "RealVehicle.curvature, dead_band (the real slope)"),
         ("offset payload, roll torque - nominal (N m; true 0.228)", 0.2,
          diff("weight_offset", "torque", 0), "prediction"),
         ("offset payload, pitch torque - nominal (N m; true 0.228)", 0.2,

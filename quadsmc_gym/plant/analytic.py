@@ -106,7 +106,7 @@ from quadsmc_gym.world.aero import (
 from quadsmc_gym.world.chamber import CHAMBER
 from quadsmc_gym.world.lab import World, get_world
 from quadsmc_gym.world.payload import Payload, payload_from_name
-from quadsmc_gym.world.rotors import LOAD_WIDTH, fan_records, hub_winds, rotor_loads, rotor_params
+from quadsmc_gym.world.rotors import LOAD_WIDTH, fan_records, rotor_params, rotor_thrust, rotor_tick
 from quadsmc_gym.world.wind import NoWind, WindField, check_ids, reset_field
 
 __all__ = ["ANALYTIC_CONFIG", "ANALYTIC_PARAMS", "ANALYTIC_STATE", "DRAG_MODELS",
@@ -229,8 +229,8 @@ def _rot_from_x(x: np.ndarray, rot: np.ndarray) -> None:
 
 @inline
 def _substep_loads(x: np.ndarray, p: np.ndarray, i: int, u: np.ndarray, ground: bool,
-                   quasi: bool, lab: bool, rp: np.ndarray, t: float, wx: float, wy: float,
-                   wz: float, hub: np.ndarray, rot: np.ndarray, lo: np.ndarray) -> tuple:
+                   quasi: bool, lab: bool, rp: np.ndarray, t: float, lo: np.ndarray,
+                   ratio: np.ndarray) -> tuple:
     """Forces and torques held over one substep with motor factors u[i] (4,): returns
     ``(hgt, tom, ac0, ac1, ac2, al0, al1, al2, q1x, q1y, q1z, q2x, q2y, q2z)``: the rotor-hub
     height (m; NaN-checked by the caller), -T/m (m/s^2, along body z), the constant
@@ -238,9 +238,9 @@ def _substep_loads(x: np.ndarray, p: np.ndarray, i: int, u: np.ndarray, ground: 
     acceleration (motors, external torque; FRD rad/s^2) and the quasi-static payload's torque
     factors ``a_cyc W / J`` (the torque is ``W a x (R^T e_z)``); then, in the lab world only
     (``lab``; else zeros), the H-forces' body acceleration (hx, hy; FRD m/s^2) and the airframe
-    drag's acceleration (dx, dy, dz; NED m/s^2), held over the substep like the rest. The lab
-    loads (:func:`~quadsmc_gym.world.rotors.rotor_loads`) read ``rp``, the episode time ``t``
-    (s), the CM wind (wx, wy, wz), the hub winds ``hub`` (4, 3) and scratch ``rot``, ``lo``."""
+    drag's acceleration (dx, dy, dz; NED m/s^2). The lab world's thrusts are ``T_static(u_j,
+    t) ratio_j ge`` (``rp``, the episode time ``t``, s) with the tick's ``ratio`` and the rest
+    of its loads ``lo`` (:func:`~quadsmc_gym.world.rotors.rotor_tick`, held over the tick)."""
     r = p[i]
     u0, u1, u2, u3 = u[0], u[1], u[2], u[3]
     hgt = 1.0
@@ -252,10 +252,10 @@ def _substep_loads(x: np.ndarray, p: np.ndarray, i: int, u: np.ndarray, ground: 
     hx = hy = dx = dy = dz = 0.0
     w = r.wrench
     if lab:  # per-rotor thrusts T_j in the allocation in place of Tmax u_j, plus the rest
-        _rot_from_x(x, rot)
-        rotor_loads(rp, i, u, t, rot, x[3], x[4], x[5], x[15], x[16], x[17], wx, wy, wz, hub,
-                    ge, lo)
-        t0, t1, t2, t3 = lo[0], lo[1], lo[2], lo[3]
+        t0 = rotor_thrust(rp, i, 0, u0, t) * ratio[i, 0] * ge
+        t1 = rotor_thrust(rp, i, 1, u1, t) * ratio[i, 1] * ge
+        t2 = rotor_thrust(rp, i, 2, u2, t) * ratio[i, 2] * ge
+        t3 = rotor_thrust(rp, i, 3, u3, t) * ratio[i, 3] * ge
         tm = w[0, 0]  # the allocation's rows are Tmax times the thrust's lever and spin
         thrust = ((t0 + t1) + t2) + t3
         mx = (((w[1, 0] * t0 + w[1, 1] * t1) + w[1, 2] * t2) + w[1, 3] * t3) / tm + lo[7]
@@ -476,14 +476,16 @@ def analytic_derivatives(s: np.ndarray, p: np.ndarray, cfg: np.ndarray, rp: np.n
     rot = np.empty((3, 3))
     hub = np.empty((4, 3))
     loads_buf = np.empty(LOAD_WIDTH)
+    ratio = np.empty((s.shape[0], 4))
     for i in range(s.shape[0]):
         _load(s, i, x, nx)
         wx, wy, wz = wind[i, 0], wind[i, 1], wind[i, 2]
         if lab:
             _rot_from_x(x, rot)
-            hub_winds(fans, t[i], x[0:3], rot, rp, i, wx, wy, wz, hub)
+            rotor_tick(rp, fans, i, t[i], x[0:3], rot, x[3], x[4], x[5], x[15], x[16], x[17],
+                       wx, wy, wz, u[i], 1.0, hub, loads_buf, ratio)
         loads = _substep_loads(x, p, i, u[i], c.ground_effect, mode == PAYLOAD_QUASISTATIC,
-                               lab, rp, t[i], wx, wy, wz, hub, rot, loads_buf)
+                               lab, rp, t[i], loads_buf, ratio)
         if not math.isfinite(loads[0]):
             return i
         _rhs(x, k, p, i, loads, wx, wy, wz, c.paper_drag, mode, lab)
@@ -495,7 +497,7 @@ def analytic_derivatives(s: np.ndarray, p: np.ndarray, cfg: np.ndarray, rp: np.n
 
 @njit
 def analytic_tick(s: np.ndarray, p: np.ndarray, mot: np.ndarray, cfg: np.ndarray,
-                  rp: np.ndarray, fans: np.ndarray,
+                  rp: np.ndarray, fans: np.ndarray, ratio: np.ndarray,
                   cmd: np.ndarray, wind: np.ndarray, ep_tick: np.ndarray, pos: np.ndarray,
                   vel: np.ndarray, euler: np.ndarray, rates: np.ndarray, ppos: np.ndarray,
                   pvel: np.ndarray, motors: np.ndarray) -> int:
@@ -505,9 +507,9 @@ def analytic_tick(s: np.ndarray, p: np.ndarray, mot: np.ndarray, cfg: np.ndarray
         s, p, mot: (N,) :data:`ANALYTIC_STATE`, :data:`ANALYTIC_PARAMS` and motor records
             (``s`` and ``mot`` updated in place).
         cfg: (1,) :data:`ANALYTIC_CONFIG`.
-        rp, fans: (N,) :data:`~quadsmc_gym.world.rotors.ROTOR_PARAMS` and (K,) fan records
-            (the lab world's rotors and the jets whose gradient the hubs feel; unread in the
-            ideal world).
+        rp, fans, ratio: (N,) :data:`~quadsmc_gym.world.rotors.ROTOR_PARAMS`, (K,) fan records
+            and an (N, 4) scratch (the lab world's rotors, the jets whose gradient the hubs feel
+            and the tick's thrust ratios; unread in the ideal world).
         cmd: (N, 4) motor commands in [0, 1]; wind: (N, 3) wind at the CMs, NED m/s.
         ep_tick: (N,) int64 episode tick counters (incremented).
         pos, vel, euler, rates, ppos, pvel: (N, 3) State arrays, filled; motors (N, 4).
@@ -545,14 +547,15 @@ def analytic_tick(s: np.ndarray, p: np.ndarray, mot: np.ndarray, cfg: np.ndarray
         wx, wy, wz = wind[i, 0], wind[i, 1], wind[i, 2]
         _load(s, i, x, nx)
         t_tick = ep_tick[i] * dt
-        if lab:
+        if lab:  # the lab loads of the tick, from its start (as the MuJoCo plant holds them)
             _rot_from_x(x, rot)
-            hub_winds(fans, t_tick, x[0:3], rot, rp, i, wx, wy, wz, hub)
+            rotor_tick(rp, fans, i, t_tick, x[0:3], rot, x[3], x[4], x[5], x[15], x[16], x[17],
+                       wx, wy, wz, mot[i].u, 1.0, hub, loads_buf, ratio)
         for sub in range(nsub):
             t_sub = t_tick + sub * h
             motor_substep(mot, i, cmd, pwm_latch_new(t_tick, t_sub, period))
-            loads = _substep_loads(x, p, i, mot[i].u, ground, quasi, lab, rp, t_sub, wx, wy, wz,
-                                   hub, rot, loads_buf)
+            loads = _substep_loads(x, p, i, mot[i].u, ground, quasi, lab, rp, t_sub, loads_buf,
+                                   ratio)
             if not math.isfinite(loads[0]):
                 pos[0, 0] = loads[0]
                 return i
@@ -710,6 +713,7 @@ class AnalyticPlant(KernelTicks):
         cfg["lab"] = self.world.rotors is not None
         self._cfg = cfg
         self._fans = fan_records(wind)
+        self._lab_ratio = np.ones((self.n, 4))
         self._apply_vehicles()
         self.reset()
 
@@ -979,7 +983,8 @@ class AnalyticPlant(KernelTicks):
                 self._update_wind()
             out = self._new_outputs()
             bad = analytic_tick(self._st, self._par, self.motors.rec, self._cfg, self._rp,
-                                self._fans, cmd, self._wind, self._ep_tick, *out)
+                                self._fans, self._lab_ratio, cmd, self._wind, self._ep_tick,
+                                *out)
             if bad >= 0:
                 self._stale = True  # the rows before `bad` advanced: the last State is old
                 raise ValueError(f"rotor height contains a non-finite value: {out[0][0, 0]!r}")
@@ -998,7 +1003,7 @@ class AnalyticPlant(KernelTicks):
         if wind is None:
             return None
         begin = Kernel(analytic_tick, (self._st, self._par, self.motors.rec, self._cfg, self._rp,
-                                       self._fans))
+                                       self._fans, self._lab_ratio))
         return PlantKernels("analytic", begin, None, None, wind, self._ep_tick, self.dt,
                             self._mode != PAYLOAD_NONE, self._finish_kernel_ticks)
 

@@ -108,10 +108,9 @@ from quadsmc_gym.world.payload import Payload, payload_from_name
 from quadsmc_gym.world.rotors import (
     LOAD_WIDTH,
     fan_records,
-    hub_winds,
-    rotor_loads,
     rotor_params,
     rotor_thrust,
+    rotor_tick,
 )
 from quadsmc_gym.world.wind import NoWind, WindField, check_ids, reset_field
 
@@ -224,14 +223,9 @@ def _lab_loads(i: int, wind: np.ndarray, vel: np.ndarray, euler: np.ndarray, rat
         if not math.isfinite(h):
             return True
         ge = ground_effect_gain(h, ROTOR_RADIUS, _GE_INV_MAX)
-    t = float(ep_tick[i]) * c.dt
-    u = mot[i].u
-    hub_winds(fans, t, pos[i], rot, rp, i, w0, w1, w2, hub)
-    rotor_loads(rp, i, u, t, rot, vel[i, 0], vel[i, 1], vel[i, 2], rates[i, 0], rates[i, 1],
-                rates[i, 2], w0, w1, w2, hub, ge, lo)
-    for j in range(4):
-        ts = rotor_thrust(rp, i, j, u[j], t)
-        ratio[i, j] = lo[j] / ts if ts > 1e-9 else ge
+    rotor_tick(rp, fans, i, float(ep_tick[i]) * c.dt, pos[i], rot, vel[i, 0], vel[i, 1],
+               vel[i, 2], rates[i, 0], rates[i, 1], rates[i, 2], w0, w1, w2, mot[i].u, ge, hub,
+               lo, ratio)
     hx, hy = lo[4], lo[5]
     f0 = ((lo[10] + rot[0, 0] * hx) + rot[0, 1] * hy) + r.ext_force[0]
     f1 = ((lo[11] + rot[1, 0] * hx) + rot[1, 1] * hy) + r.ext_force[1]

@@ -61,8 +61,8 @@ from quadsmc_gym.world.lab import World
 from quadsmc_gym.world.wind import SumField, WindField
 
 __all__ = ["LOAD_WIDTH", "NEWTON_STEPS", "ROTOR_PARAMS", "fan_records", "hub_winds",
-           "loads_at", "rotor_loads", "rotor_params", "rotor_thrust", "thrust_ratio",
-           "thrust_ratios"]
+           "loads_at", "rotor_loads", "rotor_params", "rotor_thrust", "rotor_tick",
+           "thrust_ratio", "thrust_ratios"]
 
 _F8 = np.float64
 ROTOR_PARAMS = np.dtype([
@@ -89,8 +89,9 @@ ROTOR_PARAMS = np.dtype([
 LOAD_WIDTH = 13
 """Length of :func:`rotor_loads`' output: thrusts (4), the rest of the body force (3) and
 moment (3) about the CM, the airframe drag in the world (3)."""
-NEWTON_STEPS = 6
-"""Newton iterations of :func:`thrust_ratio` (converged to 1e-12 from the axial start)."""
+NEWTON_STEPS = 4
+"""Newton iterations of :func:`thrust_ratio`: from the axial start, within 1e-12 of the root
+over climb -1 to 2 v_h and in-plane speed 0 to 3 v_h (5 reach machine precision)."""
 
 
 def rotor_params(world: World, vehicles: list[VehicleParams]) -> np.ndarray:
@@ -290,6 +291,23 @@ def rotor_loads(rp: np.ndarray, i: int, u: np.ndarray, t: float, rot: np.ndarray
     # -cm x (0, 0, -T_sum) = (cm_y T_sum, -cm_x T_sum, 0)
     out[7] += rec.cm[1] * tsum
     out[8] -= rec.cm[0] * tsum
+
+
+@inline
+def rotor_tick(rp: np.ndarray, fans: np.ndarray, i: int, t: float, pos: np.ndarray,
+               rot: np.ndarray, v0: float, v1: float, v2: float, p: float, q: float, r: float,
+               w0: float, w1: float, w2: float, u: np.ndarray, ge: float, hub: np.ndarray,
+               lo: np.ndarray, ratio: np.ndarray) -> None:
+    """The lab loads both plants hold over one control tick, from its start: the hub winds
+    (:func:`hub_winds`), :func:`rotor_loads` into ``lo`` and each rotor's thrust over its
+    static thrust, ``ratio[i, j] = T_j / T_static(u_j)`` (inflow and ``ge``; ``ge`` where the
+    motor is off). A plant then applies ``T_static(u_jk) ratio_j`` at every substep k (the
+    motor factors move within the tick, the inflow is held) and ``lo[4:13]`` throughout."""
+    hub_winds(fans, t, pos, rot, rp, i, w0, w1, w2, hub)
+    rotor_loads(rp, i, u, t, rot, v0, v1, v2, p, q, r, w0, w1, w2, hub, ge, lo)
+    for j in range(4):
+        ts = rotor_thrust(rp, i, j, u[j], t)
+        ratio[i, j] = lo[j] / ts if ts > 1e-9 else ge
 
 
 @njit
