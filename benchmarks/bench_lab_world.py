@@ -13,7 +13,7 @@ most 1.25x ideal). Cases:
   (1 s, before the open-loop vehicle strays far) per timed run;
 * ``analytic_plant_1024``: ``make_plant("analytic", 1024, "wind", ...)``, the same, per
   vehicle-tick;
-* ``rollout``: ``quadsmc_gym.rollout`` of the SMC in ``gym.make("quadsmc_gym/S500Hover-v0",
+* ``rollout``: ``quadsmc_gym.rollout`` of the SMC in ``gym.make("quadsmc_gym/S500Hover-v1",
   scenario="wind", world=...)``, per tick, FlightLog recorded.
 """
 
@@ -55,7 +55,7 @@ def _plant_runner(backend: str, n: int, world: str, ticks: int) -> Any:
 
 
 def _rollout_runner(world: str, ticks: int) -> Any:
-    env = gym.make("quadsmc_gym/S500Hover-v0", scenario="wind", world=world)
+    env = gym.make("quadsmc_gym/S500Hover-v1", scenario="wind", world=world)
     ctrl = SMCController()
 
     def run() -> float:

@@ -62,7 +62,7 @@ from _common import machine, package_info  # benchmarks/_common.py
 import quadsmc_gym
 from quadsmc_gym.control import PIDController, SMCController
 
-ENV_IDS = {"hover": "quadsmc_gym/S500Hover-v0", "figure8": "quadsmc_gym/S500Figure8-v0"}
+ENV_IDS = {"hover": "quadsmc_gym/S500Hover-v1", "figure8": "quadsmc_gym/S500Figure8-v1"}
 SCENARIO = "wind_weight"
 CONTROLLERS: dict[str, Callable[[], Any]] = {"smc": SMCController, "pid": PIDController}
 _INPUTS = (mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_QFRC_APPLIED

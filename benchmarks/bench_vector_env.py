@@ -1,6 +1,6 @@
 """Benchmark of the native vector env: steps/s for num_envs = 1, 64, 1024 on both backends.
 
-Each configuration builds ``gym.make_vec("quadsmc_gym/S500Hover-v0", num_envs=N,
+Each configuration builds ``gym.make_vec("quadsmc_gym/S500Hover-v1", num_envs=N,
 vectorization_mode="vector_entry_point", backend=...)`` in the default scenario (``nominal``:
 room turbulence, VIO/IMU sensor noise), resets it with a seed, and steps it for a time budget
 with (a) a fixed motor command (the hover throttle on every motor) and (b) random actions drawn
@@ -41,7 +41,7 @@ from _common import machine, package_info  # benchmarks/_common.py
 import quadsmc_gym  # noqa: F401  (registers the ids)
 from quadsmc_gym.vehicle import S500
 
-ENV_ID = "quadsmc_gym/S500Hover-v0"
+ENV_ID = "quadsmc_gym/S500Hover-v1"
 
 
 def _actions(kind: str, n: int, count: int, rng: np.random.Generator) -> np.ndarray:

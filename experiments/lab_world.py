@@ -51,7 +51,7 @@ def _smc() -> SMCController:
 
 
 def fly(scenario: str, world: str, seed: int, max_steps: int | None) -> FlightLog:
-    env = gym.make("quadsmc_gym/S500Hover-v0", scenario=scenario, world=world)
+    env = gym.make("quadsmc_gym/S500Hover-v1", scenario=scenario, world=world)
     return rollout(env, _smc(), seed=seed, max_steps=max_steps)
 
 

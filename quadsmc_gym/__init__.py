@@ -4,8 +4,8 @@ MuJoCo and analytic plants of the S500, the paper's controllers, Gymnasium envir
 tuning and the paper's experiments. Conventions: world NED, body FRD, ZYX Euler angles, PX4
 quad-x motor order (see :mod:`quadsmc_gym.vehicle` and :mod:`quadsmc_gym.frames`).
 
-``import quadsmc_gym`` registers the Gymnasium ids ``quadsmc_gym/S500Hover-v0``,
-``S500Rectangle-v0``, ``S500Figure8-v0``, ``S500Step-v0`` and ``S500GainTuning-v0``.
+``import quadsmc_gym`` registers the Gymnasium ids ``quadsmc_gym/S500Hover-v1``,
+``S500Rectangle-v1``, ``S500Figure8-v1``, ``S500Step-v1`` and ``S500GainTuning-v0``.
 """
 
 import os as _os

@@ -128,8 +128,8 @@ def _cmd_render(args: argparse.Namespace) -> int:
 
     if args.task not in TRAJECTORY_NAMES:
         return _error(f"--task {args.task!r}; allowed: {', '.join(TRAJECTORY_NAMES)}")
-    env_id = {"hover": "S500Hover-v0", "rectangle": "S500Rectangle-v0",
-              "figure8": "S500Figure8-v0", "step": "S500Step-v0"}[args.task]
+    env_id = {"hover": "S500Hover-v1", "rectangle": "S500Rectangle-v1",
+              "figure8": "S500Figure8-v1", "step": "S500Step-v1"}[args.task]
     from quadsmc_gym.control.factory import make_controller
 
     try:

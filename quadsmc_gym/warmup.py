@@ -60,7 +60,7 @@ def warmup_steps(backends: tuple[str, ...] = _BACKENDS) -> list[tuple[str, Calla
     from quadsmc_gym.tune.batchflight import fly_batch
 
     def fly(backend: str, scenario: str, controller: type) -> None:
-        env = gym.make("quadsmc_gym/S500Hover-v0", backend=backend, scenario=scenario)
+        env = gym.make("quadsmc_gym/S500Hover-v1", backend=backend, scenario=scenario)
         rollout(env, controller(), seed=0, max_steps=3)
         ctrl = controller()
         env.reset(seed=0)
@@ -68,7 +68,7 @@ def warmup_steps(backends: tuple[str, ...] = _BACKENDS) -> list[tuple[str, Calla
         for _ in range(2):
             env.step(ctrl.act(env.unwrapped.controller_observation))
         env.close()
-        vec = gym.make_vec("quadsmc_gym/S500Hover-v0", num_envs=2, backend=backend,
+        vec = gym.make_vec("quadsmc_gym/S500Hover-v1", num_envs=2, backend=backend,
                            scenario=scenario, vectorization_mode="vector_entry_point")
         vec.reset(seed=0)
         vec.step(np.full((2, 4), 0.5))

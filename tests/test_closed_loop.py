@@ -34,7 +34,7 @@ class _Constant:
 @pytest.mark.parametrize("backend", ["mujoco", "analytic"])
 @pytest.mark.parametrize("controller", [SMCController, PIDController])
 def test_rollout_is_stepping_the_env_bit_for_bit(backend, controller):
-    env = gym.make("quadsmc_gym/S500Hover-v0", scenario="wind_weight", backend=backend)
+    env = gym.make("quadsmc_gym/S500Hover-v1", scenario="wind_weight", backend=backend)
     log = quadsmc_gym.rollout(env, controller(), seed=4, max_steps=300)
     ctrl = controller()
     _, info = env.reset(seed=4)
@@ -57,7 +57,7 @@ def test_a_flip_ends_the_rollout_where_the_env_terminates():
     """Full thrust on the left motors only rolls the vehicle right past 60 deg: the rollout ends
     on the tick the env terminates, with the env's reason and crash reward."""
     flip = np.array([0.0, 1.0, 1.0, 0.0])   # motors 2, 3 (left): +roll (eq. 3)
-    env = gym.make("quadsmc_gym/S500Hover-v0", backend="analytic",
+    env = gym.make("quadsmc_gym/S500Hover-v1", backend="analytic",
                    trajectory_kwargs={"takeoff": False})
     log = quadsmc_gym.rollout(env, _Constant(flip), seed=0)
     env.reset(seed=0)
@@ -107,13 +107,13 @@ def test_stop_all_holds_the_last_rows_and_stop_any_cuts_the_series():
 def test_same_seed_same_log_in_a_fresh_process():
     code = ("import gymnasium as gym, hashlib, numpy as np, quadsmc_gym\n"
             "from quadsmc_gym.control import SMCController\n"
-            "env = gym.make('quadsmc_gym/S500Figure8-v0', scenario='wind_weight')\n"
+            "env = gym.make('quadsmc_gym/S500Figure8-v1', scenario='wind_weight')\n"
             "log = quadsmc_gym.rollout(env, SMCController(), seed=11, max_steps=400)\n"
             "a = np.concatenate([log.pos.ravel(), log.motors.ravel(), log.est_pos.ravel()])\n"
             "print(hashlib.sha256(a.tobytes()).hexdigest())\n")
     runs = [subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                            check=True).stdout.strip() for _ in range(2)]
-    env = gym.make("quadsmc_gym/S500Figure8-v0", scenario="wind_weight")
+    env = gym.make("quadsmc_gym/S500Figure8-v1", scenario="wind_weight")
     log = quadsmc_gym.rollout(env, SMCController(), seed=11, max_steps=400)
     import hashlib
 
@@ -145,7 +145,7 @@ def test_the_debugging_path_runs_the_same_code_to_the_same_numbers():
             "parts = []\n"
             "for be in ('analytic', 'mujoco'):\n"
             "    for C in (SMCController, PIDController):\n"
-            "        env = gym.make('quadsmc_gym/S500Hover-v0', scenario='wind_weight',\n"
+            "        env = gym.make('quadsmc_gym/S500Hover-v1', scenario='wind_weight',\n"
             "                       backend=be)\n"
             "        log = quadsmc_gym.rollout(env, C(), seed=0, max_steps=40)\n"
             "        parts += [log.pos.ravel(), log.motors.ravel(), log.est_pos.ravel()]\n"
@@ -170,7 +170,7 @@ def test_a_second_process_loads_the_composed_programs_from_the_cache():
     code = ("import gymnasium as gym, quadsmc_gym\n"
             "from quadsmc_gym.closed_loop import _PROGRAMS\n"
             "from quadsmc_gym.control import SMCController\n"
-            "env = gym.make('quadsmc_gym/S500Hover-v0', scenario='wind_weight')\n"
+            "env = gym.make('quadsmc_gym/S500Hover-v1', scenario='wind_weight')\n"
             "quadsmc_gym.rollout(env, SMCController(), seed=0, max_steps=5)\n"
             "c = SMCController(); env.reset(seed=0); c.reset(1)\n"
             "env.step(c.act(env.unwrapped.controller_observation))\n"

@@ -48,7 +48,7 @@ def test_every_id_spells_the_plant_backend_and_refuses_the_rest():
     tune = gym.make("quadsmc_gym/S500GainTuning-v0", backend="mujoco", hold_s=1.0,
                     tests=("x",))
     assert tune.unwrapped.objective.plant == "mujoco"
-    for env_id in ("quadsmc_gym/S500GainTuning-v0", "quadsmc_gym/S500Hover-v0"):
+    for env_id in ("quadsmc_gym/S500GainTuning-v0", "quadsmc_gym/S500Hover-v1"):
         with pytest.raises(ValueError, match=r"unknown argument.*'plant'.*allowed: .*backend"):
             gym.make(env_id, plant="mujoco")
         with pytest.raises(ValueError, match=r"unknown argument.*'bogus'"):
@@ -57,7 +57,7 @@ def test_every_id_spells_the_plant_backend_and_refuses_the_rest():
 
 def test_sb3_check_env_on_flat_wrapper():
     sb3_checker = pytest.importorskip("stable_baselines3.common.env_checker")
-    env = SymmetricAction(FlatObservation(gym.make("quadsmc_gym/S500Hover-v0",
+    env = SymmetricAction(FlatObservation(gym.make("quadsmc_gym/S500Hover-v1",
                                                    backend="analytic")))
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -67,7 +67,7 @@ def test_sb3_check_env_on_flat_wrapper():
 
 def test_make_from_a_fresh_process():
     code = ("import quadsmc_gym, gymnasium as gym; "
-            "e = gym.make('quadsmc_gym/S500Hover-v0', scenario='wind'); o, _ = e.reset(seed=0); "
+            "e = gym.make('quadsmc_gym/S500Hover-v1', scenario='wind'); o, _ = e.reset(seed=0); "
             "print(sorted(o))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout
@@ -76,17 +76,17 @@ def test_make_from_a_fresh_process():
 
 def test_unknown_scenario_and_kwarg_list_the_valid_ones():
     with pytest.raises(ValueError, match="known: nominal, weight_cm, weight_offset, wind"):
-        gym.make("quadsmc_gym/S500Hover-v0", scenario="storm")
+        gym.make("quadsmc_gym/S500Hover-v1", scenario="storm")
     with pytest.raises(ValueError, match="allowed: task, scenario, backend"):
-        gym.make("quadsmc_gym/S500Hover-v0", windy=True)
+        gym.make("quadsmc_gym/S500Hover-v1", windy=True)
     with pytest.raises(ValueError, match="allowed: mujoco, analytic"):
-        gym.make("quadsmc_gym/S500Hover-v0", backend="bullet")
+        gym.make("quadsmc_gym/S500Hover-v1", backend="bullet")
     with pytest.raises(ValueError, match="only for task='step'"):
-        gym.make("quadsmc_gym/S500Hover-v0", axis="x")
+        gym.make("quadsmc_gym/S500Hover-v1", axis="x")
 
 
 def test_reward_terms_sum_to_reward_and_info_carries_truth():
-    env = gym.make("quadsmc_gym/S500Step-v0", axis="yaw", backend="analytic",
+    env = gym.make("quadsmc_gym/S500Step-v1", axis="yaw", backend="analytic",
                    scenario="wind_weight")
     obs, info = env.reset(seed=3)
     assert env.observation_space.contains(obs)
@@ -105,7 +105,7 @@ def test_reward_terms_sum_to_reward_and_info_carries_truth():
 
 
 def test_invalid_actions_terminate_with_a_reason_and_slight_ones_are_clipped():
-    env = gym.make("quadsmc_gym/S500Hover-v0", backend="analytic")
+    env = gym.make("quadsmc_gym/S500Hover-v1", backend="analytic")
     env.reset(seed=0)
     _, r, term, trunc, info = env.step(np.array([0.3, np.nan, 0.3, 0.3]))
     assert term and not trunc and info["termination"] == "invalid_action"
@@ -122,7 +122,7 @@ def test_invalid_actions_terminate_with_a_reason_and_slight_ones_are_clipped():
 
 
 def test_pwm_action_type_maps_microseconds():
-    env = gym.make("quadsmc_gym/S500Hover-v0", backend="analytic", action_type="pwm")
+    env = gym.make("quadsmc_gym/S500Hover-v1", backend="analytic", action_type="pwm")
     assert env.action_space.low[0] == 1000 and env.action_space.high[0] == 2000
     env.reset(seed=0)
     _, _, _, _, info = env.step(np.full(4, 1500.0))
@@ -131,7 +131,7 @@ def test_pwm_action_type_maps_microseconds():
 
 def test_random_and_hostile_actions_never_crash_the_process():
     # 10^5 ticks of random, NaN and out-of-range actions with autoreset on termination.
-    env = gym.make("quadsmc_gym/S500Hover-v0", backend="mujoco", sensor="ideal")
+    env = gym.make("quadsmc_gym/S500Hover-v1", backend="mujoco", sensor="ideal")
     rng = np.random.default_rng(0)
     env.reset(seed=0)
     reasons = set()
@@ -155,7 +155,7 @@ def _flight_digest(seed: int, backend: str) -> str:
     code = (
         "import hashlib, numpy as np, gymnasium as gym, quadsmc_gym;"
         "from quadsmc_gym.control import SMCController;"
-        f"e = gym.make('quadsmc_gym/S500Hover-v0', backend='{backend}', scenario='wind');"
+        f"e = gym.make('quadsmc_gym/S500Hover-v1', backend='{backend}', scenario='wind');"
         f"log = quadsmc_gym.rollout(e, SMCController(), seed={seed}, max_steps=500);"
         "print(hashlib.sha256(np.ascontiguousarray(np.hstack([log.pos, log.est_pos, log.wind]))"
         ".tobytes()).hexdigest())"
@@ -172,7 +172,7 @@ def test_seeded_determinism_across_processes(backend):
 
 
 def test_deepcopy_and_pickle_keep_every_kwarg():
-    env = gym.make("quadsmc_gym/S500Step-v0", axis="z", scenario="weight_cm", backend="analytic",
+    env = gym.make("quadsmc_gym/S500Step-v1", axis="z", scenario="weight_cm", backend="analytic",
                    control_hz=125.0, tilt_limit_deg=45.0, sensor={"latency_ticks": 2})
     base = env.unwrapped
     for clone in (copy.deepcopy(base), pickle.loads(pickle.dumps(base))):
@@ -187,7 +187,7 @@ def test_deepcopy_and_pickle_keep_every_kwarg():
 @pytest.mark.parametrize("controller", [SMCController, PIDController])
 def test_rollout_figure8_offset_weight_mujoco(controller, tmp_path):
     # the ideal world (the controllers' model): the RMS bounds are that plant's
-    env = gym.make("quadsmc_gym/S500Figure8-v0", scenario="weight_offset", world="ideal")
+    env = gym.make("quadsmc_gym/S500Figure8-v1", scenario="weight_offset", world="ideal")
     log = quadsmc_gym.rollout(env, controller(), seed=0)
     m = log.metrics()
     assert m["crashed"] is False and log.meta["truncated"]
@@ -209,7 +209,7 @@ def test_rollout_figure8_offset_weight_mujoco(controller, tmp_path):
 
 
 def test_flightlog_detects_a_truncated_file(tmp_path):
-    env = gym.make("quadsmc_gym/S500Hover-v0", backend="analytic")
+    env = gym.make("quadsmc_gym/S500Hover-v1", backend="analytic")
     log = quadsmc_gym.rollout(env, SMCController(), seed=0, max_steps=50)
     path = log.save(tmp_path / "h.npz")
     data = path.read_bytes()
@@ -223,7 +223,7 @@ def test_flightlog_detects_a_truncated_file(tmp_path):
 
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_rgb_array_frames(backend, tmp_path):
-    env = gym.make("quadsmc_gym/S500Hover-v0", backend=backend, scenario="weight_offset",
+    env = gym.make("quadsmc_gym/S500Hover-v1", backend=backend, scenario="weight_offset",
                    render_mode="rgb_array", render_size=(96, 128))
     env.reset(seed=0)
     frames = []
@@ -241,14 +241,14 @@ def test_rgb_array_frames(backend, tmp_path):
 
 
 def test_render_without_mode_warns_and_returns_none():
-    env = gym.make("quadsmc_gym/S500Hover-v0", backend="analytic")
+    env = gym.make("quadsmc_gym/S500Hover-v1", backend="analytic")
     env.reset(seed=0)
     with pytest.warns(UserWarning, match="render_mode"):
         assert env.unwrapped.render() is None
 
 
 def test_same_seed_same_observations_in_process():
-    env = gym.make("quadsmc_gym/S500Hover-v0", backend="analytic", scenario="wind")
+    env = gym.make("quadsmc_gym/S500Hover-v1", backend="analytic", scenario="wind")
     digests = []
     for _ in range(2):
         obs, _ = env.reset(seed=11)
@@ -268,7 +268,7 @@ def test_two_threads_stepping_one_env_get_a_clear_error_not_a_crash():
 
     code = """
 import threading, numpy as np, gymnasium as gym, quadsmc_gym
-env = gym.make("quadsmc_gym/S500Hover-v0", scenario="wind_weight")
+env = gym.make("quadsmc_gym/S500Hover-v1", scenario="wind_weight")
 env.reset(seed=0)
 errors, start = [], threading.Barrier(2)
 def run():
@@ -303,7 +303,7 @@ def test_policy_controller_flies_a_policy_on_what_its_wrapped_env_showed_it():
         return np.clip(np.asarray(x, dtype=float) @ w - 0.336, -1.0, 1.0)
 
     def wrapped():
-        return SymmetricAction(FlatObservation(gym.make("quadsmc_gym/S500Hover-v0",
+        return SymmetricAction(FlatObservation(gym.make("quadsmc_gym/S500Hover-v1",
                                                         backend="analytic")))
 
     env = wrapped()
@@ -320,5 +320,5 @@ def test_policy_controller_flies_a_policy_on_what_its_wrapped_env_showed_it():
     np.testing.assert_array_equal(np.concatenate(shown), np.asarray(seen, dtype=float))
     np.testing.assert_array_equal(log.motors[1:], np.asarray(applied))  # commanded, per tick
     with pytest.raises(ValueError, match="action_type='motors'"):
-        policy_controller(policy, gym.make("quadsmc_gym/S500Hover-v0", backend="analytic",
+        policy_controller(policy, gym.make("quadsmc_gym/S500Hover-v1", backend="analytic",
                                            action_type="pwm"))

@@ -42,7 +42,7 @@ def test_compare_flies_a_policy_file_beside_smc_and_pid(tmp_path, capsys):
     from quadsmc_gym.cli import main
     from quadsmc_gym.envs import FlatObservation, SymmetricAction
 
-    env = SymmetricAction(FlatObservation(gym.make("quadsmc_gym/S500Hover-v0",
+    env = SymmetricAction(FlatObservation(gym.make("quadsmc_gym/S500Hover-v1",
                                                    backend="analytic")))
     model = PPO("MlpPolicy", env, n_steps=64, batch_size=64, seed=0, device="cpu")
     model.save(tmp_path / "tiny.zip")

@@ -69,7 +69,7 @@ def log_bytes(tmp_path_factory) -> bytes:
     import quadsmc_gym
     from quadsmc_gym.control import SMCController
 
-    env = gym.make("quadsmc_gym/S500Hover-v0", backend="analytic")
+    env = gym.make("quadsmc_gym/S500Hover-v1", backend="analytic")
     log = quadsmc_gym.rollout(env, SMCController(), seed=0, max_steps=50)
     return log.save(tmp_path_factory.mktemp("log") / "h.npz").read_bytes()
 

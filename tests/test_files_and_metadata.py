@@ -62,7 +62,7 @@ def test_atomic_write_failure_leaves_target_untouched(tmp_path: Path) -> None:
 
 
 def _hover_air(hold_s: float) -> gym.Env:
-    return gym.make("quadsmc_gym/S500Hover-v0", backend="analytic",
+    return gym.make("quadsmc_gym/S500Hover-v1", backend="analytic",
                     trajectory_kwargs={"takeoff": False, "landing": False, "hold_s": hold_s})
 
 

@@ -38,7 +38,7 @@ AIR = {"takeoff": False, "landing": False}
 
 @pytest.fixture(scope="module")
 def hover_logs() -> dict[str, FlightLog]:
-    return {c: _fly("quadsmc_gym/S500Hover-v0", c, trajectory_kwargs={**AIR, "hold_s": 3.0})
+    return {c: _fly("quadsmc_gym/S500Hover-v1", c, trajectory_kwargs={**AIR, "hold_s": 3.0})
             for c in ("smc", "pid")}
 
 
@@ -96,8 +96,8 @@ def test_observer_estimates_one_legend_per_figure(hover_logs, captured) -> None:
 
 def test_mixer_figure_has_a_panel_per_motor_and_mixer(captured) -> None:
     kw = {"trajectory_kwargs": {**AIR, "loops": 1}}
-    simple = _fly("quadsmc_gym/S500Figure8-v0", mixer="simple", **kw)
-    improved = _fly("quadsmc_gym/S500Figure8-v0", **kw)
+    simple = _fly("quadsmc_gym/S500Figure8-v1", mixer="simple", **kw)
+    improved = _fly("quadsmc_gym/S500Figure8-v1", **kw)
     figures.mixer_comparison(simple, improved, "x.png", window_s=4.0)
     (fig,) = captured
     assert len(fig.axes) == 1 + 8  # the path and 4 motors x 2 mixers
@@ -112,7 +112,7 @@ def test_mixer_figure_has_a_panel_per_motor_and_mixer(captured) -> None:
 
 def test_step_responses_normalised_with_units(captured) -> None:
     kw = {"trajectory_kwargs": {**AIR, "hold_s": 3.0}}
-    logs = {a: _fly("quadsmc_gym/S500Step-v0", axis=a, **kw) for a in ("x", "y", "z", "yaw")}
+    logs = {a: _fly("quadsmc_gym/S500Step-v1", axis=a, **kw) for a in ("x", "y", "z", "yaw")}
     figures.step_responses(logs, logs, "x.png", "steps")
     (fig,) = captured
     assert fig.axes[0].get_ylabel() == "response / step size [-]"

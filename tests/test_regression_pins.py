@@ -37,7 +37,7 @@ RTOL = {"analytic": 1e-6, "mujoco": 2e-3}
 
 
 def _figures(backend: str, controller: str) -> list[float]:
-    env = gym.make("quadsmc_gym/S500Figure8-v0", scenario="wind_weight", backend=backend,
+    env = gym.make("quadsmc_gym/S500Figure8-v1", scenario="wind_weight", backend=backend,
                    trajectory_kwargs={"takeoff": False, "landing": False, "loops": 1},
                    world="ideal")
     ctrl = SMCController() if controller == "smc" else PIDController()

@@ -42,7 +42,7 @@ from quadsmc_gym.validation import (
 from quadsmc_gym.vehicle import S500
 
 NAN, INF = math.nan, math.inf
-HOVER = "quadsmc_gym/S500Hover-v0"
+HOVER = "quadsmc_gym/S500Hover-v1"
 
 
 # ---------------------------------------------------------------------- the module
@@ -175,22 +175,22 @@ def test_gain_file_with_a_bad_vehicle_block_is_a_value_error():
 
 # ---------------------------------------------------------------------- F7: registered ids
 def test_a_registered_id_refuses_a_contradicting_task():
-    with pytest.raises(ValueError, match=r"S500Hover-v0 flies task 'hover'; task = 'figure8' "
-                                         r"contradicts it .*S500Figure8-v0"):
+    with pytest.raises(ValueError, match=r"S500Hover-v1 flies task 'hover'; task = 'figure8' "
+                                         r"contradicts it .*S500Figure8-v1"):
         gym.make(HOVER, task="figure8", backend="analytic")
     with pytest.raises(ValueError, match="contradicts"):
-        gym.make_vec("quadsmc_gym/S500Figure8-v0", num_envs=2, backend="analytic",
+        gym.make_vec("quadsmc_gym/S500Figure8-v1", num_envs=2, backend="analytic",
                      vectorization_mode="vector_entry_point", task="hover")
     env = gym.make(HOVER, task="hover", backend="analytic")  # the id's own task is fine
     assert env.unwrapped.task == "hover" and env.spec.kwargs["task"] == "hover"
 
 
 def test_each_id_time_limit_covers_its_flight():
-    for env_id in ("quadsmc_gym/S500Hover-v0", "quadsmc_gym/S500Figure8-v0"):
+    for env_id in ("quadsmc_gym/S500Hover-v1", "quadsmc_gym/S500Figure8-v1"):
         env = gym.make(env_id, backend="analytic")
         assert env.spec.max_episode_steps == env.unwrapped.max_steps
     for axis in ("x", "y", "z", "yaw"):  # the z step is the longest (36.6 s)
-        env = gym.make("quadsmc_gym/S500Step-v0", axis=axis, backend="analytic")
+        env = gym.make("quadsmc_gym/S500Step-v1", axis=axis, backend="analytic")
         assert env.spec.max_episode_steps >= env.unwrapped.max_steps
 
 
@@ -486,7 +486,7 @@ def test_vector_env_and_rollout_report_an_unstable_simulation_and_recover():
     """F6 on the other drivers: a sub-env whose MuJoCo simulation blows up (a 1e200 N push)
     ends with "unstable" and a warning, the others fly on, and the next step autoresets it to
     a finite observation; rollout records the same reason."""
-    ve = gym.make_vec("quadsmc_gym/S500Hover-v0", num_envs=3, backend="mujoco",
+    ve = gym.make_vec("quadsmc_gym/S500Hover-v1", num_envs=3, backend="mujoco",
                       vectorization_mode="vector_entry_point")
     ve.reset(seed=0)
     push = np.zeros((3, 3))
@@ -499,7 +499,7 @@ def test_vector_env_and_rollout_report_an_unstable_simulation_and_recover():
     obs, _, term, _, _ = ve.step(np.full((3, 4), 0.4))  # the autoreset step
     assert np.isfinite(obs["state"]).all() and not term.any()
 
-    env = gym.make("quadsmc_gym/S500Hover-v0", backend="mujoco")
+    env = gym.make("quadsmc_gym/S500Hover-v1", backend="mujoco")
     env.reset(seed=0)
     env.unwrapped.plant.set_external_wrench(force_ned=np.array([[0.0, 0.0, -1e200]]))
     log = quadsmc_gym.rollout(env, SMCController(), seed=0, max_steps=50)

@@ -23,7 +23,7 @@ from quadsmc_gym.world.sensors import SensorModel
 from quadsmc_gym.world.turbulence import ChamberTurbulence
 from quadsmc_gym.world.wind import Gust, Sinusoid
 
-HOVER_ID = "quadsmc_gym/S500Hover-v0"
+HOVER_ID = "quadsmc_gym/S500Hover-v1"
 FLIGHT_IDS = [i for i in ENV_IDS if "GainTuning" not in i]
 H = S500.hover_throttle
 # a short flight that starts airborne and ends after 0.3 s (75 ticks): truncations in a test

@@ -28,7 +28,7 @@ from quadsmc_gym.world.lab import DEFAULT_WORLD, IDEAL, LAB, WORLD_NAMES, LabAir
 from quadsmc_gym.world.scenarios import get_scenario
 
 TASK_IDS = [i for i in quadsmc_gym.ENV_IDS if "GainTuning" not in i]
-HOVER = "quadsmc_gym/S500Hover-v0"
+HOVER = "quadsmc_gym/S500Hover-v1"
 AIR = {"takeoff": False, "landing": False, "hold_s": 0.2, "settle_s": 0.0}
 
 
@@ -279,3 +279,16 @@ def test_sweep_cli_world_is_a_grid_axis(capsys):
     args = build_parser().parse_args(["sweep"])
     assert args.world is None  # unset: the file's axis or JOB_DEFAULTS
     assert build_parser().parse_args(["sweep", "--world", "lab"]).world == ["lab"]
+
+
+def test_the_v1_ids_fly_the_lab_world_and_the_kept_v0_ids_the_ideal_one():
+    from quadsmc_gym.envs.registration import ENV_IDS, IDEAL_ENV_IDS
+
+    for new, old in zip(ENV_IDS[:4], IDEAL_ENV_IDS, strict=True):
+        assert new.endswith("-v1") and old == new.replace("-v1", "-v0")
+        env_new, env_old = gym.make(new, backend="analytic"), gym.make(old, backend="analytic")
+        assert env_new.unwrapped.world.name == "lab"
+        assert env_old.unwrapped.world.name == "ideal"
+        assert env_new.unwrapped.task == env_old.unwrapped.task
+        env_new.close()
+        env_old.close()

@@ -166,7 +166,7 @@ def test_a_custom_scenario_flies_its_payload_and_fan_through_gym_make():
     np.testing.assert_allclose(np.linalg.norm(fan.velocity(0.0, np.array([HOVER_POINT]))), 12.0,
                                rtol=1e-9)
     for backend in ("analytic", "mujoco"):
-        env = gym.make("quadsmc_gym/S500Hover-v0", scenario=sc, backend=backend,
+        env = gym.make("quadsmc_gym/S500Hover-v1", scenario=sc, backend=backend,
                        trajectory_kwargs={"takeoff": False})
         assert env.unwrapped.plant.payload == sc.payload
         log = quadsmc_gym.rollout(env, SMCController(), seed=0, max_steps=1500)

@@ -370,7 +370,7 @@ class S500FlightEnv(gym.Env):
 
     ## Version history
 
-    * v0: initial release. Fix within v0: ``S500Step-v0``'s time limit covers its longest
+    * v0: initial release. Fix within v0: ``S500Step-v1``'s time limit covers its longest
       axis (the z step, 36.6 s; the TimeLimit cut it at 33.6 s before); the other axes and ids
       are unchanged.
     """

@@ -1,8 +1,12 @@
 """Gymnasium registration of the versioned env ids (run on ``import quadsmc_gym``).
 
 Bump an id's version on any change that alters results (dynamics, reward, spaces, defaults).
+``-v1`` (``S500Hover-v1``, ...) flies the lab world by default (:mod:`quadsmc_gym.world.lab`);
+the ``-v0`` ids stay registered with ``world="ideal"``, the package's flights before the lab
+world, so results made with them can be reproduced. ``S500GainTuning-v0`` tunes on the ideal
+world as before.
 
-Each flight id fixes its task (``S500Hover-v0`` flies ``hover``, ...) and its time limit covers
+Each flight id fixes its task (``S500Hover-v1`` flies ``hover``, ...) and its time limit covers
 that task's flight: ``gym.make(id, task=...)`` with another task is refused (ValueError naming
 the id for it), and a build whose flight outlasts the id's limit (``trajectory_kwargs`` making
 it longer) warns that the limit will cut it. ``S500FlightEnv(task=...)`` builds any task.
@@ -16,11 +20,15 @@ from typing import Any
 
 import gymnasium as gym
 
-__all__ = ["ENV_IDS", "register_envs"]
+__all__ = ["ENV_IDS", "IDEAL_ENV_IDS", "register_envs"]
 
-_TASKS = {"S500Hover-v0": "hover", "S500Rectangle-v0": "rectangle",
-          "S500Figure8-v0": "figure8", "S500Step-v0": "step"}
+_TASKS = {"S500Hover-v1": "hover", "S500Rectangle-v1": "rectangle",
+          "S500Figure8-v1": "figure8", "S500Step-v1": "step"}
+_IDEAL = {name.replace("-v1", "-v0"): task for name, task in _TASKS.items()}
 ENV_IDS = tuple(f"quadsmc_gym/{name}" for name in (*_TASKS, "S500GainTuning-v0"))
+"""The current ids: the four flights (lab world by default) and the gain-tuning env."""
+IDEAL_ENV_IDS = tuple(f"quadsmc_gym/{name}" for name in _IDEAL)
+"""The earlier flight ids, kept: the same envs with ``world="ideal"`` by default."""
 _STEP_AXES = ("x", "y", "z", "yaw")
 
 
@@ -78,7 +86,9 @@ class _TaskEntryPoint:
 
 def register_envs() -> None:
     """Register every id once (re-importing is harmless)."""
-    for name, task in _TASKS.items():
+    for name, task, kwargs in ([(n, t, {"task": t}) for n, t in _TASKS.items()]
+                               + [(n, t, {"task": t, "world": "ideal"})
+                                  for n, t in _IDEAL.items()]):
         env_id = f"quadsmc_gym/{name}"
         if env_id in gym.registry:
             continue
@@ -91,7 +101,7 @@ def register_envs() -> None:
                                                "quadsmc_gym.envs.vector:S500FlightVectorEnv",
                                                steps),
             max_episode_steps=steps,
-            kwargs={"task": task},
+            kwargs=kwargs,
         )
     if "quadsmc_gym/S500GainTuning-v0" not in gym.registry:
         gym.register(id="quadsmc_gym/S500GainTuning-v0",

@@ -51,8 +51,8 @@ __all__ = [
 CACHE_FORMAT = 1
 """Version of :func:`cache_key`'s layout (a change re-flies every cached log)."""
 
-TASK_IDS = {"hover": "quadsmc_gym/S500Hover-v0", "rectangle": "quadsmc_gym/S500Rectangle-v0",
-            "figure8": "quadsmc_gym/S500Figure8-v0", "step": "quadsmc_gym/S500Step-v0"}
+TASK_IDS = {"hover": "quadsmc_gym/S500Hover-v1", "rectangle": "quadsmc_gym/S500Rectangle-v1",
+            "figure8": "quadsmc_gym/S500Figure8-v1", "step": "quadsmc_gym/S500Step-v1"}
 MANOEUVRE_PHASE = {"hover": "hover", "rectangle": "rectangle", "figure8": "figure8",
                    "step": "step"}
 

@@ -70,12 +70,7 @@ import numpy as np
 from quadsmc_gym import mjcf_names as names
 from quadsmc_gym._threads import SingleThreaded
 from quadsmc_gym.contracts import State, state_from_arrays
-from quadsmc_gym.frames import (
-    mj_quat_from_euler,
-    ned_to_mj,
-    rotmat_from_euler,
-    rotmat_from_euler_into,
-)
+from quadsmc_gym.frames import mj_quat_from_euler, ned_to_mj, rotmat_from_euler
 from quadsmc_gym.jit import Kernel, inline, njit
 from quadsmc_gym.plant.base import (
     KernelTicks,
@@ -205,8 +200,8 @@ def _ideal_loads(i: int, w0: float, w1: float, w2: float, vel: np.ndarray, rates
 
 
 @inline
-def _lab_loads(i: int, wind: np.ndarray, vel: np.ndarray, euler: np.ndarray, rates: np.ndarray,
-               pos: np.ndarray, par: np.ndarray, c: Any, ep_tick: np.ndarray, mot: np.ndarray,
+def _lab_loads(i: int, wind: np.ndarray, vel: np.ndarray, rates: np.ndarray, pos: np.ndarray,
+               qpos: np.ndarray, par: np.ndarray, c: Any, ep_tick: np.ndarray, mot: np.ndarray,
                qfrc: np.ndarray, rp: np.ndarray, fans: np.ndarray, ratio: np.ndarray,
                rot: np.ndarray, hub: np.ndarray, lo: np.ndarray) -> bool:
     """Vehicle i's loads in the lab world at the tick's start (:func:`~quadsmc_gym.world.
@@ -216,7 +211,7 @@ def _lab_loads(i: int, wind: np.ndarray, vel: np.ndarray, euler: np.ndarray, rat
     finite (ground effect on); nothing is written then."""
     r = par[i]
     w0, w1, w2 = wind[i, 0], wind[i, 1], wind[i, 2]
-    rotmat_from_euler_into(euler[i, 0], euler[i, 1], euler[i, 2], rot)
+    _rotmat(qpos[i], c.qp + 3, rot)  # the tick start's attitude (the State read qpos)
     ge = 1.0
     if c.ground_effect:
         h = -(pos[i, 2] + rot[2, 2] * r.rotor_z)
@@ -251,7 +246,7 @@ def mujoco_tick_begin(cmd: np.ndarray, wind: np.ndarray, vel: np.ndarray, euler:
                       cfg: np.ndarray, ep_tick: np.ndarray, mot: np.ndarray, lost: np.ndarray,
                       qfrc: np.ndarray, xfrc: np.ndarray, ctrl: np.ndarray,
                       sub_ctrl: np.ndarray, sub_yaw: np.ndarray, rp: np.ndarray,
-                      fans: np.ndarray, ratio: np.ndarray) -> int:
+                      fans: np.ndarray, ratio: np.ndarray, qpos: np.ndarray) -> int:
     """The loads held over one tick and the motor factors of every substep; returns ``RC_*``.
 
     Args:
@@ -268,13 +263,15 @@ def mujoco_tick_begin(cmd: np.ndarray, wind: np.ndarray, vel: np.ndarray, euler:
         sub_ctrl, sub_yaw: (nsub, N, 4) and (nsub, N): the later substeps' ctrl and (with
             ground effect) the free joint's FLU z torque, copied in by the plant before each
             further ``mj_step`` (the motor factors do not depend on the physics).
-        rp, fans, ratio: the lab world (``cfg.lab``): (N,) rotor records, (K,) fan records and
-            an (N, 4) scratch. Its rotor loads (:func:`~quadsmc_gym.world.rotors.rotor_loads`)
-            are evaluated at the tick's start with the motor factors then applied: each
-            rotor's thrust over its static thrust (inflow and ground effect) is held over the
-            tick, so substep k's ``ctrl_j = T_static(u_jk) ratio_j``; the H-forces, moments and
-            airframe drag go to the free joint (in place of the ideal drag on ``cda``); the
-            reaction torque follows ctrl through the actuator's gear.
+        rp, fans, ratio, qpos: the lab world (``cfg.lab``): (N,) rotor records, (K,) fan
+            records, an (N, 4) scratch and the live qpos (the attitude's rotation matrix comes
+            from its quaternion, without trigonometry). Its rotor loads
+            (:func:`~quadsmc_gym.world.rotors.rotor_tick`) are evaluated at the tick's start
+            with the motor factors then applied: each rotor's thrust over its static thrust
+            (inflow and ground effect) is held over the tick, so substep k's ``ctrl_j =
+            T_static(u_jk) ratio_j``; the H-forces, moments and airframe drag go to the free
+            joint (in place of the ideal drag on ``cda``); the reaction torque follows ctrl
+            through the actuator's gear.
     """
     n = cmd.shape[0]
     for i in range(n):
@@ -295,7 +292,7 @@ def mujoco_tick_begin(cmd: np.ndarray, wind: np.ndarray, vel: np.ndarray, euler:
         r = par[i]
         w0, w1, w2 = wind[i, 0], wind[i, 1], wind[i, 2]
         if lab:
-            if _lab_loads(i, wind, vel, euler, rates, pos, par, c, ep_tick, mot, qfrc, rp,
+            if _lab_loads(i, wind, vel, rates, pos, qpos, par, c, ep_tick, mot, qfrc, rp,
                           fans, ratio, rot, hub, lo):
                 bad_height = True
         else:
@@ -1051,7 +1048,7 @@ class MujocoPlant(KernelTicks):
                                    self._par, self._cfg, self._ep_tick, self.motors.rec,
                                    self._lost, self._qfrc, self._xfrc, self._ctrl,
                                    self._sub_ctrl, self._sub_yaw, self._rp, self._fans,
-                                   self._lab_ratio)
+                                   self._lab_ratio, self._qpos)
             if rc != RC_OK:
                 self._raise_tick_begin(rc, wind, st)
             self._wind = wind
@@ -1074,7 +1071,7 @@ class MujocoPlant(KernelTicks):
         begin = Kernel(mujoco_tick_begin, (self._par, self._cfg, self._ep_tick, rec, self._lost,
                                            self._qfrc, self._xfrc, self._ctrl, self._sub_ctrl,
                                            self._sub_yaw, self._rp, self._fans,
-                                           self._lab_ratio))
+                                           self._lab_ratio, self._qpos))
         state = Kernel(mujoco_state, (self._qpos, self._qvel, self._par, self._cfg, rec,
                                       self._warn, self._nbad, self._lost))
         return PlantKernels("mujoco", begin, self._physics, state, wind, self._ep_tick, self.dt,

@@ -21,7 +21,7 @@ Users add their own with :func:`register_scenario`, or vary one of the paper's w
 or position)::
 
     sc = custom_scenario("wind", payload=Payload(mass=0.3, length=0.5), fan_speed=12.0)
-    env = gym.make("quadsmc_gym/S500Hover-v0", scenario=sc)
+    env = gym.make("quadsmc_gym/S500Hover-v1", scenario=sc)
 
 This module imports nothing from ``plant`` beyond the ``State`` type the sensors use.
 """
