@@ -130,3 +130,26 @@ def test_worlds_by_name_and_bad_names():
     with pytest.raises(ValueError, match="motor_spread"):
         RealVehicle(motor_spread=(1.0, 1.0, 1.0))
     assert dataclasses.asdict(LAB.rotors)["rotor_drag"] == 0.2
+
+
+@pytest.mark.parametrize("kind", ["analytic", "mujoco"])
+@pytest.mark.parametrize("w_down", [-1.0, 1.0])
+def test_both_plants_feel_a_vertical_gust_through_the_rotors_by_momentum_theory(kind, w_down):
+    """A still vehicle at the hover command in a uniform vertical wind: air moving down through
+    the disks (w_down > 0) is a climb relative to the air and lowers the thrust; up raises it.
+    The vertical acceleration over the first tick is g (1 - tau(w_down / v_h)) (airframe drag
+    off; motors already at the command, so the lag does not act)."""
+    from quadsmc_gym.plant.analytic import AnalyticPlant
+    from quadsmc_gym.plant.mujoco_plant import MujocoPlant
+    from quadsmc_gym.world.wind import Constant
+
+    w = AERO.replace(rotors=RotorAero(body_drag_area=0.0, arm_drag_area=0.0))
+    cls = AnalyticPlant if kind == "analytic" else MujocoPlant
+    plant = cls(1, world=w, wind=Constant((0.0, 0.0, w_down)))
+    u = np.full((1, 4), S500.hover_throttle)
+    plant.reset(seed=0, pos=HOVER[None], motors=u)
+    st = plant.step(u)
+    acc = st.vel[0, 2] / plant.dt  # NED, from rest
+    tau = _tau_by_hand(w_down / V_H, 0.0, RotorAero().inflow_slope)
+    assert acc == pytest.approx(S500.g * (1.0 - tau), abs=2e-3)
+    assert (acc > 0) == (w_down > 0)  # less thrust: it sinks
