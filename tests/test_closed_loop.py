@@ -137,30 +137,41 @@ def test_bad_reference_rows_are_refused():
             FlightTask(S500), st, ticks=4, dt=0.004, stop="never")
 
 
-def test_the_debugging_path_runs_the_same_code_to_the_same_numbers():
+@pytest.mark.parametrize("world", ["ideal", "lab"])
+def test_the_debugging_path_runs_the_same_code_to_the_same_numbers(world):
     """``NUMBA_DISABLE_JIT=1`` runs every per-tick function as Python (pdb, coverage): the same
-    flights, bit for bit, on both plants with both controllers (40 ticks each, in a subprocess)."""
-    code = ("import gymnasium as gym, hashlib, numpy as np, quadsmc_gym, warnings\n"
+    flights on both plants with both controllers (40 ticks each, in a subprocess): bit for bit
+    in the ideal world; in the lab world within 1e-12 m, m/s (the analytic plant's lab tick,
+    compiled, differs from its Python run in the last bit of values near 1e-17 after take-off,
+    from code generation, not from a second implementation)."""
+    code = ("import gymnasium as gym, numpy as np, quadsmc_gym, sys, warnings\n"
             "from quadsmc_gym.control import SMCController, PIDController\n"
             "parts = []\n"
             "for be in ('analytic', 'mujoco'):\n"
             "    for C in (SMCController, PIDController):\n"
             "        env = gym.make('quadsmc_gym/S500Hover-v1', scenario='wind_weight',\n"
-            "                       backend=be)\n"
+            f"                       backend=be, world={world!r})\n"
             "        log = quadsmc_gym.rollout(env, C(), seed=0, max_steps=40)\n"
-            "        parts += [log.pos.ravel(), log.motors.ravel(), log.est_pos.ravel()]\n"
-            "print(hashlib.sha256(np.concatenate(parts).tobytes()).hexdigest())\n")
+            "        parts += [log.pos.ravel(), log.vel.ravel(), log.motors.ravel(),\n"
+            "                  log.est_pos.ravel()]\n"
+            "np.save(sys.argv[1], np.concatenate(parts))\n")
     import os
+    import tempfile
 
-    digests = []
-    for jit_off in ("1", "0"):
-        env = dict(os.environ, NUMBA_DISABLE_JIT=jit_off)
-        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                             env=env, timeout=600)
-        assert out.returncode == 0, out.stderr[-2000:]
-        assert "Warning" not in out.stderr, out.stderr[-2000:]
-        digests.append(out.stdout.strip())
-    assert digests[0] == digests[1]
+    runs = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for jit_off in ("1", "0"):
+            env = dict(os.environ, NUMBA_DISABLE_JIT=jit_off)
+            path = os.path.join(tmp, f"jit_off_{jit_off}.npy")
+            out = subprocess.run([sys.executable, "-c", code, path], capture_output=True,
+                                 text=True, env=env, timeout=600)
+            assert out.returncode == 0, out.stderr[-2000:]
+            assert "Warning" not in out.stderr, out.stderr[-2000:]
+            runs.append(np.load(path))
+    if world == "ideal":
+        np.testing.assert_array_equal(runs[0], runs[1])
+    else:
+        np.testing.assert_allclose(runs[0], runs[1], rtol=0.0, atol=1e-12)
 
 
 def test_a_second_process_loads_the_composed_programs_from_the_cache():
