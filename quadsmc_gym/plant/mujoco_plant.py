@@ -790,8 +790,10 @@ class MujocoPlant(KernelTicks):
                 if (arr == arr[0]).all():
                     continue  # equal to vehicle 0, i.e. to the model
                 b.expand(field)[(slice(None), *idx)] = arr
-            else:
-                b.expand(field)[(rows, *idx)] = arr[rows]
+            else:  # row by row: an index list in idx (the rotor sites) would pair with rows
+                dst = b.expand(field)
+                for k in rows.tolist():
+                    dst[(k, *idx)] = arr[k]
         if rows is None:
             b.set_const()  # body_invweight0, tendon_invweight0, ... follow the new masses
         else:
