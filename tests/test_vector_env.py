@@ -73,11 +73,12 @@ def test_bad_arguments_raise_with_the_allowed_values():
 
 
 # ------------------------------------------------------------------ equivalence
-def _compare(backend, n, ticks, scenario, traj, seed=100):
+def _compare(backend, n, ticks, scenario, traj, seed=100, **extra):
     """Step a vector env and n single envs (gym.make, same seeds) with the same actions; return
     the max abs difference of obs, rewards, truth, wind and reward terms, and the counts of
-    terminations, truncations and invalid actions seen. Flags must match exactly."""
-    kw = dict(backend=backend, trajectory_kwargs=traj)
+    terminations, truncations and invalid actions seen. Flags must match exactly. ``extra``:
+    more env arguments (both kinds)."""
+    kw = dict(backend=backend, trajectory_kwargs=traj, **extra)
     scen = scenario if isinstance(scenario, list) else [scenario] * n
     v = make_vec(n, scenario=scenario, **kw)
     envs = [gym.make(HOVER_ID, scenario=scen[i], **kw) for i in range(n)]
@@ -151,6 +152,20 @@ def test_mixed_scenarios_with_truncations_equal_single_envs(backend):
     print(backend, "mixed", diff, c)
     assert diff == 0.0
     assert c["truncated"] >= 16 and c["autoreset"] >= 16
+
+
+@pytest.mark.parametrize("backend", ["analytic", "mujoco"])
+@pytest.mark.parametrize("world", ["lab", "ideal"])
+def test_randomised_sub_envs_equal_single_envs(backend, world):
+    # domain randomisation on: every episode (the first and each autoreset, a partial reset of
+    # the plant) draws the sub-env's vehicle, noise scale and, in the lab world, its real
+    # vehicle (motor spread, CM offset, battery sag, curvature) and attitude bias from its own
+    # seed, as the single env does: bit for bit.
+    diff, c = _compare(backend, 6, 160, "nominal", SHORT, domain_randomization=True,
+                       world=world)
+    print(backend, world, "randomised", diff, c)
+    assert diff == 0.0
+    assert c["truncated"] >= 6 and c["autoreset"] >= 6 and c["invalid"] == 1
 
 
 # ------------------------------------------------------------------ autoreset and seeding

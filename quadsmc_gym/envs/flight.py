@@ -59,7 +59,7 @@ from quadsmc_gym.validation import (
 from quadsmc_gym.vehicle import S500, VehicleParams
 from quadsmc_gym.world.chamber import CHAMBER
 from quadsmc_gym.world.lab import DEFAULT_WORLD, World, estimate_config, get_world
-from quadsmc_gym.world.randomization import DomainRandomization
+from quadsmc_gym.world.randomization import DomainRandomization, RandomDraw
 from quadsmc_gym.world.scenarios import Scenario, get_scenario
 from quadsmc_gym.world.sensors import SensorConfig, SensorModel
 
@@ -88,6 +88,9 @@ class FlightSetup:
             argument).
         physics_dt (s), ground_effect: plant options.
         world: the :class:`~quadsmc_gym.world.lab.World` the plant flies in.
+        world_bias: the estimate's attitude bias is the world's (the ``sensor`` argument is
+            None or a dict without ``euler_bias``), so the domain randomisation draws it per
+            vehicle; a sensor configuration given whole (or ``"ideal"``) keeps its own.
     """
 
     task: str
@@ -109,12 +112,21 @@ class FlightSetup:
     ground_effect: bool
     max_steps: int
     world: World
+    world_bias: bool = False
 
     def action_space(self) -> spaces.Box:
         """The single env's action space."""
         if self.action_type == "pwm":
             return spaces.Box(self.vehicle.pwm_min_us, self.vehicle.pwm_max_us, (4,), np.float64)
         return spaces.Box(0.0, 1.0, (4,), np.float64)
+
+    def episode_draw(self, seed: int) -> tuple[RandomDraw, np.ndarray | None]:
+        """One vehicle's domain-randomisation draw for an episode (seed: the episode's third
+        seed) and the attitude bias its estimate gets (None: the sensor configuration's).
+        Needs :attr:`randomization`."""
+        assert self.randomization is not None
+        draw = self.randomization.sample(1, seed, base=self.vehicle, world=self.world)
+        return draw, (draw.euler_bias if self.world_bias else None)
 
     def make_task(self) -> FlightTask:
         """The crash rule, reward and observation bounds of this setup."""
@@ -191,7 +203,9 @@ def flight_setup(task: str = "hover", scenario: str | Scenario = "nominal",
         render_size=render_size, randomization=randomization,
         sensor_config=_sensor_config(estimate_config(world, scen.sensors, vehicle), sensor),
         physics_dt=physics_dt, ground_effect=ground_effect,
-        max_steps=math.ceil(trajectory.duration * control_hz - 1e-9), world=world)
+        max_steps=math.ceil(trajectory.duration * control_hz - 1e-9), world=world,
+        world_bias=world.estimate is not None and (
+            sensor is None or (isinstance(sensor, dict) and "euler_bias" not in sensor)))
 
 
 def start_pose(trajectory: Trajectory, vehicle: VehicleParams, pos: np.ndarray | None = None
@@ -317,7 +331,9 @@ class S500FlightEnv(gym.Env):
     0 (the trajectory's start). A trajectory built with ``takeoff=False`` starts at rest in the
     air at its first point with the motors at the hover throttle. With ``domain_randomization``
     the vehicle parameters and noise levels are drawn per episode from
-    :class:`~quadsmc_gym.world.randomization.DomainRandomization`.
+    :class:`~quadsmc_gym.world.randomization.DomainRandomization`; in the lab world also the
+    real vehicle's motor spread, CM offset, battery sag and thrust curvature, and the
+    estimate's attitude bias (unless a ``sensor`` configuration given whole sets its own).
 
     ``reset(options={"pos": (x, y, z)})`` starts that episode at rest at another CM position
     (NED, m; finite, inside the chamber, not below the landed height; in the air the motors start
@@ -453,9 +469,10 @@ class S500FlightEnv(gym.Env):
                 "options['pos']", opts["pos"], 1, self.vehicle)
             super().reset(seed=seed)
             seeds = self.np_random.integers(0, 2**63 - 1, size=3)
+            bias = None
             if self.randomization is not None:
-                draw = self.randomization.sample(1, int(seeds[2]), base=self.vehicle)
-                self.plant.set_vehicles(draw.vehicles)
+                draw, bias = self.setup.episode_draw(int(seeds[2]))
+                self.plant.set_vehicles(draw.vehicles, draw.real)
                 noise_scale = draw.noise_scale
             else:
                 noise_scale = None
@@ -464,7 +481,7 @@ class S500FlightEnv(gym.Env):
                                      motors=motors0)
             self._started = True
             self._lost = False
-            self.sensors.reset(1, int(seeds[1]), noise_scale=noise_scale)
+            self.sensors.reset(1, int(seeds[1]), noise_scale=noise_scale, euler_bias=bias)
             self._steps = 0
             self._estimate = self.sensors.measure(truth)
             self._sync_reference_table()

@@ -54,7 +54,7 @@ from quadsmc_gym.task import (
 from quadsmc_gym.trajectories import REF_COLUMNS, ReferenceTable, reference_from_rows
 from quadsmc_gym.validation import check_options
 from quadsmc_gym.vehicle import VehicleParams
-from quadsmc_gym.world.lab import DEFAULT_WORLD, World
+from quadsmc_gym.world.lab import DEFAULT_WORLD, RealVehicle, World
 from quadsmc_gym.world.randomization import DomainRandomization
 from quadsmc_gym.world.scenarios import Scenario, get_scenario
 from quadsmc_gym.world.sensors import SensorConfig, SensorModel
@@ -87,6 +87,7 @@ class _Group:
         plant: the plant of M vehicles; sensors: the sensor model of M vehicles.
         vehicles: the per-vehicle parameters in force (list of M; domain randomisation).
         noise_scale: the per-vehicle sensor noise scale of the episode, (M,).
+        real: the per-vehicle real vehicles in force (list of M; None: the world's).
     """
 
     setup: FlightSetup
@@ -95,6 +96,7 @@ class _Group:
     sensors: SensorModel
     vehicles: list[VehicleParams]
     noise_scale: np.ndarray
+    real: list[RealVehicle | None]
     span: slice | None = None  # rows as a slice when they are contiguous (one scenario: all)
 
 
@@ -218,6 +220,7 @@ class S500FlightVectorEnv(VectorEnv):
             contiguous = bool((np.diff(r) == 1).all())
             self._groups.append(_Group(setup, r, plant, SensorModel(setup.sensor_config),
                                        [setup.vehicle] * r.size, np.ones(r.size),
+                                       [None] * r.size,
                                        slice(int(r[0]), int(r[-1]) + 1) if contiguous
                                        else None))
         base = self._groups[0].setup
@@ -516,20 +519,26 @@ class S500FlightVectorEnv(VectorEnv):
             m = local.size
             whole = full or m == g.rows.size
             rnd = g.setup.randomization
-            noise = None
+            noise = bias = None
             if rnd is not None:
+                biases = []
                 for k, li in enumerate(local.tolist()):
-                    draw = rnd.sample(1, int(gs[k, 2]), base=g.setup.vehicle)
+                    draw, b = g.setup.episode_draw(int(gs[k, 2]))
                     g.vehicles[li] = draw.vehicles[0]
                     g.noise_scale[li] = draw.noise_scale[0]
-                g.plant.set_vehicles(g.vehicles)
+                    g.real[li] = None if draw.real is None else draw.real[0]
+                    if b is not None:
+                        biases.append(b[0])
+                g.plant.set_vehicles(g.vehicles, g.real)
                 noise = g.noise_scale[local].copy()
+                if biases:
+                    bias = np.array(biases)
             ids = None if whole else local
             at_g = at[g.rows[local]]
             g.plant.reset(seed=[int(s) for s in gs[:, 0]], pos=pos[at_g], euler=euler[at_g],
                           motors=None if motors is None else motors[at_g], ids=ids)
             g.sensors.reset(g.rows.size, [int(s) for s in gs[:, 1]], noise_scale=noise,
-                            ids=ids)
+                            ids=ids, euler_bias=bias)
         self._steps[rows] = 0
         self._elapsed[rows] = 0
 

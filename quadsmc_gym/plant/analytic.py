@@ -104,9 +104,16 @@ from quadsmc_gym.world.aero import (
     ground_effect_gain,
 )
 from quadsmc_gym.world.chamber import CHAMBER
-from quadsmc_gym.world.lab import World, get_world
+from quadsmc_gym.world.lab import RealVehicle, World, get_world
 from quadsmc_gym.world.payload import Payload, payload_from_name
-from quadsmc_gym.world.rotors import LOAD_WIDTH, fan_records, hub_winds, rotor_loads, rotor_params
+from quadsmc_gym.world.rotors import (
+    LOAD_WIDTH,
+    check_reals,
+    fan_records,
+    hub_winds,
+    rotor_loads,
+    rotor_params,
+)
 from quadsmc_gym.world.wind import NoWind, WindField, check_ids, reset_field
 
 __all__ = ["ANALYTIC_CONFIG", "ANALYTIC_PARAMS", "ANALYTIC_STATE", "DRAG_MODELS",
@@ -688,7 +695,9 @@ class AnalyticPlant(KernelTicks):
         payload_from_name(payload, vehicle)  # validates the name now, not at the first reset
         self._pendulum = payload is not None and payload_model == "pendulum"
         self._vehicles: list[VehicleParams] = [vehicle] * self.n
+        self._reals: list[RealVehicle | None] = [None] * self.n  # None: the world's
         self._pending_vehicles: list[VehicleParams] | None = None
+        self._pending_reals: list[RealVehicle | None] = self._reals
         self._busy = SingleThreaded("AnalyticPlant")
         self._par = np.zeros(self.n, dtype=ANALYTIC_PARAMS)
         self._st = np.zeros(self.n, dtype=ANALYTIC_STATE)
@@ -714,12 +723,17 @@ class AnalyticPlant(KernelTicks):
         self.reset()
 
     # ------------------------------------------------------------------ configuration
-    def set_vehicles(self, vehicles: Sequence[VehicleParams]) -> None:
-        """Per-vehicle parameters (domain randomisation): a list of N VehicleParams.
+    def set_vehicles(self, vehicles: Sequence[VehicleParams],
+                     real: Sequence[RealVehicle | None] | None = None) -> None:
+        """Per-vehicle parameters (domain randomisation): a list of N VehicleParams, and
+        optionally N :class:`~quadsmc_gym.world.lab.RealVehicle` flown in place of the world's
+        (``real``; None, or a None entry: ``world.vehicle``; read only in a world with rotors,
+        :func:`~quadsmc_gym.world.rotors.rotor_params`).
 
         Takes effect at the next :meth:`reset`. Every vehicle must share ``control_hz`` (the
         plant has one control tick).
         """
+        rs = check_reals(real, self.n)
         vs = list(vehicles)
         if len(vs) != self.n:
             raise ValueError(f"set_vehicles needs {self.n} VehicleParams, got {len(vs)}")
@@ -730,6 +744,7 @@ class AnalyticPlant(KernelTicks):
                 raise ValueError(f"vehicles[{i}].control_hz = {v.control_hz} differs from the "
                                  f"plant's {self.vehicle.control_hz} Hz")
         self._pending_vehicles = vs
+        self._pending_reals = rs
 
     def _apply_vehicles(self) -> None:
         """The parameter records and the motor time constants from the per-vehicle parameters
@@ -753,7 +768,7 @@ class AnalyticPlant(KernelTicks):
         par["rotor_z"] = col("rotor_z")
         par["h_landed"] = col("cm_height_landed")
         par["wrench"] = np.stack([v.wrench_matrix for v in vs])
-        rp = rotor_params(self.world, vs)
+        rp = rotor_params(self.world, vs, self._reals)
         if getattr(self, "_rp", None) is None:
             self._rp = rp
         else:  # in place: compiled kernels handed out hold this array
@@ -864,21 +879,23 @@ class AnalyticPlant(KernelTicks):
     def _take_pending(self, rows: np.ndarray, full: bool) -> None:
         """Move the pending per-vehicle parameters of ``rows`` into force (all rows on a full
         reset), keeping the other rows' state."""
-        pending = self._pending_vehicles
+        pending, pending_r = self._pending_vehicles, self._pending_reals
         assert pending is not None
         if full:
-            self._vehicles = pending
+            self._vehicles, self._reals = pending, pending_r
             self._pending_vehicles = None
             self._apply_vehicles()
             return
-        new = list(self._vehicles)
+        new, new_r = list(self._vehicles), list(self._reals)
         for i in rows.tolist():
             new[i] = pending[i]
-        if all(p is v or p == v for p, v in zip(pending, new, strict=True)):
+            new_r[i] = pending_r[i]
+        if all(p is v or p == v for p, v in zip(pending, new, strict=True)) \
+                and pending_r == new_r:
             self._pending_vehicles = None
-        if new == self._vehicles:
+        if new == self._vehicles and new_r == self._reals:
             return
-        self._vehicles = new
+        self._vehicles, self._reals = new, new_r
         self._apply_vehicles()
 
     def _init_ball(self, rows: np.ndarray) -> None:
@@ -926,6 +943,16 @@ class AnalyticPlant(KernelTicks):
     def vehicles(self) -> list[VehicleParams]:
         """The per-vehicle parameters in use (length N)."""
         return list(self._vehicles)
+
+    @property
+    def real_vehicles(self) -> list[RealVehicle | None]:
+        """The per-vehicle real vehicles in use (length N; None: the world's)."""
+        return list(self._reals)
+
+    @property
+    def rotor_records(self) -> np.ndarray:
+        """The (N,) :data:`~quadsmc_gym.world.rotors.ROTOR_PARAMS` in force (a copy)."""
+        return self._rp.copy()
 
     def _update_wind(self) -> None:
         if self.wind is None:

@@ -103,10 +103,11 @@ from quadsmc_gym.world.aero import (
     ground_effect_gain,
 )
 from quadsmc_gym.world.chamber import CHAMBER
-from quadsmc_gym.world.lab import World, get_world
+from quadsmc_gym.world.lab import RealVehicle, World, get_world
 from quadsmc_gym.world.payload import Payload, payload_from_name
 from quadsmc_gym.world.rotors import (
     LOAD_WIDTH,
+    check_reals,
     fan_records,
     hub_winds,
     rotor_loads,
@@ -563,7 +564,9 @@ class MujocoPlant(KernelTicks):
         self._payload_arg = payload
         self.payload: Payload | None = payload_from_name(payload, vehicle)  # validates now
         self._vehicles: list[VehicleParams] = [vehicle] * self.n
+        self._reals: list[RealVehicle | None] = [None] * self.n  # None: the world's
         self._pending: list[VehicleParams] | None = None
+        self._pending_reals: list[RealVehicle | None] = self._reals
         self._ext_force = np.zeros((self.n, 3))
         self._ext_torque = np.zeros((self.n, 3))
         self._busy = SingleThreaded("MujocoPlant")
@@ -686,14 +689,20 @@ class MujocoPlant(KernelTicks):
             par["attach"] = self._attach
             par["p_len"] = self._p_len
 
-    def set_vehicles(self, vehicles: Sequence[VehicleParams]) -> None:
-        """Per-vehicle parameters (domain randomisation): a list of N VehicleParams.
+    def set_vehicles(self, vehicles: Sequence[VehicleParams],
+                     real: Sequence[RealVehicle | None] | None = None) -> None:
+        """Per-vehicle parameters (domain randomisation): a list of N VehicleParams, and
+        optionally N :class:`~quadsmc_gym.world.lab.RealVehicle` flown in place of the world's
+        (``real``; None, or a None entry: ``world.vehicle``; read only in a world with rotors,
+        :func:`~quadsmc_gym.world.rotors.rotor_params`: its CM offset moves the thrusts' points
+        of action, not the MuJoCo body).
 
         Takes effect at the next :meth:`reset`. Mass, inertia, g, Tmax, Qmax, K2, motor_tau,
         drag_area, l and rotor_z may differ between vehicles (the rotor sites and the payload
         anchor move; the drawn arms and the landing gear keep the first vehicle's geometry);
         ``cm_height_landed``, ``control_hz`` and ``pwm_rate_hz`` must be equal for all.
         """
+        rs = check_reals(real, self.n)
         vs = list(vehicles)
         if len(vs) != self.n:
             raise ValueError(f"set_vehicles needs {self.n} VehicleParams, got {len(vs)}")
@@ -709,11 +718,22 @@ class MujocoPlant(KernelTicks):
             raise ValueError(f"control_hz = {vs[0].control_hz} differs from the plant's "
                              f"{self._base.control_hz} Hz")
         self._pending = vs
+        self._pending_reals = rs
 
     @property
     def vehicles(self) -> list[VehicleParams]:
         """The per-vehicle parameters in force (list of N)."""
         return list(self._vehicles)
+
+    @property
+    def real_vehicles(self) -> list[RealVehicle | None]:
+        """The per-vehicle real vehicles in force (list of N; None: the world's)."""
+        return list(self._reals)
+
+    @property
+    def rotor_records(self) -> np.ndarray:
+        """The (N,) :data:`~quadsmc_gym.world.rotors.ROTOR_PARAMS` in force (a copy)."""
+        return self._rp.copy()
 
     def _apply_vehicles(self, rebuild: bool) -> None:
         """Write the per-vehicle parameters into the model (or the Batch) and numpy arrays.
@@ -747,7 +767,7 @@ class MujocoPlant(KernelTicks):
         self._h_landed = col("cm_height_landed")
         self._tau = col("motor_tau")
         self._spin = np.array([v.motor_spin for v in vs])  # (N, 4)
-        rp = rotor_params(self.world, vs)
+        rp = rotor_params(self.world, vs, self._reals)
         if getattr(self, "_rp", None) is None:
             self._rp = rp
         else:  # in place: compiled kernels handed out hold this array
@@ -802,22 +822,26 @@ class MujocoPlant(KernelTicks):
     def _take_pending(self, rows: np.ndarray, full: bool) -> None:
         """Put the pending per-vehicle parameters of ``rows`` in force (all on a full reset);
         on a partial reset of a Batch only those rows' model fields are written."""
-        pending = self._pending
+        pending, pending_r = self._pending, self._pending_reals
         assert pending is not None
         if full or self.n == 1:
-            self._vehicles = pending
+            self._vehicles, self._reals = pending, pending_r
             self._pending = None
             self._apply_vehicles(rebuild=True)
             return
-        new = list(self._vehicles)
+        new, new_r = list(self._vehicles), list(self._reals)
         for k in rows.tolist():
             new[k] = pending[k]
-        if all(p == v for p, v in zip(pending, new, strict=True)):
+            new_r[k] = pending_r[k]
+        if all(p == v for p, v in zip(pending, new, strict=True)) and pending_r == new_r:
             self._pending = None
-        if new == self._vehicles:
+        same = new == self._vehicles
+        if same and new_r == self._reals:
             return
-        self._vehicles = new
-        self._vehicle_arrays()
+        self._vehicles, self._reals = new, new_r
+        self._vehicle_arrays()  # the rotor records, in place
+        if same:
+            return
         self.motors.set_tau(self._tau)
         self._write_model_rows(rows)
 

@@ -67,7 +67,8 @@ from quadsmc_gym.world.turbulence import ChamberTurbulence, induced_velocity
 from quadsmc_gym.world.wind import SumField, WindField
 
 __all__ = ["DEFAULT_WORLD", "IDEAL", "LAB", "WORLD_NAMES", "EstimateErrors", "LabAir",
-           "RealVehicle", "RotorAero", "World", "estimate_config", "get_world", "world_air"]
+           "RealVehicle", "RotorAero", "World", "estimate_config", "get_world", "world_air",
+           "world_attitude_bias"]
 
 WORLD_NAMES = ("lab", "ideal")
 DEFAULT_WORLD = "lab"
@@ -152,10 +153,13 @@ class RealVehicle:
             discharge curve); the thrust at a fixed motor factor scales with ``(V / V0)^2``
             (rotor speed proportional to voltage). Sag range 0-0.4 V/min.
         motor_spread: per-motor thrust factors (PX4 order), mean 1; default a fixed
-            +-2 % pattern (the spread of one set of motors and propellers); the domain
-            randomisation draws them.
+            +-2 % pattern (the spread of one set of motors and propellers).
         cm_offset: CM minus geometric centre, body FRD, m (battery placement); default
             (4, -3, 0) mm, range +-10 mm.
+
+    With domain randomisation on (:mod:`quadsmc_gym.world.randomization`) every vehicle draws
+    its own motor spread, CM offset, battery sag and curvature each episode around these
+    values; ``hover_offset_z``, ``dead_band`` and ``battery_start_v`` stay fixed.
     """
 
     hover_offset_z: float = -3.0
@@ -215,6 +219,10 @@ class EstimateErrors:
         vio_latency_s: delay of the VIO position, s (20-60 ms for a RealSense T265 fused by
             PX4's EKF, which carries the velocity forward with the IMU); the velocity, attitude
             and rates keep the one-tick hand-over.
+
+    With domain randomisation on (:mod:`quadsmc_gym.world.randomization`) every vehicle's
+    roll and pitch bias is the bias above plus its own U(-1 deg, 1 deg) each episode; the VIO
+    latency stays fixed (one VIO + EKF pipeline).
     """
 
     hover_offset_xy: tuple[float, float] = (0.75, -0.2)
@@ -320,10 +328,24 @@ def estimate_config(world: str | World, base: SensorConfig,
     e = w.estimate
     if e is None:
         return base
-    thrust = vehicle.weight + (w.vehicle.hover_offset_z if w.vehicle is not None else 0.0)
     ticks = round(e.vio_latency_s * base.sample_hz)
-    return dataclasses.replace(base, euler_bias=e.attitude_bias(thrust),
+    return dataclasses.replace(base, euler_bias=world_attitude_bias(w, vehicle),
                                vio_latency_ticks=ticks)
+
+
+def world_attitude_bias(world: str | World, vehicle: VehicleParams = S500
+                        ) -> tuple[float, float, float]:
+    """The world's attitude bias of the estimate, (roll, pitch, yaw) rad:
+    :meth:`EstimateErrors.attitude_bias` for the model's hover thrust ``m g +
+    RealVehicle.hover_offset_z`` (``m g`` without a real vehicle); zero without estimate
+    errors. The bias :func:`estimate_config` sets, and the centre of the domain randomisation's
+    per-vehicle draw (:mod:`quadsmc_gym.world.randomization`)."""
+    w = get_world(world)
+    e = w.estimate
+    if e is None:
+        return (0.0, 0.0, 0.0)
+    thrust = vehicle.weight + (w.vehicle.hover_offset_z if w.vehicle is not None else 0.0)
+    return e.attitude_bias(thrust)
 
 
 def world_air(world: str | World, air: WindField, vehicle: VehicleParams = S500) -> WindField:

@@ -49,6 +49,7 @@ model's lag.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -57,10 +58,11 @@ from quadsmc_gym.jit import inline, njit
 from quadsmc_gym.vehicle import VehicleParams
 from quadsmc_gym.world.aero import AIR_DENSITY
 from quadsmc_gym.world.fan import FAN_RECORD, FanJet, fan_point, fan_switch
-from quadsmc_gym.world.lab import World
+from quadsmc_gym.world.lab import RealVehicle, World
 from quadsmc_gym.world.wind import SumField, WindField
 
-__all__ = ["LOAD_WIDTH", "NEWTON_STEPS", "ROTOR_PARAMS", "fan_records", "hub_winds",
+__all__ = ["LOAD_WIDTH", "NEWTON_STEPS", "ROTOR_PARAMS", "check_reals", "fan_records",
+           "hub_winds",
            "loads_at", "rotor_loads", "rotor_params", "rotor_thrust", "thrust_ratio",
            "thrust_ratios"]
 
@@ -93,14 +95,24 @@ NEWTON_STEPS = 6
 """Newton iterations of :func:`thrust_ratio` (converged to 1e-12 from the axial start)."""
 
 
-def rotor_params(world: World, vehicles: list[VehicleParams]) -> np.ndarray:
+def rotor_params(world: World, vehicles: Sequence[VehicleParams],
+                 real: Sequence[RealVehicle | None] | None = None) -> np.ndarray:
     """The (N,) :data:`ROTOR_PARAMS` records of ``world`` for N vehicles (``on`` False in a
-    world without :attr:`World.rotors`)."""
-    rec = np.zeros(len(vehicles), dtype=ROTOR_PARAMS)
-    ro, rv = world.rotors, world.vehicle
+    world without :attr:`World.rotors`).
+
+    ``real``: per vehicle, the :class:`~quadsmc_gym.world.lab.RealVehicle` flown in place of
+    ``world.vehicle`` (the domain randomisation's per-vehicle draw); None, or a None entry: the
+    world's own. Like ``world.vehicle`` it is read only in a world with rotors.
+    """
+    n = len(vehicles)
+    if real is not None and len(real) != n:
+        raise ValueError(f"real has {len(real)} entries; need one per vehicle ({n}) or None")
+    rec = np.zeros(n, dtype=ROTOR_PARAMS)
+    ro = world.rotors
     if ro is None:
         return rec
     for i, v in enumerate(vehicles):
+        rv = world.vehicle if real is None or real[i] is None else real[i]
         r = rec[i]
         r["on"] = True
         cm = np.zeros(3) if rv is None else np.asarray(rv.cm_offset)
@@ -124,6 +136,24 @@ def rotor_params(world: World, vehicles: list[VehicleParams]) -> np.ndarray:
         r["half_rho_cda_body"] = 0.5 * AIR_DENSITY * ro.body_drag_area
         r["half_rho_cda_arm"] = 0.5 * AIR_DENSITY * ro.arm_drag_area
     return rec
+
+
+def check_reals(real: Sequence[RealVehicle | None] | None, n: int) -> list[RealVehicle | None]:
+    """A plant's ``set_vehicles(..., real)`` argument as a list of N entries (RealVehicle or
+    None: the world's); None gives N Nones. ValueError naming what is allowed otherwise."""
+    if real is None:
+        return [None] * n
+    if isinstance(real, RealVehicle) or not isinstance(real, Sequence):
+        raise ValueError(f"real = {real!r}; allowed: None or a sequence of {n} RealVehicle "
+                         "(or None) entries")
+    rs = list(real)
+    if len(rs) != n:
+        raise ValueError(f"real has {len(rs)} entries; allowed: one per vehicle ({n}) or None")
+    for i, r in enumerate(rs):
+        if r is not None and not isinstance(r, RealVehicle):
+            raise ValueError(f"real[{i}] must be a RealVehicle or None, got "
+                             f"{type(r).__name__}")
+    return rs
 
 
 def fan_records(air: WindField | None) -> np.ndarray:

@@ -29,7 +29,9 @@ Estimate errors beyond noise (both 0 by default, in every preset and scenario; t
   bias is not noise, so ``noise_scale`` and :meth:`SensorConfig.scaled` leave it alone). The
   lab world derives it from the paper's nominal-hover observer readings (X +0.75 N, Y -0.2 N:
   ``d = T_model sin(bias)`` with the model's hover thrust: 0.077 rad pitch, 0.021 rad roll on the
-  S500);
+  S500). The configuration's bias is every vehicle's default; ``reset(..., euler_bias=...)``
+  gives the reset rows their own (the domain randomisation draws one per vehicle around the
+  world's, :mod:`quadsmc_gym.world.randomization`);
 * ``vio_latency_ticks``: an extra delay of the position only, control ticks, so it lags
   ``latency_ticks + vio_latency_ticks`` while the velocity, Euler angles and body rates lag
   ``latency_ticks``: PX4's EKF fuses the late VIO fix at its own time stamp and carries the
@@ -67,7 +69,8 @@ with the caller (the plant's ``state``) for metrics.
 
 Implementation: one tick of the model is written once, as the compiled :func:`sensor_measure`
 (one vehicle at a time; the configuration as one :data:`SENSOR_RECORD`, each vehicle's noise
-stream, drift, filter, unwrapping and ring position as one :data:`SENSOR_STATE` record);
+scale, attitude bias, noise stream, drift, filter, unwrapping and ring position as one
+:data:`SENSOR_STATE` record);
 :meth:`SensorModel.measure` is one call of it. The ring holds the last
 ``latency_ticks + vio_latency_ticks + 1`` estimates of each vehicle (96 bytes each, so no upper
 bound on the delays is needed); each channel reads the slot its own delay back. The estimate's
@@ -218,14 +221,16 @@ SENSOR_RECORD = np.dtype([
     ("noise_std", np.float64, (4,)),
     ("n_filt", np.int64),          # filtered columns
     ("filt_col", np.int64, (12,)),
-    ("has_bias", np.bool_),
-    ("euler_bias", np.float64, (3,)),  # added to the measured Euler angles, rad
+    ("has_bias", np.bool_),            # the configuration's bias: every row's default
+    ("euler_bias", np.float64, (3,)),  # (SENSOR_STATE's bias_on / euler_bias are read), rad
     ("delay", np.int64, (4,)),     # delay of (pos, vel, euler, rates), ticks; ring length - 1 = max
 ], align=True)
 """A :class:`SensorConfig` as the compiled tick reads it."""
 
 SENSOR_STATE = np.dtype([
     ("scale", np.float64),          # the vehicle's noise scale
+    ("bias_on", np.bool_),          # a non-zero Euler bias
+    ("euler_bias", np.float64, (3,)),  # added to the measured Euler angles, rad (set at reset)
     ("drift", np.float64, (3,)),    # position drift, m
     ("z1", np.float64, (12,)),      # biquad states of the filtered columns
     ("z2", np.float64, (12,)),
@@ -309,9 +314,9 @@ def sensor_measure(cfg, state, ring, pos, vel, euler, rates, rows, pick,
             x[3 + j] = vel[src, j]
             x[6 + j] = euler[src, j]
             x[9 + j] = rates[src, j]
-        if c.has_bias:  # the VIO's mounting misalignment: truth + bias (+ noise below)
+        if s.bias_on:  # the VIO's mounting misalignment: truth + bias (+ noise below)
             for j in range(3):
-                x[6 + j] += c.euler_bias[j]
+                x[6 + j] += s.euler_bias[j]
         f = s.fresh
         # 1. noise: the drift's Gauss-Markov step, then white noise per channel
         if n_draw > 0:
@@ -460,14 +465,17 @@ class SensorModel:
         return math.sqrt(_impulse_energy(self._b, self._a, 4000))  # the biquad's energy
 
     def reset(self, n: int, seed: Any = None, noise_scale: np.ndarray | None = None,
-              ids: np.ndarray | None = None) -> None:
+              ids: np.ndarray | None = None, euler_bias: np.ndarray | None = None) -> None:
         """Restart noise streams, filters and the latency buffer for ``n`` vehicles, or for rows
         ``ids`` only (the others untouched).
 
         ``seed``: anything :func:`~quadsmc_gym.random_streams.seed_keys` takes for the reset
         rows (an int, a Generator, or one seed per row). ``noise_scale`` (rows,) multiplies every
         noise level per vehicle (domain randomisation, :mod:`quadsmc_gym.world.randomization`);
-        None: 1.
+        None: 1. ``euler_bias`` (rows, 3), rad, each ``|b| <= MAX_EULER_BIAS``: the attitude
+        bias of each reset row in place of the configuration's ``euler_bias`` (the domain
+        randomisation's per-vehicle bias); None: the configuration's. It holds until the row's
+        next reset.
         """
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
             raise ValueError(f"n = {n!r} must be a positive integer")
@@ -487,6 +495,13 @@ class SensorModel:
             if scale.shape != (m,) or not (np.isfinite(scale).all() and (scale >= 0).all()):
                 raise ValueError(f"noise_scale must be a finite (rows,) = ({m},) array >= 0, got "
                                  f"{noise_scale!r}")
+        if euler_bias is None:
+            bias = np.broadcast_to(np.array(self.config.euler_bias), (m, 3))
+            bias_on = np.full(m, any(self.config.euler_bias))
+        else:
+            bias = finite_vector("euler_bias", euler_bias, (m, 3), -MAX_EULER_BIAS,
+                                 MAX_EULER_BIAS)
+            bias_on = (bias != 0.0).any(axis=1)
         if m == 0:
             return
         streams = VehicleStreams.from_seed(seed, m)
@@ -499,10 +514,19 @@ class SensorModel:
         assert st is not None
         drift0 = streams.normal(3)  # the drift starts in its stationary distribution
         st["scale"][rows] = scale
+        st["euler_bias"][rows] = bias
+        st["bias_on"][rows] = bias_on
         st["drift"][rows] = self.config.pos_drift_std * scale[:, None] * drift0
         st["key"][rows] = streams.keys
         st["ctr"][rows] = streams.counters
         st["fresh"][rows] = True
+
+    @property
+    def euler_bias(self) -> np.ndarray:
+        """Each row's attitude bias in force, (N, 3) rad (a copy; set by :meth:`reset`)."""
+        if self._state is None:
+            raise RuntimeError("SensorModel.euler_bias read before reset(n, seed)")
+        return self._state["euler_bias"].copy()
 
     def kernel(self) -> Kernel:
         """The compiled measurement of all N rows (bound after :meth:`reset`), for the
