@@ -24,7 +24,7 @@ from quadsmc_gym.world.lab import IDEAL, LAB, RealVehicle, world_attitude_bias
 from quadsmc_gym.world.randomization import NO_RANDOMIZATION, DomainRandomization
 from quadsmc_gym.world.sensors import SensorConfig, SensorModel
 
-HOVER_ID = "quadsmc_gym/S500Hover-v0"
+HOVER_ID = "quadsmc_gym/S500Hover-v1"
 DEG = math.pi / 180.0
 FIELDS = ("m", "Jx", "Jy", "Jz", "Tmax", "Qmax", "motor_tau", "drag_area")
 
