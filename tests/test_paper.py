@@ -121,3 +121,21 @@ def test_compare_table_is_aligned_and_shows_one_seed_without_a_spread():
     assert len({len(line) for line in lines}) == 1  # every row as wide as the header
     assert "1.23 " in lines[1] and "1.23 ±" not in text and "10.50 ± 2.25" in lines[1]
     assert lines[-1].startswith("                ") and "att total (deg)" in lines[-2]
+
+
+def test_report_reads_the_observer_with_the_papers_gains(paper_dir):
+    """The observer readings of section 4.3 come from SMC flights with k_f = k_t = 5 /s (after
+    A35 and A38), beside the paper's; in the ideal world the payload reads its true weight."""
+    import json
+
+    from quadsmc_gym.control import SMCGains
+
+    gains = sorted((paper_dir / "gains").glob("smc_*_observer_k5.json"))
+    assert len(gains) == 1
+    g = SMCGains.load(gains[0])
+    assert (g.k_f == 5.0).all() and (g.k_t == 5.0).all()
+    report = (paper_dir / "REPORT.md").read_text()
+    assert "## Observer readings with the paper's observer gains" in report
+    obs = json.loads((paper_dir / "tables" / "observer.json").read_text())["paper_observer_gains"]
+    w = obs["payload_weight"]
+    assert w["observer_N"] == pytest.approx(w["truth_N"], rel=0.05)  # ideal world: no mismatch

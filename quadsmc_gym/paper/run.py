@@ -36,17 +36,35 @@ from quadsmc_gym.paper.tables import (
     table_markdown,
     write_rows_csv,
 )
+from quadsmc_gym.world.lab import World, get_world, world_air
 
 __all__ = ["observer_readings", "paper_flights", "run_paper"]
 
 STEP_AXES = ("x", "y", "z", "yaw")
 
 
-def paper_flights(settings: PaperSettings) -> dict[str, list[Flight]]:
-    """Every flight of the report, grouped: tables, steps, mixer, tuning."""
+OBSERVER_SCENARIOS = ("nominal", "weight_cm", "weight_offset", "wind")
+"""The hover flights of section 4.3's observer readings."""
+OBSERVER_GAIN = 5.0
+"""The paper's observer gains, 1/s: "k_f = 5 is selected in the experiments" (after A35), "we
+chose k_t = 5" (after A38)."""
+OBSERVER_LABEL = "obs5"
+
+
+def paper_flights(settings: PaperSettings,
+                  observer_gains: Path | None = None) -> dict[str, list[Flight]]:
+    """Every flight of the report, grouped: tables, steps, mixer, tuning and, given
+    ``observer_gains`` (the report's SMC set with k_f = k_t = 5, a gain file), the observer
+    readings' hover flights."""
     seeds = settings.seed_list()
     s0 = seeds[0]
-    groups: dict[str, list[Flight]] = {"tables": [], "steps": [], "mixer": [], "tuning": []}
+    groups: dict[str, list[Flight]] = {"tables": [], "steps": [], "mixer": [], "tuning": [],
+                                       "observer": []}
+    if observer_gains is not None:
+        for scen in OBSERVER_SCENARIOS:
+            groups["observer"].append(Flight("hover", scen, "smc", s0,
+                                             gains_file=str(observer_gains),
+                                             label=OBSERVER_LABEL))
     for _tid, (traj, scenarios) in TABLES.items():
         for scen in scenarios:
             for ctrl in CONTROLLER_NAMES:
@@ -70,18 +88,35 @@ def paper_flights(settings: PaperSettings) -> dict[str, list[Flight]]:
     return groups
 
 
+def _observer_gain_file(settings: PaperSettings, out: Path) -> Path:
+    """The report's SMC gains with the paper's observer gains (k_f = k_t = 5 /s), written under
+    ``out/gains/`` (the flights' cache key holds the values)."""
+    from quadsmc_gym.control import load_gains
+
+    g = load_gains("smc", settings.gains)
+    g = g.replace(k_f=np.full(3, OBSERVER_GAIN), k_t=np.full(3, OBSERVER_GAIN))
+    path = out / "gains" / f"smc_{settings.gains}_observer_k5.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    g.save(path)
+    return path
+
+
 def _mean_window(log: FlightLog, series: np.ndarray) -> np.ndarray:
     w = log.meta["window"]
     sel = (log.t >= w[0]) & (log.t <= w[1])
     return np.nanmean(series[sel], axis=0)
 
 
-def observer_readings(logs: dict[str, FlightLog], seed: int) -> dict[str, Any]:
+def observer_readings(logs: dict[str, FlightLog], seed: int, label: str = "",
+                      world: str | World = "ideal") -> dict[str, Any]:
     """The DOB's readings on hover (SMC) against the truth of this simulation and the paper.
 
     Payload weight: mean F_z(weight_cm) - mean F_z(nominal) (NED: down is +). Offset torque:
     mean roll/pitch torque(weight_offset) - nominal. Wind: mean horizontal force(wind) - nominal;
-    its truth is the drag of the default fan's air at the hover point on a still vehicle.
+    its truth is the fan's force on a still vehicle at the hover point: the drag of the default
+    fan's air in the ideal world, the jet's rotor and airframe loads in a world with rotors
+    (:func:`quadsmc_gym.world.rotors.loads_at`, at the real vehicle's hover command). ``label``
+    picks the flights (``""``: the tables' SMC flights; ``"obs5"``: the k_f = k_t = 5 ones).
     """
     from quadsmc_gym.vehicle import S500
     from quadsmc_gym.world.aero import drag_force
@@ -90,7 +125,7 @@ def observer_readings(logs: dict[str, FlightLog], seed: int) -> dict[str, Any]:
     from quadsmc_gym.world.payload import payload_from_name
 
     def get(scen: str) -> FlightLog | None:
-        return logs.get(f"hover_{scen}_smc_s{seed}")
+        return logs.get(f"hover_{scen}_smc_{label + '_' if label else ''}s{seed}")
 
     nom = get("nominal")
     out: dict[str, Any] = {}
@@ -116,9 +151,20 @@ def observer_readings(logs: dict[str, FlightLog], seed: int) -> dict[str, Any]:
     wind = get("wind")
     if wind is not None:
         df = _mean_window(wind, wind.dob_force) - f_nom
-        fan = FanJet()
-        v = fan.velocity(0.0, np.array([HOVER_POINT]))
-        tru = drag_force(-v, S500.drag_area)[0]
+        w = get_world(world)
+        if w.rotors is None:
+            v = FanJet().velocity(0.0, np.array([HOVER_POINT]))
+            tru = drag_force(-v, S500.drag_area)[0]
+        else:
+            from quadsmc_gym.world.rotors import loads_at
+            from quadsmc_gym.world.scenarios import fan_wind
+
+            u = np.full(4, S500.hover_throttle if w.vehicle is None
+                        else w.vehicle.hover_command(S500))
+            at = np.array(HOVER_POINT)
+            tru = (loads_at(w, S500, world_air(w, fan_wind(), S500), at, u)["force"]
+                   - loads_at(w, S500, None, at, u, wind=np.zeros(3))["force"])
+        out["yaw_torque_Nm"] = float(_mean_window(wind, wind.dob_torque)[2] - t_nom[2])
         out["wind_force"] = {
             "observer_N": df[:2].tolist(), "truth_N": tru[:2].tolist(),
             "observer_from_deg": float(np.degrees(np.arctan2(-df[1], -df[0]))),
@@ -151,7 +197,7 @@ def run_paper(out: str | Path = "runs/paper", settings: PaperSettings | None = N
     settings = settings or PaperSettings()
     out = Path(out)
     t_start = time.perf_counter()
-    groups = paper_flights(settings)
+    groups = paper_flights(settings, _observer_gain_file(settings, out))
     flights = [f for g in groups.values() for f in g]
     logs = fly_all(flights, settings, out / "logs", progress=progress)
     wall = time.perf_counter() - t_start
@@ -214,10 +260,12 @@ def run_paper(out: str | Path = "runs/paper", settings: PaperSettings | None = N
         figs["pso"] = figures.step_responses(before, after, fig_dir / "fig8_pso_steps.png",
                                              "Fig. 8: step responses before / after PSO")
 
-    obs = observer_readings(logs, s0)
-    (out / "tables" / "observer.json").write_text(json.dumps(obs, indent=1))
+    obs = observer_readings(logs, s0, world=settings.world)
+    obs5 = observer_readings(logs, s0, OBSERVER_LABEL, settings.world)
+    (out / "tables" / "observer.json").write_text(json.dumps(
+        {**obs, "paper_observer_gains": obs5}, indent=1))
     report = _report(settings, summary, md_tables, figs, obs, mix, paper, out, wall, command,
-                     logs.summary())
+                     logs.summary(), obs5)
     path = out / "REPORT.md"
     with atomic_write(path) as fh:
         fh.write(report)
@@ -302,6 +350,39 @@ def _claims(summary: dict, obs: dict, mix: dict[str, FlightLog], paper: dict) ->
     return out
 
 
+def _observer_table(o: dict) -> list[str]:
+    """Section 4.3's observer readings beside this run's, from the SMC flown with the paper's
+    observer gains (k_f = k_t = 5 /s) on hover (first seed)."""
+    rows = ["The SMC of this gain set flown with k_f = k_t = 5 /s (\"k_f = 5 is selected in the "
+            "experiments\", after A35; \"we chose k_t = 5\", after A38), hover, first seed; "
+            "the mean over the hover phase, differences to the nominal flight.", "",
+            "| reading (section 4.3) | paper | here | true here |", "|---|---|---|---|"]
+    f = o.get("nominal_force_N")
+    if f:
+        for i, (axis, paper) in enumerate((("X", "+0.75"), ("Y", "-0.2"), ("Z", "-3"))):
+            rows.append(f"| nominal hover, {axis} force (N) | {paper} | {f[i]:+.3f} | 0 |")
+    if o.get("payload_weight"):
+        w = o["payload_weight"]
+        rows.append(f"| centred payload, Z force (N) | about 1 | {w['observer_N']:.3f} | "
+                    f"{w['truth_N']:.3f} |")
+    if o.get("offset_torque"):
+        t = o["offset_torque"]
+        rows.append(f"| offset payload, roll / pitch torque (N m) | about 0.2 / 0.2 | "
+                    f"{t['observer_roll_Nm']:.3f} / {t['observer_pitch_Nm']:.3f} | "
+                    f"{t['truth_roll_Nm']:.3f} / {t['truth_pitch_Nm']:.3f} |")
+    if o.get("wind_force"):
+        w = o["wind_force"]
+        rows.append(f"| wind, X / Y force (N) | about -0.5 / -0.2 | {w['observer_N'][0]:+.3f} / "
+                    f"{w['observer_N'][1]:+.3f} | {w['truth_N'][0]:+.3f} / "
+                    f"{w['truth_N'][1]:+.3f} |")
+        rows.append(f"| wind, from (deg) | about 21 | {w['observer_from_deg']:.0f} | "
+                    f"{w['truth_from_deg']:.0f} |")
+    if "yaw_torque_Nm" in o:
+        rows.append(f"| wind, yaw torque (N m) | a clear positive increase | "
+                    f"{o['yaw_torque_Nm']:+.3f} | |")
+    return rows
+
+
 def _world_remark(world: str) -> str:
     """One report line: what the flown world is (:mod:`quadsmc_gym.world.lab`)."""
     if world == "ideal":
@@ -338,7 +419,8 @@ def _observer_remark(gain_set: str) -> str:
 
 def _report(settings: PaperSettings, summary: dict, md_tables: dict[str, str],
             figs: dict[str, Path], obs: dict, mix: dict[str, FlightLog], paper: dict,
-            out: Path, wall: float, command: str | None, flights: str) -> str:
+            out: Path, wall: float, command: str | None, flights: str,
+            obs5: dict | None = None) -> str:
     from quadsmc_gym.control import GAIN_SETS
 
     rel = {k: os.path.relpath(p, out) for k, p in figs.items()}
@@ -364,6 +446,9 @@ def _report(settings: PaperSettings, summary: dict, md_tables: dict[str, str],
         "",
     ]
     lines += [f"- {c}" for c in _claims(summary, obs, mix, paper)]
+    if obs5:
+        lines += ["", "## Observer readings with the paper's observer gains", "",
+                  *_observer_table(obs5)]
     lines += ["", "## Tables (ours mean ± std over seeds (paper))", ""]
     for tid, md in md_tables.items():
         t = paper["tables"][tid]
