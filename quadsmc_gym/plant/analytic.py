@@ -948,16 +948,6 @@ class AnalyticPlant(KernelTicks):
         """The per-vehicle parameters in use (length N)."""
         return list(self._vehicles)
 
-    @property
-    def real_vehicles(self) -> list[RealVehicle | None]:
-        """The per-vehicle real vehicles in use (length N; None: the world's)."""
-        return list(self._reals)
-
-    @property
-    def rotor_records(self) -> np.ndarray:
-        """The (N,) :data:`~quadsmc_gym.world.rotors.ROTOR_PARAMS` in force (a copy)."""
-        return self._rp.copy()
-
     def _update_wind(self) -> None:
         if self.wind is None:
             return

@@ -8,12 +8,15 @@ per :meth:`Plant.step`. Positions are world NED [m], velocities world NED [m/s],
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, NamedTuple, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
 from quadsmc_gym.contracts import State
 from quadsmc_gym.jit import Kernel
+
+if TYPE_CHECKING:
+    from quadsmc_gym.world.lab import RealVehicle
 
 __all__ = [
     "MOTOR_CLIP_TOLERANCE",
@@ -64,8 +67,9 @@ class PlantKernels(NamedTuple):
 
 
 class KernelTicks:
-    """What both plants share after the closed-loop driver flew their compiled tick: the
-    :attr:`state` property and ``PlantKernels.finish`` (``_finish_kernel_ticks``). A plant sets
+    """What both plants share: the :attr:`state` property, ``PlantKernels.finish``
+    (``_finish_kernel_ticks``) after the closed-loop driver flew their compiled tick, and the
+    lab world's per-vehicle records (:attr:`real_vehicles`, :attr:`rotor_records`). A plant sets
     ``_tick`` (ticks since its reset), ``dt`` (s), ``_wind`` and ``_state`` (a State, or the
     driver's source of one, built on first read)."""
 
@@ -73,6 +77,8 @@ class KernelTicks:
     dt: float
     _wind: np.ndarray
     _state: State | Callable[[float], State]
+    _reals: list[RealVehicle | None]
+    _rp: np.ndarray
 
     @property
     def state(self) -> State:
@@ -81,6 +87,16 @@ class KernelTicks:
         if type(s) is not State:  # a compiled driver's source (PlantKernels.finish)
             s = self._state = s(self._tick * self.dt)
         return s
+
+    @property
+    def real_vehicles(self) -> list[RealVehicle | None]:
+        """The per-vehicle real vehicles in force (list of N; None: the world's)."""
+        return list(self._reals)
+
+    @property
+    def rotor_records(self) -> np.ndarray:
+        """The (N,) :data:`~quadsmc_gym.world.rotors.ROTOR_PARAMS` in force (a copy)."""
+        return self._rp.copy()
 
     def _finish_kernel_ticks(self, ticks: int, wind: np.ndarray,
                              source: Callable[[float], State]) -> None:

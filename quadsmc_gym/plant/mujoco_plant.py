@@ -716,16 +716,6 @@ class MujocoPlant(KernelTicks):
         """The per-vehicle parameters in force (list of N)."""
         return list(self._vehicles)
 
-    @property
-    def real_vehicles(self) -> list[RealVehicle | None]:
-        """The per-vehicle real vehicles in force (list of N; None: the world's)."""
-        return list(self._reals)
-
-    @property
-    def rotor_records(self) -> np.ndarray:
-        """The (N,) :data:`~quadsmc_gym.world.rotors.ROTOR_PARAMS` in force (a copy)."""
-        return self._rp.copy()
-
     def _apply_vehicles(self, rebuild: bool) -> None:
         """Write the per-vehicle parameters into the model (or the Batch) and numpy arrays.
 
