@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from quadsmc_gym._io import atomic_write
-from quadsmc_gym.metrics import time_mask, tracking_rms
+from quadsmc_gym.metrics import pwm_chatter, time_mask, tracking_rms
 
 __all__ = ["CorruptLogError", "FlightLog", "rollout", "world_record"]
 
@@ -117,6 +117,8 @@ class FlightLog:
         Keys ``rms_x_cm, rms_y_cm, rms_z_cm, rms_roll_deg, rms_pitch_deg, rms_yaw_deg``
         (roll and pitch errors are against level, as the paper's logs report the attitude
         error of a vehicle that should fly level), ``pos_total_cm, att_total_deg`` (eq. 16) and
+        ``pwm_chatter_us`` (:func:`quadsmc_gym.metrics.pwm_chatter` of the commanded PWM, us;
+        NaN where the controller reports no PWM or the window holds too few samples) and
         ``crashed`` (bool).
         """
         mask = None if window is None else time_mask(self.t, *window)
@@ -125,8 +127,24 @@ class FlightLog:
         rms = tracking_rms(self.pos, self.ref_pos, self.euler, ref_att, mask=mask).as_dict()
         out = {("rms_" + k if not k.endswith("total_cm") and not k.endswith("total_deg") else k):
                float(v) for k, v in rms.items()}
+        out["pwm_chatter_us"] = self._chatter(mask)
         out["crashed"] = self.crashed
         return out
+
+    def _chatter(self, mask: np.ndarray | None) -> float:
+        """PWM chatter (us) over ``mask`` (None: the whole flight) from the first commanded
+        PWM on (row 0, the start, has none), or NaN where the controller reports no PWM."""
+        keep = np.isfinite(self.pwm).all(axis=1)
+        keep[np.argmax(keep):] = True  # a gap after the first command is not skipped
+        if mask is not None:
+            keep &= mask
+        pwm = self.pwm[keep]
+        if self.t.size < 2 or not pwm.size or not np.isfinite(pwm).all():
+            return float("nan")
+        try:
+            return float(pwm_chatter(pwm, float(self.t[1] - self.t[0])))
+        except ValueError:  # fewer samples than one chatter window
+            return float("nan")
 
     # ------------------------------------------------------------------ persistence
     def _arrays(self) -> dict[str, np.ndarray]:

@@ -109,7 +109,7 @@ def test_compare_table_is_aligned_and_shows_one_seed_without_a_spread():
     from quadsmc_gym.paper.compare import format_table
 
     metrics = ("rms_x_cm", "rms_y_cm", "rms_z_cm", "rms_roll_deg", "rms_pitch_deg",
-               "rms_yaw_deg", "pos_total_cm", "att_total_deg")
+               "rms_yaw_deg", "pos_total_cm", "att_total_deg", "pwm_chatter_us")
     one = {m: (1.234, 0.0, 1) for m in metrics}
     three = {m: (10.5, 2.25, 3) for m in metrics}
     summary = {("hover", "nominal", "smc"): one, ("hover", "nominal", "pid"): one,
@@ -120,7 +120,8 @@ def test_compare_table_is_aligned_and_shows_one_seed_without_a_spread():
     lines = text.splitlines()
     assert len({len(line) for line in lines}) == 1  # every row as wide as the header
     assert "1.23 " in lines[1] and "1.23 ±" not in text and "10.50 ± 2.25" in lines[1]
-    assert lines[-1].startswith("                ") and "att total (deg)" in lines[-2]
+    assert lines[-1].startswith("                  ") and "PWM chatter (us)" in lines[-2]
+    assert "att total (deg)" in lines[-4]
 
 
 def test_report_reads_the_observer_with_the_papers_gains(paper_dir):
@@ -139,3 +140,22 @@ def test_report_reads_the_observer_with_the_papers_gains(paper_dir):
     obs = json.loads((paper_dir / "tables" / "observer.json").read_text())["paper_observer_gains"]
     w = obs["payload_weight"]
     assert w["observer_N"] == pytest.approx(w["truth_N"], rel=0.05)  # ideal world: no mismatch
+
+
+def test_every_table_reports_the_pwm_chatter(paper_dir):
+    """Beside the RMS rows: each flight's PWM chatter (metrics.pwm_chatter of its commanded PWM
+    from the first command on) in flights.csv, and a chatter row per controller in the tables."""
+    import csv
+
+    from quadsmc_gym.flightlog import FlightLog
+    from quadsmc_gym.metrics import pwm_chatter
+
+    with open(paper_dir / "tables" / "flights.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert all(float(r["pwm_chatter_us"]) > 0 for r in rows)
+    log = FlightLog.load(paper_dir / "logs" / f"{rows[0]['flight']}.npz")
+    whole = pwm_chatter(log.pwm[1:], float(log.t[1] - log.t[0]))
+    assert log.metrics()["pwm_chatter_us"] == pytest.approx(float(whole), rel=1e-12)
+    for tid in ("table2", "table3", "table4"):
+        md = (paper_dir / "tables" / f"{tid}.md").read_text()
+        assert md.count("| PWM chatter (us) | PID |") == 1 and "|  | SMC |" in md

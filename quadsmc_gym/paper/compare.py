@@ -25,13 +25,15 @@ __all__ = ["compare", "format_table"]
 def format_table(summary: dict, trajectory: str, scenarios: Sequence[str],
                  controllers: Sequence[str]) -> str:
     """Plain-text table in the paper's layout: rows axis x controller, columns scenarios,
-    cells ``mean ± std`` over seeds (cm, deg; the mean alone for one seed), every column
-    aligned to its widest entry."""
-    labels = [*AXES, ("pos_total", "pos total (cm)"), ("att_total", "att total (deg)")]
+    cells ``mean ± std`` over seeds (cm, deg, us; the mean alone for one seed), every column
+    aligned to its widest entry; the last rows are the PWM chatter (:func:`quadsmc_gym.metrics.
+    pwm_chatter`)."""
+    labels = [*AXES, ("pos_total", "pos total (cm)"), ("att_total", "att total (deg)"),
+              ("pwm_chatter", "PWM chatter (us)")]
     body: list[tuple[str, str, list[str]]] = []
     for key, label in labels:
-        metric = f"{key}_cm" if key == "pos_total" else (
-            f"{key}_deg" if key == "att_total" else f"rms_{key}")
+        metric = {"pos_total": "pos_total_cm", "att_total": "att_total_deg",
+                  "pwm_chatter": "pwm_chatter_us"}.get(key, f"rms_{key}")
         for i, c in enumerate(controllers):
             cells = []
             for s in scenarios:

@@ -82,8 +82,9 @@ def summarize(rows: Iterable[Mapping[str, Any]]) -> dict[tuple[str, str, str], d
     out = {}
     for key, rs in groups.items():
         d: dict[str, Any] = {}
-        for metric in [f"rms_{a}" for a, _ in AXES] + ["pos_total_cm", "att_total_deg"]:
-            v = np.array([r[metric] for r in rs], dtype=float)
+        for metric in ([f"rms_{a}" for a, _ in AXES]
+                       + ["pos_total_cm", "att_total_deg", "pwm_chatter_us"]):
+            v = np.array([r.get(metric, math.nan) for r in rs], dtype=float)
             d[metric] = (float(v.mean()), float(v.std(ddof=1)) if v.size > 1 else 0.0, v.size)
         d["crashes"] = int(sum(r["crashed"] for r in rs))
         out[key] = d
@@ -97,7 +98,8 @@ def _fmt(x: float, nd: int = 2) -> str:
 def table_markdown(table_id: str, summary: Mapping[tuple[str, str, str], Mapping[str, Any]],
                    paper: Mapping[str, Any]) -> str:
     """A table in the paper's layout: rows axis x {PID, SMC}, columns scenarios; each cell
-    ``ours (paper)`` with ours the mean over seeds (± std); then the PID/SMC ratio rows."""
+    ``ours (paper)`` with ours the mean over seeds (± std); the PWM chatter rows (ours only:
+    the paper's tables do not give it); then the PID/SMC ratio rows."""
     traj, scenarios = TABLES[table_id]
     values = paper["tables"][table_id]["values"]
     present = [s for s in scenarios if (traj, s, "smc") in summary or (traj, s, "pid") in summary]
@@ -117,6 +119,15 @@ def table_markdown(table_id: str, summary: Mapping[tuple[str, str, str], Mapping
                 cells.append(f"{ours} ({_fmt(values[s][ctrl][key])})")
             lines.append(f"| {label if ctrl == 'pid' else ''} | {ctrl.upper()} | "
                          + " | ".join(cells) + " |")
+    for ctrl in ("pid", "smc"):  # the paper reports chatter only in section 3.4 (~50 us)
+        cells = []
+        for s in present:
+            d = summary.get((traj, s, ctrl))
+            c = d.get("pwm_chatter_us") if d else None
+            cells.append("n/a" if c is None else
+                         f"{_fmt(c[0], 1)} ± {_fmt(c[1], 1)}" if c[2] > 1 else _fmt(c[0], 1))
+        lines.append(f"| {'PWM chatter (us)' if ctrl == 'pid' else ''} | {ctrl.upper()} | "
+                     + " | ".join(cells) + " |")
     lines.append("| **PID/SMC** | | " + " | ".join("" for _ in present) + " |")
     for key, label in (*AXES, ("pos_total_cm", "pos total eq.16 (cm)"),
                        ("att_total_deg", "att total eq.16 (deg)")):
