@@ -1,9 +1,11 @@
 """The lab world against the paper's observer (section 4.3) and across the fan jet.
 
-Flies the SMC with the paper's observer gains (k_f = k_t = 5 /s, after A35 and A38) in hover in
-the nominal, centred-payload, offset-payload and wind scenarios, in the lab and in the ideal
-world (MuJoCo, ``--seeds`` seeds), and reads its disturbance observer as the paper did: the mean
-over the hover phase, and the difference to the nominal flight. Writes under ``--out``:
+Flies the observer flights of ``quadsmc paper`` (the SMC's shipped ``pso`` set with the paper's
+observer gains, k_f = k_t = 5 /s after A35 and A38; hover in the nominal, centred-payload,
+offset-payload and wind scenarios) in the lab and in the ideal world (MuJoCo, ``--seeds``
+seeds, through the paper runner: cached under ``--logs``, in parallel) and reads the observer as
+:func:`quadsmc_gym.paper.run.observer_readings` does: the mean over the hover phase, and the
+difference to the nominal flight. Writes under ``--out``:
 
 * ``readings.json`` / ``readings.md``: every reading of section 4.3 beside the simulated ones
   (lab and ideal, mean +- std over the seeds) and the parameter of world/lab.py it fixed;
@@ -24,80 +26,73 @@ import json
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-from tqdm import tqdm
 
-import quadsmc_gym  # noqa: F401  (registers the ids)
-from quadsmc_gym.control.smc import SMCController
-from quadsmc_gym.flightlog import FlightLog, rollout
+from quadsmc_gym.flightlog import FlightLog
+from quadsmc_gym.paper.run import (
+    OBSERVER_LABEL,
+    OBSERVER_SCENARIOS,
+    observer_gain_file,
+    observer_readings,
+)
+from quadsmc_gym.paper.runner import Flight, FlightLogs, PaperSettings, fly_all
 from quadsmc_gym.vehicle import S500
 from quadsmc_gym.world.lab import LAB, world_air
 from quadsmc_gym.world.rotors import loads_at
 from quadsmc_gym.world.scenarios import fan_wind
 
-SCENARIOS = ("nominal", "weight_cm", "weight_offset", "wind")
 WORLDS = ("lab", "ideal")
-PAYLOAD_WEIGHT = 0.1317 * 9.81  # N, the package's payload (paper: 131.5 g, 1.29 N)
+
+# (label, the paper's value, the reading in observer_readings' output, what it fixes)
+READINGS = [
+    ("nominal hover, X force (N)", 0.75, lambda o: o["nominal_force_N"][0],
+     "EstimateErrors.hover_offset_xy (attitude bias)"),
+    ("nominal hover, Y force (N)", -0.2, lambda o: o["nominal_force_N"][1],
+     "EstimateErrors.hover_offset_xy (attitude bias)"),
+    ("nominal hover, Z force (N)", -3.0, lambda o: o["nominal_force_N"][2],
+     "RealVehicle.hover_offset_z (real full thrust)"),
+    ("centred payload, Z force - nominal (N; true 1.29)", 1.0,
+     lambda o: o["payload_weight"]["observer_N"],
+     "RealVehicle.curvature, dead_band (the real slope)"),
+    ("offset payload, roll torque - nominal (N m; true 0.228)", 0.2,
+     lambda o: o["offset_torque"]["observer_roll_Nm"], "prediction"),
+    ("offset payload, pitch torque - nominal (N m; true 0.228)", 0.2,
+     lambda o: o["offset_torque"]["observer_pitch_Nm"], "prediction"),
+    ("wind, X force - nominal (N)", -0.5, lambda o: o["wind_force"]["observer_N"][0],
+     "LabAir.jet_miss (with the jet's 21 deg axis)"),
+    ("wind, Y force - nominal (N)", -0.2, lambda o: o["wind_force"]["observer_N"][1],
+     "LabAir.jet_miss"),
+    ("wind, yaw torque - nominal (N m; paper: a clear positive increase)", float("nan"),
+     lambda o: o["yaw_torque_Nm"], "prediction (sign)"),
+]
 
 
-def _smc() -> SMCController:
-    g = SMCController().gains.replace(k_f=np.full(3, 5.0), k_t=np.full(3, 5.0))
-    return SMCController(gains=g)
+def fly(world: str, seeds: int, quick: bool, logs: Path) -> tuple[PaperSettings, FlightLogs]:
+    """The observer flights of ``quadsmc paper`` (its SMC gains with k_f = k_t = 5 /s, hover,
+    the four scenarios) for ``seeds`` seeds in ``world``, through its cached, parallel runner
+    (logs under ``logs/<world>``: a rerun loads them)."""
+    settings = PaperSettings(quick=quick, seeds=seeds, gains="pso", world=world)
+    gains = observer_gain_file(settings, logs / world)
+    flights = [Flight("hover", scn, "smc", seed, gains_file=str(gains), label=OBSERVER_LABEL)
+               for seed in settings.seed_list() for scn in OBSERVER_SCENARIOS]
+    return settings, fly_all(flights, settings, logs / world / "logs")
 
 
-def fly(scenario: str, world: str, seed: int, max_steps: int | None) -> FlightLog:
-    env = gym.make("quadsmc_gym/S500Hover-v1", scenario=scenario, world=world)
-    return rollout(env, _smc(), seed=seed, max_steps=max_steps)
-
-
-def hover_means(log: FlightLog, settle_s: float = 4.0) -> dict[str, np.ndarray]:
-    """Observer force (N, NED) and torque (N m, FRD) means over the hover phase: the ticks
-    whose reference altitude is the hover altitude, from ``settle_s`` after it is reached."""
-    z = log.ref_pos[:, 2]
-    at = np.abs(z - z.min()) < 1e-9
-    start = log.t[np.argmax(at)] + settle_s
-    m = at & (log.t >= start)
-    return {"force": log.dob_force[m].mean(0), "torque": log.dob_torque[m].mean(0),
-            "torque_std": log.dob_torque[m].std(0)}
-
-
-def readings(means: dict[str, dict[str, dict[str, np.ndarray]]]) -> list[dict[str, Any]]:
-    """The section-4.3 readings from per-scenario means (``means[scenario][world]``)."""
-    def rd(world: str, fn: Any) -> float:
-        return float(fn(means, world))
-
-    def nom(key: str, i: int):
-        return lambda m, w: m["nominal"][w][key][i]
-
-    def diff(scn: str, key: str, i: int):
-        return lambda m, w: m[scn][w][key][i] - m["nominal"][w][key][i]
-
-    rows = [
-        ("nominal hover, X force (N)", 0.75, nom("force", 0),
-         "EstimateErrors.hover_offset_xy (attitude bias)"),
-        ("nominal hover, Y force (N)", -0.2, nom("force", 1),
-         "EstimateErrors.hover_offset_xy (attitude bias)"),
-        ("nominal hover, Z force (N)", -3.0, nom("force", 2),
-         "RealVehicle.hover_offset_z (real full thrust)"),
-        ("centred payload, Z force - nominal (N; true 1.29)", 1.0, diff("weight_cm", "force", 2),
-         "RealVehicle.curvature, dead_band (the real slope)"),
-        ("offset payload, roll torque - nominal (N m; true 0.228)", 0.2,
-         diff("weight_offset", "torque", 0), "prediction"),
-        ("offset payload, pitch torque - nominal (N m; true 0.228)", 0.2,
-         diff("weight_offset", "torque", 1), "prediction"),
-        ("wind, X force - nominal (N)", -0.5, diff("wind", "force", 0),
-         "LabAir.jet_miss (with the jet's 21 deg axis)"),
-        ("wind, Y force - nominal (N)", -0.2, diff("wind", "force", 1), "LabAir.jet_miss"),
-        ("wind, yaw torque - nominal (N m; paper: a clear positive increase)", float("nan"),
-         diff("wind", "torque", 2), "prediction (sign)"),
-    ]
-    return [{"reading": name, "paper": paper, "lab": rd("lab", fn), "ideal": rd("ideal", fn),
-             "fixes": fixes} for name, paper, fn, fixes in rows]
+def readings(per_world: dict[str, list[dict[str, Any]]], seeds: int) -> list[dict[str, Any]]:
+    """The table rows: each reading's paper value, lab and ideal mean and std over the seeds
+    (``per_world[world]``: :func:`~quadsmc_gym.paper.run.observer_readings` per seed)."""
+    rows = []
+    for name, paper, get, fixes in READINGS:
+        row: dict[str, Any] = {"reading": name, "paper": paper, "fixes": fixes, "seeds": seeds}
+        for world in WORLDS:
+            v = np.array([get(o) for o in per_world[world]], dtype=float)
+            row[world], row[f"{world}_std"] = float(v.mean()), float(v.std())
+        rows.append(row)
+    return rows
 
 
 def jet_crossing(out: Path) -> None:
@@ -163,27 +158,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, default=3, help="seeds per scenario and world")
     ap.add_argument("--quick", action="store_true", help="shorter flights (smoke run)")
     ap.add_argument("--out", type=Path, default=Path("docs/lab"))
+    ap.add_argument("--logs", type=Path, default=Path("runs/lab_world"),
+                    help="flight logs (a rerun loads them)")
     a = ap.parse_args(argv)
     a.out.mkdir(parents=True, exist_ok=True)
-    steps = 6000 if a.quick else None
-    per_seed: list[dict[str, dict[str, dict[str, np.ndarray]]]] = []
+    per_world: dict[str, list[dict[str, Any]]] = {}
     traces: dict[str, FlightLog] = {}
-    jobs = [(s, scn, w) for s in range(a.seeds) for scn in SCENARIOS for w in WORLDS]
-    for seed, scn, world in tqdm(jobs, desc="flights"):
-        log = fly(scn, world, seed, steps)
-        if seed == 0 and world == "lab":
-            traces[scn] = log
-        while len(per_seed) <= seed:
-            per_seed.append({s: {} for s in SCENARIOS})
-        per_seed[seed][scn][world] = hover_means(log)
-    rows = [readings(m) for m in per_seed]
-    table = []
-    for k, row in enumerate(rows[0]):
-        lab = np.array([r[k]["lab"] for r in rows])
-        ideal = np.array([r[k]["ideal"] for r in rows])
-        table.append({**row, "lab": float(lab.mean()), "lab_std": float(lab.std()),
-                      "ideal": float(ideal.mean()), "ideal_std": float(ideal.std()),
-                      "seeds": a.seeds})
+    for world in WORLDS:
+        settings, logs = fly(world, a.seeds, a.quick, a.logs)
+        print(logs.summary())
+        per_world[world] = [observer_readings(logs, seed, OBSERVER_LABEL, world)
+                            for seed in settings.seed_list()]
+        if world == "lab":
+            s0 = settings.seed_list()[0]
+            traces = {scn: logs[f"hover_{scn}_smc_{OBSERVER_LABEL}_s{s0}"]
+                      for scn in OBSERVER_SCENARIOS}
+    table = readings(per_world, a.seeds)
     (a.out / "readings.json").write_text(json.dumps(table, indent=2) + "\n")
     lines = ["| reading (section 4.3) | paper | lab | ideal | fixes |", "|---|---|---|---|---|"]
     for r in table:

@@ -24,9 +24,10 @@ import csv
 import json
 import math
 from collections import defaultdict
-from importlib import resources
 from pathlib import Path
 from typing import Any
+
+from quadsmc_gym.paper.tables import load_paper_results
 
 AXES = ("x", "y", "z")
 TABLES = {"table2": "hover", "table3": "rectangle", "table4": "figure8"}
@@ -49,8 +50,7 @@ def _flights(path: Path) -> dict[tuple[str, str, str], dict[str, float]]:
 
 
 def ratios(runs: Path) -> dict[str, Any]:
-    paper = json.loads(resources.files("quadsmc_gym.data").joinpath(
-        "paper_results.json").read_text())["tables"]
+    paper = load_paper_results()["tables"]
     out: dict[str, Any] = {}
     for world in WORLDS:
         sim = _flights(runs / f"{world}_pso_paper")

@@ -3,10 +3,8 @@ rollout and its log, the paper runner's cache, the report and the tuning path ta
 with one default each (``DEFAULT_WORLD``, ``"lab"``, for envs and the paper; ``TUNING_WORLD``,
 ``"ideal"``, for tuning).
 
-The lab world's estimate errors need ``SensorConfig.euler_bias`` / ``vio_latency_ticks``; the
-tests of the lab path replace :func:`~quadsmc_gym.world.lab.estimate_config` where the env
-calls it by a spy (the ``lab_estimate`` fixture), so they test the plumbing: what is called with
-what, and that its result is used.
+The lab world's estimate errors reach the env's sensors through
+:func:`~quadsmc_gym.world.lab.estimate_config` (an attitude bias and 8 ticks of VIO latency).
 """
 
 from __future__ import annotations
@@ -24,29 +22,20 @@ from quadsmc_gym.envs.flight import S500FlightEnv, flight_setup
 from quadsmc_gym.flightlog import FlightLog, world_record
 from quadsmc_gym.paper.runner import Flight, PaperSettings, _cached, _digest, cache_key
 from quadsmc_gym.tune.batchflight import TUNING_WORLD
-from quadsmc_gym.world.lab import DEFAULT_WORLD, IDEAL, LAB, WORLD_NAMES, LabAir
+from quadsmc_gym.world.lab import (
+    DEFAULT_WORLD,
+    IDEAL,
+    LAB,
+    WORLD_NAMES,
+    LabAir,
+    estimate_config,
+    world_attitude_bias,
+)
 from quadsmc_gym.world.scenarios import get_scenario
 
 TASK_IDS = [i for i in quadsmc_gym.ENV_IDS if "GainTuning" not in i]
 HOVER = "quadsmc_gym/S500Hover-v1"
 AIR = {"takeoff": False, "landing": False, "hold_s": 0.2, "settle_s": 0.0}
-
-
-@pytest.fixture
-def lab_estimate(monkeypatch):
-    """The env's estimate_config replaced by a spy: records (world, base, vehicle) and returns
-    the base with ``latency_ticks = 3`` for a world with estimate errors (so that the test sees
-    its result used), the base itself otherwise."""
-    import quadsmc_gym.envs.flight as flight
-
-    calls = []
-
-    def spy(world, base, vehicle):
-        calls.append((world, base, vehicle))
-        return base if world.estimate is None else dataclasses.replace(base, latency_ticks=3)
-
-    monkeypatch.setattr(flight, "estimate_config", spy)
-    return calls
 
 
 def test_the_defaults_are_stated_once():
@@ -65,21 +54,23 @@ def test_gym_make_world_ideal_reaches_the_plant_and_the_estimate(env_id):
 
 
 @pytest.mark.parametrize("backend", ["analytic", "mujoco"])
-def test_the_default_env_world_is_lab_and_its_estimate_is_the_worlds(backend, lab_estimate):
+def test_the_default_env_world_is_lab_and_its_estimate_is_the_worlds(backend):
     env = gym.make(HOVER, backend=backend, scenario="weight_cm")
     base = env.unwrapped
     assert base.world is LAB and base.plant.world.name == DEFAULT_WORLD == "lab"
-    (world, sensors, vehicle), = lab_estimate
-    assert world is LAB and sensors is get_scenario("weight_cm").sensors
-    assert vehicle == base.vehicle
-    assert base.sensor_config.latency_ticks == 3  # the world's estimate, used
+    lab = estimate_config(LAB, get_scenario("weight_cm").sensors, base.vehicle)
+    assert base.sensor_config == lab
+    assert lab.vio_latency_ticks == 8 and lab.euler_bias == world_attitude_bias(LAB, base.vehicle)
+    assert abs(lab.euler_bias[1]) > 0.05  # the 4.4 deg pitch bias, not zero
     # the sensor argument overrides the world's estimate: a dict field by field, a config whole
     over = S500FlightEnv(backend=backend, sensor={"pos_std": 0.0})
-    assert over.sensor_config.latency_ticks == 3 and over.sensor_config.pos_std == 0.0
-    assert S500FlightEnv(backend=backend, sensor="ideal").sensor_config.latency_ticks == 0
+    assert over.sensor_config == dataclasses.replace(
+        estimate_config(LAB, get_scenario("nominal").sensors, base.vehicle), pos_std=0.0)
+    truth = S500FlightEnv(backend=backend, sensor="ideal").sensor_config
+    assert truth.vio_latency_ticks == 0 and truth.euler_bias == (0.0, 0.0, 0.0)
 
 
-def test_a_world_object_is_taken_as_given(lab_estimate):
+def test_a_world_object_is_taken_as_given():
     calm = LAB.replace(air=LabAir(jet_miss=0.0))
     env = S500FlightEnv(backend="analytic", world=calm)
     assert env.world is calm and env.plant.world is calm
@@ -98,7 +89,7 @@ def test_a_bad_world_is_a_value_error_naming_it_and_the_allowed_ones(make):
         make("moon")
 
 
-def test_the_vector_env_flies_one_world_in_every_group(lab_estimate):
+def test_the_vector_env_flies_one_world_in_every_group():
     v = gym.make_vec(HOVER, num_envs=3, backend="analytic", scenario=["nominal", "wind",
                                                                        "nominal"],
                      vectorization_mode="vector_entry_point", world="ideal")
@@ -109,10 +100,10 @@ def test_the_vector_env_flies_one_world_in_every_group(lab_estimate):
     lab = gym.make_vec(HOVER, num_envs=2, backend="analytic",
                        vectorization_mode="vector_entry_point").unwrapped
     assert lab.world is LAB and lab._groups[0].plant.world is LAB
-    assert lab._groups[0].setup.sensor_config.latency_ticks == 3
+    assert lab._groups[0].setup.sensor_config.vio_latency_ticks == 8
 
 
-def test_pickling_keeps_the_world(lab_estimate):
+def test_pickling_keeps_the_world():
     import pickle
 
     env = S500FlightEnv(backend="analytic", world="ideal")
@@ -124,8 +115,7 @@ def test_pickling_keeps_the_world(lab_estimate):
 
 # ---------------------------------------------------------------------- the log
 @pytest.mark.parametrize("world", ["ideal", "lab"])
-def test_the_log_records_the_world_and_keeps_it_through_save_and_load(world, tmp_path,
-                                                                     lab_estimate):
+def test_the_log_records_the_world_and_keeps_it_through_save_and_load(world, tmp_path):
     env = gym.make(HOVER, backend="analytic", trajectory_kwargs=AIR, world=world)
     log = quadsmc_gym.rollout(env, PIDController(), seed=0, max_steps=5)
     w = log.meta["world"]

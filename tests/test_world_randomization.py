@@ -290,6 +290,6 @@ def test_a_sensor_given_whole_keeps_its_own_bias_and_the_ideal_world_draws_no_la
     _, bias, env = _episode(3, sensor={"latency_ticks": 2})  # a dict keeps the world's bias
     assert env.setup.world_bias and (bias[0, :2] != env.sensor_config.euler_bias[:2]).all()
     rec, bias, env = _episode(3, world="ideal")
-    assert not rec["on"].any() and env.plant.real_vehicles == [None]
+    assert not rec["t_full"].any() and env.plant.real_vehicles == [None]  # zeros: unread
     np.testing.assert_array_equal(bias, 0.0)
     assert env.world is IDEAL

@@ -6,7 +6,6 @@ term is O(step))."""
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
@@ -22,6 +21,8 @@ HOVER = np.array([0.0, 0.0, -1.0])
 AERO = LAB.replace(vehicle=None)
 U_HOVER = np.full(4, S500.hover_throttle)
 V_H = math.sqrt(S500.weight / 4 / (2 * AIR_DENSITY * math.pi * 0.127**2))  # m/s, per rotor
+D_H = RotorAero().rotor_drag  # 1/s, mass-normalised rotor drag at the hover rotor speed
+K_FLAP = RotorAero().flap_moment  # N m per m/s per rotor
 
 
 def _bisect(f, lo, hi):  # an independent root finder for the inflow equation
@@ -69,9 +70,9 @@ def test_rotor_drag_opposes_the_in_plane_airspeed_with_its_documented_size():
     for v in (np.array([1.0, 0.0, 0.0]), np.array([0.3, -2.0, 0.0])):
         r = loads_at(w, S500, None, HOVER, U_HOVER, vel=v)
         # F_H = -rotor_drag m v over the four rotors at the hover rotor speed
-        np.testing.assert_allclose(r["force"][:2], -0.2 * S500.m * v[:2], rtol=1e-12)
+        np.testing.assert_allclose(r["force"][:2], -D_H * S500.m * v[:2], rtol=1e-12)
         # acting at the hubs, rotor_z above the CM: pitch/roll moment r_z x F_H
-        expect = np.cross([0.0, 0.0, S500.rotor_z], [*(-0.2 * S500.m * v[:2]), 0.0])
+        expect = np.cross([0.0, 0.0, S500.rotor_z], [*(-D_H * S500.m * v[:2]), 0.0])
         np.testing.assert_allclose(r["torque"], expect, atol=1e-12)
 
 
@@ -85,7 +86,7 @@ def test_a_linear_wind_gradient_across_the_frame_gives_the_hand_computed_yaw_tor
     arms = S500.motor_positions_frd
     hub = np.column_stack([c * arms[:, 1], np.zeros(4), np.zeros(4)])
     r = loads_at(w, S500, None, HOVER, U_HOVER, wind=np.zeros(3), hub_wind=hub)
-    k_h = 0.2 * S500.m / 4
+    k_h = D_H * S500.m / 4
     assert r["torque"][2] == pytest.approx(-4 * k_h * c * S500.arm_offset**2, rel=1e-12)
     assert r["torque"][:2] == pytest.approx([0.0, 0.0], abs=1e-12)
     assert r["force"][0] == pytest.approx(0.0, abs=1e-12)  # sum(y_j) = 0
@@ -95,9 +96,9 @@ def test_flapping_pitches_a_forward_flying_vehicle_nose_up():
     w = AERO.replace(rotors=RotorAero(body_drag_area=0.0, arm_drag_area=0.0, rotor_drag=0.0,
                                       inflow_slope=0.0))
     r = loads_at(w, S500, None, HOVER, U_HOVER, vel=np.array([1.5, 0.0, 0.0]))
-    assert r["torque"][1] == pytest.approx(4 * 0.002 * 1.5, rel=1e-12)  # +My: nose up (FRD)
+    assert r["torque"][1] == pytest.approx(4 * K_FLAP * 1.5, rel=1e-12)  # +My: nose up (FRD)
     r = loads_at(w, S500, None, HOVER, U_HOVER, vel=np.array([0.0, 1.5, 0.0]))
-    assert r["torque"][0] == pytest.approx(-4 * 0.002 * 1.5, rel=1e-12)  # flies right: rolls left
+    assert r["torque"][0] == pytest.approx(-4 * K_FLAP * 1.5, rel=1e-12)  # flies right: rolls left
 
 
 def test_a_cm_ahead_of_the_rotors_pitches_the_nose_down_by_its_lever():
@@ -129,7 +130,6 @@ def test_worlds_by_name_and_bad_names():
         RotorAero(inflow_slope=float("nan"))
     with pytest.raises(ValueError, match="motor_spread"):
         RealVehicle(motor_spread=(1.0, 1.0, 1.0))
-    assert dataclasses.asdict(LAB.rotors)["rotor_drag"] == 0.2
 
 
 @pytest.mark.parametrize("kind", ["analytic", "mujoco"])

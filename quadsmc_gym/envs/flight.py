@@ -386,9 +386,11 @@ class S500FlightEnv(gym.Env):
 
     ## Version history
 
-    * v0: initial release. Fix within v0: ``S500Step-v1``'s time limit covers its longest
+    * v0: initial release. Fix within v0: ``S500Step-v0``'s time limit covers its longest
       axis (the z step, 36.6 s; the TimeLimit cut it at 33.6 s before); the other axes and ids
-      are unchanged.
+      are unchanged. The v0 ids stay registered with ``world="ideal"`` (the physics of v0).
+    * v1: the default world is ``"lab"`` (:mod:`quadsmc_gym.world.lab`); with
+      ``world="ideal"`` a v1 env flies as v0.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "human"], "render_fps": 50}

@@ -38,7 +38,8 @@ from quadsmc_gym.paper.tables import (
 )
 from quadsmc_gym.world.lab import World, get_world, world_air
 
-__all__ = ["observer_readings", "paper_flights", "run_paper"]
+__all__ = ["OBSERVER_GAIN", "OBSERVER_LABEL", "OBSERVER_SCENARIOS", "observer_gain_file",
+           "observer_readings", "paper_flights", "run_paper"]
 
 STEP_AXES = ("x", "y", "z", "yaw")
 
@@ -88,7 +89,7 @@ def paper_flights(settings: PaperSettings,
     return groups
 
 
-def _observer_gain_file(settings: PaperSettings, out: Path) -> Path:
+def observer_gain_file(settings: PaperSettings, out: Path) -> Path:
     """The report's SMC gains with the paper's observer gains (k_f = k_t = 5 /s), written under
     ``out/gains/`` (the flights' cache key holds the values)."""
     from quadsmc_gym.control import load_gains
@@ -197,7 +198,7 @@ def run_paper(out: str | Path = "runs/paper", settings: PaperSettings | None = N
     settings = settings or PaperSettings()
     out = Path(out)
     t_start = time.perf_counter()
-    groups = paper_flights(settings, _observer_gain_file(settings, out))
+    groups = paper_flights(settings, observer_gain_file(settings, out))
     flights = [f for g in groups.values() for f in g]
     logs = fly_all(flights, settings, out / "logs", progress=progress)
     wall = time.perf_counter() - t_start
@@ -264,8 +265,8 @@ def run_paper(out: str | Path = "runs/paper", settings: PaperSettings | None = N
     obs5 = observer_readings(logs, s0, OBSERVER_LABEL, settings.world)
     (out / "tables" / "observer.json").write_text(json.dumps(
         {**obs, "paper_observer_gains": obs5}, indent=1))
-    report = _report(settings, summary, md_tables, figs, obs, mix, paper, out, wall, command,
-                     logs.summary(), obs5)
+    report = _report(settings, summary, md_tables, figs, obs5, mix, paper, out, wall, command,
+                     logs.summary())
     path = out / "REPORT.md"
     with atomic_write(path) as fh:
         fh.write(report)
@@ -279,7 +280,7 @@ def _ratio(summary: dict, traj: str, scen: str, metric: str) -> float:
     return p[metric][0] / s[metric][0]
 
 
-def _claims(summary: dict, obs: dict, mix: dict[str, FlightLog], paper: dict) -> list[str]:
+def _claims(summary: dict, mix: dict[str, FlightLog], paper: dict) -> list[str]:
     out = []
     # nominal 2x
     r = {t: _ratio(summary, t, "nominal", "pos_total_cm") for t in ("hover", "rectangle",
@@ -330,29 +331,12 @@ def _claims(summary: dict, obs: dict, mix: dict[str, FlightLog], paper: dict) ->
                + ("reproduced." if s_end != "completed" and i_end == "completed" else
                   "not reproduced: with these gains the Figure-5 clamps (|tau_R|, |tau_P| <= "
                   "0.05) still leave enough authority for the 131.7 g ball in simulation."))
-    if obs.get("payload_weight"):
-        w = obs["payload_weight"]
-        out.append(f"**Observer reads the payload weight** (paper: ~1 N seen, 1.29 N real). "
-                   f"Here: {w['observer_N']:.3f} N seen, {w['truth_N']:.3f} N real.")
-    if obs.get("offset_torque"):
-        o = obs["offset_torque"]
-        out.append(f"**Observer reads the offset torques** (paper: ~0.2 N m seen on roll and "
-                   f"pitch, 0.2278 N m real). Here: roll {o['observer_roll_Nm']:.3f}, pitch "
-                   f"{o['observer_pitch_Nm']:.3f} N m seen; {o['truth_roll_Nm']:.4f} N m "
-                   "real.")
-    if obs.get("wind_force"):
-        o = obs["wind_force"]
-        out.append(f"**Observer reads the wind** (paper: about -0.5 N X, -0.2 N Y, from the "
-                   f"north-east at ~21 deg). Here: ({o['observer_N'][0]:.3f}, "
-                   f"{o['observer_N'][1]:.3f}) N from {o['observer_from_deg']:.0f} deg; the "
-                   f"fan's true drag at the hover point ({o['truth_N'][0]:.3f}, "
-                   f"{o['truth_N'][1]:.3f}) N from {o['truth_from_deg']:.0f} deg.")
     return out
 
 
 def _observer_table(o: dict) -> list[str]:
     """Section 4.3's observer readings beside this run's, from the SMC flown with the paper's
-    observer gains (k_f = k_t = 5 /s) on hover (first seed)."""
+    observer gains (k_f = k_t = 5 /s) on hover (first seed): the report's observer claims."""
     rows = ["The SMC of this gain set flown with k_f = k_t = 5 /s (\"k_f = 5 is selected in the "
             "experiments\", after A35; \"we chose k_t = 5\", after A38), hover, first seed; "
             "the mean over the hover phase, differences to the nominal flight.", "",
@@ -363,11 +347,11 @@ def _observer_table(o: dict) -> list[str]:
             rows.append(f"| nominal hover, {axis} force (N) | {paper} | {f[i]:+.3f} | 0 |")
     if o.get("payload_weight"):
         w = o["payload_weight"]
-        rows.append(f"| centred payload, Z force (N) | about 1 | {w['observer_N']:.3f} | "
-                    f"{w['truth_N']:.3f} |")
+        rows.append(f"| payload weight (centred payload, Z force, N) | about 1 | "
+                    f"{w['observer_N']:.3f} | {w['truth_N']:.3f} |")
     if o.get("offset_torque"):
         t = o["offset_torque"]
-        rows.append(f"| offset payload, roll / pitch torque (N m) | about 0.2 / 0.2 | "
+        rows.append(f"| offset torques (offset payload, roll / pitch, N m) | about 0.2 / 0.2 | "
                     f"{t['observer_roll_Nm']:.3f} / {t['observer_pitch_Nm']:.3f} | "
                     f"{t['truth_roll_Nm']:.3f} / {t['truth_pitch_Nm']:.3f} |")
     if o.get("wind_force"):
@@ -419,9 +403,8 @@ def _observer_remark(gain_set: str) -> str:
 
 
 def _report(settings: PaperSettings, summary: dict, md_tables: dict[str, str],
-            figs: dict[str, Path], obs: dict, mix: dict[str, FlightLog], paper: dict,
-            out: Path, wall: float, command: str | None, flights: str,
-            obs5: dict | None = None) -> str:
+            figs: dict[str, Path], observer: dict, mix: dict[str, FlightLog], paper: dict,
+            out: Path, wall: float, command: str | None, flights: str) -> str:
     from quadsmc_gym.control import GAIN_SETS
 
     rel = {k: os.path.relpath(p, out) for k, p in figs.items()}
@@ -446,10 +429,10 @@ def _report(settings: PaperSettings, summary: dict, md_tables: dict[str, str],
         "## Claims",
         "",
     ]
-    lines += [f"- {c}" for c in _claims(summary, obs, mix, paper)]
-    if obs5:
+    lines += [f"- {c}" for c in _claims(summary, mix, paper)]
+    if observer:
         lines += ["", "## Observer readings with the paper's observer gains", "",
-                  *_observer_table(obs5)]
+                  *_observer_table(observer)]
     lines += ["", "## Tables (ours mean ± std over seeds (paper))", ""]
     for tid, md in md_tables.items():
         t = paper["tables"][tid]

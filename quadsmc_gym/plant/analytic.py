@@ -110,7 +110,6 @@ from quadsmc_gym.world.rotors import (
     LOAD_WIDTH,
     check_reals,
     fan_records,
-    rotor_params,
     rotor_thrust,
     rotor_tick,
 )
@@ -772,11 +771,7 @@ class AnalyticPlant(KernelTicks):
         par["rotor_z"] = col("rotor_z")
         par["h_landed"] = col("cm_height_landed")
         par["wrench"] = np.stack([v.wrench_matrix for v in vs])
-        rp = rotor_params(self.world, vs, self._reals)
-        if getattr(self, "_rp", None) is None:
-            self._rp = rp
-        else:  # in place: compiled kernels handed out hold this array
-            self._rp[...] = rp
+        self._store_rotor_records(vs)
         self.motors.set_tau(col("motor_tau"))
         self._payload: Payload | None
         if self._payload_spec is None:

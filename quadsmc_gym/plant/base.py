@@ -14,9 +14,11 @@ import numpy as np
 
 from quadsmc_gym.contracts import State
 from quadsmc_gym.jit import Kernel
+from quadsmc_gym.vehicle import VehicleParams
+from quadsmc_gym.world.rotors import rotor_params
 
 if TYPE_CHECKING:
-    from quadsmc_gym.world.lab import RealVehicle
+    from quadsmc_gym.world.lab import RealVehicle, World
 
 __all__ = [
     "MOTOR_CLIP_TOLERANCE",
@@ -77,6 +79,7 @@ class KernelTicks:
     dt: float
     _wind: np.ndarray
     _state: State | Callable[[float], State]
+    world: World
     _reals: list[RealVehicle | None]
     _rp: np.ndarray
 
@@ -87,6 +90,15 @@ class KernelTicks:
         if type(s) is not State:  # a compiled driver's source (PlantKernels.finish)
             s = self._state = s(self._tick * self.dt)
         return s
+
+    def _store_rotor_records(self, vehicles: list[VehicleParams]) -> None:
+        """The lab world's rotor records of ``vehicles`` (and ``_reals``) into ``_rp``, in place
+        once it exists: compiled kernels handed out hold that array."""
+        rp = rotor_params(self.world, vehicles, self._reals)
+        if getattr(self, "_rp", None) is None:
+            self._rp = rp
+        else:
+            self._rp[...] = rp
 
     @property
     def real_vehicles(self) -> list[RealVehicle | None]:

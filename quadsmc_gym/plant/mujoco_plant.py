@@ -104,7 +104,6 @@ from quadsmc_gym.world.rotors import (
     LOAD_WIDTH,
     check_reals,
     fan_records,
-    rotor_params,
     rotor_thrust,
     rotor_tick,
 )
@@ -176,28 +175,31 @@ _W0, _W1, _W2 = _UNSTABLE
 
 
 @inline
+def _free_joint_loads(qfrc: np.ndarray, i: int, dof: int, r: np.ndarray, rates: np.ndarray,
+                      f0: float, f1: float, f2: float, t0: float, t1: float, t2: float) -> None:
+    """Vehicle i's free-joint loads: the force (f0, f1, f2) (world NED, N) and torque (t0, t1,
+    t2) (body FRD, N m) plus ``-K2 w|w|`` and the external wrench, written to MuJoCo's world
+    z-up force and body FLU torque (y and z flipped)."""
+    mk2 = -r.k2
+    r0, r1, r2 = rates[i, 0], rates[i, 1], rates[i, 2]
+    qfrc[i, dof] = f0 + r.ext_force[0]
+    qfrc[i, dof + 1] = -(f1 + r.ext_force[1])
+    qfrc[i, dof + 2] = -(f2 + r.ext_force[2])
+    qfrc[i, dof + 3] = (t0 + mk2 * r0 * abs(r0)) + r.ext_torque[0]
+    qfrc[i, dof + 4] = -((t1 + mk2 * r1 * abs(r1)) + r.ext_torque[1])
+    qfrc[i, dof + 5] = -((t2 + mk2 * r2 * abs(r2)) + r.ext_torque[2])
+
+
+@inline
 def _ideal_loads(i: int, w0: float, w1: float, w2: float, vel: np.ndarray, rates: np.ndarray,
                  r: np.ndarray, dof: int, qfrc: np.ndarray) -> None:
     """Vehicle i's free-joint loads in the ideal world: drag on the airspeed ``v - wind``
-    (``-1/2 rho CdA |v_air| v_air``, world), ``-K2 w|w|`` (body) and the external wrench."""
+    (``-1/2 rho CdA |v_air| v_air``, world) and :func:`_free_joint_loads`' terms."""
     a0 = vel[i, 0] - w0  # airspeed, NED
     a1 = vel[i, 1] - w1
     a2 = vel[i, 2] - w2
     k = drag_scale(a0, a1, a2, _HALF_RHO * r.cda)
-    f0 = k * a0 + r.ext_force[0]
-    f1 = k * a1 + r.ext_force[1]
-    f2 = k * a2 + r.ext_force[2]
-    mk2 = -r.k2
-    r0, r1, r2 = rates[i, 0], rates[i, 1], rates[i, 2]
-    t0 = mk2 * r0 * abs(r0) + r.ext_torque[0]
-    t1 = mk2 * r1 * abs(r1) + r.ext_torque[1]
-    t2 = mk2 * r2 * abs(r2) + r.ext_torque[2]
-    qfrc[i, dof] = f0  # to MuJoCo (world z-up force, body FLU torque): flip y and z
-    qfrc[i, dof + 1] = -f1
-    qfrc[i, dof + 2] = -f2
-    qfrc[i, dof + 3] = t0
-    qfrc[i, dof + 4] = -t1
-    qfrc[i, dof + 5] = -t2
+    _free_joint_loads(qfrc, i, dof, r, rates, k * a0, k * a1, k * a2, 0.0, 0.0, 0.0)
 
 
 @inline
@@ -222,22 +224,10 @@ def _lab_loads(i: int, wind: np.ndarray, vel: np.ndarray, rates: np.ndarray, pos
     rotor_tick(rp, fans, i, float(ep_tick[i]) * c.dt, pos[i], rot, vel[i, 0], vel[i, 1],
                vel[i, 2], rates[i, 0], rates[i, 1], rates[i, 2], w0, w1, w2, mot[i].u, ge, hub,
                lo, ratio)
-    hx, hy = lo[4], lo[5]
-    f0 = ((lo[10] + rot[0, 0] * hx) + rot[0, 1] * hy) + r.ext_force[0]
-    f1 = ((lo[11] + rot[1, 0] * hx) + rot[1, 1] * hy) + r.ext_force[1]
-    f2 = ((lo[12] + rot[2, 0] * hx) + rot[2, 1] * hy) + r.ext_force[2]
-    mk2 = -r.k2
-    r0, r1, r2 = rates[i, 0], rates[i, 1], rates[i, 2]
-    t0 = (lo[7] + mk2 * r0 * abs(r0)) + r.ext_torque[0]
-    t1 = (lo[8] + mk2 * r1 * abs(r1)) + r.ext_torque[1]
-    t2 = (lo[9] + mk2 * r2 * abs(r2)) + r.ext_torque[2]
-    dof = c.dof
-    qfrc[i, dof] = f0
-    qfrc[i, dof + 1] = -f1
-    qfrc[i, dof + 2] = -f2
-    qfrc[i, dof + 3] = t0
-    qfrc[i, dof + 4] = -t1
-    qfrc[i, dof + 5] = -t2
+    hx, hy = lo[4], lo[5]  # the H-forces, body x and y: to the world by R's columns 0, 1
+    _free_joint_loads(qfrc, i, c.dof, r, rates, (lo[10] + rot[0, 0] * hx) + rot[0, 1] * hy,
+                      (lo[11] + rot[1, 0] * hx) + rot[1, 1] * hy,
+                      (lo[12] + rot[2, 0] * hx) + rot[2, 1] * hy, lo[7], lo[8], lo[9])
     return False
 
 
@@ -748,11 +738,7 @@ class MujocoPlant(KernelTicks):
         self._h_landed = col("cm_height_landed")
         self._tau = col("motor_tau")
         self._spin = np.array([v.motor_spin for v in vs])  # (N, 4)
-        rp = rotor_params(self.world, vs, self._reals)
-        if getattr(self, "_rp", None) is None:
-            self._rp = rp
-        else:  # in place: compiled kernels handed out hold this array
-            self._rp[...] = rp
+        self._store_rotor_records(vs)
         pls = [payload_from_name(self._payload_arg, v) for v in vs]
         if self.payload is not None:
             self._attach = np.array([p.attach for p in pls])  # (N, 3) body FRD, m

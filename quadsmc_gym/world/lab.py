@@ -93,12 +93,14 @@ class RotorAero:
             ``F_H = -rotor_drag m / 4 (Omega / Omega_h) v_inplane`` per rotor, 1/s. The linear
             rotor-drag model of Faessler, Franchi & Scaramuzza (IEEE RA-L 3(2), 2018) and of
             RotorPy, with a coefficient of the order they identify for small quadrotors (a few
-            tenths of 1/s). Default 0.35 /s, range 0.2-0.6.
+            tenths of 1/s). Default 0.2 /s, range 0.1-0.6: at 0.35 /s the jet's flank rotors
+            carry a yaw torque that turns the SMC off its heading, which the paper's vehicle
+            did not do (docs/lab).
         flap_moment: blade-flapping moment per rotor at the hover rotor speed, N m per m/s of
             in-plane airspeed: the disk tilts away from the oncoming air and the hub's
             stiffness carries the moment ``k_flap (Omega / Omega_h) e_z x v_inplane`` (FRD: a
             vehicle flying forward pitches nose up). Assumption, 0.002 N m/(m/s) (the order of
-            the H-force's own moment about the CM, 0.11 N/(m/s) x 0.04 m), range 0-0.005.
+            the H-force's own moment about the CM, 0.065 N/(m/s) x 0.04 m), range 0-0.005.
         body_drag_area: Cd A of the central body (plates, battery, flight controller, camera),
             m^2, applied at the CM: about 0.10 x 0.07 m frontal at Cd ~ 1.1 (a bluff box).
         arm_drag_area: Cd A of one arm with its motor and landing-gear leg, m^2, applied at its
@@ -252,7 +254,7 @@ class LabAir:
             wind reading (0.54 N at about 21 deg); in this model the rotors on the jet's side
             then carry a yaw torque the SMC cannot hold: at 0.30-0.31 m it reads 1.1 N and
             turns 35-40 deg off its heading, which the paper's vehicle did not. 0.33 m is the
-            smallest miss at which it keeps its heading; it then reads 0.32 N at 0-10 deg
+            smallest miss at which it keeps its heading; it then reads 0.32 N from 12 deg
             (docs/lab). A fan you place yourself is left where you put it.
         turbulence_per_induced: room turbulence rms per axis over the rotors' hover induced
             velocity (5.1 m/s for the S500): the vehicle's own downwash, recirculating in the
@@ -317,13 +319,11 @@ def get_world(world: str | World) -> World:
     return _WORLDS[choice("world", world, WORLD_NAMES)]
 
 
-
 def estimate_config(world: str | World, base: SensorConfig,
                     vehicle: VehicleParams = S500) -> SensorConfig:
     """The scenario's sensor configuration ``base`` with the world's estimate errors: the
-    attitude bias of :meth:`EstimateErrors.attitude_bias` (for the model's hover thrust
-    ``m g + RealVehicle.hover_offset_z``, or ``m g`` without a real vehicle) and the VIO latency
-    in control ticks. The ideal world returns ``base`` unchanged."""
+    attitude bias of :func:`world_attitude_bias` and the VIO latency in control ticks (of
+    ``base.sample_hz``). The ideal world returns ``base`` unchanged."""
     w = get_world(world)
     e = w.estimate
     if e is None:

@@ -53,7 +53,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from quadsmc_gym.frames import rotmat_from_euler_into
+from quadsmc_gym.frames import rotmat_from_euler, rotmat_from_euler_into
 from quadsmc_gym.jit import inline, njit
 from quadsmc_gym.vehicle import VehicleParams
 from quadsmc_gym.world.aero import AIR_DENSITY
@@ -67,11 +67,8 @@ __all__ = ["LOAD_WIDTH", "NEWTON_STEPS", "ROTOR_PARAMS", "check_reals", "fan_rec
 
 _F8 = np.float64
 ROTOR_PARAMS = np.dtype([
-    ("on", np.bool_),             # lab rotors (False: the ideal world; nothing else is read)
     ("arm", _F8, (4, 3)),         # hub positions from the CM, body FRD, m
     ("cm", _F8, (3,)),            # CM offset from the geometric centre, body FRD, m
-    ("spin", _F8, (4,)),          # +1 / -1: sign of the reaction torque about FRD +z
-    ("q_per_t", _F8),             # Qmax / Tmax, m
     ("t_full", _F8, (4,)),        # real static thrust at u = 1, fresh battery, per motor, N
     ("curvature", _F8),           # k of the thrust curve
     ("dead_band", _F8),           # u below which the motor does not turn
@@ -85,7 +82,8 @@ ROTOR_PARAMS = np.dtype([
     ("half_rho_cda_body", _F8),   # 1/2 rho CdA of the central body, kg/m
     ("half_rho_cda_arm", _F8),    # 1/2 rho CdA of one arm, kg/m
 ], align=True)
-"""One vehicle's lab-rotor parameters as the compiled functions read them."""
+"""One vehicle's lab-rotor parameters as the compiled functions read them (zeros, unread, in
+a world without rotors: the plants' ``cfg.lab`` says which)."""
 
 LOAD_WIDTH = 13
 """Length of :func:`rotor_loads`' output: thrusts (4), the rest of the body force (3) and
@@ -97,8 +95,8 @@ over climb -1 to 2 v_h and in-plane speed 0 to 3 v_h (5 reach machine precision)
 
 def rotor_params(world: World, vehicles: Sequence[VehicleParams],
                  real: Sequence[RealVehicle | None] | None = None) -> np.ndarray:
-    """The (N,) :data:`ROTOR_PARAMS` records of ``world`` for N vehicles (``on`` False in a
-    world without :attr:`World.rotors`).
+    """The (N,) :data:`ROTOR_PARAMS` records of ``world`` for N vehicles (zeros in a world
+    without :attr:`World.rotors`).
 
     ``real``: per vehicle, the :class:`~quadsmc_gym.world.lab.RealVehicle` flown in place of
     ``world.vehicle`` (the domain randomisation's per-vehicle draw); None, or a None entry: the
@@ -114,12 +112,9 @@ def rotor_params(world: World, vehicles: Sequence[VehicleParams],
     for i, v in enumerate(vehicles):
         rv = world.vehicle if real is None or real[i] is None else real[i]
         r = rec[i]
-        r["on"] = True
         cm = np.zeros(3) if rv is None else np.asarray(rv.cm_offset)
         r["arm"] = v.motor_positions_frd - cm
         r["cm"] = cm
-        r["spin"] = v.motor_spin
-        r["q_per_t"] = v.Qmax / v.Tmax
         if rv is None:  # the model's thrust curve, the lab's aerodynamics
             r["t_full"] = v.Tmax
         else:
@@ -156,20 +151,20 @@ def check_reals(real: Sequence[RealVehicle | None] | None, n: int) -> list[RealV
     return rs
 
 
+def _fan_jets(air: WindField | None) -> list[FanJet]:
+    """The FanJets of ``air``: itself, or those a SumField holds (at any depth)."""
+    if type(air) is FanJet:
+        return [air]
+    if type(air) is SumField:
+        return [f for g in air.fields for f in _fan_jets(g)]
+    return []
+
+
 def fan_records(air: WindField | None) -> np.ndarray:
     """The :data:`~quadsmc_gym.world.fan.FAN_RECORD` of every fan jet in ``air`` (a FanJet, or
     the FanJets of a SumField), (K,); one fan at zero speed when there is none (so the compiled
     loop has a record to read)."""
-    fans: list[FanJet] = []
-
-    def walk(f: WindField | None) -> None:
-        if type(f) is FanJet:
-            fans.append(f)
-        elif type(f) is SumField:
-            for g in f.fields:
-                walk(g)
-
-    walk(air)
+    fans = _fan_jets(air)
     if not fans:
         rec = np.zeros(1, dtype=FAN_RECORD)
         rec["axis"] = (1.0, 0.0, 0.0)
@@ -391,17 +386,12 @@ def loads_at(world: World, vehicle: VehicleParams, air: WindField | None, pos: n
     """
     if world.rotors is None:
         raise ValueError(f"world {world.name!r} has no rotor model; allowed: a world with rotors")
-    from quadsmc_gym.frames import rotmat_from_euler
-
     z3 = np.zeros(3)
     e = z3 if euler is None else np.asarray(euler, dtype=float)
     p = np.asarray(pos, dtype=float)
     fans = fan_records(air)
     if wind is None:
-        w = np.zeros(3)
-        for f in ([air] if type(air) is FanJet else
-                  [g for g in getattr(air, "fields", ()) if type(g) is FanJet]):
-            w += f.steady_velocity(p[None])[0]
+        w = sum((f.steady_velocity(p[None])[0] for f in _fan_jets(air)), np.zeros(3))
     else:
         w = np.asarray(wind, dtype=float)
     rp = rotor_params(world, [vehicle])
@@ -412,10 +402,9 @@ def loads_at(world: World, vehicle: VehicleParams, air: WindField | None, pos: n
               np.asarray(u, dtype=float), float(t), hub,
               np.empty((0, 3)) if hub_wind is None else np.asarray(hub_wind, dtype=float), out)
     thrust = out[:4].copy()
-    rot = rotmat_from_euler(e)
-    arm_geo = vehicle.motor_positions_frd
-    f_body = np.array([out[4], out[5], -thrust.sum()])
-    m_thrust = np.cross(arm_geo, np.column_stack([np.zeros(4), np.zeros(4), -thrust])).sum(0)
-    m_thrust[2] += float(np.sum(vehicle.motor_spin * vehicle.Qmax / vehicle.Tmax * thrust))
-    return {"thrust": thrust, "hub_wind": hub, "force": rot @ f_body + out[10:13],
-            "torque": m_thrust + out[7:10]}
+    # the allocation matrix with T_j in place of Tmax u_j, as the plants apply it
+    wrench = vehicle.wrench_matrix @ (thrust / vehicle.Tmax)  # (T, Mx, My, Mz)
+    f_body = np.array([out[4], out[5], -wrench[0]])
+    return {"thrust": thrust, "hub_wind": hub,
+            "force": rotmat_from_euler(e) @ f_body + out[10:13],
+            "torque": wrench[1:] + out[7:10]}

@@ -16,9 +16,9 @@ what the controller reads, not its internals. Per call (once per control tick, `
    filtered (the VIO fix enters the EKF unfiltered). Angles are unwrapped before filtering and
    wrapped back to [-pi, pi] after. The filter starts in steady state at the first sample (no
    start-up transient);
-3. latency: the estimate is delayed by ``latency_ticks`` control ticks, its position and
-   position (the VIO part) by ``vio_latency_ticks`` more (one ring buffer; until a channel's delay
-   has filled, the oldest estimate is repeated).
+3. latency: the estimate is delayed by ``latency_ticks`` control ticks, its position (the VIO
+   part) by ``vio_latency_ticks`` more (one ring buffer; until a channel's delay has filled, the
+   oldest estimate is repeated).
 
 Estimate errors beyond noise (both 0 by default, in every preset and scenario; the lab world of
 :mod:`quadsmc_gym.world.lab` sets them through its ``estimate_config``):
@@ -221,8 +221,6 @@ SENSOR_RECORD = np.dtype([
     ("noise_std", np.float64, (4,)),
     ("n_filt", np.int64),          # filtered columns
     ("filt_col", np.int64, (12,)),
-    ("has_bias", np.bool_),            # the configuration's bias: every row's default
-    ("euler_bias", np.float64, (3,)),  # (SENSOR_STATE's bias_on / euler_bias are read), rad
     ("delay", np.int64, (4,)),     # delay of (pos, vel, euler, rates), ticks; ring length - 1 = max
 ], align=True)
 """A :class:`SensorConfig` as the compiled tick reads it."""
@@ -445,8 +443,6 @@ class SensorModel:
         fcols = [3 * CHANNELS.index(ch) + k for ch in CHANNELS if ch in filt for k in range(3)]
         r["n_filt"] = len(fcols)
         r["filt_col"][:len(fcols)] = fcols
-        r["has_bias"] = any(c.euler_bias)
-        r["euler_bias"] = c.euler_bias
         r["delay"] = c.channel_delays
         rec.setflags(write=False)
         self.record = rec
