@@ -231,3 +231,59 @@ def test_gain_sets_registry_default_is_the_pso_set() -> None:
         gains_path("smc", "tuned")
     with pytest.raises(ValueError, match="kind"):
         gains_path("lqr")
+
+
+# ---------------------------------------------------------------------- GainSpace
+def test_gain_space_holds_fixed_gains_and_inverts() -> None:
+    # The paper's protocol: observer gains fixed at 5 /s (after A35, A38), the rest searched.
+    space = SMCGains.space({"k_f": 5.0, "k_t": 5.0})
+    assert space.size == SMCGains.free_size() - 6
+    assert "k_f[0]" not in space.names and "a1[0]" in space.names
+    lo, hi = space.bounds()
+    x = np.random.default_rng(0).uniform(lo, hi, (7, space.size))
+    g = space.gains(x)
+    assert g.batch_size == 7
+    assert np.array_equal(g.k_f, np.full((7, 3), 5.0)) and np.array_equal(g.k_t, g.k_f)
+    np.testing.assert_allclose(space.free(g), x, rtol=1e-12, atol=1e-12)
+    # a set's own observer gains are dropped by free(), replaced by the space's
+    other = SMCGains().replace(k_f=np.array([1.0, 2.0, 3.0]))
+    assert np.array_equal(space.gains(space.free(other)).k_f, np.full(3, 5.0))
+
+
+def test_gain_space_without_fixed_gains_is_the_whole_box() -> None:
+    space = PIDGains.space()
+    assert space.names == PIDGains.free_names()
+    x = PIDGains().to_free()
+    assert np.array_equal(space.gains(x).to_free(), PIDGains.from_free(x).to_free())
+
+
+@pytest.mark.parametrize("fixed,match", [({"kf": 5.0}, r"fixed gain\(s\) \['kf'\]"),
+                                         ({"k_f": 100.0}, r"outside its bounds \[0.2, 50.0\]"),
+                                         ({"k_f": [1.0, 2.0]}, "need a number or shape"),
+                                         ({"k_f": float("nan")}, "outside its bounds")])
+def test_gain_space_refuses_bad_fixed_values(fixed: dict, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        SMCGains.space(fixed)
+
+
+def test_gain_space_refuses_a_vector_of_the_wrong_size() -> None:
+    space = SMCGains.space({"k_t": 5.0})
+    with pytest.raises(ValueError, match=rf"shape \({space.size},\)"):
+        space.gains(np.zeros(SMCGains.free_size()))
+
+
+def test_gain_space_searches_one_axis_around_a_base_set() -> None:
+    # the fine-tuning's block: the roll/pitch law and its two boundary layers, the rest held
+    base = default_smc_gains()
+    space = SMCGains.space(base=base, search=["a3", "k5", "eps[3]", "eps[4]"])
+    assert space.names == ["a3[0]", "a3[1]", "k5[0]", "k5[1]", "eps[3]", "eps[4]"]
+    x = space.free(base) + 0.1
+    g = space.gains(x)
+    assert np.array_equal(g.a1, base.a1) and np.array_equal(g.k_f, base.k_f)  # held exactly
+    np.testing.assert_allclose(g.a3, base.a3 * 10 ** 0.1, rtol=1e-12)
+    np.testing.assert_allclose(g.eps[:3], base.eps[:3], rtol=1e-12)
+    np.testing.assert_allclose(g.eps[3:5], base.eps[3:5] * 10 ** 0.1, rtol=1e-12)
+    with pytest.raises(ValueError, match=r"searched coordinate\(s\) \['eps\[9\]'\]"):
+        SMCGains.space(base=base, search=["eps[9]"])
+    with pytest.raises(ValueError, match="searches nothing"):
+        SMCGains.space({"k_f": 5.0}, base=base, search=["k_f"])

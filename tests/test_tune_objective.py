@@ -185,3 +185,34 @@ def test_itae_rows_is_batch_independent_and_equals_the_metric() -> None:
     # 38 of these 40 rows differ in the last bits between the two layouts)
     assert all(_itae_rows(t, e[i:i + 1], 0.5)[0] == batch[i] for i in range(40))
     assert np.allclose(batch, itae(t, e, t0=0.5), rtol=1e-12, atol=0.0)
+
+
+def test_chatter_term_prices_a_bang_bang_yaw_law() -> None:
+    # eps_yaw = 0.01 rad/s makes sat(s/eps) a sign function: the yaw command switches every tick
+    # and the PWM chatters far above the 60 us limit; eps_yaw = 1 rad/s (the default) does not.
+    # The chatter term is exactly chatter / limit - 1 per test above the limit, 0 below.
+    obj = StepObjective(tests=("yaw",), **SHORT)
+    smooth = default_smc_gains().replace(eps=np.r_[default_smc_gains().eps[:5], 1.0])
+    bang = smooth.replace(eps=np.r_[smooth.eps[:5], 0.01])
+    s, b = (obj.evaluate_gains(g) for g in (smooth, bang))
+    assert s["chatter_us"][0, 0] < obj.chatter_limit_us < b["chatter_us"][0, 0]
+    assert s["sub_chatter"][0, 0] == 0.0
+    np.testing.assert_allclose(b["sub_chatter"][0, 0],
+                               b["chatter_us"][0, 0] / obj.chatter_limit_us - 1.0, rtol=1e-12)
+    free = StepObjective(tests=("yaw",), chatter_limit_us=None, **SHORT).evaluate_gains(bang)
+    np.testing.assert_allclose(b["cost"] - free["cost"], b["sub_chatter"][:, 0], rtol=1e-9)
+    with pytest.raises(ValueError, match="chatter_limit_us"):
+        StepObjective(chatter_limit_us=-1.0)
+
+
+def test_fixed_gains_shrink_the_search_and_hold_in_every_flown_set() -> None:
+    obj = StepObjective(fixed_gains={"k_f": 5.0, "k_t": 5.0}, tests=("z",), **SHORT)
+    assert obj.dimension == SMCGains.free_size() - 6
+    assert obj.spec()["space"]["fixed"] == {"k_f": [5.0, 5.0, 5.0], "k_t": [5.0, 5.0, 5.0]}
+    lo, hi = obj.bounds()
+    x = np.random.default_rng(1).uniform(lo, hi, (3, obj.dimension))
+    cost = obj(x)
+    g = obj.space.gains(x)
+    assert np.array_equal(g.k_f, np.full((3, 3), 5.0))
+    full = StepObjective(tests=("z",), **SHORT)
+    assert np.array_equal(cost, full.evaluate_gains(g)["cost"])  # the same flights

@@ -18,10 +18,11 @@ FAST = {"hold_s": 0.5, "pre_s": 0.25, "tests": ("z",)}  # 0.75 s flights
 
 
 class Sphere:
-    """A cheap stand-in objective with the StepObjective interface (bounds, gains_cls)."""
+    """A cheap stand-in objective with the StepObjective interface (bounds, gains_cls, space)."""
 
     controller = "smc"
     gains_cls = SMCGains
+    space = SMCGains.space()
 
     def __init__(self) -> None:
         self.lo, self.hi = SMCGains.free_bounds()

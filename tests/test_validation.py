@@ -291,6 +291,7 @@ class _Bowl:
 
     controller = "pid"
     gains_cls = PIDGains
+    space = PIDGains.space()
 
     def bounds(self):
         return PIDGains.free_bounds()

@@ -9,7 +9,10 @@ metadata and never written twice:
 * :meth:`GainSet.free_bounds` -> ``(lo, hi)``: the search box in *free coordinates* (log10 of the
   value for a ``log`` field, the value itself for a ``lin`` one), shape (D,);
 * :meth:`GainSet.from_free` maps a vector (D,) -- or a swarm (B, D) -- in that box to a gain set;
-* :meth:`GainSet.to_free` inverts it.
+* :meth:`GainSet.to_free` inverts it;
+* :class:`GainSpace` (``GainSet.space(fixed={...})``) is that box with some gain fields held at
+  fixed values (e.g. the paper's observer gains k_f = k_t = 5 /s): the search coordinates of a
+  tuning, and the one map between its vectors (B, D') and gain sets.
 
 **Stability by construction.** For :class:`SMCGains` the Lyapunov conditions of the paper's
 Appendix A are (our scaling, :mod:`quadsmc_gym.control.smc`):
@@ -50,7 +53,7 @@ from quadsmc_gym._io import atomic_write
 from quadsmc_gym.validation import ArgumentTypeError, finite_float, finite_vector
 from quadsmc_gym.vehicle import S500, VehicleParams
 
-__all__ = ["FORMAT_VERSION", "GainSet", "PIDGains", "SMCGains", "gain"]
+__all__ = ["FORMAT_VERSION", "GainSet", "GainSpace", "PIDGains", "SMCGains", "gain"]
 
 FORMAT_VERSION = 1
 """Version of the JSON gain-file format written by :meth:`GainSet.save`."""
@@ -198,6 +201,14 @@ class GainSet:
             rows.append(f"{f.name:<10}{np.array2string(m['default'], precision=4):<26}"
                         f"{m['bounds']!s:<20}{m['unit']:<14}{m['condition']}")
         return "\n".join(rows)
+
+    @classmethod
+    def space(cls, fixed: Mapping[str, Any] | None = None,
+              vehicle: VehicleParams | None = None, *, base: GainSet | None = None,
+              search: Sequence[str] | None = None) -> GainSpace:
+        """The search space of this class (:class:`GainSpace`): ``fixed`` gain fields held at
+        values, or only the ``search`` coordinates free around ``base``."""
+        return GainSpace(cls, fixed, vehicle, base=base, search=search)
 
     @property
     def batch_size(self) -> int | None:
@@ -390,6 +401,133 @@ class GainSet:
     def replace(self: G, **changes: Any) -> G:
         """A copy with some fields changed (re-checked)."""
         return dataclasses.replace(self, **changes)
+
+
+class GainSpace:
+    """The free box of a gain class with some coordinates held: a tuning's search coordinates.
+
+    A vector of the space, (D',) or a batch (B, D'), holds the free coordinates
+    (:meth:`GainSet.free_names`) that are searched, in declaration order; :meth:`gains` fills in
+    the held ones and returns a gain set (every stability condition holds, as for
+    :meth:`GainSet.from_free`), :meth:`free` is its inverse. Two ways to hold coordinates:
+
+    * ``fixed``: whole gain fields at given values (e.g. the paper's observer gains
+      ``{"k_f": 5.0, "k_t": 5.0}``), everything else searched;
+    * ``search`` with ``base``: only the listed coordinates or fields are searched (e.g. one
+      axis's gains in a fine-tuning, ``["a3", "k5", "eps[3]", "eps[4]"]``), every other one is
+      held at ``base``'s value (``fixed`` still overrides ``base``).
+
+    With neither, the space is the class's whole box (D' = D).
+
+    Args:
+        gains_cls: the gain class (:class:`SMCGains` or :class:`PIDGains`).
+        fixed: gain field name -> value (a scalar or the field's shape), in the field's units;
+            each value must lie inside the field's search bounds.
+        vehicle: the vehicle of the gain sets (None: ``base``'s, else the class's default).
+        base: the set the held coordinates come from (default ``gains_cls()``).
+        search: the searched coordinates (``"eps[5]"``) or fields (``"a1"``: all of its
+            coordinates); None: every coordinate not in ``fixed``.
+    """
+
+    def __init__(self, gains_cls: type[GainSet], fixed: Mapping[str, Any] | None = None,
+                 vehicle: VehicleParams | None = None, *, base: GainSet | None = None,
+                 search: Sequence[str] | None = None) -> None:
+        fixed = dict(fixed or {})
+        fields = {f.name: f for f in gains_cls.gain_fields()}
+        unknown = sorted(set(fixed) - set(fields))
+        if unknown:
+            raise ValueError(f"fixed gain(s) {unknown} of {gains_cls.__name__}; allowed: "
+                             f"{', '.join(fields)}")
+        if base is not None and (not isinstance(base, gains_cls) or base.batch_size is not None):
+            raise ValueError(f"base must be one {gains_cls.__name__} set, got "
+                             f"{type(base).__name__}")
+        if vehicle is None and base is not None:
+            vehicle = getattr(base, "vehicle", None)
+        self.gains_cls = gains_cls
+        self.vehicle = vehicle
+        self.fixed: dict[str, np.ndarray] = {}
+        for name in fields:  # declaration order
+            if name in fixed:
+                self.fixed[name] = _fixed_value(gains_cls, fields[name], fixed[name])
+        names = gains_cls.free_names()
+        field_of = [n.split("[")[0] for n in names]
+        if search is None:
+            keep = np.array([f not in self.fixed for f in field_of])
+        else:
+            wanted = {str(n) for n in search}
+            bad = sorted(wanted - set(names) - set(fields))
+            if bad:
+                raise ValueError(f"searched coordinate(s) {bad} of {gains_cls.__name__}; "
+                                 f"allowed: field names or {', '.join(names)}")
+            keep = np.array([(n in wanted or f in wanted) and f not in self.fixed
+                             for n, f in zip(names, field_of, strict=True)])
+        held = (base if base is not None else gains_cls()).replace(**self.fixed)
+        self._held_free = held.to_free()
+        self._keep = keep
+        searched_fields = {f for f, k in zip(field_of, keep, strict=True) if k}
+        # fields with no searched coordinate take the held set's values exactly (no log trip)
+        self._exact = {f: getattr(held, f) for f in fields if f not in searched_fields}
+        self.names: list[str] = [n for n, k in zip(names, keep, strict=True) if k]
+        """Names of the space's coordinates, (D',)."""
+        if not self.names:
+            raise ValueError(f"the gain space of {gains_cls.__name__} searches nothing "
+                             f"(search={search!r}, fixed={sorted(self.fixed)})")
+
+    @property
+    def size(self) -> int:
+        """D', the length of a vector of the space."""
+        return len(self.names)
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The box ``(lo, hi)`` of the space, each (D',)."""
+        lo, hi = self.gains_cls.free_bounds()
+        return lo[self._keep], hi[self._keep]
+
+    def gains(self, x: np.ndarray) -> GainSet:
+        """The gain set of a vector (D',), or the batch of a (B, D') array (checked and clipped
+        to the box as :meth:`GainSet.from_free` does)."""
+        x = np.asarray(x, dtype=float)
+        if x.ndim not in (1, 2) or x.shape[-1] != self.size:
+            raise ValueError(f"a vector of this gain space must have shape ({self.size},) or "
+                             f"(B, {self.size}), got {x.shape}")
+        full = np.broadcast_to(self._held_free, (*x.shape[:-1], self._keep.size)).copy()
+        full[..., self._keep] = x
+        extra = {} if self.vehicle is None else {"vehicle": self.vehicle}
+        g = self.gains_cls.from_free(full, **extra)
+        # the held values themselves (10 ** log10(v) may differ from v in the last bit)
+        return g.replace(**self._exact) if self._exact else g
+
+    def free(self, gains: GainSet) -> np.ndarray:
+        """The space's vector (D',) of a gain set (B, D' for a batch); its fixed fields are
+        dropped, whatever their values."""
+        if not isinstance(gains, self.gains_cls):
+            raise ValueError(f"need a {self.gains_cls.__name__}, got {type(gains).__name__}")
+        return gains.to_free()[..., self._keep]
+
+    def spec(self) -> dict[str, Any]:
+        """JSON-ready description: the searched coordinates, the fixed fields and every held
+        coordinate's value (free coordinates: log10 of a ``log`` gain)."""
+        names = self.gains_cls.free_names()
+        return {"gains": self.gains_cls.KIND, "names": list(self.names),
+                "fixed": {k: v.tolist() for k, v in self.fixed.items()},
+                "held": {n: float(v) for n, v, k in zip(names, self._held_free, self._keep,
+                                                        strict=True) if not k}}
+
+
+def _fixed_value(gains_cls: type[GainSet], f: dataclasses.Field, value: Any) -> np.ndarray:
+    """A fixed gain value broadcast to its field's shape and checked against its bounds."""
+    m = f.metadata
+    label = f"fixed {gains_cls.__name__}.{f.name}"
+    try:
+        v = np.broadcast_to(np.asarray(value, dtype=float), m["shape"]).copy()
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{label} = {value!r}: need a number or shape {m['shape']} "
+                         f"({exc})") from None
+    b0, b1 = m["bounds"]
+    if not (np.isfinite(v).all() and (v >= b0).all() and (v <= b1).all()):
+        raise ValueError(f"{label} = {v.tolist()} is outside its bounds [{b0}, {b1}] "
+                         f"{m['unit']}")
+    return _readonly(v)
 
 
 # ====================================================================== SMC

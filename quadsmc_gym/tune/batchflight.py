@@ -100,6 +100,8 @@ class BatchFlight:
         pos: truth CM position, NED m, (P, J, T, 3); euler: truth ZYX Euler, rad, (P, J, T, 3).
         ref_pos: reference position, (J, T, 3); ref_yaw: reference yaw, rad, (J, T).
         crashed: (P, J) bool; crash_time: (P, J) s (inf if none).
+        cmd: commanded motor factors in [0, 1], (P, J, T, 4) (sample 0: zeros, before the first
+            command).
         ticks_flown: control ticks actually simulated (fewer than planned when every vehicle
             crashed early: the remaining samples hold the last value).
     """
@@ -111,6 +113,7 @@ class BatchFlight:
     ref_yaw: np.ndarray
     crashed: np.ndarray
     crash_time: np.ndarray
+    cmd: np.ndarray
     ticks_flown: int
 
 
@@ -198,11 +201,11 @@ def fly_batch(gains: SMCGains | PIDGains, trajectories: Sequence[Trajectory], *,
     shape = (p, j_slots)
     crash_time = np.where(rec.terminated, rec.end_tick / hz, np.inf)
 
-    def by_set(a: np.ndarray) -> np.ndarray:
-        return a.transpose(1, 0, 2).reshape(*shape, ticks + 1, 3)
+    def by_set(a: np.ndarray) -> np.ndarray:  # (T, N, w) -> (P, J, T, w)
+        return a.transpose(1, 0, 2).reshape(*shape, ticks + 1, a.shape[-1])
 
     return BatchFlight(
         t=t, pos=by_set(rec.truth["pos"]), euler=by_set(rec.truth["euler"]),
         ref_pos=slot_rows[:, :, 0:3].transpose(1, 0, 2), ref_yaw=slot_rows[:, :, 9].T,
         crashed=rec.terminated.reshape(shape), crash_time=crash_time.reshape(shape),
-        ticks_flown=rec.ticks)
+        cmd=by_set(rec.cmd), ticks_flown=rec.ticks)

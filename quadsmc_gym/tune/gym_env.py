@@ -112,7 +112,7 @@ class GainTuningEnv(gym.Env):
             raise ValueError("action contains a non-finite value")
         x = free_from_unit(a, self.lo, self.hi)
         scores = self.objective.score(self.objective.fly(
-            self.objective.gains_cls.from_free(x[None], vehicle=self.objective.vehicle)))
+            self.objective.space.gains(x[None])))
         cost = float(scores["cost"][0])
         info = {k: np.asarray(v)[0] for k, v in scores.items()}
         info["x"] = x

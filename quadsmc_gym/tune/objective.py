@@ -24,7 +24,14 @@ the noise, not the gains: the sub-score jumped between 0.5 and its never-settled
 one noise seed to the next, and a PSO on one noise seed learned that seed.
 
 The test's score is the equal-weight mean of the four sub-scores, each clipped to
-[0, ``SUBSCORE_CAP``]; a gain set's cost is the mean over the four tests. A vehicle that crashes
+[0, ``SUBSCORE_CAP``], plus the **chatter term** ``clip(chatter / limit - 1, 0, SUBSCORE_CAP)``:
+the PWM chatter (:func:`quadsmc_gym.metrics.pwm_chatter`, us, RMS over the motors of the
+commanded PWM minus its 0.1 s moving average, over the whole test) against ``chatter_limit_us``
+(default :data:`CHATTER_LIMIT_US` = 60 us). Below the limit it costs nothing; a set that chatters
+at twice the limit pays 1, a whole "just acceptable" score, per test. The paper reports its
+fine-tuned SMC's chatter as "a magnitude of 50 us" (section 3.4) and asks for it to be small;
+without the term the PSO sets chattered at ~155 us in hover (a bang-bang yaw law, eps_yaw =
+0.016 rad/s). A gain set's cost is the mean over the four tests. A vehicle that crashes
 or diverges (non-finite state, tilt past 80 deg, more than 3 m from the target, or on the floor)
 gets the finite worst case ``CRASH_COST`` for that test, never NaN.
 
@@ -44,22 +51,27 @@ from typing import Any
 import numpy as np
 
 from quadsmc_gym.control import PIDGains, SMCGains
+from quadsmc_gym.control.mixer import to_pwm
 from quadsmc_gym.flightlog import world_record
-from quadsmc_gym.metrics import step_info
+from quadsmc_gym.metrics import pwm_chatter, step_info
 from quadsmc_gym.trajectories import step_test
 from quadsmc_gym.tune.batchflight import PLANTS, TUNING_WORLD, BatchFlight, fly_batch
+from quadsmc_gym.validation import finite_float
 from quadsmc_gym.vehicle import S500, VehicleParams
 from quadsmc_gym.world.lab import get_world
 from quadsmc_gym.world.scenarios import get_scenario
 
-__all__ = ["CONTROLLERS", "CRASH_COST", "PLANTS", "SUBSCORE_CAP", "TEST_AXES", "MixedObjective",
-           "StepObjective", "gains_class"]
+__all__ = ["CHATTER_LIMIT_US", "CONTROLLERS", "CRASH_COST", "PLANTS", "SUBSCORE_CAP",
+           "TEST_AXES", "MixedObjective", "StepObjective", "gains_class"]
 
 CONTROLLERS = ("smc", "pid")
 SUBSCORE_CAP = 5.0
 CRASH_COST = 2.0 * SUBSCORE_CAP
 """Cost of a crashed or diverged test: worse than any flown one (at most SUBSCORE_CAP)."""
 TEST_AXES = ("x", "y", "z", "yaw")
+CHATTER_LIMIT_US = 60.0
+"""The tuning objective's PWM chatter limit, us (module docstring): a little above the paper's
+"a magnitude of 50 us" (section 3.4) for its fine-tuned SMC, twice the PID's ~28 us in hover."""
 
 
 def gains_class(controller: str) -> type[SMCGains] | type[PIDGains]:
@@ -93,6 +105,13 @@ class StepObjective:
             scenario's wind pushes the vehicle).
         controller_kwargs: extra arguments of the controller (e.g. ``mixer="simple"``).
         vehicle: the vehicle (plant and controller model).
+        fixed_gains: gain fields held fixed (name -> value, e.g. ``{"k_f": 5.0, "k_t": 5.0}``:
+            the paper's observer gains); the search runs over the others
+            (:class:`~quadsmc_gym.control.gains.GainSpace`, :attr:`space`).
+        chatter_limit_us: the PWM chatter limit, us (:func:`quadsmc_gym.metrics.pwm_chatter` of
+            the commanded PWM over each test; default :data:`CHATTER_LIMIT_US`); a test whose
+            chatter exceeds it pays ``chatter / limit - 1`` on top of its score (module
+            docstring). None: no chatter term.
         world: the world the step tests fly in: ``"ideal"`` (default,
             :data:`~quadsmc_gym.tune.batchflight.TUNING_WORLD`: the controllers' model, as the
             paper tuned), ``"lab"`` or a :class:`~quadsmc_gym.world.lab.World`.
@@ -116,9 +135,15 @@ class StepObjective:
     controller_kwargs: dict[str, Any] = field(default_factory=dict)
     vehicle: VehicleParams = S500
     world: Any = TUNING_WORLD
+    fixed_gains: dict[str, Any] = field(default_factory=dict)
+    chatter_limit_us: float | None = CHATTER_LIMIT_US
 
     def __post_init__(self) -> None:
         self.gains_cls = gains_class(self.controller)
+        self.space = self.gains_cls.space(self.fixed_gains, vehicle=self.vehicle)
+        if self.chatter_limit_us is not None:
+            self.chatter_limit_us = finite_float("chatter_limit_us", self.chatter_limit_us, 0.0,
+                                                 low_open=True)
         self.world_obj = get_world(self.world)
         if self.plant not in PLANTS:
             raise ValueError(f"unknown plant {self.plant!r}; allowed: {', '.join(PLANTS)}")
@@ -150,12 +175,12 @@ class StepObjective:
     # ------------------------------------------------------------------ description
     @property
     def dimension(self) -> int:
-        """Length D of a free vector."""
-        return self.gains_cls.free_size()
+        """Length D of a search vector (:attr:`space`: the free coordinates not fixed)."""
+        return self.space.size
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """The search box (lo, hi), each (D,)."""
-        return self.gains_cls.free_bounds()
+        return self.space.bounds()
 
     def spec(self) -> dict[str, Any]:
         """JSON-ready description of this objective (for result files and provenance)."""
@@ -166,7 +191,8 @@ class StepObjective:
                 "settle_band": self.settle_band,
                 "n_noise": int(self.n_noise), "physics_dt": self.physics_dt, "drag": self.drag,
                 "controller_kwargs": dict(self.controller_kwargs),
-                "world": world_record(self.world_obj)}
+                "world": world_record(self.world_obj), "space": self.space.spec(),
+                "chatter_limit_us": self.chatter_limit_us}
 
     # ------------------------------------------------------------------ flying
     def fly(self, gains: SMCGains | PIDGains) -> dict[str, Any]:
@@ -174,7 +200,8 @@ class StepObjective:
 
         Returns a dict with ``t`` (T,), ``y`` (P, J, T) the stepped axis (m or rad) per slot
         (J = tests x n_noise; slot j is test ``slot_test[j]``), ``y0``, ``y1`` (J,) its start
-        and target, ``step_time`` (J,), ``crashed`` (P, J) bool, ``slot_test`` (J,) and the full
+        and target, ``step_time`` (J,), ``cmd`` (P, J, T, 4) the commanded motor factors,
+        ``crashed`` (P, J) bool, ``slot_test`` (J,) and the full
         :class:`~quadsmc_gym.tune.batchflight.BatchFlight` under ``flight``.
         """
         p = 1 if gains.batch_size is None else gains.batch_size
@@ -191,7 +218,7 @@ class StepObjective:
                       for j, c in enumerate(col)], axis=1)                  # (P, J, T)
         start = np.array([_start_value(self.trajectories[j]) for j in self.slot_test])
         target = np.array([_target_value(self.trajectories[j]) for j in self.slot_test])
-        return {"t": fl.t, "y": y, "y0": start, "y1": target,
+        return {"t": fl.t, "y": y, "y0": start, "y1": target, "cmd": fl.cmd,
                 "step_time": np.array([self.trajectories[j].step_time for j in self.slot_test]),
                 "crashed": fl.crashed.copy(), "slot_test": self.slot_test.copy(), "flight": fl}
 
@@ -202,7 +229,8 @@ class StepObjective:
         Keys: ``sub_itae``, ``sub_overshoot``, ``sub_undershoot``, ``sub_settling``,
         ``test_cost`` (P, K), ``cost`` (P,), ``crashed`` (P, K) (any realisation crashed),
         ``overshoot_pct``, ``settling_s`` (s, 2 x hold if never settled), ``itae_raw`` (s^2),
-        each (P, K) (means over the noise realisations).
+        ``chatter_us`` (PWM chatter, us) and ``sub_chatter`` (the chatter term, 0 without a
+        limit), each (P, K) (means over the noise realisations).
         """
         t, y = flown["t"], flown["y"]
         y0, y1, ts = flown["y0"], flown["y1"], flown["step_time"]
@@ -225,7 +253,10 @@ class StepObjective:
             "settling": settle / self.hold_s,
         }
         sub = {k: np.clip(v, 0.0, SUBSCORE_CAP) for k, v in sub.items()}
-        slot_cost = np.mean(np.stack(list(sub.values())), axis=0)
+        chatter = _chatter_rows(flown["cmd"], t, self.vehicle)
+        sub_chatter = (np.zeros_like(chatter) if self.chatter_limit_us is None else
+                       np.clip(chatter / self.chatter_limit_us - 1.0, 0.0, SUBSCORE_CAP))
+        slot_cost = np.mean(np.stack(list(sub.values())), axis=0) + sub_chatter
         slot_cost = np.where(crashed, CRASH_COST, slot_cost)
         k = len(self.tests)
         r = n_slots // k
@@ -246,13 +277,13 @@ class StepObjective:
                 "cost": cost,
                 "crashed": crashed.reshape(crashed.shape[0], r, k).any(axis=1),
                 "overshoot_pct": per_test(over * 100.0), "settling_s": per_test(settle),
-                "itae_raw": per_test(itae_raw)}
+                "itae_raw": per_test(itae_raw), "chatter_us": per_test(chatter),
+                "sub_chatter": per_test(sub_chatter)}
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """Costs (P,) of free vectors x (P, D) (or one (D,) -> a 1-element array)."""
         x = np.atleast_2d(np.asarray(x, dtype=float))
-        gains = self.gains_cls.from_free(x, vehicle=self.vehicle)
-        return self.score(self.fly(gains))["cost"]
+        return self.score(self.fly(self.space.gains(x)))["cost"]
 
     def evaluate_gains(self, gains: SMCGains | PIDGains) -> dict[str, np.ndarray]:
         """Full scores of a gain set or batch (not counted as a search evaluation)."""
@@ -284,6 +315,27 @@ def _itae_rows(t: np.ndarray, err: np.ndarray, t0: float) -> np.ndarray:
     return out
 
 
+def _chatter_rows(cmd: np.ndarray, t: np.ndarray, vehicle: VehicleParams) -> np.ndarray:
+    """PWM chatter (P, J), us, of commanded motor factors (P, J, T, 4) sampled at times t (T,),
+    from the first command on (sample 0 precedes it); a non-finite command counts as 0 chatter
+    (such a vehicle crashed and pays CRASH_COST).
+
+    Each (p, j) row is reduced on its own contiguous copy, so its value does not depend on the
+    batch it flew in (see :func:`_itae_rows`).
+    """
+    p, j = cmd.shape[:2]
+    out = np.empty((p, j))
+    dt = float(t[1] - t[0])
+    for a in range(p):
+        for b in range(j):
+            m = cmd[a, b, 1:]
+            if not np.isfinite(m).all():
+                out[a, b] = 0.0
+                continue
+            out[a, b] = float(pwm_chatter(to_pwm(np.ascontiguousarray(m), vehicle), dt))
+    return out
+
+
 def _start_value(tr: Any) -> float:
     s = tr(tr.step_time - 1e-6)
     return float(s.yaw[0]) if tr.axis == "yaw" else float(s.pos[0, "xyz".index(tr.axis)])
@@ -302,7 +354,8 @@ class MixedObjective:
     the fan + payload at once (a robust variant of the paper's single-model tuning). The
     components must share the controller and the vehicle. Same interface as
     :class:`StepObjective` for the optimisers (``__call__``, ``bounds``, ``dimension``,
-    ``gains_cls``, ``controller``, ``vehicle``, ``spec``, ``evaluations``, ``evaluate_gains``);
+    ``gains_cls``, ``space``, ``controller``, ``vehicle``, ``spec``, ``evaluations``,
+    ``evaluate_gains``);
     ``fly`` / ``score`` belong to the components (``components[0]`` draws the step plots).
     """
 
@@ -313,6 +366,9 @@ class MixedObjective:
             raise ValueError("MixedObjective needs a non-empty list of StepObjective")
         if len({c.controller for c in comps}) != 1 or len({id(c.vehicle) for c in comps}) != 1:
             raise ValueError("the components must share the controller and the vehicle")
+        if len({repr(c.space.spec()) for c in comps}) != 1:
+            raise ValueError("the components must fix the same gains (fixed_gains) to the same "
+                             "values")
         w = np.ones(len(comps)) if weights is None else np.asarray(weights, dtype=float)
         if w.shape != (len(comps),) or not (np.isfinite(w).all() and (w > 0).all()):
             raise ValueError(f"weights must be {len(comps)} finite numbers > 0, got {weights!r}")
@@ -321,6 +377,7 @@ class MixedObjective:
         self.controller = comps[0].controller
         self.vehicle = comps[0].vehicle
         self.gains_cls = comps[0].gains_cls
+        self.space = comps[0].space
         self.evaluations = 0
 
     @property

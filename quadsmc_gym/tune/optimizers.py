@@ -261,7 +261,7 @@ def run_optimizer(optimizer: str, controller: str = "smc", budget: int = 5000, s
             raise ValueError(f"optimizer {optimizer!r} does not take initial gains")
         if not isinstance(initial_gains, obj.gains_cls) or initial_gains.batch_size is not None:
             raise ValueError(f"initial_gains must be one {obj.gains_cls.__name__} set")
-        opts["x0"] = clip_start(initial_gains.to_free(), lo, hi, obj.gains_cls.free_names(),
+        opts["x0"] = clip_start(obj.space.free(initial_gains), lo, hi, obj.space.names,
                                 "the initial gains")
 
     bar: Any = None
@@ -292,9 +292,9 @@ def run_optimizer(optimizer: str, controller: str = "smc", budget: int = 5000, s
     wall = time.perf_counter() - t0
     if counter.best_x is None:
         raise RuntimeError(f"optimizer {optimizer!r} evaluated nothing")
-    vehicle = getattr(obj, "vehicle", None)
-    gains = obj.gains_cls.from_free(counter.best_x, **({"vehicle": vehicle} if vehicle else {}))
+    gains = obj.space.gains(counter.best_x)
     settings = {"optimizer": optimizer, "controller": controller, "budget": budget,
+                "space": obj.space.spec(),
                 "seed": int(seed), "batch": int(batch), "options": opts,
                 "initial_gains": None if initial_gains is None else initial_gains.to_dict(False),
                 "workers": int(workers),

@@ -155,7 +155,7 @@ def _shipped_free(obj: Any, name: str) -> np.ndarray:
     from quadsmc_gym.control import DEFAULT_GAIN_SET, load_gains
 
     g = load_gains(obj.controller, DEFAULT_GAIN_SET if name == "default" else name)
-    return np.asarray(g.to_free(), dtype=float)
+    return np.asarray(obj.space.free(g), dtype=float)
 
 
 def run_pso(controller: str = "smc", n_particles: int = 50, iters: int = 100,
@@ -215,14 +215,14 @@ def run_pso(controller: str = "smc", n_particles: int = 50, iters: int = 100,
     init_pos = rng.uniform(lo, hi, size=(p, d))
     if isinstance(init, str):
         if init != "random":
-            init_pos[0] = clip_start(_shipped_free(obj, init), lo, hi,
-                                     obj.gains_cls.free_names(), f"the {init!r} gains")
+            init_pos[0] = clip_start(_shipped_free(obj, init), lo, hi, obj.space.names,
+                                     f"the {init!r} gains")
         init_label: Any = init
     else:
         if not isinstance(init, obj.gains_cls) or init.batch_size is not None:
             raise ValueError(f"init must be 'random', 'default' or one {obj.gains_cls.__name__} "
                              f"set, got {type(init).__name__}")
-        init_pos[0] = clip_start(init.to_free(), lo, hi, obj.gains_cls.free_names(),
+        init_pos[0] = clip_start(obj.space.free(init), lo, hi, obj.space.names,
                                  "the initial gains")
         init_label = init.to_dict(False)
 
@@ -252,14 +252,14 @@ def run_pso(controller: str = "smc", n_particles: int = 50, iters: int = 100,
     wall = time.perf_counter() - t0
     if counter.best_x is None:  # pragma: no cover - budget >= 1 guarantees one evaluation
         raise RuntimeError("PSO evaluated nothing")
-    gains = obj.gains_cls.from_free(counter.best_x, vehicle=getattr(obj, "vehicle", None)) \
-        if getattr(obj, "vehicle", None) is not None else obj.gains_cls.from_free(counter.best_x)
+    gains = obj.space.gains(counter.best_x)
     import pyswarms
 
     settings = {"optimizer": "pso", "controller": controller, "n_particles": p,
                 "iters": int(iters), "seed": int(seed), "options": opts,
                 "bh_strategy": bh_strategy, "velocity_clamp": float(velocity_clamp),
                 "init": init_label, "workers": int(workers), "budget": budget,
+                "space": obj.space.spec(),
                 "objective": obj.spec() if hasattr(obj, "spec") else repr(obj),
                 "pyswarms": pyswarms.__version__}
     result = TuneResult(controller=controller, optimizer="pso", best_cost=counter.best_cost,

@@ -151,8 +151,10 @@ class TuneResult:
 
     Attributes:
         controller: ``"smc"`` or ``"pid"``; optimizer: its name (``"pso"``, ``"cmaes"``, ...).
-        best_cost: the lowest cost evaluated; best_x: its free vector (D,);
-        best_gains: the gain set ``from_free(best_x)`` (every stability condition holds).
+        best_cost: the lowest cost evaluated; best_x: its search vector (D,) (the objective's
+            space: the free coordinates not fixed);
+        best_gains: the gain set of best_x (``objective.space.gains(best_x)``: the fixed gains
+            filled in; every stability condition holds).
         history: the arrays of the module docstring.
         evaluations: objective evaluations used (gain vectors flown).
         wall_time_s: wall-clock duration of the search, s.
@@ -243,7 +245,8 @@ class TuneResult:
                             repr(float(h["iter_mean_cost"][i])),
                             repr(float(h["iter_median_cost"][i])), f"{h['iter_wall_s'][i]:.3f}"])
         paths["history_csv"] = out / "history.csv"
-        names = gains_cls_for(self.controller).free_names()
+        names = self.settings.get("space", {}).get("names") or \
+            gains_cls_for(self.controller).free_names()
         with atomic_write(out / "evaluations.csv") as fh:
             w = csv.writer(fh)
             w.writerow(["evaluation", "batch", "cost", *names])

@@ -61,6 +61,7 @@ class TrackingValidation:
 
     def __post_init__(self) -> None:
         self.gains_cls = gains_class(self.controller)
+        self.space = self.gains_cls.space(vehicle=self.vehicle)
         self.world_obj = get_world(self.world)
         kw = {"takeoff": False, "landing": False, **self.trajectory_kwargs}
         self.traj = make_trajectory(self.trajectory, vehicle=self.vehicle, **kw)
@@ -93,5 +94,4 @@ class TrackingValidation:
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """``pos_total_cm`` (P,) of free vectors x (P, D)."""
         x = np.atleast_2d(np.asarray(x, dtype=float))
-        return self.evaluate_gains(self.gains_cls.from_free(x, vehicle=self.vehicle))[
-            "pos_total_cm"]
+        return self.evaluate_gains(self.space.gains(x))["pos_total_cm"]
