@@ -53,6 +53,15 @@ def _run_dir(out: Path, controller: str, seed: int) -> Path:
     return out / f"{controller}_seed{seed}"
 
 
+def _fixed(items: list[str] | None) -> dict[str, float]:
+    """``["k_f=5", "k_t=5"]`` -> ``{"k_f": 5.0, "k_t": 5.0}`` (gain fields held fixed)."""
+    out = {}
+    for it in items or ():
+        name, _, value = it.partition("=")
+        out[name.strip()] = float(value)
+    return out
+
+
 def cmd_run(args: argparse.Namespace) -> None:
     from quadsmc_gym.tune.pso import run_pso
 
@@ -62,7 +71,7 @@ def cmd_run(args: argparse.Namespace) -> None:
     scen = [s for s in args.scenario.split(",") if s]
     res = run_pso(args.controller, n_particles=args.particles, iters=args.iters,
                   plant=args.plant, scenario=scen if len(scen) > 1 else scen[0], seed=args.seed,
-                  objective_kwargs={"drag": args.drag},
+                  objective_kwargs={"drag": args.drag, "fixed_gains": _fixed(args.fix)},
                   workers=args.workers, init=args.init, progress=not args.no_progress,
                   out_dir=out, command=command)
     s = res.summary()
@@ -257,6 +266,8 @@ def main(argv: list[str] | None = None) -> None:
             p.add_argument("--scenario", default="nominal",
                            help="comma-separated: mean cost over the scenarios")
             p.add_argument("--drag", default="paper", choices=("paper", "airspeed"))
+            p.add_argument("--fix", action="append", metavar="NAME=VALUE",
+                           help="hold a gain field fixed (repeatable), e.g. k_f=5 k_t=5")
             p.add_argument("--workers", type=int, default=1)
             p.add_argument("--init", choices=("random", "default", "baseline"), default="random",
                            help="default / baseline: particle 0 at the package's default "

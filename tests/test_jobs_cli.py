@@ -40,6 +40,23 @@ def test_tune_writes_a_result(tmp_path: Path, capsys) -> None:
     assert json.loads((tmp_path / "rnd" / "result.json").read_text())["evaluations"] == 5
 
 
+def test_tune_stage2_fine_tunes_the_best_gains_with_the_observer_fixed(tmp_path: Path,
+                                                                       capsys) -> None:
+    # the paper's protocol end to end, smoke-sized: stage 1 with k_f = k_t = 5 held, then the
+    # axis-by-axis fine-tuning in the lab world's MuJoCo scene (--quick: 4 x 2 per axis)
+    out = tmp_path / "hybrid"
+    assert main(["tune", "--quick", "--stage2", "--fix", "k_f=5", "--fix", "k_t=5",
+                 "--no-progress", "--no-plots", "--out", str(out)]) == 0
+    summary = json.loads(capsys.readouterr().out.split("\nwrote")[0])
+    st2 = summary["stage2"]
+    assert [b["axis"] for b in st2["blocks"]] == ["attitude", "yaw", "altitude", "horizontal"]
+    assert st2["best_cost"] <= st2["start_cost"]
+    g = SMCGains.load(out / "stage2" / "best_gains.json")
+    assert g.k_f.tolist() == [5.0, 5.0, 5.0] == g.k_t.tolist()
+    spec = json.loads((out / "stage2" / "0_attitude" / "result.json").read_text())
+    assert spec["settings"]["objective"]["objective"]["components"][0]["world"]["name"] == "lab"
+
+
 def _bad_gain_files(tmp_path: Path) -> list[Path]:
     d = default_smc_gains().to_dict()
     neg = json.loads(json.dumps(d))
@@ -64,6 +81,10 @@ def test_bad_input_exits_2_and_writes_nothing(tmp_path: Path, capsys) -> None:
         (["tune", *TINY_TUNE, "--optimizer", "adam"], "unknown optimizer"),
         (["tune", *TINY_TUNE, "--budget", "0"], "budget"),
         (["tune", *TINY_TUNE, "--iters", "0"], "argument --iters: value = 0"),
+        (["tune", *TINY_TUNE, "--fix", "kf=5"], "fixed gain(s) ['kf'] of SMCGains"),
+        (["tune", *TINY_TUNE, "--fix", "k_f"], "must look like NAME=VALUE"),
+        (["tune", *TINY_TUNE, "--fix", "k_f=500"], "outside its bounds [0.2, 50.0]"),
+        (["tune", *TINY_TUNE, "--chatter-limit-us", "-3"], "argument --chatter-limit-us"),
         (["sweep", "--budget", "0"], "budget"),
         (["sweep", "--optimizer", "adam"], "unknown optimizer"),
         (["sweep", "--config", str(tmp_path / "missing.toml")], "cannot read"),

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -81,6 +82,33 @@ def add_world_option(p: argparse.ArgumentParser | argparse._ArgumentGroup, defau
 
 
 # ---------------------------------------------------------------------- tune
+def _chatter_limit(text: str) -> float | None:
+    """``--chatter-limit-us``: a number > 0 (us) or ``none``."""
+    if text.strip().lower() == "none":
+        return None
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number or 'none'") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"{text!r} must be finite and > 0 (us), or 'none'")
+    return v
+
+
+def _parse_fixed(items: Sequence[str] | None) -> dict[str, Any]:
+    """``["k_f=5", "k_t=[5,5,4]"]`` -> ``{"k_f": 5.0, "k_t": [5, 5, 4]}`` (``--fix``)."""
+    out: dict[str, Any] = {}
+    for it in items or ():
+        name, eq, value = it.partition("=")
+        if not eq or not name.strip():
+            raise ValueError(f"--fix {it!r} must look like NAME=VALUE, e.g. k_f=5")
+        try:
+            out[name.strip()] = json.loads(value)
+        except json.JSONDecodeError:
+            raise ValueError(f"--fix {it!r}: {value!r} is not a number or a JSON list") from None
+    return out
+
+
 def add_tune_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Register ``tune`` on an ``argparse`` sub-parsers object; returns its parser."""
     p = subparsers.add_parser(
@@ -117,8 +145,24 @@ def add_tune_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--objective-seed", type=_SEED, default=0,
                    help="noise seed of the objective")
     from quadsmc_gym.tune.batchflight import TUNING_WORLD
+    from quadsmc_gym.tune.objective import CHATTER_LIMIT_US
 
     add_world_option(p, TUNING_WORLD, "the step tests and --validate fly")
+    p.add_argument("--fix", action="append", metavar="NAME=VALUE",
+                   help="hold a gain field fixed (repeatable), e.g. --fix k_f=5 --fix k_t=5: "
+                        "the paper's observer gains (after A35, A38)")
+    p.add_argument("--chatter-limit-us", type=_chatter_limit, default=CHATTER_LIMIT_US,
+                   metavar="US",
+                   help="PWM chatter limit of the objective, us ('none': no chatter term)")
+    p.add_argument("--stage2", action="store_true",
+                   help="the paper's second stage after the search: fine-tune axis by axis "
+                        "(attitude, yaw, altitude, horizontal) in MuJoCo over the five "
+                        "scenarios (quadsmc_gym/tune/finetune.py); written under OUT/stage2")
+    p.add_argument("--stage2-world", choices=WORLD_NAMES, default="lab",
+                   help="the world the fine-tuning flies in")
+    p.add_argument("--stage2-particles", type=_COUNT, default=12,
+                   help="each axis's PSO swarm (particle 0: the current gains)")
+    p.add_argument("--stage2-iters", type=_COUNT, default=10, help="each axis's PSO iterations")
     p.add_argument("--init-gains", default=None, metavar="FILE",
                    help="start from this gain file (PSO particle 0, CMA-ES mean, ...)")
     p.add_argument("--option", action="append", metavar="KEY=VALUE",
@@ -164,9 +208,11 @@ def cmd_tune(args: argparse.Namespace) -> int:
         from quadsmc_gym.tune.pso import make_objective
 
         scen = [s.strip() for s in args.scenario.split(",") if s.strip()]
+        fixed = _parse_fixed(args.fix)
         obj = make_objective(args.controller, args.plant, scen if len(scen) > 1 else scen[0],
                              tests=tuple(args.tests), hold_s=hold, n_noise=args.n_noise,
-                             seed=args.objective_seed, drag=args.drag, world=args.world)
+                             seed=args.objective_seed, drag=args.drag, world=args.world,
+                             fixed_gains=fixed, chatter_limit_us=args.chatter_limit_us)
         out = Path(args.out) if args.out else Path("runs/tune") / (
             f"{args.controller}_{args.optimizer}_seed{args.seed}")
         check_writable_dir(out)  # before the search, not after it (the result would be lost)
@@ -208,9 +254,30 @@ def cmd_tune(args: argparse.Namespace) -> int:
     summary = res.summary()
     if "validation_figure8" in res.extra:
         summary["validation_figure8"] = res.extra["validation_figure8"]
+    if args.stage2:
+        summary["stage2"] = _stage2(args, res.best_gains, fixed, out)
     print(json.dumps(summary, indent=2))
     print(f"wrote {out}")
     return 0
+
+
+def _stage2(args: argparse.Namespace, start: Any, fixed: dict[str, Any], out: Path) -> dict:
+    """``quadsmc tune --stage2``: fine-tune the search's best gains (tune.finetune)."""
+    from quadsmc_gym.tune.finetune import fine_tune, finetune_objective
+
+    quick = args.quick
+    obj = finetune_objective(args.controller, world=args.stage2_world,
+                             scenarios=("nominal", "wind_weight") if quick else
+                             ("nominal", "weight_cm", "weight_offset", "wind", "wind_weight"),
+                             hold_s=2.0 if quick else args.hold_s, seed=args.objective_seed,
+                             chatter_limit_us=args.chatter_limit_us, fixed_gains=fixed)
+    res = fine_tune(start, objective=obj, particles=4 if quick else args.stage2_particles,
+                    iters=2 if quick else args.stage2_iters, seed=args.seed,
+                    workers=args.workers, out_dir=out / "stage2",
+                    progress=not args.no_progress)
+    return {"start_cost": res.start_cost, "best_cost": res.best_cost,
+            "blocks": [{k: b[k] for k in ("axis", "cost_before", "cost_after")}
+                       for b in res.blocks], "best_gains": str(out / "stage2" / "best_gains.json")}
 
 
 # ---------------------------------------------------------------------- sweep

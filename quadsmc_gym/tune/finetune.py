@@ -1,0 +1,246 @@
+"""Stage 2 of the paper's hybrid tuning: axis-by-axis fine-tuning in MuJoCo, in the lab world.
+
+The paper tunes in two stages (section 3): "First, a PSO simulation-based tuning was performed as
+a coarse controller tuning approach ... Then, a manual finetuning was performed through a series
+of experiments on the real UAV", and of that second stage: "The inner attitude loop is tuned
+first, then the outer loop". Here the real UAV is the MuJoCo scene in the lab world
+(:mod:`quadsmc_gym.world.lab`: the real thrust curve, the estimate's bias and latency, the
+chamber's air) and the hand is a small PSO per axis:
+
+1. stage 1 (:func:`quadsmc_gym.tune.pso.run_pso`) gives a gain set on the analytic model;
+2. :func:`fine_tune` walks the axes of :data:`AXIS_BLOCKS` in the paper's order (attitude, yaw,
+   altitude, horizontal); for each it searches only that axis's gains
+   (:class:`~quadsmc_gym.control.gains.GainSpace` with ``search=``, every other gain held at the
+   current set) with a PSO whose particle 0 is the current set, on the step tests of every
+   scenario of :data:`FINETUNE_SCENARIOS` (the mean cost, :class:`~quadsmc_gym.tune.objective.
+   MixedObjective`) under the chatter limit; the axis's best set becomes the current one.
+
+Particle 0 is the current set, so no axis ever makes the cost worse. The SMC's observer gains
+stay at the paper's k_f = k_t = 5 /s ("k_f = 5 is selected in the experiments", after A35; "we
+chose k_t = 5", after A38); they belong to no block. Every block's result is saved under
+``out_dir/<index>_<axis>/`` as it finishes; a re-run with the same settings loads the finished
+blocks instead of flying them again (a long job is resumable), and a block saved with other
+settings is refused (ValueError naming the directory).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from quadsmc_gym._io import atomic_write
+from quadsmc_gym.control import PIDGains, SMCGains
+from quadsmc_gym.control.gains import GainSpace
+from quadsmc_gym.tune.objective import CHATTER_LIMIT_US, MixedObjective, StepObjective
+from quadsmc_gym.validation import positive_int
+
+__all__ = ["AXIS_BLOCKS", "FINETUNE_SCENARIOS", "FineTuneResult", "SubspaceObjective",
+           "fine_tune", "finetune_objective"]
+
+FINETUNE_SCENARIOS = ("nominal", "weight_cm", "weight_offset", "wind", "wind_weight")
+"""The paper's five scenarios (Table 2's columns): the fine-tuning's step tests fly in each."""
+
+AXIS_BLOCKS: dict[str, tuple[tuple[str, tuple[str, ...]], ...]] = {
+    "smc": (
+        ("attitude", ("a3", "k5", "eps[3]", "eps[4]")),
+        ("yaw", ("a4", "k7", "eps[5]")),
+        ("altitude", ("a2", "k3", "b3", "b4", "eps[2]")),
+        ("horizontal", ("a1", "k1", "b1", "b2", "c", "eps[0]", "eps[1]")),
+    ),
+    "pid": (
+        ("attitude", ("att_p[0]", "att_p[1]", "rate_p[0]", "rate_p[1]", "rate_i[0]",
+                      "rate_i[1]", "rate_d[0]", "rate_d[1]")),
+        ("yaw", ("att_p[2]", "rate_p[2]", "rate_i[2]", "rate_d[2]")),
+        ("altitude", ("z_p", "z_vel_p", "z_vel_i", "z_vel_d")),
+        ("horizontal", ("xy_p", "xy_vel_p", "xy_vel_i", "xy_vel_d")),
+    ),
+}
+"""Per controller, the axes in the paper's fine-tuning order (inner attitude loop first, then
+the outer loops) with the free coordinates each one adjusts. The SMC's dependent gains (k2, k4,
+k6, k8) follow their slopes (A5, A12, A19, A26), as the paper adjusted k6 with a3 "to maintain
+the stability condition"; its observer gains belong to no block."""
+
+
+class SubspaceObjective:
+    """An objective searched over a :class:`GainSpace` of its own (e.g. one axis's gains).
+
+    ``SubspaceObjective(obj, space)(x)`` flies ``space.gains(x)`` through ``obj`` and returns its
+    costs (P,); the rest of the optimisers' interface (``bounds``, ``dimension``, ``space``,
+    ``gains_cls``, ``controller``, ``vehicle``, ``spec``, ``evaluations``, ``evaluate_gains``)
+    follows the space and the wrapped objective.
+    """
+
+    def __init__(self, objective: StepObjective | MixedObjective, space: GainSpace) -> None:
+        if space.gains_cls is not objective.gains_cls:
+            raise ValueError(f"the space is over {space.gains_cls.__name__}, the objective "
+                             f"flies {objective.gains_cls.__name__}")
+        self.objective = objective
+        self.space = space
+        self.controller = objective.controller
+        self.vehicle = objective.vehicle
+        self.gains_cls = objective.gains_cls
+        self.evaluations = 0
+
+    @property
+    def dimension(self) -> int:
+        """D', the length of a search vector."""
+        return self.space.size
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The box (lo, hi) of the space, each (D',)."""
+        return self.space.bounds()
+
+    def spec(self) -> dict[str, Any]:
+        """JSON-ready description: the wrapped objective's and the space's."""
+        return {"kind": "subspace", "space": self.space.spec(),
+                "objective": self.objective.spec()}
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        """Costs (P,) of search vectors x (P, D')."""
+        x = np.atleast_2d(np.asarray(x, dtype=float))
+        self.evaluations += x.shape[0]
+        return self.objective.evaluate_gains(self.space.gains(x))["cost"]
+
+    def evaluate_gains(self, gains: SMCGains | PIDGains) -> dict[str, np.ndarray]:
+        """The wrapped objective's scores of a gain set or batch (not counted)."""
+        return self.objective.evaluate_gains(gains)
+
+
+def finetune_objective(controller: str, *, scenarios: Sequence[str] = FINETUNE_SCENARIOS,
+                       world: str = "lab", plant: str = "mujoco", seed: int = 0,
+                       n_noise: int = 1, hold_s: float = 5.0,
+                       chatter_limit_us: float | None = CHATTER_LIMIT_US,
+                       fixed_gains: dict[str, Any] | None = None,
+                       ) -> StepObjective | MixedObjective:
+    """The stage-2 objective: the four step tests in every scenario (mean cost), in the lab
+    world's MuJoCo scene by default, the fan acting on the airspeed."""
+    scen = list(scenarios)
+    if not scen:
+        raise ValueError("scenarios must name at least one scenario")
+    comps = [StepObjective(controller=controller, plant=plant, scenario=s, world=world,
+                           seed=seed, n_noise=n_noise, hold_s=hold_s, drag="airspeed",
+                           chatter_limit_us=chatter_limit_us,
+                           fixed_gains=dict(fixed_gains or {})) for s in scen]
+    return comps[0] if len(comps) == 1 else MixedObjective(comps)
+
+
+@dataclass
+class FineTuneResult:
+    """The outcome of :func:`fine_tune`.
+
+    Attributes:
+        controller: ``"smc"`` or ``"pid"``.
+        start_gains, best_gains: the stage-1 set and the fine-tuned one.
+        start_cost, best_cost: their stage-2 costs.
+        blocks: one record per axis, in order: ``axis``, ``names`` (its coordinates),
+            ``cost_before``, ``cost_after``, ``evaluations``, ``wall_s``, ``loaded`` (True: read
+            from a finished block directory).
+        settings: the run's settings (objective spec, particles, iterations, seed).
+    """
+
+    controller: str
+    start_gains: SMCGains | PIDGains
+    best_gains: SMCGains | PIDGains
+    start_cost: float
+    best_cost: float
+    blocks: list[dict[str, Any]] = field(default_factory=list)
+    settings: dict[str, Any] = field(default_factory=dict)
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready summary (no gain arrays)."""
+        return {"controller": self.controller, "start_cost": self.start_cost,
+                "best_cost": self.best_cost, "blocks": self.blocks, "settings": self.settings}
+
+    def save(self, out_dir: str | Path) -> Path:
+        """Write ``finetune.json`` and ``best_gains.json`` under ``out_dir`` (atomically)."""
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        self.best_gains.save(out / "best_gains.json")
+        self.start_gains.save(out / "start_gains.json")
+        path = out / "finetune.json"
+        with atomic_write(path) as fh:
+            json.dump(self.summary(), fh, indent=2)
+            fh.write("\n")
+        return path
+
+
+def fine_tune(start: SMCGains | PIDGains, *, objective: StepObjective | MixedObjective | None
+              = None, particles: int = 12, iters: int = 10, seed: int = 0, workers: int = 1,
+              blocks: Sequence[tuple[str, Sequence[str]]] | None = None,
+              out_dir: str | Path | None = None, progress: bool = False,
+              on_block: Callable[[dict[str, Any]], None] | None = None) -> FineTuneResult:
+    """Stage 2: fine-tune ``start`` axis by axis (module docstring).
+
+    Args:
+        start: the stage-1 gain set (one set).
+        objective: the stage-2 objective (default :func:`finetune_objective` of the set's
+            controller, with the set's observer gains held if it is an SMC).
+        particles, iters: each axis's PSO size (particle 0: the current set).
+        seed: PSO seed (axis i uses seed + i).
+        workers: evaluation processes.
+        blocks: ``(axis, coordinates)`` pairs (default :data:`AXIS_BLOCKS` of the controller).
+        out_dir: where each block's result is saved (and loaded from on a re-run).
+        progress: a progress bar per block.
+        on_block: called with each block's record when it is done.
+
+    Returns:
+        A :class:`FineTuneResult` (also saved under ``out_dir`` when given).
+    """
+    from quadsmc_gym.tune.pso import run_pso
+    from quadsmc_gym.tune.result import TuneResult
+
+    controller = {SMCGains: "smc", PIDGains: "pid"}.get(type(start))
+    if controller is None or start.batch_size is not None:
+        raise ValueError(f"start must be one SMCGains or PIDGains set, got {start!r:.60}")
+    particles = positive_int("particles", particles)
+    iters = positive_int("iters", iters)
+    if objective is None:
+        held = {"k_f": start.k_f, "k_t": start.k_t} if controller == "smc" else {}
+        objective = finetune_objective(controller, fixed_gains=held)
+    if objective.controller != controller:
+        raise ValueError(f"the objective flies {objective.controller!r}, start is a "
+                         f"{controller!r} set")
+    plan = list(blocks if blocks is not None else AXIS_BLOCKS[controller])
+    settings = {"particles": particles, "iters": iters, "seed": int(seed),
+                "blocks": [[a, list(n)] for a, n in plan], "objective": objective.spec()}
+    current = start
+    start_cost = float(objective.evaluate_gains(start)["cost"][0])
+    cost = start_cost
+    records: list[dict[str, Any]] = []
+    for i, (axis, names) in enumerate(plan):
+        space = GainSpace(type(start), objective.space.fixed, base=current, search=names)
+        sub = SubspaceObjective(objective, space)
+        block_dir = None if out_dir is None else Path(out_dir) / f"{i}_{axis}"
+        t0 = time.perf_counter()
+        res, loaded = None, False
+        if block_dir is not None and (block_dir / "result.json").exists():
+            res = TuneResult.load(block_dir)
+            if res.settings.get("objective") != json.loads(json.dumps(sub.spec())):
+                raise ValueError(f"{block_dir}: a block saved with other settings (objective, "
+                                 f"start gains or earlier blocks differ); remove it to re-run")
+            loaded = True
+        if res is None:
+            res = run_pso(controller, n_particles=particles, iters=iters, seed=int(seed) + i,
+                          objective=sub, workers=workers, init=current, progress=progress,
+                          out_dir=block_dir, plots=False)
+        before = cost
+        if res.best_cost <= cost:
+            current, cost = res.best_gains, float(res.best_cost)
+        rec = {"axis": axis, "names": list(space.names), "cost_before": before,
+               "cost_after": cost, "evaluations": int(res.evaluations),
+               "wall_s": time.perf_counter() - t0, "loaded": loaded}
+        records.append(rec)
+        if on_block is not None:
+            on_block(rec)
+    result = FineTuneResult(controller=controller, start_gains=start, best_gains=current,
+                            start_cost=start_cost, best_cost=cost, blocks=records,
+                            settings=settings)
+    if out_dir is not None:
+        result.save(out_dir)
+    return result

@@ -1,0 +1,69 @@
+"""Stage 2 of the hybrid tuning (tune.finetune): axis blocks, monotone costs, resumable runs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from quadsmc_gym.control import PIDGains, SMCGains, load_gains
+from quadsmc_gym.tune.finetune import AXIS_BLOCKS, fine_tune, finetune_objective
+
+FAST = {"plant": "analytic", "scenarios": ("nominal", "wind"), "hold_s": 1.0}
+
+
+@pytest.mark.parametrize("controller,cls", [("smc", SMCGains), ("pid", PIDGains)])
+def test_axis_blocks_cover_every_gain_once_but_the_observer(controller: str, cls: type) -> None:
+    names = [n for _, block in AXIS_BLOCKS[controller] for n in cls.space(search=block).names]
+    assert len(names) == len(set(names))
+    expected = [n for n in cls.free_names() if not n.startswith(("k_f", "k_t"))]
+    assert sorted(names) == sorted(expected)
+    # the paper's order: the inner attitude loop first, then the outer loops
+    assert [a for a, _ in AXIS_BLOCKS[controller]][0] == "attitude"
+
+
+def _start() -> SMCGains:
+    return load_gains("smc", "pso_paper").replace(k_f=np.full(3, 5.0), k_t=np.full(3, 5.0))
+
+
+def test_each_axis_only_lowers_the_cost_and_moves_only_its_gains(tmp_path) -> None:
+    start = _start()
+    obj = finetune_objective("smc", fixed_gains={"k_f": 5.0, "k_t": 5.0}, **FAST)
+    res = fine_tune(start, objective=obj, particles=4, iters=2, out_dir=tmp_path)
+    costs = [res.start_cost] + [b["cost_after"] for b in res.blocks]
+    assert all(b <= a for a, b in zip(costs, costs[1:], strict=False))
+    assert res.best_cost == costs[-1] < res.start_cost
+    assert [b["cost_before"] for b in res.blocks] == costs[:-1]
+    # re-flown alone, the best set gives the reported cost (common random numbers)
+    assert obj.evaluate_gains(res.best_gains)["cost"][0] == res.best_cost
+    assert np.array_equal(res.best_gains.k_f, np.full(3, 5.0))
+    moved = {n for n, a, b in zip(SMCGains.free_names(), start.to_free(),
+                                  res.best_gains.to_free(), strict=True) if abs(a - b) > 1e-12}
+    searched = {n for b in res.blocks if b["cost_after"] < b["cost_before"] for n in b["names"]}
+    assert moved and moved <= searched
+    assert (tmp_path / "best_gains.json").exists() and (tmp_path / "finetune.json").exists()
+
+
+def test_a_rerun_loads_the_finished_blocks_and_refuses_other_settings(tmp_path) -> None:
+    obj = finetune_objective("smc", fixed_gains={"k_f": 5.0, "k_t": 5.0}, **FAST)
+    blocks = AXIS_BLOCKS["smc"][:2]
+    first = fine_tune(_start(), objective=obj, particles=3, iters=1, blocks=blocks,
+                      out_dir=tmp_path)
+    again = fine_tune(_start(), objective=obj, particles=3, iters=1, blocks=blocks,
+                      out_dir=tmp_path)
+    assert all(b["loaded"] for b in again.blocks)
+    assert np.array_equal(again.best_gains.to_free(), first.best_gains.to_free())
+    other = _start().replace(a4=np.asarray(2.0))
+    with pytest.raises(ValueError, match=r"0_attitude: a block saved with other settings"):
+        fine_tune(other, objective=obj, particles=3, iters=1, blocks=blocks, out_dir=tmp_path)
+
+
+def test_bad_inputs_are_refused() -> None:
+    obj = finetune_objective("pid", **FAST)
+    with pytest.raises(ValueError, match="the objective flies 'pid'"):
+        fine_tune(_start(), objective=obj)
+    with pytest.raises(ValueError, match="start must be one SMCGains or PIDGains set"):
+        fine_tune(SMCGains.stack([_start(), _start()]), objective=obj)
+    with pytest.raises(ValueError, match="particles"):
+        fine_tune(load_gains("pid", "baseline"), objective=obj, particles=0)
+    with pytest.raises(ValueError, match="at least one scenario"):
+        finetune_objective("smc", scenarios=())
