@@ -208,7 +208,8 @@ def _settings(args: argparse.Namespace):
     seeds = args.seeds if args.seeds is not None else (2 if args.quick else args.full_seeds)
     return PaperSettings(quick=args.quick, backend=args.backend, seeds=seeds,
                          base_seed=args.seed, workers=args.workers,
-                         gains=getattr(args, "gains", "pso_paper"), world=args.world)
+                         gains=getattr(args, "gains", None) or PaperSettings().gains,
+                         world=args.world)
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
@@ -265,13 +266,12 @@ def _add_run_options(p: argparse.ArgumentParser, seeds: int, quick_help: str) ->
     p.add_argument("--backend", choices=("mujoco", "analytic"), default="mujoco")
     p.add_argument("--workers", type=_COUNT, default=None,
                    help="processes, >= 1 (default: omit it for all CPUs)")
-    from quadsmc_gym.control import GAIN_SETS
+    from quadsmc_gym.control import DEFAULT_GAIN_SET, GAIN_SETS
 
-    p.add_argument("--gains", choices=tuple(GAIN_SETS), default="pso_paper",
-                   help="shipped gain set both controllers fly: pso_paper (the paper's "
-                        "protocol: both PSO-tuned on the analytic model, nominal step tests), "
-                        "pso (the package defaults, tuned with wind and payload), baseline "
-                        "(untuned)")
+    p.add_argument("--gains", choices=tuple(GAIN_SETS), default=DEFAULT_GAIN_SET,
+                   help="shipped gain set both controllers fly: pso_hybrid (the paper's "
+                        "two-stage tuning), pso_paper (its stage 1 alone), pso (single-stage, "
+                        "tuned with wind and payload), baseline (untuned)")
     add_world_option(p, DEFAULT_WORLD, "every flight flies")
 
 

@@ -29,6 +29,7 @@ def test_every_figure_is_written_and_non_empty(paper_dir):
     report = (paper_dir / "REPORT.md").read_text()
     figs = re.findall(r"!\[[^]]*\]\(([^)]+)\)", report)
     expected = {"fig12-17_phase.png", "fig22_wind_polar.png", "fig7_mixer.png",
+                "fig7b_mixer_offset.png",
                 "fig21_observer_hover.png", "fig23_errors_hover.png", "fig28_figure8_nominal.png"}
     names = {p.split("/")[-1] for p in figs}
     assert expected <= names

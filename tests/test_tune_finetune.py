@@ -2,13 +2,22 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
 from quadsmc_gym.control import PIDGains, SMCGains, load_gains
-from quadsmc_gym.tune.finetune import AXIS_BLOCKS, fine_tune, finetune_objective
+from quadsmc_gym.tune.finetune import (
+    AXIS_BLOCKS,
+    GuardedObjective,
+    fine_tune,
+    finetune_objective,
+)
+from quadsmc_gym.tune.objective import CRASH_COST, StepObjective
 
-FAST = {"plant": "analytic", "scenarios": ("nominal", "wind"), "hold_s": 1.0}
+FAST = {"plant": "analytic", "scenarios": ("nominal", "wind"), "hold_s": 1.0,
+        "guard_world": None}
 
 
 @pytest.mark.parametrize("controller,cls", [("smc", SMCGains), ("pid", PIDGains)])
@@ -18,7 +27,7 @@ def test_axis_blocks_cover_every_gain_once_but_the_observer(controller: str, cls
     expected = [n for n in cls.free_names() if not n.startswith(("k_f", "k_t"))]
     assert sorted(names) == sorted(expected)
     # the paper's order: the inner attitude loop first, then the outer loops
-    assert [a for a, _ in AXIS_BLOCKS[controller]][0] == "attitude"
+    assert next(a for a, _ in AXIS_BLOCKS[controller]) == "attitude"
 
 
 def _start() -> SMCGains:
@@ -30,7 +39,7 @@ def test_each_axis_only_lowers_the_cost_and_moves_only_its_gains(tmp_path) -> No
     obj = finetune_objective("smc", fixed_gains={"k_f": 5.0, "k_t": 5.0}, **FAST)
     res = fine_tune(start, objective=obj, particles=4, iters=2, out_dir=tmp_path)
     costs = [res.start_cost] + [b["cost_after"] for b in res.blocks]
-    assert all(b <= a for a, b in zip(costs, costs[1:], strict=False))
+    assert all(b <= a for a, b in itertools.pairwise(costs))
     assert res.best_cost == costs[-1] < res.start_cost
     assert [b["cost_before"] for b in res.blocks] == costs[:-1]
     # re-flown alone, the best set gives the reported cost (common random numbers)
@@ -67,3 +76,19 @@ def test_bad_inputs_are_refused() -> None:
         fine_tune(load_gains("pid", "baseline"), objective=obj, particles=0)
     with pytest.raises(ValueError, match="at least one scenario"):
         finetune_objective("smc", scenarios=())
+
+
+def test_the_guard_adds_the_crash_cost_of_each_crashed_guard_test_and_nothing_else() -> None:
+    main = StepObjective(tests=("z",), hold_s=1.0)
+    guard = [StepObjective(tests=("x", "z"), hold_s=1.0, world="lab", scenario=s)
+             for s in ("nominal", "wind")]
+    obj = GuardedObjective(main, guard)
+    lo, hi = obj.bounds()
+    x = np.random.default_rng(4).uniform(lo, hi, (8, obj.dimension))  # random sets: some crash
+    out = obj.evaluate_gains(obj.space.gains(x))
+    assert 0 < np.count_nonzero(out["guard_crashed"]) < 8
+    np.testing.assert_array_equal(out["cost"] - out["objective_cost"],
+                                  CRASH_COST * out["guard_crashed"] / 4)
+    flies = out["guard_crashed"] == 0
+    assert np.array_equal(out["cost"][flies], main(x)[flies])
+    assert np.array_equal(obj(x), out["cost"])

@@ -12,15 +12,22 @@ __all__ = ["DEFAULT_GAIN_SET", "GAIN_SETS", "default_gains_path", "default_pid_g
 
 
 GAIN_SETS: dict[str, str] = {
-    "pso": "PSO-tuned on the analytic plant over the nominal and wind_weight step tests with "
-           "drag on airspeed (50 x 100, seed 0): the package default",
-    "pso_paper": "PSO-tuned in the paper's set-up: analytic plant, nominal step tests, the "
-                 "paper's K1 drag (50 x 100, seed 0)",
+    "pso_hybrid": "the paper's two-stage tuning: stage 1 (pso_paper) fine-tuned axis by axis in "
+                  "the lab world's MuJoCo scene over the five scenarios: the package default",
+    "pso_paper": "stage 1 of the paper's protocol: PSO on the analytic model, nominal step "
+                 "tests, the paper's K1 drag, the SMC's observer gains fixed at k_f = k_t = 5 /s "
+                 "(50 x 100, seed 0)",
+    "pso": "PSO on the analytic plant over the nominal and wind_weight step tests with drag on "
+           "airspeed, observer gains searched (50 x 100, seed 0): a robust single-stage variant",
     "baseline": "before tuning: hand-tuned SMC gains; PID at PX4's multicopter defaults",
 }
 """The shipped gain sets, ``quadsmc_gym/data/gains/<kind>_<name>.json`` (each with a ``.md``
-saying how it was made and how it transfers to MuJoCo, except the baseline)."""
-DEFAULT_GAIN_SET = "pso"
+saying how it was made and how it transfers to MuJoCo, except the baseline). Every tuned set
+prices PWM chatter above 60 us (:data:`quadsmc_gym.tune.objective.CHATTER_LIMIT_US`) except
+``pso``, tuned before the chatter term existed."""
+DEFAULT_GAIN_SET = "pso_hybrid"
+"""The one default gain set: of ``SMCController()`` / ``PIDController()``, of the CLI and of
+``quadsmc paper``'s report."""
 
 
 def gains_path(kind: str, name: str = DEFAULT_GAIN_SET) -> str:
@@ -47,10 +54,10 @@ def load_gains(kind: str, name: str = DEFAULT_GAIN_SET) -> SMCGains | PIDGains:
 
 
 def default_smc_gains() -> SMCGains:
-    """The package's default SMC gains: the shipped PSO-tuned set (:data:`DEFAULT_GAIN_SET`)."""
+    """The package's default SMC gains: the shipped hybrid-tuned set (:data:`DEFAULT_GAIN_SET`)."""
     return SMCGains.load(gains_path("smc"))
 
 
 def default_pid_gains() -> PIDGains:
-    """The package's default PID gains: the shipped PSO-tuned set (:data:`DEFAULT_GAIN_SET`)."""
+    """The package's default PID gains: the shipped hybrid-tuned set (:data:`DEFAULT_GAIN_SET`)."""
     return PIDGains.load(gains_path("pid"))

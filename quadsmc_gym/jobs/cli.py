@@ -164,7 +164,8 @@ def add_tune_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="each axis's PSO swarm (particle 0: the current gains)")
     p.add_argument("--stage2-iters", type=_COUNT, default=10, help="each axis's PSO iterations")
     p.add_argument("--init-gains", default=None, metavar="FILE",
-                   help="start from this gain file (PSO particle 0, CMA-ES mean, ...)")
+                   help="start from this gain file or shipped set (baseline, pso_paper, ...): "
+                        "PSO particle 0, CMA-ES mean, ...")
     p.add_argument("--option", action="append", metavar="KEY=VALUE",
                    help="optimiser option (repeatable), e.g. c1=1.5, sigma0=0.2; the allowed "
                         "names per optimiser: tune.optimizers.OPTIMIZER_OPTIONS")
@@ -183,7 +184,7 @@ def add_tune_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def cmd_tune(args: argparse.Namespace) -> int:
     """Run ``quadsmc tune``; returns the exit status."""
-    from quadsmc_gym.control import PIDGains, SMCGains
+    from quadsmc_gym.control import GAIN_SETS, PIDGains, SMCGains, load_gains
 
     try:
         if args.optimizer not in _OPTIMIZERS:
@@ -197,7 +198,9 @@ def cmd_tune(args: argparse.Namespace) -> int:
 
         options = check_optimizer_options(args.optimizer, _parse_options(args.option))
         init = None
-        if args.init_gains is not None:
+        if args.init_gains in GAIN_SETS:
+            init = load_gains(args.controller, args.init_gains)
+        elif args.init_gains is not None:
             cls = SMCGains if args.controller == "smc" else PIDGains
             try:
                 init = cls.load(args.init_gains)

@@ -267,8 +267,10 @@ def _convex_hull(p: np.ndarray) -> np.ndarray:
 
 
 def mixer_comparison(simple: FlightLog, improved: FlightLog, path: str | Path,
-                     window_s: float = 8.0, mean_s: float = 0.2) -> Path:
-    """Figure 7: the figure eight with the hanging weight, simple vs improved mixer.
+                     payload: str = "hanging weight", window_s: float = 8.0,
+                     mean_s: float = 0.2) -> Path:
+    """Figure 7: the figure eight with the hanging weight (``payload`` names it in the title),
+    simple vs improved mixer.
 
     Left, the flown paths. Right, one panel per motor and mixer: the PWM of every control tick
     (grey) and its ``mean_s`` rolling mean, over ``window_s`` seconds in the middle of the
@@ -326,7 +328,7 @@ def mixer_comparison(simple: FlightLog, improved: FlightLog, path: str | Path,
     if first is not None:
         first.set_ylim(vehicle.pwm_min_us - 20.0, vehicle.pwm_max_us + 20.0)
     _shared_legend(fig, axes, ncol=4)
-    fig.suptitle("Fig. 7: simple vs improved mixer, figure eight with hanging weight "
+    fig.suptitle(f"Fig. 7: simple vs improved mixer, figure eight with {payload} "
                  f"(motors: {t0:.0f}-{t1:.0f} s)")
     return _save(fig, path)
 

@@ -46,6 +46,9 @@ STEP_AXES = ("x", "y", "z", "yaw")
 
 OBSERVER_SCENARIOS = ("nominal", "weight_cm", "weight_offset", "wind")
 """The hover flights of section 4.3's observer readings."""
+MIXER_SCENARIOS = ("weight_cm", "weight_offset")
+"""The mixer comparison's payloads (Figure 7 flies the centred one; the offset one adds a roll
+and pitch torque the simple mixer's fixed clamps must leave room for)."""
 OBSERVER_GAIN = 5.0
 """The paper's observer gains, 1/s: "k_f = 5 is selected in the experiments" (after A35), "we
 chose k_t = 5" (after A38)."""
@@ -73,9 +76,10 @@ def paper_flights(settings: PaperSettings,
                     groups["tables"].append(Flight(traj, scen, ctrl, seed))
     for axis in STEP_AXES:
         groups["steps"].append(Flight("step", "nominal", "smc", s0, axis=axis))
-    for mixer in ("simple", "improved"):
-        groups["mixer"].append(Flight("figure8", "weight_cm", "smc", s0, mixer=mixer,
-                                      label="mixer"))
+    for scen in MIXER_SCENARIOS:
+        for mixer in ("simple", "improved"):
+            groups["mixer"].append(Flight("figure8", scen, "smc", s0, mixer=mixer,
+                                          label="mixer"))
     from quadsmc_gym.control import gains_path
 
     pso = Path(gains_path("smc", settings.gains if settings.gains != "baseline" else "pso"))
@@ -252,9 +256,13 @@ def run_paper(out: str | Path = "runs/paper", settings: PaperSettings | None = N
         figs[f"scatter_{traj}"] = figures.error_scatter(
             summary, traj, scens, fig_dir / f"fig{num}_errors_{traj}.png",
             f"Fig. {num}: {traj}, position vs attitude error (mean over seeds)")
-    mix = {f.mixer: logs[f.name] for f in groups["mixer"]}
-    figs["mixer"] = figures.mixer_comparison(mix["simple"], mix["improved"],
+    mix = {(f.scenario_name, f.mixer): logs[f.name] for f in groups["mixer"]}
+    figs["mixer"] = figures.mixer_comparison(mix["weight_cm", "simple"],
+                                             mix["weight_cm", "improved"],
                                              fig_dir / "fig7_mixer.png")
+    figs["mixer_offset"] = figures.mixer_comparison(
+        mix["weight_offset", "simple"], mix["weight_offset", "improved"],
+        fig_dir / "fig7b_mixer_offset.png", "offset payload")
     if groups["tuning"]:
         before = {f.axis: logs[f.name] for f in groups["tuning"] if f.label == "before"}
         after = {f.axis: logs[f.name] for f in groups["tuning"] if f.label == "after"}
@@ -280,7 +288,7 @@ def _ratio(summary: dict, traj: str, scen: str, metric: str) -> float:
     return p[metric][0] / s[metric][0]
 
 
-def _claims(summary: dict, mix: dict[str, FlightLog], paper: dict) -> list[str]:
+def _claims(summary: dict, mix: dict[tuple[str, str], FlightLog], paper: dict) -> list[str]:
     out = []
     # nominal 2x
     r = {t: _ratio(summary, t, "nominal", "pos_total_cm") for t in ("hover", "rectangle",
@@ -323,14 +331,24 @@ def _claims(summary: dict, mix: dict[str, FlightLog], paper: dict) -> list[str]:
                "lacks (a mis-set hover thrust with a weak or saturated integrator, battery sag, "
                "an estimator bias in the real altitude estimate)."))
     # mixer
-    s_end = mix["simple"].meta.get("termination") or "completed"
-    i_end = mix["improved"].meta.get("termination") or "completed"
-    out.append(f"**Simple mixer crashes the weighted figure eight; the improved mixer finishes "
-               f"it** (Figure 7). Here: simple mixer {s_end} "
-               f"({mix['simple'].t[-1]:.1f} s flown), improved mixer {i_end}. Verdict: "
-               + ("reproduced." if s_end != "completed" and i_end == "completed" else
-                  "not reproduced: with these gains the Figure-5 clamps (|tau_R|, |tau_P| <= "
-                  "0.05) still leave enough authority for the 131.7 g ball in simulation."))
+    ends = {k: (log.meta.get("termination") or "completed", float(log.t[-1]))
+            for k, log in mix.items()}
+    parts, verdicts = [], []
+    for scen in MIXER_SCENARIOS:
+        (s_end, s_t), (i_end, _) = ends[scen, "simple"], ends[scen, "improved"]
+        parts.append(f"{scen}: simple mixer {s_end} ({s_t:.1f} s flown), improved {i_end}")
+        verdicts.append(s_end != "completed" and i_end == "completed")
+    out.append("**Simple mixer crashes the weighted figure eight; the improved mixer finishes "
+               "it** (Figure 7, the centred payload). Here, " + "; ".join(parts)
+               + ". Verdict: " + (
+                   "reproduced with both payloads." if all(verdicts) else
+                   "reproduced with the centred payload; with the offset payload not "
+                   "(the simple mixer copes)." if verdicts[0] else
+                   "reproduced with the offset payload only: with the centred one the Figure-5 "
+                   "clamps (|tau_R|, |tau_P| <= 0.05) still leave enough authority in "
+                   "simulation." if verdicts[1] else
+                   "not reproduced: the Figure-5 clamps (|tau_R|, |tau_P| <= 0.05) leave "
+                   "enough authority for either payload in simulation."))
     return out
 
 
@@ -403,7 +421,8 @@ def _observer_remark(gain_set: str) -> str:
 
 
 def _report(settings: PaperSettings, summary: dict, md_tables: dict[str, str],
-            figs: dict[str, Path], observer: dict, mix: dict[str, FlightLog], paper: dict,
+            figs: dict[str, Path], observer: dict, mix: dict[tuple[str, str], FlightLog],
+            paper: dict,
             out: Path, wall: float, command: str | None, flights: str) -> str:
     from quadsmc_gym.control import GAIN_SETS
 

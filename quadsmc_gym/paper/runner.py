@@ -57,6 +57,12 @@ MANOEUVRE_PHASE = {"hover": "hover", "rectangle": "rectangle", "figure8": "figur
                    "step": "step"}
 
 
+def _default_gain_set() -> str:
+    from quadsmc_gym.control import DEFAULT_GAIN_SET
+
+    return DEFAULT_GAIN_SET
+
+
 @dataclass(frozen=True)
 class PaperSettings:
     """How long and how often the experiments fly.
@@ -68,10 +74,8 @@ class PaperSettings:
         seeds: seeds per (trajectory, scenario, controller); seed k is ``base_seed + k``.
         base_seed: first seed.
         workers: processes (default: the CPU count).
-        gains: the shipped gain set both controllers fly (``quadsmc_gym.control.GAIN_SETS``):
-            ``"pso_paper"`` (default: the paper's protocol, both controllers PSO-tuned on the
-            analytic model in the nominal step tests), ``"pso"`` (the package defaults, tuned
-            with the wind and payload) or ``"baseline"`` (untuned).
+        gains: the shipped gain set both controllers fly (``quadsmc_gym.control.GAIN_SETS``;
+            default ``DEFAULT_GAIN_SET``, ``"pso_hybrid"``: the paper's two-stage tuning).
         world: the world every flight flies in (:mod:`quadsmc_gym.world.lab`): ``"lab"``
             (``DEFAULT_WORLD``), ``"ideal"`` or a ``World``; a flight's ``env_kwargs["world"]``
             overrides it.
@@ -82,7 +86,7 @@ class PaperSettings:
     seeds: int = 3
     base_seed: int = 0
     workers: int | None = None
-    gains: str = "pso_paper"
+    gains: str = field(default_factory=_default_gain_set)
     world: str | World = DEFAULT_WORLD
 
     def __post_init__(self) -> None:

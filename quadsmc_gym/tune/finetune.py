@@ -15,6 +15,13 @@ chamber's air) and the hand is a small PSO per axis:
    scenario of :data:`FINETUNE_SCENARIOS` (the mean cost, :class:`~quadsmc_gym.tune.objective.
    MixedObjective`) under the chatter limit; the axis's best set becomes the current one.
 
+**The guard.** A set fine-tuned on one vehicle should still fly the model it was designed on:
+the first stage-2 SMC, tuned on the lab world alone, halved the lab cost but crashed the Z step
+with the offset payload in the ideal world (its attitude slope fell from 26 to 1.2 /s). So the
+stage-2 cost adds, by default, ``CRASH_COST`` for each step test that crashes in the *ideal*
+world's MuJoCo scene over the same scenarios (:class:`GuardedObjective`, averaged like the
+main cost): it vetoes a set that crashes there, and is 0 for every set that flies.
+
 Particle 0 is the current set, so no axis ever makes the cost worse. The SMC's observer gains
 stay at the paper's k_f = k_t = 5 /s ("k_f = 5 is selected in the experiments", after A35; "we
 chose k_t = 5", after A38); they belong to no block. Every block's result is saved under
@@ -37,11 +44,16 @@ import numpy as np
 from quadsmc_gym._io import atomic_write
 from quadsmc_gym.control import PIDGains, SMCGains
 from quadsmc_gym.control.gains import GainSpace
-from quadsmc_gym.tune.objective import CHATTER_LIMIT_US, MixedObjective, StepObjective
+from quadsmc_gym.tune.objective import (
+    CHATTER_LIMIT_US,
+    CRASH_COST,
+    MixedObjective,
+    StepObjective,
+)
 from quadsmc_gym.validation import positive_int
 
-__all__ = ["AXIS_BLOCKS", "FINETUNE_SCENARIOS", "FineTuneResult", "SubspaceObjective",
-           "fine_tune", "finetune_objective"]
+__all__ = ["AXIS_BLOCKS", "FINETUNE_SCENARIOS", "FineTuneResult", "GuardedObjective",
+           "SubspaceObjective", "fine_tune", "finetune_objective"]
 
 FINETUNE_SCENARIOS = ("nominal", "weight_cm", "weight_offset", "wind", "wind_weight")
 """The paper's five scenarios (Table 2's columns): the fine-tuning's step tests fly in each."""
@@ -76,7 +88,8 @@ class SubspaceObjective:
     follows the space and the wrapped objective.
     """
 
-    def __init__(self, objective: StepObjective | MixedObjective, space: GainSpace) -> None:
+    def __init__(self, objective: StepObjective | MixedObjective | GuardedObjective,
+                 space: GainSpace) -> None:
         if space.gains_cls is not objective.gains_cls:
             raise ValueError(f"the space is over {space.gains_cls.__name__}, the objective "
                              f"flies {objective.gains_cls.__name__}")
@@ -112,22 +125,87 @@ class SubspaceObjective:
         return self.objective.evaluate_gains(gains)
 
 
+class GuardedObjective:
+    """``objective``'s cost plus a crash veto: ``CRASH_COST`` times the fraction of the guard's
+    step tests that crash (module docstring). Same interface as ``objective``.
+
+    Args:
+        objective: the cost being minimised (a StepObjective or MixedObjective).
+        guard: step objectives (same controller and fixed gains) whose crashes are vetoed.
+    """
+
+    def __init__(self, objective: StepObjective | MixedObjective,
+                 guard: Sequence[StepObjective]) -> None:
+        self.guard = list(guard)
+        if not self.guard or any(g.controller != objective.controller for g in self.guard):
+            raise ValueError("the guard needs step objectives of the objective's controller")
+        self.objective = objective
+        self.controller = objective.controller
+        self.vehicle = objective.vehicle
+        self.gains_cls = objective.gains_cls
+        self.space = objective.space
+        self.evaluations = 0
+
+    @property
+    def dimension(self) -> int:
+        """Length D of a search vector."""
+        return self.space.size
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The search box (lo, hi), each (D,)."""
+        return self.space.bounds()
+
+    def spec(self) -> dict[str, Any]:
+        """JSON-ready description."""
+        return {"kind": "guarded", "objective": self.objective.spec(),
+                "guard": [g.spec() for g in self.guard]}
+
+    def evaluate_gains(self, gains: SMCGains | PIDGains) -> dict[str, np.ndarray]:
+        """``cost`` (P,) with the veto, ``objective_cost`` (P,) without it and
+        ``guard_crashed`` (P,) the number of crashed guard tests."""
+        main = self.objective.evaluate_gains(gains)["cost"]
+        crashed = np.zeros_like(main)
+        tests = 0
+        for g in self.guard:
+            c = g.evaluate_gains(gains)["crashed"]
+            crashed = crashed + c.sum(axis=1)
+            tests += c.shape[1]
+        return {"cost": main + CRASH_COST * crashed / tests, "objective_cost": main,
+                "guard_crashed": crashed}
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        """Costs (P,) of search vectors x (P, D)."""
+        x = np.atleast_2d(np.asarray(x, dtype=float))
+        self.evaluations += x.shape[0]
+        return self.evaluate_gains(self.space.gains(x))["cost"]
+
+
 def finetune_objective(controller: str, *, scenarios: Sequence[str] = FINETUNE_SCENARIOS,
                        world: str = "lab", plant: str = "mujoco", seed: int = 0,
                        n_noise: int = 1, hold_s: float = 5.0,
                        chatter_limit_us: float | None = CHATTER_LIMIT_US,
                        fixed_gains: dict[str, Any] | None = None,
-                       ) -> StepObjective | MixedObjective:
+                       guard_world: str | None = "ideal",
+                       ) -> StepObjective | MixedObjective | GuardedObjective:
     """The stage-2 objective: the four step tests in every scenario (mean cost), in the lab
-    world's MuJoCo scene by default, the fan acting on the airspeed."""
+    world's MuJoCo scene by default, the fan acting on the airspeed; with ``guard_world``
+    (default ``"ideal"``; None or the same world: no guard) the same tests there veto crashes
+    (:class:`GuardedObjective`)."""
     scen = list(scenarios)
     if not scen:
         raise ValueError("scenarios must name at least one scenario")
-    comps = [StepObjective(controller=controller, plant=plant, scenario=s, world=world,
-                           seed=seed, n_noise=n_noise, hold_s=hold_s, drag="airspeed",
-                           chatter_limit_us=chatter_limit_us,
-                           fixed_gains=dict(fixed_gains or {})) for s in scen]
-    return comps[0] if len(comps) == 1 else MixedObjective(comps)
+
+    def tests(w: str) -> list[StepObjective]:
+        return [StepObjective(controller=controller, plant=plant, scenario=s, world=w,
+                              seed=seed, n_noise=n_noise, hold_s=hold_s, drag="airspeed",
+                              chatter_limit_us=chatter_limit_us,
+                              fixed_gains=dict(fixed_gains or {})) for s in scen]
+
+    comps = tests(world)
+    main = comps[0] if len(comps) == 1 else MixedObjective(comps)
+    if guard_world is None or guard_world == world:
+        return main
+    return GuardedObjective(main, tests(guard_world))
 
 
 @dataclass
@@ -170,8 +248,9 @@ class FineTuneResult:
         return path
 
 
-def fine_tune(start: SMCGains | PIDGains, *, objective: StepObjective | MixedObjective | None
-              = None, particles: int = 12, iters: int = 10, seed: int = 0, workers: int = 1,
+def fine_tune(start: SMCGains | PIDGains, *,
+              objective: StepObjective | MixedObjective | GuardedObjective | None = None,
+              particles: int = 12, iters: int = 10, seed: int = 0, workers: int = 1,
               blocks: Sequence[tuple[str, Sequence[str]]] | None = None,
               out_dir: str | Path | None = None, progress: bool = False,
               on_block: Callable[[dict[str, Any]], None] | None = None) -> FineTuneResult:
