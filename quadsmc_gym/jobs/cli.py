@@ -163,6 +163,8 @@ def add_tune_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--stage2-particles", type=_COUNT, default=12,
                    help="each axis's PSO swarm (particle 0: the current gains)")
     p.add_argument("--stage2-iters", type=_COUNT, default=10, help="each axis's PSO iterations")
+    p.add_argument("--stage2-rounds", type=_COUNT, default=2,
+                   help="how many times the fine-tuning walks the four axes")
     p.add_argument("--init-gains", default=None, metavar="FILE",
                    help="start from this gain file or shipped set (baseline, pso_paper, ...): "
                         "PSO particle 0, CMA-ES mean, ...")
@@ -275,11 +277,12 @@ def _stage2(args: argparse.Namespace, start: Any, fixed: dict[str, Any], out: Pa
                              hold_s=2.0 if quick else args.hold_s, seed=args.objective_seed,
                              chatter_limit_us=args.chatter_limit_us, fixed_gains=fixed)
     res = fine_tune(start, objective=obj, particles=4 if quick else args.stage2_particles,
-                    iters=2 if quick else args.stage2_iters, seed=args.seed,
+                    iters=2 if quick else args.stage2_iters,
+                    rounds=1 if quick else args.stage2_rounds, seed=args.seed,
                     workers=args.workers, out_dir=out / "stage2",
                     progress=not args.no_progress)
     return {"start_cost": res.start_cost, "best_cost": res.best_cost,
-            "blocks": [{k: b[k] for k in ("axis", "cost_before", "cost_after")}
+            "blocks": [{k: b[k] for k in ("round", "axis", "cost_before", "cost_after")}
                        for b in res.blocks], "best_gains": str(out / "stage2" / "best_gains.json")}
 
 

@@ -7,6 +7,8 @@ stable-baselines3):
 * :func:`run_pso` (:mod:`.pso`) -> :class:`TuneResult` (:mod:`.result`);
 * :func:`run_optimizer` and :data:`OPTIMIZERS` (:mod:`.optimizers`: pso, cmaes, de, random,
   ppo, sac at an equal evaluation budget, one counting wrapper);
+* :func:`fine_tune` (:mod:`.finetune`): stage 2 of the paper's hybrid tuning, axis by axis in
+  MuJoCo in the lab world;
 * :class:`StepObjective` (:mod:`.objective`), :class:`TrackingValidation` (:mod:`.validation`),
   :class:`CountingObjective`, :class:`ParallelObjective` (:mod:`.evaluation`);
 * :class:`GainTuningEnv` (:mod:`.gym_env`, gym id ``quadsmc_gym/S500GainTuning-v0``),
@@ -20,6 +22,7 @@ from typing import Any
 
 _EXPORTS = {
     "run_pso": "pso", "TuneResult": "result", "run_optimizer": "optimizers",
+    "fine_tune": "finetune",
     "OPTIMIZERS": "optimizers", "StepObjective": "objective", "TrackingValidation": "validation",
     "CountingObjective": "evaluation", "ParallelObjective": "evaluation",
     "BudgetExhausted": "evaluation", "GainTuningEnv": "gym_env",

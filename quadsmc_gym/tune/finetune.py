@@ -22,6 +22,13 @@ stage-2 cost adds, by default, ``CRASH_COST`` for each step test that crashes in
 world's MuJoCo scene over the same scenarios (:class:`GuardedObjective`, averaged like the
 main cost): it vetoes a set that crashes there, and is 0 for every set that flies.
 
+**Rounds.** The axes are walked ``rounds`` times (default 2). The stage-1 SMC crashes the lab's
+step tests (its attitude law is near bang-bang: eps_roll = 0.003 rad/s; the paper saw the same
+on its vehicle: "SMC suffered from chattering issues and caused oscillations in the attitude"),
+so in the first round the early axes are tuned while the later ones still crash, and a cost
+dominated by crashes does not see chatter: one round left the yaw law at eps_yaw = 0.07 rad/s
+and 80-150 us of chatter. The second round re-tunes every axis around sets that fly.
+
 Particle 0 is the current set, so no axis ever makes the cost worse. The SMC's observer gains
 stay at the paper's k_f = k_t = 5 /s ("k_f = 5 is selected in the experiments", after A35; "we
 chose k_t = 5", after A38); they belong to no block. Every block's result is saved under
@@ -216,7 +223,8 @@ class FineTuneResult:
         controller: ``"smc"`` or ``"pid"``.
         start_gains, best_gains: the stage-1 set and the fine-tuned one.
         start_cost, best_cost: their stage-2 costs.
-        blocks: one record per axis, in order: ``axis``, ``names`` (its coordinates),
+        blocks: one record per axis and round, in order: ``round`` (1, 2, ...), ``axis``,
+            ``names`` (its coordinates),
             ``cost_before``, ``cost_after``, ``evaluations``, ``wall_s``, ``loaded`` (True: read
             from a finished block directory).
         settings: the run's settings (objective spec, particles, iterations, seed).
@@ -250,7 +258,8 @@ class FineTuneResult:
 
 def fine_tune(start: SMCGains | PIDGains, *,
               objective: StepObjective | MixedObjective | GuardedObjective | None = None,
-              particles: int = 12, iters: int = 10, seed: int = 0, workers: int = 1,
+              particles: int = 12, iters: int = 10, rounds: int = 2, seed: int = 0,
+              workers: int = 1,
               blocks: Sequence[tuple[str, Sequence[str]]] | None = None,
               out_dir: str | Path | None = None, progress: bool = False,
               on_block: Callable[[dict[str, Any]], None] | None = None) -> FineTuneResult:
@@ -261,7 +270,8 @@ def fine_tune(start: SMCGains | PIDGains, *,
         objective: the stage-2 objective (default :func:`finetune_objective` of the set's
             controller, with the set's observer gains held if it is an SMC).
         particles, iters: each axis's PSO size (particle 0: the current set).
-        seed: PSO seed (axis i uses seed + i).
+        rounds: how many times the axes are walked (module docstring).
+        seed: PSO seed (the i-th block flown uses seed + i).
         workers: evaluation processes.
         blocks: ``(axis, coordinates)`` pairs (default :data:`AXIS_BLOCKS` of the controller).
         out_dir: where each block's result is saved (and loaded from on a re-run).
@@ -279,20 +289,22 @@ def fine_tune(start: SMCGains | PIDGains, *,
         raise ValueError(f"start must be one SMCGains or PIDGains set, got {start!r:.60}")
     particles = positive_int("particles", particles)
     iters = positive_int("iters", iters)
+    rounds = positive_int("rounds", rounds)
     if objective is None:
         held = {"k_f": start.k_f, "k_t": start.k_t} if controller == "smc" else {}
         objective = finetune_objective(controller, fixed_gains=held)
     if objective.controller != controller:
         raise ValueError(f"the objective flies {objective.controller!r}, start is a "
                          f"{controller!r} set")
-    plan = list(blocks if blocks is not None else AXIS_BLOCKS[controller])
-    settings = {"particles": particles, "iters": iters, "seed": int(seed),
-                "blocks": [[a, list(n)] for a, n in plan], "objective": objective.spec()}
+    axes = list(blocks if blocks is not None else AXIS_BLOCKS[controller])
+    plan = [(r, a, n) for r in range(rounds) for a, n in axes]
+    settings = {"particles": particles, "iters": iters, "rounds": rounds, "seed": int(seed),
+                "blocks": [[a, list(n)] for a, n in axes], "objective": objective.spec()}
     current = start
     start_cost = float(objective.evaluate_gains(start)["cost"][0])
     cost = start_cost
     records: list[dict[str, Any]] = []
-    for i, (axis, names) in enumerate(plan):
+    for i, (rnd, axis, names) in enumerate(plan):
         space = GainSpace(type(start), objective.space.fixed, base=current, search=names)
         sub = SubspaceObjective(objective, space)
         block_dir = None if out_dir is None else Path(out_dir) / f"{i}_{axis}"
@@ -311,7 +323,7 @@ def fine_tune(start: SMCGains | PIDGains, *,
         before = cost
         if res.best_cost <= cost:
             current, cost = res.best_gains, float(res.best_cost)
-        rec = {"axis": axis, "names": list(space.names), "cost_before": before,
+        rec = {"round": rnd + 1, "axis": axis, "names": list(space.names), "cost_before": before,
                "cost_after": cost, "evaluations": int(res.evaluations),
                "wall_s": time.perf_counter() - t0, "loaded": loaded}
         records.append(rec)
