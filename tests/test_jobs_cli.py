@@ -54,7 +54,9 @@ def test_tune_stage2_fine_tunes_the_best_gains_with_the_observer_fixed(tmp_path:
     g = SMCGains.load(out / "stage2" / "best_gains.json")
     assert g.k_f.tolist() == [5.0, 5.0, 5.0] == g.k_t.tolist()
     spec = json.loads((out / "stage2" / "0_attitude" / "result.json").read_text())
-    assert spec["settings"]["objective"]["objective"]["components"][0]["world"]["name"] == "lab"
+    guarded = spec["settings"]["objective"]["objective"]  # the block's space around the guard
+    assert guarded["objective"]["components"][0]["world"]["name"] == "lab"
+    assert guarded["guard"][0]["world"]["name"] == "ideal"
 
 
 def _bad_gain_files(tmp_path: Path) -> list[Path]:

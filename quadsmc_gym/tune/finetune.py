@@ -54,6 +54,7 @@ from quadsmc_gym.control.gains import GainSpace
 from quadsmc_gym.tune.objective import (
     CHATTER_LIMIT_US,
     CRASH_COST,
+    CompositeObjective,
     MixedObjective,
     StepObjective,
 )
@@ -86,7 +87,7 @@ k6, k8) follow their slopes (A5, A12, A19, A26), as the paper adjusted k6 with a
 the stability condition"; its observer gains belong to no block."""
 
 
-class SubspaceObjective:
+class SubspaceObjective(CompositeObjective):
     """An objective searched over a :class:`GainSpace` of its own (e.g. one axis's gains).
 
     ``SubspaceObjective(obj, space)(x)`` flies ``space.gains(x)`` through ``obj`` and returns its
@@ -101,38 +102,19 @@ class SubspaceObjective:
             raise ValueError(f"the space is over {space.gains_cls.__name__}, the objective "
                              f"flies {objective.gains_cls.__name__}")
         self.objective = objective
-        self.space = space
-        self.controller = objective.controller
-        self.vehicle = objective.vehicle
-        self.gains_cls = objective.gains_cls
-        self.evaluations = 0
-
-    @property
-    def dimension(self) -> int:
-        """D', the length of a search vector."""
-        return self.space.size
-
-    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """The box (lo, hi) of the space, each (D',)."""
-        return self.space.bounds()
+        self.adopt(objective, space)
 
     def spec(self) -> dict[str, Any]:
         """JSON-ready description: the wrapped objective's and the space's."""
         return {"kind": "subspace", "space": self.space.spec(),
                 "objective": self.objective.spec()}
 
-    def __call__(self, x: np.ndarray) -> np.ndarray:
-        """Costs (P,) of search vectors x (P, D')."""
-        x = np.atleast_2d(np.asarray(x, dtype=float))
-        self.evaluations += x.shape[0]
-        return self.objective.evaluate_gains(self.space.gains(x))["cost"]
-
     def evaluate_gains(self, gains: SMCGains | PIDGains) -> dict[str, np.ndarray]:
         """The wrapped objective's scores of a gain set or batch (not counted)."""
         return self.objective.evaluate_gains(gains)
 
 
-class GuardedObjective:
+class GuardedObjective(CompositeObjective):
     """``objective``'s cost plus a crash veto: ``CRASH_COST`` times the fraction of the guard's
     step tests that crash (module docstring). Same interface as ``objective``.
 
@@ -147,20 +129,7 @@ class GuardedObjective:
         if not self.guard or any(g.controller != objective.controller for g in self.guard):
             raise ValueError("the guard needs step objectives of the objective's controller")
         self.objective = objective
-        self.controller = objective.controller
-        self.vehicle = objective.vehicle
-        self.gains_cls = objective.gains_cls
-        self.space = objective.space
-        self.evaluations = 0
-
-    @property
-    def dimension(self) -> int:
-        """Length D of a search vector."""
-        return self.space.size
-
-    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """The search box (lo, hi), each (D,)."""
-        return self.space.bounds()
+        self.adopt(objective, objective.space)
 
     def spec(self) -> dict[str, Any]:
         """JSON-ready description."""
@@ -179,12 +148,6 @@ class GuardedObjective:
             tests += c.shape[1]
         return {"cost": main + CRASH_COST * crashed / tests, "objective_cost": main,
                 "guard_crashed": crashed}
-
-    def __call__(self, x: np.ndarray) -> np.ndarray:
-        """Costs (P,) of search vectors x (P, D)."""
-        x = np.atleast_2d(np.asarray(x, dtype=float))
-        self.evaluations += x.shape[0]
-        return self.evaluate_gains(self.space.gains(x))["cost"]
 
 
 def finetune_objective(controller: str, *, scenarios: Sequence[str] = FINETUNE_SCENARIOS,

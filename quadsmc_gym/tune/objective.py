@@ -62,7 +62,7 @@ from quadsmc_gym.world.lab import get_world
 from quadsmc_gym.world.scenarios import get_scenario
 
 __all__ = ["CHATTER_LIMIT_US", "CONTROLLERS", "CRASH_COST", "PLANTS", "SUBSCORE_CAP",
-           "TEST_AXES", "MixedObjective", "StepObjective", "gains_class"]
+           "TEST_AXES", "CompositeObjective", "MixedObjective", "StepObjective", "gains_class"]
 
 CONTROLLERS = ("smc", "pid")
 SUBSCORE_CAP = 5.0
@@ -83,8 +83,24 @@ def gains_class(controller: str) -> type[SMCGains] | type[PIDGains]:
     raise ValueError(f"unknown controller {controller!r}; allowed: {', '.join(CONTROLLERS)}")
 
 
+class SearchBox:
+    """``dimension`` and ``bounds()`` of an objective's :attr:`space` (a
+    :class:`~quadsmc_gym.control.gains.GainSpace`): what the optimisers search."""
+
+    space: Any
+
+    @property
+    def dimension(self) -> int:
+        """Length D of a search vector (the space's free coordinates not held)."""
+        return self.space.size
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The search box (lo, hi), each (D,)."""
+        return self.space.bounds()
+
+
 @dataclass
-class StepObjective:
+class StepObjective(SearchBox):
     """Cost of gain vectors on the step tests (module docstring).
 
     Args:
@@ -173,15 +189,6 @@ class StepObjective:
         self.evaluations = 0
 
     # ------------------------------------------------------------------ description
-    @property
-    def dimension(self) -> int:
-        """Length D of a search vector (:attr:`space`: the free coordinates not fixed)."""
-        return self.space.size
-
-    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """The search box (lo, hi), each (D,)."""
-        return self.space.bounds()
-
     def spec(self) -> dict[str, Any]:
         """JSON-ready description of this objective (for result files and provenance)."""
         sc = self.scenario if isinstance(self.scenario, str) else self.scenario_obj.name
@@ -346,7 +353,33 @@ def _target_value(tr: Any) -> float:
     return float(s.yaw[0]) if tr.axis == "yaw" else float(s.pos[0, "xyz".index(tr.axis)])
 
 
-class MixedObjective:
+class CompositeObjective(SearchBox):
+    """The optimisers' interface for an objective built on others (:class:`MixedObjective`,
+    :class:`~quadsmc_gym.tune.finetune.SubspaceObjective`, ...): ``dimension`` and ``bounds``
+    from :attr:`space`, and ``__call__(x)`` = ``evaluate_gains(space.gains(x))["cost"]``,
+    counted in :attr:`evaluations`. A subclass sets ``space``, ``controller``, ``vehicle``,
+    ``gains_cls`` and ``evaluations = 0``, and defines ``evaluate_gains`` and ``spec``."""
+
+    def adopt(self, objective: Any, space: Any) -> None:
+        """Take ``objective``'s controller, vehicle and gain class, search ``space``, and start
+        counting evaluations at 0."""
+        self.controller = objective.controller
+        self.vehicle = objective.vehicle
+        self.gains_cls = objective.gains_cls
+        self.space = space
+        self.evaluations = 0
+
+    def evaluate_gains(self, gains: SMCGains | PIDGains) -> dict[str, np.ndarray]:
+        raise NotImplementedError
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        """Costs (P,) of search vectors x (P, D) (or one (D,) -> a 1-element array)."""
+        x = np.atleast_2d(np.asarray(x, dtype=float))
+        self.evaluations += x.shape[0]
+        return self.evaluate_gains(self.space.gains(x))["cost"]
+
+
+class MixedObjective(CompositeObjective):
     """The mean cost of one gain vector over several step objectives (e.g. scenarios).
 
     ``MixedObjective([StepObjective(scenario="nominal"),
@@ -374,32 +407,12 @@ class MixedObjective:
             raise ValueError(f"weights must be {len(comps)} finite numbers > 0, got {weights!r}")
         self.components = comps
         self.weights = w / w.sum()
-        self.controller = comps[0].controller
-        self.vehicle = comps[0].vehicle
-        self.gains_cls = comps[0].gains_cls
-        self.space = comps[0].space
-        self.evaluations = 0
-
-    @property
-    def dimension(self) -> int:
-        """Length D of a free vector."""
-        return self.components[0].dimension
-
-    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """The search box (lo, hi), each (D,)."""
-        return self.components[0].bounds()
+        self.adopt(comps[0], comps[0].space)
 
     def spec(self) -> dict[str, Any]:
         """JSON-ready description."""
         return {"kind": "mixed", "weights": self.weights.tolist(),
                 "components": [c.spec() for c in self.components]}
-
-    def __call__(self, x: np.ndarray) -> np.ndarray:
-        """Weighted mean cost (P,) of free vectors x (P, D)."""
-        x = np.atleast_2d(np.asarray(x, dtype=float))
-        self.evaluations += x.shape[0]
-        return np.sum([w * c(x) for w, c in zip(self.weights, self.components, strict=True)],
-                      axis=0)
 
     def evaluate_gains(self, gains: SMCGains | PIDGains) -> dict[str, np.ndarray]:
         """``cost`` (P,) and each component's ``cost_<i>`` (P,) (not counted)."""
