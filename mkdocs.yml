@@ -83,6 +83,7 @@ nav:
       - world: reference/world.md
       - tune: reference/tune.md
       - jobs: reference/jobs.md
+      - paper: reference/paper.md
       - closed_loop: reference/closed_loop.md
       - contracts: reference/contracts.md
       - task: reference/task.md

@@ -198,6 +198,7 @@ def _progress_bar(desc: str):
         bar.refresh()
         if done >= total:
             bar.close()
+            bar = None  # a later fly_all (the sensitivity studies) opens its own bar
 
     return update
 
@@ -208,7 +209,9 @@ def _settings(args: argparse.Namespace):
     seeds = args.seeds if args.seeds is not None else (2 if args.quick else args.full_seeds)
     return PaperSettings(quick=args.quick, backend=args.backend, seeds=seeds,
                          base_seed=args.seed, workers=args.workers,
-                         gains=getattr(args, "gains", "pso_paper"), world=args.world)
+                         gains=getattr(args, "gains", "pso_paper"), world=args.world,
+                         sensitivity=not getattr(args, "no_sensitivity", False),
+                         sensitivity_seeds=getattr(args, "sensitivity_seeds", 10))
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
@@ -349,6 +352,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = _subcommand(sub, "paper", help="regenerate section 4: Tables 2-4, figures, REPORT.md")
     p.add_argument("--out", default="runs/paper")
     _add_run_options(p, 3, "2 seeds, shorter flights (about 20 s on 2 cores)")
+    p.add_argument("--sensitivity-seeds", type=_COUNT, default=10, metavar="N",
+                   help="seeds per point of the sensitivity studies (observer gain, fan "
+                        "speed, payload mass, jet offset, hover length), at least 10 (default "
+                        "10); --quick flies one point per study with --seeds seeds instead")
+    p.add_argument("--no-sensitivity", action="store_true",
+                   help="skip the sensitivity studies (tables/sensitivity.*, "
+                        "figures/sensitivity.png)")
     p.set_defaults(func=_cmd_paper)
     return parser
 

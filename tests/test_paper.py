@@ -159,3 +159,17 @@ def test_every_table_reports_the_pwm_chatter(paper_dir):
     for tid in ("table2", "table3", "table4"):
         md = (paper_dir / "tables" / f"{tid}.md").read_text()
         assert md.count("| PWM chatter (us) | PID |") == 1 and "|  | SMC |" in md
+
+
+def test_report_ends_with_the_sensitivity_section_flown_from_its_own_flights(paper_dir):
+    """Quick settings: one point per sensitivity study, the report's own, so its flights are
+    the report's (loaded, none flown); the four outputs are written."""
+    report = (paper_dir / "REPORT.md").read_text()
+    section = report.split("## Sensitivity", 1)[1]
+    assert "![sensitivity](figures/sensitivity.png)" in section
+    assert "7 flights: 7 loaded" in section and ", 0 flown" in section
+    for name in ("tables/sensitivity.json", "tables/sensitivity.csv", "tables/sensitivity.md",
+                 "figures/sensitivity.png"):
+        assert (paper_dir / name).stat().st_size > 1000, name
+    data = json.loads((paper_dir / "tables" / "sensitivity.json").read_text())
+    assert data["about"]["quick"] and all(p["report_point"] for p in data["points"])

@@ -28,6 +28,7 @@ from quadsmc_gym._io import atomic_write
 from quadsmc_gym.flightlog import FlightLog
 from quadsmc_gym.paper import figures
 from quadsmc_gym.paper.runner import CONTROLLER_NAMES, Flight, PaperSettings, fly_all
+from quadsmc_gym.paper.sensitivity import run_sensitivity, sensitivity_markdown
 from quadsmc_gym.paper.tables import (
     TABLES,
     load_paper_results,
@@ -265,8 +266,12 @@ def run_paper(out: str | Path = "runs/paper", settings: PaperSettings | None = N
     obs5 = observer_readings(logs, s0, OBSERVER_LABEL, settings.world)
     (out / "tables" / "observer.json").write_text(json.dumps(
         {**obs, "paper_observer_gains": obs5}, indent=1))
+    # ---- sensitivity studies (quadsmc_gym/paper/sensitivity.py), after the report's flights
+    sens = run_sensitivity(settings, out, progress) if settings.sensitivity else None
     report = _report(settings, summary, md_tables, figs, obs5, mix, paper, out, wall, command,
                      logs.summary())
+    if sens is not None:  # the sensitivity section, after the report's own
+        report += "\n" + "\n".join(sensitivity_markdown(sens)) + "\n"
     path = out / "REPORT.md"
     with atomic_write(path) as fh:
         fh.write(report)

@@ -43,6 +43,7 @@ __all__ = [
     "FlightLogs",
     "PaperSettings",
     "cache_key",
+    "flight_trajectory_kwargs",
     "flight_world",
     "fly_all",
     "fly_one",
@@ -50,6 +51,10 @@ __all__ = [
 
 CACHE_FORMAT = 1
 """Version of :func:`cache_key`'s layout (a change re-flies every cached log)."""
+
+MIN_SENSITIVITY_SEEDS = 10
+"""Fewest seeds per point of the full sensitivity studies (:attr:`PaperSettings.
+sensitivity_seeds`)."""
 
 TASK_IDS = {"hover": "quadsmc_gym/S500Hover-v1", "rectangle": "quadsmc_gym/S500Rectangle-v1",
             "figure8": "quadsmc_gym/S500Figure8-v1", "step": "quadsmc_gym/S500Step-v1"}
@@ -75,6 +80,10 @@ class PaperSettings:
         world: the world every flight flies in (:mod:`quadsmc_gym.world.lab`): ``"lab"``
             (``DEFAULT_WORLD``), ``"ideal"`` or a ``World``; a flight's ``env_kwargs["world"]``
             overrides it.
+        sensitivity: run the sensitivity studies (:mod:`quadsmc_gym.paper.sensitivity`) after
+            the report's flights.
+        sensitivity_seeds: seeds per point of the full sensitivity studies, at least
+            ``MIN_SENSITIVITY_SEEDS`` (10); quick settings fly :attr:`seeds` seeds instead.
     """
 
     quick: bool = False
@@ -84,6 +93,8 @@ class PaperSettings:
     workers: int | None = None
     gains: str = "pso_paper"
     world: str | World = DEFAULT_WORLD
+    sensitivity: bool = True
+    sensitivity_seeds: int = 10
 
     def __post_init__(self) -> None:
         from quadsmc_gym.control import GAIN_SETS
@@ -91,6 +102,15 @@ class PaperSettings:
         if self.gains not in GAIN_SETS:
             raise ValueError(f"gains = {self.gains!r}; allowed: {', '.join(GAIN_SETS)}")
         get_world(self.world)  # ValueError naming the allowed worlds
+        n = self.sensitivity_seeds
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise ValueError(f"sensitivity_seeds = {n!r}; allowed: an integer >= 1 "
+                             f"(>= {MIN_SENSITIVITY_SEEDS} for the full studies)")
+        if self.sensitivity and not self.quick and n < MIN_SENSITIVITY_SEEDS:
+            raise ValueError(f"sensitivity_seeds = {n}: the full sensitivity studies need at "
+                             f"least {MIN_SENSITIVITY_SEEDS} seeds per point (a 95 % interval "
+                             "from fewer is too wide to read); quick=True (--quick) flies "
+                             "one point each, sensitivity=False (--no-sensitivity) none")
 
     @property
     def world_name(self) -> str:
@@ -112,7 +132,11 @@ class PaperSettings:
 
 @dataclass(frozen=True)
 class Flight:
-    """One flight to fly."""
+    """One flight to fly.
+
+    ``trajectory_kwargs`` are trajectory builder arguments over the settings' own
+    (:func:`flight_trajectory_kwargs`; e.g. ``{"hold_s": 80.0}`` for a longer hover): give such
+    a flight a ``label``, its name does not show them."""
 
     task: str
     scenario: str | Scenario  # a registered name, or a Scenario (e.g. custom_scenario's)
@@ -124,6 +148,7 @@ class Flight:
     label: str = ""
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     policy: str | None = None  # controller "policy": a stable-baselines3 model file (.zip)
+    trajectory_kwargs: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if (self.controller == POLICY) != (self.policy is not None):
@@ -213,6 +238,12 @@ def _key_value(obj: Any) -> Any:
     raise ValueError(f"cannot make a cache key of {type(obj).__name__} {obj!r}")
 
 
+def flight_trajectory_kwargs(flight: Flight, settings: PaperSettings) -> dict[str, Any]:
+    """The trajectory builder arguments ``flight`` flies: the settings' for its task, updated
+    with the flight's own :attr:`Flight.trajectory_kwargs`."""
+    return {**settings.trajectory_kwargs(flight.task), **flight.trajectory_kwargs}
+
+
 def flight_world(flight: Flight, settings: PaperSettings) -> World:
     """The world ``flight`` flies in: its ``env_kwargs["world"]``, else the settings'."""
     return get_world(flight.env_kwargs.get("world", settings.world))
@@ -235,7 +266,7 @@ def cache_key(flight: Flight, settings: PaperSettings) -> dict[str, Any]:
         "world": world_record(flight_world(flight, settings)),
         "task": flight.task,
         "axis": flight.axis,
-        "trajectory_kwargs": settings.trajectory_kwargs(flight.task),
+        "trajectory_kwargs": flight_trajectory_kwargs(flight, settings),
         "scenario": get_scenario(flight.scenario),
         "controller": flight.controller,
         "mixer": flight.mixer,
@@ -290,12 +321,16 @@ def _fly(job: _Job) -> FlightLog:
     register_envs()  # (a spawned worker process has not imported the package face)
     flight, settings = job.flight, job.settings
     kw: dict[str, Any] = dict(scenario=flight.scenario, backend=settings.backend,
-                              trajectory_kwargs=settings.trajectory_kwargs(flight.task),
+                              trajectory_kwargs=flight_trajectory_kwargs(flight, settings),
                               world=settings.world)
     if flight.axis is not None:
         kw["axis"] = flight.axis
     kw.update(flight.env_kwargs)
-    env = gym.make(TASK_IDS[flight.task], **kw)
+    with warnings.catch_warnings():
+        # a longer flight (Flight.trajectory_kwargs) outlasts the id's TimeLimit; rollout flies
+        # the env's own length (its max_steps), never the TimeLimit, so nothing is cut
+        warnings.filterwarnings("ignore", message=r".*longer than the id's time limit")
+        env = gym.make(TASK_IDS[flight.task], **kw)
     ctrl = (_policy_controller(flight.policy, env) if flight.policy is not None else
             make_controller(flight.controller, mixer=flight.mixer, gains=_gains(flight, settings)))
     log = rollout(env, ctrl, seed=flight.seed)
