@@ -33,13 +33,15 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from quadsmc_gym.flightlog import FlightLog
-from quadsmc_gym.paper.run import (
+from quadsmc_gym.paper.run import OBSERVER_SCENARIOS, observer_readings
+from quadsmc_gym.paper.runner import (
     OBSERVER_LABEL,
-    OBSERVER_SCENARIOS,
-    observer_gain_file,
-    observer_readings,
+    Flight,
+    FlightLogs,
+    PaperSettings,
+    fly_all,
+    observer_gains_file,
 )
-from quadsmc_gym.paper.runner import Flight, FlightLogs, PaperSettings, fly_all
 from quadsmc_gym.vehicle import S500
 from quadsmc_gym.world.lab import LAB, world_air
 from quadsmc_gym.world.rotors import loads_at
@@ -76,7 +78,7 @@ def fly(world: str, seeds: int, quick: bool, logs: Path) -> tuple[PaperSettings,
     the four scenarios) for ``seeds`` seeds in ``world``, through its cached, parallel runner
     (logs under ``logs/<world>``: a rerun loads them)."""
     settings = PaperSettings(quick=quick, seeds=seeds, gains="pso", world=world)
-    gains = observer_gain_file(settings, logs / world)
+    gains = observer_gains_file(settings, logs / world)
     flights = [Flight("hover", scn, "smc", seed, gains_file=str(gains), label=OBSERVER_LABEL)
                for seed in settings.seed_list() for scn in OBSERVER_SCENARIOS]
     return settings, fly_all(flights, settings, logs / world / "logs")

@@ -16,6 +16,7 @@ import pytest
 
 from quadsmc_gym.cli import _settings, build_parser, main
 from quadsmc_gym.paper import sensitivity as sens
+from quadsmc_gym.paper import stats as pstats
 from quadsmc_gym.paper.runner import Flight, PaperSettings, cache_key, flight_trajectory_kwargs
 from quadsmc_gym.trajectories import make_trajectory
 from quadsmc_gym.world.lab import world_air
@@ -28,43 +29,43 @@ T_975 = {2: 0.95 / math.sqrt(2 * 0.975 * 0.025), 4: 2.776445105197793, 9: 2.2621
 
 # ---------------------------------------------------------------------- statistics
 def test_t_interval_on_known_numbers():
-    t = sens.t_interval([1.0, 2.0, 3.0, 4.0, 5.0])
+    t = pstats.t_interval([1.0, 2.0, 3.0, 4.0, 5.0])
     half = T_975[4] * math.sqrt(2.5) / math.sqrt(5)
     assert t["n"] == 5 and t["mean"] == pytest.approx(3.0)
     assert t["std"] == pytest.approx(math.sqrt(2.5))
     assert (t["ci_low"], t["ci_high"]) == pytest.approx((3.0 - half, 3.0 + half), rel=1e-9)
-    one, none = sens.t_interval([7.0]), sens.t_interval([])
+    one, none = pstats.t_interval([7.0]), pstats.t_interval([])
     assert one["mean"] == 7.0 and math.isnan(one["ci_low"]) and math.isnan(one["ci_high"])
     assert none["n"] == 0 and math.isnan(none["mean"])
 
 
 def test_ratio_interval_is_the_t_interval_of_the_log_ratios_taken_back():
     logs = np.array([0.1, 0.3, 0.5])  # mean 0.3, sample std 0.2, n = 3
-    r = sens.ratio_interval(np.exp(logs))
+    r = pstats.ratio_interval(np.exp(logs))
     half = T_975[2] * 0.2 / math.sqrt(3)
     assert r["n"] == 3 and r["log_sd"] == pytest.approx(0.2)
     assert r["geomean"] == pytest.approx(math.exp(0.3))
     assert r["ci_low"] == pytest.approx(math.exp(0.3 - half), rel=1e-9)
     assert r["ci_high"] == pytest.approx(math.exp(0.3 + half), rel=1e-9)
     # symmetric in log: PID/SMC and SMC/PID give reciprocal numbers
-    inv = sens.ratio_interval(np.exp(-logs))
+    inv = pstats.ratio_interval(np.exp(-logs))
     assert inv["geomean"] * r["geomean"] == pytest.approx(1.0)
     assert inv["ci_low"] * r["ci_high"] == pytest.approx(1.0)
     with pytest.raises(ValueError, match="finite and > 0"):
-        sens.ratio_interval([1.0, 0.0])
+        pstats.ratio_interval([1.0, 0.0])
 
 
 def test_t_quantile_without_scipy_is_the_documented_series(monkeypatch):
     stats = pytest.importorskip("scipy.stats")
     for df in range(1, 80):
         exact = stats.t.ppf(0.975, df)
-        assert sens._t_quantile_series(0.975, df) == pytest.approx(exact, rel=1.3e-3), df
-    assert sens._t_quantile_series(0.975, 1) == pytest.approx(stats.t.ppf(0.975, 1), rel=1e-12)
-    assert sens._t_quantile_series(0.975, 2) == pytest.approx(T_975[2], rel=1e-12)
+        assert pstats._t_quantile_series(0.975, df) == pytest.approx(exact, rel=1.3e-3), df
+    assert pstats._t_quantile_series(0.975, 1) == pytest.approx(stats.t.ppf(0.975, 1), rel=1e-12)
+    assert pstats._t_quantile_series(0.975, 2) == pytest.approx(T_975[2], rel=1e-12)
     monkeypatch.setitem(sys.modules, "scipy", None)  # "import scipy" now raises ImportError
-    assert sens.t_quantile(0.975, 9) == pytest.approx(T_975[9], rel=1e-4)
+    assert pstats.t_quantile(0.975, 9) == pytest.approx(T_975[9], rel=1e-4)
     with pytest.raises(ValueError, match="df = 0"):
-        sens.t_quantile(0.975, 0)
+        pstats.t_quantile(0.975, 0)
 
 
 def test_evaluate_point_pairs_by_seed_and_leaves_crashed_seeds_out(monkeypatch):
@@ -114,7 +115,8 @@ def _point(points, sweep, value):
 
 def test_full_grid_flights_are_paired_named_apart_and_reuse_only_identical_report_flights(
         full_points):
-    from quadsmc_gym.paper.run import observer_gain_file, paper_flights
+    from quadsmc_gym.paper.run import paper_flights
+    from quadsmc_gym.paper.runner import observer_gains_file
 
     settings, out, points = full_points
     assert len(points) == sum(len(sw.values) for sw in sens.SWEEPS)
@@ -128,7 +130,7 @@ def test_full_grid_flights_are_paired_named_apart_and_reuse_only_identical_repor
         if not f.label.startswith("sens-"):
             assert f.scenario in SCENARIO_NAMES and not f.trajectory_kwargs
             assert (f.label, f.gains_file is None) in (("", True), ("obs5", False))
-    report = {f.name: f for g in paper_flights(settings, observer_gain_file(settings, out))
+    report = {f.name: f for g in paper_flights(settings, observer_gains_file(settings, out))
               .values() for f in g}
     shared = [f for f in flights if f.name in report]
     assert len(shared) >= 10
@@ -232,13 +234,6 @@ def test_bad_inputs_raise_naming_the_value(tmp_path):
         PaperSettings(sensitivity_seeds=5)
     assert PaperSettings(quick=True, sensitivity_seeds=5).sensitivity_seeds == 5
     assert PaperSettings(sensitivity=False, sensitivity_seeds=5).sensitivity_seeds == 5
-
-
-def test_the_report_constants_are_run_py_s():
-    from quadsmc_gym.paper import run
-
-    assert sens.PAPER_OBSERVER_GAIN == run.OBSERVER_GAIN
-    assert sens.REPORT_OBSERVER_LABEL == run.OBSERVER_LABEL
 
 
 def test_cli_options_reach_the_settings_and_are_checked(tmp_path, capsys):

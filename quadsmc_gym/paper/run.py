@@ -10,9 +10,9 @@ the logs of this run; the only typed-in numbers are the paper's, read from
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as _dt
 import json
-import math
 import os
 import platform
 import subprocess
@@ -24,11 +24,24 @@ from typing import Any
 
 import numpy as np
 
-from quadsmc_gym._io import atomic_write
+from quadsmc_gym._io import atomic_write, json_safe
 from quadsmc_gym.flightlog import FlightLog
 from quadsmc_gym.paper import figures
-from quadsmc_gym.paper.runner import CONTROLLER_NAMES, Flight, PaperSettings, fly_all
-from quadsmc_gym.paper.sensitivity import run_sensitivity, sensitivity_markdown
+from quadsmc_gym.paper.claims import cell_ratios, claims, claims_markdown, story
+from quadsmc_gym.paper.runner import (
+    CONTROLLER_NAMES,
+    OBSERVER_GAIN,
+    OBSERVER_LABEL,
+    Flight,
+    PaperSettings,
+    fly_all,
+    observer_gains_file,
+)
+from quadsmc_gym.paper.sensitivity import (
+    run_sensitivity,
+    sensitivity_markdown,
+    sensitivity_summary,
+)
 from quadsmc_gym.paper.tables import (
     TABLES,
     load_paper_results,
@@ -39,8 +52,8 @@ from quadsmc_gym.paper.tables import (
 )
 from quadsmc_gym.world.lab import World, get_world, world_air
 
-__all__ = ["OBSERVER_GAIN", "OBSERVER_LABEL", "OBSERVER_SCENARIOS", "observer_gain_file",
-           "observer_readings", "paper_flights", "run_paper"]
+__all__ = ["MIXER_SCENARIOS", "OBSERVER_SCENARIOS", "observer_readings", "paper_flights",
+           "run_paper"]
 
 STEP_AXES = ("x", "y", "z", "yaw")
 
@@ -50,10 +63,6 @@ OBSERVER_SCENARIOS = ("nominal", "weight_cm", "weight_offset", "wind")
 MIXER_SCENARIOS = ("weight_cm", "weight_offset")
 """The mixer comparison's payloads (Figure 7 flies the centred one; the offset one adds a roll
 and pitch torque the simple mixer's fixed clamps must leave room for)."""
-OBSERVER_GAIN = 5.0
-"""The paper's observer gains, 1/s: "k_f = 5 is selected in the experiments" (after A35), "we
-chose k_t = 5" (after A38)."""
-OBSERVER_LABEL = "obs5"
 
 
 def paper_flights(settings: PaperSettings,
@@ -92,19 +101,6 @@ def paper_flights(settings: PaperSettings,
             groups["tuning"].append(Flight("step", "nominal", "smc", s0, axis=axis,
                                            gains_file=str(pso), label="after"))
     return groups
-
-
-def observer_gain_file(settings: PaperSettings, out: Path) -> Path:
-    """The report's SMC gains with the paper's observer gains (k_f = k_t = 5 /s), written under
-    ``out/gains/`` (the flights' cache key holds the values)."""
-    from quadsmc_gym.control import load_gains
-
-    g = load_gains("smc", settings.gains)
-    g = g.replace(k_f=np.full(3, OBSERVER_GAIN), k_t=np.full(3, OBSERVER_GAIN))
-    path = out / "gains" / f"smc_{settings.gains}_observer_k5.json"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    g.save(path)
-    return path
 
 
 def _mean_window(log: FlightLog, series: np.ndarray) -> np.ndarray:
@@ -203,7 +199,7 @@ def run_paper(out: str | Path = "runs/paper", settings: PaperSettings | None = N
     settings = settings or PaperSettings()
     out = Path(out)
     t_start = time.perf_counter()
-    groups = paper_flights(settings, observer_gain_file(settings, out))
+    groups = paper_flights(settings, observer_gains_file(settings, out))
     flights = [f for g in groups.values() for f in g]
     logs = fly_all(flights, settings, out / "logs", progress=progress)
     wall = time.perf_counter() - t_start
@@ -217,7 +213,8 @@ def run_paper(out: str | Path = "runs/paper", settings: PaperSettings | None = N
     (out / "tables").mkdir(parents=True, exist_ok=True)
     (out / "tables" / "summary.json").write_text(json.dumps(
         {"|".join(k): v for k, v in summary.items()}, indent=1))
-    md_tables = {tid: table_markdown(tid, summary, paper) for tid in TABLES}
+    ratios = cell_ratios(rows)
+    md_tables = {tid: table_markdown(tid, summary, paper, ratios) for tid in TABLES}
     for tid, md in md_tables.items():
         (out / "tables" / f"{tid}.md").write_text(md + "\n")
 
@@ -276,85 +273,23 @@ def run_paper(out: str | Path = "runs/paper", settings: PaperSettings | None = N
         {**obs, "paper_observer_gains": obs5}, indent=1))
     # ---- sensitivity studies (quadsmc_gym/paper/sensitivity.py), after the report's flights
     sens = run_sensitivity(settings, out, progress) if settings.sensitivity else None
-    report = _report(settings, summary, md_tables, figs, obs5, mix, paper, out, wall, command,
-                     logs.summary())
+    mix_ends = {k: (log.meta.get("termination") or "completed", float(log.t[-1]))
+                for k, log in mix.items()}
+    found = claims(rows, ratios, mix_ends, paper)
+    with atomic_write(out / "tables" / "claims.json") as fh:
+        json.dump(json_safe({"claims": [dataclasses.asdict(c) for c in found],
+                             "cells": {"|".join(k): v for k, v in ratios.items()}}), fh, indent=1)
+    extra = [sensitivity_summary(sens)] if sens is not None else []
+    opening = story(ratios, paper, settings.world_name, settings.gains,
+                    len(settings.seed_list()), extra)
+    report = _report(settings, opening, claims_markdown(found, len(settings.seed_list())),
+                     md_tables, figs, obs5, paper, out, wall, command, logs.summary())
     if sens is not None:  # the sensitivity section, after the report's own
         report += "\n" + "\n".join(sensitivity_markdown(sens)) + "\n"
     path = out / "REPORT.md"
     with atomic_write(path) as fh:
         fh.write(report)
     return path
-
-
-def _ratio(summary: dict, traj: str, scen: str, metric: str) -> float:
-    p, s = summary.get((traj, scen, "pid")), summary.get((traj, scen, "smc"))
-    if not p or not s or s[metric][0] == 0:
-        return float("nan")
-    return p[metric][0] / s[metric][0]
-
-
-def _claims(summary: dict, mix: dict[tuple[str, str], FlightLog], paper: dict) -> list[str]:
-    out = []
-    # nominal 2x
-    r = {t: _ratio(summary, t, "nominal", "pos_total_cm") for t in ("hover", "rectangle",
-                                                                     "figure8")}
-    ok = all(v >= 2 for v in r.values() if math.isfinite(v))
-    out.append("**SMC > 2x better than PID in position under nominal conditions** (section 5). "
-               "Here, PID/SMC eq.-16 position ratio: " + ", ".join(
-                   f"{t} {v:.1f}x" for t, v in r.items())
-               + f". Verdict: {'reproduced' if ok else 'not reproduced everywhere'}.")
-    # severe 5x
-    r = {s: _ratio(summary, "hover", s, "pos_total_cm") for s in ("wind", "wind_weight")}
-    ok = all(v >= 5 for v in r.values() if math.isfinite(v))
-    out.append("**> 5x under severe disturbances** (hover in the fan wind). Here: " + ", ".join(
-        f"{s} {v:.1f}x" for s, v in r.items())
-        + f". Verdict: {'reproduced' if ok else 'not reproduced'}.")
-    # < 10 cm
-    worst = max((summary[k][f"rms_{a}"][0], k) for k in summary if k[2] == "smc"
-                for a in ("x_cm", "y_cm", "z_cm"))
-    out.append(f"**SMC position RMS always < 10 cm.** Here the worst SMC axis RMS is "
-               f"{worst[0]:.2f} cm ({worst[1][0]}, {worst[1][1]}). Verdict: "
-               f"{'reproduced' if worst[0] < 10 else 'not reproduced'}.")
-    # attitude comparable
-    rr = [_ratio(summary, k[0], k[1], m) for k in summary if k[2] == "smc"
-          for m in ("rms_roll_deg", "rms_pitch_deg")]
-    rr = [v for v in rr if math.isfinite(v)]
-    out.append(f"**Roll/pitch errors comparable.** PID/SMC roll and pitch RMS ratios here span "
-               f"{min(rr):.2f}-{max(rr):.2f} (paper: 0.5-1.8). Verdict: "
-               f"{'reproduced' if 0.33 <= min(rr) and max(rr) <= 3 else 'differs'}.")
-    # PID Z
-    zs = [summary[("hover", s, "pid")]["rms_z_cm"][0] for s in TABLES["table2"][1]
-          if ("hover", s, "pid") in summary]
-    if zs:
-        out.append(
-            f"**PID has a 10-20 cm steady-state Z error on hover** (Table 2: 11.6-15.2 cm). "
-            f"Here the PID's hover Z RMS is {min(zs):.2f}-{max(zs):.2f} cm. Verdict: "
-            + ("reproduced." if min(zs) >= 10 else
-               "contradicted: this PID has a velocity integrator with anti-windup (PX4's "
-               "MPC_Z_VEL_I_ACC) and a hover-thrust feed-forward, so a constant offset cannot "
-               "persist in simulation; the paper's offset must come from something this model "
-               "lacks (a mis-set hover thrust with a weak or saturated integrator, battery sag, "
-               "an estimator bias in the real altitude estimate)."))
-    # mixer
-    ends = {k: (log.meta.get("termination") or "completed", float(log.t[-1]))
-            for k, log in mix.items()}
-    parts, verdicts = [], []
-    for scen in MIXER_SCENARIOS:
-        (s_end, s_t), (i_end, _) = ends[scen, "simple"], ends[scen, "improved"]
-        parts.append(f"{scen}: simple mixer {s_end} ({s_t:.1f} s flown), improved {i_end}")
-        verdicts.append(s_end != "completed" and i_end == "completed")
-    out.append("**Simple mixer crashes the weighted figure eight; the improved mixer finishes "
-               "it** (Figure 7, the centred payload). Here, " + "; ".join(parts)
-               + ". Verdict: " + (
-                   "reproduced with both payloads." if all(verdicts) else
-                   "reproduced with the centred payload; with the offset payload not "
-                   "(the simple mixer copes)." if verdicts[0] else
-                   "reproduced with the offset payload only: with the centred one the Figure-5 "
-                   "clamps (|tau_R|, |tau_P| <= 0.05) still leave enough authority in "
-                   "simulation." if verdicts[1] else
-                   "not reproduced: the Figure-5 clamps (|tau_R|, |tau_P| <= 0.05) leave "
-                   "enough authority for either payload in simulation."))
-    return out
 
 
 def _observer_table(o: dict) -> list[str]:
@@ -425,15 +360,16 @@ def _observer_remark(gain_set: str) -> str:
     return text
 
 
-def _report(settings: PaperSettings, summary: dict, md_tables: dict[str, str],
-            figs: dict[str, Path], observer: dict, mix: dict[tuple[str, str], FlightLog],
-            paper: dict,
+def _report(settings: PaperSettings, opening: str, claim_lines: list[str],
+            md_tables: dict[str, str], figs: dict[str, Path], observer: dict, paper: dict,
             out: Path, wall: float, command: str | None, flights: str) -> str:
     from quadsmc_gym.control import GAIN_SETS
 
     rel = {k: os.path.relpath(p, out) for k, p in figs.items()}
     lines = [
         "# quadsmc_gym: the paper's section 4 in simulation",
+        "",
+        opening,
         "",
         f"Generated {_dt.datetime.now(_dt.timezone.utc).strftime('%Y-%m-%d %H:%M UTC')} by "
         f"`{command or 'quadsmc paper'}`; git revision {_git_revision()}; world "
@@ -452,8 +388,8 @@ def _report(settings: PaperSettings, summary: dict, md_tables: dict[str, str],
         "",
         "## Claims",
         "",
+        *claim_lines,
     ]
-    lines += [f"- {c}" for c in _claims(summary, mix, paper)]
     if observer:
         lines += ["", "## Observer readings with the paper's observer gains", "",
                   *_observer_table(observer)]
@@ -469,12 +405,10 @@ def _report(settings: PaperSettings, summary: dict, md_tables: dict[str, str],
               _world_remark(settings.world_name),
               "- The room turbulence and the fan jet are models calibrated to the paper's "
               "description and its observer readings, not measurements of the chamber.",
-              "- Nominal hover is limited by the state estimate, not by the controller: both "
-              "controllers track the VIO/IMU estimate, whose slow position drift (5 mm std, "
-              "`world/sensors.py`) becomes truth error for both alike, so the nominal hover "
-              "ratios sit near 1x where the paper saw 2-10x. The SMC's advantage appears where "
-              "a disturbance acts (wind, offset weight): the observer cancels it, the PID's "
-              "integrators only slowly.",
+              "- Both controllers track the VIO/IMU estimate, not the truth: its slow position "
+              "drift (5 mm std, `world/sensors.py`) and, in the lab world, its attitude bias "
+              "and latency become truth error for both alike, which pulls every ratio towards "
+              "1x.",
               _observer_remark(settings.gains),
               f"- Both controllers fly the shipped gain set `{settings.gains}` "
               f"({GAIN_SETS[settings.gains]}). The PID is a PX4-style cascade, not the authors' "

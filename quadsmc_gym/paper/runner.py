@@ -38,6 +38,8 @@ from quadsmc_gym.world.scenarios import Scenario
 
 __all__ = [
     "CONTROLLER_NAMES",
+    "OBSERVER_GAIN",
+    "OBSERVER_LABEL",
     "TASK_IDS",
     "Flight",
     "FlightLogs",
@@ -47,6 +49,7 @@ __all__ = [
     "flight_world",
     "fly_all",
     "fly_one",
+    "observer_gains_file",
 ]
 
 CACHE_FORMAT = 1
@@ -177,6 +180,32 @@ class Flight:
 def _gain_source(flight: Flight, settings: PaperSettings) -> str:
     """What a flight's gains are: its own gain file, else the settings' shipped set."""
     return flight.gains_file if flight.gains_file is not None else f"set:{settings.gains}"
+
+
+OBSERVER_GAIN = 5.0
+"""The paper's observer gains k_f = k_t, 1/s: "k_f = 5 is selected in the experiments" (after
+A35), "we chose k_t = 5" (after A38)."""
+OBSERVER_LABEL = "obs5"
+"""The label of the report's SMC flights with the paper's observer gains."""
+
+
+def observer_gains_file(settings: PaperSettings, out: str | Path,
+                        gain: float = OBSERVER_GAIN) -> Path:
+    """The settings' SMC gains with k_f = k_t = ``gain`` (1/s, finite and > 0), written to
+    ``<out>/gains/smc_<set>_observer_k<gain>.json`` (the flights' cache key holds the values)."""
+    import math
+
+    import numpy as np
+
+    from quadsmc_gym.control import load_gains
+
+    g = float(gain)
+    if not (math.isfinite(g) and g > 0):
+        raise ValueError(f"observer gain = {gain!r} 1/s; allowed: finite and > 0")
+    gains = load_gains("smc", settings.gains).replace(k_f=np.full(3, g), k_t=np.full(3, g))
+    path = Path(out) / "gains" / f"smc_{settings.gains}_observer_k{g:g}.json"
+    gains.save(path)
+    return path
 
 
 POLICY = "policy"

@@ -30,7 +30,6 @@ import dataclasses
 import inspect
 import json
 import math
-import statistics
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -39,10 +38,24 @@ from typing import Any
 
 import numpy as np
 
-from quadsmc_gym._io import atomic_write
+from quadsmc_gym._io import atomic_write, json_safe
 from quadsmc_gym.flightlog import FlightLog
 from quadsmc_gym.metrics import time_mask
-from quadsmc_gym.paper.runner import Flight, PaperSettings, fly_all
+from quadsmc_gym.paper.runner import (
+    OBSERVER_GAIN,
+    OBSERVER_LABEL,
+    Flight,
+    PaperSettings,
+    fly_all,
+    observer_gains_file,
+)
+from quadsmc_gym.paper.stats import (
+    LEVEL,
+    interval_side,
+    interval_text,
+    ratio_interval,
+    t_interval,
+)
 from quadsmc_gym.paper.tables import metric_rows, write_rows_csv
 from quadsmc_gym.trajectories import hover
 from quadsmc_gym.world.fan import FanJet
@@ -50,24 +63,18 @@ from quadsmc_gym.world.lab import world_air
 from quadsmc_gym.world.payload import payload_from_name
 from quadsmc_gym.world.scenarios import FanWind, Scenario, custom_scenario, get_scenario
 
-__all__ = ["CONTROLLERS", "LEVEL", "METRICS", "SWEEPS", "Point", "SensitivityResult", "Sweep",
-           "get_sweep", "jet_offset_scenario", "make_point", "observer_gains_file",
-           "ratio_interval", "run_sensitivity", "sensitivity_figure", "sensitivity_markdown",
-           "study_seeds", "sweep_points", "t_interval", "t_quantile", "world_fan"]
+__all__ = ["CONTROLLERS", "METRICS", "SWEEPS", "Point", "SensitivityResult", "Sweep",
+           "get_sweep", "jet_offset_scenario", "make_point", "run_sensitivity",
+           "sensitivity_figure", "sensitivity_markdown", "sensitivity_summary", "study_seeds",
+           "sweep_points",
+           "world_fan"]
 
 CONTROLLERS = ("pid", "smc")
 METRICS = ("pos_total_cm", "att_total_deg", "pwm_chatter_us")
 """The per-controller metrics summarised at each point (:meth:`FlightLog.metrics`)."""
 RATIOS = {"pos": "pos_total_cm", "att": "att_total_deg"}
 """Ratio key -> the eq.-16 total it divides (PID over SMC)."""
-LEVEL = 0.95
-"""Confidence level of every interval."""
 
-PAPER_OBSERVER_GAIN = 5.0
-"""The paper's observer gains k_f = k_t, 1/s (after A35, A38); ``run.OBSERVER_GAIN`` (tested
-equal: this module cannot import ``run``, which imports it)."""
-REPORT_OBSERVER_LABEL = "obs5"
-"""The label of the report's SMC flights with k_f = k_t = 5 /s (``run.OBSERVER_LABEL``)."""
 
 _OWN_FAN_SPEED = FanJet().speed_at_target                      # 9 m/s at the aim point
 _OWN_PAYLOAD_G = round(1000.0 * payload_from_name("cm").mass, 6)  # 131.7 g (both payloads)
@@ -114,7 +121,7 @@ class Sweep:
 
 SWEEPS: tuple[Sweep, ...] = (
     Sweep("observer_gain", "observer gain k_f = k_t", "1/s", (1.0, 2.0, 5.0, 10.0, 20.0),
-          PAPER_OBSERVER_GAIN, PAPER_OBSERVER_GAIN, "wind", "k",
+          OBSERVER_GAIN, OBSERVER_GAIN, "wind", "k",
           "hover in the wind; the SMC's observer gains k_f = k_t = the value, its other gains "
           "the settings' set, the PID unchanged", log_x=True),
     Sweep("fan_speed", "fan speed", "m/s", (0.0, 3.0, 6.0, 9.0, 13.0), _OWN_FAN_SPEED,
@@ -154,72 +161,6 @@ def get_sweep(name: str) -> Sweep:
     raise ValueError(f"unknown sweep {name!r}; known: {', '.join(s.name for s in SWEEPS)}")
 
 
-# ====================================================================== statistics
-def t_quantile(p: float, df: int) -> float:
-    """The ``p`` quantile of Student's t with ``df`` degrees of freedom.
-
-    ``scipy.stats.t.ppf`` where scipy is installed (the ``opt`` and ``test`` extras); else
-    exact for df = 1 (``tan(pi (p - 1/2))``) and df = 2 (``(2p - 1) / sqrt(2 p (1 - p))``),
-    and from df = 3 on the Cornish-Fisher series in the normal quantile (Abramowitz & Stegun
-    26.7.5, four terms): relative error under 1.3e-3 at p = 0.975 (df = 3), under 1e-4 from
-    df = 6 on.
-    """
-    if not 0.0 < p < 1.0:
-        raise ValueError(f"p = {p!r}; allowed: 0 < p < 1")
-    if isinstance(df, bool) or not isinstance(df, (int, np.integer)) or df < 1:
-        raise ValueError(f"df = {df!r}; allowed: an integer >= 1")
-    try:
-        from scipy import stats
-    except ImportError:
-        return _t_quantile_series(p, int(df))
-    return float(stats.t.ppf(p, df))
-
-
-def _t_quantile_series(p: float, df: int) -> float:
-    """:func:`t_quantile` without scipy (its docstring)."""
-    if df == 1:
-        return math.tan(math.pi * (p - 0.5))
-    if df == 2:
-        return (2.0 * p - 1.0) / math.sqrt(2.0 * p * (1.0 - p))
-    z = statistics.NormalDist().inv_cdf(p)
-    g1 = (z**3 + z) / 4.0
-    g2 = (5 * z**5 + 16 * z**3 + 3 * z) / 96.0
-    g3 = (3 * z**7 + 19 * z**5 + 17 * z**3 - 15 * z) / 384.0
-    g4 = (79 * z**9 + 776 * z**7 + 1482 * z**5 - 1920 * z**3 - 945 * z) / 92160.0
-    return z + g1 / df + g2 / df**2 + g3 / df**3 + g4 / df**4
-
-
-def t_interval(x: Sequence[float], level: float = LEVEL) -> dict[str, float | int]:
-    """Mean of ``x`` (n,) with its Student-t confidence interval: ``mean -+ t_{(1+level)/2,
-    n-1} s / sqrt(n)`` (``s`` the sample standard deviation). Keys ``mean``, ``ci_low``,
-    ``ci_high``, ``std``, ``n``; the interval (and ``std``) is NaN for n < 2, everything NaN
-    for n = 0."""
-    v = np.asarray(x, dtype=float).ravel()
-    n = int(v.size)
-    nan = float("nan")
-    if n == 0:
-        return {"mean": nan, "ci_low": nan, "ci_high": nan, "std": nan, "n": 0}
-    mean = float(v.mean())
-    if n < 2:
-        return {"mean": mean, "ci_low": nan, "ci_high": nan, "std": nan, "n": 1}
-    std = float(v.std(ddof=1))
-    half = t_quantile(0.5 + level / 2.0, n - 1) * std / math.sqrt(n)
-    return {"mean": mean, "ci_low": mean - half, "ci_high": mean + half, "std": std, "n": n}
-
-
-def ratio_interval(ratios: Sequence[float], level: float = LEVEL) -> dict[str, float | int]:
-    """Geometric mean of positive per-seed ratios (n,) with the t-interval of their logs, taken
-    back: ``exp(mean(log r) -+ t s_log / sqrt(n))``. Keys ``geomean``, ``ci_low``,
-    ``ci_high``, ``log_mean``, ``log_sd``, ``n`` (NaN where :func:`t_interval` has none)."""
-    r = np.asarray(ratios, dtype=float).ravel()
-    if not (np.isfinite(r) & (r > 0)).all():
-        raise ValueError(f"ratios must be finite and > 0, got {r.tolist()}")
-    t = t_interval(np.log(r), level)
-    return {"geomean": math.exp(t["mean"]), "ci_low": math.exp(t["ci_low"]),
-            "ci_high": math.exp(t["ci_high"]), "log_mean": t["mean"], "log_sd": t["std"],
-            "n": t["n"]}
-
-
 # ====================================================================== the flights
 def study_seeds(settings: PaperSettings, quick: bool | None = None) -> list[int]:
     """The seeds of every point: the settings' seeds (quick), else ``sensitivity_seeds`` seeds
@@ -228,21 +169,6 @@ def study_seeds(settings: PaperSettings, quick: bool | None = None) -> list[int]
     if quick:
         return settings.seed_list()
     return [settings.base_seed + k for k in range(settings.sensitivity_seeds)]
-
-
-def observer_gains_file(settings: PaperSettings, out: str | Path, gain: float) -> Path:
-    """The settings' SMC gains with k_f = k_t = ``gain`` (1/s, > 0), written to
-    ``<out>/gains/smc_<set>_observer_k<gain>.json`` (for 5 /s the file
-    ``run.observer_gain_file`` writes, with the same values)."""
-    from quadsmc_gym.control import load_gains
-
-    g = float(gain)
-    if not (math.isfinite(g) and g > 0):
-        raise ValueError(f"observer gain = {gain!r} 1/s; allowed: finite and > 0")
-    gains = load_gains("smc", settings.gains).replace(k_f=np.full(3, g), k_t=np.full(3, g))
-    path = Path(out) / "gains" / f"smc_{settings.gains}_observer_k{g:g}.json"
-    gains.save(path)
-    return path
 
 
 def world_fan(world: Any) -> FanJet:
@@ -351,7 +277,7 @@ def make_point(sweep: str, value: float, settings: PaperSettings, out: str | Pat
     spec: dict[str, tuple[str, str | None]] = {c: (label, None) for c in CONTROLLERS}
     if sw.name == "observer_gain":  # the PID flies the report's flight; the SMC a gain file
         gains = str(observer_gains_file(settings, out, v))
-        spec = {"pid": ("", None), "smc": (REPORT_OBSERVER_LABEL if own else tag, gains)}
+        spec = {"pid": ("", None), "smc": (OBSERVER_LABEL if own else tag, gains)}
     flights = {c: tuple(Flight("hover", scen, c, int(s), gains_file=gf, label=lab,
                                trajectory_kwargs=dict(traj))
                         for s in seeds)
@@ -481,18 +407,7 @@ class SensitivityResult:
                              "values": list(sw.grid(self.quick)),
                              "report_value": sw.own_value(self.quick),
                              "description": sw.description} for sw in self.sweeps()]}
-        return _json_safe({"about": about, "points": self.points})
-
-
-def _json_safe(obj: Any) -> Any:
-    """``obj`` with every non-finite float as None (strict JSON)."""
-    if isinstance(obj, Mapping):
-        return {str(k): _json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_json_safe(v) for v in obj]
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
+        return json_safe({"about": about, "points": self.points})
 
 
 # ====================================================================== outputs
@@ -516,34 +431,7 @@ def _tidy_rows(result: SensitivityResult) -> list[dict[str, Any]]:
                              "estimate": t["mean"], "ci_low": t["ci_low"],
                              "ci_high": t["ci_high"], "n": t["n"], "crashed": p["crashed"][c],
                              "failed": p["failed"][c]})
-    return _json_safe(rows)
-
-
-def _num(x: float | None, nd: int = 2) -> str:
-    return "n/a" if x is None or not math.isfinite(x) else f"{x:.{nd}f}"
-
-
-def _ratio_text(r: Mapping[str, Any] | None) -> str:
-    """``1.23x [0.98, 1.55]`` (no interval from one seed)."""
-    if not r:
-        return "n/a"
-    if not math.isfinite(r["ci_low"]):
-        return f"{_num(r['geomean'])}x (1 seed)"
-    return f"{_num(r['geomean'])}x [{_num(r['ci_low'])}, {_num(r['ci_high'])}]"
-
-
-def _mean_text(t: Mapping[str, Any], nd: int = 2) -> str:
-    if not math.isfinite(t["ci_low"]):
-        return _num(t["mean"], nd)
-    return f"{_num(t['mean'], nd)} [{_num(t['ci_low'], nd)}, {_num(t['ci_high'], nd)}]"
-
-
-def _side(r: Mapping[str, Any] | None) -> str:
-    """Where a ratio's interval lies: ``ahead`` (SMC better: above 1), ``behind`` (below 1),
-    ``tied`` (across 1) or ``open`` (no interval)."""
-    if not r or not math.isfinite(r["ci_low"]):
-        return "open"
-    return "ahead" if r["ci_low"] > 1.0 else "behind" if r["ci_high"] < 1.0 else "tied"
+    return json_safe(rows)
 
 
 def _with_unit(v: float, unit: str) -> str:
@@ -564,29 +452,29 @@ def _ratio_sentence(points: Sequence[Mapping[str, Any]], key: str, what: str, un
         return f"No {what} ratio: every seed crashed or failed."
     if len(have) == 1:
         p = have[0]
-        side = {"ahead": "the SMC is ahead (interval above 1)",
-                "behind": "the PID is ahead (interval below 1)",
-                "tied": "the interval spans 1 (no difference shown)",
-                "open": "one usable seed, no interval"}[_side(p["ratio"][key])]
-        return (f"The {what} ratio is {_ratio_text(p['ratio'][key])} at "
+        side = {"above": "the SMC is ahead (interval above 1)",
+                "below": "the PID is ahead (interval below 1)",
+                "across": "the interval spans 1 (no difference shown)",
+                "open": "one usable seed, no interval"}[interval_side(p["ratio"][key])]
+        return (f"The {what} ratio is {interval_text(p['ratio'][key])} at "
                 f"{_with_unit(p['value'], unit)}: {side}.")
     lo = min(have, key=lambda p: p["ratio"][key]["geomean"])
     hi = max(have, key=lambda p: p["ratio"][key]["geomean"])
-    text = (f"The {what} ratio is lowest, {_ratio_text(lo['ratio'][key])}, at "
-            f"{_with_unit(lo['value'], unit)} and highest, {_ratio_text(hi['ratio'][key])}, at "
-            f"{_with_unit(hi['value'], unit)}")
+    text = (f"The {what} ratio is lowest, {interval_text(lo['ratio'][key])}, at "
+            f"{_with_unit(lo['value'], unit)} and highest, "
+            f"{interval_text(hi['ratio'][key])}, at {_with_unit(hi['value'], unit)}")
     own = [p for p in have if p["report_point"]]
     if own:
-        text += (f" ({_ratio_text(own[0]['ratio'][key])} at the report's "
+        text += (f" ({interval_text(own[0]['ratio'][key])} at the report's "
                  f"{_with_unit(own[0]['value'], unit)})")
-    groups = {s: [p["value"] for p in have if _side(p["ratio"][key]) == s]
-              for s in ("ahead", "behind", "tied", "open")}
+    groups = {s: [p["value"] for p in have if interval_side(p["ratio"][key]) == s]
+              for s in ("above", "below", "across", "open")}
     parts = []
-    if groups["ahead"]:
+    if groups["above"]:
         parts.append(f"the SMC is ahead (interval above 1) at {_at(groups['ahead'], unit)}")
-    if groups["behind"]:
+    if groups["below"]:
         parts.append(f"the PID is ahead (interval below 1) at {_at(groups['behind'], unit)}")
-    if groups["tied"]:
+    if groups["across"]:
         parts.append(f"the interval spans 1 (no difference shown) at "
                      f"{_at(groups['tied'], unit)}")
     if groups["open"]:
@@ -632,14 +520,14 @@ def sweep_table(result: SensitivityResult, sweep: str) -> list[str]:
         c = p["controllers"]
         value = f"**{p['value']:g}**" if p["report_point"] else f"{p['value']:g}"
         used = (p["ratio"]["pos"] or {}).get("n", 0)
-        rows.append(f"| {value} | {used} / {len(p['seeds'])} | {_ratio_text(p['ratio']['pos'])} | "
-                    f"{_ratio_text(p['ratio']['att'])} | "
-                    f"{_mean_text(c['pid']['pos_total_cm'])} | "
-                    f"{_mean_text(c['smc']['pos_total_cm'])} | "
-                    f"{_mean_text(c['pid']['att_total_deg'])} | "
-                    f"{_mean_text(c['smc']['att_total_deg'])} | "
-                    f"{_mean_text(c['pid']['pwm_chatter_us'], 1)} | "
-                    f"{_mean_text(c['smc']['pwm_chatter_us'], 1)} | "
+        rows.append(f"| {value} | {used} / {len(p['seeds'])} | "
+                    f"{interval_text(p['ratio']['pos'])} | {interval_text(p['ratio']['att'])} | "
+                    f"{interval_text(c['pid']['pos_total_cm'])} | "
+                    f"{interval_text(c['smc']['pos_total_cm'])} | "
+                    f"{interval_text(c['pid']['att_total_deg'])} | "
+                    f"{interval_text(c['smc']['att_total_deg'])} | "
+                    f"{interval_text(c['pid']['pwm_chatter_us'], nd=1)} | "
+                    f"{interval_text(c['smc']['pwm_chatter_us'], nd=1)} | "
                     f"{p['crashed']['pid']} / {p['crashed']['smc']} |")
     return rows
 
@@ -650,6 +538,29 @@ def _sweep_sections(result: SensitivityResult, level: str = "###") -> list[str]:
         lines += [f"{level} {sw.title[0].upper()}{sw.title[1:]}", "",
                   sweep_lead(result, sw.name), "", *sweep_table(result, sw.name), ""]
     return lines
+
+
+def sensitivity_summary(result: SensitivityResult) -> str:
+    """One sentence for the report's opening: per sweep the range of the PID/SMC position
+    ratio over its grid and where its interval lies above or below 1 (from the numbers)."""
+    parts = []
+    for sw in result.sweeps():
+        have = [p for p in result.points_of(sw.name) if p["ratio"]["pos"]]
+        if not have:
+            parts.append(f"{sw.name.replace('_', ' ')}: no usable seed")
+            continue
+        g = [p["ratio"]["pos"]["geomean"] for p in have]
+        sides = [interval_side(p["ratio"]["pos"]) for p in have]
+        where = ("SMC ahead at " + _at([p["value"] for p, s in zip(have, sides, strict=True)
+                                        if s == "above"], sw.unit)
+                 if "above" in sides else "the SMC ahead nowhere")
+        if len(have) > 1:
+            text = f"{min(g):.2f}-{max(g):.2f}x over {_at([p['value'] for p in have], sw.unit)}"
+        else:
+            text = f"{g[0]:.2f}x at {_with_unit(have[0]['value'], sw.unit)}"
+        parts.append(f"{sw.name.replace('_', ' ')} {text} ({where})")
+    return (f"Sensitivity (hover, {len(result.seeds)} seed(s) per point; PID/SMC position): "
+            + "; ".join(parts) + ".")
 
 
 def sensitivity_markdown(result: SensitivityResult) -> list[str]:

@@ -19,6 +19,7 @@ import numpy as np
 
 from quadsmc_gym._io import atomic_write
 from quadsmc_gym.flightlog import FlightLog
+from quadsmc_gym.paper.stats import interval_text
 
 __all__ = ["AXES", "TABLES", "load_paper_results", "metric_rows", "summarize",
            "table_markdown", "write_rows_csv"]
@@ -96,10 +97,13 @@ def _fmt(x: float, nd: int = 2) -> str:
 
 
 def table_markdown(table_id: str, summary: Mapping[tuple[str, str, str], Mapping[str, Any]],
-                   paper: Mapping[str, Any]) -> str:
+                   paper: Mapping[str, Any],
+                   ratios: Mapping[tuple[str, str], Mapping[str, Any]] | None = None) -> str:
     """A table in the paper's layout: rows axis x {PID, SMC}, columns scenarios; each cell
     ``ours (paper)`` with ours the mean over seeds (± std); the PWM chatter rows (ours only:
-    the paper's tables do not give it); then the PID/SMC ratio rows."""
+    the paper's tables do not give it); then the PID/SMC ratio rows: per axis the ratio of the
+    means, for the eq.-16 totals, given ``ratios`` (:func:`quadsmc_gym.paper.claims.
+    cell_ratios`), the geometric mean of the per-seed paired ratios with its 95 % interval."""
     traj, scenarios = TABLES[table_id]
     values = paper["tables"][table_id]["values"]
     present = [s for s in scenarios if (traj, s, "smc") in summary or (traj, s, "pid") in summary]
@@ -136,7 +140,11 @@ def table_markdown(table_id: str, summary: Mapping[tuple[str, str, str], Mapping
             d_p, d_s = summary.get((traj, s, "pid")), summary.get((traj, s, "smc"))
             ours = (d_p[_metric(key)][0] / d_s[_metric(key)][0]) if d_p and d_s else float("nan")
             theirs = _paper_value(values[s], key)
-            cells.append(f"{_fmt(ours, 1)}x ({_fmt(theirs, 1)}x)")
+            paired = (ratios or {}).get((traj, s), {}).get(
+                {"pos_total_cm": "pos", "att_total_deg": "att"}.get(key, ""))
+            text = (interval_text(paired) if paired and math.isfinite(paired["geomean"]) else
+                    f"{_fmt(ours, 1)}x")
+            cells.append(f"{text} ({_fmt(theirs, 1)}x)")
         lines.append(f"| {label} | ratio | " + " | ".join(cells) + " |")
     crashes = [f"{SCENARIO_LABELS[s]} {c.upper()}: {summary[(traj, s, c)]['crashes']}"
                for s in present for c in ("pid", "smc")

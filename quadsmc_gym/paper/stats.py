@@ -1,0 +1,119 @@
+"""Confidence intervals of the report: Student-t intervals of means and of paired ratios.
+
+Every interval the report prints comes from here: a mean over seeds with its t-interval
+(:func:`t_interval`), and a PID/SMC ratio as the geometric mean of per-seed paired ratios with the
+t-interval of their logs taken back (:func:`ratio_interval`; a ratio is symmetric in log space:
+2x and 0.5x are equally far from a tie).
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+__all__ = ["LEVEL", "interval_side", "interval_text", "ratio_interval", "t_interval",
+           "t_quantile"]
+
+LEVEL = 0.95
+"""The confidence level of every interval of the report."""
+
+
+def t_quantile(p: float, df: int) -> float:
+    """The ``p`` quantile of Student's t with ``df`` degrees of freedom.
+
+    ``scipy.stats.t.ppf`` where scipy is installed (the ``opt`` and ``test`` extras); else
+    exact for df = 1 (``tan(pi (p - 1/2))``) and df = 2 (``(2p - 1) / sqrt(2 p (1 - p))``),
+    and from df = 3 on the Cornish-Fisher series in the normal quantile (Abramowitz & Stegun
+    26.7.5, four terms): relative error under 1.3e-3 at p = 0.975 (df = 3), under 1e-4 from
+    df = 6 on.
+    """
+    if not 0.0 < p < 1.0:
+        raise ValueError(f"p = {p!r}; allowed: 0 < p < 1")
+    if isinstance(df, bool) or not isinstance(df, (int, np.integer)) or df < 1:
+        raise ValueError(f"df = {df!r}; allowed: an integer >= 1")
+    try:
+        from scipy import stats
+    except ImportError:
+        return _t_quantile_series(p, int(df))
+    return float(stats.t.ppf(p, df))
+
+
+def _t_quantile_series(p: float, df: int) -> float:
+    """:func:`t_quantile` without scipy (its docstring)."""
+    if df == 1:
+        return math.tan(math.pi * (p - 0.5))
+    if df == 2:
+        return (2.0 * p - 1.0) / math.sqrt(2.0 * p * (1.0 - p))
+    z = statistics.NormalDist().inv_cdf(p)
+    g1 = (z**3 + z) / 4.0
+    g2 = (5 * z**5 + 16 * z**3 + 3 * z) / 96.0
+    g3 = (3 * z**7 + 19 * z**5 + 17 * z**3 - 15 * z) / 384.0
+    g4 = (79 * z**9 + 776 * z**7 + 1482 * z**5 - 1920 * z**3 - 945 * z) / 92160.0
+    return z + g1 / df + g2 / df**2 + g3 / df**3 + g4 / df**4
+
+
+def t_interval(x: Sequence[float], level: float = LEVEL) -> dict[str, float | int]:
+    """Mean of ``x`` (n,) with its Student-t confidence interval: ``mean -+ t_{(1+level)/2,
+    n-1} s / sqrt(n)`` (``s`` the sample standard deviation). Keys ``mean``, ``ci_low``,
+    ``ci_high``, ``std``, ``n``; the interval (and ``std``) is NaN for n < 2, everything NaN
+    for n = 0."""
+    v = np.asarray(x, dtype=float).ravel()
+    n = int(v.size)
+    nan = float("nan")
+    if n == 0:
+        return {"mean": nan, "ci_low": nan, "ci_high": nan, "std": nan, "n": 0}
+    mean = float(v.mean())
+    if n < 2:
+        return {"mean": mean, "ci_low": nan, "ci_high": nan, "std": nan, "n": 1}
+    std = float(v.std(ddof=1))
+    half = t_quantile(0.5 + level / 2.0, n - 1) * std / math.sqrt(n)
+    return {"mean": mean, "ci_low": mean - half, "ci_high": mean + half, "std": std, "n": n}
+
+
+def ratio_interval(ratios: Sequence[float], level: float = LEVEL) -> dict[str, float | int]:
+    """Geometric mean of positive per-seed ratios (n,) with the t-interval of their logs, taken
+    back: ``exp(mean(log r) -+ t s_log / sqrt(n))``. Keys ``geomean``, ``ci_low``,
+    ``ci_high``, ``log_mean``, ``log_sd``, ``n`` (NaN where :func:`t_interval` has none)."""
+    r = np.asarray(ratios, dtype=float).ravel()
+    if not (np.isfinite(r) & (r > 0)).all():
+        raise ValueError(f"ratios must be finite and > 0, got {r.tolist()}")
+    t = t_interval(np.log(r), level)
+    return {"geomean": math.exp(t["mean"]), "ci_low": math.exp(t["ci_low"]),
+            "ci_high": math.exp(t["ci_high"]), "log_mean": t["mean"], "log_sd": t["std"],
+            "n": t["n"]}
+
+
+def interval_side(interval: Mapping[str, Any] | None, threshold: float = 1.0) -> str:
+    """Where an interval (:func:`t_interval` or :func:`ratio_interval`) lies against
+    ``threshold``: ``above`` (its low end above it), ``below`` (its high end below it),
+    ``across`` (it contains the threshold: no difference shown) or ``open`` (no interval: fewer
+    than two values, or none)."""
+    if not interval or not (math.isfinite(interval["ci_low"])
+                            and math.isfinite(interval["ci_high"])):
+        return "open"
+    if interval["ci_low"] > threshold:
+        return "above"
+    if interval["ci_high"] < threshold:
+        return "below"
+    return "across"
+
+
+def interval_text(interval: Mapping[str, Any] | None, unit: str = "", nd: int = 2) -> str:
+    """An interval as text: ``1.23x [0.98, 1.55]`` for a ratio (:func:`ratio_interval`, unit
+    ``"x"`` implied), ``3.10 cm [2.80, 3.40]`` for a mean (:func:`t_interval` with ``unit=" cm"``);
+    ``(1 seed)`` without an interval, ``n/a`` without a value."""
+    if not interval:
+        return "n/a"
+    ratio = "geomean" in interval
+    v = interval["geomean" if ratio else "mean"]
+    if not math.isfinite(v):
+        return "n/a"
+    text = f"{v:.{nd}f}{'x' if ratio and not unit else unit}"
+    lo, hi = interval["ci_low"], interval["ci_high"]
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        return f"{text} ({interval['n']} seed)" if interval["n"] == 1 else text
+    return f"{text} [{lo:.{nd}f}, {hi:.{nd}f}]"
