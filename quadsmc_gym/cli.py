@@ -351,7 +351,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = _subcommand(sub, "paper", help="regenerate section 4: Tables 2-4, figures, REPORT.md")
     p.add_argument("--out", default="runs/paper")
-    _add_run_options(p, 3, "2 seeds, shorter flights (about 20 s on 2 cores)")
+    _add_run_options(p, 10, "2 seeds, shorter flights, one point per sensitivity study "
+                            "(about 25 s on 2 cores)")
     p.add_argument("--sensitivity-seeds", type=_COUNT, default=10, metavar="N",
                    help="seeds per point of the sensitivity studies (observer gain, fan "
                         "speed, payload mass, jet offset, hover length), at least 10 (default "

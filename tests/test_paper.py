@@ -56,12 +56,19 @@ def test_every_table_cell_is_finite_and_paper_values_are_beside_ours(paper_dir):
 def test_report_states_every_claim_with_a_verdict(paper_dir):
     report = (paper_dir / "REPORT.md").read_text()
     claims = report.split("## Claims", 1)[1].split("## Tables", 1)[0]
-    for key in ("2x better", "5x", "10 cm", "Roll/pitch", "steady-state Z", "mixer",
+    for key in ("2x better", "5x", "below 10 cm", "roll/pitch", "steady-state Z", "mixer",
                 "payload weight", "offset torques", "wind"):
         assert key in claims, key
-    assert claims.count("Verdict") >= 6
+    table = [ln for ln in claims.splitlines() if ln.startswith("| ") and "---" not in ln]
+    verdicts = [ln.rstrip(" |").rsplit("|", 1)[1].strip() for ln in table[1:7]]
+    assert len(verdicts) == 6 and all(verdicts), verdicts  # one verdict per claim
     assert "git revision" in report and "seeds [0]" in report
-    assert "world `ideal`" in report.split("## Claims", 1)[0]  # the header names the world
+    head = report.split("## Claims", 1)[0]
+    assert "world `ideal`" in head  # the header names the world
+    # the opening answers the question with the same numbers as the claims table
+    assert "Does SMC + DOB beat a PID under disturbances" in head
+    cells = json.loads((paper_dir / "tables" / "claims.json").read_text())["cells"]
+    assert len(cells) == 11
     obs = json.loads((paper_dir / "tables" / "observer.json").read_text())
     # the observer reads the ball's weight (1.292 N) within 10 % on the hover
     assert obs["payload_weight"]["observer_N"] == pytest.approx(1.292, rel=0.10)
@@ -70,12 +77,17 @@ def test_report_states_every_claim_with_a_verdict(paper_dir):
 def test_rerun_reuses_the_logs_and_redoes_a_partial_one(paper_dir):
     logs = sorted((paper_dir / "logs").glob("*.npz"))
     before = {p.name: p.stat().st_mtime_ns for p in logs}
+    tables = {n: (paper_dir / "tables" / n).read_bytes()
+              for n in ("summary.json", "claims.json", "flights.csv", "sensitivity.json")}
     victim = logs[0]
     victim.write_bytes(victim.read_bytes()[:100])  # a partial file must not be trusted
     run_paper(paper_dir, PaperSettings(quick=True, seeds=1, world="ideal"))
     after = {p.name: p.stat().st_mtime_ns for p in sorted((paper_dir / "logs").glob("*.npz"))}
     changed = [n for n in before if after[n] != before[n]]
     assert changed == [victim.name]
+    # determinism: the re-flown flight gives the same numbers, so every table is the same
+    for n, data in tables.items():
+        assert (paper_dir / "tables" / n).read_bytes() == data, n
 
 
 def test_compare_cli_prints_the_table(tmp_path, capsys):

@@ -353,10 +353,10 @@ def _observer_remark(gain_set: str) -> str:
     if 1.0 / k[slow] > 1.0:
         text += (" On that axis a constant disturbance is left for seconds to the sliding-mode "
                  "law alone, whose boundary layer makes it a finite-gain loop: a slow transient "
-                 "error; a PID's integrator removes it. A gain search rewards a fast observer "
-                 "only as far as the disturbances of its objective need one (the `pso_paper` "
-                 "set was tuned without any, and with the observer gains free, where the paper "
-                 f"fixes k_f = k_t = {OBSERVER_GAIN:g} /s: the observer table above flies that).")
+                 "error; a PID's integrator removes it. A gain search with the observer gains "
+                 "free rewards a fast observer only as far as the disturbances of its objective "
+                 f"need one; the paper fixes k_f = k_t = {OBSERVER_GAIN:g} /s, as the "
+                 "`pso_paper` and `pso_hybrid` sets do (the observer table above flies that).")
     return text
 
 

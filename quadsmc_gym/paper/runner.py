@@ -95,7 +95,7 @@ class PaperSettings:
 
     quick: bool = False
     backend: str = "mujoco"
-    seeds: int = 3
+    seeds: int = 10
     base_seed: int = 0
     workers: int | None = None
     gains: str = field(default_factory=_default_gain_set)

@@ -16,8 +16,9 @@ chamber's air) and the hand is a small PSO per axis:
    MixedObjective`) under the chatter limit; the axis's best set becomes the current one.
 
 **The guard.** A set fine-tuned on one vehicle should still fly the model it was designed on:
-the first stage-2 SMC, tuned on the lab world alone, halved the lab cost but crashed the Z step
-with the offset payload in the ideal world (its attitude slope fell from 26 to 1.2 /s). So the
+the first stage-2 SMC, tuned on the lab world alone, took the lab cost from 6.1 to 0.22 but
+crashed the Z step with the offset payload in the ideal world (its attitude slope fell from 26
+to 1.2 /s). So the
 stage-2 cost adds, by default, ``CRASH_COST`` for each step test that crashes in the *ideal*
 world's MuJoCo scene over the same scenarios (:class:`GuardedObjective`, averaged like the
 main cost): it vetoes a set that crashes there, and is 0 for every set that flies.
