@@ -171,7 +171,8 @@ def cmd_ship(args: argparse.Namespace) -> None:
                   [f"made by: `{made_by}`", f"git revision: `{common['git_revision']}`",
                    f"stage-2 cost {ft['start_cost']:.4f} -> {ft['best_cost']:.4f}: {blocks}",
                    f"each axis {st['particles']} particles x {st['iters']} iterations "
-                   f"(particle 0: the current set), {st['rounds']} rounds, PSO seed {st['seed']} + block index"],
+                   f"(particle 0: the current set), {st['rounds']} rounds, PSO seed "
+                   f"{st['seed']} + block index"],
                   {**common, "stage": 2, "finetune": ft}, table)
 
 

@@ -216,18 +216,33 @@ def test_shipped_default_files_load_and_pass_every_condition() -> None:
         assert cls.load(default_gains_path(kind)).to_free().shape == (cls.free_size(),)
 
 
-def test_gain_sets_registry_default_is_the_pso_set() -> None:
-    from quadsmc_gym.control import DEFAULT_GAIN_SET, GAIN_SETS, gains_path, load_gains
+def test_gain_sets_registry_default_is_the_hybrid_set() -> None:
+    from quadsmc_gym.control import (
+        DEFAULT_GAIN_SET,
+        GAIN_SETS,
+        PIDController,
+        SMCController,
+        gains_path,
+        load_gains,
+    )
+    from quadsmc_gym.paper.runner import PaperSettings
 
-    assert DEFAULT_GAIN_SET == "pso"
+    assert DEFAULT_GAIN_SET == "pso_hybrid" == PaperSettings().gains  # one default, everywhere
     for kind, loader in (("smc", default_smc_gains), ("pid", default_pid_gains)):
-        # the default is the shipped PSO file, not the untuned baseline
-        assert default_gains_path(kind) == gains_path(kind, "pso")
-        np.testing.assert_array_equal(loader().to_free(), load_gains(kind, "pso").to_free())
+        # the default is the shipped two-stage file, not the untuned baseline
+        assert default_gains_path(kind) == gains_path(kind, "pso_hybrid")
+        np.testing.assert_array_equal(loader().to_free(),
+                                      load_gains(kind, "pso_hybrid").to_free())
         assert not np.array_equal(loader().to_free(), load_gains(kind, "baseline").to_free())
         for name in GAIN_SETS:
             load_gains(kind, name).check()
-    with pytest.raises(ValueError, match="allowed: pso, pso_paper, baseline"):
+    np.testing.assert_array_equal(SMCController().gains.to_free(), default_smc_gains().to_free())
+    np.testing.assert_array_equal(PIDController().gains.to_free(), default_pid_gains().to_free())
+    # the paper's protocol: both SMC stages fly the paper's observer gains, k_f = k_t = 5 /s
+    for name in ("pso_paper", "pso_hybrid"):
+        g = load_gains("smc", name)
+        assert g.k_f.tolist() == [5.0, 5.0, 5.0] == g.k_t.tolist(), name
+    with pytest.raises(ValueError, match="allowed: pso_hybrid, pso_paper, pso, baseline"):
         gains_path("smc", "tuned")
     with pytest.raises(ValueError, match="kind"):
         gains_path("lqr")

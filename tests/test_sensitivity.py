@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from quadsmc_gym.cli import _settings, build_parser, main
+from quadsmc_gym.control import DEFAULT_GAIN_SET
 from quadsmc_gym.paper import sensitivity as sens
 from quadsmc_gym.paper import stats as pstats
 from quadsmc_gym.paper.runner import Flight, PaperSettings, cache_key, flight_trajectory_kwargs
@@ -269,7 +270,7 @@ def test_quick_run_writes_the_four_outputs(quick_run):
         assert [s["ratio_pos"] for s in p["per_seed"]] == pytest.approx(ratios)
         assert r["geomean"] == pytest.approx(math.exp(np.mean(np.log(ratios))))
     obs = data["points"][0]
-    assert obs["smc_gains"] == "gains/smc_pso_paper_observer_k5.json"
+    assert obs["smc_gains"] == f"gains/smc_{DEFAULT_GAIN_SET}_observer_k5.json"
     assert obs["flights"]["smc"] == ["hover_wind_smc_obs5_s0", "hover_wind_smc_obs5_s1"]
     with open(out / "tables" / "sensitivity.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))

@@ -471,12 +471,12 @@ def _ratio_sentence(points: Sequence[Mapping[str, Any]], key: str, what: str, un
               for s in ("above", "below", "across", "open")}
     parts = []
     if groups["above"]:
-        parts.append(f"the SMC is ahead (interval above 1) at {_at(groups['ahead'], unit)}")
+        parts.append(f"the SMC is ahead (interval above 1) at {_at(groups['above'], unit)}")
     if groups["below"]:
-        parts.append(f"the PID is ahead (interval below 1) at {_at(groups['behind'], unit)}")
+        parts.append(f"the PID is ahead (interval below 1) at {_at(groups['below'], unit)}")
     if groups["across"]:
         parts.append(f"the interval spans 1 (no difference shown) at "
-                     f"{_at(groups['tied'], unit)}")
+                     f"{_at(groups['across'], unit)}")
     if groups["open"]:
         parts.append(f"one usable seed, no interval, at {_at(groups['open'], unit)}")
     none = [p["value"] for p in points if not p["ratio"][key]]
