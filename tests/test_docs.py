@@ -107,3 +107,11 @@ def test_getting_started_shows_the_readmes_three_commands() -> None:
     assert readme in blocks, "docs/getting-started.md no longer shows the README's commands"
     install = readme.splitlines()[0].split("  #")[0].strip()
     assert blocks[0].strip() == install
+
+
+def test_readme_opens_with_the_committed_reports_answer() -> None:
+    # one story: the README's answer is the committed report's opening paragraph, word for word
+    # (both computed from the same flights: docs/paper/tables/claims.json)
+    report = (ROOT / "docs" / "paper" / "REPORT.md").read_text().split("\n\n")
+    opening = next(p for p in report if p.startswith("**Does SMC + DOB beat a PID"))
+    assert opening in (ROOT / "README.md").read_text()

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from quadsmc_gym.cli import main
+from quadsmc_gym.control import DEFAULT_GAIN_SET
 from quadsmc_gym.paper.run import run_paper
 from quadsmc_gym.paper.runner import PaperSettings
 from quadsmc_gym.paper.tables import TABLES, load_paper_results
@@ -108,13 +109,13 @@ def test_the_gain_set_is_flown_recorded_and_part_of_the_cache_key(tmp_path):
     paper = PaperSettings(quick=True, seeds=1, backend="analytic", workers=1)
     base = PaperSettings(quick=True, seeds=1, backend="analytic", workers=1, gains="baseline")
     a = fly_all([f], paper, tmp_path)[f.name]
-    assert a.meta["gain_source"] == "set:pso_paper"
+    assert a.meta["gain_source"] == f"set:{DEFAULT_GAIN_SET}"
     again = fly_all([f], paper, tmp_path)[f.name]     # same gains: loaded, not flown
     np.testing.assert_array_equal(again.pos, a.pos)
     b = fly_all([f], base, tmp_path)[f.name]           # other gains: flown again
     assert b.meta["gain_source"] == "set:baseline"
     assert not np.array_equal(b.pos, a.pos)
-    with pytest.raises(ValueError, match="allowed: pso, pso_paper, baseline"):
+    with pytest.raises(ValueError, match="allowed: pso_hybrid, pso_paper, pso, baseline"):
         PaperSettings(gains="tuned")
 
 

@@ -2,7 +2,8 @@
 
 SMC + DOB and PID fly one airborne figure-eight loop (6 s) in the ``wind_weight`` scenario (fan,
 turbulence, centred payload; seed 7) on both plants. The pinned figures are eq. 16's position and
-attitude totals, the final position and (SMC) the mean observer Z force. They were recorded on this
+attitude totals, the final position and (SMC) the mean observer Z force, with the shipped ``pso``
+gains (the package default when they were recorded). They were recorded on this
 commit's code (numpy 2.4, numba 0.68, MuJoCo 4.2), in the ``"ideal"`` world (the controllers'
 model, quadsmc_gym/world/lab.py): the pins keep that plant's numbers. Each mutation of the issue-13
 spot-check fails them (checked: one allocation sign flipped in the mixer, the drag's airspeed
@@ -21,7 +22,10 @@ import numpy as np
 import pytest
 
 import quadsmc_gym
-from quadsmc_gym.control import PIDController, SMCController
+from quadsmc_gym.control import PIDController, SMCController, load_gains
+
+PINNED_GAINS = "pso"
+"""The shipped gain set the pins fly (named, so that a new package default does not move them)."""
 
 PINS = {
     "analytic-smc": [1.4752654235238993, 2.8492726166347753, 0.44937470329661794,
@@ -40,7 +44,8 @@ def _figures(backend: str, controller: str) -> list[float]:
     env = gym.make("quadsmc_gym/S500Figure8-v1", scenario="wind_weight", backend=backend,
                    trajectory_kwargs={"takeoff": False, "landing": False, "loops": 1},
                    world="ideal")
-    ctrl = SMCController() if controller == "smc" else PIDController()
+    gains = load_gains(controller, PINNED_GAINS)
+    ctrl = SMCController(gains=gains) if controller == "smc" else PIDController(gains=gains)
     log = quadsmc_gym.rollout(env, ctrl, seed=7, max_steps=1500)
     m = log.metrics()
     dob_z = float(np.nanmean(log.dob_force[:, 2])) if controller == "smc" else 0.0

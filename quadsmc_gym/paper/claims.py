@@ -20,7 +20,8 @@ from typing import Any
 from quadsmc_gym.paper.stats import interval_side, interval_text, ratio_interval, t_interval
 from quadsmc_gym.paper.tables import SCENARIO_LABELS, TABLES, paper_totals
 
-__all__ = ["Claim", "cell_ratios", "claims", "claims_markdown", "paper_ratio", "story"]
+__all__ = ["Claim", "cell_ratios", "cell_text", "claims", "claims_markdown", "paper_ratio",
+           "story"]
 
 DISTURBED = ("weight_cm", "weight_offset", "wind", "wind_weight")
 """The scenarios with a disturbance (payload or fan)."""
@@ -30,8 +31,9 @@ SEVERE = ("wind", "wind_weight")
 
 def cell_ratios(rows: Sequence[Mapping[str, Any]]) -> dict[tuple[str, str], dict[str, Any]]:
     """(trajectory, scenario) -> ``{"pos": interval, "att": interval, "seeds": n, "crashed":
-    k}``: the paired PID/SMC ratios of ``pos_total_cm`` and ``att_total_deg`` over the seeds
-    flown by both controllers (improved mixer only), crashed seeds left out and counted."""
+    k, "crashed_pid": k1, "crashed_smc": k2}``: the paired PID/SMC ratios of ``pos_total_cm``
+    and ``att_total_deg`` over the seeds flown by both controllers (improved mixer only), a
+    seed where either crashed left out and counted (k), and each controller's crashes."""
     by: dict[tuple[str, str], dict[int, dict[str, Mapping[str, Any]]]] = {}
     for r in rows:
         if r.get("mixer", "improved") != "improved":
@@ -44,12 +46,23 @@ def cell_ratios(rows: Sequence[Mapping[str, Any]]) -> dict[tuple[str, str], dict
         ok = [(p, s) for p, s in pairs if not (p["crashed"] or s["crashed"])
               and all(math.isfinite(x[m]) and x[m] > 0 for x in (p, s)
                       for m in ("pos_total_cm", "att_total_deg"))]
-        rec: dict[str, Any] = {"seeds": len(pairs), "crashed": len(pairs) - len(ok)}
+        rec: dict[str, Any] = {"seeds": len(pairs), "crashed": len(pairs) - len(ok),
+                               "crashed_pid": sum(bool(p["crashed"]) for p, _ in pairs),
+                               "crashed_smc": sum(bool(s["crashed"]) for _, s in pairs)}
         for key, m in (("pos", "pos_total_cm"), ("att", "att_total_deg")):
             rec[key] = (ratio_interval([p[m] / s[m] for p, s in ok]) if ok else
                         {"geomean": math.nan, "ci_low": math.nan, "ci_high": math.nan, "n": 0})
         out[cell] = rec
     return out
+
+
+def cell_text(cell: Mapping[str, Any], key: str = "pos") -> str:
+    """A cell's ratio with its interval and, if any, each controller's crashes (``PID crashed
+    10 of 10``): a crash is a result, not a missing number."""
+    text = interval_text(cell[key])
+    crashes = [f"{c.upper()} crashed {cell[f'crashed_{c}']} of {cell['seeds']}"
+               for c in ("pid", "smc") if cell.get(f"crashed_{c}")]
+    return text + (f" ({', '.join(crashes)})" if crashes else "")
 
 
 def paper_ratio(paper: Mapping[str, Any], traj: str, scen: str, which: str = "pos") -> float:
@@ -81,7 +94,7 @@ def _cells(traj_scen: Sequence[tuple[str, str]], ratios: Mapping, paper: Mapping
             continue
         label = f"{traj} {SCENARIO_LABELS[scen].lower()}"
         theirs.append(f"{label} {paper_ratio(paper, traj, scen):.1f}x")
-        ours.append(f"{label} {interval_text(r['pos'])}")
+        ours.append(f"{label} {cell_text(r)}")
         verdicts.append(interval_side(r["pos"], threshold))
     return "; ".join(theirs), "; ".join(ours), verdicts
 
@@ -199,7 +212,7 @@ def story(ratios: Mapping[tuple[str, str], Mapping[str, Any]], paper: Mapping[st
     groups: dict[str, list[str]] = {"above": [], "across": [], "below": [], "open": []}
     for (traj, scen), r in ratios.items():
         groups[interval_side(r["pos"])].append(
-            f"{traj} {SCENARIO_LABELS[scen].lower()} {interval_text(r['pos'])}")
+            f"{traj} {SCENARIO_LABELS[scen].lower()} {cell_text(r)}")
 
     def dist(names: Sequence[str]) -> list[float]:
         return [ratios[c]["pos"]["geomean"] for c in ratios if c[1] in names
@@ -216,11 +229,12 @@ def story(ratios: Mapping[tuple[str, str], Mapping[str, Any]], paper: Mapping[st
          "eq.-16 position ratios (> 1: the SMC tracks better; 95 % intervals):"]
     s.append(f"the SMC is better in {len(groups['above'])} of {len(ratios)} cells"
              + (f" ({'; '.join(groups['above'])})" if groups["above"] else "")
-             + f", no difference is shown in {len(groups['across']) + len(groups['open'])}"
-             + (f" ({'; '.join(groups['across'] + groups['open'])})"
-                if groups["across"] or groups["open"] else "")
+             + f", no difference is shown in {len(groups['across'])}"
+             + (f" ({'; '.join(groups['across'])})" if groups["across"] else "")
              + f", the PID is better in {len(groups['below'])}"
-             + (f" ({'; '.join(groups['below'])})" if groups["below"] else "") + ".")
+             + (f" ({'; '.join(groups['below'])})" if groups["below"] else "")
+             + (f", and crashes leave no interval in {len(groups['open'])}"
+                f" ({'; '.join(groups['open'])})" if groups["open"] else "") + ".")
     if math.isfinite(nominal) and math.isfinite(disturbed):
         s.append(f"Averaged geometrically, the ratio is {nominal:.2f}x without a disturbance and "
                  f"{disturbed:.2f}x with a payload or the fan (paper, the same cells: "

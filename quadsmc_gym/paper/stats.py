@@ -110,10 +110,10 @@ def interval_text(interval: Mapping[str, Any] | None, unit: str = "", nd: int = 
         return "n/a"
     ratio = "geomean" in interval
     v = interval["geomean" if ratio else "mean"]
-    if not math.isfinite(v):
+    if v is None or not math.isfinite(v):  # (None: a NaN read back from strict JSON)
         return "n/a"
     text = f"{v:.{nd}f}{'x' if ratio and not unit else unit}"
     lo, hi = interval["ci_low"], interval["ci_high"]
-    if not (math.isfinite(lo) and math.isfinite(hi)):
+    if lo is None or hi is None or not (math.isfinite(lo) and math.isfinite(hi)):
         return f"{text} ({interval['n']} seed)" if interval["n"] == 1 else text
     return f"{text} [{lo:.{nd}f}, {hi:.{nd}f}]"
