@@ -126,6 +126,8 @@ def test_figure8_validation_is_batch_independent_and_finite() -> None:
     one = val.evaluate_gains(g)
     two = val.evaluate_gains(SMCGains.stack([SMCGains(), g]))
     assert one["pos_total_cm"][0] == two["pos_total_cm"][1]
+    assert one["pwm_chatter_us"][0] == two["pwm_chatter_us"][1]  # chatter: batch-free too
+    assert 5.0 < one["pwm_chatter_us"][0] < 200.0  # us; a real command, neither 0 nor a wall
     assert not one["crashed"][0]
     # the default SMC tracks the (here twice as fast) 30 cm figure eight to within 10 cm
     # (paper, real flight at 8 s per loop: 4.7 cm in x)

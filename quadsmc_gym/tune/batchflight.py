@@ -34,6 +34,8 @@ import numpy as np
 from quadsmc_gym.closed_loop import fly
 from quadsmc_gym.control.factory import make_controller
 from quadsmc_gym.control.gains import PIDGains, SMCGains
+from quadsmc_gym.control.mixer import to_pwm
+from quadsmc_gym.metrics import pwm_chatter, time_mask
 from quadsmc_gym.plant.factory import BACKENDS, make_plant
 from quadsmc_gym.task import FlightTask
 from quadsmc_gym.trajectories import Trajectory
@@ -115,6 +117,27 @@ class BatchFlight:
     crash_time: np.ndarray
     cmd: np.ndarray
     ticks_flown: int
+
+    def chatter_us(self, vehicle: VehicleParams = S500,
+                   window: tuple[float, float] | None = None) -> np.ndarray:
+        """PWM chatter (P, J), us (:func:`quadsmc_gym.metrics.pwm_chatter` of the commanded PWM),
+        from the first command on (sample 0 precedes it), within ``window`` (t0, t1) s if
+        given. A vehicle with a non-finite command counts 0 (it crashed; its cost says so).
+
+        Each (p, j) row is reduced on its own contiguous copy, so its value does not depend on
+        the batch it flew in (as the objective's ITAE, :mod:`quadsmc_gym.tune.objective`).
+        """
+        sel = np.arange(self.t.size) >= 1
+        if window is not None:
+            sel &= time_mask(self.t, *window)
+        dt = float(self.t[1] - self.t[0])
+        out = np.empty(self.cmd.shape[:2])
+        for a in range(out.shape[0]):
+            for b in range(out.shape[1]):
+                m = self.cmd[a, b, sel]
+                out[a, b] = (float(pwm_chatter(to_pwm(np.ascontiguousarray(m), vehicle), dt))
+                             if np.isfinite(m).all() else 0.0)
+        return out
 
 
 def _reference_rows(trajs: Sequence[Trajectory], t: np.ndarray) -> np.ndarray:

@@ -51,9 +51,8 @@ from typing import Any
 import numpy as np
 
 from quadsmc_gym.control import PIDGains, SMCGains
-from quadsmc_gym.control.mixer import to_pwm
 from quadsmc_gym.flightlog import world_record
-from quadsmc_gym.metrics import pwm_chatter, step_info
+from quadsmc_gym.metrics import step_info
 from quadsmc_gym.trajectories import step_test
 from quadsmc_gym.tune.batchflight import PLANTS, TUNING_WORLD, BatchFlight, fly_batch
 from quadsmc_gym.validation import finite_float
@@ -207,8 +206,7 @@ class StepObjective(SearchBox):
 
         Returns a dict with ``t`` (T,), ``y`` (P, J, T) the stepped axis (m or rad) per slot
         (J = tests x n_noise; slot j is test ``slot_test[j]``), ``y0``, ``y1`` (J,) its start
-        and target, ``step_time`` (J,), ``cmd`` (P, J, T, 4) the commanded motor factors,
-        ``crashed`` (P, J) bool, ``slot_test`` (J,) and the full
+        and target, ``step_time`` (J,), ``crashed`` (P, J) bool, ``slot_test`` (J,) and the full
         :class:`~quadsmc_gym.tune.batchflight.BatchFlight` under ``flight``.
         """
         p = 1 if gains.batch_size is None else gains.batch_size
@@ -225,7 +223,7 @@ class StepObjective(SearchBox):
                       for j, c in enumerate(col)], axis=1)                  # (P, J, T)
         start = np.array([_start_value(self.trajectories[j]) for j in self.slot_test])
         target = np.array([_target_value(self.trajectories[j]) for j in self.slot_test])
-        return {"t": fl.t, "y": y, "y0": start, "y1": target, "cmd": fl.cmd,
+        return {"t": fl.t, "y": y, "y0": start, "y1": target,
                 "step_time": np.array([self.trajectories[j].step_time for j in self.slot_test]),
                 "crashed": fl.crashed.copy(), "slot_test": self.slot_test.copy(), "flight": fl}
 
@@ -260,7 +258,7 @@ class StepObjective(SearchBox):
             "settling": settle / self.hold_s,
         }
         sub = {k: np.clip(v, 0.0, SUBSCORE_CAP) for k, v in sub.items()}
-        chatter = _chatter_rows(flown["cmd"], t, self.vehicle)
+        chatter = flown["flight"].chatter_us(self.vehicle)
         sub_chatter = (np.zeros_like(chatter) if self.chatter_limit_us is None else
                        np.clip(chatter / self.chatter_limit_us - 1.0, 0.0, SUBSCORE_CAP))
         slot_cost = np.mean(np.stack(list(sub.values())), axis=0) + sub_chatter
@@ -319,27 +317,6 @@ def _itae_rows(t: np.ndarray, err: np.ndarray, t0: float) -> np.ndarray:
     out = terms[0].copy()
     for row in terms[1:]:
         out += row
-    return out
-
-
-def _chatter_rows(cmd: np.ndarray, t: np.ndarray, vehicle: VehicleParams) -> np.ndarray:
-    """PWM chatter (P, J), us, of commanded motor factors (P, J, T, 4) sampled at times t (T,),
-    from the first command on (sample 0 precedes it); a non-finite command counts as 0 chatter
-    (such a vehicle crashed and pays CRASH_COST).
-
-    Each (p, j) row is reduced on its own contiguous copy, so its value does not depend on the
-    batch it flew in (see :func:`_itae_rows`).
-    """
-    p, j = cmd.shape[:2]
-    out = np.empty((p, j))
-    dt = float(t[1] - t[0])
-    for a in range(p):
-        for b in range(j):
-            m = cmd[a, b, 1:]
-            if not np.isfinite(m).all():
-                out[a, b] = 0.0
-                continue
-            out[a, b] = float(pwm_chatter(to_pwm(np.ascontiguousarray(m), vehicle), dt))
     return out
 
 

@@ -73,8 +73,9 @@ class TrackingValidation:
         """Figures (P,) for a batch of P gain sets (or one set, P = 1).
 
         Keys: ``x_cm``, ``y_cm``, ``z_cm``, ``roll_deg``, ``pitch_deg``, ``yaw_deg``,
-        ``pos_total_cm``, ``att_total_deg`` (crashed: ``pos_total_cm = CRASH_POS_CM``, others
-        NaN), ``crashed`` (bool).
+        ``pos_total_cm``, ``att_total_deg``, ``pwm_chatter_us`` (the commanded PWM's chatter
+        over the window, us) (crashed: ``pos_total_cm = CRASH_POS_CM``, others NaN),
+        ``crashed`` (bool).
         """
         fl = fly_batch(gains, [self.traj], controller=self.controller, plant=self.plant,
                        scenario=self.scenario, vehicle=self.vehicle, seed=int(self.seed),
@@ -88,6 +89,8 @@ class TrackingValidation:
         crashed = fl.crashed[:, 0]
         out = {k: np.where(crashed, np.nan, v) for k, v in rms.items()}
         out["pos_total_cm"] = np.where(crashed, CRASH_POS_CM, rms["pos_total_cm"])
+        out["pwm_chatter_us"] = np.where(crashed, np.nan,
+                                         fl.chatter_us(self.vehicle, self.window)[:, 0])
         out["crashed"] = crashed
         return out
 
