@@ -27,14 +27,16 @@ from typing import Any
 
 import numpy as np
 
+from quadsmc_gym.tune.finetune import FINETUNE_SCENARIOS
+from quadsmc_gym.tune.objective import CONTROLLERS
+
 REPO = Path(__file__).resolve().parents[1]
 GAINS_DIR = REPO / "quadsmc_gym" / "data" / "gains"
-CONTROLLERS = ("smc", "pid")
-SCENARIOS = ("nominal", "weight_cm", "weight_offset", "wind", "wind_weight")
+
 CASES = ([("analytic", "ideal", "nominal", 0)]
-         + [("mujoco", "ideal", s, 0) for s in SCENARIOS]
-         + [("mujoco", "lab", s, 0) for s in SCENARIOS]
-         + [("mujoco", "lab", s, 1) for s in SCENARIOS])
+         + [("mujoco", "ideal", s, 0) for s in FINETUNE_SCENARIOS]
+         + [("mujoco", "lab", s, 0) for s in FINETUNE_SCENARIOS]
+         + [("mujoco", "lab", s, 1) for s in FINETUNE_SCENARIOS])
 """(plant, world, scenario, noise seed): stage 1's objective, the same tests in MuJoCo in the
 ideal world, stage 2's objective (the lab world, seed 0) and its held-out noise seed 1."""
 

@@ -1,21 +1,17 @@
-"""Make the shipped PSO-tuned gains and measure how they transfer (issue 6, "ship tuned defaults").
+"""Make the shipped single-stage ``pso`` gains and measure how they transfer (issue 6).
 
-Three steps, each its own command (the run takes minutes; run it in the background)::
+The paper's two-stage sets (``pso_paper``, ``pso_hybrid``) are made by ``quadsmc tune
+--stage2`` and shipped by ``experiments/hybrid_tuning.py``. Three steps, each its own command
+(the run takes minutes; run it in the background)::
 
-    # 1. the paper-sized PSO (50 particles x 100 iterations) on the analytic plant
-    #    a) the paper's set-up: its "purely mathematical model" (K1 drag on the ground speed:
-    #       the fan jet acts on nothing), nominal scenario -> shipped as <controller>_pso_paper
-    python experiments/tune_defaults.py run --controller smc --seed 0 --out runs/ship
-    python experiments/tune_defaults.py run --controller pid --seed 0 --init baseline \
-        --out runs/ship
-    #    b) robust: drag on airspeed (as MuJoCo), mean cost over nominal and wind_weight
-    #       -> shipped as <controller>_pso
+    # 1. the paper-sized PSO (50 particles x 100 iterations) on the analytic plant, drag on
+    #    airspeed (as MuJoCo), mean cost over nominal and wind_weight -> <controller>_pso
     python experiments/tune_defaults.py run --controller smc --seed 0 \
         --scenario nominal,wind_weight --drag airspeed --out runs/ship_robust
     python experiments/tune_defaults.py run --controller pid --seed 0 --init baseline \
         --scenario nominal,wind_weight --drag airspeed --out runs/ship_robust
 
-    # 2. transfer: default vs tuned gains on the objective (analytic, held-out noise seeds,
+    # 2. transfer: baseline vs tuned gains on the objective (analytic, held-out noise seeds,
     #    MuJoCo nominal / wind / payload) and on figure-eight rollouts (MuJoCo, S500FlightEnv)
     python experiments/tune_defaults.py transfer --controller smc --out runs/ship_robust
 
@@ -23,14 +19,12 @@ Three steps, each its own command (the run takes minutes; run it in the backgrou
     #    (<name>.provenance.json and .md: command, seed, git revision, the cost re-evaluated
     #    with the code checked out now, transfer numbers)
     python experiments/tune_defaults.py ship --controller smc --out runs/ship_robust
-    python experiments/tune_defaults.py ship --controller smc --out runs/ship \
-        --name smc_pso_paper
 
-The PID needs ``--init baseline`` (particle 0 at the PX4 defaults): from a uniform start, seed 0
-found nothing better than 0.83 in 100 iterations (most random PID gain sets crash), against 0.36
-for the PX4 defaults. (The shipped PID files were made with ``--init default`` while the
-package default was still the baseline set; ``--init baseline`` is the same start now.)
-Everything is written under ``--out`` except the shipped files.
+The shipped ``pso`` files were made before the objective priced PWM chatter (issue 15); a run
+now includes the chatter term (0 below 60 us), so it may end elsewhere. The PID needs ``--init
+baseline`` (particle 0 at the PX4 defaults): from a uniform start, seed 0 found nothing better
+than 0.83 in 100 iterations (most random PID gain sets crash), against 0.36 for the PX4
+defaults. Everything is written under ``--out`` except the shipped files.
 """
 
 from __future__ import annotations
@@ -53,15 +47,6 @@ def _run_dir(out: Path, controller: str, seed: int) -> Path:
     return out / f"{controller}_seed{seed}"
 
 
-def _fixed(items: list[str] | None) -> dict[str, float]:
-    """``["k_f=5", "k_t=5"]`` -> ``{"k_f": 5.0, "k_t": 5.0}`` (gain fields held fixed)."""
-    out = {}
-    for it in items or ():
-        name, _, value = it.partition("=")
-        out[name.strip()] = float(value)
-    return out
-
-
 def cmd_run(args: argparse.Namespace) -> None:
     from quadsmc_gym.tune.pso import run_pso
 
@@ -71,7 +56,7 @@ def cmd_run(args: argparse.Namespace) -> None:
     scen = [s for s in args.scenario.split(",") if s]
     res = run_pso(args.controller, n_particles=args.particles, iters=args.iters,
                   plant=args.plant, scenario=scen if len(scen) > 1 else scen[0], seed=args.seed,
-                  objective_kwargs={"drag": args.drag, "fixed_gains": _fixed(args.fix)},
+                  objective_kwargs={"drag": args.drag},
                   workers=args.workers, init=args.init, progress=not args.no_progress,
                   out_dir=out, command=command)
     s = res.summary()
@@ -266,12 +251,10 @@ def main(argv: list[str] | None = None) -> None:
             p.add_argument("--scenario", default="nominal",
                            help="comma-separated: mean cost over the scenarios")
             p.add_argument("--drag", default="paper", choices=("paper", "airspeed"))
-            p.add_argument("--fix", action="append", metavar="NAME=VALUE",
-                           help="hold a gain field fixed (repeatable), e.g. k_f=5 k_t=5")
             p.add_argument("--workers", type=int, default=1)
             p.add_argument("--init", choices=("random", "default", "baseline"), default="random",
                            help="default / baseline: particle 0 at the package's default "
-                                "(shipped PSO) / the untuned baseline gains")
+                                "(DEFAULT_GAIN_SET) / the untuned baseline gains")
             p.add_argument("--no-progress", action="store_true")
         if name == "ship":
             p.add_argument("--name", default=None,

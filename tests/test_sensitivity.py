@@ -223,7 +223,8 @@ def test_bad_inputs_raise_naming_the_value(tmp_path):
     s = PaperSettings(quick=True)
     for sweep, value in (("fan_speed", -3.0), ("observer_gain", 0.0), ("hover_length", math.nan),
                          ("payload_cm", -100.0)):
-        with pytest.raises(ValueError, match=re.escape(f"{sweep} = {value!r}")):
+        unit = sens.get_sweep(sweep).unit
+        with pytest.raises(ValueError, match=re.escape(f"{sweep} ({unit}) = {value!r}")):
             sens.make_point(sweep, value, s, tmp_path, [0])
     with pytest.raises(ValueError, match="200 cm"):
         sens.make_point("jet_offset", 200.0, s, tmp_path, [0])  # outside the chamber

@@ -268,12 +268,12 @@ def cmd_tune(args: argparse.Namespace) -> int:
 
 def _stage2(args: argparse.Namespace, start: Any, fixed: dict[str, Any], out: Path) -> dict:
     """``quadsmc tune --stage2``: fine-tune the search's best gains (tune.finetune)."""
-    from quadsmc_gym.tune.finetune import fine_tune, finetune_objective
+    from quadsmc_gym.tune.finetune import FINETUNE_SCENARIOS, fine_tune, finetune_objective
 
     quick = args.quick
     obj = finetune_objective(args.controller, world=args.stage2_world,
                              scenarios=("nominal", "wind_weight") if quick else
-                             ("nominal", "weight_cm", "weight_offset", "wind", "wind_weight"),
+                             FINETUNE_SCENARIOS,
                              hold_s=2.0 if quick else args.hold_s, seed=args.objective_seed,
                              chatter_limit_us=args.chatter_limit_us, fixed_gains=fixed)
     res = fine_tune(start, objective=obj, particles=4 if quick else args.stage2_particles,

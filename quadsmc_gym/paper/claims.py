@@ -27,6 +27,9 @@ DISTURBED = ("weight_cm", "weight_offset", "wind", "wind_weight")
 """The scenarios with a disturbance (payload or fan)."""
 SEVERE = ("wind", "wind_weight")
 """The paper's "severe disturbances": the fan wind, with and without the payload."""
+COMPARABLE = (0.5, 2.0)
+"""PID/SMC attitude ratios counted "comparable" (within 2x either way; the paper's own eq.-16
+attitude ratios span 0.93-2.17x)."""
 
 
 def cell_ratios(rows: Sequence[Mapping[str, Any]]) -> dict[tuple[str, str], dict[str, Any]]:
@@ -113,85 +116,107 @@ def _overall(verdicts: Sequence[str], yes: str = "above") -> str:
             f"undecided in {len(verdicts) - n_yes - n_no}")
 
 
-def claims(rows: Sequence[Mapping[str, Any]], ratios: Mapping, mix_ends: Mapping[
-        tuple[str, str], tuple[str, float]], paper: Mapping[str, Any]) -> list[Claim]:
-    """The paper's claims (``paper["claims"]`` but the PSO one, which ``docs/tuning`` measures)
-    with ours. ``mix_ends``: (scenario, mixer) -> (termination, seconds flown) of the mixer
-    flights."""
-    text = {c["id"]: (c["text"], c["section"]) for c in paper["claims"]}
-    out: list[Claim] = []
+def _ratio_claim(cid: str, text: tuple[str, str], cells: Sequence[tuple[str, str]],
+                 threshold: float, ratios: Mapping, paper: Mapping) -> Claim:
+    """A "the SMC is more than ``threshold`` x better" claim over ``cells``."""
+    p, h, v = _cells(cells, ratios, paper, threshold)
+    return Claim(cid, *text, p, h, _overall(v))
 
-    nominal = [(t, "nominal") for t, _ in TABLES.values()]
-    p, h, v = _cells(nominal, ratios, paper, 2.0)
-    out.append(Claim("nominal_2x", *text["nominal_2x"], p, h, _overall(v)))
-    severe = [("hover", s) for s in SEVERE]
-    p, h, v = _cells(severe, ratios, paper, 5.0)
-    out.append(Claim("disturbed_5x", *text["disturbed_5x"], p, h, _overall(v)))
 
-    worst = None
-    for r in rows:
-        if r["controller"] != "smc" or r.get("mixer", "improved") != "improved":
-            continue
-        for a in ("x", "y", "z"):
-            v_ = r.get(f"rms_{a}_cm", math.nan)
-            if math.isfinite(v_) and (worst is None or v_ > worst[0]):
-                worst = (v_, a, r["trajectory"], r["scenario"], r["seed"])
+def _position_claim(text: tuple[str, str], rows: Sequence[Mapping[str, Any]],
+                    paper: Mapping) -> Claim:
+    """The SMC's position RMS below 10 cm on every axis of every flight."""
+    smc = [r for r in rows if r["controller"] == "smc" and r.get("mixer", "improved") ==
+           "improved"]
+    axes = [(r.get(f"rms_{a}_cm", math.nan), a, r) for r in smc for a in "xyz"]
+    axes = [x for x in axes if math.isfinite(x[0])]
     tables = paper["tables"]
     paper_worst = max(tables[t]["values"][s]["smc"][k] for t in tables
                       for s in tables[t]["values"] for k in ("x_cm", "y_cm", "z_cm"))
-    out.append(Claim(
-        "pos_rms_below_10cm", *text["pos_rms_below_10cm"],
-        f"worst SMC axis RMS {paper_worst:.2f} cm",
-        "n/a" if worst is None else
-        f"worst SMC axis RMS of any flight {worst[0]:.2f} cm ({worst[1].upper()}, {worst[2]} "
-        f"{SCENARIO_LABELS[worst[3]].lower()}, seed {worst[4]})",
-        "n/a" if worst is None else ("reproduced" if worst[0] < 10 else "not reproduced")))
+    if not axes:
+        return Claim("pos_rms_below_10cm", *text, f"worst SMC axis RMS {paper_worst:.2f} cm",
+                     "n/a", "n/a")
+    v, a, r = max(axes, key=lambda x: x[0])
+    return Claim("pos_rms_below_10cm", *text, f"worst SMC axis RMS {paper_worst:.2f} cm",
+                 f"worst SMC axis RMS of any flight {v:.2f} cm ({a.upper()}, {r['trajectory']} "
+                 f"{SCENARIO_LABELS[r['scenario']].lower()}, seed {r['seed']})",
+                 "reproduced" if v < 10 else "not reproduced")
 
-    att = [(cell, r["att"]) for cell, r in ratios.items()]
-    inside = [c for c, iv in att if math.isfinite(iv["geomean"])
-              and 0.5 <= iv["ci_low"] and iv["ci_high"] <= 2.0]
+
+def _attitude_claim(text: tuple[str, str], ratios: Mapping, paper: Mapping) -> Claim:
+    """Roll/pitch "comparable": the eq.-16 attitude ratio's interval inside
+    :data:`COMPARABLE` in every cell."""
+    lo, hi = COMPARABLE
+    att = [r["att"] for r in ratios.values()]
+    span = [iv["geomean"] for iv in att if math.isfinite(iv["geomean"])]
+    inside = [iv for iv in att if math.isfinite(iv["geomean"])
+              and lo <= iv["ci_low"] and iv["ci_high"] <= hi]
     paper_att = [paper_ratio(paper, tr, s, "att") for tr, scens in TABLES.values()
                  for s in scens]
-    span = [iv["geomean"] for _, iv in att if math.isfinite(iv["geomean"])]
-    out.append(Claim(
-        "attitude_comparable", *text["attitude_comparable"],
+    return Claim(
+        "attitude_comparable", *text,
         f"PID/SMC eq.-16 attitude {min(paper_att):.2f}-{max(paper_att):.2f}x",
         f"PID/SMC eq.-16 attitude {min(span):.2f}-{max(span):.2f}x; the 95 % interval inside "
-        f"[0.5, 2] in {len(inside)} of {len(att)} cells" if span else "n/a",
+        f"[{lo:g}, {hi:g}] in {len(inside)} of {len(att)} cells" if span else "n/a",
         "reproduced" if span and len(inside) == len(att) else
-        "partly" if inside else "not reproduced"))
+        "partly" if inside else "not reproduced")
 
+
+def _pid_z_claim(text: tuple[str, str], rows: Sequence[Mapping[str, Any]],
+                 paper: Mapping) -> Claim:
+    """The PID's 10-20 cm hover Z error (Table 2)."""
+    scens = TABLES["table2"][1]
     zs = {s: t_interval([r["rms_z_cm"] for r in rows if r["controller"] == "pid"
                          and r["trajectory"] == "hover" and r["scenario"] == s
-                         and r.get("mixer", "improved") == "improved"])
-          for s in TABLES["table2"][1]}
+                         and r.get("mixer", "improved") == "improved"]) for s in scens}
     zs = {s: iv for s, iv in zs.items() if iv["n"]}
-    pz = [tables["table2"]["values"][s]["pid"]["z_cm"] for s in TABLES["table2"][1]]
-    lows = [iv["ci_high"] for iv in zs.values() if math.isfinite(iv["ci_high"])]
-    out.append(Claim(
-        "pid_z_offset", *text["pid_z_offset"], f"PID hover Z RMS {min(pz):.1f}-{max(pz):.1f} cm",
+    pz = [paper["tables"]["table2"]["values"][s]["pid"]["z_cm"] for s in scens]
+    highs = [iv["ci_high"] for iv in zs.values() if math.isfinite(iv["ci_high"])]
+    return Claim(
+        "pid_z_offset", *text, f"PID hover Z RMS {min(pz):.1f}-{max(pz):.1f} cm",
         "PID hover Z RMS " + "; ".join(f"{SCENARIO_LABELS[s].lower()} "
                                        f"{interval_text(iv, ' cm')}" for s, iv in zs.items()),
         "reproduced" if zs and all(iv["ci_low"] >= 10 for iv in zs.values()) else
         "not reproduced: the PX4-style PID's velocity integrator removes a constant Z offset in "
-        "simulation" if lows and max(lows) < 10 else "undecided"))
+        "simulation" if highs and max(highs) < 10 else "undecided")
 
-    parts, ok = [], []
-    for scen in sorted({k[0] for k in mix_ends}):
+
+def _mixer_claim(text: tuple[str, str], mix_ends: Mapping[tuple[str, str], tuple[str, float]]
+                 ) -> Claim:
+    """The simple mixer crashes the weighted figure eight, the improved one finishes it."""
+    scens = sorted({k[0] for k in mix_ends})
+    parts, reproduced = [], []
+    for scen in scens:
         (s_end, s_t), (i_end, _) = mix_ends[scen, "simple"], mix_ends[scen, "improved"]
         parts.append(f"{SCENARIO_LABELS[scen].lower()}: simple {s_end} ({s_t:.1f} s flown), "
                      f"improved {i_end}")
-        ok.append(s_end != "completed" and i_end == "completed")
-    out.append(Claim(
-        "simple_mixer_crash", *text["simple_mixer_crash"],
-        "simple mixer crashed halfway (centred payload); improved finished",
-        "; ".join(parts),
-        "reproduced with both payloads" if ok and all(ok) else
-        "not reproduced with either payload" if not any(ok) else
-        "reproduced with the " + " and ".join(
-            s for s, k in zip(sorted({k[0] for k in mix_ends}), ok, strict=True) if k)
-        + " payload only"))
-    return out
+        if s_end != "completed" and i_end == "completed":
+            reproduced.append(scen)
+    verdict = ("reproduced with both payloads" if len(reproduced) == len(scens) else
+               "not reproduced with either payload" if not reproduced else
+               f"reproduced with the {' and '.join(reproduced)} payload only")
+    return Claim("simple_mixer_crash", *text,
+                 "simple mixer crashed halfway (centred payload); improved finished",
+                 "; ".join(parts), verdict)
+
+
+def claims(rows: Sequence[Mapping[str, Any]], ratios: Mapping, mix_ends: Mapping[
+        tuple[str, str], tuple[str, float]], paper: Mapping[str, Any]) -> list[Claim]:
+    """The paper's claims (``paper["claims"]`` but the PSO one, which ``docs/tuning`` measures)
+    with ours. ``rows``: :func:`~quadsmc_gym.paper.tables.metric_rows`; ``ratios``:
+    :func:`cell_ratios`; ``mix_ends``: (scenario, mixer) -> (termination, seconds flown) of the
+    mixer flights."""
+    text = {c["id"]: (c["text"], c["section"]) for c in paper["claims"]}
+    return [
+        _ratio_claim("nominal_2x", text["nominal_2x"],
+                     [(t, "nominal") for t, _ in TABLES.values()], 2.0, ratios, paper),
+        _ratio_claim("disturbed_5x", text["disturbed_5x"], [("hover", s) for s in SEVERE], 5.0,
+                     ratios, paper),
+        _position_claim(text["pos_rms_below_10cm"], rows, paper),
+        _attitude_claim(text["attitude_comparable"], ratios, paper),
+        _pid_z_claim(text["pid_z_offset"], rows, paper),
+        _mixer_claim(text["simple_mixer_crash"], mix_ends),
+    ]
 
 
 def claims_markdown(items: Sequence[Claim], n_seeds: int) -> list[str]:
@@ -219,7 +244,7 @@ def story(ratios: Mapping[tuple[str, str], Mapping[str, Any]], paper: Mapping[st
                 and math.isfinite(ratios[c]["pos"]["geomean"])]
 
     def gm(v: Sequence[float]) -> float:
-        return math.exp(sum(math.log(x) for x in v) / len(v)) if v else math.nan
+        return ratio_interval(v)["geomean"] if v else math.nan
 
     nominal, disturbed = gm(dist(("nominal",))), gm(dist(DISTURBED))
     p_nom = gm([paper_ratio(paper, t, sc) for t, sc in ratios if sc == "nominal"])

@@ -33,6 +33,7 @@ from quadsmc_gym._io import remove_stale_temp_files
 from quadsmc_gym._pool import process_pool
 from quadsmc_gym.control.factory import CONTROLLER_NAMES, make_controller
 from quadsmc_gym.flightlog import CorruptLogError, FlightLog, world_record
+from quadsmc_gym.validation import finite_float
 from quadsmc_gym.world.lab import DEFAULT_WORLD, World, get_world
 from quadsmc_gym.world.scenarios import Scenario
 
@@ -193,15 +194,11 @@ def observer_gains_file(settings: PaperSettings, out: str | Path,
                         gain: float = OBSERVER_GAIN) -> Path:
     """The settings' SMC gains with k_f = k_t = ``gain`` (1/s, finite and > 0), written to
     ``<out>/gains/smc_<set>_observer_k<gain>.json`` (the flights' cache key holds the values)."""
-    import math
-
     import numpy as np
 
     from quadsmc_gym.control import load_gains
 
-    g = float(gain)
-    if not (math.isfinite(g) and g > 0):
-        raise ValueError(f"observer gain = {gain!r} 1/s; allowed: finite and > 0")
+    g = finite_float("observer gain (1/s)", gain, 0.0, low_open=True)
     gains = load_gains("smc", settings.gains).replace(k_f=np.full(3, g), k_t=np.full(3, g))
     path = Path(out) / "gains" / f"smc_{settings.gains}_observer_k{g:g}.json"
     gains.save(path)

@@ -58,6 +58,7 @@ from quadsmc_gym.paper.stats import (
 )
 from quadsmc_gym.paper.tables import metric_rows, write_rows_csv
 from quadsmc_gym.trajectories import hover
+from quadsmc_gym.validation import finite_float
 from quadsmc_gym.world.fan import FanJet
 from quadsmc_gym.world.lab import world_air
 from quadsmc_gym.world.payload import payload_from_name
@@ -97,6 +98,8 @@ class Sweep:
         tag: label prefix of its own flights (``sens-<tag><value>``).
         description: one line: what is flown.
         log_x: draw the values on a log axis (a grid of ratios).
+        minimum, minimum_open: the lowest value it can fly (None: any finite value) and
+            whether that value itself is excluded.
     """
 
     name: str
@@ -109,6 +112,8 @@ class Sweep:
     tag: str
     description: str
     log_x: bool = False
+    minimum: float | None = 0.0
+    minimum_open: bool = False
 
     def own_value(self, quick: bool) -> float:
         """The value at which this sweep flies the report's flights."""
@@ -123,7 +128,7 @@ SWEEPS: tuple[Sweep, ...] = (
     Sweep("observer_gain", "observer gain k_f = k_t", "1/s", (1.0, 2.0, 5.0, 10.0, 20.0),
           OBSERVER_GAIN, OBSERVER_GAIN, "wind", "k",
           "hover in the wind; the SMC's observer gains k_f = k_t = the value, its other gains "
-          "the settings' set, the PID unchanged", log_x=True),
+          "the settings' set, the PID unchanged", log_x=True, minimum_open=True),
     Sweep("fan_speed", "fan speed", "m/s", (0.0, 3.0, 6.0, 9.0, 13.0), _OWN_FAN_SPEED,
           _OWN_FAN_SPEED, "wind", "fan",
           "hover in the wind with the fan's jet speed at its aim point set to the value "
@@ -143,11 +148,11 @@ SWEEPS: tuple[Sweep, ...] = (
           "hover in the wind with the fan moved sideways, perpendicular to its jet in the "
           "horizontal plane, its aim kept, by the value from where the world puts it "
           "(+: to the jet's left looking downstream, the side LabAir.jet_miss moves it, away "
-          "from the vehicle in the lab world)"),
+          "from the vehicle in the lab world)", minimum=None),
     Sweep("hover_length", "hover length", "s", (10.0, 20.0, _OWN_HOLD_S, 40.0, 80.0),
           _OWN_HOLD_S, _QUICK_HOLD_S, "wind", "hold",
           "hover in the wind held for the value (the trajectory's hold_s; the RMS window is "
-          "the hold)", log_x=True),
+          "the hold)", log_x=True, minimum_open=True),
 )
 """The sensitivity studies and their grids (the one place for them). The full grids hold the
 report's own value (131.7 g, 30 s) so that the report's point is part of every curve."""
@@ -213,19 +218,10 @@ def jet_offset_scenario(offset_m: float, world: Any = "lab") -> Scenario:
 
 
 def _check_value(sw: Sweep, value: float) -> float:
-    """``value`` as a float if the sweep can fly it; ValueError naming it otherwise."""
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{sw.name} = {value!r}; allowed: a number in {sw.unit}") from None
-    lows = {"observer_gain": (0.0, True), "fan_speed": (0.0, False), "payload_cm": (0.0, False),
-            "payload_offset": (0.0, False), "hover_length": (0.0, True)}
-    lo = lows.get(sw.name)
-    bad = not math.isfinite(v) or (lo is not None and (v < lo[0] or (lo[1] and v == lo[0])))
-    if bad:
-        need = "finite" if lo is None else f"finite and {'>' if lo[1] else '>='} {lo[0]:g}"
-        raise ValueError(f"{sw.name} = {value!r} {sw.unit}; allowed: {need}")
-    return v
+    """``value`` as a float if the sweep can fly it (finite, above :attr:`Sweep.minimum`);
+    ValueError naming it otherwise."""
+    return finite_float(f"{sw.name} ({sw.unit})", value, sw.minimum,
+                        low_open=sw.minimum_open)
 
 
 def _scenario(sw: Sweep, v: float, settings: PaperSettings, own: bool) -> str | Scenario:

@@ -124,20 +124,15 @@ class BatchFlight:
         from the first command on (sample 0 precedes it), within ``window`` (t0, t1) s if
         given. A vehicle with a non-finite command counts 0 (it crashed; its cost says so).
 
-        Each (p, j) row is reduced on its own contiguous copy, so its value does not depend on
-        the batch it flew in (as the objective's ITAE, :mod:`quadsmc_gym.tune.objective`).
+        One batched call: its sums run along time for each row, so a row's value does not depend
+        on the batch it flew in (tested, as the objective's ITAE).
         """
         sel = np.arange(self.t.size) >= 1
         if window is not None:
             sel &= time_mask(self.t, *window)
-        dt = float(self.t[1] - self.t[0])
-        out = np.empty(self.cmd.shape[:2])
-        for a in range(out.shape[0]):
-            for b in range(out.shape[1]):
-                m = self.cmd[a, b, sel]
-                out[a, b] = (float(pwm_chatter(to_pwm(np.ascontiguousarray(m), vehicle), dt))
-                             if np.isfinite(m).all() else 0.0)
-        return out
+        cmd = np.ascontiguousarray(self.cmd[:, :, sel])
+        out = pwm_chatter(to_pwm(cmd, vehicle), float(self.t[1] - self.t[0]))
+        return np.where(np.isfinite(cmd).all(axis=(-2, -1)), out, 0.0)
 
 
 def _reference_rows(trajs: Sequence[Trajectory], t: np.ndarray) -> np.ndarray:

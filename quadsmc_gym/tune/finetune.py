@@ -248,9 +248,9 @@ def fine_tune(start: SMCGains | PIDGains, *,
     from quadsmc_gym.tune.pso import run_pso
     from quadsmc_gym.tune.result import TuneResult
 
-    controller = {SMCGains: "smc", PIDGains: "pid"}.get(type(start))
-    if controller is None or start.batch_size is not None:
+    if not isinstance(start, (SMCGains, PIDGains)) or start.batch_size is not None:
         raise ValueError(f"start must be one SMCGains or PIDGains set, got {start!r:.60}")
+    controller = start.KIND
     particles = positive_int("particles", particles)
     iters = positive_int("iters", iters)
     rounds = positive_int("rounds", rounds)

@@ -180,9 +180,9 @@ def run_pso(controller: str = "smc", n_particles: int = 50, iters: int = 100,
         options: pyswarms ``{"c1", "c2", "w"}`` (default :data:`DEFAULT_OPTIONS`).
         bh_strategy: boundary strategy, one of :data:`BH_STRATEGIES`.
         velocity_clamp: |velocity| limit per coordinate as a fraction of its range, in (0, 1].
-        init: ``"random"``, ``"default"`` (particle 0 at the package's default gains, the
-            shipped PSO set), ``"baseline"`` (particle 0 at the untuned baseline: hand-tuned SMC,
-            PX4's PID defaults) or a gain set (particle 0 there).
+        init: ``"random"``, ``"default"`` (particle 0 at the package's default gains,
+            ``DEFAULT_GAIN_SET``), ``"baseline"`` (particle 0 at the untuned baseline:
+            hand-tuned SMC, PX4's PID defaults) or a gain set (particle 0 there).
         progress: show a tqdm bar (best cost, ETA).
         out_dir: if given, :meth:`TuneResult.save` the result there (with plots if ``plots``).
         command: the command line recorded in the provenance (default ``sys.argv``).

@@ -66,7 +66,7 @@ def scheduled_mask(exclude: tuple[str, ...] = UNSCHEDULED) -> np.ndarray:
 
 
 def base_gains() -> SMCGains:
-    """The gains the schedule moves around: the package's default (shipped PSO-tuned) SMC set."""
+    """The gains the schedule moves around: the package's default SMC set (DEFAULT_GAIN_SET)."""
     from quadsmc_gym.control import default_smc_gains
 
     return default_smc_gains()
