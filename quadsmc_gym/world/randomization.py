@@ -74,9 +74,11 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
+from quadsmc_gym.validation import finite_float
 from quadsmc_gym.vehicle import S500, VehicleParams
 from quadsmc_gym.world.lab import RealVehicle, World, get_world, world_attitude_bias
 
@@ -94,6 +96,20 @@ class RandomDraw:
     noise_scale: np.ndarray
     real: list[RealVehicle] | None = None
     euler_bias: np.ndarray | None = None
+
+
+def _check_range(name: str, value: Any, low: float, high: float | None, *,
+                 low_open: bool = False) -> None:
+    """A ``(low, high)`` range: both ends finite within [low, high] (low excluded with
+    ``low_open``) and in order; ValueError naming ``name`` otherwise."""
+    try:
+        lo, hi = value
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} = {value!r}; allowed: a (low, high) pair") from None
+    finite_float(f"{name}[0]", lo, low, high, low_open=low_open)
+    finite_float(f"{name}[1]", hi, low, high, low_open=low_open)
+    if lo > hi:
+        raise ValueError(f"{name} = {value!r}; allowed: low <= high")
 
 
 @dataclass(frozen=True)
@@ -135,32 +151,18 @@ class DomainRandomization:
     attitude_bias_max: float | None = math.radians(1.0)
 
     def __post_init__(self) -> None:
+        name = "DomainRandomization."
         for k in ("mass_rel", "inertia_rel", "tmax_rel", "drag_area_rel"):
-            v = getattr(self, k)
-            if not (math.isfinite(v) and 0.0 <= v < 1.0):
-                raise ValueError(f"DomainRandomization.{k} = {v!r} must be in [0, 1)")
+            finite_float(name + k, getattr(self, k), 0.0, 1.0, high_open=True)
         for k in ("motor_tau_range", "noise_scale_range"):
-            lo, hi = getattr(self, k)
-            if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 < lo <= hi):
-                raise ValueError(f"DomainRandomization.{k} = {(lo, hi)!r} must satisfy "
-                                 "0 < low <= high (finite)")
+            _check_range(name + k, getattr(self, k), 0.0, None, low_open=True)
         for k, top in (("motor_spread_rel", 0.2), ("cm_offset_max", 0.05),
                        ("attitude_bias_max", 0.05)):
-            v = getattr(self, k)
-            if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v)
-                                      and 0.0 <= v <= top):
-                raise ValueError(f"DomainRandomization.{k} = {v!r} must be None or in "
-                                 f"[0, {top}]")
-        for k, top in (("battery_sag_range", math.inf), ("curvature_range", 1.0)):
-            v = getattr(self, k)
-            if v is None:
-                continue
-            lo, hi = v
-            if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo <= hi <= top):
-                raise ValueError(f"DomainRandomization.{k} = {(lo, hi)!r} must be None or "
-                                 f"satisfy 0 <= low <= high" + ("" if top == math.inf
-                                                                else f" <= {top}")
-                                 + " (finite)")
+            if getattr(self, k) is not None:  # None keeps the world's value
+                finite_float(name + k, getattr(self, k), 0.0, top)
+        for k, top in (("battery_sag_range", None), ("curvature_range", 1.0)):
+            if getattr(self, k) is not None:
+                _check_range(name + k, getattr(self, k), 0.0, top)
 
     def sample(self, n: int, seed: int | np.random.Generator | None,
                base: VehicleParams = S500, world: str | World | None = None) -> RandomDraw:
