@@ -298,8 +298,10 @@ def _bookkeeping_py(k, code, terms, reward, ended, end_code,
 
 def _flight_program(kind: str, ctrl_fn: Any, wind_fn: Any, sensor_fn: Any, begin_fn: Any,
                     state_fn: Any) -> tuple[Any, Any]:
-    """The driver's compiled ``(begin, end)`` of tick k: the controller on the estimate of k and
-    :func:`plant_phases`' advance; settle, the crash rule, the reward and the bookkeeping."""
+    """The driver's compiled ``(tick, last)``: ``tick(k, t, flight)`` the end of tick k - 1 and
+    the begin of tick k (the controller on the estimate of k and :func:`plant_phases`' advance;
+    settle, the crash rule, the reward and the bookkeeping), ``last(k, flight)`` the end of the
+    last tick, both on the arrays of one bundle (:func:`quadsmc_gym.jit.bundle`)."""
     from quadsmc_gym.jit import njit
     from quadsmc_gym.task import task_outcome
 
@@ -309,10 +311,9 @@ def _flight_program(kind: str, ctrl_fn: Any, wind_fn: Any, sensor_fn: Any, begin
         bookkeeping = njit(_bookkeeping_py)
 
         @njit
-        def begin(k, t, ended, est, e_row, mot, rpos, rvel, racc, ryaw, ryr, rya, cmd_log,
-                  status_log, s_row, ctrl_args, pos, vel, euler, rates, ppos, pvel, wind_log,
-                  w_row, times, ep_tick, dt, wind_args,
-                  begin_args):  # type: ignore[no-untyped-def]
+        def begin(k, t, e_row, s_row, w_row, ended, est, mot, rpos, rvel, racc, ryaw, ryr, rya,
+                  cmd_log, status_log, ctrl_args, pos, vel, euler, rates, ppos, pvel, wind_log,
+                  times, ep_tick, dt, wind_args, begin_args):  # type: ignore[no-untyped-def]
             e = est[e_row]
             motors, status, bad = ctrl_fn(t, e[0], e[1], e[2], e[3], mot[k], rpos[k], rvel[k],
                                           racc[k], ryaw[k], ryr[k], rya[k], *ctrl_args)
@@ -327,7 +328,7 @@ def _flight_program(kind: str, ctrl_fn: Any, wind_fn: Any, sensor_fn: Any, begin
                            wind_log[w_row], times, ep_tick, dt, wind_args, begin_args)
 
         @njit
-        def end(k, pos, vel, euler, rates, ppos, pvel, mot, est, e_next, rows, cmd_log,
+        def end(k, e_next, pos, vel, euler, rates, ppos, pvel, mot, est, rows, cmd_log,
                 task_cfg, code, terms, reward, ended, end_code, end_tick, state_args,
                 sensor_args):  # type: ignore[no-untyped-def]
             settle(k, k + 1, pos, vel, euler, rates, ppos, pvel, mot, est[e_next], state_args,
@@ -337,19 +338,16 @@ def _flight_program(kind: str, ctrl_fn: Any, wind_fn: Any, sensor_fn: Any, begin
             return bookkeeping(k, code, terms, reward, ended, end_code, end_tick)
 
         @njit
-        def tick(k, stop_any, rec_est, rec_wind, rec_status, t, ended, est, mot, rpos, rvel,
-                 racc, ryaw, ryr, rya, cmd_log, status_log, ctrl_args, pos, vel, euler, rates,
-                 ppos, pvel, wind_log, times, ep_tick, dt, wind_args, begin_args, rows,
-                 task_cfg, code, terms, reward, end_code, end_tick, state_args,
-                 sensor_args):  # type: ignore[no-untyped-def]
-            """``end`` of tick k - 1 (the State of tick k) and ``begin`` of tick k in one
-            call; returns -1 where the flight stops after tick k - 1 (``stop_any`` and a
-            vehicle ended, or every vehicle ended), else ``begin``'s code."""
+        def tick(k, t, flight):  # type: ignore[no-untyped-def]
+            """``end`` of tick k - 1 (the State of tick k) and ``begin`` of tick k (time ``t``,
+            s) in one call, on the arrays of ``flight`` (:func:`_fly_compiled`'s bundle: the
+            flags, then ``end``'s and ``begin``'s arrays); returns -1 where the flight stops
+            after tick k - 1 (``stop_any`` and a vehicle ended, or every vehicle ended), else
+            ``begin``'s code."""
+            stop_any, rec_est, rec_wind, rec_status, ended, ends, begins = flight.items
             if k > 0:
                 j = k - 1
-                if end(j, pos, vel, euler, rates, ppos, pvel, mot, est,
-                       j + 1 if rec_est else (j + 1) & 1, rows, cmd_log, task_cfg, code, terms,
-                       reward, ended, end_code, end_tick, state_args, sensor_args):
+                if end(j, j + 1 if rec_est else (j + 1) & 1, *ends):
                     if stop_any:
                         return -1
                     done = True
@@ -358,13 +356,16 @@ def _flight_program(kind: str, ctrl_fn: Any, wind_fn: Any, sensor_fn: Any, begin
                             done = False
                     if done:
                         return -1
-            return begin(k, t, ended, est, k if rec_est else k & 1, mot, rpos, rvel, racc,
-                         ryaw, ryr, rya, cmd_log, status_log, k + 1 if rec_status else 0,
-                         ctrl_args, pos, vel, euler, rates, ppos, pvel, wind_log,
-                         k + 1 if rec_wind else (k + 1) & 1, times, ep_tick, dt, wind_args,
-                         begin_args)
+            return begin(k, t, k if rec_est else k & 1, k + 1 if rec_status else 0,
+                         k + 1 if rec_wind else (k + 1) & 1, *begins)
 
-        return tick, end
+        @njit
+        def last(k, flight):  # type: ignore[no-untyped-def]
+            """``end`` of the flight's last tick k (the State of tick k + 1)."""
+            _, rec_est, _, _, _, ends, _ = flight.items
+            end(k, k + 1 if rec_est else (k + 1) & 1, *ends)
+
+        return tick, last
 
     return _cached(("flight", kind, ctrl_fn, wind_fn, sensor_fn, begin_fn, state_fn), build)
 
@@ -394,9 +395,11 @@ def _fly_compiled(kernels: tuple[Any, ...], rows: np.ndarray, task: FlightTask,
                   record_estimate: bool, record_status: bool,
                   record_wind: bool) -> ClosedLoopRecord:
     """:func:`fly` through the composed kernels (module section above)."""
+    from quadsmc_gym.jit import bundle
+
     pk, sk, ck, status_dtype = kernels
     wind_k = pk.wind
-    tick, end = _flight_program(pk.kind, ck.fn, wind_k.fn, sk.fn, pk.begin.fn,
+    tick, last_end = _flight_program(pk.kind, ck.fn, wind_k.fn, sk.fn, pk.begin.fn,
                                  pk.state.fn if pk.state is not None else None)
     n = state.pos.shape[0]
     size = ticks + 1
@@ -424,15 +427,17 @@ def _fly_compiled(kernels: tuple[Any, ...], rows: np.ndarray, task: FlightTask,
     times = np.empty(0)
     tick0 = round(state.t / dt)
     state_args = pk.state.args if pk.state is not None else ()
+    ends = (pos, vel, euler, rates, ppos, pvel, mot, est_log, rows, cmd, task.cfg, code, terms,
+            reward, ended, end_code, end_tick, state_args, sk.args)
+    begins = (ended, est_log, mot, r["pos"], r["vel"], r["acc"], r["yaw"], r["yaw_rate"],
+              r["yaw_acc"], cmd, status_log, ck.args, pos, vel, euler, rates, ppos, pvel,
+              wind_log, times, pk.ep_tick, pk.dt, wind_k.args, pk.begin.args)
+    flight = bundle(stop == "any", record_estimate, record_wind, record_status, ended, ends,
+                    begins)
     flown = ticks
     physics = pk.physics
-    stop_any = stop == "any"
     for k in range(ticks):
-        rc = tick(k, stop_any, record_estimate, record_wind, record_status, (tick0 + k) * dt,
-                  ended, est_log, mot, r["pos"], r["vel"], r["acc"], r["yaw"], r["yaw_rate"],
-                  r["yaw_acc"], cmd, status_log, ck.args, pos, vel, euler, rates, ppos, pvel,
-                  wind_log, times, pk.ep_tick, pk.dt, wind_k.args, pk.begin.args, rows,
-                  task.cfg, code, terms, reward, end_code, end_tick, state_args, sk.args)
+        rc = tick(k, (tick0 + k) * dt, flight)
         if rc < 0:
             flown = k
             break
@@ -441,11 +446,8 @@ def _fly_compiled(kernels: tuple[Any, ...], rows: np.ndarray, task: FlightTask,
         if physics is not None:
             physics()
     else:  # the end of the last tick
-        j = ticks - 1
         if ticks:
-            end(j, pos, vel, euler, rates, ppos, pvel, mot, est_log,
-                ticks if record_estimate else ticks & 1, rows, cmd, task.cfg, code, terms,
-                reward, ended, end_code, end_tick, state_args, sk.args)
+            last_end(ticks - 1, flight)
     last = flown
     last_motors = cmd[last]
     final = (pos[last].copy(), vel[last].copy(), euler[last].copy(), rates[last].copy(),
@@ -497,27 +499,45 @@ ENV_RECORD = np.dtype([
                                                                       # euler, rates
     ("code", np.float64), ("terms", np.float64, (4,)),                # crash rule (the REASONS
 ])                                                                    # index), reward terms
-"""One env step of one vehicle as :func:`env_step_program` writes it: a fresh (1,) record per
-step, every field float64, so that the env hands out its observation, info and State arrays as
-slices of one float view (:data:`ENV_SLICES`)."""
+"""One env step of one vehicle as :func:`env_step_program` writes it: a record never written
+again once the step returns, every field float64, so that the env hands out its observation,
+info and State arrays as slices of one float view (:data:`ENV_SLICES`)."""
 
 ENV_SLICES = {name: slice(off // 8, off // 8 + ENV_RECORD[name].itemsize // 8)
               for name, (_, off) in ENV_RECORD.fields.items()}
 """Each :data:`ENV_RECORD` field's slice of the record's float64 view ``out.view(np.float64)``."""
 
 
-def env_step_program(settle: Any) -> Any:
-    """The env's compiled end of a step around :func:`plant_phases`' ``settle``: the State of
-    row ``nxt`` and its estimate, the crash rule and reward terms (:func:`~quadsmc_gym.task.
-    task_outcome`), the observation (:func:`~quadsmc_gym.task.task_observation`) and the info's
-    arrays, into one fresh (1,) :data:`ENV_RECORD` ``out`` (one vehicle)."""
+def env_step_program(advance: Any, settle: Any) -> tuple[Any, Any]:
+    """The env's compiled step around MuJoCo's ``mj_step`` (:func:`plant_phases`' ``advance``
+    and ``settle``), ``(begin, finish)``, both on the arrays of one episode's bundle
+    (:func:`quadsmc_gym.jit.bundle`: ``pos, vel, euler, rates, ppos, pvel, mot`` the (2, 1, w)
+    State rows ``cur`` / ``nxt``, ``wind`` (2, 1, 3), ``est`` (4, 1, 3), ``times``,
+    ``ep_tick``, ``dt``, ``task_cfg`` and the components' argument tuples).
+
+    ``begin(cur, nxt, cmd, episode) -> int``: the wind at the State of row ``cur`` into
+    ``wind[nxt]`` and the plant's tick begin with ``cmd`` (1, 4) (``advance``'s code).
+    ``finish(cur, nxt, cmd, table, j, out, i, episode)``: the State of row ``nxt`` and its
+    estimate (``settle``), the crash rule and reward terms (:func:`~quadsmc_gym.task.
+    task_outcome`) against the reference row ``table[j]`` (12,), the observation
+    (:func:`~quadsmc_gym.task.task_observation`) and the info's arrays, into the
+    :data:`ENV_RECORD` ``out[i]``."""
     from quadsmc_gym.jit import njit
     from quadsmc_gym.task import task_observation, task_outcome
 
-    def build() -> Any:
+    def build() -> tuple[Any, Any]:
         @njit
-        def finish(cur, nxt, pos, vel, euler, rates, ppos, pvel, mot, est, rows, cmd, wind,
-                   task_cfg, out, state_args, sensor_args):  # type: ignore[no-untyped-def]
+        def begin(cur, nxt, cmd, episode):  # type: ignore[no-untyped-def]
+            (pos, vel, euler, rates, ppos, pvel, mot, wind, _, times, ep_tick, dt, _,
+             wind_args, begin_args, _, _) = episode.items
+            return advance(cur, nxt, cmd, pos, vel, euler, rates, ppos, pvel, mot, wind[nxt],
+                           times, ep_tick, dt, wind_args, begin_args)
+
+        @njit
+        def finish(cur, nxt, cmd, table, j, out, i, episode):  # type: ignore[no-untyped-def]
+            (pos, vel, euler, rates, ppos, pvel, mot, wind, est, _, _, _, task_cfg, _, _,
+             state_args, sensor_args) = episode.items
+            rows = table[j:j + 1]
             settle(cur, nxt, pos, vel, euler, rates, ppos, pvel, mot, est, state_args,
                    sensor_args)
             code = np.empty(1, np.int64)
@@ -529,28 +549,28 @@ def env_step_program(settle: Any) -> Any:
             mo = np.empty((1, 4))
             task_observation(est[0], est[1], est[2], est[3], mot[nxt], rows, task_cfg, st, rf,
                              mo)
-            o = out[0]
-            for j in range(12):
-                o.state[j] = st[0, j]
-                o.reference[j] = rf[0, j]
-                o.rows[j] = rows[0, j]
-            for j in range(4):
-                o.motors[j] = mo[0, j]
-                o.cmd[j] = cmd[0, j]
-                o.applied[j] = mot[nxt, 0, j]
-                o.terms[j] = terms[0, j]
-            for j in range(3):
-                o.pos[j] = pos[nxt, 0, j]
-                o.vel[j] = vel[nxt, 0, j]
-                o.euler[j] = euler[nxt, 0, j]
-                o.rates[j] = rates[nxt, 0, j]
-                o.wind[j] = wind[0, j]
-                o.payload_pos[j] = ppos[nxt, 0, j] if ppos.shape[2] else np.nan
-                o.payload_vel[j] = pvel[nxt, 0, j] if ppos.shape[2] else np.nan
+            o = out[i]
+            for c in range(12):
+                o.state[c] = st[0, c]
+                o.reference[c] = rf[0, c]
+                o.rows[c] = rows[0, c]
+            for c in range(4):
+                o.motors[c] = mo[0, c]
+                o.cmd[c] = cmd[0, c]
+                o.applied[c] = mot[nxt, 0, c]
+                o.terms[c] = terms[0, c]
+            for c in range(3):
+                o.pos[c] = pos[nxt, 0, c]
+                o.vel[c] = vel[nxt, 0, c]
+                o.euler[c] = euler[nxt, 0, c]
+                o.rates[c] = rates[nxt, 0, c]
+                o.wind[c] = wind[nxt, 0, c]
+                o.payload_pos[c] = ppos[nxt, 0, c] if ppos.shape[2] else np.nan
+                o.payload_vel[c] = pvel[nxt, 0, c] if ppos.shape[2] else np.nan
                 for r in range(4):
-                    o.est[r, j] = est[r, 0, j]
+                    o.est[r, c] = est[r, 0, c]
             o.code = code[0]
 
-        return finish
+        return begin, finish
 
-    return _cached(("env", settle), build)
+    return _cached(("env", advance, settle), build)

@@ -35,18 +35,22 @@ from typing import Any, NamedTuple, TypeVar
 
 import numba
 import numpy as np
+from numba.experimental import structref
 
-__all__ = ["Kernel", "inline", "njit"]
+__all__ = ["Kernel", "bundle", "inline", "njit"]
 
 F = TypeVar("F", bound=Callable[..., Any])
 
 
 def _record_views(a: Any) -> Any:
-    """``a`` with every structured array (also inside tuples) viewed as an ``np.recarray``, whose
-    elements read their fields as attributes (``rec[i].name``), as numba's records do."""
+    """``a`` with every structured array (also inside tuples and bundles) viewed as an
+    ``np.recarray``, whose elements read their fields as attributes (``rec[i].name``), as numba's
+    records do."""
     if isinstance(a, np.ndarray) and a.dtype.names is not None and not isinstance(a,
                                                                              np.recarray):
         return a.view(np.recarray)
+    if isinstance(a, _PyBundle):
+        return _PyBundle(_record_views(a.items))
     if isinstance(a, tuple):
         return tuple(_record_views(x) for x in a)
     return a
@@ -129,3 +133,51 @@ class Kernel(NamedTuple):
     fn: Callable[..., Any]
     args: tuple[Any, ...]
     finish: Callable[..., None] | None = None
+
+
+# ----------------------------------------------------------------------------- bundles
+# numba unboxes each array argument of a call from Python separately (about 0.1 us each), so a
+# program called once per tick with its ~40 arrays spends 4-7 us in the call alone. A bundle is
+# the arrays of one flight (or one env episode) boxed once, as one numba StructRef: the program
+# takes the bundle and unpacks ``bundle.items`` by name on its first line, at no cost in
+# compiled code. The bundle holds references to its arrays (they stay alive and are updated in
+# place through it).
+
+
+@structref.register
+class BundleType(numba.types.StructRef):
+    """numba's type of a :class:`Bundle`: the type of its ``items`` tuple."""
+
+    def preprocess_fields(self, fields: Any) -> Any:
+        return tuple((name, numba.types.unliteral(t)) for name, t in fields)
+
+
+class Bundle(structref.StructRefProxy):
+    """A tuple of arrays and scalars, ``items``, boxed once for compiled programs (section
+    comment above). Made by :func:`bundle`."""
+
+
+structref.define_proxy(Bundle, BundleType, ["items"])
+
+
+class _PyBundle:
+    """A bundle under ``NUMBA_DISABLE_JIT=1``: the same ``items`` attribute."""
+
+    __slots__ = ("items",)
+
+    def __init__(self, items: tuple[Any, ...]) -> None:
+        self.items = items
+
+
+@numba.njit(cache=True)
+def _new_bundle(items):  # type: ignore[no-untyped-def]
+    return Bundle(items)
+
+
+def bundle(*items: Any) -> Any:
+    """``items`` (arrays, records, scalars, tuples of them) as one argument of a compiled program,
+    which reads them with ``a, b, ... = arg.items``. Build it once per flight or episode, not
+    per call (a build costs about as much as passing the items one by one)."""
+    if numba.config.DISABLE_JIT:
+        return _PyBundle(items)
+    return _new_bundle(items)

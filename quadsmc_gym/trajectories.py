@@ -672,14 +672,20 @@ class ReferenceTable:
 
     def row(self, k: int) -> np.ndarray:
         """The reference of tick ``k`` as a fresh (1, 12) array."""
+        table, j = self.locate(k)
+        return table[j:j + 1].copy()
+
+    def locate(self, k: int) -> tuple[np.ndarray, int]:
+        """Where the reference of tick ``k`` is: ``(table, j)`` with the row ``table[j]`` (12,)
+        (a table is never written after it is made; read it, do not modify it)."""
         j = k - self._k0
         if self._block is None:
-            j = min(j, self._last)
-        elif not 0 <= j < self._block:
+            return self._rows, min(j, self._last)
+        if not 0 <= j < self._block:
             self._k0 = k
             self._rows = self._sample(np.arange(k, k + self._block))
             j = 0
-        return self._rows[j:j + 1].copy()
+        return self._rows, j
 
     def rows(self, ticks: np.ndarray) -> np.ndarray:
         """The references of ticks ``ticks`` (N,) int as a fresh (N, 12) array."""

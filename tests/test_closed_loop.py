@@ -196,6 +196,6 @@ def test_a_second_process_loads_the_composed_programs_from_the_cache():
         assert out.returncode == 0, out.stderr[-2000:]
         runs.append([int(x) for x in out.stdout.split()])
     n_programs, hits, misses = runs[1]
-    assert n_programs >= 4  # the rollout's begin/end/tick and the env's phases
-    # every program called from Python was loaded (settle is only called from finish)
-    assert misses == 0 and hits >= n_programs - 1, runs
+    assert n_programs >= 6  # the plant phases, the rollout's tick/last, the env's begin/finish
+    # every program called from Python was loaded (the phases are only called from the others)
+    assert misses == 0 and hits >= n_programs - 2, runs

@@ -27,6 +27,7 @@ from quadsmc_gym._threads import SingleThreaded
 from quadsmc_gym.closed_loop import ENV_RECORD, ENV_SLICES, env_step_program, plant_phases
 from quadsmc_gym.contracts import Observation, Reference, State, state_from_arrays
 from quadsmc_gym.control.base import trusted_observation
+from quadsmc_gym.jit import bundle
 from quadsmc_gym.plant.base import MOTOR_CLIP_TOLERANCE
 from quadsmc_gym.plant.factory import BACKENDS, make_plant
 from quadsmc_gym.plant.motors import motor_command_ok
@@ -670,32 +671,44 @@ def _info_dict(t: float, pos: np.ndarray, vel: np.ndarray, euler: np.ndarray, ra
 
 class _CompiledStep:
     """The env's step through the plant's, wind's and sensors' compiled kernels
-    (:func:`quadsmc_gym.closed_loop.plant_phases`): the numbers of ``plant.step``,
+    (:func:`quadsmc_gym.closed_loop.env_step_program`): the numbers of ``plant.step``,
     ``sensors.measure`` and the task's outcome and observation, in two compiled calls around
-    MuJoCo's ``mj_step``. Built at each reset where every component has a kernel."""
+    MuJoCo's ``mj_step``, each on this episode's arrays as one bundle. Built at each reset where
+    every component has a kernel.
+
+    Each step's :data:`~quadsmc_gym.closed_loop.ENV_RECORD` is the next record of a block of
+    :attr:`BLOCK` (a new block when one is used up): the observation and info arrays are views
+    of a record that is never written again."""
+
+    BLOCK = 64
+    """Step records allocated at a time (44 KB)."""
 
     def __init__(self, env: S500FlightEnv, pk: Any, sk: Any) -> None:
         wind = pk.wind
         state_fn = pk.state.fn if pk.state is not None else None
-        self.advance, settle = plant_phases(pk.kind, wind.fn, pk.begin.fn, state_fn, sk.fn)
-        self.finish = env_step_program(settle)
+        self.begin, self.finish = env_step_program(*plant_phases(pk.kind, wind.fn, pk.begin.fn,
+                                                                  state_fn, sk.fn))
         self.plant = pk
-        self.wind_args, self.sensor_args = wind.args, sk.args
-        self.state_args = pk.state.args if pk.state is not None else ()
         tr = env.truth
         pw = 3 if pk.payload else 0
         self.pos, self.vel, self.euler, self.rates = (np.empty((2, 1, 3)) for _ in range(4))
         self.ppos, self.pvel = np.empty((2, 1, pw)), np.empty((2, 1, pw))
         self.mot = np.empty((2, 1, 4))
+        self.wind = np.empty((2, 1, 3))
         self.pos[0], self.vel[0], self.euler[0], self.rates[0] = (tr.pos, tr.vel, tr.euler,
                                                                   tr.rates)
         self.mot[0] = tr.motors
         if pw:
             self.ppos[0], self.pvel[0] = tr.payload_pos, tr.payload_vel
         self.cur = 0
-        self.times = np.empty(0)
-        self.task_cfg = env.task_rules.cfg
         self.est = np.empty((4, 1, 3))  # the sensors' output, copied into the record
+        self.episode = bundle(self.pos, self.vel, self.euler, self.rates, self.ppos, self.pvel,
+                              self.mot, self.wind, self.est, np.empty(0), pk.ep_tick, pk.dt,
+                              env.task_rules.cfg, wind.args, pk.begin.args,
+                              pk.state.args if pk.state is not None else (), sk.args)
+        self.block = np.empty(0, ENV_RECORD)
+        self.rows = self.block.view(_F64).reshape(0, _RECORD_WIDTH)
+        self.used = self.BLOCK  # the first step takes a new block
         self.last = np.empty(0)  # the float view of the last step's ENV_RECORD
 
     @classmethod
@@ -713,37 +726,38 @@ class _CompiledStep:
         pk = self.plant
         cur = self.cur
         nxt = cur ^ 1
-        wind = np.empty((1, 3))
-        rc = self.advance(cur, nxt, cmd, self.pos, self.vel, self.euler, self.rates, self.ppos,
-                          self.pvel, self.mot, wind, self.times, pk.ep_tick, pk.dt,
-                          self.wind_args, pk.begin.args)
+        rc = self.begin(cur, nxt, cmd, self.episode)
         if rc:
             raise ValueError("the wind field refused its input (a non-finite position or time)"
                              if rc == 2 else "rotor height contains a non-finite value (the "
                              "plant's state is not finite)")
         if pk.physics is not None:
             pk.physics()
-        env._steps += 1
-        rows = env._ref_rows = env._refs.row(env._steps)
-        out = np.empty(1, ENV_RECORD)
-        self.finish(cur, nxt, self.pos, self.vel, self.euler, self.rates, self.ppos, self.pvel,
-                    self.mot, self.est, rows, cmd, wind, self.task_cfg, out, self.state_args,
-                    self.sensor_args)
+        k = env._steps = env._steps + 1
+        table, j = env._refs.locate(k)
+        i = self.used
+        if i == self.BLOCK:
+            self.block = np.empty(self.BLOCK, ENV_RECORD)
+            self.rows = self.block.view(_F64).reshape(self.BLOCK, _RECORD_WIDTH)
+            i = 0
+        self.used = i + 1
+        self.finish(cur, nxt, cmd, table, j, self.block, i, self.episode)
         self.cur = nxt
-        f = self.last = out.view(_F64)
-        pk.finish(1, wind, self.truth)
+        f = self.last = self.rows[i]
+        env._ref_rows = self.rows[i:i + 1, _ROWS]
+        pk.finish(1, self.wind[nxt], self.truth)
         env._estimate = None  # built from ``last`` when first read (S500FlightEnv.estimate)
         code = int(f[_CODE])
         p_, a_, e_, c_ = f[_TERMS].tolist()
         terms = {"position": p_, "attitude": a_, "effort": e_, "crash": c_}  # TERMS
         reason = REASONS[code]
         terminated = code != 0
-        truncated = (not terminated) and env._steps >= env.max_steps
+        truncated = (not terminated) and k >= env.max_steps
         if env.render_mode == "human":
             env.render()
         obs = {"state": f[_OBS_STATE], "reference": f[_OBS_REF], "motors": f[_OBS_MOTORS]}
         pay = pk.payload
-        info = _info_dict(env._steps / env.control_hz, f[_POS], f[_VEL], f[_EULER], f[_RATES],
+        info = _info_dict(k / env.control_hz, f[_POS], f[_VEL], f[_EULER], f[_RATES],
                           f[_ROWS], f[_CMD], f[_APPLIED], f[_WIND],
                           f[_PPOS] if pay else None, f[_PVEL] if pay else None, terms, reason)
         env._note_unstable(reason, info)
@@ -770,6 +784,7 @@ _POS, _VEL, _EULER, _RATES = _F["pos"], _F["vel"], _F["euler"], _F["rates"]
 _ROWS, _CMD, _APPLIED, _WIND = _F["rows"], _F["cmd"], _F["applied"], _F["wind"]
 _PPOS, _PVEL, _EST, _TERMS = _F["payload_pos"], _F["payload_vel"], _F["est"], _F["terms"]
 _CODE = _F["code"].start
+_RECORD_WIDTH = ENV_RECORD.itemsize // 8
 
 
 def _sensor_config(base: SensorConfig, sensor: str | SensorConfig | dict | None) -> SensorConfig:
