@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import gc
 import subprocess
 import sys
+import weakref
 
 import gymnasium as gym
 import numpy as np
@@ -12,6 +14,7 @@ import pytest
 import quadsmc_gym
 from quadsmc_gym.closed_loop import fly
 from quadsmc_gym.control import PIDController, SMCController
+from quadsmc_gym.jit import bundle, njit
 from quadsmc_gym.task import FlightTask
 
 
@@ -199,3 +202,33 @@ def test_a_second_process_loads_the_composed_programs_from_the_cache():
     assert n_programs >= 6  # the plant phases, the rollout's tick/last, the env's begin/finish
     # every program called from Python was loaded (the phases are only called from the others)
     assert misses == 0 and hits >= n_programs - 2, runs
+
+
+@njit
+def _add_step(b):  # type: ignore[no-untyped-def]
+    """Add the bundle's step to its array and count the call in its record; the array's sum."""
+    a, (rec,), step = b.items
+    for i in range(a.shape[0]):
+        a[i] += step
+    rec[0].calls += 1.0
+    return a.sum()
+
+
+def test_a_bundle_hands_its_arrays_by_reference_and_keeps_them_alive():
+    """The compiled programs read and write a flight's arrays through one bundle
+    (quadsmc_gym/jit.py): writes land in the caller's arrays, and the bundle alone keeps them
+    alive (the programs hold only the bundle)."""
+    a = np.zeros(3)
+    rec = np.zeros(1, np.dtype([("calls", np.float64)]))
+    b = bundle(a, (rec,), 2.5)
+    assert _add_step(b) == 7.5
+    np.testing.assert_array_equal(a, [2.5, 2.5, 2.5])
+    assert rec["calls"][0] == 1.0
+    alive = weakref.ref(a)
+    del a
+    gc.collect()
+    assert alive() is not None
+    assert _add_step(b) == 15.0
+    del b
+    gc.collect()
+    assert alive() is None
