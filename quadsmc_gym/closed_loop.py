@@ -513,7 +513,8 @@ def env_step_program(advance: Any, settle: Any) -> tuple[Any, Any]:
     and ``settle``), ``(begin, finish)``, both on the arrays of one episode's bundle
     (:func:`quadsmc_gym.jit.bundle`: ``pos, vel, euler, rates, ppos, pvel, mot`` the (2, 1, w)
     State rows ``cur`` / ``nxt``, ``wind`` (2, 1, 3), ``est`` (4, 1, 3), ``times``,
-    ``ep_tick``, ``dt``, ``task_cfg`` and the components' argument tuples).
+    ``ep_tick``, ``dt``, ``task_cfg``, the components' argument tuples, and the controller's
+    inputs ``ctrl_motors`` (1, 4) and ``ctrl_ref`` (1, 12) beside ``est``).
 
     ``begin(cur, nxt, cmd, episode) -> int``: the wind at the State of row ``cur`` into
     ``wind[nxt]`` and the plant's tick begin with ``cmd`` (1, 4) (``advance``'s code).
@@ -521,7 +522,8 @@ def env_step_program(advance: Any, settle: Any) -> tuple[Any, Any]:
     estimate (``settle``), the crash rule and reward terms (:func:`~quadsmc_gym.task.
     task_outcome`) against the reference row ``table[j]`` (12,), the observation
     (:func:`~quadsmc_gym.task.task_observation`) and the info's arrays, into the
-    :data:`ENV_RECORD` ``out[i]``."""
+    :data:`ENV_RECORD` ``out[i]``; the applied motors and the reference row into the
+    controller's inputs."""
     from quadsmc_gym.jit import njit
     from quadsmc_gym.task import task_observation, task_outcome
 
@@ -529,14 +531,14 @@ def env_step_program(advance: Any, settle: Any) -> tuple[Any, Any]:
         @njit
         def begin(cur, nxt, cmd, episode):  # type: ignore[no-untyped-def]
             (pos, vel, euler, rates, ppos, pvel, mot, wind, _, times, ep_tick, dt, _,
-             wind_args, begin_args, _, _) = episode.items
+             wind_args, begin_args, _, _, _, _) = episode.items
             return advance(cur, nxt, cmd, pos, vel, euler, rates, ppos, pvel, mot, wind[nxt],
                            times, ep_tick, dt, wind_args, begin_args)
 
         @njit
         def finish(cur, nxt, cmd, table, j, out, i, episode):  # type: ignore[no-untyped-def]
             (pos, vel, euler, rates, ppos, pvel, mot, wind, est, _, _, _, task_cfg, _, _,
-             state_args, sensor_args) = episode.items
+             state_args, sensor_args, ctrl_motors, ctrl_ref) = episode.items
             rows = table[j:j + 1]
             settle(cur, nxt, pos, vel, euler, rates, ppos, pvel, mot, est, state_args,
                    sensor_args)
@@ -554,7 +556,9 @@ def env_step_program(advance: Any, settle: Any) -> tuple[Any, Any]:
                 o.state[c] = st[0, c]
                 o.reference[c] = rf[0, c]
                 o.rows[c] = rows[0, c]
+                ctrl_ref[0, c] = rows[0, c]
             for c in range(4):
+                ctrl_motors[0, c] = mot[nxt, 0, c]
                 o.motors[c] = mo[0, c]
                 o.cmd[c] = cmd[0, c]
                 o.applied[c] = mot[nxt, 0, c]

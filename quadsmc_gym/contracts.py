@@ -12,10 +12,12 @@ in [0, 1] in PX4 quad-x order; every array carries a leading vehicle axis N.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-__all__ = ["Observation", "Reference", "State", "reference_from_arrays", "state_from_arrays"]
+__all__ = ["Observation", "Reference", "State", "deferred_observation", "reference_from_arrays",
+           "state_from_arrays"]
 
 
 @dataclass(frozen=True)
@@ -135,3 +137,30 @@ class Observation:
     @property
     def n(self) -> int:
         return self.state.n
+
+    def __getattr__(self, name: str) -> Any:
+        """``state`` and ``ref`` of an observation whose producer builds them when first read
+        (:func:`deferred_observation`); reached only for an attribute not found otherwise."""
+        d = self.__dict__
+        source = d.get("_deferred")
+        if source is None or name not in ("state", "ref"):
+            raise AttributeError(f"'Observation' object has no attribute {name!r}")
+        build, *args = source
+        d["state"], d["ref"] = build(*args)
+        del d["_deferred"]
+        return d[name]
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickle and copy the three fields (a deferred observation built first)."""
+        return {"state": self.state, "ref": self.ref, "motors": self.motors}
+
+
+def deferred_observation(build: Any, *args: Any, **extra: Any) -> Observation:
+    """An :class:`Observation` whose ``state`` and ``ref`` are ``build(*args)`` (a State and a
+    Reference), made when first read (an env's observation: most controllers never read them);
+    ``motors`` is None (take ``state.motors``). ``extra`` goes into the instance's ``__dict__``
+    (private fast-path data a compiled controller may read, :func:`~quadsmc_gym.control.base.
+    live_inputs`)."""
+    obs = _new_object(Observation)
+    obs.__dict__.update(extra, _deferred=(build, *args))
+    return obs

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
 import numba
@@ -30,15 +30,17 @@ from quadsmc_gym.vehicle import S500, VehicleParams
 
 __all__ = [
     "OBS_RECORD",
+    "CompiledAct",
     "Controller",
+    "LiveInputs",
     "ObsArrays",
     "Observation",
     "PolicyController",
     "as_records",
     "gather_observation",
     "gather_rows",
+    "live_inputs",
     "record_dtype",
-    "trusted_observation",
     "unpack_observation",
 ]
 
@@ -278,13 +280,7 @@ def gather_observation(obs: Observation, n: int | None = None) -> tuple[Any, ...
         (t, pos, vel, euler, rates, motors, ref_pos, ref_vel, ref_acc, ref_yaw, ref_yaw_rate,
         ref_yaw_acc); t a float (possibly non-finite).
 
-    An observation built by :func:`trusted_observation` (an env's own, from its sensors)
-    carries this tuple already: it comes back as it is (for ``n`` None or its vehicle count).
     """
-    if type(obs) is Observation:
-        g = obs.__dict__.get("_gathered")
-        if g is not None and (n is None or g[1].shape[0] == n):
-            return g
     if not isinstance(obs, Observation):
         raise ValueError(f"act() takes an Observation, got {type(obs).__name__}")
     st, ref = obs.state, obs.ref
@@ -320,28 +316,115 @@ def gather_observation(obs: Observation, n: int | None = None) -> tuple[Any, ...
     return (t, pos, vel, eul, rates, motors, r_pos, r_vel, r_acc, r_yaw, r_yr, r_ya)
 
 
-def trusted_observation(state: State, ref: Reference, motors: np.ndarray, t: float,
-                        ref_rows: np.ndarray) -> Observation:
-    """``Observation(state, ref, motors)`` for a producer that guarantees the layout
-    :func:`gather_observation` checks (an env's observation from its own sensors): state.pos,
-    vel, euler, rates and motors C-contiguous float64 (N, 3) / (N, 4), ``t == float(state.t)``,
-    and ``ref`` the views of ``ref_rows`` (1 or N, 12) = [pos, vel, acc, yaw, yaw_rate, yaw_acc]
-    (C-contiguous float64). The observation carries gather_observation's tuple, so that a
-    compiled controller skips the checks; everything else sees a plain Observation."""
-    g = (t, state.pos, state.vel, state.euler, state.rates, motors, ref.pos, ref.vel, ref.acc,
-         ref.yaw, ref.yaw_rate, ref.yaw_acc)
-    if _OBS_PLAIN:  # the frozen dataclass without its field-by-field object.__setattr__
-        obs = _new_object(Observation)
-        obs.__dict__.update(state=state, ref=ref, motors=motors, _gathered=g)
-        return obs
-    obs = Observation(state=state, ref=ref, motors=motors)
-    obs.__dict__["_gathered"] = g
-    return obs
+class LiveInputs:
+    """A producer's controller inputs kept in place (an env's: written at each of its steps), as
+    one bundle for a compiled ``act``: ``inputs`` holds pos, vel, euler, rates (N, 3), motors
+    (N, 4), and the reference pos, vel, acc (1 or N, 3), yaw, yaw_rate, yaw_acc (1 or N,), all
+    C-contiguous float64, as :func:`gather_observation` returns them; ``stamp`` counts the
+    producer's writes. An observation that carries ``_live = (producer, stamp, t)`` is current
+    while ``producer.stamp == stamp`` (:func:`live_inputs`)."""
+
+    __slots__ = ("inputs", "n", "stamp")
+
+    def __init__(self, *arrays: np.ndarray) -> None:
+        from quadsmc_gym.jit import bundle
+
+        self.inputs = bundle(*arrays)
+        self.n = arrays[0].shape[0]
+        self.stamp = 0
 
 
-_new_object = object.__new__
-_OBS_PLAIN = ("__post_init__" not in vars(Observation) and "__slots__" not in vars(Observation)
-              and [f.name for f in fields(Observation)] == ["state", "ref", "motors"])
+def live_inputs(obs: Observation, n: int) -> tuple[float, Any] | None:
+    """``(t, inputs)`` of an observation made by a :class:`LiveInputs` producer whose inputs
+    still hold it (for ``n`` vehicles), else None (then :func:`gather_observation`)."""
+    live = obs.__dict__.get("_live") if type(obs) is Observation else None
+    if live is None:
+        return None
+    producer, stamp, t = live
+    if producer.stamp != stamp or producer.n != n:
+        return None
+    return t, producer.inputs
+
+
+class CompiledAct:
+    """``act`` through a controller's compiled tick ``fn(t, <the 12 arrays of
+    gather_observation>, *own) -> (motors (N, 4), status (N,) records, bad)``.
+
+    ``own`` (the controller's records) is boxed once, as a bundle; an observation with
+    :func:`live_inputs` is read from its producer's bundle, any other through
+    :func:`gather_observation` (numba unboxes each array argument of a call from Python, about
+    0.1 us each). The motors and status of each call are fresh rows of blocks of :attr:`BLOCK`
+    calls: returning new arrays from compiled code costs more than handing out a view.
+
+    Args:
+        fn: the compiled tick; own: its trailing arguments; n: vehicles; status_dtype: one
+            vehicle's status record.
+    """
+
+    BLOCK = 64
+
+    def __init__(self, fn: Any, own: tuple[Any, ...], n: int, status_dtype: np.dtype) -> None:
+        from quadsmc_gym.jit import bundle
+
+        self._live, self._arrays = _act_programs(fn)
+        self._own = bundle(*own)
+        self._n = n
+        self._dtype = status_dtype
+        self._used = self.BLOCK  # the first call takes new blocks
+        self._motors = np.empty((0, n, 4))
+        self._status = np.empty((0, n), status_dtype)
+
+    def __call__(self, obs: Observation) -> tuple[np.ndarray, np.ndarray, bool]:
+        """One tick: (motors (N, 4), status (N,) records, bad) for ``obs``."""
+        i = self._used
+        if i == self.BLOCK:
+            self._motors = np.empty((self.BLOCK, self._n, 4))
+            self._status = np.empty((self.BLOCK, self._n), self._dtype)
+            i = 0
+        self._used = i + 1
+        live = live_inputs(obs, self._n)
+        if live is not None:
+            bad = self._live(live[0], live[1], self._own, self._motors, self._status, i)
+        else:
+            bad = self._arrays(*gather_observation(obs, self._n), self._own, self._motors,
+                               self._status, i)
+        return self._motors[i], self._status[i], bad
+
+
+_ACT_PROGRAMS: dict[Any, tuple[Any, Any]] = {}
+
+
+def _act_programs(fn: Any) -> tuple[Any, Any]:
+    """The compiled ``(live, arrays)`` entries of :class:`CompiledAct` for the tick ``fn``."""
+    if fn in _ACT_PROGRAMS:
+        return _ACT_PROGRAMS[fn]
+
+    @njit
+    def keep(motors, status, motors_out, status_out, i):  # type: ignore[no-untyped-def]
+        out_m, out_s = motors_out[i], status_out[i]
+        for v in range(motors.shape[0]):
+            out_s[v] = status[v]
+            for j in range(4):
+                out_m[v, j] = motors[v, j]
+
+    @njit
+    def live(t, inputs, own, motors_out, status_out, i):  # type: ignore[no-untyped-def]
+        pos, vel, euler, rates, mot, rpos, rvel, racc, ryaw, ryr, rya = inputs.items
+        motors, status, bad = fn(t, pos, vel, euler, rates, mot, rpos, rvel, racc, ryaw, ryr,
+                                 rya, *own.items)
+        keep(motors, status, motors_out, status_out, i)
+        return bad
+
+    @njit
+    def arrays(t, pos, vel, euler, rates, mot, rpos, rvel, racc, ryaw, ryr, rya, own,
+               motors_out, status_out, i):  # type: ignore[no-untyped-def]
+        motors, status, bad = fn(t, pos, vel, euler, rates, mot, rpos, rvel, racc, ryaw, ryr,
+                                 rya, *own.items)
+        keep(motors, status, motors_out, status_out, i)
+        return bad
+
+    _ACT_PROGRAMS[fn] = (live, arrays)
+    return live, arrays
 
 
 @runtime_checkable

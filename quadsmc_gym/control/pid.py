@@ -42,8 +42,8 @@ import numpy as np
 from quadsmc_gym.contracts import Observation
 from quadsmc_gym.control.base import (
     OBS_RECORD,
+    CompiledAct,
     as_records,
-    gather_observation,
     gather_rows,
     record_dtype,
 )
@@ -448,6 +448,8 @@ class PIDController:
         self._state = as_records(np.zeros(n, dtype=PID_STATE))
         self._first = np.ones(1, dtype=np.bool_)  # pid_tick clears it
         self._status = None
+        self._act = CompiledAct(pid_tick, (self._c, self._gains, self._state, self._first), n,
+                                self.status_dtype)
 
     def _constants(self) -> np.ndarray:
         """The (1,) :data:`PID_CONST` record."""
@@ -471,8 +473,7 @@ class PIDController:
 
     def act(self, obs: Observation) -> np.ndarray:
         """One tick: motor factors (N, 4) in [idle, 1] (idle for vehicles with bad input)."""
-        motors, st, bad = pid_tick(*gather_observation(obs, self.n), self._c, self._gains,
-                                   self._state, self._first)
+        motors, st, bad = self._act(obs)
         if bad:
             raise ValueError("tau contains a non-finite value")
         self._status = _Status(st, motors)

@@ -76,8 +76,8 @@ import numpy as np
 from quadsmc_gym.contracts import Observation
 from quadsmc_gym.control.base import (
     OBS_RECORD,
+    CompiledAct,
     as_records,
-    gather_observation,
     gather_rows,
     record_dtype,
 )
@@ -533,11 +533,17 @@ class SMCController:
             r[k] = g[k]
         self._gains = r
         self._status = None
+        self._bind_act()
+
+    def _bind_act(self) -> None:
+        """Bind ``act``'s compiled tick to the current records (after :meth:`reset`, or after a
+        subclass replaced the filter or the observer)."""
+        self._act = CompiledAct(smc_tick, (self._c, self._gains, self._filter._state,
+                                           self.observer._state), self.n, self.status_dtype)
 
     def act(self, obs: Observation) -> np.ndarray:
         """One tick: motor factors (N, 4) in [idle, 1] (idle for vehicles with bad input)."""
-        motors, st, bad = smc_tick(*gather_observation(obs, self.n), self._c, self._gains,
-                                   self._filter._state, self.observer._state)
+        motors, st, bad = self._act(obs)
         if bad:
             raise ValueError("tau contains a non-finite value")
         self._status = _Status(st, motors)

@@ -25,8 +25,14 @@ from gymnasium import spaces
 
 from quadsmc_gym._threads import SingleThreaded
 from quadsmc_gym.closed_loop import ENV_RECORD, ENV_SLICES, env_step_program, plant_phases
-from quadsmc_gym.contracts import Observation, Reference, State, state_from_arrays
-from quadsmc_gym.control.base import trusted_observation
+from quadsmc_gym.contracts import (
+    Observation,
+    Reference,
+    State,
+    deferred_observation,
+    state_from_arrays,
+)
+from quadsmc_gym.control.base import LiveInputs
 from quadsmc_gym.jit import bundle
 from quadsmc_gym.plant.base import MOTOR_CLIP_TOLERANCE
 from quadsmc_gym.plant.factory import BACKENDS, make_plant
@@ -592,10 +598,11 @@ class S500FlightEnv(gym.Env):
     def controller_observation(self) -> Observation:
         """The current observation as a controller's :class:`~quadsmc_gym.contracts.
         Observation` (full precision, not clipped)."""
+        fast = self._compiled
+        if fast is not None:  # state and ref built when first read; a compiled act reads live
+            return fast.observation(self)
         est = self.estimate
         ref = reference_from_rows(self._steps / self.control_hz, self._ref_rows)
-        if self._compiled is not None:  # the env's own arrays: the layout a controller wants
-            return trusted_observation(est, ref, est.motors, float(est.t), self._ref_rows)
         return Observation(state=est, ref=ref, motors=est.motors)
 
     def reference_rows(self, ticks: int) -> np.ndarray:
@@ -701,11 +708,20 @@ class _CompiledStep:
         if pw:
             self.ppos[0], self.pvel[0] = tr.payload_pos, tr.payload_vel
         self.cur = 0
-        self.est = np.empty((4, 1, 3))  # the sensors' output, copied into the record
+        # the controller's inputs, rewritten at each step (the sensors' estimate, the applied
+        # motors, the reference row) and handed to a compiled act as one bundle
+        est, self.est = env.estimate, np.empty((4, 1, 3))
+        self.est[:] = est.pos, est.vel, est.euler, est.rates
+        self.ctrl_motors = np.array(est.motors, dtype=float)
+        self.ctrl_ref = np.array(env._ref_rows, dtype=float)
+        r = self.ctrl_ref
+        self.live = LiveInputs(*self.est, self.ctrl_motors, r[:, 0:3], r[:, 3:6], r[:, 6:9],
+                               r[:, 9], r[:, 10], r[:, 11])
         self.episode = bundle(self.pos, self.vel, self.euler, self.rates, self.ppos, self.pvel,
                               self.mot, self.wind, self.est, np.empty(0), pk.ep_tick, pk.dt,
                               env.task_rules.cfg, wind.args, pk.begin.args,
-                              pk.state.args if pk.state is not None else (), sk.args)
+                              pk.state.args if pk.state is not None else (), sk.args,
+                              self.ctrl_motors, self.ctrl_ref)
         self.block = np.empty(0, ENV_RECORD)
         self.rows = self.block.view(_F64).reshape(0, _RECORD_WIDTH)
         self.used = self.BLOCK  # the first step takes a new block
@@ -742,6 +758,7 @@ class _CompiledStep:
             i = 0
         self.used = i + 1
         self.finish(cur, nxt, cmd, table, j, self.block, i, self.episode)
+        self.live.stamp += 1
         self.cur = nxt
         f = self.last = self.rows[i]
         env._ref_rows = self.rows[i:i + 1, _ROWS]
@@ -772,10 +789,36 @@ class _CompiledStep:
                                  g[:, _PVEL] if pay else None)
 
     def estimate(self, t: float) -> State:
-        """The sensors' estimate (time ``t``, s) of the last step: (1, 3) views of its record,
-        the motors a copy of the applied ones."""
-        pos, vel, euler, rates = self.last[_EST].reshape(4, 1, 3)  # ENV_RECORD's est (4, 3)
-        return state_from_arrays(t, pos, vel, euler, rates, self.last[None, _APPLIED].copy())
+        """The sensors' estimate (time ``t``, s) of the last step."""
+        return _estimate_of(self.last, t)
+
+    def observation(self, env: S500FlightEnv) -> Observation:
+        """The controller's observation of the current tick: its state and ref built from this
+        tick's record (or the reset's estimate) when first read; ``_live`` lets a compiled act
+        read this step's inputs from :attr:`live` while they are still this tick's."""
+        t = env.plant.t
+        live = (self.live, self.live.stamp, t)
+        rt = env._steps / env.control_hz
+        if self.last.size:
+            return deferred_observation(_parts_of_record, self.last, t, rt, _live=live)
+        return deferred_observation(_parts_of, env.estimate, env._ref_rows, rt, _live=live)
+
+
+def _estimate_of(f: np.ndarray, t: float) -> State:
+    """The sensors' estimate (time ``t``, s) in the step record ``f`` (its float view): (1, 3)
+    views of the record, the motors a copy of the applied ones."""
+    pos, vel, euler, rates = f[_EST].reshape(4, 1, 3)  # ENV_RECORD's est (4, 3)
+    return state_from_arrays(t, pos, vel, euler, rates, f[None, _APPLIED].copy())
+
+
+def _parts_of_record(f: np.ndarray, t: float, ref_t: float) -> tuple[State, Reference]:
+    """A deferred observation's (estimate, reference) from the step record ``f``."""
+    return _estimate_of(f, t), reference_from_rows(ref_t, f[None, _ROWS])
+
+
+def _parts_of(est: State, rows: np.ndarray, ref_t: float) -> tuple[State, Reference]:
+    """A deferred observation's (estimate, reference) from a State and reference rows."""
+    return est, reference_from_rows(ref_t, rows)
 
 
 _F = ENV_SLICES

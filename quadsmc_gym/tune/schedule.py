@@ -94,6 +94,7 @@ class ScheduledSMC(SMCController):
         self._filter = keep_filter
         self.observer = keep_observer
         self._status = keep_status
+        self._bind_act()
 
 
 class GainSchedulingEnv(gym.Env):
