@@ -284,6 +284,7 @@ def profile_step(backend: str, n: int, steps: int, top: int = 25) -> dict[str, A
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
+    global ENV_ID
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="CI smoke run (N = 1, 8; few steps)")
     ap.add_argument("--out", help="also write the JSON here")
@@ -293,7 +294,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap.add_argument("--no-baselines", action="store_true", help="skip single / Sync rows")
     ap.add_argument("--profile", default=None,
                     help="backend:num_envs[,backend:num_envs] to cProfile (e.g. mujoco:1024)")
+    ap.add_argument("--env-id", default=ENV_ID,
+                    help=f"the registered id (default {ENV_ID}, the lab world; "
+                         "quadsmc_gym/S500Hover-v0 flies the ideal world)")
     args = ap.parse_args(argv)
+    ENV_ID = args.env_id
     backends = [b for b in args.backends.split(",") if b]
     if args.num_envs:
         sizes = [int(x) for x in args.num_envs.split(",")]

@@ -24,7 +24,7 @@ import numba
 import numpy as np
 
 from quadsmc_gym.contracts import Observation, Reference, State
-from quadsmc_gym.jit import inline, njit
+from quadsmc_gym.jit import bundle, inline, njit
 from quadsmc_gym.validation import positive_int
 from quadsmc_gym.vehicle import S500, VehicleParams
 
@@ -317,44 +317,43 @@ def gather_observation(obs: Observation, n: int | None = None) -> tuple[Any, ...
 
 
 class LiveInputs:
-    """A producer's controller inputs kept in place (an env's: written at each of its steps), as
-    one bundle for a compiled ``act``: ``inputs`` holds pos, vel, euler, rates (N, 3), motors
-    (N, 4), and the reference pos, vel, acc (1 or N, 3), yaw, yaw_rate, yaw_acc (1 or N,), all
-    C-contiguous float64, as :func:`gather_observation` returns them; ``stamp`` counts the
-    producer's writes. An observation that carries ``_live = (producer, stamp, t)`` is current
-    while ``producer.stamp == stamp`` (:func:`live_inputs`)."""
+    """A producer's controller inputs kept in place (an env's: written at each of its steps):
+    ``arrays`` are pos, vel, euler, rates (N, 3), motors (N, 4), and the reference pos, vel,
+    acc (1 or N, 3), yaw, yaw_rate, yaw_acc (1 or N,), all C-contiguous float64, as
+    :func:`gather_observation` returns them; ``stamp`` counts the producer's writes. An
+    observation that carries ``_live = (producer, stamp, t)`` is current while
+    ``producer.stamp == stamp`` (:func:`live_inputs`)."""
 
-    __slots__ = ("inputs", "n", "stamp")
+    __slots__ = ("arrays", "n", "stamp")
 
     def __init__(self, *arrays: np.ndarray) -> None:
-        from quadsmc_gym.jit import bundle
-
-        self.inputs = bundle(*arrays)
+        self.arrays = arrays
         self.n = arrays[0].shape[0]
         self.stamp = 0
 
 
-def live_inputs(obs: Observation, n: int) -> tuple[float, Any] | None:
-    """``(t, inputs)`` of an observation made by a :class:`LiveInputs` producer whose inputs
-    still hold it (for ``n`` vehicles), else None (then :func:`gather_observation`)."""
+def live_inputs(obs: Observation, n: int) -> tuple[float, LiveInputs] | None:
+    """``(t, producer)`` of an observation made by a :class:`LiveInputs` producer whose
+    arrays still hold it (for ``n`` vehicles), else None (then :func:`gather_observation`)."""
     live = obs.__dict__.get("_live") if type(obs) is Observation else None
     if live is None:
         return None
     producer, stamp, t = live
     if producer.stamp != stamp or producer.n != n:
         return None
-    return t, producer.inputs
+    return t, producer
 
 
 class CompiledAct:
     """``act`` through a controller's compiled tick ``fn(t, <the 12 arrays of
     gather_observation>, *own) -> (motors (N, 4), status (N,) records, bad)``.
 
-    ``own`` (the controller's records) is boxed once, as a bundle; an observation with
-    :func:`live_inputs` is read from its producer's bundle, any other through
-    :func:`gather_observation` (numba unboxes each array argument of a call from Python, about
-    0.1 us each). The motors and status of each call are fresh rows of blocks of :attr:`BLOCK`
-    calls: returning new arrays from compiled code costs more than handing out a view.
+    numba unboxes each array argument of a call from Python (about 0.1 us each, a bundle about
+    1 us), and boxing two fresh outputs costs more than handing out views. So the motors and
+    status of each call are fresh rows of blocks of :attr:`BLOCK` calls, and the tick runs on
+    one bundle: the controller's records ``own`` and the blocks, plus, for an observation with
+    :func:`live_inputs`, its producer's arrays (a bundle made once per producer and block);
+    any other observation is read through :func:`gather_observation`.
 
     Args:
         fn: the compiled tick; own: its trailing arguments; n: vehicles; status_dtype: one
@@ -364,31 +363,42 @@ class CompiledAct:
     BLOCK = 64
 
     def __init__(self, fn: Any, own: tuple[Any, ...], n: int, status_dtype: np.dtype) -> None:
-        from quadsmc_gym.jit import bundle
-
         self._live, self._arrays = _act_programs(fn)
-        self._own = bundle(*own)
+        self._own = own
         self._n = n
         self._dtype = status_dtype
         self._used = self.BLOCK  # the first call takes new blocks
         self._motors = np.empty((0, n, 4))
         self._status = np.empty((0, n), status_dtype)
+        self._own_bound: Any = None
+        self._live_bound: Any = None
+        self._live_for: LiveInputs | None = None
 
     def __call__(self, obs: Observation) -> tuple[np.ndarray, np.ndarray, bool]:
         """One tick: (motors (N, 4), status (N,) records, bad) for ``obs``."""
         i = self._used
         if i == self.BLOCK:
-            self._motors = np.empty((self.BLOCK, self._n, 4))
-            self._status = np.empty((self.BLOCK, self._n), self._dtype)
+            self._new_blocks()
             i = 0
         self._used = i + 1
         live = live_inputs(obs, self._n)
         if live is not None:
-            bad = self._live(live[0], live[1], self._own, self._motors, self._status, i)
+            t, producer = live
+            if producer is not self._live_for:
+                self._live_bound = bundle(producer.arrays, self._own, self._motors,
+                                          self._status)
+                self._live_for = producer
+            bad = self._live(t, self._live_bound, i)
         else:
-            bad = self._arrays(*gather_observation(obs, self._n), self._own, self._motors,
-                               self._status, i)
+            if self._own_bound is None:
+                self._own_bound = bundle(self._own, self._motors, self._status)
+            bad = self._arrays(*gather_observation(obs, self._n), self._own_bound, i)
         return self._motors[i], self._status[i], bad
+
+    def _new_blocks(self) -> None:
+        self._motors = np.empty((self.BLOCK, self._n, 4))
+        self._status = np.empty((self.BLOCK, self._n), self._dtype)
+        self._own_bound = self._live_bound = self._live_for = None
 
 
 _ACT_PROGRAMS: dict[Any, tuple[Any, Any]] = {}
@@ -408,18 +418,20 @@ def _act_programs(fn: Any) -> tuple[Any, Any]:
                 out_m[v, j] = motors[v, j]
 
     @njit
-    def live(t, inputs, own, motors_out, status_out, i):  # type: ignore[no-untyped-def]
-        pos, vel, euler, rates, mot, rpos, rvel, racc, ryaw, ryr, rya = inputs.items
+    def live(t, bound, i):  # type: ignore[no-untyped-def]
+        inputs, own, motors_out, status_out = bound.items
+        pos, vel, euler, rates, mot, rpos, rvel, racc, ryaw, ryr, rya = inputs
         motors, status, bad = fn(t, pos, vel, euler, rates, mot, rpos, rvel, racc, ryaw, ryr,
-                                 rya, *own.items)
+                                 rya, *own)
         keep(motors, status, motors_out, status_out, i)
         return bad
 
     @njit
-    def arrays(t, pos, vel, euler, rates, mot, rpos, rvel, racc, ryaw, ryr, rya, own,
-               motors_out, status_out, i):  # type: ignore[no-untyped-def]
+    def arrays(t, pos, vel, euler, rates, mot, rpos, rvel, racc, ryaw, ryr, rya, bound,
+               i):  # type: ignore[no-untyped-def]
+        own, motors_out, status_out = bound.items
         motors, status, bad = fn(t, pos, vel, euler, rates, mot, rpos, rvel, racc, ryaw, ryr,
-                                 rya, *own.items)
+                                 rya, *own)
         keep(motors, status, motors_out, status_out, i)
         return bad
 

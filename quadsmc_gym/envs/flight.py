@@ -702,6 +702,7 @@ class _CompiledStep:
         self.ppos, self.pvel = np.empty((2, 1, pw)), np.empty((2, 1, pw))
         self.mot = np.empty((2, 1, 4))
         self.wind = np.empty((2, 1, 3))
+        self.wind_rows = tuple(self.wind)  # the (1, 3) rows the plant reports as last_wind
         self.pos[0], self.vel[0], self.euler[0], self.rates[0] = (tr.pos, tr.vel, tr.euler,
                                                                   tr.rates)
         self.mot[0] = tr.motors
@@ -726,6 +727,7 @@ class _CompiledStep:
         self.rows = self.block.view(_F64).reshape(0, _RECORD_WIDTH)
         self.used = self.BLOCK  # the first step takes a new block
         self.last = np.empty(0)  # the float view of the last step's ENV_RECORD
+        self.truth_source = self.truth  # the plant's State after a step, built when read
 
     @classmethod
     def build(cls, env: S500FlightEnv) -> _CompiledStep | None:
@@ -762,12 +764,11 @@ class _CompiledStep:
         self.cur = nxt
         f = self.last = self.rows[i]
         env._ref_rows = self.rows[i:i + 1, _ROWS]
-        pk.finish(1, self.wind[nxt], self.truth)
+        pk.finish(1, self.wind_rows[nxt], self.truth_source)
         env._estimate = None  # built from ``last`` when first read (S500FlightEnv.estimate)
-        code = int(f[_CODE])
-        p_, a_, e_, c_ = f[_TERMS].tolist()
-        terms = {"position": p_, "attitude": a_, "effort": e_, "crash": c_}  # TERMS
-        reason = REASONS[code]
+        code, p_, a_, e_, c_ = f[_OUTCOME].tolist()  # the crash rule's code, TERMS
+        terms = {"position": p_, "attitude": a_, "effort": e_, "crash": c_}
+        reason = REASONS[int(code)]
         terminated = code != 0
         truncated = (not terminated) and k >= env.max_steps
         if env.render_mode == "human":
@@ -826,7 +827,7 @@ _OBS_STATE, _OBS_REF, _OBS_MOTORS = _F["state"], _F["reference"], _F["motors"]
 _POS, _VEL, _EULER, _RATES = _F["pos"], _F["vel"], _F["euler"], _F["rates"]
 _ROWS, _CMD, _APPLIED, _WIND = _F["rows"], _F["cmd"], _F["applied"], _F["wind"]
 _PPOS, _PVEL, _EST, _TERMS = _F["payload_pos"], _F["payload_vel"], _F["est"], _F["terms"]
-_CODE = _F["code"].start
+_OUTCOME = slice(_F["code"].start, _F["terms"].stop)  # code, then the four terms
 _RECORD_WIDTH = ENV_RECORD.itemsize // 8
 
 
