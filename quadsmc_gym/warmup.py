@@ -19,7 +19,6 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numba
-import numpy as np
 
 from quadsmc_gym._version import __version__
 
@@ -51,7 +50,8 @@ def is_warm() -> bool:
 
 def warmup_steps(backends: tuple[str, ...] = _BACKENDS) -> list[tuple[str, Callable[[], None]]]:
     """The warm-up as (label, action) pairs, one per backend x scenario x controller (each
-    action flies the single env, ``rollout``, the vector env and a tuning flight a few ticks)."""
+    action flies the single env, ``rollout``, the vector env with the controller and a tuning
+    flight a few ticks)."""
     import gymnasium as gym
 
     from quadsmc_gym.control import PIDController, SMCController
@@ -71,7 +71,9 @@ def warmup_steps(backends: tuple[str, ...] = _BACKENDS) -> list[tuple[str, Calla
         vec = gym.make_vec("quadsmc_gym/S500Hover-v1", num_envs=2, backend=backend,
                            scenario=scenario, vectorization_mode="vector_entry_point")
         vec.reset(seed=0)
-        vec.step(np.full((2, 4), 0.5))
+        batch = controller()
+        batch.reset(2)
+        vec.step(batch.act(vec.unwrapped.controller_observation))  # act on a plain observation
         vec.close()
         name = "smc" if controller is SMCController else "pid"
         fly_batch(ctrl.gains, [step_test("z", hold_s=0.02)], controller=name, plant=backend,

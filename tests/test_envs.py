@@ -15,6 +15,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import quadsmc_gym
+from quadsmc_gym.contracts import Observation, Reference, State
 from quadsmc_gym.control import PIDController, SMCController
 from quadsmc_gym.envs.wrappers import FlatObservation, SymmetricAction
 from quadsmc_gym.flightlog import FlightLog
@@ -322,3 +323,67 @@ def test_policy_controller_flies_a_policy_on_what_its_wrapped_env_showed_it():
     with pytest.raises(ValueError, match="action_type='motors'"):
         policy_controller(policy, gym.make("quadsmc_gym/S500Hover-v1", backend="analytic",
                                            action_type="pwm"))
+
+
+def _plain_copy(obs: Observation) -> Observation:
+    """``obs`` rebuilt as a plain Observation of copies of its arrays (the generic act path)."""
+    st, ref = obs.state, obs.ref
+    return Observation(state=State(st.t, st.pos.copy(), st.vel.copy(), st.euler.copy(),
+                                   st.rates.copy(), st.motors.copy()),
+                       ref=Reference(ref.t, ref.pos.copy(), ref.vel.copy(), ref.acc.copy(),
+                                     ref.yaw.copy(), ref.yaw_rate.copy(), ref.yaw_acc.copy()),
+                       motors=None if obs.motors is None else obs.motors.copy())
+
+
+@pytest.mark.parametrize("make", [SMCController, PIDController])
+def test_the_env_observation_acts_as_its_own_tick_even_after_later_steps(make) -> None:
+    """A compiled act reads an env observation's inputs in place while they are that tick's
+    (control.base.live_inputs); the same controller history on a plain copy gives the same
+    motors bit for bit, at the tick and for an observation kept across two later steps."""
+    env = gym.make("quadsmc_gym/S500Hover-v1", scenario="wind_weight", backend="mujoco")
+    base = env.unwrapped
+    env.reset(seed=3)
+    fast, plain = make(), make()
+    fast.reset(1)
+    plain.reset(1)
+    kept = None
+    for k in range(60):
+        obs = base.controller_observation
+        if k == 40:
+            kept = obs
+        a = fast.act(obs)
+        np.testing.assert_array_equal(a, plain.act(_plain_copy(obs)))
+        env.step(a)
+    late, late_plain = make(), make()
+    late.reset(1)
+    late_plain.reset(1)
+    a_kept = late.act(kept)  # its tick's inputs were overwritten 20 steps ago
+    np.testing.assert_array_equal(a_kept, late_plain.act(_plain_copy(kept)))
+    fresh = make()
+    fresh.reset(1)
+    assert not np.array_equal(a_kept, fresh.act(base.controller_observation))
+
+
+def test_an_env_observation_builds_its_state_once_and_pickles_as_a_plain_one() -> None:
+    """contracts.deferred_observation: ``state`` and ``ref`` are built on first read, once, from
+    the step's own record (a later step does not change them); copy, pickle and
+    dataclasses.replace see the three fields."""
+    import dataclasses
+
+    env = gym.make("quadsmc_gym/S500Hover-v1", backend="mujoco")
+    base = env.unwrapped
+    env.reset(seed=0)
+    env.step(np.full(4, 0.3))
+    obs = base.controller_observation
+    truth_est = base.estimate
+    env.step(np.full(4, 0.6))
+    st = obs.state
+    assert st is obs.state and obs.ref is obs.ref
+    np.testing.assert_array_equal(st.pos, truth_est.pos)
+    np.testing.assert_array_equal(st.motors, truth_est.motors)
+    assert not np.array_equal(base.estimate.motors, st.motors)  # the env moved on
+    for other in (pickle.loads(pickle.dumps(obs)), copy.deepcopy(obs),
+                  dataclasses.replace(obs, motors=st.motors)):
+        assert set(vars(other)) == {"state", "ref", "motors"}
+        np.testing.assert_array_equal(other.state.vel, st.vel)
+        np.testing.assert_array_equal(other.ref.pos, obs.ref.pos)

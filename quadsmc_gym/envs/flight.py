@@ -724,7 +724,7 @@ class _CompiledStep:
                               pk.state.args if pk.state is not None else (), sk.args,
                               self.ctrl_motors, self.ctrl_ref)
         self.block = np.empty(0, ENV_RECORD)
-        self.rows = self.block.view(_F64).reshape(0, _RECORD_WIDTH)
+        self.views: list[tuple[np.ndarray, ...]] = []
         self.used = self.BLOCK  # the first step takes a new block
         self.last = np.empty(0)  # the float view of the last step's ENV_RECORD
         self.truth_source = self.truth  # the plant's State after a step, built when read
@@ -755,31 +755,39 @@ class _CompiledStep:
         table, j = env._refs.locate(k)
         i = self.used
         if i == self.BLOCK:
-            self.block = np.empty(self.BLOCK, ENV_RECORD)
-            self.rows = self.block.view(_F64).reshape(self.BLOCK, _RECORD_WIDTH)
+            self._new_block()
             i = 0
         self.used = i + 1
         self.finish(cur, nxt, cmd, table, j, self.block, i, self.episode)
         self.live.stamp += 1
         self.cur = nxt
-        f = self.last = self.rows[i]
-        env._ref_rows = self.rows[i:i + 1, _ROWS]
+        (f, ref_rows, outcome, state, reference, motors, pos, vel, euler, rates, rows, cmd_,
+         applied, wind, ppos, pvel) = self.views[i]
+        self.last = f
+        env._ref_rows = ref_rows
         pk.finish(1, self.wind_rows[nxt], self.truth_source)
         env._estimate = None  # built from ``last`` when first read (S500FlightEnv.estimate)
-        code, p_, a_, e_, c_ = f[_OUTCOME].tolist()  # the crash rule's code, TERMS
+        code, p_, a_, e_, c_ = outcome.tolist()  # the crash rule's code, TERMS
         terms = {"position": p_, "attitude": a_, "effort": e_, "crash": c_}
         reason = REASONS[int(code)]
         terminated = code != 0
         truncated = (not terminated) and k >= env.max_steps
         if env.render_mode == "human":
             env.render()
-        obs = {"state": f[_OBS_STATE], "reference": f[_OBS_REF], "motors": f[_OBS_MOTORS]}
+        obs = {"state": state, "reference": reference, "motors": motors}
         pay = pk.payload
-        info = _info_dict(k / env.control_hz, f[_POS], f[_VEL], f[_EULER], f[_RATES],
-                          f[_ROWS], f[_CMD], f[_APPLIED], f[_WIND],
-                          f[_PPOS] if pay else None, f[_PVEL] if pay else None, terms, reason)
+        info = _info_dict(k / env.control_hz, pos, vel, euler, rates, rows, cmd_, applied, wind,
+                          ppos if pay else None, pvel if pay else None, terms, reason)
         env._note_unstable(reason, info)
         return obs, ((p_ + a_) + e_) + c_, terminated, truncated, info
+
+    def _new_block(self) -> None:
+        """A new block of step records and, per record, the views a step hands out (made here
+        in bulk: slicing one view per field per step costs more)."""
+        self.block = np.empty(self.BLOCK, ENV_RECORD)
+        rows = self.block.view(_F64).reshape(self.BLOCK, _RECORD_WIDTH)
+        self.views = list(zip(rows, rows[:, None, _ROWS], *(rows[:, sl] for sl in _HANDED_OUT),
+                              strict=True))
 
     def truth(self, t: float) -> State:
         """The truth State (time ``t``, s) of the last step, (1, w) views of its record."""
@@ -828,6 +836,8 @@ _POS, _VEL, _EULER, _RATES = _F["pos"], _F["vel"], _F["euler"], _F["rates"]
 _ROWS, _CMD, _APPLIED, _WIND = _F["rows"], _F["cmd"], _F["applied"], _F["wind"]
 _PPOS, _PVEL, _EST, _TERMS = _F["payload_pos"], _F["payload_vel"], _F["est"], _F["terms"]
 _OUTCOME = slice(_F["code"].start, _F["terms"].stop)  # code, then the four terms
+_HANDED_OUT = (_OUTCOME, _OBS_STATE, _OBS_REF, _OBS_MOTORS, _POS, _VEL, _EULER, _RATES, _ROWS,
+               _CMD, _APPLIED, _WIND, _PPOS, _PVEL)  # the order of _CompiledStep.views' items
 _RECORD_WIDTH = ENV_RECORD.itemsize // 8
 
 
