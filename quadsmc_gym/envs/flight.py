@@ -597,9 +597,12 @@ class S500FlightEnv(gym.Env):
     @property
     def controller_observation(self) -> Observation:
         """The current observation as a controller's :class:`~quadsmc_gym.contracts.
-        Observation` (full precision, not clipped)."""
+        Observation` (full precision, not clipped). On the compiled step path its ``state``
+        and ``ref`` are built when first read and ``motors`` is None (``state.motors``); the
+        package's controllers read this tick's inputs in place instead
+        (:class:`~quadsmc_gym.control.base.CompiledAct`)."""
         fast = self._compiled
-        if fast is not None:  # state and ref built when first read; a compiled act reads live
+        if fast is not None:
             return fast.observation(self)
         est = self.estimate
         ref = reference_from_rows(self._steps / self.control_hz, self._ref_rows)
