@@ -143,7 +143,8 @@ def test_bad_reference_rows_are_refused():
 @pytest.mark.parametrize("world", ["ideal", "lab"])
 def test_the_debugging_path_runs_the_same_code_to_the_same_numbers(world):
     """``NUMBA_DISABLE_JIT=1`` runs every per-tick function as Python (pdb, coverage): the same
-    flights on both plants with both controllers (40 ticks each, in a subprocess): bit for bit
+    flights (``rollout`` and an ``env.step`` + ``act`` loop) on both plants with both
+    controllers (40 ticks each, in a subprocess): bit for bit
     in the ideal world; in the lab world within 1e-12 m, m/s (the analytic plant's lab tick,
     compiled, differs from its Python run in the last bit of values near 1e-17 after take-off,
     from code generation, not from a second implementation)."""
@@ -157,6 +158,10 @@ def test_the_debugging_path_runs_the_same_code_to_the_same_numbers(world):
             "        log = quadsmc_gym.rollout(env, C(), seed=0, max_steps=40)\n"
             "        parts += [log.pos.ravel(), log.vel.ravel(), log.motors.ravel(),\n"
             "                  log.est_pos.ravel()]\n"
+            "        c = C(); env.reset(seed=1); c.reset(1)\n"  # env.step + act, live inputs
+            "        for _ in range(40):\n"
+            "            o, _, _, _, info = env.step(c.act(env.unwrapped.controller_observation))\n"
+            "            parts += [o['state'], info['truth']['pos'], c.status()['pwm'].ravel()]\n"
             "np.save(sys.argv[1], np.concatenate(parts))\n")
     import os
     import tempfile
