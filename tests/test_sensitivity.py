@@ -8,7 +8,6 @@ import csv
 import json
 import math
 import re
-import sys
 import warnings
 
 import numpy as np
@@ -16,6 +15,7 @@ import pytest
 
 from quadsmc_gym.cli import _settings, build_parser, main
 from quadsmc_gym.control import DEFAULT_GAIN_SET
+from quadsmc_gym.control.factory import CONTROLLER_NAMES
 from quadsmc_gym.paper import sensitivity as sens
 from quadsmc_gym.paper import stats as pstats
 from quadsmc_gym.paper.runner import Flight, PaperSettings, cache_key, flight_trajectory_kwargs
@@ -56,28 +56,24 @@ def test_ratio_interval_is_the_t_interval_of_the_log_ratios_taken_back():
         pstats.ratio_interval([1.0, 0.0])
 
 
-def test_t_quantile_without_scipy_is_the_documented_series(monkeypatch):
-    stats = pytest.importorskip("scipy.stats")
-    for df in range(1, 80):
-        exact = stats.t.ppf(0.975, df)
-        assert pstats._t_quantile_series(0.975, df) == pytest.approx(exact, rel=1.3e-3), df
-    assert pstats._t_quantile_series(0.975, 1) == pytest.approx(stats.t.ppf(0.975, 1), rel=1e-12)
-    assert pstats._t_quantile_series(0.975, 2) == pytest.approx(T_975[2], rel=1e-12)
-    monkeypatch.setitem(sys.modules, "scipy", None)  # "import scipy" now raises ImportError
-    assert pstats.t_quantile(0.975, 9) == pytest.approx(T_975[9], rel=1e-4)
+def test_t_quantile_is_the_printed_tables_and_refuses_bad_arguments():
+    for df, t in T_975.items():
+        assert pstats.t_quantile(0.975, df) == pytest.approx(t, rel=1e-9), df
     with pytest.raises(ValueError, match="df = 0"):
         pstats.t_quantile(0.975, 0)
+    with pytest.raises(ValueError, match="p = 1"):
+        pstats.t_quantile(1.0, 3)
 
 
 def test_evaluate_point_pairs_by_seed_and_leaves_crashed_seeds_out(monkeypatch):
     """Seed 1's PID crashed and seed 2's SMC has no finite total: both seeds are counted and
     left out of the ratios; the controllers' stats use their usable flights only."""
     seeds = (0, 1, 2, 3)
-    flights = {c: tuple(Flight("hover", "wind", c, s) for s in seeds) for c in sens.CONTROLLERS}
+    flights = {c: tuple(Flight("hover", "wind", c, s) for s in seeds) for c in CONTROLLER_NAMES}
     point = sens.Point("fan_speed", 9.0, seeds, flights, own=True)
     pos = {"pid": [4.0, 9.0, 6.0, 8.0], "smc": [2.0, 3.0, math.nan, 2.0]}
     records = {}
-    for c in sens.CONTROLLERS:
+    for c in CONTROLLER_NAMES:
         for i, f in enumerate(flights[c]):
             records[f.name] = {"flight": f.name, "crashed": c == "pid" and i == 1,
                                "pos_total_cm": pos[c][i], "att_total_deg": 1.0 + i,
@@ -123,7 +119,7 @@ def test_full_grid_flights_are_paired_named_apart_and_reuse_only_identical_repor
     assert len(points) == sum(len(sw.values) for sw in sens.SWEEPS)
     seeds = list(range(settings.sensitivity_seeds))
     for p in points:
-        for c in sens.CONTROLLERS:
+        for c in CONTROLLER_NAMES:
             assert [f.seed for f in p.flights[c]] == seeds
     flights = sens.unique_flights(points)  # raises if two different flights share a name
     assert len({f.name for f in flights}) == len(flights)

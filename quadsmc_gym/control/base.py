@@ -410,30 +410,26 @@ def _act_programs(fn: Any) -> tuple[Any, Any]:
         return _ACT_PROGRAMS[fn]
 
     @njit
-    def keep(motors, status, motors_out, status_out, i):  # type: ignore[no-untyped-def]
+    def run(t, inputs, own, motors_out, status_out, i):  # type: ignore[no-untyped-def]
+        motors, status, bad = fn(t, *inputs, *own)
         out_m, out_s = motors_out[i], status_out[i]
         for v in range(motors.shape[0]):
             out_s[v] = status[v]
             for j in range(4):
                 out_m[v, j] = motors[v, j]
+        return bad
 
     @njit
     def live(t, bound, i):  # type: ignore[no-untyped-def]
         inputs, own, motors_out, status_out = bound.items
-        pos, vel, euler, rates, mot, rpos, rvel, racc, ryaw, ryr, rya = inputs
-        motors, status, bad = fn(t, pos, vel, euler, rates, mot, rpos, rvel, racc, ryaw, ryr,
-                                 rya, *own)
-        keep(motors, status, motors_out, status_out, i)
-        return bad
+        return run(t, inputs, own, motors_out, status_out, i)
 
     @njit
     def arrays(t, pos, vel, euler, rates, mot, rpos, rvel, racc, ryaw, ryr, rya, bound,
                i):  # type: ignore[no-untyped-def]
         own, motors_out, status_out = bound.items
-        motors, status, bad = fn(t, pos, vel, euler, rates, mot, rpos, rvel, racc, ryaw, ryr,
-                                 rya, *own)
-        keep(motors, status, motors_out, status_out, i)
-        return bad
+        return run(t, (pos, vel, euler, rates, mot, rpos, rvel, racc, ryaw, ryr, rya), own,
+                   motors_out, status_out, i)
 
     _ACT_PROGRAMS[fn] = (live, arrays)
     return live, arrays

@@ -42,6 +42,7 @@ from quadsmc_gym._io import atomic_write, json_safe
 from quadsmc_gym.flightlog import FlightLog
 from quadsmc_gym.metrics import time_mask
 from quadsmc_gym.paper.runner import (
+    CONTROLLER_NAMES,
     OBSERVER_GAIN,
     OBSERVER_LABEL,
     Flight,
@@ -64,13 +65,12 @@ from quadsmc_gym.world.lab import world_air
 from quadsmc_gym.world.payload import payload_from_name
 from quadsmc_gym.world.scenarios import FanWind, Scenario, custom_scenario, get_scenario
 
-__all__ = ["CONTROLLERS", "METRICS", "SWEEPS", "Point", "SensitivityResult", "Sweep",
+__all__ = ["METRICS", "SWEEPS", "Point", "SensitivityResult", "Sweep",
            "get_sweep", "jet_offset_scenario", "make_point", "run_sensitivity",
            "sensitivity_figure", "sensitivity_markdown", "sensitivity_summary", "study_seeds",
            "sweep_points",
            "world_fan"]
 
-CONTROLLERS = ("pid", "smc")
 METRICS = ("pos_total_cm", "att_total_deg", "pwm_chatter_us")
 """The per-controller metrics summarised at each point (:meth:`FlightLog.metrics`)."""
 RATIOS = {"pos": "pos_total_cm", "att": "att_total_deg"}
@@ -253,7 +253,7 @@ class Point:
 
     def all_flights(self) -> list[Flight]:
         """Every flight of the point, PID first."""
-        return [f for c in CONTROLLERS for f in self.flights[c]]
+        return [f for c in CONTROLLER_NAMES for f in self.flights[c]]
 
 
 def make_point(sweep: str, value: float, settings: PaperSettings, out: str | Path,
@@ -270,7 +270,7 @@ def make_point(sweep: str, value: float, settings: PaperSettings, out: str | Pat
     traj = {"hold_s": v} if sw.name == "hover_length" and not own else {}
     # a registered scenario with the settings' trajectory is a report flight: its name
     label = "" if isinstance(scen, str) and not traj else tag
-    spec: dict[str, tuple[str, str | None]] = {c: (label, None) for c in CONTROLLERS}
+    spec: dict[str, tuple[str, str | None]] = {c: (label, None) for c in CONTROLLER_NAMES}
     if sw.name == "observer_gain":  # the PID flies the report's flight; the SMC a gain file
         gains = str(observer_gains_file(settings, out, v))
         spec = {"pid": ("", None), "smc": (OBSERVER_LABEL if own else tag, gains)}
@@ -329,7 +329,7 @@ def evaluate_point(point: Point, logs: Mapping[str, FlightLog], out: str | Path
     ratios' geometric means with 95 % intervals, each controller's metric intervals, the
     crashed / failed counts and the seeds left out of the ratios."""
     sw = get_sweep(point.sweep)
-    recs = {c: [_flight_record(logs[f.name]) for f in point.flights[c]] for c in CONTROLLERS}
+    recs = {c: [_flight_record(logs[f.name]) for f in point.flights[c]] for c in CONTROLLER_NAMES}
     per_seed, kept = [], {k: [] for k in RATIOS}
     for i, seed in enumerate(point.seeds):
         pid, smc = recs["pid"][i], recs["smc"][i]
@@ -347,13 +347,13 @@ def evaluate_point(point: Point, logs: Mapping[str, FlightLog], out: str | Path
         "scenario": smc0.scenario_name, "seeds": list(point.seeds),
         "smc_gains": (logs[smc0.name].meta.get("gain_source") if gains is None
                       else Path(gains).resolve().relative_to(Path(out).resolve()).as_posix()),
-        "flights": {c: [f.name for f in point.flights[c]] for c in CONTROLLERS},
+        "flights": {c: [f.name for f in point.flights[c]] for c in CONTROLLER_NAMES},
         "ratio": {k: ratio_interval(v) if v else None for k, v in kept.items()},
         "controllers": {c: {m: t_interval([r[m] for r in recs[c] if _usable(r)
                                            and math.isfinite(r[m])]) for m in METRICS}
-                        for c in CONTROLLERS},
-        "crashed": {c: sum(r["crashed"] for r in recs[c]) for c in CONTROLLERS},
-        "failed": {c: sum(r["failed"] for r in recs[c]) for c in CONTROLLERS},
+                        for c in CONTROLLER_NAMES},
+        "crashed": {c: sum(r["crashed"] for r in recs[c]) for c in CONTROLLER_NAMES},
+        "failed": {c: sum(r["failed"] for r in recs[c]) for c in CONTROLLER_NAMES},
         "excluded_seeds": [s["seed"] for s in per_seed if not s["included"]],
         "per_seed": per_seed,
     }
@@ -420,7 +420,7 @@ def _tidy_rows(result: SensitivityResult) -> list[dict[str, Any]]:
                          "ci_low": r.get("ci_low"), "ci_high": r.get("ci_high"),
                          "n": r.get("n", 0), "crashed": sum(p["crashed"].values()),
                          "failed": sum(p["failed"].values())})
-        for c in CONTROLLERS:
+        for c in CONTROLLER_NAMES:
             for metric in METRICS:
                 t = p["controllers"][c][metric]
                 rows.append({**base, "quantity": metric, "controller": c, "statistic": "mean",
@@ -482,8 +482,8 @@ def _ratio_sentence(points: Sequence[Mapping[str, Any]], key: str, what: str, un
 
 
 def _crash_sentence(points: Sequence[Mapping[str, Any]], unit: str) -> str:
-    bad = [(p["value"], c, p["crashed"][c], p["failed"][c]) for p in points for c in CONTROLLERS
-           if p["crashed"][c] or p["failed"][c]]
+    bad = [(p["value"], c, p["crashed"][c], p["failed"][c]) for p in points
+           for c in CONTROLLER_NAMES if p["crashed"][c] or p["failed"][c]]
     if not bad:
         return "No flight crashed or failed."
     items = [f"{c.upper()} at {_with_unit(v, unit)}: {k} crashed"

@@ -9,7 +9,6 @@ t-interval of their logs taken back (:func:`ratio_interval`; a ratio is symmetri
 from __future__ import annotations
 
 import math
-import statistics
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -23,37 +22,15 @@ LEVEL = 0.95
 
 
 def t_quantile(p: float, df: int) -> float:
-    """The ``p`` quantile of Student's t with ``df`` degrees of freedom.
-
-    ``scipy.stats.t.ppf`` where scipy is installed (the ``opt`` and ``test`` extras); else
-    exact for df = 1 (``tan(pi (p - 1/2))``) and df = 2 (``(2p - 1) / sqrt(2 p (1 - p))``),
-    and from df = 3 on the Cornish-Fisher series in the normal quantile (Abramowitz & Stegun
-    26.7.5, four terms): relative error under 1.3e-3 at p = 0.975 (df = 3), under 1e-4 from
-    df = 6 on.
-    """
+    """The ``p`` quantile of Student's t with ``df`` degrees of freedom (``scipy.stats.t.ppf``,
+    imported here: scipy.stats takes a noticeable time to import)."""
     if not 0.0 < p < 1.0:
         raise ValueError(f"p = {p!r}; allowed: 0 < p < 1")
     if isinstance(df, bool) or not isinstance(df, (int, np.integer)) or df < 1:
         raise ValueError(f"df = {df!r}; allowed: an integer >= 1")
-    try:
-        from scipy import stats
-    except ImportError:
-        return _t_quantile_series(p, int(df))
+    from scipy import stats
+
     return float(stats.t.ppf(p, df))
-
-
-def _t_quantile_series(p: float, df: int) -> float:
-    """:func:`t_quantile` without scipy (its docstring)."""
-    if df == 1:
-        return math.tan(math.pi * (p - 0.5))
-    if df == 2:
-        return (2.0 * p - 1.0) / math.sqrt(2.0 * p * (1.0 - p))
-    z = statistics.NormalDist().inv_cdf(p)
-    g1 = (z**3 + z) / 4.0
-    g2 = (5 * z**5 + 16 * z**3 + 3 * z) / 96.0
-    g3 = (3 * z**7 + 19 * z**5 + 17 * z**3 - 15 * z) / 384.0
-    g4 = (79 * z**9 + 776 * z**7 + 1482 * z**5 - 1920 * z**3 - 945 * z) / 92160.0
-    return z + g1 / df + g2 / df**2 + g3 / df**3 + g4 / df**4
 
 
 def t_interval(x: Sequence[float], level: float = LEVEL) -> dict[str, float | int]:
