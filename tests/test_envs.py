@@ -364,6 +364,34 @@ def test_the_env_observation_acts_as_its_own_tick_even_after_later_steps(make) -
     assert not np.array_equal(a_kept, fresh.act(base.controller_observation))
 
 
+@pytest.mark.parametrize("make", [SMCController, PIDController])
+def test_a_controller_that_has_acted_pickles_and_copies_with_its_state(make) -> None:
+    """A controller whose compiled act holds bundles (numba objects that do not pickle) still
+    pickles and deep-copies after acting on env observations; the copy continues from the same
+    filter, observer and integrator state (its next motors equal the original's, bit for bit),
+    on arrays of its own."""
+    import copy
+    import pickle
+
+    env = gym.make("quadsmc_gym/S500Hover-v1", scenario="wind_weight", backend="mujoco")
+    base = env.unwrapped
+    env.reset(seed=2)
+    ctrl = make()
+    ctrl.reset(1)
+    for _ in range(30):
+        env.step(ctrl.act(base.controller_observation))
+    copies = [pickle.loads(pickle.dumps(ctrl)), copy.deepcopy(ctrl)]
+    for _ in range(5):
+        obs = base.controller_observation
+        a = ctrl.act(obs)
+        for c in copies:
+            np.testing.assert_array_equal(c.act(obs), a)
+        env.step(a)
+    for c in copies:
+        assert not any(np.shares_memory(x, y) for x, y in zip(c._act._own, ctrl._act._own,
+                                                               strict=True))
+
+
 def test_an_env_observation_builds_its_state_once_and_pickles_as_a_plain_one() -> None:
     """contracts.deferred_observation: ``state`` and ``ref`` are built on first read, once, from
     the step's own record (a later step does not change them); copy, pickle and

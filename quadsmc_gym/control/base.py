@@ -363,6 +363,7 @@ class CompiledAct:
     BLOCK = 64
 
     def __init__(self, fn: Any, own: tuple[Any, ...], n: int, status_dtype: np.dtype) -> None:
+        self._fn = fn
         self._live, self._arrays = _act_programs(fn)
         self._own = own
         self._n = n
@@ -394,6 +395,15 @@ class CompiledAct:
                 self._own_bound = bundle(self._own, self._motors, self._status)
             bad = self._arrays(*gather_observation(obs, self._n), self._own_bound, i)
         return self._motors[i], self._status[i], bad
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickle and copy the tick and the controller's records (shared with the controller's
+        own attributes, as pickle and deepcopy keep shared references); the bundles and output
+        blocks, which numba cannot pickle, are made again at the next call."""
+        return {"fn": self._fn, "own": self._own, "n": self._n, "status_dtype": self._dtype}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__init__(state["fn"], state["own"], state["n"], state["status_dtype"])  # type: ignore[misc]
 
     def _new_blocks(self) -> None:
         self._motors = np.empty((self.BLOCK, self._n, 4))

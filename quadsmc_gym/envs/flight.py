@@ -837,7 +837,7 @@ _F = ENV_SLICES
 _OBS_STATE, _OBS_REF, _OBS_MOTORS = _F["state"], _F["reference"], _F["motors"]
 _POS, _VEL, _EULER, _RATES = _F["pos"], _F["vel"], _F["euler"], _F["rates"]
 _ROWS, _CMD, _APPLIED, _WIND = _F["rows"], _F["cmd"], _F["applied"], _F["wind"]
-_PPOS, _PVEL, _EST, _TERMS = _F["payload_pos"], _F["payload_vel"], _F["est"], _F["terms"]
+_PPOS, _PVEL, _EST = _F["payload_pos"], _F["payload_vel"], _F["est"]
 _OUTCOME = slice(_F["code"].start, _F["terms"].stop)  # code, then the four terms
 _HANDED_OUT = (_OUTCOME, _OBS_STATE, _OBS_REF, _OBS_MOTORS, _POS, _VEL, _EULER, _RATES, _ROWS,
                _CMD, _APPLIED, _WIND, _PPOS, _PVEL)  # the order of _CompiledStep.views' items

@@ -252,7 +252,7 @@ class Point:
     own: bool = False
 
     def all_flights(self) -> list[Flight]:
-        """Every flight of the point, PID first."""
+        """Every flight of the point, controller by controller (CONTROLLER_NAMES order)."""
         return [f for c in CONTROLLER_NAMES for f in self.flights[c]]
 
 
