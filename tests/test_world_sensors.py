@@ -291,3 +291,54 @@ def test_estimate_errors_are_stored_as_plain_values():
     assert VIO_IMU.euler_bias == (0.0, 0.0, 0.0) and VIO_IMU.vio_latency_ticks == 0
     assert IDEAL.is_ideal and not SensorConfig(**QUIET, cutoff_hz=None, latency_ticks=0,
                                                vio_latency_ticks=1).is_ideal
+
+
+# ------------------------------------------------------------------ where the bias is fixed
+def test_a_level_bias_turns_with_the_heading_and_a_body_bias_does_not():
+    # bias (roll, pitch) = (b0, b1) at heading 0. Fixed in the body it is added as it is; fixed
+    # in the world's level it is the heading-0 tilt error seen from the vehicle's heading frame:
+    # at +90 deg (facing east) the north tilt b0 is a pitch error -b0 and the east tilt b1 a
+    # roll error +b1 (small angles; exact here since the bias is applied to roll and pitch)
+    b = (1 / 64, -1 / 32, 1 / 128)
+    quiet = dict(pos_std=0, pos_drift_std=0, vel_std=0, euler_std=0, rates_std=0, cutoff_hz=None,
+                 latency_ticks=0)
+    z = np.zeros((3, 3))
+    yaw = np.array([0.0, math.pi / 2, math.pi])
+    euler = np.stack([np.zeros(3), np.zeros(3), yaw], axis=1)
+    truth = State(t=0.0, pos=z, vel=z, euler=euler, rates=z, motors=np.zeros((3, 4)))
+    body = SensorModel(SensorConfig(**quiet, euler_bias=b))
+    level = SensorModel(SensorConfig(**quiet, euler_bias=b, bias_frame="level"))
+    body.reset(3, 0)
+    level.reset(3, 0)
+    got_body = body.measure(truth).euler
+    got_level = level.measure(truth).euler
+    np.testing.assert_allclose(got_body[:, :2], np.tile(b[:2], (3, 1)), atol=1e-15)
+    expected = np.array([[b[0], b[1]], [b[1], -b[0]], [-b[0], -b[1]]])
+    np.testing.assert_allclose(got_level[:, :2], expected, atol=1e-15)
+    # the yaw bias is a heading offset in both frames (the yaw itself wraps to [-pi, pi])
+    np.testing.assert_allclose(np.angle(np.exp(1j * (got_level[:, 2] - yaw))), b[2], atol=1e-12)
+    with pytest.raises(ValueError, match="bias_frame"):
+        SensorConfig(bias_frame="world")
+
+
+def test_the_lab_worlds_attitude_bias_force_keeps_its_world_direction_through_a_turn():
+    # the lab world's X +0.75 N, Y -0.2 N nominal-hover reading (section 4.3.1) comes from an
+    # attitude bias fixed in the world's level: after the yaw step's 90 deg turn the observer
+    # still reads it along world X (a bias fixed in the body would have turned it to world Y).
+    # The ideal plant with only the estimate errors of the lab world: the reading is the bias's
+    # alone; 30 % bands cover the observer's noise and the yaw step's transient.
+    import gymnasium as gym
+
+    import quadsmc_gym
+    from quadsmc_gym.control import SMCController
+    from quadsmc_gym.world.lab import LAB
+
+    world = LAB.replace(rotors=None, vehicle=None, air=None)
+    env = gym.make("quadsmc_gym/S500Step-v1", axis="yaw", backend="analytic", world=world)
+    log = quadsmc_gym.rollout(env, SMCController(), seed=0)
+    assert not log.crashed
+    end = log.t > log.t[-1] - 3.0
+    assert np.degrees(np.mean(log.euler[end, 2])) == pytest.approx(90.0, abs=2.0)
+    fx, fy = np.mean(log.dob_force[end, 0]), np.mean(log.dob_force[end, 1])
+    assert fx == pytest.approx(0.75, rel=0.3), (fx, fy)
+    assert fy == pytest.approx(-0.2, abs=0.1), (fx, fy)

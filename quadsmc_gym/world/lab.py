@@ -217,7 +217,15 @@ class EstimateErrors:
             ``d_y = -T_model sin(b_roll)`` (:meth:`attitude_bias`). Chosen over a mean room flow
             through the rotor drag because the reading stayed constant while the vehicle moved
             through a flow that varies over centimetres; the alternative would need a 1.6 m/s
-            steady draught at the hover point.
+            steady draught at the hover point. The bias is fixed in the world's level
+            (``SensorConfig.bias_frame = "level"``: the VIO's gravity alignment, not the
+            airframe), so the force it causes keeps its world direction when the vehicle turns,
+            as the paper's reading of it ("airflow synthesized from forward, leftward, and
+            downward winds", section 4.3.1) implies. Fixed in the body instead, it turns with
+            the heading at up to 2.5 rad/s on the figure eight, and PX4's default PID, whose
+            horizontal loop gain (0.95 x 2.5 /s^2) leaves 0.58 m/s^2 / 2.4 /s^2 = 24 cm of a
+            rotating 0.75 N, hits the chamber wall at 22 s; fixed in the level it flies the
+            figure eight at 10.5 cm eq.-16 position (the paper's PID: 10.5-11.7 cm).
         vio_latency_s: delay of the VIO position, s (20-60 ms for a RealSense T265 fused by
             PX4's EKF, which carries the velocity forward with the IMU); the velocity, attitude
             and rates keep the one-tick hand-over.
@@ -330,7 +338,7 @@ def estimate_config(world: str | World, base: SensorConfig,
         return base
     ticks = round(e.vio_latency_s * base.sample_hz)
     return dataclasses.replace(base, euler_bias=world_attitude_bias(w, vehicle),
-                               vio_latency_ticks=ticks)
+                               vio_latency_ticks=ticks, bias_frame="level")
 
 
 def world_attitude_bias(world: str | World, vehicle: VehicleParams = S500

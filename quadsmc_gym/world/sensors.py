@@ -24,8 +24,10 @@ Estimate errors beyond noise (both 0 by default, in every preset and scenario; t
 :mod:`quadsmc_gym.world.lab` sets them through its ``estimate_config``):
 
 * ``euler_bias``: a constant (roll, pitch, yaw) bias, rad, added to the measured ZYX Euler angles
-  before the low-pass and the latency -- a mounting misalignment of the VIO camera / IMU: the
-  estimate is truth + bias + noise (the filter's DC gain is 1, so it passes the bias whole; the
+  before the low-pass and the latency -- fixed in the body (``bias_frame="body"``, a mounting
+  misalignment of the IMU) or in the world's level (``"level"``, an error of the estimate's
+  gravity reference: the roll/pitch bias is turned by the heading each tick): the estimate is
+  truth + bias + noise (the filter's DC gain is 1, so it passes the bias whole; the
   bias is not noise, so ``noise_scale`` and :meth:`SensorConfig.scaled` leave it alone). The
   lab world derives it from the paper's nominal-hover observer readings (X +0.75 N, Y -0.2 N:
   ``d = T_model sin(bias)`` with the model's hover thrust: 0.077 rad pitch, 0.021 rad roll on the
@@ -88,14 +90,22 @@ import numpy as np
 from quadsmc_gym.contracts import State
 from quadsmc_gym.jit import Kernel, inline, njit
 from quadsmc_gym.random_streams import VehicleStreams, normals
-from quadsmc_gym.validation import ArgumentTypeError, finite_float, finite_vector, positive_int
+from quadsmc_gym.validation import (
+    ArgumentTypeError,
+    choice,
+    finite_float,
+    finite_vector,
+    positive_int,
+)
 from quadsmc_gym.world.wind import check_ids
 
-__all__ = ["CHANNELS", "IDEAL", "MAX_EULER_BIAS", "SENSOR_RECORD", "SENSOR_STATE", "VIO_IMU",
-           "SensorConfig", "SensorModel", "butterworth2", "sensor_measure"]
+__all__ = ["BIAS_FRAMES", "CHANNELS", "IDEAL", "MAX_EULER_BIAS", "SENSOR_RECORD", "SENSOR_STATE",
+           "VIO_IMU", "SensorConfig", "SensorModel", "butterworth2", "sensor_measure"]
 
 CHANNELS = ("pos", "vel", "euler", "rates")
 
+BIAS_FRAMES = ("body", "level")
+"""Where :attr:`SensorConfig.euler_bias` is fixed: the airframe or the world's level."""
 MAX_EULER_BIAS = 0.2
 """Largest ``|SensorConfig.euler_bias|`` per axis, rad (11.5 deg: far beyond a mounting error, so
 a value in degrees is refused)."""
@@ -135,6 +145,14 @@ class SensorConfig:
             world's attitude bias). Not scaled by :meth:`scaled` or ``noise_scale``.
         vio_latency_ticks: extra delay of the position (the VIO part), control ticks (>= 0),
             on top of ``latency_ticks`` (default 0; the lab world: 8 = 32 ms).
+        bias_frame: where the roll and pitch bias is fixed (:data:`BIAS_FRAMES`): ``"body"``
+            (default), a mounting misalignment, added to the measured roll and pitch as it is,
+            so the tilt it causes turns with the heading; ``"level"``, an error of the
+            estimate's level reference fixed in the world (the VIO's gravity alignment, or a
+            steady room flow read as a tilt): ``euler_bias[:2]`` is the (roll, pitch) bias at
+            heading 0 and is turned into the heading frame by the true yaw each tick, so the
+            horizontal force it causes keeps its world direction. The lab world uses
+            ``"level"`` (:class:`~quadsmc_gym.world.lab.EstimateErrors`).
     """
 
     pos_std: float = 0.003
@@ -149,6 +167,7 @@ class SensorConfig:
     latency_ticks: int = 1
     euler_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
     vio_latency_ticks: int = 0
+    bias_frame: str = "body"
 
     def __post_init__(self) -> None:
         for k in ("pos_std", "pos_drift_std", "vel_std", "euler_std", "rates_std"):
@@ -175,6 +194,7 @@ class SensorConfig:
         object.__setattr__(self, "euler_bias", tuple(float(b) for b in bias))
         object.__setattr__(self, "vio_latency_ticks", positive_int(
             "SensorConfig.vio_latency_ticks", self.vio_latency_ticks, 0))
+        choice("SensorConfig.bias_frame", self.bias_frame, BIAS_FRAMES)
 
     def scaled(self, factor: float) -> SensorConfig:
         """The same configuration with every noise level multiplied by ``factor`` (>= 0); the
@@ -222,6 +242,7 @@ SENSOR_RECORD = np.dtype([
     ("n_filt", np.int64),          # filtered columns
     ("filt_col", np.int64, (12,)),
     ("delay", np.int64, (4,)),     # delay of (pos, vel, euler, rates), ticks; ring length - 1 = max
+    ("bias_level", np.bool_),      # bias_frame == "level": the roll/pitch bias turns with yaw
 ], align=True)
 """A :class:`SensorConfig` as the compiled tick reads it."""
 
@@ -312,9 +333,14 @@ def sensor_measure(cfg, state, ring, pos, vel, euler, rates, rows, pick,
             x[3 + j] = vel[src, j]
             x[6 + j] = euler[src, j]
             x[9 + j] = rates[src, j]
-        if s.bias_on:  # the VIO's mounting misalignment: truth + bias (+ noise below)
-            for j in range(3):
-                x[6 + j] += s.euler_bias[j]
+        if s.bias_on:  # truth + bias (+ noise below)
+            b0, b1 = s.euler_bias[0], s.euler_bias[1]
+            if c.bias_level:  # fixed in the world: the heading-0 bias turned by the true yaw
+                cy, sy = math.cos(x[8]), math.sin(x[8])
+                b0, b1 = cy * b0 + sy * b1, cy * b1 - sy * b0
+            x[6] += b0
+            x[7] += b1
+            x[8] += s.euler_bias[2]
         f = s.fresh
         # 1. noise: the drift's Gauss-Markov step, then white noise per channel
         if n_draw > 0:
@@ -444,6 +470,7 @@ class SensorModel:
         r["n_filt"] = len(fcols)
         r["filt_col"][:len(fcols)] = fcols
         r["delay"] = c.channel_delays
+        r["bias_level"] = c.bias_frame == "level"
         rec.setflags(write=False)
         self.record = rec
 
