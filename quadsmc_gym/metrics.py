@@ -9,7 +9,13 @@ Every function works on a time axis and is batched over any leading axes (vehicl
 * :func:`itae`: integral of time-weighted absolute error, ``int (t - t0) |e| dt`` (trapezoid).
 * :func:`step_info`: overshoot, undershoot, settling time (2 % band by default) and 10-90 % rise
   time of a step response, with linear interpolation between samples.
-* :func:`pwm_chatter`: the RMS of the high-pass part of the PWM signal, us (definition below).
+* :func:`pwm_chatter`: the RMS of the high-pass part of the PWM signal, us (definition below);
+  :func:`pwm_chatter_peak` its largest deviation, the paper's peak measure ("a deviation of over
+  20 % of the entire PWM range", "a magnitude of 50 us", section 3.4).
+* :func:`mean_offset` (the signed mean error over the settled part of a phase,
+  :func:`settled_mask`), :func:`altitude_offset_cm` (its altitude form, + above the reference)
+  and :func:`edge_offset_cm` (the signed mean error where the reference sits on its extreme):
+  the paper's steady-state Z offsets and the rectangle's +X overshoot as numbers.
 
 Definitions for a step from ``y0`` to ``y_final`` at ``t0`` (response normalised as
 ``r = (y - y0) / (y_final - y0)``, only samples at ``t >= t0``):
@@ -35,11 +41,17 @@ from quadsmc_gym.frames import wrap_angle
 __all__ = [
     "StepInfo",
     "TrackingRms",
+    "altitude_offset_cm",
+    "edge_offset_cm",
+    "first_command_mask",
     "itae",
+    "mean_offset",
     "pwm_chatter",
+    "pwm_chatter_peak",
     "pwm_diff_rms",
     "rms",
     "rms_error",
+    "settled_mask",
     "step_info",
     "time_mask",
     "total_error",
@@ -257,6 +269,38 @@ def step_info(t: np.ndarray, y: np.ndarray, y0: float | np.ndarray, y_final: flo
                     rise.reshape(batch), peak_t.reshape(batch))
 
 
+PWM_RANGE_US = 1000.0
+"""The paper's PWM range, us: "PWM signals are constrained in the range of 1000 to 2000"
+(section 3.2); :func:`pwm_chatter_peak`'s percentages are of it."""
+
+
+def _pwm_residual(pwm: np.ndarray, dt: float, window_s: float) -> np.ndarray:
+    """The PWM (..., T, M) minus its centred moving average over ``window_s`` (s), on the
+    samples with a full window: (..., T - w, M) (:func:`pwm_chatter`'s definition)."""
+    x = np.asarray(pwm, dtype=float)
+    if not (math.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt = {dt!r} must be finite and > 0")
+    if x.ndim == 1:
+        x = x[:, None]  # one signal (T,)
+    w = max(2, round(window_s / dt))  # window length in sample intervals
+    n_t = x.shape[-2]
+    if n_t < w + 2:
+        raise ValueError(f"need more than {w + 1} samples for a {window_s} s window at "
+                         f"dt = {dt} s, got {n_t}")
+    c = np.cumsum(x, axis=-2)
+    c = np.concatenate([np.zeros_like(c[..., :1, :]), c], axis=-2)
+    h = w // 2
+    if w % 2:
+        # odd: plain mean of w samples x[k : k + w], centred on k + (w - 1) / 2
+        mavg = (c[..., w:, :] - c[..., :-w, :]) / w
+    else:
+        # even: trapezoid mean over w intervals (w + 1 samples, half weight at both ends),
+        # centred on k + w / 2
+        s_in = c[..., w + 1:, :] - c[..., :-(w + 1), :]
+        mavg = (s_in - 0.5 * (x[..., :n_t - w, :] + x[..., w:, :])) / w
+    return x[..., h:n_t - h, :] - mavg
+
+
 def pwm_chatter(pwm: np.ndarray, dt: float, window_s: float = 0.1,
                 per_motor: bool = False) -> np.ndarray:
     """PWM chatter, us: the RMS of the PWM minus its centred moving average.
@@ -275,34 +319,92 @@ def pwm_chatter(pwm: np.ndarray, dt: float, window_s: float = 0.1,
         window_s: moving-average window, s.
         per_motor: return (..., M) per motor instead of the RMS over motors (...,).
     """
-    x = np.asarray(pwm, dtype=float)
-    if not (math.isfinite(dt) and dt > 0):
-        raise ValueError(f"dt = {dt!r} must be finite and > 0")
-    if x.ndim == 1:
-        x = x[:, None]  # one signal (T,)
-    w = max(2, round(window_s / dt))  # window length in sample intervals
-    n_t = x.shape[-2]
-    if n_t < w + 2:
-        raise ValueError(f"need more than {w + 1} samples for a {window_s} s window at "
-                         f"dt = {dt} s, got {n_t}")
-    c = np.cumsum(x, axis=-2)
-    c = np.concatenate([np.zeros_like(c[..., :1, :]), c], axis=-2)
-    if w % 2:
-        # odd: plain mean of w samples x[k : k + w], centred on k + (w - 1) / 2
-        mavg = (c[..., w:, :] - c[..., :-w, :]) / w
-        h = w // 2
-        resid = x[..., h:n_t - h, :] - mavg
-    else:
-        # even: trapezoid mean over w intervals (w + 1 samples, half weight at both ends),
-        # centred on k + w / 2
-        s_in = c[..., w + 1:, :] - c[..., :-(w + 1), :]
-        mavg = (s_in - 0.5 * (x[..., :n_t - w, :] + x[..., w:, :])) / w
-        h = w // 2
-        resid = x[..., h:n_t - h, :] - mavg
+    resid = _pwm_residual(pwm, dt, window_s)
     ms = np.mean(resid * resid, axis=-2)
     if per_motor:
         return np.sqrt(ms)
     return np.sqrt(np.mean(ms, axis=-1))
+
+
+def pwm_chatter_peak(pwm: np.ndarray, dt: float, window_s: float = 0.1,
+                     per_motor: bool = False) -> np.ndarray:
+    """PWM chatter as the paper states it, a peak: the largest ``|PWM - moving average|``, us.
+
+    The same residual as :func:`pwm_chatter` (its moving average over ``window_s``, full
+    windows only), its maximum instead of its RMS: section 3.4's "a deviation of over 20 % of
+    the entire PWM range" before fine-tuning and "a magnitude of 50 us" after it. A sinusoid of
+    amplitude A whose period divides the window gives A (its RMS: A / sqrt(2)); divide by
+    :data:`PWM_RANGE_US` for the share of the range.
+
+    Args:
+        pwm: PWM pulse widths (..., T, M) or one signal (T,), us.
+        dt: sample period, s.
+        window_s: moving-average window, s.
+        per_motor: return (..., M) per motor instead of the maximum over motors (...,).
+    """
+    peak = np.max(np.abs(_pwm_residual(pwm, dt, window_s)), axis=-2)
+    return peak if per_motor else np.max(peak, axis=-1)
+
+
+def first_command_mask(pwm: np.ndarray) -> np.ndarray:
+    """(T,) True from the first row of ``pwm`` (T, M) that is finite on every motor on (the
+    first command; a later gap is kept): the samples a chatter figure is taken over."""
+    keep = np.isfinite(np.asarray(pwm, dtype=float)).all(axis=1)
+    if keep.any():
+        keep[np.argmax(keep):] = True
+    return keep
+
+
+def settled_mask(t: np.ndarray, t_start: float, t_end: float,
+                 settled_fraction: float = 0.5) -> np.ndarray:
+    """(T,) the samples of the phase [t_start, t_end] (s) after its first ``1 -
+    settled_fraction``: by default its second half, the "steady state" of a steady-state offset
+    (a full flight's hover, rectangle and figure eight phases last 30-40 s, so their second
+    half starts 15-20 s in, after the paper's figure-eight height error "was reduced within the
+    first 10 s")."""
+    f = float(settled_fraction)
+    if not 0.0 < f <= 1.0:
+        raise ValueError(f"settled_fraction = {settled_fraction!r}; allowed: 0 < f <= 1")
+    return time_mask(t, t_end - f * (t_end - t_start), t_end)
+
+
+def mean_offset(actual: np.ndarray, reference: np.ndarray,
+                mask: np.ndarray | None = None) -> np.ndarray:
+    """The signed mean of ``actual - reference`` (..., T) over the time axis (last), on the
+    ``mask`` (T,) samples if given; NaN where no sample is selected."""
+    e = np.asarray(actual, dtype=float) - np.asarray(reference, dtype=float)
+    if mask is not None:
+        m = np.asarray(mask, dtype=bool)
+        if m.shape != (e.shape[-1],):
+            raise ValueError(f"mask must have shape ({e.shape[-1]},), got {m.shape}")
+        e = e[..., m]
+    if e.shape[-1] == 0:
+        return np.full(e.shape[:-1], np.nan)
+    return np.mean(e, axis=-1)
+
+
+def altitude_offset_cm(z_ned: np.ndarray, ref_z_ned: np.ndarray,
+                       mask: np.ndarray | None = None) -> np.ndarray:
+    """The signed mean altitude error, cm, + above the reference (NED z is down, so altitude
+    error = -(z - z_ref)): an undershoot of the altitude, as the paper's PID shows it ("a
+    consistent undershoot in the altitude", section 4.3.2), is negative."""
+    return -100.0 * mean_offset(z_ned, ref_z_ned, mask)
+
+
+def edge_offset_cm(x: np.ndarray, ref_x: np.ndarray, mask: np.ndarray | None = None,
+                   tol_m: float = 1e-3) -> np.ndarray:
+    """The signed mean error ``x - ref_x`` (cm, (T,)) where the reference sits on its largest
+    value (within ``tol_m``, m) among the ``mask`` samples: on the rectangle the +X edge, where
+    the paper's PID showed "a consistent overshoot in +X ... after the first side of the
+    rectangle is traced" (section 4.3.2; + is beyond the edge). NaN where the reference moves
+    less than 1 cm in the selection (no edge: a hover)."""
+    xs = np.asarray(x, dtype=float)
+    rs = np.asarray(ref_x, dtype=float)
+    sel = np.ones(rs.shape, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+    if not sel.any() or np.ptp(rs[sel]) < 0.01:
+        return np.float64(np.nan)
+    edge = sel & (rs >= rs[sel].max() - tol_m)
+    return 100.0 * mean_offset(xs, rs, edge)
 
 
 def pwm_diff_rms(pwm: np.ndarray) -> np.ndarray:

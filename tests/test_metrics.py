@@ -196,3 +196,104 @@ def test_pwm_chatter() -> None:
                               rel=5e-3)
     with pytest.raises(ValueError, match="samples"):
         pwm_chatter(np.ones((10, 4)), dt)
+
+
+def test_pwm_chatter_peak_is_the_largest_deviation_and_its_share_of_the_range() -> None:
+    # A 50 us sinusoid at 20 Hz on 1500 us, 1 ms samples: the 0.1 s trapezoid mean holds two
+    # whole periods, so it is 1500 exactly and the residual is the sinusoid itself: its peak
+    # is the largest |50 sin| among the interior samples (49.9 us: no sample sits on the crest),
+    # its RMS 50 / sqrt(2). The paper's "over 20 % of the entire PWM range" is 200 us.
+    from quadsmc_gym.metrics import PWM_RANGE_US, pwm_chatter_peak
+
+    t = np.arange(0.0, 5.0, 1e-3)
+    fast = 50 * np.sin(2 * np.pi * 20 * t)
+    x = np.stack([1500 + fast, 1500 + 0.5 * fast], axis=-1)
+    h = 50  # half the 100-interval window: the samples with a full window
+    want = np.abs(fast[h:-h]).max()
+    assert pwm_chatter_peak(x, 1e-3) == pytest.approx(want, rel=1e-9)
+    np.testing.assert_allclose(pwm_chatter_peak(x, 1e-3, per_motor=True), [want, want / 2],
+                               rtol=1e-9)
+    assert pwm_chatter(x[:, 0], 1e-3) == pytest.approx(50 / math.sqrt(2), rel=1e-9)
+    # one 250 us spike on a quiet signal: the RMS barely sees it, the peak is most of it
+    q = np.full(2500, 1500.0)
+    q[1200] += 250.0
+    spike = pwm_chatter_peak(q, 0.004)
+    assert 0.9 * 250 < spike < 250 and 100 * spike / PWM_RANGE_US > 20.0
+    assert pwm_chatter(q, 0.004) < 0.1 * spike
+    with pytest.raises(ValueError, match="samples"):
+        pwm_chatter_peak(np.ones((10, 4)), 0.004)
+
+
+def test_signed_offsets_keep_their_sign() -> None:
+    from quadsmc_gym.metrics import (
+        altitude_offset_cm,
+        edge_offset_cm,
+        mean_offset,
+        settled_mask,
+    )
+
+    t = np.arange(0.0, 10.0, 0.01)
+    ref_z = np.full_like(t, -1.0)  # NED: 1 m up
+    z = ref_z + 0.12 * (t >= 5.0)  # sinks 12 cm after 5 s: below the setpoint
+    steady = settled_mask(t, 0.0, 10.0)  # the second half
+    assert steady.sum() == np.sum(t >= 5.0)
+    assert altitude_offset_cm(z, ref_z, steady) == pytest.approx(-12.0)
+    assert altitude_offset_cm(z, ref_z) == pytest.approx(-6.0, abs=0.1)
+    assert altitude_offset_cm(ref_z - 0.05, ref_z) == pytest.approx(5.0)  # above: +
+    assert math.isnan(mean_offset(z, ref_z, np.zeros(t.size, dtype=bool)))
+    # the rectangle's +X edge: the reference sits at x = 0.3 for a while, the vehicle 2 cm
+    # beyond it there and 1 cm short elsewhere; a hover (no edge) gives NaN
+    ref_x = np.where((t > 3.0) & (t < 6.0), 0.3, 0.1)
+    x = np.where(ref_x == 0.3, 0.32, ref_x - 0.01)
+    assert edge_offset_cm(x, ref_x) == pytest.approx(2.0)
+    assert edge_offset_cm(x, ref_x, t < 3.0) != edge_offset_cm(x, ref_x)  # mask respected
+    assert math.isnan(edge_offset_cm(x, np.zeros_like(t)))
+    with pytest.raises(ValueError, match="settled_fraction"):
+        settled_mask(t, 0.0, 10.0, 0.0)
+
+
+def _log(pos: np.ndarray, est_pos: np.ndarray, ref_pos: np.ndarray, dt: float = 0.004):
+    """A FlightLog of a level flight at yaw 0 with the given positions (T, 3), m."""
+    from quadsmc_gym.flightlog import FlightLog
+
+    n = pos.shape[0]
+    z3, z4, z6 = np.zeros((n, 3)), np.zeros((n, 4)), np.zeros((n, 6))
+    return FlightLog(t=np.arange(n) * dt, pos=pos, vel=z3, euler=z3, rates=z3, est_pos=est_pos,
+                     est_vel=z3, est_euler=z3, est_rates=z3, ref_pos=ref_pos, ref_vel=z3,
+                     ref_yaw=np.zeros(n), motors=z4, motors_applied=z4,
+                     pwm=np.full((n, 4), 1500.0), dob_force=z3, dob_torque=z3, sliding=z6,
+                     err=z6, err_rate=z6, wind=z3, payload_pos=z3, payload_vel=z3,
+                     reward=np.zeros(n), meta={"terminated": False})
+
+
+def test_estimate_score_equals_the_truth_score_for_a_perfect_estimate_and_adds_the_floor():
+    """The tables' two bases (paper.tables.flight_metrics): a perfect estimate scores as the
+    truth and has no floor; an estimate 5 mm off in X (the truth's error a 1 cm sinusoid of
+    whole periods, zero mean) scores sqrt(0.707^2 + 0.5^2) cm on the estimate, 0.707 cm on the
+    truth, and its floor (estimate against truth) is the 0.5 cm it is off."""
+    from quadsmc_gym.paper.tables import flight_metrics
+
+    t = np.arange(2500) * 0.004  # 10 s: 10 whole periods of 1 Hz
+    ref = np.zeros((t.size, 3))
+    ref[:, 2] = -1.0
+    pos = ref.copy()
+    pos[:, 0] += 0.01 * np.sin(2 * np.pi * t)
+    perfect = flight_metrics(_log(pos, pos.copy(), ref), basis="estimate")
+    truth = flight_metrics(_log(pos, pos.copy(), ref), basis="truth")
+    assert perfect["pos_total_cm"] == truth["pos_total_cm"] == pytest.approx(1 / math.sqrt(2))
+    assert perfect["floor_pos_cm"] == 0.0 and perfect["score_basis"] == "estimate"
+    off = pos.copy()
+    off[:, 0] += 0.005
+    est = flight_metrics(_log(pos, off, ref), basis="estimate")
+    tru = flight_metrics(_log(pos, off, ref), basis="truth")
+    assert est["floor_pos_cm"] == pytest.approx(0.5, rel=1e-12)
+    assert tru["pos_total_cm"] == pytest.approx(1 / math.sqrt(2), rel=1e-9)
+    assert est["pos_total_cm"] == pytest.approx(math.hypot(1 / math.sqrt(2), 0.5), rel=1e-9)
+    assert est["truth_pos_total_cm"] == tru["pos_total_cm"]  # each basis beside the other
+    assert tru["est_pos_total_cm"] == est["pos_total_cm"]
+    # the truth basis is FlightLog.metrics' own numbers
+    m = _log(pos, off, ref).metrics()
+    for k in ("rms_x_cm", "rms_z_cm", "pos_total_cm", "att_total_deg", "pwm_chatter_us"):
+        assert tru[k] == m[k], k
+    with pytest.raises(ValueError, match="basis = 'camera'"):
+        flight_metrics(_log(pos, off, ref), basis="camera")
