@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["LEVEL", "interval_side", "interval_text", "ratio_interval", "t_interval",
-           "t_quantile"]
+__all__ = ["LEVEL", "band_side", "crash_side", "crash_text", "interval_side", "interval_text",
+           "ratio_interval", "t_interval", "t_quantile"]
 
 LEVEL = 0.95
 """The confidence level of every interval of the report."""
@@ -94,3 +94,39 @@ def interval_text(interval: Mapping[str, Any] | None, unit: str = "", nd: int = 
     if lo is None or hi is None or not (math.isfinite(lo) and math.isfinite(hi)):
         return f"{text} ({interval['n']} seed)" if interval["n"] == 1 else text
     return f"{text} [{lo:.{nd}f}, {hi:.{nd}f}]"
+
+
+def band_side(interval: Mapping[str, Any] | None, low: float, high: float) -> str:
+    """Where an interval lies against the band [``low``, ``high``]: ``inside`` (wholly in it),
+    ``outside`` (wholly out of it), ``across`` (partly in it) or ``open`` (no interval)."""
+    if not interval or not (math.isfinite(interval["ci_low"])
+                            and math.isfinite(interval["ci_high"])):
+        return "open"
+    lo, hi = interval["ci_low"], interval["ci_high"]
+    if low <= lo and hi <= high:
+        return "inside"
+    if hi < low or lo > high:
+        return "outside"
+    return "across"
+
+
+def crash_side(interval: Mapping[str, Any] | None, crashed_pid: int, crashed_smc: int,
+               threshold: float = 1.0) -> str:
+    """:func:`interval_side` of a PID/SMC ratio, crashes counted: a crash is the worst result,
+    so where the two controllers crashed in different numbers of seeds the one that crashed
+    less is ahead whatever the survivors' ratio (``above``: the PID crashed more, the ratio is
+    taken as infinite; ``below``: the SMC crashed more); with equal counts (none, or as many
+    each) the survivors' interval decides."""
+    if crashed_pid != crashed_smc:
+        return "above" if crashed_pid > crashed_smc else "below"
+    return interval_side(interval, threshold)
+
+
+def crash_text(crashed_pid: int, crashed_smc: int, seeds: int, used: int | None = None) -> str:
+    """The crash count that goes beside every ratio: ``crashed PID 0, SMC 3 of 10; ratio over
+    the 7 seeds both flew``; ``used`` (the seeds in the ratio) is named only where it is not
+    every seed."""
+    text = f"crashed PID {crashed_pid}, SMC {crashed_smc} of {seeds}"
+    if used is not None and used != seeds:
+        text += f"; ratio over the {used} seed{'s' if used != 1 else ''} both flew"
+    return text
