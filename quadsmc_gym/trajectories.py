@@ -53,6 +53,7 @@ from quadsmc_gym.contracts import Reference, reference_from_arrays
 from quadsmc_gym.vehicle import S500, VehicleParams
 
 __all__ = [
+    "PAPER_TABLES",
     "REF_COLUMNS",
     "TRAJECTORY_NAMES",
     "Phase",
@@ -76,6 +77,14 @@ REF_COLUMNS = {"pos": slice(0, 3), "vel": slice(3, 6), "acc": slice(6, 9), "yaw"
 """The columns of a reference row (12,): :class:`~quadsmc_gym.contracts.Reference`'s fields
 flattened (NED m, m/s, m/s^2; yaw rad, rad/s, rad/s^2). The envs' observation, the reference
 tables and the tuning flights all use this layout."""
+
+PAPER_TABLES: dict[str, tuple[str, tuple[str, ...]]] = {
+    "table2": ("hover", ("nominal", "weight_cm", "weight_offset", "wind", "wind_weight")),
+    "table3": ("rectangle", ("nominal", "weight_cm", "weight_offset")),
+    "table4": ("figure8", ("nominal", "weight_cm", "weight_offset")),
+}
+"""The paper's Tables 2-4: table id -> (trajectory, scenario names in the paper's column
+order). The cells the report flies and stage 2's trajectory gate validates on."""
 
 
 @dataclass(frozen=True)

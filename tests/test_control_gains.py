@@ -302,3 +302,51 @@ def test_gain_space_searches_one_axis_around_a_base_set() -> None:
         SMCGains.space(base=base, search=["eps[9]"])
     with pytest.raises(ValueError, match="searches nothing"):
         SMCGains.space({"k_f": 5.0}, base=base, search=["k_f"])
+
+
+# ------------------------------------------------------------------ narrowed boxes (limits)
+def test_px4_limits_keep_every_searched_pid_gain_inside_the_ranges_px4_accepts():
+    from quadsmc_gym.control.gains import PX4_PARAM_RANGES
+
+    space = PIDGains.space(limits=PX4_PARAM_RANGES)
+    lo, hi = space.bounds()
+    corners = np.stack([lo, hi, np.random.default_rng(0).uniform(lo, hi, lo.shape)])
+    sets = space.gains(corners)
+    for name, (low, high) in PX4_PARAM_RANGES.items():
+        v = np.asarray(getattr(sets, name))
+        assert (v >= np.asarray(low) * (1 - 1e-12)).all() and \
+            (v <= np.asarray(high) * (1 + 1e-12)).all(), name
+        # and the box reaches both ends (it is PX4's range, not a smaller one)
+        np.testing.assert_allclose(v[0], np.broadcast_to(low, v[0].shape), rtol=1e-12)
+        np.testing.assert_allclose(v[1], np.broadcast_to(high, v[1].shape), rtol=1e-12)
+    # PX4's MC_YAW_P [0, 5] is narrower than its roll and pitch [0, 12]
+    assert sets.att_p[1][2] == pytest.approx(5.0) and sets.att_p[1][0] == pytest.approx(12.0)
+    # the unlimited rate gains keep the class's box
+    full_lo, full_hi = PIDGains.space().bounds()
+    rate = [i for i, n in enumerate(space.names) if n.startswith("rate_")]
+    np.testing.assert_array_equal(lo[rate], full_lo[rate])
+    np.testing.assert_array_equal(hi[rate], full_hi[rate])
+    assert space.spec()["limits"]["z_p"] == [0.1, 1.5]
+    assert "limits" not in PIDGains.space().spec()  # earlier results' specs are unchanged
+
+
+@pytest.mark.parametrize("limits, match", [
+    ({"bogus": (0.1, 1.0)}, "bogus"),
+    ({"z_p": (0.01, 1.0)}, "z_p"),          # below the field's own bound 0.05
+    ({"z_p": (1.0, 1.0)}, "low < high"),
+    ({"z_p": (float("nan"), 1.0)}, "z_p"),
+    ({"z_p": "abc"}, "z_p"),
+    ({"att_p": (0.2, (12.0, 5.0))}, "att_p"),  # wrong shape
+])
+def test_bad_gain_limits_are_refused_naming_the_field(limits, match):
+    with pytest.raises(ValueError, match=match):
+        PIDGains.space(limits=limits)
+
+
+def test_the_step_objective_takes_named_limits_for_the_pid_only():
+    from quadsmc_gym.tune.objective import StepObjective
+
+    obj = StepObjective(controller="pid", tests=("z",), hold_s=0.5, gain_limits="px4")
+    assert obj.space.spec()["limits"]["xy_vel_p"] == [1.2, 5.0]
+    with pytest.raises(ValueError, match="px4"):
+        StepObjective(controller="smc", tests=("z",), hold_s=0.5, gain_limits="px4")

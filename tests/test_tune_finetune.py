@@ -92,3 +92,76 @@ def test_the_guard_adds_the_crash_cost_of_each_crashed_guard_test_and_nothing_el
     flies = out["guard_crashed"] == 0
     assert np.array_equal(out["cost"][flies], main(x)[flies])
     assert np.array_equal(obj(x), out["cost"])
+
+
+# ------------------------------------------------------------------ the trajectory gate
+def _figures(gate, pos, failed=None):
+    pos = np.asarray(pos, dtype=float)
+    shape = (len(gate.cells), len(gate.seeds))
+    pos = np.broadcast_to(pos[:, None] if pos.ndim == 1 else pos, shape).copy()
+    fail = np.zeros(shape, dtype=bool) if failed is None else np.asarray(failed, dtype=bool)
+    return {"pos_cm": pos, "yaw_deg": np.ones(shape), "failed": fail}
+
+
+def test_the_gate_keeps_a_change_only_where_no_table_cell_gets_worse():
+    from quadsmc_gym.tune.finetune import GATE_STRESS, TrajectoryGate
+
+    gate = TrajectoryGate("smc", tolerance=0.05)
+    n = len(gate.cells)
+    table = [not stress for _, _, stress in gate.cells]
+    assert sum(table) == 11 and n == 11 + len(GATE_STRESS)  # Tables 2-4 and the stress points
+    before = _figures(gate, np.full(n, 2.0))
+    ok, why = gate.verdict(before, _figures(gate, np.full(n, 1.8)))
+    assert ok, why
+    # one table cell 10 % worse: refused even though the others improve
+    worse = np.full(n, 1.5)
+    worse[table.index(True) + 3] = 2.2
+    ok, why = gate.verdict(before, _figures(gate, worse))
+    assert not ok and "1.100x" in why
+    # within the tolerance per cell, but worse on the geometric mean: refused
+    ok, why = gate.verdict(before, _figures(gate, np.full(n, 2.06)))
+    assert not ok and "geometric mean" in why
+    # a stress point that the current set flies and the candidate crashes: refused, named
+    fail = np.zeros((n, 2), dtype=bool)
+    fail[n - 1, 1] = True
+    ok, why = gate.verdict(before, _figures(gate, np.full(n, 1.0), fail))
+    assert not ok and gate.cells[n - 1][1] in why
+    # ... unless the current set failed there too
+    ok, _ = gate.verdict(_figures(gate, np.full(n, 2.0), fail), _figures(gate, np.full(n, 1.0),
+                                                                         fail))
+    assert ok
+
+
+@pytest.mark.parametrize("kw, match", [({"seeds": (0,)}, "two"), ({"seeds": (3, 3)}, "two"),
+                                       ({"tolerance": -0.1}, "tolerance"),
+                                       ({"tolerance": 1.0}, "tolerance")])
+def test_a_gate_needs_two_noise_seeds_and_a_sane_tolerance(kw, match):
+    from quadsmc_gym.tune.finetune import TrajectoryGate
+
+    with pytest.raises(ValueError, match=match):
+        TrajectoryGate("smc", **kw)
+
+
+def test_fine_tune_refuses_the_step_cost_winner_that_the_gate_rejects(tmp_path):
+    # a gate that refuses every change: the result is the start set, each block says why
+    from quadsmc_gym.tune.finetune import TrajectoryGate
+
+    class Never(TrajectoryGate):
+        def figures(self, gains):
+            return {"pos_cm": np.ones((1, 2)), "yaw_deg": np.ones((1, 2)),
+                    "failed": np.zeros((1, 2), dtype=bool)}
+
+        def verdict(self, before, after):
+            return False, "refused by the test's gate"
+
+    start = _start()
+    obj = finetune_objective("smc", fixed_gains={"k_f": 5.0, "k_t": 5.0}, **FAST)
+    res = fine_tune(start, objective=obj, particles=4, iters=2, rounds=1,
+                    blocks=AXIS_BLOCKS["smc"][:2], gate=Never("smc"))
+    np.testing.assert_array_equal(res.best_gains.to_free(), start.to_free())
+    assert all(not b["kept"] for b in res.blocks)
+    assert any(b["candidate_cost"] < b["cost_before"] for b in res.blocks)  # it did find better
+    assert all(b["why"] in ("refused by the test's gate", "the step-test cost did not improve")
+               for b in res.blocks)
+    with pytest.raises(ValueError, match="gate flies"):
+        fine_tune(start, objective=obj, gate=Never("pid"))

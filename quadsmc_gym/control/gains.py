@@ -53,7 +53,8 @@ from quadsmc_gym._io import atomic_write
 from quadsmc_gym.validation import ArgumentTypeError, finite_float, finite_vector
 from quadsmc_gym.vehicle import S500, VehicleParams
 
-__all__ = ["FORMAT_VERSION", "GainSet", "GainSpace", "PIDGains", "SMCGains", "gain"]
+__all__ = ["FORMAT_VERSION", "GAIN_LIMITS", "PX4_PARAM_RANGES", "GainSet", "GainSpace",
+           "PIDGains", "SMCGains", "gain"]
 
 FORMAT_VERSION = 1
 """Version of the JSON gain-file format written by :meth:`GainSet.save`."""
@@ -205,10 +206,12 @@ class GainSet:
     @classmethod
     def space(cls, fixed: Mapping[str, Any] | None = None,
               vehicle: VehicleParams | None = None, *, base: GainSet | None = None,
-              search: Sequence[str] | None = None) -> GainSpace:
+              search: Sequence[str] | None = None,
+              limits: Mapping[str, tuple[Any, Any]] | None = None) -> GainSpace:
         """The search space of this class (:class:`GainSpace`): ``fixed`` gain fields held at
-        values, or only the ``search`` coordinates free around ``base``."""
-        return GainSpace(cls, fixed, vehicle, base=base, search=search)
+        values, or only the ``search`` coordinates free around ``base``, in a box narrowed by
+        ``limits``."""
+        return GainSpace(cls, fixed, vehicle, base=base, search=search, limits=limits)
 
     @property
     def batch_size(self) -> int | None:
@@ -417,7 +420,9 @@ class GainSpace:
       axis's gains in a fine-tuning, ``["a3", "k5", "eps[3]", "eps[4]"]``), every other one is
       held at ``base``'s value (``fixed`` still overrides ``base``).
 
-    With neither, the space is the class's whole box (D' = D).
+    With neither, the space is the class's whole box (D' = D). ``limits`` narrows the box of
+    some fields (e.g. :data:`PX4_PARAM_RANGES`: the ranges PX4 accepts for its parameters), each
+    ``(low, high)`` in the field's units and inside the field's own bounds.
 
     Args:
         gains_cls: the gain class (:class:`SMCGains` or :class:`PIDGains`).
@@ -427,13 +432,19 @@ class GainSpace:
         base: the set the held coordinates come from (default ``gains_cls()``).
         search: the searched coordinates (``"eps[5]"``) or fields (``"a1"``: all of its
             coordinates); None: every coordinate not in ``fixed``.
+        limits: gain field name -> ``(low, high)``, a narrower box for that field (None: the
+            class's bounds).
     """
 
     def __init__(self, gains_cls: type[GainSet], fixed: Mapping[str, Any] | None = None,
                  vehicle: VehicleParams | None = None, *, base: GainSet | None = None,
-                 search: Sequence[str] | None = None) -> None:
+                 search: Sequence[str] | None = None,
+                 limits: Mapping[str, tuple[Any, Any]] | None = None) -> None:
         fixed = dict(fixed or {})
         fields = {f.name: f for f in gains_cls.gain_fields()}
+        self.limits = _check_limits(gains_cls, fields, limits)
+        """Field name -> (low, high) arrays of the field's shape: the narrowed boxes (field
+        units)."""
         unknown = sorted(set(fixed) - set(fields))
         if unknown:
             raise ValueError(f"fixed gain(s) {unknown} of {gains_cls.__name__}; allowed: "
@@ -479,8 +490,19 @@ class GainSpace:
         return len(self.names)
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """The box ``(lo, hi)`` of the space, each (D',)."""
+        """The box ``(lo, hi)`` of the space, each (D',): the class's, narrowed by
+        :attr:`limits`."""
         lo, hi = self.gains_cls.free_bounds()
+        lo, hi = lo.copy(), hi.copy()
+        i = 0
+        for f in self.gains_cls.gain_fields():
+            size = int(np.prod(f.metadata["shape"], dtype=int))
+            if f.name in self.limits:
+                b0, b1 = (v.ravel() for v in self.limits[f.name])
+                if f.metadata["scale"] == "log":
+                    b0, b1 = np.log10(b0), np.log10(b1)
+                lo[i:i + size], hi[i:i + size] = b0, b1
+            i += size
         return lo[self._keep], hi[self._keep]
 
     def gains(self, x: np.ndarray) -> GainSet:
@@ -508,10 +530,40 @@ class GainSpace:
         """JSON-ready description: the searched coordinates, the fixed fields and every held
         coordinate's value (free coordinates: log10 of a ``log`` gain)."""
         names = self.gains_cls.free_names()
-        return {"gains": self.gains_cls.KIND, "names": list(self.names),
-                "fixed": {k: v.tolist() for k, v in self.fixed.items()},
-                "held": {n: float(v) for n, v, k in zip(names, self._held_free, self._keep,
-                                                        strict=True) if not k}}
+        out = {"gains": self.gains_cls.KIND, "names": list(self.names),
+               "fixed": {k: v.tolist() for k, v in self.fixed.items()},
+               "held": {n: float(v) for n, v, k in zip(names, self._held_free, self._keep,
+                                                       strict=True) if not k}}
+        if self.limits:  # only when given: the specs of earlier results stay as they were
+            out["limits"] = {k: [v[0].tolist(), v[1].tolist()] for k, v in self.limits.items()}
+        return out
+
+
+def _check_limits(gains_cls: type[GainSet], fields: Mapping[str, dataclasses.Field],
+                  limits: Mapping[str, tuple[Any, Any]] | None
+                  ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """``limits`` checked: known fields, finite ``low < high`` inside each field's bounds,
+    broadcast to the field's shape."""
+    out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for name, pair in dict(limits or {}).items():
+        if name not in fields:
+            raise ValueError(f"gain limit for {name!r} of {gains_cls.__name__}; allowed: "
+                             f"{', '.join(fields)}")
+        m = fields[name].metadata
+        b0, b1 = m["bounds"]
+        label = f"limits[{name!r}]"
+        try:
+            low, high = (np.broadcast_to(np.asarray(v, dtype=float), m["shape"]).copy()
+                         for v in pair)
+        except (TypeError, ValueError):
+            raise ValueError(f"{label} = {pair!r}: need a pair (low, high) of numbers or "
+                             f"shape {m['shape']} in {m['unit']}") from None
+        ok = np.isfinite(low) & np.isfinite(high) & (b0 <= low) & (low < high) & (high <= b1)
+        if not ok.all():
+            raise ValueError(f"{label} = ({low.tolist()}, {high.tolist()}): need {b0} <= low "
+                             f"< high <= {b1} {m['unit']} (the field's bounds)")
+        out[name] = (_readonly(low), _readonly(high))
+    return out
 
 
 def _fixed_value(gains_cls: type[GainSet], f: dataclasses.Field, value: Any) -> np.ndarray:
@@ -631,6 +683,28 @@ PX4_DEFAULTS: dict[str, float] = {
     "MC_YAW_WEIGHT": 0.4, "MC_RR_INT_LIM": 0.3, "MC_YR_INT_LIM": 0.3,
 }
 """PX4 v1.14 multicopter defaults (parameter reference)."""
+
+PX4_PARAM_RANGES: dict[str, tuple[Any, Any]] = {
+    "xy_p": (0.05, 2.0),        # MPC_XY_P: PX4 [0, 2] (0 stops the loop: this class's 0.05)
+    "xy_vel_p": (1.2, 5.0),     # MPC_XY_VEL_P_ACC
+    "xy_vel_i": (0.0, 5.0),     # MPC_XY_VEL_I_ACC: PX4 [0, 60], this class's 5
+    "xy_vel_d": (0.1, 2.0),     # MPC_XY_VEL_D_ACC
+    "z_p": (0.1, 1.5),          # MPC_Z_P
+    "z_vel_p": (2.0, 15.0),     # MPC_Z_VEL_P_ACC
+    "z_vel_i": (0.2, 3.0),      # MPC_Z_VEL_I_ACC
+    "z_vel_d": (0.0, 2.0),      # MPC_Z_VEL_D_ACC
+    "att_p": (0.2, (12.0, 12.0, 5.0)),   # MC_ROLL_P, MC_PITCH_P [0, 12], MC_YAW_P [0, 5]
+}
+"""The ranges PX4 accepts for the PID's position, velocity and attitude gains (the ``@min`` /
+``@max`` of PX4's multicopter position- and attitude-control parameter files), intersected
+with :class:`PIDGains`' own bounds: the box of a PID tuned to be loaded into PX4 (the paper's
+"PSO-optimized PID controller", its "commercial PID controller"; ``quadsmc tune --limits
+px4``). The rate gains keep the class's bounds (they are scaled to the S500, see
+:data:`RATE_SCALE`)."""
+GAIN_LIMITS: dict[str, dict[str, dict[str, tuple[Any, Any]]]] = {
+    "px4": {"pid": PX4_PARAM_RANGES},
+}
+"""Named search boxes (``--limits NAME``) per controller kind."""
 
 # The PX4 defaults are tuned on PX4's reference airframe, the Holybro X500 of the Gazebo SITL
 # (m 2.0 kg, Ixx = Iyy = 0.02167, Izz = 0.0400 kg m^2, rotors at (+-0.174, +-0.174) m, 8.549 N

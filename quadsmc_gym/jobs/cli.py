@@ -151,6 +151,10 @@ def add_tune_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--fix", action="append", metavar="NAME=VALUE",
                    help="hold a gain field fixed (repeatable), e.g. --fix k_f=5 --fix k_t=5: "
                         "the paper's observer gains (after A35, A38)")
+    p.add_argument("--limits", default=None, metavar="NAME",
+                   help="a narrower search box: 'px4' (pid only) searches the position, "
+                        "velocity and attitude gains inside the ranges PX4 accepts "
+                        "(quadsmc_gym.control.gains.PX4_PARAM_RANGES)")
     p.add_argument("--chatter-limit-us", type=_chatter_limit, default=CHATTER_LIMIT_US,
                    metavar="US",
                    help="PWM chatter limit of the objective, us ('none': no chatter term)")
@@ -165,6 +169,12 @@ def add_tune_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--stage2-iters", type=_COUNT, default=10, help="each axis's PSO iterations")
     p.add_argument("--stage2-rounds", type=_COUNT, default=2,
                    help="how many times the fine-tuning walks the four axes")
+    p.add_argument("--gate-seeds", type=_SEED, nargs="+", default=[0, 1], metavar="SEED",
+                   help="stage 2 keeps an axis's new gains only if they fly the paper's "
+                        "trajectories on these noise seeds (at least two) no worse "
+                        "(tune.finetune.TrajectoryGate); default 0 1")
+    p.add_argument("--no-gate", action="store_true",
+                   help="stage 2 without the trajectory gate (the step tests alone decide)")
     p.add_argument("--init-gains", default=None, metavar="FILE",
                    help="start from this gain file or shipped set (baseline, pso_paper, ...): "
                         "PSO particle 0, CMA-ES mean, ...")
@@ -217,7 +227,8 @@ def cmd_tune(args: argparse.Namespace) -> int:
         obj = make_objective(args.controller, args.plant, scen if len(scen) > 1 else scen[0],
                              tests=tuple(args.tests), hold_s=hold, n_noise=args.n_noise,
                              seed=args.objective_seed, drag=args.drag, world=args.world,
-                             fixed_gains=fixed, chatter_limit_us=args.chatter_limit_us)
+                             fixed_gains=fixed, chatter_limit_us=args.chatter_limit_us,
+                             gain_limits=args.limits)
         out = Path(args.out) if args.out else Path("runs/tune") / (
             f"{args.controller}_{args.optimizer}_seed{args.seed}")
         check_writable_dir(out)  # before the search, not after it (the result would be lost)
@@ -268,21 +279,30 @@ def cmd_tune(args: argparse.Namespace) -> int:
 
 def _stage2(args: argparse.Namespace, start: Any, fixed: dict[str, Any], out: Path) -> dict:
     """``quadsmc tune --stage2``: fine-tune the search's best gains (tune.finetune)."""
-    from quadsmc_gym.tune.finetune import FINETUNE_SCENARIOS, fine_tune, finetune_objective
+    from quadsmc_gym.tune.finetune import (
+        FINETUNE_SCENARIOS,
+        TrajectoryGate,
+        fine_tune,
+        finetune_objective,
+    )
 
     quick = args.quick
     obj = finetune_objective(args.controller, world=args.stage2_world,
                              scenarios=("nominal", "wind_weight") if quick else
                              FINETUNE_SCENARIOS,
                              hold_s=2.0 if quick else args.hold_s, seed=args.objective_seed,
-                             chatter_limit_us=args.chatter_limit_us, fixed_gains=fixed)
+                             chatter_limit_us=args.chatter_limit_us, fixed_gains=fixed,
+                             gain_limits=args.limits)
+    gate = None if args.no_gate else TrajectoryGate(args.controller, seeds=tuple(args.gate_seeds),
+                                                    world=args.stage2_world)
     res = fine_tune(start, objective=obj, particles=4 if quick else args.stage2_particles,
                     iters=2 if quick else args.stage2_iters,
                     rounds=1 if quick else args.stage2_rounds, seed=args.seed,
                     workers=args.workers, out_dir=out / "stage2",
-                    progress=not args.no_progress)
+                    progress=not args.no_progress, gate=gate)
     return {"start_cost": res.start_cost, "best_cost": res.best_cost,
-            "blocks": [{k: b[k] for k in ("round", "axis", "cost_before", "cost_after")}
+            "blocks": [{k: b[k] for k in ("round", "axis", "cost_before", "cost_after", "kept",
+                                          "why")}
                        for b in res.blocks], "best_gains": str(out / "stage2" / "best_gains.json")}
 
 

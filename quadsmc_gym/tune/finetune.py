@@ -30,6 +30,17 @@ so in the first round the early axes are tuned while the later ones still crash,
 dominated by crashes does not see chatter: one round left the yaw law at eps_yaw = 0.07 rad/s
 and 80-150 us of chatter. The second round re-tunes every axis around sets that fly.
 
+**The trajectory gate.** The step tests are the training set; the paper validated on "a
+complex trajectory" (section 3.3). A block's result is kept only if :class:`TrajectoryGate`
+passes it: the paper's Tables 2-4 cells (:data:`~quadsmc_gym.trajectories.PAPER_TABLES`, short
+flights of each trajectory) on at least two noise seeds, in the lab world's MuJoCo scene, plus
+stress points at the edges of the report's sensitivity sweeps (400 g payloads centred and
+offset, the fan at 13 m/s), must not crash or lose the heading where the current set did not,
+no cell's eq.-16 position may get worse by more than ``tolerance``, and their geometric mean
+must not get worse. Without the gate, stage 2 made the SMC worse than stage 1 in every table
+cell (figure eight 1.62 -> 2.08 cm, hover in the wind 0.90 -> 1.90 cm, 10 seeds) and crashed it
+hovering with 300-400 g under the offset leg, which stage 1 flew.
+
 Particle 0 is the current set, so no axis ever makes the cost worse. The SMC's observer gains
 stay at the paper's k_f = k_t = 5 /s ("k_f = 5 is selected in the experiments", after A35; "we
 chose k_t = 5", after A38); they belong to no block. Every block's result is saved under
@@ -61,8 +72,9 @@ from quadsmc_gym.tune.objective import (
 )
 from quadsmc_gym.validation import positive_int
 
-__all__ = ["AXIS_BLOCKS", "FINETUNE_SCENARIOS", "FineTuneResult", "GuardedObjective",
-           "SubspaceObjective", "fine_tune", "finetune_objective"]
+__all__ = ["AXIS_BLOCKS", "FINETUNE_SCENARIOS", "GATE_STRESS", "GATE_TRAJECTORIES",
+           "HEADING_LOST_DEG", "FineTuneResult", "GuardedObjective", "SubspaceObjective",
+           "TrajectoryGate", "fine_tune", "finetune_objective"]
 
 FINETUNE_SCENARIOS = ("nominal", "weight_cm", "weight_offset", "wind", "wind_weight")
 """The paper's five scenarios (Table 2's columns): the fine-tuning's step tests fly in each."""
@@ -86,6 +98,112 @@ AXIS_BLOCKS: dict[str, tuple[tuple[str, tuple[str, ...]], ...]] = {
 the outer loops) with the free coordinates each one adjusts. The SMC's dependent gains (k2, k4,
 k6, k8) follow their slopes (A5, A12, A19, A26), as the paper adjusted k6 with a3 "to maintain
 the stability condition"; its observer gains belong to no block."""
+
+
+GATE_TRAJECTORIES: dict[str, dict[str, Any]] = {
+    "hover": {"hold_s": 10.0}, "rectangle": {"laps": 1}, "figure8": {"loops": 2},
+}
+"""The gate's short flights of the paper's trajectories (airborne at the hover point, no
+take-off or landing): builder arguments per trajectory."""
+GATE_STRESS: tuple[tuple[str, str, dict[str, float]], ...] = (
+    ("hover", "weight_offset", {"payload_mass": 0.4}),
+    ("hover", "weight_cm", {"payload_mass": 0.4}),
+    ("hover", "wind", {"fan_speed": 13.0}),
+)
+"""Stress points the gate requires a set to fly (no crash, heading kept) where the current set
+does: the largest payloads and fan speed of the report's sensitivity sweeps
+(``custom_scenario`` arguments)."""
+HEADING_LOST_DEG = 20.0
+"""RMS yaw error, deg, above which a gate flight counts as having lost its heading (the paper's
+worst yaw RMS is 7.5 deg, the PID on the offset-payload figure eight)."""
+
+
+@dataclass
+class TrajectoryGate:
+    """Stage 2's acceptance test on the paper's trajectories (module docstring).
+
+    Args:
+        controller: ``"smc"`` or ``"pid"``.
+        seeds: noise seeds, at least two.
+        world, plant: where the gate flies (default the lab world's MuJoCo scene).
+        tolerance: the largest relative worsening of one cell's eq.-16 position (seed mean)
+            that a kept change may cause, in [0, 1).
+        controller_kwargs: extra controller arguments.
+    """
+
+    controller: str
+    seeds: tuple[int, ...] = (0, 1)
+    world: Any = "lab"
+    plant: str = "mujoco"
+    tolerance: float = 0.05
+    controller_kwargs: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        from quadsmc_gym.trajectories import PAPER_TABLES
+        from quadsmc_gym.tune.validation import TrackingValidation
+        from quadsmc_gym.validation import finite_float
+        from quadsmc_gym.world.scenarios import custom_scenario
+
+        self.seeds = tuple(int(x) for x in self.seeds)
+        if len(set(self.seeds)) < 2:
+            raise ValueError(f"TrajectoryGate.seeds = {self.seeds!r}; allowed: at least two "
+                             "distinct noise seeds")
+        self.tolerance = finite_float("TrajectoryGate.tolerance", self.tolerance, 0.0, 1.0,
+                                      high_open=True)
+        cells: list[tuple[str, str, Any, bool]] = []
+        for traj, scenarios in PAPER_TABLES.values():
+            cells += [(traj, sc, sc, False) for sc in scenarios]
+        for traj, sc, kw in GATE_STRESS:
+            label = sc + "+" + "+".join(f"{k}={v:g}" for k, v in kw.items())
+            cells.append((traj, label, custom_scenario(sc, **kw), True))
+        self.cells = [(traj, label, stress) for traj, label, _, stress in cells]
+        """(trajectory, scenario label, stress point) per cell, in order."""
+        self._flights = [[TrackingValidation(
+            controller=self.controller, plant=self.plant, scenario=scen, trajectory=traj,
+            trajectory_kwargs=GATE_TRAJECTORIES[traj], seed=seed, world=self.world,
+            controller_kwargs=dict(self.controller_kwargs)) for seed in self.seeds]
+            for traj, _, scen, _ in cells]
+
+    def figures(self, gains: SMCGains | PIDGains) -> dict[str, np.ndarray]:
+        """One set's gate figures, each (cells, seeds): ``pos_cm`` (eq. 16, crashed:
+        :data:`~quadsmc_gym.tune.validation.CRASH_POS_CM`), ``yaw_deg`` (RMS) and ``failed``
+        (crashed or heading lost)."""
+        pos = np.empty((len(self.cells), len(self.seeds)))
+        yaw = np.empty_like(pos)
+        crashed = np.zeros(pos.shape, dtype=bool)
+        for c, row in enumerate(self._flights):
+            for k, v in enumerate(row):
+                f = v.evaluate_gains(gains)
+                pos[c, k], yaw[c, k] = f["pos_total_cm"][0], f["yaw_deg"][0]
+                crashed[c, k] = bool(f["crashed"][0])
+        failed = crashed | ~(np.nan_to_num(yaw, nan=np.inf) <= HEADING_LOST_DEG)
+        return {"pos_cm": pos, "yaw_deg": yaw, "failed": failed}
+
+    def verdict(self, before: dict[str, np.ndarray], after: dict[str, np.ndarray]
+                ) -> tuple[bool, str]:
+        """Whether ``after`` (a candidate's :meth:`figures`) may replace ``before``, and why."""
+        new_fail = after["failed"] & ~before["failed"]
+        if new_fail.any():
+            bad = sorted({"/".join(self.cells[c][:2]) for c in np.argwhere(new_fail)[:, 0]})
+            return False, "crashes or loses its heading in " + ", ".join(bad)
+        table = np.array([not stress for _, _, stress in self.cells])
+        ratio = after["pos_cm"][table].mean(axis=1) / before["pos_cm"][table].mean(axis=1)
+        worst = int(np.argmax(ratio))
+        if ratio[worst] > 1.0 + self.tolerance:
+            traj, label, _ = [c for c in self.cells if not c[2]][worst]
+            return False, f"{traj}/{label} eq.-16 position {ratio[worst]:.3f}x"
+        gmean = float(np.exp(np.mean(np.log(ratio))))
+        if gmean > 1.0:
+            return False, f"table cells' geometric mean {gmean:.3f}x"
+        return True, f"table cells' geometric mean {gmean:.3f}x, worst {ratio[worst]:.3f}x"
+
+    def spec(self) -> dict[str, Any]:
+        """JSON-ready description."""
+        return {"kind": "trajectory_gate", "seeds": list(self.seeds),
+                "world": self.world if isinstance(self.world, str) else repr(self.world),
+                "plant": self.plant, "tolerance": self.tolerance,
+                "cells": [list(c) for c in self.cells], "trajectories": GATE_TRAJECTORIES,
+                "heading_lost_deg": HEADING_LOST_DEG}
 
 
 class SubspaceObjective(CompositeObjective):
@@ -156,12 +274,13 @@ def finetune_objective(controller: str, *, scenarios: Sequence[str] = FINETUNE_S
                        n_noise: int = 1, hold_s: float = 5.0,
                        chatter_limit_us: float | None = CHATTER_LIMIT_US,
                        fixed_gains: dict[str, Any] | None = None,
-                       guard_world: str | None = "ideal",
+                       guard_world: str | None = "ideal", gain_limits: Any = None,
                        ) -> StepObjective | MixedObjective | GuardedObjective:
     """The stage-2 objective: the four step tests in every scenario (mean cost), in the lab
     world's MuJoCo scene by default, the fan acting on the airspeed; with ``guard_world``
     (default ``"ideal"``; None or the same world: no guard) the same tests there veto crashes
-    (:class:`GuardedObjective`)."""
+    (:class:`GuardedObjective`); ``gain_limits`` narrows the search box as in
+    :class:`~quadsmc_gym.tune.objective.StepObjective`."""
     scen = list(scenarios)
     if not scen:
         raise ValueError("scenarios must name at least one scenario")
@@ -170,7 +289,8 @@ def finetune_objective(controller: str, *, scenarios: Sequence[str] = FINETUNE_S
         return [StepObjective(controller=controller, plant=plant, scenario=s, world=w,
                               seed=seed, n_noise=n_noise, hold_s=hold_s, drag="airspeed",
                               chatter_limit_us=chatter_limit_us,
-                              fixed_gains=dict(fixed_gains or {})) for s in scen]
+                              fixed_gains=dict(fixed_gains or {}), gain_limits=gain_limits)
+                for s in scen]
 
     comps = tests(world)
     main = comps[0] if len(comps) == 1 else MixedObjective(comps)
@@ -188,9 +308,9 @@ class FineTuneResult:
         start_gains, best_gains: the stage-1 set and the fine-tuned one.
         start_cost, best_cost: their stage-2 costs.
         blocks: one record per axis and round, in order: ``round`` (1, 2, ...), ``axis``,
-            ``names`` (its coordinates),
-            ``cost_before``, ``cost_after``, ``evaluations``, ``wall_s``, ``loaded`` (True: read
-            from a finished block directory).
+            ``names`` (its coordinates), ``cost_before``, ``cost_after``, ``candidate_cost``
+            (the block's best), ``kept`` and ``why`` (the gate's verdict), ``evaluations``,
+            ``wall_s``, ``loaded`` (True: read from a finished block directory).
         settings: the run's settings (objective spec, particles, iterations, seed).
     """
 
@@ -226,7 +346,8 @@ def fine_tune(start: SMCGains | PIDGains, *,
               workers: int = 1,
               blocks: Sequence[tuple[str, Sequence[str]]] | None = None,
               out_dir: str | Path | None = None, progress: bool = False,
-              on_block: Callable[[dict[str, Any]], None] | None = None) -> FineTuneResult:
+              on_block: Callable[[dict[str, Any]], None] | None = None,
+              gate: TrajectoryGate | None = None) -> FineTuneResult:
     """Stage 2: fine-tune ``start`` axis by axis (module docstring).
 
     Args:
@@ -241,6 +362,8 @@ def fine_tune(start: SMCGains | PIDGains, *,
         out_dir: where each block's result is saved (and loaded from on a re-run).
         progress: a progress bar per block.
         on_block: called with each block's record when it is done.
+        gate: a :class:`TrajectoryGate` of the set's controller: a block's result is kept only
+            if it passes (its record says why); None: kept on the step-test cost alone.
 
     Returns:
         A :class:`FineTuneResult` (also saved under ``out_dir`` when given).
@@ -262,14 +385,19 @@ def fine_tune(start: SMCGains | PIDGains, *,
                          f"{controller!r} set")
     axes = list(blocks if blocks is not None else AXIS_BLOCKS[controller])
     plan = [(r, a, n) for r in range(rounds) for a, n in axes]
+    if gate is not None and gate.controller != controller:
+        raise ValueError(f"the gate flies {gate.controller!r}, start is a {controller!r} set")
     settings = {"particles": particles, "iters": iters, "rounds": rounds, "seed": int(seed),
-                "blocks": [[a, list(n)] for a, n in axes], "objective": objective.spec()}
+                "blocks": [[a, list(n)] for a, n in axes], "objective": objective.spec(),
+                "gate": None if gate is None else gate.spec()}
     current = start
     start_cost = float(objective.evaluate_gains(start)["cost"][0])
     cost = start_cost
+    current_figures = None if gate is None else gate.figures(start)
     records: list[dict[str, Any]] = []
     for i, (rnd, axis, names) in enumerate(plan):
-        space = GainSpace(type(start), objective.space.fixed, base=current, search=names)
+        space = GainSpace(type(start), objective.space.fixed, base=current, search=names,
+                          limits=objective.space.limits)
         sub = SubspaceObjective(objective, space)
         block_dir = None if out_dir is None else Path(out_dir) / f"{i}_{axis}"
         t0 = time.perf_counter()
@@ -285,10 +413,19 @@ def fine_tune(start: SMCGains | PIDGains, *,
                           objective=sub, workers=workers, init=current, progress=progress,
                           out_dir=block_dir, plots=False)
         before = cost
+        kept, why = False, "the step-test cost did not improve"
         if res.best_cost <= cost:
-            current, cost = res.best_gains, float(res.best_cost)
+            kept, why = True, "step-test cost"
+            if gate is not None:
+                figures = gate.figures(res.best_gains)
+                kept, why = gate.verdict(current_figures, figures)
+                if kept:
+                    current_figures = figures
+            if kept:
+                current, cost = res.best_gains, float(res.best_cost)
         rec = {"round": rnd + 1, "axis": axis, "names": list(space.names), "cost_before": before,
-               "cost_after": cost, "evaluations": int(res.evaluations),
+               "cost_after": cost, "candidate_cost": float(res.best_cost), "kept": kept,
+               "why": why, "evaluations": int(res.evaluations),
                "wall_s": time.perf_counter() - t0, "loaded": loaded}
         records.append(rec)
         if on_block is not None:

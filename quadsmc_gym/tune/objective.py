@@ -61,7 +61,8 @@ from quadsmc_gym.world.lab import get_world
 from quadsmc_gym.world.scenarios import get_scenario
 
 __all__ = ["CHATTER_LIMIT_US", "CONTROLLERS", "CRASH_COST", "PLANTS", "SUBSCORE_CAP",
-           "TEST_AXES", "CompositeObjective", "MixedObjective", "StepObjective", "gains_class"]
+           "TEST_AXES", "CompositeObjective", "MixedObjective", "StepObjective", "gains_class",
+           "named_limits"]
 
 CONTROLLERS = ("smc", "pid")
 SUBSCORE_CAP = 5.0
@@ -80,6 +81,20 @@ def gains_class(controller: str) -> type[SMCGains] | type[PIDGains]:
     if controller == "pid":
         return PIDGains
     raise ValueError(f"unknown controller {controller!r}; allowed: {', '.join(CONTROLLERS)}")
+
+
+def named_limits(controller: str, limits: Any) -> dict[str, Any] | None:
+    """A gain-limits argument as a mapping: None, a mapping (returned as it is) or the name of
+    one of :data:`~quadsmc_gym.control.gains.GAIN_LIMITS` for ``controller``."""
+    if limits is None or isinstance(limits, dict):
+        return limits
+    from quadsmc_gym.control.gains import GAIN_LIMITS
+
+    names = [k for k, v in GAIN_LIMITS.items() if controller in v]
+    if not isinstance(limits, str) or limits not in names:
+        raise ValueError(f"gain limits {limits!r} for {controller!r}; allowed: None, a mapping "
+                         f"or one of {names}")
+    return GAIN_LIMITS[limits][controller]
 
 
 class SearchBox:
@@ -123,6 +138,10 @@ class StepObjective(SearchBox):
         fixed_gains: gain fields held fixed (name -> value, e.g. ``{"k_f": 5.0, "k_t": 5.0}``:
             the paper's observer gains); the search runs over the others
             (:class:`~quadsmc_gym.control.gains.GainSpace`, :attr:`space`).
+        gain_limits: a narrower search box for some gain fields (name -> ``(low, high)``, field
+            units, e.g. :data:`~quadsmc_gym.control.gains.PX4_PARAM_RANGES`) or the name of one
+            of :data:`~quadsmc_gym.control.gains.GAIN_LIMITS` (``"px4"``); None: the class's
+            bounds.
         chatter_limit_us: the PWM chatter limit, us (:func:`quadsmc_gym.metrics.pwm_chatter` of
             the commanded PWM over each test; default :data:`CHATTER_LIMIT_US`); a test whose
             chatter exceeds it pays ``chatter / limit - 1`` on top of its score (module
@@ -152,10 +171,12 @@ class StepObjective(SearchBox):
     world: Any = TUNING_WORLD
     fixed_gains: dict[str, Any] = field(default_factory=dict)
     chatter_limit_us: float | None = CHATTER_LIMIT_US
+    gain_limits: Any = None
 
     def __post_init__(self) -> None:
         self.gains_cls = gains_class(self.controller)
-        self.space = self.gains_cls.space(self.fixed_gains, vehicle=self.vehicle)
+        self.space = self.gains_cls.space(self.fixed_gains, vehicle=self.vehicle,
+                                          limits=named_limits(self.controller, self.gain_limits))
         if self.chatter_limit_us is not None:
             self.chatter_limit_us = finite_float("chatter_limit_us", self.chatter_limit_us, 0.0,
                                                  low_open=True)
