@@ -8,18 +8,24 @@ the fan with the payload; the single env, :func:`~quadsmc_gym.rollout`, the vect
 tuning flights), so that the compilation happens in one announced step. ``quadsmc warmup``
 runs it; the README's install line ends with it. Once everything is cached it takes a few
 seconds (building the MuJoCo scenes), and :func:`is_warm` tells a command whether the step was
-done for this installation (a marker written next to numba's cache).
+done for this installation and these sources (a marker written in the kernels' cache folder,
+:func:`quadsmc_gym.jit.cache_dir`, which an edit of the compiled sources renews). The marker
+never fails a command: where it cannot be written the warm-up is "not recorded" (said once),
+and where the kernels cannot be cached at all the warm-up is skipped (said), since nothing it
+compiled would outlive the process.
 """
 
 from __future__ import annotations
 
-import os
+import sys
 import time
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 
 import numba
 
+from quadsmc_gym import jit
 from quadsmc_gym._version import __version__
 
 __all__ = ["ensure_warm", "is_warm", "warmup", "warmup_steps"]
@@ -28,24 +34,39 @@ _BACKENDS = ("mujoco", "analytic")
 _SCENARIOS = ("nominal", "wind_weight")  # room turbulence; + fan jet and payload on a string
 
 
-def _marker() -> Path:
-    """The marker file of a finished warm-up for this package and numba version: next to the
-    package's numba cache (``NUMBA_CACHE_DIR`` when set, else the package's ``__pycache__``,
-    else ``~/.cache/quadsmc_gym``)."""
-    name = f"quadsmc_gym-{__version__}-numba-{numba.__version__}.warm"
-    env = os.environ.get("NUMBA_CACHE_DIR")
-    if env:
-        return Path(env) / name
-    pkg = Path(__file__).resolve().parent / "__pycache__"
-    if os.access(pkg if pkg.exists() else pkg.parent, os.W_OK):
-        return pkg / name
-    return Path.home() / ".cache" / "quadsmc_gym" / name
+def _marker() -> Path | None:
+    """The marker file of a finished warm-up for this package and numba version, in the kernels'
+    cache folder (:func:`quadsmc_gym.jit.cache_dir`, keyed by the compiled sources); None when
+    the kernels are not cached."""
+    folder = jit.cache_dir()
+    if folder is None:
+        return None
+    return folder / f"quadsmc_gym-{__version__}-numba-{numba.__version__}.warm"
 
 
 def is_warm() -> bool:
-    """True when :func:`warmup` has completed for this installation (numba's cache may still
-    have been cleared since; then the first flight compiles again)."""
-    return _marker().exists()
+    """True when :func:`warmup` has completed for this installation and these sources (numba's
+    cache may still have been cleared since; then the first flight compiles again). False
+    where the kernels are not cached or the marker cannot be read."""
+    marker = _marker()
+    try:
+        return marker is not None and marker.is_file()
+    except OSError:
+        return False
+
+
+def _record(seconds: float) -> None:
+    """Write the marker of a finished warm-up; where it cannot be written, say that the
+    warm-up is not recorded (the next command warms up again) instead of failing."""
+    marker = _marker()
+    if marker is None:
+        return
+    try:
+        marker.parent.mkdir(parents=True, exist_ok=True)
+        marker.write_text(f"{seconds:.1f} s\n")
+    except OSError as exc:
+        warnings.warn(f"warm-up not recorded: cannot write {marker} ({exc.strerror or exc}); "
+                      "the next command warms up again", stacklevel=3)
 
 
 def warmup_steps(backends: tuple[str, ...] = _BACKENDS) -> list[tuple[str, Callable[[], None]]]:
@@ -106,19 +127,21 @@ def warmup(progress: bool = True, backends: tuple[str, ...] = _BACKENDS) -> floa
         if bar is not None:
             bar.close()
     if set(backends) == set(_BACKENDS):
-        marker = _marker()
-        marker.parent.mkdir(parents=True, exist_ok=True)
-        marker.write_text(f"{time.perf_counter() - t0:.1f} s\n")
+        _record(time.perf_counter() - t0)
     return time.perf_counter() - t0
 
 
 def ensure_warm() -> None:
     """Before a long command: if :func:`warmup` has not run for this installation, say so on
     stderr and run it with its progress bar (the compilation is then out of the command's own
-    progress bar and ETA)."""
+    progress bar and ETA). Where the kernels cannot be cached (:func:`quadsmc_gym.jit.cache_dir`
+    is None) it says so and skips the warm-up: each process compiles what it flies."""
+    if jit.cache_dir() is None:
+        print("the flight kernels cannot be cached here (no writable cache folder): each "
+              "process compiles what it flies; set NUMBA_CACHE_DIR to a writable folder",
+              file=sys.stderr, flush=True)
+        return
     if not is_warm():
-        import sys
-
         print("first run after this install: compiling the flight kernels once (1-3 min on 2 "
               "cores; `quadsmc warmup` does it ahead of time)", file=sys.stderr, flush=True)
         warmup(progress=True)
