@@ -75,6 +75,7 @@ nav:
       - Tuning results: tuning/README.md
       - "RL on the motors (PPO)": rl/README.md
       - "The lab world: calibration and validation": lab/README.md
+      - "The paper's PID": lab/paper-pid.md
   - API reference:
       - quadsmc_gym: reference/quadsmc_gym.md
       - envs: reference/envs.md

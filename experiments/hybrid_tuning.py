@@ -153,7 +153,9 @@ def cmd_ship(args: argparse.Namespace) -> None:
         s = res.settings
         _ship_one(GAINS_DIR / f"{c}_pso_paper.json", res.best_gains,
                   f"Stage 1 of the hybrid tuning: {c.upper()} gains by PSO on the analytic "
-                  "model, nominal step tests, the paper's K1 drag (the paper's protocol).",
+                  "model, nominal step tests, the paper's K1 drag: the paper's stage 1 with one "
+                  "addition, PWM chatter above 60 us priced (the paper's score is ITAE, "
+                  "overshoot, undershoot and settling time only).",
                   [f"made by: `{made_by}` (stage 1 of it)",
                    f"git revision: `{common['git_revision']}`",
                    f"{s['n_particles']} particles x {s['iters']} iterations, seed {s['seed']}; "
@@ -164,12 +166,14 @@ def cmd_ship(args: argparse.Namespace) -> None:
                    "evaluations": res.evaluations, "wall_time_s": res.wall_time_s}, table)
         cls = type(res.best_gains)
         blocks = "; ".join(f"{b['axis']} {b['cost_before']:.3f} -> {b['cost_after']:.3f}"
+                           + ("" if b.get("kept", True) else f" (kept out: {b['why']})")
                            for b in ft["blocks"])
         st = ft["settings"]
         _ship_one(GAINS_DIR / f"{c}_pso_hybrid.json", cls.load(run / "stage2" / "best_gains.json"),
                   f"Stage 2 of the hybrid tuning: the stage-1 {c.upper()} gains fine-tuned axis "
-                  "by axis in the lab world's MuJoCo scene over the five scenarios "
-                  "(`quadsmc_gym/tune/finetune.py`). The package default.",
+                  "by axis in the lab world's MuJoCo scene over the five scenarios, each axis's "
+                  "change kept only where the paper's trajectories on two noise seeds do not get "
+                  "worse (`quadsmc_gym/tune/finetune.py`, TrajectoryGate). The package default.",
                   [f"made by: `{made_by}`", f"git revision: `{common['git_revision']}`",
                    f"stage-2 cost {ft['start_cost']:.4f} -> {ft['best_cost']:.4f}: {blocks}",
                    f"each axis {st['particles']} particles x {st['iters']} iterations "

@@ -242,8 +242,13 @@ def test_gain_sets_registry_default_is_the_hybrid_set() -> None:
     for name in ("pso_paper", "pso_hybrid"):
         g = load_gains("smc", name)
         assert g.k_f.tolist() == [5.0, 5.0, 5.0] == g.k_t.tolist(), name
-    with pytest.raises(ValueError, match="allowed: pso_hybrid, pso_paper, pso, baseline"):
+    with pytest.raises(ValueError, match="allowed: paper, pso_hybrid, pso_paper, pso, baseline"):
         gains_path("smc", "tuned")
+    # the paper's protocol is the two-stage SMC against PX4's default PID, from their files
+    assert gains_path("smc", "paper") == gains_path("smc", "pso_hybrid")
+    assert gains_path("pid", "paper") == gains_path("pid", "baseline")
+    np.testing.assert_array_equal(load_gains("pid", "paper").to_free(),
+                                  PIDGains().to_free())  # PX4's defaults, as PIDGains() holds
     with pytest.raises(ValueError, match="kind"):
         gains_path("lqr")
 
