@@ -36,6 +36,7 @@ import numpy as np
 from quadsmc_gym.contracts import Observation, State, state_from_arrays
 from quadsmc_gym.task import REASONS, FlightTask
 from quadsmc_gym.trajectories import REF_COLUMNS, reference_from_rows
+from quadsmc_gym.validation import ArgumentTypeError, choice, finite_float, positive_int
 
 __all__ = ["STATUS_SERIES", "TRUTH_SERIES", "ClosedLoopRecord", "fly"]
 
@@ -101,6 +102,34 @@ def _status_row(status: dict[str, Any], key: str, n: int, width: int) -> np.ndar
     return a.reshape(n, -1)[:, :width] if a.size >= n * width else None
 
 
+def _checked_commands(cmd: Any, controller: Any, n: int, k: int,
+                      ended: np.ndarray) -> np.ndarray:
+    """A controller's ``act`` result at the Python boundary (the loop without kernels): motor
+    commands of real numbers, shape (n, 4), as float64, with 0 for the vehicles that have
+    ``ended`` (n,) and finite for the others; anything else is a ValueError (or
+    :class:`~quadsmc_gym.validation.ArgumentTypeError`) naming the controller and the tick
+    (before it reaches a plant's compiled tick as a numba typing error)."""
+    who = f"{type(controller).__name__}.act at tick {k}"
+    if not (type(cmd) is np.ndarray and cmd.dtype == np.float64):
+        try:
+            arr = np.asarray(cmd)
+        except (TypeError, ValueError):
+            arr = np.empty(0, dtype=object)
+        if arr.dtype.kind not in "iuf":
+            raise ArgumentTypeError(f"{who} returned {cmd!r}, not real numbers; allowed: motor "
+                                    f"commands, float numbers of shape ({n}, 4)")
+        cmd = arr.astype(np.float64)
+    if cmd.shape != (n, 4):
+        raise ValueError(f"{who} returned motor commands of shape {cmd.shape}; allowed: "
+                         f"({n}, 4), one row per vehicle")
+    if ended.any():
+        cmd = np.where(ended[:, None], 0.0, cmd)
+    if not np.isfinite(cmd).all():
+        raise ValueError(f"{who} returned non-finite motor commands {cmd.tolist()}; allowed: "
+                         "finite numbers (the compiled controllers refuse them alike)")
+    return cmd
+
+
 def fly(plant: Any, sensors: Any, controller: Any, ref_rows: np.ndarray, task: FlightTask,
         state: State, *, ticks: int, dt: float, estimate: State | None = None,
         stop: str = "all",
@@ -123,8 +152,13 @@ def fly(plant: Any, sensors: Any, controller: Any, ref_rows: np.ndarray, task: F
         stop: ``"all"`` (stop when every vehicle has terminated) or ``"any"``.
         record_estimate, record_status, record_wind: also record those series.
     """
-    if stop not in ("all", "any"):
-        raise ValueError(f"stop = {stop!r}; allowed: 'all', 'any'")
+    choice("stop", stop, ("all", "any"))
+    ticks = positive_int("ticks", ticks, 0)
+    dt = finite_float("dt (s)", dt, 0.0, low_open=True)
+    for name, obj, method in (("controller", controller, "act"), ("plant", plant, "step"),
+                              ("sensors", sensors, "measure")):
+        if not callable(getattr(obj, method, None)):
+            raise ArgumentTypeError(f"{name} = {obj!r} has no {method}() method")
     n = state.pos.shape[0]
     if ref_rows.ndim != 3 or ref_rows.shape[0] < ticks + 1 or ref_rows.shape[2] != 12 \
             or ref_rows.shape[1] not in (1, n):
@@ -167,15 +201,15 @@ def fly(plant: Any, sensors: Any, controller: Any, ref_rows: np.ndarray, task: F
     flown = ticks
     for k in range(ticks):
         ref = reference_from_rows(k * dt, rows[k])
-        cmd = controller.act(Observation(state=est, ref=ref, motors=est.motors))
+        cmd = _checked_commands(controller.act(Observation(state=est, ref=ref,
+                                                           motors=est.motors)), controller, n, k,
+                                ended)
         if record_status:
             st = controller.status()
             for name, (key, w) in STATUS_SERIES.items():
                 v = _status_row(st, key, n, w)
                 if v is not None:
                     status_series[name][k + 1] = v
-        if ended.any():
-            cmd = np.where(ended[:, None], 0.0, cmd)
         state = plant.step(cmd)
         est = sensors.measure(state)
         c, tr = task.outcome(state, rows[k + 1], cmd)

@@ -7,14 +7,19 @@ physics, task and environment apart in the same way):
   ``floor`` -- the CM back within ``FLOOR_MARGIN_M`` (2 cm) of its landed height while the
   reference is above ``AIRBORNE_REF_M`` (0.3 m) altitude, i.e. while it should be flying;
   ``wall`` -- the CM within ``wall_margin`` (0.30 m) of a chamber wall or the ceiling;
-  ``tilt`` -- |roll| or |pitch| beyond ``tilt_limit`` (60 deg); ``unstable`` -- a non-finite
-  truth state: the simulation was lost (the analytic integration diverged, or MuJoCo found it
-  unstable and reset it, which the MuJoCo plant reports as a NaN State). (``invalid_action`` is
-  the env's: an action it cannot fly.)
+  ``tilt`` -- |roll| or |pitch| beyond ``tilt_limit`` (60 deg); ``unstable`` -- the simulation
+  was lost: a non-finite truth state (the analytic integration overflowed, or MuJoCo found it
+  unstable and reset it, which the MuJoCo plant reports as a NaN State), or a CM outside the
+  chamber (walls, ceiling or floor) by more than one tick's possible motion,
+  ``ESCAPE_SPEED_MPS`` / ``control_hz`` (0.12 m at 250 Hz): a vehicle is at least
+  ``wall_margin`` inside the room on the tick before it crashes, so a CM that far outside was
+  not flown there, the integration diverged. (``invalid_action`` is the env's: an action it
+  cannot fly.)
 * **Reward** per tick, the sum of :data:`TERMS`: ``position`` = -w_p |p - p_ref| (m),
   ``attitude`` = -w_a |(roll, pitch, wrap(yaw - yaw_ref))| (rad, roll and pitch against level),
   ``effort`` = -w_e sum_i (v_i - v_hover)^2 over the commanded motor factors, ``crash`` =
-  -w_c on the tick that terminates.
+  -w_c on the tick that terminates. A lost vehicle (``unstable``) counts as on its reference
+  and level for these terms, so that the reward stays finite and of the size of a crash.
 * **Observation bounds**: the estimate (pos, vel, euler, rates) and the reference rows are
   clipped into :data:`STATE_HIGH` / :data:`REF_HIGH` (finite, so that agents can normalise),
   NaN -> 0; the measured motor factors into [0, 1].
@@ -26,7 +31,9 @@ record of :data:`TASK_DTYPE`.
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,20 +41,21 @@ import numpy as np
 from quadsmc_gym.contracts import State
 from quadsmc_gym.jit import njit
 from quadsmc_gym.trajectories import REF_COLUMNS
-from quadsmc_gym.validation import finite_float
+from quadsmc_gym.validation import ArgumentTypeError, check_options, finite_float
 from quadsmc_gym.vehicle import VehicleParams
 from quadsmc_gym.world.chamber import CHAMBER, Chamber
 
-__all__ = ["AIRBORNE_REF_M", "FLOOR_MARGIN_M", "REASONS", "REF_HIGH", "STATE_HIGH", "TASK_DTYPE",
-           "TERMS", "TILT_LIMIT_DEG", "UNSTABLE_WARNING", "WALL_MARGIN_M", "FlightTask",
-           "RewardWeights", "task_observation", "task_outcome"]
+__all__ = ["AIRBORNE_REF_M", "ESCAPE_SPEED_MPS", "FLOOR_MARGIN_M", "REASONS", "REF_HIGH",
+           "STATE_HIGH", "TASK_DTYPE", "TERMS", "TILT_LIMIT_DEG", "UNSTABLE_WARNING",
+           "WALL_MARGIN_M", "FlightTask", "RewardWeights", "task_observation", "task_outcome"]
 
 REASONS = ("", "floor", "wall", "tilt", "unstable", "invalid_action")
-"""Termination reasons by code (0: none; 1-4 the crash rule, 4 a non-finite state; 5 an invalid
-action)."""
-UNSTABLE_WARNING = ("the physics simulation became unstable (MuJoCo reset it, or the integration "
-                    "diverged): the state is NaN until reset; the commands or the start state "
-                    "were beyond what the simulator can integrate")
+"""Termination reasons by code (0: none; 1-4 the crash rule, 4 a lost simulation: a non-finite
+state or a CM beyond the chamber; 5 an invalid action)."""
+UNSTABLE_WARNING = ("the physics simulation became unstable and diverged (MuJoCo reset it, the "
+                    "integration overflowed, or the vehicle left the chamber faster than it can "
+                    "fly): the state is meaningless until reset; the commands, the start state "
+                    "or the scenario's forces were beyond what the simulator can integrate")
 """The env's ``info["warning"]`` on an ``"unstable"`` termination."""
 TERMS = ("position", "attitude", "effort", "crash")
 """The reward terms, in the order of :meth:`FlightTask.outcome`'s columns."""
@@ -59,6 +67,11 @@ FLOOR_MARGIN_M = 0.02
 """'Back on the floor': the CM within this of its landed height, m."""
 AIRBORNE_REF_M = 0.3
 """... while the reference is above this altitude, m."""
+ESCAPE_SPEED_MPS = 30.0
+"""A speed no flight in the chamber reaches, m/s (the observation's velocity bound,
+:data:`STATE_HIGH`; the S500 at full thrust reaches about 12 m/s across the 2.3 m room, the fan
+adds at most its 40 m/s bound in the jet's core only for a moment): a CM farther outside the
+chamber than this times one control tick is ``"unstable"`` (module docstring)."""
 
 STATE_HIGH = np.array([5.0] * 3 + [30.0] * 3 + [np.pi] * 3 + [100.0] * 3)
 """Bounds of the observation's state (pos m, vel m/s, euler rad, rates rad/s), (12,)."""
@@ -75,6 +88,7 @@ TASK_DTYPE = np.dtype([
     ("wall_margin", np.float64),      # m
     ("half_x", np.float64), ("half_y", np.float64),  # chamber half extents, m
     ("height", np.float64),           # chamber height, m
+    ("escape", np.float64),           # a CM this far outside the chamber is lost, m
     ("state_high", np.float64, (12,)),
     ("ref_high", np.float64, (12,)),
 ], align=True)
@@ -107,6 +121,22 @@ class RewardWeights:
         for k in ("position", "attitude", "effort", "crash"):
             object.__setattr__(self, k, finite_float(f"RewardWeights.{k}", getattr(self, k), 0.0))
 
+    @classmethod
+    def of(cls, value: RewardWeights | Mapping[str, float] | None,
+           name: str = "reward_weights") -> RewardWeights:
+        """``value`` as weights: a :class:`RewardWeights` as it is, None the defaults, a dict
+        of some of its fields (the others default); anything else, or an unknown key, is
+        refused naming ``name`` and the allowed fields."""
+        if value is None:
+            return cls()
+        if isinstance(value, cls):
+            return value
+        fields = [f.name for f in dataclasses.fields(cls)]
+        if not isinstance(value, Mapping):
+            raise ArgumentTypeError(f"{name} = {value!r} is not a RewardWeights; allowed: None, "
+                                    f"a RewardWeights or a dict of {', '.join(fields)}")
+        return cls(**check_options(name, value, fields))
+
 
 @njit
 def task_outcome(pos: np.ndarray, vel: np.ndarray, euler: np.ndarray, rates: np.ndarray,
@@ -125,22 +155,27 @@ def task_outcome(pos: np.ndarray, vel: np.ndarray, euler: np.ndarray, rates: np.
     """
     c = cfg[0]
     for i in range(pos.shape[0]):
-        finite = True
+        flown = True
         for j in range(3):
             if not (math.isfinite(pos[i, j]) and math.isfinite(vel[i, j])
                     and math.isfinite(euler[i, j]) and math.isfinite(rates[i, j])):
-                finite = False
+                flown = False
         for j in range(4):
             if not math.isfinite(motors[i, j]):
-                finite = False
-        if finite:
+                flown = False
+        if flown:  # inside the chamber, or outside by less than one tick's motion
+            px, py, pz = pos[i, 0], pos[i, 1], pos[i, 2]
+            inside = min(c.half_x - px, c.half_x + px, c.half_y - py, c.half_y + py,
+                         c.height + pz, -pz)
+            flown = inside >= -c.escape
+        if flown:
             x, y, z = pos[i, 0], pos[i, 1], pos[i, 2]
             roll, pitch, yaw = euler[i, 0], euler[i, 1], euler[i, 2]
         else:  # a lost vehicle counts as on the reference, level, for the reward terms
             x, y, z = ref[i, 0], ref[i, 1], ref[i, 2]
             roll = pitch = yaw = 0.0
         k = _NONE
-        if finite:
+        if flown:
             if z > c.floor_z and -ref[i, 2] > c.airborne_ref:
                 k = _FLOOR
             d = min(c.half_x - x, c.half_x + x, c.half_y - y, c.half_y + y, c.height + z)
@@ -197,23 +232,26 @@ class FlightTask:
 
     Args:
         vehicle: the flown vehicle (landed CM height, hover throttle).
-        reward_weights: the reward's weights (default :class:`RewardWeights`).
+        reward_weights: the reward's weights (default :class:`RewardWeights`; a dict of its
+            fields is accepted, :meth:`RewardWeights.of`).
         tilt_limit: crash tilt, rad (default 60 deg).
         wall_margin: crash distance to a wall or the ceiling, m.
         chamber: the room (default the paper's chamber).
     """
 
-    def __init__(self, vehicle: VehicleParams, reward_weights: RewardWeights | None = None,
+    def __init__(self, vehicle: VehicleParams,
+                 reward_weights: RewardWeights | Mapping[str, float] | None = None,
                  tilt_limit: float = math.radians(TILT_LIMIT_DEG),
                  wall_margin: float = WALL_MARGIN_M, chamber: Chamber = CHAMBER) -> None:
-        if not (math.isfinite(tilt_limit) and 0.0 < tilt_limit < math.pi / 2):
-            raise ValueError(f"tilt_limit = {tilt_limit!r} rad; allowed: (0, pi/2)")
-        if not (math.isfinite(wall_margin) and wall_margin >= 0.0):
-            raise ValueError(f"wall_margin = {wall_margin!r} m; allowed: a finite number >= 0")
+        if not isinstance(vehicle, VehicleParams):
+            raise ArgumentTypeError(f"vehicle = {vehicle!r} is not a VehicleParams")
+        if not isinstance(chamber, Chamber):
+            raise ArgumentTypeError(f"chamber = {chamber!r} is not a Chamber")
         self.vehicle = vehicle
-        self.reward_weights = reward_weights or RewardWeights()
-        self.tilt_limit = float(tilt_limit)
-        self.wall_margin = float(wall_margin)
+        self.reward_weights = RewardWeights.of(reward_weights)
+        self.tilt_limit = finite_float("tilt_limit (rad)", tilt_limit, 0.0, math.pi / 2,
+                                       low_open=True, high_open=True)
+        self.wall_margin = finite_float("wall_margin (m)", wall_margin, 0.0)
         w = self.reward_weights
         cfg = np.zeros(1, TASK_DTYPE)
         c = cfg[0]
@@ -226,6 +264,7 @@ class FlightTask:
         c["wall_margin"] = self.wall_margin
         c["half_x"], c["half_y"] = (float(h) for h in chamber.half_extents)
         c["height"] = chamber.height
+        c["escape"] = ESCAPE_SPEED_MPS / vehicle.control_hz
         c["state_high"] = STATE_HIGH
         c["ref_high"] = REF_HIGH
         self.cfg = cfg

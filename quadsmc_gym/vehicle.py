@@ -150,6 +150,23 @@ class VehicleParams:
         return np.array([1.0, 1.0, -1.0, -1.0])
 
     @property
+    def frame_extent(self) -> tuple[float, float, float]:
+        """The airframe about the CM, body FRD, m: ``(radius, top, bottom)``. Every point of
+        the frame lies within ``radius = l`` of the body z axis (the motor hubs are the
+        farthest), from ``top = rotor_z`` (the rotor plane, above the CM) down to
+        ``bottom = cm_height_landed`` (the landing gear's feet). A payload hangs from a point
+        of this cylinder (:meth:`frame_contains`)."""
+        return self.l, self.rotor_z, self.cm_height_landed
+
+    def frame_contains(self, point: np.ndarray) -> bool:
+        """True where the body-FRD point (3,) (m, relative to the CM) lies on the airframe's
+        cylinder :attr:`frame_extent` (1 um of rounding allowed)."""
+        r, top, bottom = self.frame_extent
+        p = np.asarray(point, dtype=float)
+        tol = 1e-6
+        return bool(math.hypot(p[0], p[1]) <= r + tol and top - tol <= p[2] <= bottom + tol)
+
+    @property
     def idle_factor(self) -> float:
         """Motor factor of the idle PWM, (pwm_idle - pwm_min) / (pwm_max - pwm_min)."""
         return (self.pwm_idle_us - self.pwm_min_us) / (self.pwm_max_us - self.pwm_min_us)

@@ -35,7 +35,7 @@ Compiled: :func:`pid_tick` is the whole tick, one call per :meth:`PIDController.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -58,7 +58,7 @@ from quadsmc_gym.control.mixer import (
 )
 from quadsmc_gym.control.smc import GATE_H0, _Status
 from quadsmc_gym.jit import Kernel, inline, njit
-from quadsmc_gym.validation import positive_int
+from quadsmc_gym.validation import ArgumentTypeError, finite_float, positive_int
 from quadsmc_gym.vehicle import S500, VehicleParams
 
 __all__ = ["D_CUTOFF_HZ", "PID_CONST", "PID_GAINS", "PID_STATE", "PID_STATUS", "THR_MIN",
@@ -393,9 +393,15 @@ def _as_pid_gains(gains: PIDGains | Sequence[PIDGains] | None) -> PIDGains:
         return default_pid_gains()
     if isinstance(gains, PIDGains):
         return gains
+    allowed = "None, a PIDGains, a batched PIDGains or a non-empty list of PIDGains"
+    if isinstance(gains, (str, bytes, Mapping)) or not isinstance(gains, Iterable):
+        raise ArgumentTypeError(f"gains = {gains!r} is not a PIDGains; allowed: {allowed}")
     gl = list(gains)
     if not gl or not all(isinstance(g, PIDGains) for g in gl):
-        raise ValueError("gains must be a PIDGains, a batched PIDGains or a list of PIDGains")
+        bad = next((g for g in gl if not isinstance(g, PIDGains)), None)
+        raise ArgumentTypeError(f"gains = {gains!r}: "
+                                + ("empty" if not gl else f"{bad!r} is not a PIDGains")
+                                + f"; allowed: {allowed}")
     return PIDGains.stack(gl)
 
 
@@ -417,8 +423,10 @@ class PIDController:
     def __init__(self, gains: PIDGains | Sequence[PIDGains] | None = None,
                  mixer: str = "improved", tilt_max_deg: float = 35.0,
                  vehicle: VehicleParams | None = None) -> None:
-        if not 0.0 < tilt_max_deg < 80.0:
-            raise ValueError(f"tilt_max_deg = {tilt_max_deg!r} must be in (0, 80)")
+        tilt_max_deg = finite_float("tilt_max_deg", tilt_max_deg, 0.0, 80.0, low_open=True,
+                                    high_open=True)
+        if vehicle is not None and not isinstance(vehicle, VehicleParams):
+            raise ArgumentTypeError(f"vehicle = {vehicle!r}; allowed: None or a VehicleParams")
         self.gains = _as_pid_gains(gains)
         self.vehicle = vehicle if vehicle is not None else self.gains.vehicle
         self.mixer = Mixer(mixer, self.vehicle)

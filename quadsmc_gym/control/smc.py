@@ -68,7 +68,7 @@ states, and the per-vehicle status (:data:`SMC_STATUS`, from which ``status()`` 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -103,7 +103,7 @@ from quadsmc_gym.control.observer import (
     observer_update_vehicle,
 )
 from quadsmc_gym.jit import Kernel, inline, njit
-from quadsmc_gym.validation import positive_int
+from quadsmc_gym.validation import ArgumentTypeError, bool_flag, choice, finite_float, positive_int
 from quadsmc_gym.vehicle import S500, VehicleParams
 
 __all__ = [
@@ -424,9 +424,15 @@ def _as_gains(gains: SMCGains | Sequence[SMCGains] | None) -> SMCGains:
         return default_smc_gains()
     if isinstance(gains, SMCGains):
         return gains
+    allowed = "None, an SMCGains, a batched SMCGains or a non-empty list of SMCGains"
+    if isinstance(gains, (str, bytes, Mapping)) or not isinstance(gains, Iterable):
+        raise ArgumentTypeError(f"gains = {gains!r} is not an SMCGains; allowed: {allowed}")
     gl = list(gains)
     if not gl or not all(isinstance(g, SMCGains) for g in gl):
-        raise ValueError("gains must be an SMCGains, a batched SMCGains or a list of SMCGains")
+        bad = next((g for g in gl if not isinstance(g, SMCGains)), None)
+        raise ArgumentTypeError(f"gains = {gains!r}: "
+                                + ("empty" if not gl else f"{bad!r} is not an SMCGains")
+                                + f"; allowed: {allowed}")
     return SMCGains.stack(gl)
 
 
@@ -471,13 +477,16 @@ class SMCController:
                  mixer: str = "improved", switching: str = "sat", tilt_max_deg: float = 35.0,
                  vehicle: VehicleParams | None = None,
                  setpoint_filter_hz: float = SETPOINT_FILTER_HZ) -> None:
-        if switching not in SWITCHING:
-            raise ValueError(f"switching = {switching!r}; allowed: {SWITCHING}")
-        if not 0.0 < tilt_max_deg < 80.0:
-            raise ValueError(f"tilt_max_deg = {tilt_max_deg!r} must be in (0, 80)")
+        choice("switching", switching, SWITCHING)
+        tilt_max_deg = finite_float("tilt_max_deg", tilt_max_deg, 0.0, 80.0, low_open=True,
+                                    high_open=True)
+        if vehicle is not None and not isinstance(vehicle, VehicleParams):
+            raise ArgumentTypeError(f"vehicle = {vehicle!r}; allowed: None or a VehicleParams")
+        setpoint_filter_hz = finite_float("setpoint_filter_hz", setpoint_filter_hz, 0.0,
+                                          low_open=True)
         self.gains = _as_gains(gains)
         self.vehicle = vehicle if vehicle is not None else self.gains.vehicle
-        self.use_observer = bool(observer)
+        self.use_observer = bool_flag("observer", observer)
         self.mixer = Mixer(mixer, self.vehicle)
         self.switching = switching
         self.sin_tilt_max = math.sin(math.radians(tilt_max_deg))

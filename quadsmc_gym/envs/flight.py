@@ -56,6 +56,7 @@ from quadsmc_gym.trajectories import (
     reference_from_rows,
 )
 from quadsmc_gym.validation import (
+    ArgumentTypeError,
     bool_flag,
     check_options,
     choice,
@@ -70,13 +71,19 @@ from quadsmc_gym.world.randomization import DomainRandomization, RandomDraw
 from quadsmc_gym.world.scenarios import Scenario, get_scenario
 from quadsmc_gym.world.sensors import SensorConfig, SensorModel
 
-__all__ = ["ACTION_TYPES", "BACKENDS", "RESET_OPTIONS", "FlightSetup", "S500FlightEnv",
-           "check_start_positions", "commands_from_actions", "flight_setup",
-           "observation_from_dict", "start_pose"]
+__all__ = ["ACTION_TYPES", "BACKENDS", "CONTROL_HZ_RANGE", "RESET_OPTIONS", "FlightSetup",
+           "S500FlightEnv", "action_array", "check_start_positions", "commands_from_actions",
+           "default_physics_dt", "flight_setup", "observation_from_dict", "start_pose"]
 
 ACTION_TYPES = ("motors", "pwm")
+CONTROL_HZ_RANGE = (10.0, 8000.0)
+"""Allowed control rates, Hz: below 10 Hz no multirotor flies (the motors alone respond in
+30 ms); 8 kHz is the fastest flight-controller loop in use (Betaflight's gyro loop)."""
+_PHYSICS_DT = 0.002  # the default physics step, s, where it divides the control tick
+_MIN_PHYSICS_DT = 1e-5  # s: 100 kHz physics; a shorter step only makes a tick take minutes
 _INVALID = REASONS.index("invalid_action")
 _F64 = np.dtype(np.float64)
+_SINGLE_SHAPES = ((4,), (1, 4))  # the single env's action, or a controller's row
 
 
 @dataclass(frozen=True)
@@ -122,10 +129,12 @@ class FlightSetup:
     world_bias: bool = False
 
     def action_space(self) -> spaces.Box:
-        """The single env's action space."""
+        """The single env's action space, float32 as Gymnasium's MuJoCo envs and
+        stable-baselines3 expect (the env flies any real action widened to float64 exactly,
+        :func:`action_array`; a float64 action flies as it is)."""
         if self.action_type == "pwm":
-            return spaces.Box(self.vehicle.pwm_min_us, self.vehicle.pwm_max_us, (4,), np.float64)
-        return spaces.Box(0.0, 1.0, (4,), np.float64)
+            return spaces.Box(self.vehicle.pwm_min_us, self.vehicle.pwm_max_us, (4,), np.float32)
+        return spaces.Box(0.0, 1.0, (4,), np.float32)
 
     def episode_draw(self, seed: int) -> tuple[RandomDraw, np.ndarray | None]:
         """One vehicle's domain-randomisation draw for an episode (seed: the episode's third
@@ -156,39 +165,105 @@ class FlightSetup:
         })
 
 
+def default_physics_dt(control_hz: float) -> float:
+    """The physics step of a flight at ``control_hz`` when none is given, s: 2 ms where that
+    divides the control tick (250 Hz: 2 substeps), else the tick split into the fewest equal
+    substeps of at most 2 ms (1 kHz: 1 ms; 300 Hz: 1.67 ms)."""
+    tick = 1.0 / control_hz
+    k = max(1, math.ceil(tick / _PHYSICS_DT - 1e-9))
+    return _PHYSICS_DT if abs(k * _PHYSICS_DT - tick) <= 1e-12 else tick / k
+
+
+def _trajectory_options(task: str) -> list[str]:
+    """The keyword arguments of the trajectory builder of ``task`` (``vehicle`` and, for a
+    step, ``axis`` are the env's own)."""
+    import inspect
+
+    from quadsmc_gym.trajectories import _REGISTRY
+
+    params = inspect.signature(_REGISTRY[task]).parameters.values()
+    return [p.name for p in params if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)
+            and p.name not in ("vehicle", "axis")]
+
+
+def _check_render_mode(render_mode: str | None) -> None:
+    """``render_mode="human"`` needs a window: a display (on Linux ``DISPLAY`` or
+    ``WAYLAND_DISPLAY``) and matplotlib with an interactive backend. Without them it is
+    accepted (Gymnasium's ``check_env`` builds every declared render mode) with a warning at
+    construction: ``render()`` would show nothing and return None."""
+    if render_mode != "human":
+        return
+    import os
+    import sys
+
+    why = None
+    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")
+                                                 or os.environ.get("WAYLAND_DISPLAY")):
+        why = "there is no display (DISPLAY and WAYLAND_DISPLAY are unset)"
+    else:
+        try:
+            import matplotlib
+        except ImportError:
+            why = "matplotlib is not installed"
+        else:
+            backend = str(matplotlib.get_backend()).lower()
+            if backend in ("agg", "pdf", "ps", "svg", "pgf", "cairo", "template") or \
+                    backend.startswith("module://matplotlib_inline"):
+                why = f"matplotlib's backend {backend!r} cannot open a window"
+    if why is not None:
+        import warnings
+
+        warnings.warn(f"render_mode = 'human' shows frames in a window, but {why}: render() "
+                      "will show nothing and return None; use render_mode='rgb_array' for "
+                      "frames (render() returns them)", RuntimeWarning, stacklevel=4)
+
+
 def flight_setup(task: str = "hover", scenario: str | Scenario = "nominal",
                  backend: str = "mujoco", render_mode: str | None = None,
                  domain_randomization: bool | DomainRandomization = False,
                  control_hz: float = 250.0, sensor: str | SensorConfig | dict | None = None,
                  action_type: str = "motors", axis: str | None = None,
                  trajectory_kwargs: dict | None = None,
-                 reward_weights: RewardWeights | None = None,
+                 reward_weights: RewardWeights | dict | None = None,
                  tilt_limit_deg: float = TILT_LIMIT_DEG,
-                 physics_dt: float = 0.002, ground_effect: bool = True,
+                 physics_dt: float | None = None, ground_effect: bool = True,
                  render_size: tuple[int, int] = (480, 640),
                  render_modes: tuple[str, ...] = ("rgb_array", "human"),
                  world: str | World = DEFAULT_WORLD) -> FlightSetup:
     """Validate a flight env's arguments (see :class:`S500FlightEnv`) and derive its setup;
-    bad values raise ValueError naming the allowed ones."""
+    bad values raise ValueError (or :class:`~quadsmc_gym.validation.ArgumentTypeError`)
+    naming the argument, the value and the allowed ones."""
     world = get_world(world)
     choice("task", task, TRAJECTORY_NAMES)
     choice("backend", backend, BACKENDS)
     choice("render_mode", render_mode, (None, *render_modes))
+    _check_render_mode(render_mode)
     choice("action_type", action_type, ACTION_TYPES)
-    control_hz = finite_float("control_hz", control_hz, 0.0, low_open=True)
+    control_hz = finite_float("control_hz", control_hz, *CONTROL_HZ_RANGE)
     tilt_limit_deg = finite_float("tilt_limit_deg", tilt_limit_deg, 0.0, 90.0, low_open=True,
                                   high_open=True)
+    tick = 1.0 / control_hz
+    if physics_dt is None:
+        physics_dt = default_physics_dt(control_hz)
+    else:
+        physics_dt = finite_float("physics_dt", physics_dt, _MIN_PHYSICS_DT, tick)
+        k = round(tick / physics_dt)
+        if abs(k * physics_dt - tick) > 1e-9 * tick:
+            raise ValueError(f"physics_dt = {physics_dt!r} s must divide the control tick "
+                             f"1 / control_hz = {tick:.6g} s; allowed: {tick:.6g} / k for an "
+                             f"integer k, e.g. {tick:.6g}, {tick / 2:.6g}, {tick / 4:.6g}")
     ground_effect = bool_flag("ground_effect", ground_effect)
     if not isinstance(render_size, (tuple, list)) or len(render_size) != 2:
         raise ValueError(f"render_size = {render_size!r}; allowed: (height, width) in pixels")
     render_size = (positive_int("render_size[0] (height)", render_size[0]),
                    positive_int("render_size[1] (width)", render_size[1]))
-    traj_kw = dict(trajectory_kwargs or {})
+    traj_kw = check_options("trajectory_kwargs", trajectory_kwargs, _trajectory_options(task))
     if task == "step":
         traj_kw["axis"] = "x" if axis is None else axis
     elif axis is not None:
         raise ValueError(f"axis = {axis!r} is only for task='step' (got task={task!r})")
     scen = get_scenario(scenario)
+    weights = RewardWeights.of(reward_weights)
     vehicle = S500.replace(control_hz=control_hz)
     trajectory = make_trajectory(task, vehicle=vehicle, **traj_kw)
     randomization: DomainRandomization | None
@@ -205,7 +280,7 @@ def flight_setup(task: str = "hover", scenario: str | Scenario = "nominal",
         task=task, axis=traj_kw.get("axis"), scenario=scen, backend=backend,
         render_mode=render_mode, action_type=action_type, control_hz=control_hz,
         vehicle=vehicle, trajectory=trajectory,
-        reward_weights=reward_weights or RewardWeights(),
+        reward_weights=weights,
         tilt_limit=math.radians(tilt_limit_deg), wall_margin=WALL_MARGIN_M,
         render_size=render_size, randomization=randomization,
         sensor_config=_sensor_config(estimate_config(world, scen.sensors, vehicle), sensor),
@@ -252,6 +327,36 @@ def check_start_positions(name: str, pos: Any, n: int, vehicle: VehicleParams) -
     return p
 
 
+def action_array(name: str, action: Any, shapes: tuple[tuple[int, ...], ...]) -> np.ndarray:
+    """An env step's action(s) as a float64 array, the one check of the single and the vector
+    env: a float64 ndarray passes as it is; any other array of real numbers (float32 from an
+    agent, float16, integers) is widened with ``astype(np.float64)``, which is exact, so a
+    float32 action flies the same in both envs. Its values (finite, inside the space) are the
+    task's to judge (:func:`commands_from_actions`: an ``invalid_action`` termination).
+
+    Raises:
+        ArgumentTypeError: not an array of real numbers (strings, complex, bools, objects,
+            ragged lists).
+        ValueError: a shape not in ``shapes``.
+    """
+    allowed = " or ".join(str(sh) for sh in shapes)
+    if type(action) is np.ndarray and action.dtype == _F64:
+        a = action
+    else:
+        try:
+            a = np.asarray(action)
+        except (TypeError, ValueError):  # a ragged nested list
+            raise ArgumentTypeError(f"{name} = {action!r} is not an array of numbers; allowed: "
+                                    f"real numbers of shape {allowed}") from None
+        if a.dtype.kind not in "iuf":
+            raise ArgumentTypeError(f"{name} = {action!r} is not real numbers (dtype {a.dtype}); "
+                                    f"allowed: float or integer numbers of shape {allowed}")
+        a = a.astype(np.float64)
+    if a.shape not in shapes:
+        raise ValueError(f"{name} has shape {a.shape}; allowed: {allowed}")
+    return a
+
+
 def commands_from_actions(a: np.ndarray, action_type: str,
                           vehicle: VehicleParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Motor commands from float actions (N, 4) of an env's action space: ``(motors (N, 4)
@@ -289,9 +394,13 @@ class S500FlightEnv(gym.Env):
 
     ## Action space
 
-    ``Box(0, 1, (4,), float64)``: normalised motor commands v_i (thrust ``Tmax v_i``, anti-torque
-    ``Qmax v_i``), PX4 quad-x order. With ``action_type="pwm"``: ``Box(1000, 2000, (4,))``
-    microseconds, mapped linearly to [0, 1].
+    ``Box(0, 1, (4,), float32)``: normalised motor commands v_i (thrust ``Tmax v_i``, anti-torque
+    ``Qmax v_i``), PX4 quad-x order. With ``action_type="pwm"``: ``Box(1000, 2000, (4,),
+    float32)`` microseconds, mapped linearly to [0, 1]. The space is float32 (Gymnasium's MuJoCo
+    envs, stable-baselines3); ``step`` takes any real array of shape (4,) (or a controller's
+    (1, 4)) and flies it widened to float64 exactly (a float64 action as it is; the vector env
+    the same, :func:`action_array`). An action of another shape, or not of real numbers
+    (strings, complex, bools, objects), is refused with a ValueError / TypeError.
 
     | index | motor | position (body FRD) | spin (seen from above) |
     |---|---|---|---|
@@ -355,8 +464,26 @@ class S500FlightEnv(gym.Env):
     (``info["termination"]`` names it). A simulation that became unstable (MuJoCo reset it, or
     the integration diverged) ends with ``"unstable"`` and ``info["warning"]``; until the next
     ``reset()`` further steps return that terminal step again (reward 0, nothing simulated).
+    A lost simulation is a non-finite state or a CM outside the chamber by more than one tick's
+    possible motion (:data:`quadsmc_gym.task.ESCAPE_SPEED_MPS`), on both plants.
     Truncation at the end of the trajectory (the registered ``max_episode_steps``, and the env
     itself at ``t >= duration``).
+
+    ## Rendering
+
+    ``render_mode="rgb_array"``: ``render()`` returns the chase camera's frame (H, W, 3) uint8.
+    ``"human"`` shows it in a matplotlib window and returns None; without a display (or with a
+    non-interactive matplotlib backend, or no matplotlib) the env warns at construction,
+    naming what is missing, that nothing will be shown (a RuntimeWarning: Gymnasium's
+    ``check_env`` builds every declared mode, so it is not refused).
+
+    ## Copies
+
+    ``copy.deepcopy(env)`` and pickling give a fresh env with the same arguments (call
+    ``reset``; the simulation state is not carried). ``copy.copy(env)`` is refused (TypeError):
+    a shallow copy would share the simulation. A ``gym.make`` env is Gymnasium's wrappers
+    around this env: their ``copy.copy`` copies only the wrappers (the copy steps the same
+    simulation), so use ``copy.deepcopy``.
 
     ## Arguments
 
@@ -368,13 +495,13 @@ class S500FlightEnv(gym.Env):
     | backend | ``"mujoco"`` | ``mujoco`` (MJCF scene, swinging payload) or ``analytic`` (eq. 1) |
     | render_mode | ``None`` | ``rgb_array`` or ``human`` |
     | domain_randomization | ``False`` | True, or a ``DomainRandomization`` |
-    | control_hz | 250 | control rate, Hz |
+    | control_hz | 250 | control rate, Hz (10 to 8000, :data:`CONTROL_HZ_RANGE`) |
     | sensor | ``None`` | ``"ideal"``, a ``SensorConfig`` or a dict of its fields (below) |
     | action_type | ``"motors"`` | ``motors`` ([0, 1]) or ``pwm`` (us) |
-    | trajectory_kwargs | ``None`` | extra arguments of the trajectory builder |
-    | reward_weights | ``None`` | a :class:`RewardWeights` |
+    | trajectory_kwargs | ``None`` | extra arguments of the trajectory builder (names checked) |
+    | reward_weights | ``None`` | a :class:`RewardWeights` or a dict of its fields |
     | tilt_limit_deg | 60 | crash tilt, deg |
-    | physics_dt | 0.002 | physics substep, s |
+    | physics_dt | ``None`` | physics substep, s (None: :func:`default_physics_dt`, 2 ms) |
     | ground_effect | True | thrust gain near the floor |
     | render_size | (480, 640) | frame height, width in pixels |
     | world | ``DEFAULT_WORLD`` (``"lab"``) | ``lab``, ``ideal`` or a ``World`` (below) |
@@ -407,9 +534,9 @@ class S500FlightEnv(gym.Env):
                  control_hz: float = 250.0, sensor: str | SensorConfig | dict | None = None,
                  action_type: str = "motors", axis: str | None = None,
                  trajectory_kwargs: dict | None = None,
-                 reward_weights: RewardWeights | None = None,
+                 reward_weights: RewardWeights | dict | None = None,
                  tilt_limit_deg: float = TILT_LIMIT_DEG,
-                 physics_dt: float = 0.002, ground_effect: bool = True,
+                 physics_dt: float | None = None, ground_effect: bool = True,
                  render_size: tuple[int, int] = (480, 640),
                  world: str | World = DEFAULT_WORLD, **unknown: Any) -> None:
         super().__init__()
@@ -508,7 +635,7 @@ class S500FlightEnv(gym.Env):
                 return self._obs(), 0.0, True, False, info
             fast = self._compiled
             if (fast is not None and type(action) is np.ndarray and action.dtype == _F64
-                    and action.size == 4 and action.ndim <= 2 and self.action_type == "motors"):
+                    and action.shape in _SINGLE_SHAPES and self.action_type == "motors"):
                 cmd = action.reshape(1, 4)  # (4,) or a controller's (1, 4)
                 if motor_command_ok(cmd):  # in [0, 1]: the command as given
                     return fast.step(self, cmd)
@@ -563,6 +690,12 @@ class S500FlightEnv(gym.Env):
         with every kwarg of this one; call ``reset(seed=...)`` on it (the simulation state,
         renderer and RNG are not carried)."""
         return {"init_kwargs": self._init_kwargs}
+
+    def __copy__(self) -> S500FlightEnv:
+        """Refused: a shallow copy would share the simulation (class docstring, "Copies")."""
+        raise TypeError(f"copy.copy({type(self).__name__}) is refused: a shallow copy would "
+                        "share this env's simulation; use copy.deepcopy(env) for an independent "
+                        "env with the same arguments (then reset it)")
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__init__(**state["init_kwargs"])  # type: ignore[misc]
@@ -627,14 +760,8 @@ class S500FlightEnv(gym.Env):
             info["warning"] = UNSTABLE_WARNING
 
     def _motors_from_action(self, action: Any) -> tuple[np.ndarray, str]:
-        try:
-            a = np.asarray(action, dtype=float).reshape(-1)
-        except (TypeError, ValueError):
-            return np.zeros(4), f"action {action!r} is not numeric"
-        if a.shape != (4,):
-            raise ValueError(f"action must have shape (4,), got {np.shape(action)}")
-        motors, finite, outside = commands_from_actions(a[None, :], self.action_type,
-                                                        self.vehicle)
+        a = action_array("action", action, _SINGLE_SHAPES).reshape(1, 4)
+        motors, finite, outside = commands_from_actions(a, self.action_type, self.vehicle)
         if not finite[0]:
             return np.zeros(4), f"non-finite action {np.asarray(action).tolist()}"
         if outside[0]:

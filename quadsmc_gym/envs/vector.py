@@ -38,6 +38,7 @@ from quadsmc_gym.contracts import Observation, Reference, State, state_from_arra
 from quadsmc_gym.envs.flight import (
     RESET_OPTIONS,
     FlightSetup,
+    action_array,
     check_start_positions,
     commands_from_actions,
     flight_setup,
@@ -52,14 +53,17 @@ from quadsmc_gym.task import (
     RewardWeights,
 )
 from quadsmc_gym.trajectories import REF_COLUMNS, ReferenceTable, reference_from_rows
-from quadsmc_gym.validation import check_options
+from quadsmc_gym.validation import check_options, positive_int
 from quadsmc_gym.vehicle import VehicleParams
 from quadsmc_gym.world.lab import DEFAULT_WORLD, RealVehicle, World
 from quadsmc_gym.world.randomization import DomainRandomization
 from quadsmc_gym.world.scenarios import Scenario, get_scenario
 from quadsmc_gym.world.sensors import SensorConfig, SensorModel
 
-__all__ = ["S500FlightVectorEnv"]
+__all__ = ["MAX_NUM_ENVS", "S500FlightVectorEnv"]
+
+MAX_NUM_ENVS = 1 << 20
+"""The most sub-envs of one vector env (1M: about 2 GB of per-vehicle state; more is a typo)."""
 
 _INVALID = REASONS.index("invalid_action")
 _UNSTABLE = REASONS.index("unstable")
@@ -141,7 +145,16 @@ class S500FlightVectorEnv(VectorEnv):
     applied as Gymnasium's ``TimeLimit`` would: counting every step call), and ``scenario`` may be
     a list of N scenarios. ``world`` (default ``DEFAULT_WORLD``, ``"lab"``) is one world for all
     sub-envs (``self.world``, a :class:`~quadsmc_gym.world.lab.World`).
-    ``render_mode="rgb_array"`` renders sub-env 0 (chase camera).
+    ``render_mode="rgb_array"`` renders sub-env 0 (chase camera). ``num_envs`` is at most
+    :data:`MAX_NUM_ENVS`.
+
+    ## Actions
+
+    ``step(actions)`` takes real numbers of shape (N, 4) through the single env's check
+    (:func:`~quadsmc_gym.envs.flight.action_array`: float32 widened to float64 exactly; another
+    shape, strings, complex, bools refused with ValueError / TypeError); a row that is not
+    finite or lies outside the space ends that sub-env with ``"invalid_action"``.
+    ``copy.copy`` is refused as for the single env (``copy.deepcopy``: a fresh env).
 
     ## Version history
 
@@ -158,9 +171,9 @@ class S500FlightVectorEnv(VectorEnv):
                  control_hz: float = 250.0, sensor: str | SensorConfig | dict | None = None,
                  action_type: str = "motors", axis: str | None = None,
                  trajectory_kwargs: dict | None = None,
-                 reward_weights: RewardWeights | None = None,
+                 reward_weights: RewardWeights | dict | None = None,
                  tilt_limit_deg: float = TILT_LIMIT_DEG,
-                 physics_dt: float = 0.002, ground_effect: bool = True,
+                 physics_dt: float | None = None, ground_effect: bool = True,
                  render_size: tuple[int, int] = (480, 640),
                  max_episode_steps: int | None = None, world: str | World = DEFAULT_WORLD,
                  **unknown: Any) -> None:
@@ -171,15 +184,9 @@ class S500FlightVectorEnv(VectorEnv):
                        if p not in ("self", "unknown")]
             raise ValueError(f"unknown argument(s) {sorted(unknown)}; allowed: "
                              f"{', '.join(allowed)}")
-        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) \
-                or num_envs < 1:
-            raise ValueError(f"num_envs = {num_envs!r} must be an integer >= 1")
-        n = int(num_envs)
-        if max_episode_steps is not None and (
-                isinstance(max_episode_steps, bool)
-                or not isinstance(max_episode_steps, (int, np.integer)) or max_episode_steps < 1):
-            raise ValueError(f"max_episode_steps = {max_episode_steps!r} must be None or an "
-                             "integer >= 1")
+        n = positive_int("num_envs", num_envs, 1, MAX_NUM_ENVS)
+        if max_episode_steps is not None:
+            max_episode_steps = positive_int("max_episode_steps", max_episode_steps)
         if isinstance(scenario, (list, tuple)):
             if len(scenario) != n:
                 raise ValueError(f"scenario is a list of {len(scenario)}; need one per sub-env "
@@ -251,6 +258,7 @@ class S500FlightVectorEnv(VectorEnv):
         self._steps = np.zeros(n, dtype=np.int64)
         self._elapsed = np.zeros(n, dtype=np.int64)  # TimeLimit's count (every step call)
         self._autoreset = np.zeros(n, dtype=bool)
+        self._lost = np.zeros(n, dtype=bool)  # ended "unstable" at the last step
         # the current per-sub-env values (what the single env holds as _truth/_estimate/_ref)
         # With one group of all N sub-envs (`_single`) a step that measures every sub-env takes
         # the plant's fresh State arrays and the sensor model's fresh estimate as these values
@@ -365,6 +373,9 @@ class S500FlightVectorEnv(VectorEnv):
         codes = codes.astype(np.intp, copy=False)  # a fresh array: written in place
         unstable = codes == _UNSTABLE
         if not plain:
+            unstable &= ~resetting & ~invalid
+        self._lost = unstable
+        if not plain:
             codes[invalid] = _INVALID
             codes[resetting] = 0
         crashed = codes != 0
@@ -432,6 +443,12 @@ class S500FlightVectorEnv(VectorEnv):
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__init__(**state["init_kwargs"])  # type: ignore[misc]
 
+    def __copy__(self) -> S500FlightVectorEnv:
+        """Refused, as the single env's: a shallow copy would share the simulation."""
+        raise TypeError(f"copy.copy({type(self).__name__}) is refused: a shallow copy would "
+                        "share this env's simulation; use copy.deepcopy(env) for an independent "
+                        "env with the same arguments (then reset it)")
+
     # ------------------------------------------------------------------ helpers
     @property
     def dt_control(self) -> float:
@@ -479,16 +496,17 @@ class S500FlightVectorEnv(VectorEnv):
         return out
 
     def _restore_lost(self, rows: np.ndarray) -> None:
-        """Give the plant rows among ``rows`` whose state is not finite (a lost simulation,
-        about to be reset) a finite start pose, so that the batched step before their reset
-        does not feed NaN to the wind field; seed 0, no draw from the env's generator (their
-        real reset follows in the same step)."""
+        """Give the plant rows among ``rows`` whose simulation was lost (the crash rule's
+        ``"unstable"``: a non-finite state or a CM far outside the chamber; about to be reset)
+        a finite start pose, so that the batched step before their reset does not feed NaN or
+        a diverged state to the wind field and the plant; seed 0, no draw from the env's
+        generator (their real reset follows in the same step)."""
         for g in self._groups:
             local = np.flatnonzero(np.isin(g.rows, rows))
             if not local.size:
                 continue
             pos = g.plant.state.pos[local]
-            lost = local[~np.isfinite(pos).all(axis=1)]
+            lost = local[~np.isfinite(pos).all(axis=1) | self._lost[g.rows[local]]]
             if lost.size:
                 m = lost.size
                 g.plant.reset(seed=[0] * m, pos=np.repeat(self._pos0, m, 0),
@@ -639,18 +657,7 @@ class S500FlightVectorEnv(VectorEnv):
         are ignored (command 0, never invalid). ``any_skip``: whether ``skip`` has a row."""
         n = self.num_envs
         tol = MOTOR_CLIP_TOLERANCE
-        a = actions
-        if not (type(a) is np.ndarray and a.dtype == np.float64):
-            try:
-                a = np.asarray(actions, dtype=float)
-            except (TypeError, ValueError):
-                invalid = ~skip
-                messages = np.full(n, "", dtype=object)
-                for i in np.flatnonzero(invalid).tolist():
-                    messages[i] = f"action {actions!r} is not numeric"
-                return np.zeros((n, 4)), invalid, messages if invalid.any() else None
-        if a.shape != (n, 4):
-            raise ValueError(f"actions must have shape ({n}, 4), got {np.shape(actions)}")
+        a = action_array("actions", actions, ((n, 4),))  # the single env's check
         if not any_skip and self.action_type == "motors":
             # the common case, every action finite and within the tolerance (a NaN makes the
             # min / max NaN and fails the test): the motors of commands_from_actions

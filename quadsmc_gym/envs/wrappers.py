@@ -64,7 +64,12 @@ class SymmetricAction(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         self.action_space = spaces.Box(-1.0, 1.0, (4,), np.float32)
 
     def action(self, action: Any) -> np.ndarray:
-        a = np.asarray(action, dtype=float)
+        """The env's action (float64) of a symmetric one: real numbers of shape (4,) (or
+        (1, 4)), checked as the env checks its own (:func:`~quadsmc_gym.envs.flight.
+        action_array`: strings, complex, other shapes refused)."""
+        from quadsmc_gym.envs.flight import action_array
+
+        a = action_array("action", action, ((4,), (1, 4)))
         return self._low + (a + 1.0) * 0.5 * (self._high - self._low)
 
 

@@ -37,7 +37,7 @@ from quadsmc_gym.control.gains import PIDGains, SMCGains
 from quadsmc_gym.control.mixer import to_pwm
 from quadsmc_gym.metrics import pwm_chatter, time_mask
 from quadsmc_gym.plant.factory import BACKENDS, make_plant
-from quadsmc_gym.task import FlightTask
+from quadsmc_gym.task import REASONS, FlightTask
 from quadsmc_gym.trajectories import Trajectory
 from quadsmc_gym.vehicle import S500, VehicleParams
 from quadsmc_gym.world.lab import World, estimate_config, get_world
@@ -106,6 +106,9 @@ class BatchFlight:
             command).
         ticks_flown: control ticks actually simulated (fewer than planned when every vehicle
             crashed early: the remaining samples hold the last value).
+        crash_code: (P, J) int, each vehicle's termination as an index into
+            :data:`quadsmc_gym.task.REASONS` (0: none; ``"unstable"``: the simulation diverged);
+            :attr:`crash_reasons` names them.
     """
 
     t: np.ndarray
@@ -117,6 +120,15 @@ class BatchFlight:
     crash_time: np.ndarray
     cmd: np.ndarray
     ticks_flown: int
+    crash_code: np.ndarray | None = None
+
+    @property
+    def crash_reasons(self) -> np.ndarray:
+        """(P, J) object array of the termination reasons ('' where none; all '' if the
+        flight did not record codes)."""
+        codes = (np.zeros(self.crashed.shape, np.int64) if self.crash_code is None
+                 else self.crash_code)
+        return np.array(REASONS, dtype=object)[codes]
 
     def chatter_us(self, vehicle: VehicleParams = S500,
                    window: tuple[float, float] | None = None) -> np.ndarray:
@@ -179,8 +191,9 @@ def fly_batch(gains: SMCGains | PIDGains, trajectories: Sequence[Trajectory], *,
 
     Returns:
         A :class:`BatchFlight`. A vehicle that crashes (the one crash rule of
-        :mod:`quadsmc_gym.task`, as in the envs: non-finite state, tilt past 60 deg, within
-        0.30 m of a wall or the ceiling, back on the floor while it should fly) gets motors 0
+        :mod:`quadsmc_gym.task`, as in the envs: a lost simulation -- non-finite state or a CM
+        beyond the chamber -- tilt past 60 deg, within 0.30 m of a wall or the ceiling, back on
+        the floor while it should fly; :attr:`BatchFlight.crash_code`) gets motors 0
         from then on; the flight stops early once every vehicle has crashed
         (:func:`quadsmc_gym.closed_loop.fly`).
     """
@@ -226,4 +239,5 @@ def fly_batch(gains: SMCGains | PIDGains, trajectories: Sequence[Trajectory], *,
         t=t, pos=by_set(rec.truth["pos"]), euler=by_set(rec.truth["euler"]),
         ref_pos=slot_rows[:, :, 0:3].transpose(1, 0, 2), ref_yaw=slot_rows[:, :, 9].T,
         crashed=rec.terminated.reshape(shape), crash_time=crash_time.reshape(shape),
-        cmd=by_set(rec.cmd), ticks_flown=rec.ticks)
+        cmd=by_set(rec.cmd), ticks_flown=rec.ticks,
+        crash_code=np.asarray(rec.code, dtype=np.int64).reshape(shape))

@@ -49,21 +49,30 @@ functions on arrays. ``NUMBA_DISABLE_JIT=1`` runs them as plain Python.
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
 
 from quadsmc_gym.jit import inline, njit
+from quadsmc_gym.validation import ArgumentTypeError, finite_float, finite_vector
 from quadsmc_gym.world.chamber import CHAMBER, Chamber
 from quadsmc_gym.world.wind import WindField, as_pos, as_times, check_pos, check_time, npmax, npmin
 
-__all__ = ["CORE_LENGTH_RATIO", "FAN_RECORD", "SPREAD_RATE", "FanJet", "fan_point", "fan_switch",
-           "fan_velocity"]
+__all__ = ["CORE_LENGTH_RATIO", "FAN_RECORD", "MAX_FAN_SPEED_MPS", "SPREAD_RATE", "FanJet",
+           "fan_point", "fan_switch", "fan_velocity"]
 
 CORE_LENGTH_RATIO = 6.2
 """Potential-core length over nozzle diameter, K (Albertson et al. 1950); also the 1/x decay
 constant: U_c / U0 = K D / x beyond the core."""
+
+MAX_FAN_SPEED_MPS = 40.0
+"""The fastest air a fan may blow, m/s, at its nozzle and at its aim point: 40 m/s (144 km/h)
+is beyond any room fan or air circulator (the strongest give 10-20 m/s; the paper's 9 m/s) and
+beyond the flight envelope of a 1.3 kg quadcopter (its drag at 40 m/s, 10.6 N, is 83 % of its
+weight). Faster "fans" are input errors that make the integration diverge (1e6 m/s moved the
+analytic vehicle 2e49 m in one tick)."""
 
 SPREAD_RATE = 0.081
 """Growth of the Gaussian profile's standard deviation with axial distance, C (Albertson et al.
@@ -218,9 +227,10 @@ class FanJet(WindField):
     Attributes:
         position: nozzle centre, world NED, m.
         target: a point on the jet axis downstream (the aim point), world NED, m.
-        diameter: nozzle (fan) diameter D, m.
+        diameter: nozzle (fan) diameter D, m (at most the chamber's smallest extent).
         speed_at_target: mean centreline speed at ``target``, m/s (paper: up to 9 m/s at the
-            vehicle); the exit speed follows from the model (:attr:`exit_speed`).
+            vehicle); the exit speed follows from the model (:attr:`exit_speed`); both at most
+            :data:`MAX_FAN_SPEED_MPS` (40 m/s).
         t_on: switch-on time, s (default -inf: running before take-off, as in the paper).
         ramp_time: spin-up (and spin-down) time of the fan, s: the speed scales linearly from 0
             to full over this time after ``t_on`` (0: a step).
@@ -244,27 +254,43 @@ class FanJet(WindField):
     spread_rate: float = SPREAD_RATE
 
     def __post_init__(self) -> None:
+        put = object.__setattr__
         for name in ("position", "target"):
-            v = np.asarray(getattr(self, name), dtype=float)
-            if v.shape != (3,) or not np.isfinite(v).all():
-                raise ValueError(f"FanJet.{name} must be 3 finite components, got "
-                                 f"{getattr(self, name)!r}")
+            put(self, name, tuple(finite_vector(f"FanJet.{name} (m, NED)", getattr(self, name),
+                                                (3,)).tolist()))
         if np.linalg.norm(np.subtract(self.target, self.position)) < 1e-6:
             raise ValueError("FanJet.target must differ from FanJet.position (it sets the axis)")
-        for name in ("diameter", "wall_layer", "core_length_ratio", "spread_rate"):
+        if self.chamber is not None and not isinstance(self.chamber, Chamber):
+            raise ArgumentTypeError(f"FanJet.chamber = {self.chamber!r}; allowed: a Chamber or "
+                                    "None")
+        room = (None if self.chamber is None else
+                min(self.chamber.length_x, self.chamber.width_y, self.chamber.height))
+        put(self, "diameter", finite_float("FanJet.diameter (m)", self.diameter, 0.0, room,
+                                           low_open=True))
+        for name in ("wall_layer", "core_length_ratio", "spread_rate"):
+            put(self, name, finite_float(f"FanJet.{name}", getattr(self, name), 0.0,
+                                         low_open=True))
+        put(self, "speed_at_target", finite_float("FanJet.speed_at_target (m/s)",
+                                                  self.speed_at_target, 0.0, MAX_FAN_SPEED_MPS))
+        put(self, "ramp_time", finite_float("FanJet.ramp_time (s)", self.ramp_time, 0.0))
+        for name in ("t_on", "t_off"):
             v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"FanJet.{name} = {v!r} must be finite and > 0")
-        if not (math.isfinite(self.speed_at_target) and self.speed_at_target >= 0):
-            raise ValueError(f"FanJet.speed_at_target = {self.speed_at_target!r} must be finite "
-                             "and >= 0 m/s")
-        if not (math.isfinite(self.ramp_time) and self.ramp_time >= 0):
-            raise ValueError(f"FanJet.ramp_time = {self.ramp_time!r} must be finite and >= 0")
-        if math.isnan(self.t_on) or math.isnan(self.t_off) or not self.t_on < self.t_off:
+            if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real) \
+                    or math.isnan(v):
+                raise ArgumentTypeError(f"FanJet.{name} = {v!r}; allowed: a number of seconds "
+                                        "(-inf / inf: always on)")
+            put(self, name, float(v))
+        if not self.t_on < self.t_off:
             raise ValueError(f"need FanJet.t_on < t_off, got {self.t_on!r}, {self.t_off!r}")
         if self.chamber is not None and not bool(
                 self.chamber.contains(np.asarray(self.position, dtype=float))):
             raise ValueError(f"FanJet.position {self.position} is outside the chamber")
+        if self.exit_speed > MAX_FAN_SPEED_MPS:
+            raise ValueError(f"FanJet: speed_at_target = {self.speed_at_target:g} m/s at "
+                             f"{self.target_distance:.3g} m from the nozzle needs an exit speed "
+                             f"of {self.exit_speed:.3g} m/s; allowed: at most "
+                             f"MAX_FAN_SPEED_MPS = {MAX_FAN_SPEED_MPS:g} m/s (a faster target "
+                             "speed, or a nearer target)")
 
     @cached_property
     def record(self) -> np.ndarray:

@@ -32,9 +32,9 @@ import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
-from quadsmc_gym.validation import finite_float, finite_vector
+from quadsmc_gym.validation import ArgumentTypeError, finite_float, finite_vector
 from quadsmc_gym.vehicle import S500, VehicleParams
-from quadsmc_gym.world.fan import FanJet
+from quadsmc_gym.world.fan import MAX_FAN_SPEED_MPS, FanJet
 from quadsmc_gym.world.payload import PAYLOAD_NAMES, Payload, payload_from_name
 from quadsmc_gym.world.randomization import DomainRandomization
 from quadsmc_gym.world.sensors import VIO_IMU, SensorConfig, SensorModel
@@ -99,7 +99,7 @@ class Scenario:
         if not isinstance(self.name, str) or not self.name:
             raise ValueError(f"Scenario.name must be a non-empty string, got {self.name!r}")
         if not (self.payload is None or isinstance(self.payload, Payload)
-                or self.payload in PAYLOAD_NAMES):
+                or (isinstance(self.payload, str) and self.payload in PAYLOAD_NAMES)):
             raise ValueError(f"Scenario.payload = {self.payload!r}; allowed: None, "
                              f"{', '.join(map(repr, PAYLOAD_NAMES))} or a Payload")
         if not callable(self.wind):
@@ -110,6 +110,9 @@ class Scenario:
         if self.randomization is not None and not isinstance(self.randomization,
                                                              DomainRandomization):
             raise ValueError("Scenario.randomization must be a DomainRandomization or None")
+        if not isinstance(self.description, str):
+            raise ArgumentTypeError(f"Scenario.description = {self.description!r}; allowed: a "
+                                    "string")
 
     def make_wind(self) -> WindField:
         """A fresh wind field for one episode (call its ``reset(n, seed)`` before use)."""
@@ -156,8 +159,9 @@ def custom_scenario(base: str | Scenario = "nominal", *,
             :class:`Payload` replaces it.
         payload_mass: ball mass, kg, and payload_length: string length, m, applied to the
             payload chosen above (the centred one, ``"cm"``, where the base has none).
-        fan_speed: mean jet speed at the aim point, m/s (0: no fan; the base's turbulence
-            kept); a base without a fan gets the paper's fan at this speed.
+        fan_speed: mean jet speed at the aim point, m/s, 0 to
+            :data:`~quadsmc_gym.world.fan.MAX_FAN_SPEED_MPS` (40; 0: no fan, the base's
+            turbulence kept); a base without a fan gets the paper's fan at this speed.
         fan_position: the nozzle centre, world NED, m (3,), aimed at the same point.
         name: the scenario's name; default the base's with the changes appended (e.g.
             ``wind+fan12+payload300g``), so that logs and caches tell them apart.
@@ -167,22 +171,31 @@ def custom_scenario(base: str | Scenario = "nominal", *,
     """
     sc = get_scenario(base)
     tags: list[str] = []
+    if not (payload is True or payload is None or isinstance(payload, Payload)
+            or (isinstance(payload, str) and payload in PAYLOAD_NAMES)):
+        raise ValueError(f"payload = {payload!r}; allowed: True (the base's), None, "
+                         f"{', '.join(map(repr, PAYLOAD_NAMES))} or a Payload")
+    if name is not None and (not isinstance(name, str) or not name):
+        raise ArgumentTypeError(f"name = {name!r}; allowed: None or a non-empty string")
     pl = sc.payload if payload is True else payload
     if payload_mass is not None or payload_length is not None:
         obj = payload_from_name("cm" if pl is None else pl, S500)
         changes: dict[str, float] = {}
         if payload_mass is not None:
-            changes["mass"] = float(payload_mass)
+            changes["mass"] = finite_float("payload_mass (kg)", payload_mass, 0.0,
+                                           low_open=True)
         if payload_length is not None:
-            changes["length"] = float(payload_length)
-        pl = dataclasses.replace(obj, **changes)  # Payload validates the values
+            changes["length"] = finite_float("payload_length (m)", payload_length, 0.0,
+                                             low_open=True)
+        pl = dataclasses.replace(obj, **changes)  # Payload checks the bounds
     new = payload_from_name(pl, S500)
     if new != payload_from_name(sc.payload, S500):
         tags.append("nopayload" if new is None else
                     f"payload-{new.name}-{1000 * new.mass:g}g-{100 * new.length:g}cm")
     wind = sc.wind
     if fan_speed is not None or fan_position is not None:
-        speed = None if fan_speed is None else finite_float("fan_speed", fan_speed, 0.0)
+        speed = None if fan_speed is None else finite_float("fan_speed (m/s)", fan_speed, 0.0,
+                                                            MAX_FAN_SPEED_MPS)
         fan = wind.fan if isinstance(wind, FanWind) else FanJet()
         if fan_position is not None:
             xyz = tuple(finite_vector("fan_position", fan_position, (3,)).tolist())
