@@ -1,11 +1,17 @@
 """The ``quadsmc`` command line.
 
 ``quadsmc --help`` lists the sub-commands; each has its own ``--help``.
+
+Exit status: 0 done; 2 bad input (a usage error, an option beyond its bound, an empty list, an
+``--out`` that cannot take results or that another run holds), printed as one ``error:`` line
+before any work; 1 an OSError while writing (a full disk: one line naming the path and the
+reason); 130 interrupted (Ctrl-C; a second Ctrl-C stops the worker processes at once).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 from collections.abc import Sequence
@@ -13,18 +19,36 @@ from typing import Any
 
 import numpy as np
 
-from quadsmc_gym.jobs.cli import HelpFormatter, add_world_option
+from quadsmc_gym.jobs.cli import MAX_WORKERS, HelpFormatter, add_world_option, claim_out, count
 from quadsmc_gym.jobs.cli import error as _error
-from quadsmc_gym.validation import arg_type, finite_float, positive_int
+from quadsmc_gym.validation import arg_type, comma_list, finite_float, positive_int
 from quadsmc_gym.world.lab import DEFAULT_WORLD
 
-__all__ = ["main"]
+__all__ = ["LIMITS", "main"]
+
+MAX_SEEDS = 100
+"""Most seeds per cell of ``compare`` and ``paper`` (``--seeds``, ``--sensitivity-seeds``): the
+paper flies 10; every log of a run is held in memory (a few MB each)."""
+MAX_FLIGHT_S = 3600.0
+"""Longest flight of ``hover`` and ``render`` (``--seconds``, ``--png-time``), s."""
+MAX_FPS = 240.0
+"""Highest video frame rate of ``render``, frames/s (the control rate, 250 Hz, caps it anyway)."""
+MAX_WIDTH, MAX_HEIGHT = 3840, 2160
+"""Largest ``render`` frame, pixels (4K UHD)."""
+LIMITS: dict[str, int | float] = {"seeds": MAX_SEEDS, "workers": MAX_WORKERS,
+                                  "flight_s": MAX_FLIGHT_S, "fps": MAX_FPS,
+                                  "width": MAX_WIDTH, "height": MAX_HEIGHT}
+"""The upper bound of every count, length and duration option of ``hover``, ``render``,
+``compare`` and ``paper`` (``tune`` and ``sweep``: :data:`quadsmc_gym.jobs.cli.LIMITS`)."""
 
 _POSITIVE = arg_type(float, finite_float, low=0.0, low_open=True)  # a finite number > 0
 _NONNEG = arg_type(float, finite_float, low=0.0)                   # a finite number >= 0
-_COUNT = arg_type(int, positive_int)                               # an integer >= 1
+_FLIGHT_S = arg_type(float, finite_float, low=0.0, low_open=True, high=MAX_FLIGHT_S)
+_COUNT = count(MAX_WORKERS)                                        # worker processes
+_SEEDS = count(MAX_SEEDS)                                          # seeds per cell
 _SEED = arg_type(int, positive_int, minimum=0)                     # an integer >= 0
 _QUICK_RENDER_S = 10.0  # render --quick: flight time, s
+_TRAJECTORIES = ("hover", "rectangle", "figure8")  # compare --trajectory
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
@@ -134,6 +158,16 @@ def _cmd_render(args: argparse.Namespace) -> int:
 
     try:
         scenario = _scenario(args.scenario, args)
+    except ValueError as exc:
+        return _error(str(exc))
+    from quadsmc_gym._io import check_writable_dir, os_error_text
+
+    out = Path(args.out)
+    try:  # before the flight, not after it
+        check_writable_dir(out)
+    except OSError as exc:
+        return _error(f"--out: {os_error_text(exc)}")
+    try:
         env = gym.make(f"quadsmc_gym/{env_id}", scenario=scenario, backend=args.backend,
                        render_mode="rgb_array", render_size=(args.height, args.width),
                        world=args.world)
@@ -145,41 +179,53 @@ def _cmd_render(args: argparse.Namespace) -> int:
     ensure_warm()
     from tqdm import tqdm
 
+    from quadsmc_gym._io import atomic_write
+
     base = env.unwrapped
     env.reset(seed=args.seed)
     ctrl.reset(1)
     every = max(1, round(base.control_hz / args.fps))
     t_png = args.png_time
-    frames, png = [], None
-    done = False
-    step = 0
     t_end = (base.trajectory.duration if args.seconds is None else args.seconds)
     if args.quick:
         t_end = min(t_end, _QUICK_RENDER_S)
-    bar = tqdm(total=round(t_end, 2), desc="render", unit="s flown",
-               bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s flown [{elapsed}<{remaining}]")
-    while not done and step * base.dt_control < t_end:
-        _, _, term, trunc, info = env.step(ctrl.act(base.controller_observation)[0])
-        step += 1
-        done = term or trunc
-        if step % every == 0:
-            frames.append(env.render())
-            bar.n = min(round(step * base.dt_control, 2), bar.total)
-            bar.refresh()
-        if png is None and step * base.dt_control >= t_png:
-            png = env.render()
-    bar.close()
-    if png is None:
-        png = env.render()
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    flown = {"step": 0, "frames": 0, "png": None, "term": False, "info": {}}
+
+    def fly() -> Any:
+        """Fly, yielding the video's frames one by one (the writer streams them to ffmpeg,
+        so memory does not grow with the flight)."""
+        bar = tqdm(total=round(t_end, 2), desc="render", unit="s flown",
+                   bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s flown "
+                              "[{elapsed}<{remaining}]")
+        done, step = False, 0
+        while not done and step * base.dt_control < t_end:
+            _, _, term, trunc, flown["info"] = env.step(ctrl.act(base.controller_observation)[0])
+            step += 1
+            flown["step"], flown["term"] = step, term
+            done = term or trunc
+            if step % every == 0:
+                flown["frames"] += 1
+                yield env.render()
+                bar.n = min(round(step * base.dt_control, 2), bar.total)
+                bar.refresh()
+            if flown["png"] is None and step * base.dt_control >= t_png:
+                flown["png"] = env.render()
+        bar.close()
+        if flown["png"] is None:
+            flown["png"] = env.render()
+
     label = scenario if isinstance(scenario, str) else scenario.name  # type: ignore[attr-defined]
     stem = f"{args.task}_{label}_{args.controller}_{args.backend}".replace(",", "_")
     import imageio.v2 as imageio
 
-    imageio.imwrite(out / f"{stem}.png", png)
-    video = write_video(frames, out / f"{stem}.mp4", fps=base.control_hz / every)
-    print(f"wrote {out / (stem + '.png')} and {video} ({len(frames)} frames, "
+    try:
+        video = write_video(fly(), out / f"{stem}.mp4", fps=base.control_hz / every)
+    except ValueError as exc:  # no frame: a flight shorter than one frame period
+        return _error(f"{exc} (--fps {args.fps:g} over {t_end:g} s)")
+    with atomic_write(out / f"{stem}.png", "wb") as fh:
+        imageio.imwrite(fh, flown["png"], format="png")
+    step, term, info = flown["step"], flown["term"], flown["info"]
+    print(f"wrote {out / (stem + '.png')} and {video} ({flown['frames']} frames, "
           f"{step * base.dt_control:.1f} s flown{', ' + info['termination'] if term else ''})")
     return 0
 
@@ -203,7 +249,7 @@ def _progress_bar(desc: str):
     return update
 
 
-def _settings(args: argparse.Namespace):
+def _settings(args: argparse.Namespace) -> Any:
     from quadsmc_gym.paper.runner import PaperSettings
 
     seeds = args.seeds if args.seeds is not None else (2 if args.quick else args.full_seeds)
@@ -217,24 +263,35 @@ def _settings(args: argparse.Namespace):
 
 def _cmd_compare(args: argparse.Namespace) -> int:
     from quadsmc_gym.paper.compare import compare
+    from quadsmc_gym.paper.runner import CONTROLLER_NAMES, POLICY
+    from quadsmc_gym.world.scenarios import list_scenarios
 
-    controllers = [c for c in args.controllers.split(",") if c]
-    if args.policy is not None and "policy" not in controllers:
-        controllers.append("policy")
     try:
-        scenarios = [_scenario(s, args) for s in args.scenario.split(",") if s]
+        if args.trajectory not in _TRAJECTORIES:
+            raise ValueError(f"--trajectory {args.trajectory!r}; allowed: "
+                             f"{', '.join(_TRAJECTORIES)}")
+        controllers = comma_list("--controllers", args.controllers, (*CONTROLLER_NAMES, POLICY))
+        if args.policy is not None and POLICY not in controllers:
+            controllers.append(POLICY)
+        scenarios = [_scenario(s, args)
+                     for s in comma_list("--scenario", args.scenario, list_scenarios())]
+        settings = _settings(args)
     except ValueError as exc:
         return _error(str(exc))
-    from quadsmc_gym.warmup import ensure_warm
+    with contextlib.ExitStack() as stack:
+        refused = claim_out(args.out, stack)  # before the warm-up and any flight
+        if refused is not None:
+            return refused
+        from quadsmc_gym.warmup import ensure_warm
 
-    ensure_warm()
-    try:
-        res = compare(args.trajectory, scenarios, controllers, _settings(args), args.out,
-                      progress=_progress_bar("compare"), policy=args.policy)
-    except ValueError as exc:
-        return _error(str(exc))
-    print(f"RMS error, {args.trajectory} ({args.backend}, world {res['world']}, {args.seeds} "
-          "seed(s), mean ± std):")
+        ensure_warm()
+        try:
+            res = compare(args.trajectory, scenarios, controllers, settings, args.out,
+                          progress=_progress_bar("compare"), policy=args.policy)
+        except ValueError as exc:
+            return _error(str(exc))
+    print(f"RMS error, {args.trajectory} ({args.backend}, world {res['world']}, "
+          f"{len(settings.seed_list())} seed(s), mean ± std):")
     print(res["table"])
     print(res["flights"])
     print(f"wrote {args.out}/{args.trajectory}.csv, {args.trajectory}_summary.json and logs/")
@@ -245,14 +302,22 @@ def _cmd_paper(args: argparse.Namespace) -> int:
     from quadsmc_gym.paper.run import run_paper
 
     cmd = "quadsmc " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("quadsmc") else None
-    from quadsmc_gym.warmup import ensure_warm
-
-    ensure_warm()
     try:
-        path = run_paper(args.out, _settings(args), progress=_progress_bar("paper"),
-                         command=cmd or f"quadsmc paper{' --quick' if args.quick else ''}")
+        settings = _settings(args)
     except ValueError as exc:
         return _error(str(exc))
+    with contextlib.ExitStack() as stack:
+        refused = claim_out(args.out, stack)  # before the warm-up and any flight
+        if refused is not None:
+            return refused
+        from quadsmc_gym.warmup import ensure_warm
+
+        ensure_warm()
+        try:
+            path = run_paper(args.out, settings, progress=_progress_bar("paper"),
+                             command=cmd or f"quadsmc paper{' --quick' if args.quick else ''}")
+        except ValueError as exc:
+            return _error(str(exc))
     print(f"wrote {path}")
     text = path.read_text()
     claims = text.split("## Claims", 1)[1].split("## Tables", 1)[0].strip()
@@ -262,13 +327,13 @@ def _cmd_paper(args: argparse.Namespace) -> int:
 
 def _add_run_options(p: argparse.ArgumentParser, seeds: int, quick_help: str) -> None:
     p.add_argument("--quick", action="store_true", help=quick_help)
-    p.add_argument("--seeds", type=_COUNT, default=None,
-                   help=f"seeds per cell (default {seeds}; 2 with --quick)")
+    p.add_argument("--seeds", type=_SEEDS, default=None,
+                   help=f"seeds per cell, 1 to {MAX_SEEDS} (default {seeds}; 2 with --quick)")
     p.set_defaults(full_seeds=seeds)
     p.add_argument("--seed", type=_SEED, default=0, help="first seed (default 0)")
     p.add_argument("--backend", choices=("mujoco", "analytic"), default="mujoco")
     p.add_argument("--workers", type=_COUNT, default=None,
-                   help="processes, >= 1 (default: omit it for all CPUs)")
+                   help=f"processes, 1 to {MAX_WORKERS} (default: omit it for all CPUs)")
     from quadsmc_gym.control import DEFAULT_GAIN_SET, GAIN_SETS
 
     p.add_argument("--gains", choices=tuple(GAIN_SETS), default=DEFAULT_GAIN_SET,
@@ -301,8 +366,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = _subcommand(sub, "hover", help="open-loop hover at the hover throttle; prints the drift")
     p.add_argument("--backend", choices=("mujoco", "analytic"), default="mujoco")
-    p.add_argument("--seconds", type=_POSITIVE, default=10.0,
-                   help="flight time, s (default 10)")
+    p.add_argument("--seconds", type=_FLIGHT_S, default=10.0,
+                   help=f"flight time, s (> 0, at most {MAX_FLIGHT_S:g}; default 10)")
     p.add_argument("--altitude", type=_POSITIVE, default=1.0,
                    help="start altitude, m (default 1; inside the chamber)")
     p.add_argument("--seed", type=_SEED, default=0)
@@ -314,12 +379,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", default="weight_offset")
     p.add_argument("--controller", default="smc", choices=("smc", "pid"))
     p.add_argument("--backend", default="mujoco", choices=("mujoco", "analytic"))
-    p.add_argument("--seconds", type=_POSITIVE, default=None,
-                   help="flight time, s (default: all)")
-    p.add_argument("--fps", type=_POSITIVE, default=25.0, help="video frames per second")
-    p.add_argument("--png-time", type=_NONNEG, default=20.0, help="time of the PNG frame, s")
-    p.add_argument("--width", type=_COUNT, default=640, help="pixels")
-    p.add_argument("--height", type=_COUNT, default=480, help="pixels")
+    p.add_argument("--seconds", type=_FLIGHT_S, default=None,
+                   help=f"flight time, s (> 0, at most {MAX_FLIGHT_S:g}; default: all)")
+    p.add_argument("--fps", type=arg_type(float, finite_float, low=0.0, low_open=True,
+                                          high=MAX_FPS), default=25.0,
+                   help=f"video frames per second (> 0, at most {MAX_FPS:g})")
+    p.add_argument("--png-time", type=arg_type(float, finite_float, low=0.0, high=MAX_FLIGHT_S),
+                   default=20.0, help=f"time of the PNG frame, s (0 to {MAX_FLIGHT_S:g})")
+    p.add_argument("--width", type=count(MAX_WIDTH, 16), default=640,
+                   help=f"pixels, 16 to {MAX_WIDTH}")
+    p.add_argument("--height", type=count(MAX_HEIGHT, 16), default=480,
+                   help=f"pixels, 16 to {MAX_HEIGHT}")
     p.add_argument("--seed", type=_SEED, default=0)
     p.add_argument("--out", default="runs/render")
     p.add_argument("--quick", action="store_true",
@@ -329,12 +399,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_render)
 
     p = _subcommand(sub, "compare", help="fly SMC and PID on a trajectory; print the paper's table")
-    p.add_argument("--trajectory", default="hover", help="hover, rectangle or figure8")
+    p.add_argument("--trajectory", default="hover", help=", ".join(_TRAJECTORIES))
     p.add_argument("--scenario", default="nominal",
-                   help="comma-separated scenarios (nominal, weight_cm, weight_offset, wind, "
-                        "wind_weight)")
+                   help="comma-separated scenarios, each once (nominal, weight_cm, "
+                        "weight_offset, wind, wind_weight)")
     p.add_argument("--controllers", default="smc,pid",
-                   help="comma-separated: smc, pid, policy (with --policy)")
+                   help="comma-separated, each once: smc, pid, policy (with --policy)")
     p.add_argument("--policy", default=None, metavar="MODEL.zip",
                    help="also fly this stable-baselines3 model (trained on FlatObservation + "
                         "SymmetricAction, e.g. by experiments/train_ppo_hover.py)")
@@ -353,10 +423,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="runs/paper")
     _add_run_options(p, 10, "2 seeds, shorter flights, one point per sensitivity study "
                             "(about 25 s on 2 cores)")
-    p.add_argument("--sensitivity-seeds", type=_COUNT, default=10, metavar="N",
+    p.add_argument("--sensitivity-seeds", type=_SEEDS, default=10, metavar="N",
                    help="seeds per point of the sensitivity studies (observer gain, fan "
-                        "speed, payload mass, jet offset, hover length), at least 10 (default "
-                        "10); --quick flies one point per study with --seeds seeds instead")
+                        f"speed, payload mass, jet offset, hover length), 10 to {MAX_SEEDS} "
+                        "(default 10); --quick flies one point per study with --seeds seeds "
+                        "instead")
     p.add_argument("--no-sensitivity", action="store_true",
                    help="skip the sensitivity studies (tables/sensitivity.*, "
                         "figures/sensitivity.png)")
@@ -365,12 +436,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """``quadsmc ...``: parse ``argv`` (None: the command line) and run the sub-command;
+    returns the exit status (module docstring)."""
+    from quadsmc_gym.jobs.cli import run_command
+
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # a usage error (status 2, its message printed) or --help (0)
         return int(exc.code or 0) if not isinstance(exc.code, str) else 2
-    return int(args.func(args) or 0)
+    return run_command(args, program=argv is None)
 
 
 if __name__ == "__main__":

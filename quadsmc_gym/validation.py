@@ -20,8 +20,8 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-__all__ = ["ArgumentTypeError", "arg_type", "bool_flag", "check_options", "choice", "finite_float",
-           "finite_vector", "positive_int"]
+__all__ = ["ArgumentTypeError", "arg_type", "bool_flag", "check_options", "choice", "comma_list",
+           "finite_float", "finite_vector", "positive_int"]
 
 T = TypeVar("T")
 
@@ -71,17 +71,20 @@ def finite_float(name: str, value: Any, low: float | None = None, high: float | 
     return v
 
 
-def positive_int(name: str, value: Any, minimum: int = 1) -> int:
-    """``value`` as an int if it is an integer (not a bool, not a float such as 1.5) >= minimum.
+def positive_int(name: str, value: Any, minimum: int = 1, maximum: int | None = None) -> int:
+    """``value`` as an int if it is an integer (not a bool, not a float such as 1.5) >= minimum
+    and, given ``maximum``, <= maximum (the upper bound of a count, a length or a duration in
+    ticks, so that a typo such as ``--seeds 99999999999999999999`` is refused before anything
+    is allocated).
 
     Raises:
         ArgumentTypeError: not an integer.
-        ValueError: below ``minimum``.
+        ValueError: below ``minimum`` or above ``maximum``.
     """
-    allowed = f"an integer >= {minimum}"
+    allowed = f"an integer >= {minimum}" + ("" if maximum is None else f" and <= {maximum}")
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
         raise ArgumentTypeError(f"{name} = {value!r} is not an integer; allowed: {allowed}")
-    if value < minimum:
+    if value < minimum or (maximum is not None and value > maximum):
         raise ValueError(f"{name} = {value!r}; allowed: {allowed}")
     return int(value)
 
@@ -156,6 +159,39 @@ def check_options(name: str, given: Mapping[str, Any] | None,
     return dict(given)
 
 
+def comma_list(name: str, text: Any, allowed: Iterable[str] | None = None) -> list[str]:
+    """A comma-separated option (``"nominal,wind"``) as its list of items, each stripped.
+
+    An empty list (``""``, ``","``), an empty item (``"smc,,pid"``), an item listed twice and,
+    given ``allowed``, an item not in it are refused naming the option and the allowed values
+    (an empty list would otherwise run nothing and overwrite an earlier run's outputs).
+
+    Raises:
+        ArgumentTypeError: ``text`` is not a string.
+        ValueError: as above.
+    """
+    options = None if allowed is None else list(allowed)
+    what = ("a comma-separated list of " + ", ".join(options) if options is not None
+            else "a comma-separated list of names")
+    if not isinstance(text, str):
+        raise ArgumentTypeError(f"{name} = {text!r} is not a string; allowed: {what}")
+    items = [t.strip() for t in text.split(",")]
+    if not any(items):
+        raise ValueError(f"{name} = {text!r} is empty; allowed: {what}")
+    if not all(items):
+        raise ValueError(f"{name} = {text!r} has an empty item; allowed: {what}")
+    twice = sorted({t for t in items if items.count(t) > 1})
+    if twice:
+        raise ValueError(f"{name} = {text!r} lists {', '.join(twice)} twice; allowed: {what}, "
+                         "each once")
+    if options is not None:
+        unknown = [t for t in items if t not in options]
+        if unknown:
+            raise ValueError(f"{name} = {text!r}: unknown {', '.join(map(repr, unknown))}; "
+                             f"allowed: {what}")
+    return items
+
+
 def arg_type(convert: Callable[[str], Any], check: Callable[..., Any],
              **bounds: Any) -> Callable[[str], Any]:
     """An ``argparse`` ``type=``: the command-line text through ``convert`` (``int``, ``float``)
@@ -165,12 +201,19 @@ def arg_type(convert: Callable[[str], Any], check: Callable[..., Any],
         try:
             value = convert(text)
         except ValueError:
+            digits = text.strip().lstrip("+-")
+            if convert is int and digits.isdigit():  # past Python's 4300-digit limit
+                raise argparse.ArgumentTypeError(
+                    f"{text[:20]!r}... ({len(digits)} digits) is out of range") from None
             raise argparse.ArgumentTypeError(
                 f"{text!r} is not {'an integer' if convert is int else 'a number'}") from None
         try:
             return check("value", value, **bounds)
         except ValueError as exc:
-            raise argparse.ArgumentTypeError(str(exc)) from None
+            msg = str(exc)
+            if len(text) > 40:  # a number of hundreds of digits: not echoed whole
+                msg = msg.replace(repr(value), f"{text[:20]}... ({len(text)} characters)")
+            raise argparse.ArgumentTypeError(msg) from None
 
     parse.__name__ = getattr(convert, "__name__", "value")  # argparse names the type with it
     return parse

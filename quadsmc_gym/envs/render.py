@@ -13,7 +13,10 @@ backends look alike.
 
 from __future__ import annotations
 
+import errno
 import os
+import secrets
+import struct
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -25,7 +28,7 @@ from quadsmc_gym import mjcf_names as names
 from quadsmc_gym.contracts import State
 from quadsmc_gym.frames import mj_quat_from_euler, ned_to_mj
 
-__all__ = ["SceneRenderer", "write_video"]
+__all__ = ["SceneRenderer", "check_mp4", "write_video"]
 
 
 class SceneRenderer:
@@ -99,8 +102,52 @@ class SceneRenderer:
         self._renderer.close()
 
 
+def check_mp4(path: str | os.PathLike) -> Path:
+    """Make sure ``path`` is a complete mp4: non-empty, its top-level boxes (atoms) fill the file
+    exactly, one of them the ``moov`` atom (the index a player needs, written last by ffmpeg:
+    a full disk or a file size limit leaves a file without it). Raises OSError (EIO) naming the
+    file and what is wrong; returns the path."""
+    path = Path(path)
+    size = path.stat().st_size
+
+    def bad(why: str) -> OSError:
+        return OSError(errno.EIO, f"incomplete mp4 ({why}; a full disk or a file size limit?)",
+                       str(path))
+
+    if size == 0:
+        raise bad("empty")
+    kinds = []
+    with open(path, "rb") as fh:
+        pos = 0
+        while pos < size:
+            fh.seek(pos)
+            head = fh.read(8)
+            if len(head) < 8:
+                raise bad(f"a truncated box header at byte {pos}")
+            n, kind = struct.unpack(">I4s", head)
+            if n == 1:  # a 64-bit size follows
+                big = fh.read(8)
+                if len(big) < 8:
+                    raise bad(f"a truncated box header at byte {pos}")
+                n = struct.unpack(">Q", big)[0]
+            elif n == 0:  # the box runs to the end of the file
+                n = size - pos
+            if n < 8 or pos + n > size:
+                raise bad(f"the {kind!r} box at byte {pos} runs past the end of the file")
+            kinds.append(kind)
+            pos += n
+    if b"moov" not in kinds:
+        raise bad("no 'moov' atom")
+    return path
+
+
 def write_video(frames: Iterable[np.ndarray], path: str | os.PathLike, fps: float = 50.0) -> Path:
-    """Write RGB frames (H, W, 3) uint8 to an mp4 (H.264) file; needs the ``render`` extra."""
+    """Write RGB frames (H, W, 3) uint8 to an mp4 (H.264) file; needs the ``render`` extra.
+
+    The frames are streamed to the encoder (``frames`` may be a generator: memory does not grow
+    with the video) into a temporary file next to ``path``, which is checked (:func:`check_mp4`)
+    and only then renamed onto ``path``; on any failure it is removed and ``path`` is
+    untouched. An encoder or disk failure is an OSError naming ``path``."""
     try:
         import imageio.v2 as imageio
     except ImportError as exc:  # pragma: no cover - depends on the optional extra
@@ -110,15 +157,37 @@ def write_video(frames: Iterable[np.ndarray], path: str | os.PathLike, fps: floa
     if path.suffix.lower() != ".mp4":
         raise ValueError(f"write_video writes .mp4 files, got {path.name!r}")
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".partial.mp4")
+    # the writer's pid in the name: a second writer never shares it (quadsmc_gym._io)
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}-{secrets.token_hex(6)}.partial.mp4")
+    def encoder(fn: Any, *args: Any) -> Any:
+        """``fn(*args)``, an encoder failure (ffmpeg ended by a full disk, a file size limit)
+        as an OSError naming ``path``."""
+        try:
+            return fn(*args)
+        except (OSError, RuntimeError) as exc:
+            first = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:200]
+            raise OSError(getattr(exc, "errno", None) or errno.EIO,
+                          f"the video encoder (ffmpeg) failed ({first}; a full disk or a file "
+                          "size limit?)", str(path)) from exc
+
     n = 0
-    with imageio.get_writer(tmp, fps=fps, codec="libx264", quality=7,
-                            macro_block_size=8) as writer:
-        for frame in frames:
-            writer.append_data(np.asarray(frame, dtype=np.uint8))
-            n += 1
-    if n == 0:
+    try:
+        writer = encoder(lambda: imageio.get_writer(tmp, fps=fps, codec="libx264", quality=7,
+                                                    macro_block_size=8))
+        try:
+            for frame in frames:
+                encoder(writer.append_data, np.asarray(frame, dtype=np.uint8))
+                n += 1
+        finally:
+            encoder(writer.close)
+        if n == 0:
+            raise ValueError("write_video got no frames")
+        check_mp4(tmp)
+        os.replace(tmp, path)
+    except BaseException as exc:
         tmp.unlink(missing_ok=True)
-        raise ValueError("write_video got no frames")
-    os.replace(tmp, path)
+        if isinstance(exc, OSError) and exc.errno is not None and \
+                exc.filename in (None, str(tmp)):
+            raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from exc
+        raise
     return path

@@ -10,31 +10,62 @@ Each sets ``func`` (returning the exit status: 0 success, 1 a sweep job failed, 
 so that ``args.func(args)`` runs it. Standalone: ``python -m quadsmc_gym.jobs.cli tune ...``.
 
 Bad input -- an unknown optimiser, a zero budget, a gain file that violates a stability
-condition, an unreadable sweep file, an unreachable Dask scheduler -- prints ``error: ...`` on
-stderr and returns 2 before anything is written.
+condition, an unreadable sweep file, an unreachable Dask scheduler, a count beyond its bound
+(:data:`LIMITS`), an empty list, an ``--out`` that cannot take results or that another run is
+writing into -- prints ``error: ...`` on stderr and returns 2 before anything is written. An
+OSError while writing (a full disk) is one ``error:`` line naming the path and the reason, exit
+status 1; Ctrl-C stops the workers and returns 130 (:func:`run_command`).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
+import os
+import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from quadsmc_gym._io import check_writable_dir
-from quadsmc_gym.validation import arg_type, finite_float, positive_int
+from quadsmc_gym._io import check_writable_dir, locked_dir, os_error_text
+from quadsmc_gym.jobs.sweep import MAX_BATCH, MAX_BUDGET, MAX_HOLD_S, MAX_N_NOISE, MAX_TIMEOUT_S
+from quadsmc_gym.validation import arg_type, comma_list, finite_float, positive_int
 from quadsmc_gym.world.lab import WORLD_NAMES
 
-__all__ = ["add_sweep_parser", "add_tune_parser", "add_world_option", "cmd_sweep", "cmd_tune",
-           "error", "main"]
+__all__ = ["LIMITS", "MAX_WORKERS", "add_sweep_parser", "add_tune_parser", "add_world_option",
+           "claim_out", "cmd_sweep", "cmd_tune", "count", "error", "main", "run_command"]
 
 _OPTIMIZERS = ("pso", "cmaes", "de", "random", "ppo", "sac")
-_POSITIVE = arg_type(float, finite_float, low=0.0, low_open=True)  # a finite number > 0
-_COUNT = arg_type(int, positive_int)                               # an integer >= 1
 _SEED = arg_type(int, positive_int, minimum=0)                     # an integer >= 0
+
+MAX_WORKERS = max(8, 2 * (os.cpu_count() or 1))
+"""Most worker processes of any command (``--workers``, ``--jobs``, ``--dask-local``): two per
+CPU, at least 8 (each worker holds its own MuJoCo model and numba code, a few hundred MB)."""
+MAX_PARTICLES = 1000
+MAX_ITERS = 10_000
+MAX_STAGE2_ROUNDS = 100
+LIMITS: dict[str, int | float] = {
+    "workers": MAX_WORKERS, "particles": MAX_PARTICLES, "iters": MAX_ITERS,
+    "budget": MAX_BUDGET, "batch": MAX_BATCH, "n_noise": MAX_N_NOISE, "hold_s": MAX_HOLD_S,
+    "stage2_rounds": MAX_STAGE2_ROUNDS, "scheduler_timeout_s": MAX_TIMEOUT_S,
+}
+"""The upper bound of every count and duration option of ``tune`` and ``sweep`` (the ones of
+``compare``, ``paper``, ``render`` and ``hover``: :mod:`quadsmc_gym.cli`). Chosen far above
+what the paper needs (5000 evaluations per search) and below what would fill a machine's
+memory or run for weeks; each is stated in the option's ``--help``."""
+
+
+def count(maximum: int, minimum: int = 1) -> Any:
+    """An ``argparse`` type: an integer in [minimum, maximum] (:func:`~quadsmc_gym.validation.
+    positive_int`), refused with the bound named before anything is allocated."""
+    return arg_type(int, positive_int, minimum=minimum, maximum=maximum)
+
+
+_COUNT = count(MAX_WORKERS)  # worker processes
+_HOLD = arg_type(float, finite_float, low=0.0, low_open=True, high=MAX_HOLD_S)
 
 
 def _parse_options(items: Sequence[str] | None) -> dict[str, Any]:
@@ -55,6 +86,51 @@ def error(msg: str) -> int:
     """Print ``error: msg`` on stderr (one line); return 2, the exit status of bad input."""
     print(f"error: {msg}", file=sys.stderr)
     return 2
+
+
+def claim_out(out: str | os.PathLike, stack: contextlib.ExitStack,
+              create: bool = True) -> int | None:
+    """Before any work: check that ``--out`` can take results (:func:`~quadsmc_gym._io.
+    check_writable_dir`) and hold its lock for the rest of ``stack`` (:func:`~quadsmc_gym._io.
+    locked_dir`: a second run on the same ``--out`` is refused, naming the first one's process
+    id). None if both hold, else the exit status of the ``error:`` line printed (2).
+    ``create=False``: a missing ``--out`` is checked without making it, and not locked (the
+    command locks it when it first writes)."""
+    try:
+        check_writable_dir(out, create=create or Path(out).exists())
+        if create or Path(out).exists():
+            stack.enter_context(locked_dir(out))
+    except OSError as exc:
+        return error(f"--out: {os_error_text(exc)}")
+    return None
+
+
+def run_command(args: argparse.Namespace, program: bool = False) -> int:
+    """Run the parsed sub-command ``args.func(args)``; returns its exit status.
+
+    An OSError that escapes it (a full disk, a file size limit, a folder removed under it)
+    becomes one ``error:`` line naming the path and the reason, exit status 1. Ctrl-C kills
+    every worker process at once (:func:`quadsmc_gym._pool.kill_all`) and returns 130.
+    ``program``: the process is the ``quadsmc`` command itself; a further Ctrl-C while it
+    stops then ends it with no clean-up.
+    """
+    if hasattr(signal, "SIGXFSZ"):  # past `ulimit -f` a write fails (EFBIG), not the process
+        with contextlib.suppress(ValueError):  # not the main thread
+            signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    try:
+        return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        if program:
+            with contextlib.suppress(ValueError):
+                signal.signal(signal.SIGINT, signal.SIG_DFL)
+        from quadsmc_gym._pool import kill_all
+
+        kill_all()
+        print("interrupted", file=sys.stderr, flush=True)
+        return 130
+    except OSError as exc:
+        print(f"error: {os_error_text(exc)}", file=sys.stderr)
+        return 1
 
 
 class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
@@ -126,22 +202,29 @@ def add_tune_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="analytic: the paper's mathematical model; mujoco: payload physics "
                         "(--plant: the former spelling)")
     p.add_argument("--scenario", default="nominal",
-                   help="nominal, weight_cm, weight_offset, wind, wind_weight; comma-separated: "
-                        "the mean cost over them (robust tuning)")
+                   help="nominal, weight_cm, weight_offset, wind, wind_weight; comma-separated, "
+                        "each once: the mean cost over them (robust tuning)")
     p.add_argument("--drag", choices=("paper", "airspeed"), default="paper",
                    help="analytic plant drag: paper (K1 on ground speed, wind has no effect) or "
                         "airspeed (as MuJoCo: the wind pushes)")
     p.add_argument("--seed", type=_SEED, default=0, help="optimiser seed")
-    p.add_argument("--particles", type=_COUNT, default=50,
-                   help="PSO swarm size = batch of the other optimisers")
-    p.add_argument("--iters", type=_COUNT, default=100, help="PSO iterations")
-    p.add_argument("--budget", type=_COUNT, default=None,
-                   help="evaluations (default particles x iters = 5000)")
-    p.add_argument("--workers", type=_COUNT, default=1, help="evaluation processes")
-    p.add_argument("--hold-s", type=_POSITIVE, default=5.0, help="step-test hold, s")
-    p.add_argument("--tests", nargs="+", default=["x", "y", "z", "yaw"],
-                   help="step axes of the objective")
-    p.add_argument("--n-noise", type=_COUNT, default=1, help="noise realisations per test")
+    p.add_argument("--particles", type=count(MAX_PARTICLES), default=50,
+                   help=f"PSO swarm size = batch of the other optimisers, 1 to {MAX_PARTICLES}")
+    p.add_argument("--iters", type=count(MAX_ITERS), default=100,
+                   help=f"PSO iterations, 1 to {MAX_ITERS} (particles x iters at most "
+                        f"{MAX_BUDGET})")
+    p.add_argument("--budget", type=count(MAX_BUDGET), default=None,
+                   help=f"evaluations, 1 to {MAX_BUDGET} (default particles x iters = 5000)")
+    p.add_argument("--workers", type=_COUNT, default=1,
+                   help=f"evaluation processes, 1 to {MAX_WORKERS}")
+    p.add_argument("--hold-s", type=_HOLD, default=5.0,
+                   help=f"step-test hold, s (> 0, at most {MAX_HOLD_S:g})")
+    from quadsmc_gym.tune.objective import TEST_AXES
+
+    p.add_argument("--tests", nargs="+", default=list(TEST_AXES),
+                   help=f"step axes of the objective, each once: {', '.join(TEST_AXES)}")
+    p.add_argument("--n-noise", type=count(MAX_N_NOISE), default=1,
+                   help=f"noise realisations per test, 1 to {MAX_N_NOISE}")
     p.add_argument("--objective-seed", type=_SEED, default=0,
                    help="noise seed of the objective")
     from quadsmc_gym.tune.batchflight import TUNING_WORLD
@@ -164,11 +247,14 @@ def add_tune_parser(subparsers: Any) -> argparse.ArgumentParser:
                         "scenarios (quadsmc_gym/tune/finetune.py); written under OUT/stage2")
     p.add_argument("--stage2-world", choices=WORLD_NAMES, default="lab",
                    help="the world the fine-tuning flies in")
-    p.add_argument("--stage2-particles", type=_COUNT, default=12,
-                   help="each axis's PSO swarm (particle 0: the current gains)")
-    p.add_argument("--stage2-iters", type=_COUNT, default=10, help="each axis's PSO iterations")
-    p.add_argument("--stage2-rounds", type=_COUNT, default=2,
-                   help="how many times the fine-tuning walks the four axes")
+    p.add_argument("--stage2-particles", type=count(MAX_PARTICLES), default=12,
+                   help=f"each axis's PSO swarm (particle 0: the current gains), 1 to "
+                        f"{MAX_PARTICLES}")
+    p.add_argument("--stage2-iters", type=count(MAX_ITERS), default=10,
+                   help=f"each axis's PSO iterations, 1 to {MAX_ITERS}")
+    p.add_argument("--stage2-rounds", type=count(MAX_STAGE2_ROUNDS), default=2,
+                   help=f"how many times the fine-tuning walks the four axes, 1 to "
+                        f"{MAX_STAGE2_ROUNDS}")
     p.add_argument("--gate-seeds", type=_SEED, nargs="+", default=[0, 1], metavar="SEED",
                    help="stage 2 keeps an axis's new gains only if they fly the paper's "
                         "trajectories on these noise seeds (at least two) no worse "
@@ -205,7 +291,13 @@ def cmd_tune(args: argparse.Namespace) -> int:
         particles, iters, hold = args.particles, args.iters, args.hold_s
         if args.quick:
             particles, iters, hold = 10, 5, 2.0
+        if args.budget is None and particles * iters > MAX_BUDGET:
+            raise ValueError(f"--particles {particles} x --iters {iters} = {particles * iters}"
+                             f" evaluations; allowed: at most {MAX_BUDGET}")
         budget = args.budget if args.budget is not None else particles * iters
+        from quadsmc_gym.tune.objective import TEST_AXES
+
+        tests = comma_list("--tests", ",".join(args.tests), TEST_AXES)
         from quadsmc_gym.tune.optimizers import check_optimizer_options
 
         options = check_optimizer_options(args.optimizer, _parse_options(args.option))
@@ -221,19 +313,31 @@ def cmd_tune(args: argparse.Namespace) -> int:
             except (ValueError, OSError) as exc:  # OSError: a directory, no permission
                 raise ValueError(f"gain file {args.init_gains} refused: {exc}") from exc
         from quadsmc_gym.tune.pso import make_objective
+        from quadsmc_gym.world.scenarios import list_scenarios
 
-        scen = [s.strip() for s in args.scenario.split(",") if s.strip()]
+        scen = comma_list("--scenario", args.scenario, list_scenarios())
         fixed = _parse_fixed(args.fix)
         obj = make_objective(args.controller, args.plant, scen if len(scen) > 1 else scen[0],
-                             tests=tuple(args.tests), hold_s=hold, n_noise=args.n_noise,
+                             tests=tuple(tests), hold_s=hold, n_noise=args.n_noise,
                              seed=args.objective_seed, drag=args.drag, world=args.world,
                              fixed_gains=fixed, chatter_limit_us=args.chatter_limit_us,
                              gain_limits=args.limits)
         out = Path(args.out) if args.out else Path("runs/tune") / (
             f"{args.controller}_{args.optimizer}_seed{args.seed}")
-        check_writable_dir(out)  # before the search, not after it (the result would be lost)
-    except (ValueError, OSError) as exc:
-        return error(str(exc) if isinstance(exc, ValueError) else f"--out: {exc}")
+    except ValueError as exc:
+        return error(str(exc))
+    with contextlib.ExitStack() as stack:
+        # before the search, not after it (the result would be lost); one run per --out
+        refused = claim_out(out, stack)
+        if refused is not None:
+            return refused
+        return _tune(args, obj, out, particles, iters, budget, options, init, scen, fixed)
+
+
+def _tune(args: argparse.Namespace, obj: Any, out: Path, particles: int, iters: int,
+          budget: int, options: dict[str, Any], init: Any, scen: list[str],
+          fixed: dict[str, Any]) -> int:
+    """``quadsmc tune`` once its input is checked and ``out`` is held: search, save, report."""
     command = "quadsmc " + " ".join(sys.argv[1:]) if sys.argv else "quadsmc tune"
     from quadsmc_gym.warmup import ensure_warm
 
@@ -339,13 +443,17 @@ def add_sweep_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="validation flight: figure8, rectangle, hover, none")
     g.add_argument("--seed", nargs="+", type=_SEED, help="optimiser seeds")
     g.add_argument("--optimizer", nargs="+", help=", ".join(_OPTIMIZERS))
-    g.add_argument("--budget", nargs="+", type=_COUNT, help="evaluations per job")
-    g.add_argument("--batch", nargs="+", type=_COUNT, help="batch / swarm size")
+    g.add_argument("--budget", nargs="+", type=count(MAX_BUDGET),
+                   help=f"evaluations per job, 1 to {MAX_BUDGET}")
+    g.add_argument("--batch", nargs="+", type=count(MAX_BATCH),
+                   help=f"batch / swarm size, 1 to {MAX_BATCH}")
     g.add_argument("--backend", "--plant", dest="plant", nargs="+",
                    help="analytic, mujoco (--plant: the former spelling)")
-    g.add_argument("--hold-s", nargs="+", type=_POSITIVE, help="step-test hold, s")
+    g.add_argument("--hold-s", nargs="+", type=_HOLD,
+                   help=f"step-test hold, s (> 0, at most {MAX_HOLD_S:g})")
     g.add_argument("--objective-seed", nargs="+", type=_SEED, help="objective noise seeds")
-    g.add_argument("--n-noise", nargs="+", type=_COUNT, help="noise realisations per test")
+    g.add_argument("--n-noise", nargs="+", type=count(MAX_N_NOISE),
+                   help=f"noise realisations per test, 1 to {MAX_N_NOISE}")
     g.add_argument("--tests", nargs="+", help="step axes (one value: the list of axes)")
     from quadsmc_gym.jobs.sweep import JOB_DEFAULTS
 
@@ -354,13 +462,15 @@ def add_sweep_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="optimiser option for every job (repeatable)")
     e = p.add_argument_group("execution")
     e.add_argument("--jobs", type=_COUNT, default=None,
-                   help="local worker processes (default: one per CPU; 1: no pool)")
+                   help=f"local worker processes, 1 to {MAX_WORKERS} (default: one per CPU; "
+                        "1: no pool)")
     e.add_argument("--dask-local", type=_COUNT, default=None, metavar="N",
-                   help="run on a Dask LocalCluster of N worker processes")
+                   help=f"run on a Dask LocalCluster of N worker processes, 1 to {MAX_WORKERS}")
     e.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
                    help="run on an existing Dask cluster")
     e.add_argument("--scheduler-timeout", type=float, default=10.0,
-                   help="seconds to wait for the Dask scheduler")
+                   help=f"seconds to wait for the Dask scheduler (> 0, at most "
+                        f"{MAX_TIMEOUT_S:g})")
     e.add_argument("--dry-run", action="store_true", help="list the jobs and exit")
     e.add_argument("--quick", action="store_true",
                    help="smoke run: each job 50 evaluations (batches of 10), 2 s step holds, "
@@ -373,9 +483,17 @@ def add_sweep_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     """Run ``quadsmc sweep``; returns the exit status."""
-    from quadsmc_gym.jobs.sweep import expand_grid, job_id, load_sweep_file, run_sweep
+    from quadsmc_gym._io import DirectoryBusyError
+    from quadsmc_gym.jobs.sweep import (
+        check_timeout,
+        expand_grid,
+        job_id,
+        load_sweep_file,
+        run_sweep,
+    )
 
     try:
+        check_timeout(args.scheduler_timeout)
         doc = load_sweep_file(args.config) if args.config else {"grid": {}, "options": {}}
         grid = dict(doc["grid"])
         for dest, (key, _typ) in _GRID_FLAGS.items():
@@ -403,15 +521,23 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             print(job_id(s), json.dumps(s, sort_keys=True))
         print(f"{len(specs)} job(s)")
         return 0
-    from quadsmc_gym.warmup import ensure_warm
+    with contextlib.ExitStack() as stack:
+        # before the warm-up and any job; one sweep per store. A new store is made (and
+        # locked) by run_sweep only once the Dask scheduler, if any, answered
+        refused = claim_out(args.out, stack, create=False)
+        if refused is not None:
+            return refused
+        from quadsmc_gym.warmup import ensure_warm
 
-    ensure_warm()
-    try:
-        rep = run_sweep(specs, args.out, jobs=args.jobs, dask_local=args.dask_local,
-                        scheduler=args.scheduler, scheduler_timeout=args.scheduler_timeout,
-                        progress=not args.no_progress, grid=grid)
-    except (ValueError, ConnectionError, ImportError) as exc:
-        return error(str(exc))
+        ensure_warm()
+        try:
+            rep = run_sweep(specs, args.out, jobs=args.jobs, dask_local=args.dask_local,
+                            scheduler=args.scheduler, scheduler_timeout=args.scheduler_timeout,
+                            progress=not args.no_progress, grid=grid)
+        except (ValueError, ConnectionError, ImportError) as exc:
+            return error(str(exc))
+        except DirectoryBusyError as exc:  # a sweep that started meanwhile on a new store
+            return error(f"--out: {exc}")
     d = rep.as_dict()
     if args.json:
         print(json.dumps(d, indent=2))
@@ -434,7 +560,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = ap.parse_args(argv)
     except SystemExit as exc:  # a usage error (status 2, its message printed) or --help (0)
         return int(exc.code or 0) if not isinstance(exc.code, str) else 2
-    return int(args.func(args) or 0)
+    return run_command(args, program=argv is None)
 
 
 if __name__ == "__main__":

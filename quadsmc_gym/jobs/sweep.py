@@ -44,7 +44,10 @@ to find the one that killed it; a job fails (is reported, with no result file) o
 died twice, at least once while it ran alone -- so a job that kills its worker is retried once, and
 the rest of the sweep goes on. A job that raises is reported failed at once (its traceback in
 ``<job_id>.error.txt``, removed once the job has run well). Temporary files of a killed run are
-removed on the next. ``dask_local=N``: a ``distributed.LocalCluster`` of N single-threaded worker
+removed on the next (only those whose writer process is gone). One sweep at a time per store:
+the driver holds ``<out>/.quadsmc.lock`` (:func:`quadsmc_gym._io.locked_dir`); a second one is
+refused with :class:`~quadsmc_gym._io.DirectoryBusyError` naming the first one's process id.
+``dask_local=N``: a ``distributed.LocalCluster`` of N single-threaded worker
 processes, its scheduler listening on 127.0.0.1 only. ``scheduler="tcp://host:port"``: an existing
 Dask cluster; connecting must succeed within ``scheduler_timeout`` seconds (a finite number > 0),
 else -- no answer, a refused connection, a server that is not a Dask scheduler -- it is a
@@ -77,12 +80,13 @@ from typing import Any
 
 import numpy as np
 
-from quadsmc_gym._io import remove_stale_temp_files
+from quadsmc_gym._io import check_writable_dir, locked_dir, remove_stale_temp_files
 from quadsmc_gym._pool import process_pool
 from quadsmc_gym.tune.batchflight import TUNING_WORLD
 from quadsmc_gym.tune.result import _jsonable, atomic_write, provenance
 
-__all__ = ["JOB_DEFAULTS", "REQUIRED_KEYS", "SWEEP_FORMAT_VERSION", "SweepReport",
+__all__ = ["JOB_DEFAULTS", "MAX_BATCH", "MAX_BUDGET", "MAX_HOLD_S", "MAX_JOBS", "MAX_N_NOISE",
+           "MAX_TIMEOUT_S", "REQUIRED_KEYS", "SWEEP_FORMAT_VERSION", "SweepReport",
            "check_timeout", "expand_grid", "job_id", "load_sweep_file", "read_job", "run_job",
            "run_sweep"]
 
@@ -104,6 +108,16 @@ JOB_DEFAULTS: dict[str, Any] = {
     "world": TUNING_WORLD,
 }
 """Every job key and its default (a job spec holds all of them, plus ``options``)."""
+MAX_BUDGET = 1_000_000
+"""Most evaluations of one search (the paper's: 5000); its history is kept in memory."""
+MAX_BATCH = 1000
+"""Largest batch / swarm of one search."""
+MAX_N_NOISE = 100
+"""Most noise realisations per step test."""
+MAX_HOLD_S = 60.0
+"""Longest step-test hold and pre-step time, s (the paper's hold: 5 s)."""
+MAX_JOBS = 100_000
+"""Most jobs of one sweep (the grid's product is checked before it is expanded)."""
 LIST_VALUED = {"tests"}
 REQUIRED_KEYS = ("format_version", "job_id", "spec", "status", "best_cost", "evaluations",
                  "wall_time_s", "best_x", "best_gains", "validation", "checksum")
@@ -183,18 +197,18 @@ def _validate_spec(spec: dict[str, Any]) -> None:
     if spec["trajectory"] not in ("figure8", "rectangle", "hover", "none"):
         raise ValueError(f"trajectory {spec['trajectory']!r}; allowed: figure8, rectangle, "
                          "hover, none")
-    for k in ("budget", "batch", "n_noise"):
+    for k, most in (("budget", MAX_BUDGET), ("batch", MAX_BATCH), ("n_noise", MAX_N_NOISE)):
         v = spec[k]
-        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-            raise ValueError(f"{k} = {v!r} must be an integer >= 1")
+        if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= most:
+            raise ValueError(f"{k} = {v!r} must be an integer in [1, {most}]")
     for k in ("seed", "objective_seed"):
         v = spec[k]
         if isinstance(v, bool) or not isinstance(v, int) or v < 0:
             raise ValueError(f"{k} = {v!r} must be an integer >= 0")
     for k in ("hold_s", "pre_s"):
         v = spec[k]
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
-            raise ValueError(f"{k} = {v!r} must be a number > 0")
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 < v <= MAX_HOLD_S:
+            raise ValueError(f"{k} = {v!r} must be a number > 0 and <= {MAX_HOLD_S:g} (s)")
     t = spec["tests"]
     if not (isinstance(t, list) and t and all(a in TEST_AXES for a in t)):
         raise ValueError(f"tests = {t!r}; allowed: a non-empty list from {TEST_AXES}")
@@ -209,6 +223,11 @@ def expand_grid(grid: Mapping[str, Any], options: Mapping[str, Any] | None = Non
                          f"{', '.join(JOB_DEFAULTS)}")
     keys = list(JOB_DEFAULTS)
     axes = [_axis_values(k, grid.get(k, JOB_DEFAULTS[k])) for k in keys]
+    total = math.prod(len(a) for a in axes)
+    if total > MAX_JOBS:
+        raise ValueError(f"the grid has {total} jobs ("
+                         + " x ".join(str(len(a)) for a in axes if len(a) > 1)
+                         + f"); allowed: at most {MAX_JOBS}")
     specs = []
     for combo in itertools.product(*axes):
         spec = dict(zip(keys, combo, strict=True))
@@ -367,11 +386,17 @@ def write_table(out_dir: Path, ids: Iterable[str]) -> Path:
     return out_dir / "results.csv"
 
 
+MAX_TIMEOUT_S = 3600.0
+"""Longest wait for a Dask scheduler, s."""
+
+
 def check_timeout(timeout: Any, name: str = "scheduler_timeout") -> float:
-    """``timeout`` (s) as a float, else ValueError: it must be a finite number > 0."""
+    """``timeout`` (s) as a float, else ValueError: it must be a finite number > 0 and at most
+    :data:`MAX_TIMEOUT_S`."""
     if isinstance(timeout, bool) or not isinstance(timeout, (int, float, np.floating, np.integer)) \
-            or not math.isfinite(timeout) or timeout <= 0:
-        raise ValueError(f"{name} = {timeout!r} must be a finite number of seconds > 0")
+            or not math.isfinite(timeout) or not 0 < timeout <= MAX_TIMEOUT_S:
+        raise ValueError(f"{name} = {timeout!r} must be a finite number of seconds > 0 and <= "
+                         f"{MAX_TIMEOUT_S:g}")
     return float(timeout)
 
 
@@ -576,7 +601,10 @@ def run_sweep(specs: list[dict[str, Any]], out_dir: str | os.PathLike, *,
     if todo and (dask_local is not None or scheduler is not None):
         client = _connect_dask(scheduler, dask_local, scheduler_timeout)  # before any write
 
+    lock = contextlib.ExitStack()
     try:
+        check_writable_dir(out)
+        lock.enter_context(locked_dir(out))  # one sweep per store at a time
         jobs_dir.mkdir(parents=True, exist_ok=True)
         remove_stale_temp_files(jobs_dir)  # a killed run's unfinished writes
         remove_stale_temp_files(out)
@@ -641,6 +669,7 @@ def run_sweep(specs: list[dict[str, Any]], out_dir: str | os.PathLike, *,
                 bar.close()
             write_table(out, ids)
     finally:
+        lock.close()
         if client is not None:
             cluster = getattr(client, "_quadsmc_cluster", None)
             client.close()

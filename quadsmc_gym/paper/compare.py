@@ -7,6 +7,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from quadsmc_gym._io import atomic_write, check_writable_dir, locked_dir
 from quadsmc_gym.paper.runner import (
     CONTROLLER_NAMES,
     POLICY,
@@ -65,7 +66,12 @@ def compare(trajectory: str, scenarios: Sequence[str | Scenario], controllers: S
     ``policy``, flown through the package's agent wrappers: :data:`~quadsmc_gym.paper.runner.
     POLICY`).
 
-    Every flight flies in ``settings.world`` (:mod:`quadsmc_gym.world.lab`).
+    Every flight flies in ``settings.world`` (:mod:`quadsmc_gym.world.lab`). ``out`` is
+    checked before the first flight (:func:`~quadsmc_gym._io.check_writable_dir`: an OSError
+    naming it) and held for the run (:func:`~quadsmc_gym._io.locked_dir`: a second run on it
+    is refused with :class:`~quadsmc_gym._io.DirectoryBusyError`); every file is written
+    atomically. Empty ``scenarios`` or ``controllers`` are a ValueError (they would overwrite
+    an earlier run's table with an empty one).
 
     Returns ``rows``, ``summary``, ``table`` (text), ``flights`` (one sentence: how many were
     loaded from earlier logs, flown and re-flown, :meth:`~quadsmc_gym.paper.runner.FlightLogs.
@@ -75,6 +81,9 @@ def compare(trajectory: str, scenarios: Sequence[str | Scenario], controllers: S
         raise ValueError(f"unknown trajectory {trajectory!r}; allowed: hover, rectangle, figure8")
     from quadsmc_gym.world.scenarios import get_scenario
 
+    if not scenarios or not controllers:
+        raise ValueError(f"scenarios = {list(scenarios)!r}, controllers = {list(controllers)!r}"
+                         "; allowed: at least one of each")
     for s in scenarios:
         get_scenario(s)  # clear error listing the known names
     for c in controllers:
@@ -86,15 +95,16 @@ def compare(trajectory: str, scenarios: Sequence[str | Scenario], controllers: S
                          f"needs {POLICY!r} among the controllers")
     if policy is not None:
         load_policy(policy)  # a clear error now, not in every worker
-    out = Path(out)
+    out = check_writable_dir(out)
     flights = [Flight(trajectory, s, c, seed, policy=str(policy) if c == POLICY else None)
                for s in scenarios for c in controllers for seed in settings.seed_list()]
-    logs = fly_all(flights, settings, out / "logs", progress=progress)
-    rows = metric_rows(logs[f.name] for f in flights)
-    write_rows_csv(rows, out / f"{trajectory}.csv")
-    summary = summarize(rows)
-    (out / f"{trajectory}_summary.json").write_text(json.dumps(
-        {"|".join(k): v for k, v in summary.items()}, indent=1))
+    with locked_dir(out):
+        logs = fly_all(flights, settings, out / "logs", progress=progress)
+        rows = metric_rows(logs[f.name] for f in flights)
+        write_rows_csv(rows, out / f"{trajectory}.csv")
+        summary = summarize(rows)
+        with atomic_write(out / f"{trajectory}_summary.json") as fh:
+            json.dump({"|".join(k): v for k, v in summary.items()}, fh, indent=1)
     names = [s if isinstance(s, str) else s.name for s in scenarios]
     return {"rows": rows, "summary": summary,
             "table": format_table(summary, trajectory, names, controllers),

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from quadsmc_gym._io import atomic_write, json_safe
+from quadsmc_gym._io import atomic_write, check_writable_dir, json_safe, locked_dir
 from quadsmc_gym.flightlog import FlightLog
 from quadsmc_gym.paper import figures
 from quadsmc_gym.paper.claims import cell_ratios, claims, claims_markdown, story
@@ -195,9 +195,25 @@ def _git_revision() -> str:
 def run_paper(out: str | Path = "runs/paper", settings: PaperSettings | None = None,
               progress: Callable[[int, int, str], None] | None = None,
               command: str | None = None) -> Path:
-    """Fly everything, write tables, figures and REPORT.md under ``out``; return its path."""
+    """Fly everything, write tables, figures and REPORT.md under ``out``; return its path.
+
+    ``out`` is checked before the first flight (:func:`~quadsmc_gym._io.check_writable_dir`:
+    an OSError naming it) and held for the run (:func:`~quadsmc_gym._io.locked_dir`: a second
+    run on it is refused with :class:`~quadsmc_gym._io.DirectoryBusyError`)."""
     settings = settings or PaperSettings()
-    out = Path(out)
+    out = check_writable_dir(out)
+    with locked_dir(out):
+        return _run_paper(out, settings, progress, command)
+
+
+def _write_text(path: Path, text: str) -> None:
+    with atomic_write(path) as fh:
+        fh.write(text)
+
+
+def _run_paper(out: Path, settings: PaperSettings,
+               progress: Callable[[int, int, str], None] | None,
+               command: str | None) -> Path:
     t_start = time.perf_counter()
     groups = paper_flights(settings, observer_gains_file(settings, out))
     flights = [f for g in groups.values() for f in g]
@@ -211,12 +227,12 @@ def run_paper(out: str | Path = "runs/paper", settings: PaperSettings | None = N
     write_rows_csv(rows, out / "tables" / "flights.csv")
     summary = summarize(rows)
     (out / "tables").mkdir(parents=True, exist_ok=True)
-    (out / "tables" / "summary.json").write_text(json.dumps(
+    _write_text(out / "tables" / "summary.json", json.dumps(
         {"|".join(k): v for k, v in summary.items()}, indent=1))
     ratios = cell_ratios(rows)
     md_tables = {tid: table_markdown(tid, summary, paper, ratios) for tid in TABLES}
     for tid, md in md_tables.items():
-        (out / "tables" / f"{tid}.md").write_text(md + "\n")
+        _write_text(out / "tables" / f"{tid}.md", md + "\n")
 
     # ---- figures
     fig_dir = out / "figures"
@@ -269,7 +285,7 @@ def run_paper(out: str | Path = "runs/paper", settings: PaperSettings | None = N
 
     obs = observer_readings(logs, s0, world=settings.world)
     obs5 = observer_readings(logs, s0, OBSERVER_LABEL, settings.world)
-    (out / "tables" / "observer.json").write_text(json.dumps(
+    _write_text(out / "tables" / "observer.json", json.dumps(
         {**obs, "paper_observer_gains": obs5}, indent=1))
     # ---- sensitivity studies (quadsmc_gym/paper/sensitivity.py), after the report's flights
     sens = run_sensitivity(settings, out, progress) if settings.sensitivity else None
