@@ -10,7 +10,12 @@ format: ``.npz`` (NumPy; every array under its name plus a JSON ``meta`` string)
 of the scalar columns. Logs are read without pickle (``allow_pickle=False``): loading a file
 runs no code from it. A file that cannot be read as a complete log of this format -- empty,
 truncated, a flipped byte, a missing or misshapen array, unreadable ``meta`` -- raises
-:class:`CorruptLogError` naming the file.
+:class:`CorruptLogError` naming the file. So does anything hostile under a log's name, before
+it can hang, exhaust or crash the reader: a directory, a FIFO (which would block the reader),
+a socket or a device (only regular files are opened, and never blocking); a ``meta`` longer
+than :data:`MAX_META_CHARS` or nested deeper than :data:`MAX_META_DEPTH`; an array whose
+declared size exceeds what the archive holds, what deflate could expand its bytes to, or
+:data:`MAX_ROWS` rows (each checked from the members' headers, before anything is allocated).
 
 The world the flight flew in (:mod:`quadsmc_gym.world.lab`) is in ``meta["world"]``: its
 :meth:`~quadsmc_gym.world.lab.World.describe` as JSON data (``name`` and every part's fields).
@@ -22,19 +27,35 @@ flown with other settings (its cache key differs) and flies it again.
 from __future__ import annotations
 
 import json
+import math
 import os
+import re
+import stat
+import zipfile
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 
 from quadsmc_gym._io import atomic_write
 from quadsmc_gym.metrics import pwm_chatter, time_mask, tracking_rms
 
-__all__ = ["CorruptLogError", "FlightLog", "rollout", "world_record"]
+__all__ = ["MAX_META_CHARS", "MAX_META_DEPTH", "MAX_ROWS", "CorruptLogError", "FlightLog",
+           "loads_json", "open_regular_file", "rollout", "world_record"]
 
 FORMAT_VERSION = 1
+MAX_ROWS = 1 << 22
+"""Most rows (control ticks + 1) a log holds: 4,194,304, the longest flight a log can hold
+(4.6 h at the default 250 Hz, 8.7 min at the top control rate, 8 kHz; 2.6 GB of series).
+:meth:`FlightLog.save` refuses a longer one and :meth:`FlightLog.load` a file declaring one."""
+MAX_META_CHARS = 1 << 20
+"""Longest ``meta`` JSON a log holds, characters (a flight's is a few thousand)."""
+MAX_META_DEPTH = 64
+"""Deepest nesting of lists and objects in a log's ``meta`` (a flight's is about 5)."""
+_DEFLATE_RATIO = 1100
+"""deflate expands a stream at most about 1032-fold (258 bytes per 2-bit code): a zip member's
+declared size above this many times its stored bytes is a lie."""
 _COLUMNS = {"t": 0, "ref_yaw": 0, "reward": 0, "motors": 4, "motors_applied": 4, "pwm": 4,
             "sliding": 6, "err": 6, "err_rate": 6}
 """Columns of each series that is not (T, 3): 0 for a 1-D series (T,)."""
@@ -47,6 +68,84 @@ class CorruptLogError(ValueError):
         self.path = Path(path)
         self.reason = reason
         super().__init__(f"{self.path} is not a readable FlightLog (.npz): {reason}")
+
+
+# ---------------------------------------------------------------------- reading untrusted files
+_KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO (named pipe)"),
+          (stat.S_ISSOCK, "a socket"), (stat.S_ISCHR, "a character device"),
+          (stat.S_ISBLK, "a block device"))
+
+
+def _not_regular(mode: int) -> str:
+    kind = next((name for test, name in _KINDS if test(mode)), "not a regular file")
+    return f"{kind}, not a regular file"
+
+
+def open_regular_file(path: str | os.PathLike, max_bytes: int | None = None) -> BinaryIO:
+    """Open ``path`` for binary reading if it is a regular file (a symlink to one counts) of at
+    most ``max_bytes`` bytes; never blocks (``O_NONBLOCK``: a FIFO put in its place after the
+    check is seen by ``fstat`` and refused, not waited on).
+
+    Raises:
+        FileNotFoundError, PermissionError: no such file / not allowed to read it.
+        ValueError: a directory, FIFO, socket or device, or a file over ``max_bytes`` (the
+            message says which).
+    """
+    mode = os.stat(path).st_mode
+    if not stat.S_ISREG(mode):  # (checked before opening: opening a FIFO would block)
+        raise ValueError(_not_regular(mode))
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0)
+    fd = os.open(path, flags)
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise ValueError(_not_regular(st.st_mode))
+        if max_bytes is not None and st.st_size > max_bytes:
+            raise ValueError(f"{st.st_size} bytes, more than the {max_bytes} allowed")
+        return os.fdopen(fd, "rb")
+    except BaseException:
+        os.close(fd)
+        raise
+
+
+_JSON_STRING = re.compile(r'"(?:[^"\\]|\\.)*"')
+
+
+def loads_json(text: str, max_chars: int, max_depth: int) -> Any:
+    """``json.loads(text)`` for untrusted text: at most ``max_chars`` characters and
+    ``max_depth`` levels of nested lists and objects, both checked before parsing (a deep
+    nesting would otherwise escape as RecursionError).
+
+    Raises:
+        ValueError: too long, too deep, or not JSON (the message says which).
+    """
+    if len(text) > max_chars:
+        raise ValueError(f"{len(text)} characters of JSON, more than the {max_chars} allowed")
+    # depth: the running count of brackets outside strings (an unterminated string only
+    # overcounts, and is not JSON anyway)
+    code = np.frombuffer(_JSON_STRING.sub('""', text).encode("utf-8", "replace"), np.uint8)
+    step = (np.isin(code, (ord("["), ord("{"))).astype(np.int64)
+            - np.isin(code, (ord("]"), ord("}"))))
+    depth = int(np.cumsum(step).max(initial=0))
+    if depth > max_depth:
+        raise ValueError(f"JSON nested {depth} levels deep, more than the {max_depth} allowed")
+    try:
+        return json.loads(text)
+    except RecursionError as exc:  # (a parser deeper than its stack: not expected below depth)
+        raise ValueError("JSON nested too deep to parse") from exc
+
+
+def _npy_header(member: BinaryIO) -> tuple[tuple[int, ...], bool, np.dtype, int]:
+    """The shape, Fortran order, dtype and header length of an ``.npy`` stream (format 1.0 or
+    2.0, as ``np.save`` writes; numpy's parser, which reads no code)."""
+    version = np.lib.format.read_magic(member)
+    if version == (1, 0):
+        shape, fortran, dtype = np.lib.format.read_array_header_1_0(member)
+    elif version == (2, 0):
+        shape, fortran, dtype = np.lib.format.read_array_header_2_0(member)
+    else:
+        raise ValueError(f".npy format version {version}")
+    return shape, fortran, dtype, member.tell()
 
 
 @dataclass
@@ -151,10 +250,17 @@ class FlightLog:
         return {f.name: getattr(self, f.name) for f in fields(self) if f.name != "meta"}
 
     def save(self, path: str | os.PathLike) -> Path:
-        """Write the log to ``path`` (``.npz``), atomically (a temp file renamed into place)."""
+        """Write the log to ``path`` (``.npz``), atomically (a temp file renamed into place).
+
+        Raises:
+            ValueError: not a ``.npz`` name, or more than :data:`MAX_ROWS` rows.
+        """
         path = Path(path)
         if path.suffix != ".npz":
             raise ValueError(f"FlightLog.save writes .npz files, got {path.name!r}")
+        if self.t.shape[0] > MAX_ROWS:
+            raise ValueError(f"FlightLog.save: {self.t.shape[0]} rows; allowed: at most "
+                             f"MAX_ROWS = {MAX_ROWS} (the longest flight a log holds)")
         meta = dict(self.meta, format_version=FORMAT_VERSION)
         with atomic_write(path, "wb") as fh:
             np.savez_compressed(fh, meta=np.array(json.dumps(meta, default=str)),
@@ -163,7 +269,8 @@ class FlightLog:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> FlightLog:
-        """Read a log written by :meth:`save`, without pickle.
+        """Read a log written by :meth:`save`, without pickle, and only from a regular file
+        whose declared contents fit it (module docstring).
 
         Raises:
             FileNotFoundError, PermissionError: no such file / not allowed to read it.
@@ -171,21 +278,16 @@ class FlightLog:
                 this format (module docstring).
         """
         path = Path(path)
+        names = [f.name for f in fields(cls) if f.name != "meta"]
         try:
-            with np.load(path, allow_pickle=False) as z:
-                if not isinstance(z, np.lib.npyio.NpzFile):
-                    raise CorruptLogError(path, "not an .npz archive")
-                data = {k: z[k] for k in z.files}
+            with open_regular_file(path) as fh:
+                meta_text, data = cls._read_members(path, fh, names)
         except (FileNotFoundError, PermissionError, CorruptLogError):
             raise
         except Exception as exc:  # zlib.error, BadZipFile, EOFError, ValueError, MemoryError...
             raise CorruptLogError(path, f"{type(exc).__name__}: {exc}") from exc
-        names = [f.name for f in fields(cls) if f.name != "meta"]
-        missing = [n for n in names if n not in data]
-        if "meta" not in data or missing:
-            raise CorruptLogError(path, f"missing {missing or ['meta']}")
         try:
-            meta = json.loads(str(data["meta"]))
+            meta = loads_json(meta_text, MAX_META_CHARS, MAX_META_DEPTH)
         except ValueError as exc:
             raise CorruptLogError(path, f"meta is not JSON ({exc})") from exc
         if not isinstance(meta, dict):
@@ -193,14 +295,61 @@ class FlightLog:
         if meta.get("format_version") != FORMAT_VERSION:
             raise CorruptLogError(path, f"FlightLog format {meta.get('format_version')!r}, this "
                                         f"version reads {FORMAT_VERSION}")
-        n = data["t"].shape[0] if data["t"].ndim == 1 else -1
-        for k in names:
-            a, cols = data[k], _COLUMNS.get(k, 3)
-            want = (n,) if cols == 0 else (n, cols)
-            if a.shape != want or a.dtype.kind != "f":
-                raise CorruptLogError(path, f"{k} has shape {a.shape} dtype {a.dtype}, expected "
-                                            f"{want} float")
-        return cls(**{k: data[k] for k in names}, meta=meta)
+        return cls(**data, meta=meta)
+
+    @staticmethod
+    def _read_members(path: Path, fh: BinaryIO,
+                      names: list[str]) -> tuple[str, dict[str, np.ndarray]]:
+        """``meta`` and the arrays ``names`` of the archive ``fh``. Every member's header is
+        checked first (its dtype, its shape against ``t``'s and :data:`MAX_ROWS`, its declared
+        bytes against the member's size and deflate's ratio), so nothing is allocated for a
+        shape the file cannot hold; members of other names are not read."""
+        with zipfile.ZipFile(fh) as zf:
+            members = {i.filename: i for i in zf.infolist()}
+            missing = [n for n in ["meta", *names] if f"{n}.npy" not in members]
+            if missing:
+                raise CorruptLogError(path, f"missing {missing}")
+            heads = {}
+            for n in ["meta", *names]:
+                info = members[f"{n}.npy"]
+                if info.file_size > _DEFLATE_RATIO * info.compress_size + 1024:
+                    raise CorruptLogError(path, f"{n} declares {info.file_size} bytes in "
+                                                f"{info.compress_size} stored: more than "
+                                                "deflate can expand them to")
+                with zf.open(info) as m:
+                    heads[n] = _npy_header(m)
+            t_shape = heads["t"][0]
+            rows = t_shape[0] if len(t_shape) == 1 else -1
+            if rows > MAX_ROWS:
+                raise CorruptLogError(path, f"t declares {rows} rows, more than MAX_ROWS = "
+                                            f"{MAX_ROWS} (the longest flight a log holds)")
+            for n, (shape, _, dtype, header) in heads.items():
+                if dtype.hasobject:
+                    raise CorruptLogError(path, f"{n} holds Python objects, which only pickle "
+                                                "could read (logs are read without pickle)")
+                if n == "meta":
+                    if shape != () or dtype.kind != "U" or dtype.itemsize > 4 * MAX_META_CHARS:
+                        raise CorruptLogError(path, f"meta is a {shape} {dtype} array, expected "
+                                                    f"a JSON string of at most {MAX_META_CHARS} "
+                                                    "characters")
+                else:
+                    cols = _COLUMNS.get(n, 3)
+                    want = (rows,) if cols == 0 else (rows, cols)
+                    if shape != want or dtype.kind != "f":
+                        raise CorruptLogError(path, f"{n} has shape {shape} dtype {dtype}, "
+                                                    f"expected {want} float")
+                declared = math.prod(shape) * dtype.itemsize
+                held = members[f"{n}.npy"].file_size - header
+                if declared != held:
+                    raise CorruptLogError(path, f"{n} declares {declared} bytes of data, its "
+                                                f"archive member holds {held}")
+            data = {}
+            for n in ["meta", *names]:
+                with zf.open(members[f"{n}.npy"]) as m:
+                    data[n] = np.lib.format.read_array(m, allow_pickle=False)
+                    if m.read(1):  # (and the end of the member checks its CRC)
+                        raise CorruptLogError(path, f"{n} has data past its array")
+        return str(data.pop("meta")), data
 
     def to_csv(self, path: str | os.PathLike) -> Path:
         """Export every series as columns (``pos_x``, ``motors_1``, ...) to a CSV file."""

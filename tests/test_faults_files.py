@@ -14,12 +14,19 @@ path below a regular file: no one, root included, can create a folder there.
 
 from __future__ import annotations
 
+import dataclasses
+import io
+import json
 import os
 import shutil
 import subprocess
 import sys
 import textwrap
+import threading
 import time
+import tracemalloc
+import warnings
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -28,8 +35,14 @@ import pytest
 import quadsmc_gym
 from quadsmc_gym import jit
 from quadsmc_gym import warmup as wu
+from quadsmc_gym.flightlog import _COLUMNS, MAX_META_DEPTH, MAX_ROWS, CorruptLogError, FlightLog
+from quadsmc_gym.jobs.sweep import read_job
+from quadsmc_gym.paper.runner import Flight, PaperSettings, fly_all
 
 PACKAGE = Path(quadsmc_gym.__file__).resolve().parent
+ANALYTIC = PaperSettings(quick=True, seeds=1, backend="analytic", workers=1)
+SHORT = {"trajectory_kwargs": {"takeoff": False, "landing": False, "settle_s": 1.0,
+                               "hold_s": 1.0}}
 
 
 # ---------------------------------------------------------------------- class 4: the cache
@@ -253,3 +266,230 @@ def test_a_cache_root_keeps_the_recent_source_states_and_prunes_the_old(tmp_path
     jit._prune(root, current)
     kept = {"src-current", "src-recent", "other", *(f"src-{i:02d}" for i in range(6, 12))}
     assert {p.name for p in root.iterdir()} == kept
+
+
+# ---------------------------------------------------------------------- class 7: hostile logs
+def _log(rows: int = 5) -> FlightLog:
+    """A log of ``rows`` zero rows (no flight)."""
+    arrays = {f.name: np.zeros((rows,) if _COLUMNS.get(f.name, 3) == 0
+                               else (rows, _COLUMNS.get(f.name, 3)))
+              for f in dataclasses.fields(FlightLog) if f.name != "meta"}
+    return FlightLog(**arrays, meta={"controller": "none"})
+
+
+def _npy(shape: tuple[int, ...], data: bytes = b"", descr: str = "<f8") -> bytes:
+    """An ``.npy`` member: a header declaring ``shape`` followed by ``data``."""
+    buf = io.BytesIO()
+    np.lib.format.write_array_header_1_0(buf, {"descr": descr, "fortran_order": False,
+                                               "shape": shape})
+    return buf.getvalue() + data
+
+
+def _members(log: FlightLog) -> dict[str, bytes]:
+    out = {}
+    for name, a in {**log._arrays(), "meta": np.array(json.dumps(
+            dict(log.meta, format_version=1)))}.items():
+        buf = io.BytesIO()
+        np.save(buf, a)
+        out[name] = buf.getvalue()
+    return out
+
+
+def _write_npz(path: Path, members: dict[str, bytes],
+               method: int = zipfile.ZIP_DEFLATED) -> Path:
+    with zipfile.ZipFile(path, "w", method) as zf:
+        for name, data in members.items():
+            zf.writestr(f"{name}.npy", data)
+    return path
+
+
+def _refused(path: Path, *words: str) -> CorruptLogError:
+    with pytest.raises(CorruptLogError) as info:
+        FlightLog.load(path)
+    assert info.value.path == path and str(path) in str(info.value)
+    for w in words:
+        assert w in info.value.reason, (w, info.value.reason)
+    return info.value
+
+
+def _with_watchdog(fifo: Path, call, timeout: float = 15.0):
+    """``call()``; if it is still blocked after ``timeout`` s (a reader waiting on ``fifo``),
+    open the FIFO for writing once so that the reader sees its end. Returns (result, whether
+    the watchdog had to release it)."""
+    done = threading.Event()
+    fired = []
+
+    def watch() -> None:
+        if not done.wait(timeout):
+            fired.append(True)
+            try:
+                os.close(os.open(fifo, os.O_WRONLY | os.O_NONBLOCK))
+            except OSError:
+                pass
+
+    threading.Thread(target=watch, daemon=True).start()
+    try:
+        return call(), bool(fired)
+    finally:
+        done.set()
+
+
+def test_a_directory_or_fifo_under_a_logs_name_is_a_corrupt_log(tmp_path: Path) -> None:
+    folder = tmp_path / "hover_nominal_pid_s0.npz"
+    folder.mkdir()
+    _refused(folder, "a directory, not a regular file")
+    fifo = tmp_path / "fifo.npz"
+    os.mkfifo(fifo)
+    t0 = time.monotonic()
+
+    def load() -> str:
+        try:
+            FlightLog.load(fifo)
+        except CorruptLogError as exc:
+            return exc.reason
+        return "loaded"
+
+    reason, released = _with_watchdog(fifo, load)
+    assert not released and time.monotonic() - t0 < 5.0  # refused at once, not waited on
+    assert "FIFO" in reason and "not a regular file" in reason
+    with pytest.raises(FileNotFoundError):
+        FlightLog.load(tmp_path / "absent.npz")
+
+
+def test_deeply_nested_or_oversized_meta_is_a_corrupt_log(tmp_path: Path) -> None:
+    members = _members(_log())
+    deep = "[" * 100_000 + "]" * 100_000  # json.loads: RecursionError
+    path = _write_npz(tmp_path / "deep.npz", {**members, "meta": _members_meta(deep)})
+    _refused(path, "meta is not JSON", "levels deep")
+    ok = "[" * MAX_META_DEPTH + "]" * MAX_META_DEPTH  # as deep as allowed: parsed (a list)
+    path = _write_npz(tmp_path / "ok_depth.npz", {**members, "meta": _members_meta(ok)})
+    _refused(path, "not a JSON object")
+    long = json.dumps({"format_version": 1, "pad": "x" * (1 << 21)})
+    path = _write_npz(tmp_path / "long.npz", {**members, "meta": _members_meta(long)})
+    _refused(path, "meta is a () <U")
+
+
+def _members_meta(text: str) -> bytes:
+    buf = io.BytesIO()
+    np.save(buf, np.array(text))
+    return buf.getvalue()
+
+
+def test_a_declared_size_the_file_cannot_hold_is_refused_before_allocating(
+        tmp_path: Path) -> None:
+    """The issue's file: 1.2 MB declaring a (5e7, 3) array (1.2 GB). Refused from the headers,
+    with less than 50 MB allocated in all (the log itself is a few kB), as are consistent
+    shapes beyond MAX_ROWS, a header declaring more than its member holds, and a zip entry
+    declaring more than deflate can expand its stored bytes to."""
+    members = _members(_log())
+    rng = np.random.default_rng(0)
+    cases = {
+        "one_array": ({**members, "pos": _npy((50_000_000, 3), rng.bytes(1_200_000))},
+                      "pos has shape (50000000, 3)"),
+        "every_array": ({**{n: _npy((MAX_ROWS + 1,) if _COLUMNS.get(n, 3) == 0 else
+                                    (MAX_ROWS + 1, _COLUMNS.get(n, 3)), b"\0" * 64)
+                            for n in members if n != "meta"}, "meta": members["meta"]},
+                        "more than MAX_ROWS"),
+        "short_data": ({**{n: _npy((100_000,) if _COLUMNS.get(n, 3) == 0 else
+                                   (100_000, _COLUMNS.get(n, 3)), b"\0" * 64)
+                           for n in members if n != "meta"}, "meta": members["meta"]},
+                       "its archive member holds"),
+    }
+    tracemalloc.start()
+    try:
+        for name, (content, why) in cases.items():
+            path = _write_npz(tmp_path / f"{name}.npz", content, zipfile.ZIP_STORED)
+            assert path.stat().st_size < 2_000_000
+            tracemalloc.reset_peak()
+            with pytest.raises(CorruptLogError) as info:
+                FlightLog.load(path)
+            peak = tracemalloc.get_traced_memory()[1]
+            assert peak < 50e6, (name, peak)
+            assert why in info.value.reason and str(path) in str(info.value), info.value
+        # a zip entry whose declared size is a lie: 2 GB from a few hundred stored bytes
+        path = _write_npz(tmp_path / "zip_lie.npz", members)
+        raw = bytearray(path.read_bytes())
+        with zipfile.ZipFile(path) as zf:
+            info = zf.getinfo("pos.npy")
+        at = raw.find(b"PK\x01\x02")
+        while at >= 0:  # the central directory entry of pos.npy: its uncompressed size
+            name_len = int.from_bytes(raw[at + 28:at + 30], "little")
+            if raw[at + 46:at + 46 + name_len] == b"pos.npy":
+                raw[at + 24:at + 28] = (2_000_000_000).to_bytes(4, "little")
+                break
+            at = raw.find(b"PK\x01\x02", at + 4)
+        assert at >= 0 and info.compress_size < 10_000
+        path.write_bytes(bytes(raw))
+        tracemalloc.reset_peak()
+        with pytest.raises(CorruptLogError) as info:
+            FlightLog.load(path)
+        assert tracemalloc.get_traced_memory()[1] < 50e6
+        assert "more than deflate can expand them to" in info.value.reason, info.value
+    finally:
+        tracemalloc.stop()
+    FlightLog.load(_write_npz(tmp_path / "good.npz", members))  # the members themselves load
+
+
+def test_save_refuses_a_log_longer_than_a_log_holds(tmp_path: Path) -> None:
+    log = _log(1)
+    log.t = np.zeros(MAX_ROWS + 1)  # (only t is looked at; nothing else of this size exists)
+    with pytest.raises(ValueError, match="MAX_ROWS"):
+        log.save(tmp_path / "long.npz")
+    assert not (tmp_path / "long.npz").exists()
+
+
+def test_fly_all_reflies_a_directory_or_fifo_under_a_logs_name(tmp_path: Path) -> None:
+    f = Flight("hover", "nominal", "pid", 0, env_kwargs=SHORT)
+    first = fly_all([f], ANALYTIC, tmp_path)[f.name]
+    path = tmp_path / f"{f.name}.npz"
+    for kind in ("directory", "fifo"):
+        path.unlink()
+        if kind == "directory":
+            path.mkdir()
+            (path / "inside").write_text("x")
+        else:
+            os.mkfifo(path)
+
+        def fly():
+            with pytest.warns(UserWarning, match=f"{path}.*flying it again"):
+                return fly_all([f], ANALYTIC, tmp_path)
+
+        logs, released = _with_watchdog(path, fly)
+        assert not released, kind  # a FIFO is never waited on
+        assert logs.flown == [f.name] and logs.reflown[f.name].startswith("unreadable"), kind
+        assert path.is_file(), kind  # the re-flown log took the name
+        for k, v in first._arrays().items():
+            assert v.tobytes() == getattr(logs[f.name], k).tobytes(), (kind, k)
+    assert (tmp_path / f"{f.name}.npz.corrupt" / "inside").is_file()  # the folder, kept aside
+
+
+# ---------------------------------------------------------------------- class 7: job files
+def test_a_hostile_file_under_a_jobs_name_is_refused_by_read_job(tmp_path: Path) -> None:
+    """read_job: a directory, a FIFO (never waited on), a file over MAX_JOB_FILE_BYTES (refused
+    from its size: a sparse file, nothing read) and deeply nested JSON are each a ValueError
+    naming the file."""
+    from quadsmc_gym.jobs.sweep import MAX_JOB_FILE_BYTES
+
+    folder = tmp_path / "a.json"
+    folder.mkdir()
+    fifo = tmp_path / "b.json"
+    os.mkfifo(fifo)
+    huge = tmp_path / "c.json"
+    with huge.open("wb") as fh:
+        fh.truncate(MAX_JOB_FILE_BYTES + 1)
+    deep = tmp_path / "d.json"
+    deep.write_text("[" * 100_000 + "]" * 100_000)
+    for path, why in ((folder, "a directory"), (fifo, "FIFO"), (huge, "bytes, more than"),
+                      (deep, "levels deep")):
+        def read(path: Path = path) -> str:
+            try:
+                read_job(path)
+            except ValueError as exc:
+                return str(exc)
+            return "read"
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            said, released = _with_watchdog(path, read) if path == fifo else (read(), False)
+        assert not released and said.startswith(f"{path.name}: unreadable"), (path, said)
+        assert why in said, (why, said)

@@ -82,6 +82,7 @@ import numpy as np
 
 from quadsmc_gym._io import check_writable_dir, locked_dir, remove_stale_temp_files
 from quadsmc_gym._pool import process_pool
+from quadsmc_gym.flightlog import loads_json, open_regular_file
 from quadsmc_gym.tune.batchflight import TUNING_WORLD
 from quadsmc_gym.tune.result import _jsonable, atomic_write, provenance
 
@@ -118,6 +119,10 @@ MAX_HOLD_S = 60.0
 """Longest step-test hold and pre-step time, s (the paper's hold: 5 s)."""
 MAX_JOBS = 100_000
 """Most jobs of one sweep (the grid's product is checked before it is expanded)."""
+MAX_JOB_FILE_BYTES = 128 << 20
+"""Largest job record read, bytes (the longest search's, 1M iterations, is under 40 MB)."""
+MAX_JOB_DEPTH = 64
+"""Deepest nesting of lists and objects in a job record (a record's is about 5)."""
 LIST_VALUED = {"tests"}
 REQUIRED_KEYS = ("format_version", "job_id", "spec", "status", "best_cost", "evaluations",
                  "wall_time_s", "best_x", "best_gains", "validation", "checksum")
@@ -301,11 +306,14 @@ def run_job(spec: dict[str, Any]) -> dict[str, Any]:
 
 
 def read_job(path: str | os.PathLike, expected_id: str | None = None) -> dict[str, Any]:
-    """A trusted job record, or ValueError saying why the file is not trusted."""
+    """A trusted job record, or ValueError saying why the file is not trusted (also for a
+    directory, FIFO or device under its name, a file over :data:`MAX_JOB_FILE_BYTES` and JSON
+    nested deeper than :data:`MAX_JOB_DEPTH`: each refused before it is read or parsed)."""
     p = Path(path)
     try:
-        rec = json.loads(p.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        with open_regular_file(p, MAX_JOB_FILE_BYTES) as fh:
+            rec = loads_json(fh.read().decode("utf-8"), MAX_JOB_FILE_BYTES, MAX_JOB_DEPTH)
+    except (OSError, ValueError) as exc:  # (UnicodeDecodeError and JSONDecodeError are too)
         raise ValueError(f"{p.name}: unreadable ({exc})") from exc
     if not isinstance(rec, dict):
         raise ValueError(f"{p.name}: not a JSON object")

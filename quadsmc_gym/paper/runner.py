@@ -319,12 +319,21 @@ def _cached(path: Path, key: Mapping[str, Any]) -> tuple[FlightLog | None, str]:
     """The log at ``path`` if it was flown with ``key``, else None and why not.
 
     Raises:
-        CorruptLogError: the file exists but is not a readable log.
+        CorruptLogError: something is at ``path`` but not a readable log (a directory there,
+            which the re-flown log could not replace, is first moved aside to
+            ``<name>.corrupt``, the error saying so).
     """
     try:
         log = FlightLog.load(path)
     except FileNotFoundError:
         return None, "no log"
+    except CorruptLogError as exc:
+        if not path.is_dir() or path.is_symlink():
+            raise
+        aside = next(q for q in (path.with_name(f"{path.name}.corrupt{i or ''}")
+                                 for i in range(1000)) if not os.path.lexists(q))
+        os.rename(path, aside)
+        raise CorruptLogError(path, f"{exc.reason}; moved aside to {aside.name}") from exc
     if log.meta.get("cache_key") == _digest(key):
         return log, "same key"
     old = log.meta.get("cache_params")
