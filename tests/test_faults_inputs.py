@@ -235,7 +235,11 @@ def test_errors_name_the_argument_and_what_is_allowed():
         S500FlightEnv(backend="analytic", physics_dt=0.003)
     with pytest.raises(ValueError, match=r"control_hz = 1000000.0; allowed: .*<= 8000"):
         S500FlightEnv(backend="analytic", control_hz=1e6)
-    with pytest.raises(ValueError, match=r"num_envs = 0; allowed: an integer in \[1, "):
+    with pytest.raises(ValueError, match=r"physics_dt = 1e-09; allowed: .*>= 1e-05"):
+        S500FlightEnv(backend="analytic", physics_dt=1e-9)  # 4e6 substeps a tick
+    with pytest.raises(ValueError, match=r"render_size\[0\] \(height\) = 100000; allowed"):
+        S500FlightEnv(backend="analytic", render_size=(100000, 640))
+    with pytest.raises(ValueError, match=r"num_envs = 0; allowed: an integer .*1048576"):
         gym.make_vec(ID, num_envs=0, backend="analytic", vectorization_mode="vector_entry_point")
     # a controller returning (4,) to rollout: named at the Python boundary, not a numba error
 

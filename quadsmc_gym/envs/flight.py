@@ -81,6 +81,7 @@ CONTROL_HZ_RANGE = (10.0, 8000.0)
 30 ms); 8 kHz is the fastest flight-controller loop in use (Betaflight's gyro loop)."""
 _PHYSICS_DT = 0.002  # the default physics step, s, where it divides the control tick
 _MIN_PHYSICS_DT = 1e-5  # s: 100 kHz physics; a shorter step only makes a tick take minutes
+_RENDER_PIXELS = (16, 8192)  # frame side, pixels: MuJoCo's smallest useful, an 8K frame
 _INVALID = REASONS.index("invalid_action")
 _F64 = np.dtype(np.float64)
 _SINGLE_SHAPES = ((4,), (1, 4))  # the single env's action, or a controller's row
@@ -255,8 +256,8 @@ def flight_setup(task: str = "hover", scenario: str | Scenario = "nominal",
     ground_effect = bool_flag("ground_effect", ground_effect)
     if not isinstance(render_size, (tuple, list)) or len(render_size) != 2:
         raise ValueError(f"render_size = {render_size!r}; allowed: (height, width) in pixels")
-    render_size = (positive_int("render_size[0] (height)", render_size[0]),
-                   positive_int("render_size[1] (width)", render_size[1]))
+    render_size = (positive_int("render_size[0] (height)", render_size[0], *_RENDER_PIXELS),
+                   positive_int("render_size[1] (width)", render_size[1], *_RENDER_PIXELS))
     traj_kw = check_options("trajectory_kwargs", trajectory_kwargs, _trajectory_options(task))
     if task == "step":
         traj_kw["axis"] = "x" if axis is None else axis
@@ -267,6 +268,8 @@ def flight_setup(task: str = "hover", scenario: str | Scenario = "nominal",
     vehicle = S500.replace(control_hz=control_hz)
     trajectory = make_trajectory(task, vehicle=vehicle, **traj_kw)
     randomization: DomainRandomization | None
+    if isinstance(domain_randomization, np.bool_):
+        domain_randomization = bool(domain_randomization)
     if isinstance(domain_randomization, DomainRandomization):
         randomization = domain_randomization
     elif domain_randomization is True:
@@ -503,7 +506,7 @@ class S500FlightEnv(gym.Env):
     | tilt_limit_deg | 60 | crash tilt, deg |
     | physics_dt | ``None`` | physics substep, s (None: :func:`default_physics_dt`, 2 ms) |
     | ground_effect | True | thrust gain near the floor |
-    | render_size | (480, 640) | frame height, width in pixels |
+    | render_size | (480, 640) | frame height, width in pixels (16 to 8192 each) |
     | world | ``DEFAULT_WORLD`` (``"lab"``) | ``lab``, ``ideal`` or a ``World`` (below) |
 
     Worlds (:mod:`quadsmc_gym.world.lab`): the physics the plant adds to the controllers'
@@ -978,7 +981,7 @@ def _sensor_config(base: SensorConfig, sensor: str | SensorConfig | dict | None)
         return base
     if isinstance(sensor, SensorConfig):
         return sensor
-    if sensor == "ideal":
+    if isinstance(sensor, str) and sensor == "ideal":
         from quadsmc_gym.world.sensors import IDEAL
 
         return IDEAL

@@ -62,7 +62,10 @@ class SceneRenderer:
                         if payload is not None else None)
         self.model.vis.global_.offwidth = max(self.model.vis.global_.offwidth, w)
         self.model.vis.global_.offheight = max(self.model.vis.global_.offheight, h)
-        self._renderer = mujoco.Renderer(self.model, h, w)
+        try:
+            self._renderer = mujoco.Renderer(self.model, h, w)
+        except mujoco.FatalError as exc:  # no OpenGL context: the backend mujoco chose
+            raise RuntimeError(gl_context_help(exc)) from exc
         self._window: Any = None
 
     def render(self, state: State | None = None, camera: str = "chase") -> np.ndarray:
@@ -139,6 +142,24 @@ def check_mp4(path: str | os.PathLike) -> Path:
     if b"moov" not in kinds:
         raise bad("no 'moov' atom")
     return path
+
+
+def gl_context_help(exc: BaseException) -> str:
+    """The message for MuJoCo's failure to make an OpenGL context: MuJoCo picks its backend
+    (``MUJOCO_GL``) when it is first imported, so ``import quadsmc_gym``'s headless default
+    (``MUJOCO_GL=egl``) does not apply where ``mujoco`` was imported before it."""
+    try:
+        from mujoco.rendering.classic import gl_context
+        chosen = getattr(gl_context, "_MUJOCO_GL", None)
+    except ImportError:  # pragma: no cover - another mujoco layout
+        chosen = None
+    picked = (f"MUJOCO_GL={chosen!r}" if chosen else "MUJOCO_GL unset: glfw, which needs a "
+              "display")
+    return (f"MuJoCo could not create an OpenGL context for rendering ({exc}). MuJoCo chose its "
+            f"OpenGL backend when mujoco was first imported ({picked}); on a machine without a "
+            "display set MUJOCO_GL=egl (or osmesa) in the environment before mujoco is imported "
+            "(e.g. `MUJOCO_GL=egl python ...`, or os.environ['MUJOCO_GL'] = 'egl' before "
+            "`import mujoco`). import quadsmc_gym sets it only when mujoco is not yet imported.")
 
 
 def write_video(frames: Iterable[np.ndarray], path: str | os.PathLike, fps: float = 50.0) -> Path:
