@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 
 from quadsmc_gym.cli import _settings, build_parser, main
-from quadsmc_gym.control import DEFAULT_GAIN_SET
 from quadsmc_gym.control.factory import CONTROLLER_NAMES
 from quadsmc_gym.paper import sensitivity as sens
 from quadsmc_gym.paper import stats as pstats
@@ -77,9 +76,9 @@ def test_evaluate_point_pairs_by_seed_and_leaves_crashed_seeds_out(monkeypatch):
         for i, f in enumerate(flights[c]):
             records[f.name] = {"flight": f.name, "crashed": c == "pid" and i == 1,
                                "pos_total_cm": pos[c][i], "att_total_deg": 1.0 + i,
-                               "pwm_chatter_us": 30.0,
+                               "pwm_chatter_us": 30.0, "pwm_peak_us": 120.0,
                                "failed": c == "smc" and i == 2}
-    monkeypatch.setattr(sens, "_flight_record", lambda log: records[log.name])
+    monkeypatch.setattr(sens, "_flight_record", lambda log, basis="truth": records[log.name])
 
     class FakeLog:  # what evaluate_point reads of a log besides its metrics
         def __init__(self, name: str) -> None:
@@ -143,6 +142,8 @@ def test_observer_sweep_flies_gain_files_with_kf_equal_kt_and_one_pid(full_point
     pids = set()
     for g in sens.get_sweep("observer_gain").values:
         p = _point(points, "observer_gain", g)
+        if g == 0.0:  # the SMC without its observer: its set's gains (test below)
+            continue
         gains = SMCGains.load(p.flights["smc"][0].gains_file)
         assert (gains.k_f == g).all() and (gains.k_t == g).all()
         np.testing.assert_array_equal(gains.a1, ref.a1)  # the other gains are the set's
@@ -217,7 +218,7 @@ def test_quick_grid_is_one_report_point_per_sweep(tmp_path):
 
 def test_bad_inputs_raise_naming_the_value(tmp_path):
     s = PaperSettings(quick=True)
-    for sweep, value in (("fan_speed", -3.0), ("observer_gain", 0.0), ("hover_length", math.nan),
+    for sweep, value in (("fan_speed", -3.0), ("observer_gain", -1.0), ("hover_length", math.nan),
                          ("payload_cm", -100.0)):
         unit = sens.get_sweep(sweep).unit
         with pytest.raises(ValueError, match=re.escape(f"{sweep} ({unit}) = {value!r}")):
@@ -245,6 +246,68 @@ def test_cli_options_reach_the_settings_and_are_checked(tmp_path, capsys):
     assert not (tmp_path / "logs").exists()  # refused before flying
 
 
+def test_observer_sweep_flies_an_smc_without_observer_at_zero(full_points, tmp_path):
+    """k = 0 is the SMC without its disturbance observer: its set's gains (no gain file; A35
+    forbids k_f = 0 in a gain set), observer=False in its name and cache key, and the flown
+    controller reads no disturbance (the observer's estimate stays zero)."""
+    from quadsmc_gym.paper.runner import fly_one
+
+    settings, _, points = full_points
+    p = _point(points, "observer_gain", 0.0)
+    smc = p.flights["smc"][0]
+    assert not smc.observer and smc.gains_file is None
+    assert smc.gain_set == settings.main_sets["smc"] and "smc-" in smc.name and "noobs" in \
+        smc.name
+    assert cache_key(smc, settings)["observer"] is False
+    assert "observer" not in cache_key(p.flights["pid"][0], settings)  # others keep their key
+    assert all(f.observer for f in p.flights["pid"])
+    quick = PaperSettings(quick=True, backend="analytic", workers=1)
+    kw = dict(gain_set=settings.main_sets["smc"], trajectory_kwargs={"hold_s": 2.0},
+              label="t")
+    off = fly_one(Flight("hover", "weight_cm", "smc", 0, observer=False, **kw), quick)
+    on = fly_one(Flight("hover", "weight_cm", "smc", 0, **kw), quick)
+    assert np.nanmax(np.abs(on.dob_force[:, 2])) > 0.5  # the ball's weight, read
+    assert not np.nanmax(np.abs(np.nan_to_num(off.dob_force))) > 1e-9
+    with pytest.raises(ValueError, match="only the SMC has a disturbance observer"):
+        Flight("hover", "wind", "pid", 0, observer=False)
+
+
+def _fake_point(sweep: str, value: float, seeds: int, pos, crashed=(0, 0), own=False):
+    iv = None if pos is None else {"geomean": pos, "ci_low": pos * 0.9, "ci_high": pos * 1.1,
+                                   "n": seeds - max(crashed)}
+    return {"sweep": sweep, "value": value, "report_point": own, "seeds": list(range(seeds)),
+            "ratio": {"pos": iv, "att": iv}, "crashed": {"pid": crashed[0], "smc": crashed[1]},
+            "failed": {"pid": 0, "smc": 0}}
+
+
+def test_summary_and_lead_count_crashes_and_keep_every_point(tmp_path):
+    """The opening's sentence and a sweep's lead name the crashes beside every ratio and keep
+    the points where a controller crashed (the old summary gave "0-200 g" and dropped 300 and
+    400 g where the SMC crashed 10 of 10, and a range over survivors alone): a point where the
+    SMC crashed more is the PID's."""
+    pts = [_fake_point("payload_offset", 0.0, 10, 1.2), _fake_point("payload_offset", 100.0,
+                                                                     10, 1.5, own=True),
+           _fake_point("payload_offset", 200.0, 10, 2.5, crashed=(0, 4)),
+           _fake_point("payload_offset", 300.0, 10, None, crashed=(0, 10)),
+           _fake_point("payload_offset", 400.0, 10, None, crashed=(0, 10))]
+    res = sens.SensitivityResult(PaperSettings(), tmp_path, False, list(range(10)), pts)
+    text = sens.sensitivity_summary(res)
+    assert "1.20-1.50x over 0 and 100 g (no crash)" in text
+    assert "200 g 2.50x [2.25, 2.75] (crashed PID 0, SMC 4 of 10; ratio over the 6 seeds " \
+           "both flew)" in text
+    assert "300 g no ratio (crashed PID 0, SMC 10 of 10)" in text
+    assert "400 g no ratio (crashed PID 0, SMC 10 of 10)" in text
+    assert "PID ahead at 200, 300 and 400 g" in text  # the SMC crashed more there
+    lead = sens.sweep_lead(res, "payload_offset")
+    assert "highest, 2.50x [2.25, 2.75] (crashed PID 0, SMC 4 of 10" in lead
+    assert "no ratio at 300 g (crashed PID 0, SMC 10 of 10)" in lead
+    assert "SMC at 300 g: 10 of 10 crashed" in lead
+    clean = sens.SensitivityResult(PaperSettings(), tmp_path, False, list(range(10)), pts[:2])
+    assert "no crash" in sens.sensitivity_summary(clean)
+    assert "No flight crashed or failed (40 flights)." in sens.sweep_lead(clean,
+                                                                          "payload_offset")
+
+
 # ---------------------------------------------------------------------- end to end
 QUICK = dict(quick=True, seeds=2, backend="analytic", world="ideal", workers=1)
 
@@ -267,13 +330,15 @@ def test_quick_run_writes_the_four_outputs(quick_run):
         assert [s["ratio_pos"] for s in p["per_seed"]] == pytest.approx(ratios)
         assert r["geomean"] == pytest.approx(math.exp(np.mean(np.log(ratios))))
     obs = data["points"][0]
-    assert obs["smc_gains"] == f"gains/smc_{DEFAULT_GAIN_SET}_observer_k5.json"
+    main = PaperSettings(**QUICK).main_sets["smc"]  # the report's main protocol's SMC
+    assert obs["smc_gains"] == f"gains/smc_{main}_observer_k5.json"
     assert obs["flights"]["smc"] == ["hover_wind_smc_obs5_s0", "hover_wind_smc_obs5_s1"]
     with open(out / "tables" / "sensitivity.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == len(sens.SWEEPS) * (2 + 2 * len(sens.METRICS))
     md = (out / "tables" / "sensitivity.md").read_text()
     assert md.count("| PID/SMC position |") == len(sens.SWEEPS)
+    assert md.count("| chatter peak SMC (us) |") == len(sens.SWEEPS)  # the paper's measure
     assert f"{obs['ratio']['pos']['geomean']:.2f}x" in md  # the lead quotes the numbers
     assert (out / "figures" / "sensitivity.png").stat().st_size > 20_000
     section = "\n".join(sens.sensitivity_markdown(res))

@@ -19,10 +19,11 @@ from matplotlib.ticker import MaxNLocator
 
 from quadsmc_gym.flightlog import FlightLog
 from quadsmc_gym.frames import wrap_angle
+from quadsmc_gym.metrics import first_command_mask
 from quadsmc_gym.vehicle import S500
 
-__all__ = ["error_scatter", "mixer_comparison", "observer_estimates", "phase_portraits",
-           "rolling_mean", "step_responses", "tracking", "wind_polar"]
+__all__ = ["error_scatter", "finetune_comparison", "mixer_comparison", "observer_estimates",
+           "phase_portraits", "rolling_mean", "step_responses", "tracking", "wind_polar"]
 
 COLORS = {"smc": "tab:red", "pid": "tab:blue", "ref": "k"}
 AXIS_NAMES = ("X", "Y", "Z", "roll", "pitch", "yaw")
@@ -388,4 +389,41 @@ def step_responses(before: Mapping[str, FlightLog], after: Mapping[str, FlightLo
     axes[0].set_ylabel("response / step size [-]")
     _shared_legend(fig, axes)
     fig.suptitle(title)
+    return _save(fig, path)
+
+
+def finetune_comparison(before: FlightLog, after: FlightLog, path: str | Path,
+                        labels: tuple[str, str], basis: str = "estimate") -> Path:
+    """Figure 9: the same hover flown by the SMC before and after fine-tuning (``labels``:
+    the two gain sets' names): the X, Y, Z (cm) and yaw (deg) errors against time on ``basis``
+    (``"estimate"``: the onboard estimate, as the paper's flight logs; ``"truth"``), and the
+    PWM of each motor minus its 0.1 s moving average (us; the chatter the paper measures),
+    over each flight's manoeuvre window."""
+    fig, axes = plt.subplots(5, 1, figsize=(11, 11), sharex=True, layout="constrained")
+    for log, label, color in ((before, labels[0], "tab:orange"), (after, labels[1], "tab:red")):
+        sel = _window(log)
+        t = log.t[sel]
+        pos, eul = (log.est_pos, log.est_euler) if basis == "estimate" else (log.pos, log.euler)
+        err = (pos - log.ref_pos)[sel] * 100.0
+        for k, name in enumerate(("X", "Y", "Z")):
+            axes[k].plot(t, err[:, k], color=color, lw=0.7, alpha=0.8, label=label)
+            axes[k].set_ylabel(f"{name} error [cm]")
+        axes[3].plot(t, np.degrees(wrap_angle(eul[:, 2] - log.ref_yaw))[sel], color=color,
+                     lw=0.8, label=label)
+        cmd = sel & first_command_mask(log.pwm)  # (row 0 holds no command yet)
+        pwm = log.pwm[cmd]
+        if np.isfinite(pwm).all() and pwm.shape[0] > 2:
+            dev = pwm - rolling_mean(pwm, _samples(log, 0.1))
+            axes[4].plot(log.t[cmd], dev, color=color, lw=0.4, alpha=0.6)
+            axes[4].plot([], [], color=color, lw=0.8, label=label)
+    axes[3].set_ylabel("yaw error [deg]")
+    axes[4].set_ylabel("PWM - 0.1 s mean [us]")
+    axes[4].set_xlabel("t [s]")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.axhline(0.0, color="k", lw=0.5)
+    _shared_legend(fig, list(axes))
+    on = "onboard estimate" if basis == "estimate" else "truth"
+    fig.suptitle(f"Fig. 9: hover, nominal: before / after fine-tuning (SMC `{labels[0]}` / "
+                 f"`{labels[1]}`, errors on the {on})")
     return _save(fig, path)

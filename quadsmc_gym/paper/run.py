@@ -27,7 +27,13 @@ import numpy as np
 from quadsmc_gym._io import atomic_write, check_writable_dir, json_safe, locked_dir
 from quadsmc_gym.flightlog import FlightLog
 from quadsmc_gym.paper import figures
-from quadsmc_gym.paper.claims import cell_ratios, claims, claims_markdown, story
+from quadsmc_gym.paper.claims import (
+    cell_ratios,
+    claims,
+    claims_markdown,
+    finetune_claims,
+    story,
+)
 from quadsmc_gym.paper.runner import (
     CONTROLLER_NAMES,
     OBSERVER_GAIN,
@@ -43,6 +49,7 @@ from quadsmc_gym.paper.sensitivity import (
     sensitivity_summary,
 )
 from quadsmc_gym.paper.tables import (
+    SCORE_BASES,
     TABLES,
     load_paper_results,
     metric_rows,
@@ -53,7 +60,7 @@ from quadsmc_gym.paper.tables import (
 from quadsmc_gym.world.lab import World, get_world, world_air
 
 __all__ = ["MIXER_SCENARIOS", "OBSERVER_SCENARIOS", "observer_readings", "paper_flights",
-           "run_paper"]
+           "protocol_flights", "run_paper"]
 
 STEP_AXES = ("x", "y", "z", "yaw")
 
@@ -65,34 +72,57 @@ MIXER_SCENARIOS = ("weight_cm", "weight_offset")
 and pitch torque the simple mixer's fixed clamps must leave room for)."""
 
 
+def protocol_flights(settings: PaperSettings) -> dict[str, list[Flight]]:
+    """protocol name -> its table flights (Tables 2-4, every seed), each controller flying its
+    protocol's gain set (:attr:`PaperSettings.protocols`). Two protocols that give a controller
+    the same set share that controller's flights (same names, flown once)."""
+    seeds = settings.seed_list()
+    out: dict[str, list[Flight]] = {}
+    for name, smc, pid in settings.protocols:
+        sets = {"smc": smc, "pid": pid}
+        out[name] = [Flight(traj, scen, ctrl, seed, gain_set=sets[ctrl])
+                     for traj, scenarios in TABLES.values() for scen in scenarios
+                     for ctrl in CONTROLLER_NAMES for seed in seeds]
+    return out
+
+
 def paper_flights(settings: PaperSettings,
                   observer_gains: Path | None = None) -> dict[str, list[Flight]]:
-    """Every flight of the report, grouped: tables, steps, mixer, tuning and, given
-    ``observer_gains`` (the report's SMC set with k_f = k_t = 5, a gain file), the observer
-    readings' hover flights."""
+    """Every flight of the report, grouped: tables (every protocol's, each name once), steps,
+    mixer, tuning (Figure 8), finetune (Figure 9: the hover flown with the SMC's stage-1 set
+    and its fine-tuned set, :attr:`PaperSettings.finetune`, every seed) and, given
+    ``observer_gains`` (the main protocol's SMC set with k_f = k_t = 5, a gain file), the
+    observer readings' hover flights. Outside the tables every flight flies the main
+    protocol's sets (:attr:`PaperSettings.main_sets`)."""
     seeds = settings.seed_list()
     s0 = seeds[0]
+    smc = settings.main_sets["smc"]
     groups: dict[str, list[Flight]] = {"tables": [], "steps": [], "mixer": [], "tuning": [],
-                                       "observer": []}
+                                       "finetune": [], "observer": []}
     if observer_gains is not None:
         for scen in OBSERVER_SCENARIOS:
             groups["observer"].append(Flight("hover", scen, "smc", s0,
                                              gains_file=str(observer_gains),
                                              label=OBSERVER_LABEL))
-    for _tid, (traj, scenarios) in TABLES.items():
-        for scen in scenarios:
-            for ctrl in CONTROLLER_NAMES:
-                for seed in seeds:
-                    groups["tables"].append(Flight(traj, scen, ctrl, seed))
+    seen: set[str] = set()
+    for flights in protocol_flights(settings).values():
+        for f in flights:
+            if f.name not in seen:
+                seen.add(f.name)
+                groups["tables"].append(f)
     for axis in STEP_AXES:
-        groups["steps"].append(Flight("step", "nominal", "smc", s0, axis=axis))
+        groups["steps"].append(Flight("step", "nominal", "smc", s0, axis=axis, gain_set=smc))
     for scen in MIXER_SCENARIOS:
         for mixer in ("simple", "improved"):
             groups["mixer"].append(Flight("figure8", scen, "smc", s0, mixer=mixer,
-                                          label="mixer"))
+                                          label="mixer", gain_set=smc))
+    for gain_set in settings.finetune:
+        for seed in seeds:
+            groups["finetune"].append(Flight("hover", "nominal", "smc", seed,
+                                             gain_set=gain_set))
     from quadsmc_gym.control import gains_path
 
-    pso = Path(gains_path("smc", settings.gains if settings.gains != "baseline" else "pso"))
+    pso = Path(gains_path("smc", smc if smc != "baseline" else "pso"))
     hand = Path(gains_path("smc", "baseline"))
     if pso.exists():
         for axis in STEP_AXES:
@@ -110,7 +140,8 @@ def _mean_window(log: FlightLog, series: np.ndarray) -> np.ndarray:
 
 
 def observer_readings(logs: dict[str, FlightLog], seed: int, label: str = "",
-                      world: str | World = "ideal") -> dict[str, Any]:
+                      world: str | World = "ideal", gain_set: str | None = None
+                      ) -> dict[str, Any]:
     """The DOB's readings on hover (SMC) against the truth of this simulation and the paper.
 
     Payload weight: mean F_z(weight_cm) - mean F_z(nominal) (NED: down is +). Offset torque:
@@ -118,7 +149,8 @@ def observer_readings(logs: dict[str, FlightLog], seed: int, label: str = "",
     its truth is the fan's force on a still vehicle at the hover point: the drag of the default
     fan's air in the ideal world, the jet's rotor and airframe loads in a world with rotors
     (:func:`quadsmc_gym.world.rotors.loads_at`, at the real vehicle's hover command). ``label``
-    picks the flights (``""``: the tables' SMC flights; ``"obs5"``: the k_f = k_t = 5 ones).
+    picks the flights (``""``: the tables' SMC flights, of the set ``gain_set``; ``"obs5"``:
+    the k_f = k_t = 5 ones).
     """
     from quadsmc_gym.vehicle import S500
     from quadsmc_gym.world.aero import drag_force
@@ -127,7 +159,8 @@ def observer_readings(logs: dict[str, FlightLog], seed: int, label: str = "",
     from quadsmc_gym.world.payload import payload_from_name
 
     def get(scen: str) -> FlightLog | None:
-        return logs.get(f"hover_{scen}_smc_{label + '_' if label else ''}s{seed}")
+        return logs.get(Flight("hover", scen, "smc", seed, label=label,
+                               gain_set=None if label else gain_set).name)
 
     nom = get("nominal")
     out: dict[str, Any] = {}
@@ -211,37 +244,86 @@ def _write_text(path: Path, text: str) -> None:
         fh.write(text)
 
 
+PROTOCOL_TITLES = {
+    "reproduction": "Reproduction: the paper's protocol",
+    "extension": "Extension: both controllers fine-tuned (the package's own)",
+}
+"""Headings of the known protocols (another protocol is headed by its name)."""
+PROTOCOL_NOTES = {
+    "reproduction": "the SMC after both stages (the PSO on the model, then fine-tuning: "
+                    "\"followed by onboard manual fine-tuning\", abstract) against \"a "
+                    "PSO-optimized PID controller\" (abstract) of the model-only stage, never "
+                    "fine-tuned on the vehicle: the paper fine-tuned only the SMC (section 3.3)",
+    "extension": "both controllers after the same two stages, a symmetric comparison the "
+                 "paper did not fly",
+}
+
+
+def _title(name: str) -> str:
+    return PROTOCOL_TITLES.get(name, f"Protocol `{name}`")
+
+
+def _protocol_line(name: str, smc: str, pid: str) -> str:
+    note = PROTOCOL_NOTES.get(name)
+    return (f"SMC `{smc}`, PID `{pid}`" + (f": {note}" if note else "") + ".")
+
+
 def _run_paper(out: Path, settings: PaperSettings,
                progress: Callable[[int, int, str], None] | None,
                command: str | None) -> Path:
     t_start = time.perf_counter()
     groups = paper_flights(settings, observer_gains_file(settings, out))
-    flights = [f for g in groups.values() for f in g]
-    logs = fly_all(flights, settings, out / "logs", progress=progress)
+    unique: dict[str, Flight] = {}
+    for g in groups.values():
+        for f in g:
+            unique.setdefault(f.name, f)
+    logs = fly_all(list(unique.values()), settings, out / "logs", progress=progress)
     wall = time.perf_counter() - t_start
     paper = load_paper_results()
-
-    # ---- tables
-    table_logs = [logs[f.name] for f in groups["tables"]]
-    rows = metric_rows(table_logs)
-    write_rows_csv(rows, out / "tables" / "flights.csv")
-    summary = summarize(rows)
+    basis = settings.score_basis
+    n_seeds = len(settings.seed_list())
+    s0 = settings.seed_list()[0]
+    main = settings.main_sets
     (out / "tables").mkdir(parents=True, exist_ok=True)
-    _write_text(out / "tables" / "summary.json", json.dumps(
-        {"|".join(k): v for k, v in summary.items()}, indent=1))
-    ratios = cell_ratios(rows)
-    md_tables = {tid: table_markdown(tid, summary, paper, ratios) for tid in TABLES}
-    for tid, md in md_tables.items():
-        _write_text(out / "tables" / f"{tid}.md", md + "\n")
 
-    # ---- figures
+    mix = {(f.scenario_name, f.mixer): logs[f.name] for f in groups["mixer"]}
+    mix_ends = {k: (log.meta.get("termination") or "completed", float(log.t[-1]))
+                for k, log in mix.items()}
+
+    # ---- tables and claims, one set per protocol
+    all_rows: list[dict[str, Any]] = []
+    per: dict[str, dict[str, Any]] = {}
+    for k, (name, smc, pid) in enumerate(settings.protocols):
+        mine = protocol_flights(settings)[name]
+        rows = metric_rows([logs[f.name] for f in mine], basis)
+        for r, f in zip(rows, mine, strict=True):  # (a shared flight's log names its flyer)
+            r["gains"] = f"set:{f.gain_set}"
+        all_rows += [{"protocol": name, **r} for r in rows]
+        summary = summarize(rows)
+        ratios = cell_ratios(rows)
+        md = {tid: table_markdown(tid, summary, paper, ratios, basis) for tid in TABLES}
+        for tid, text in md.items():
+            _write_text(out / "tables" / f"{name}_{tid}.md", text + "\n")
+        found = claims(rows, ratios, mix_ends if k == 0 else None, paper)
+        per[name] = {"smc": smc, "pid": pid, "rows": rows, "summary": summary,
+                     "ratios": ratios, "md": md, "claims": found}
+    write_rows_csv(all_rows, out / "tables" / "flights.csv")
+    _write_text(out / "tables" / "summary.json", json.dumps(
+        {"|".join((name, *key)): v for name, r in per.items() for key, v in
+         r["summary"].items()}, indent=1))
+    ft_sets = settings.finetune
+    ft_rows = {g: metric_rows([logs[f.name] for f in groups["finetune"] if f.gain_set == g],
+                              basis) for g in ft_sets}
+    ft_claims = finetune_claims(ft_rows[ft_sets[0]], ft_rows[ft_sets[1]], paper, ft_sets)
+
+    # ---- figures (the main protocol's flights)
+    first = per[settings.protocols[0][0]]
     fig_dir = out / "figures"
     figs: dict[str, Path] = {}
-    s0 = settings.seed_list()[0]
     step_logs = {f.axis: logs[f.name] for f in groups["steps"]}
     from quadsmc_gym.control import load_gains
 
-    g = load_gains("smc", settings.gains)
+    g = load_gains("smc", main["smc"])
     slopes = {"x": float(g.a1[0]), "y": float(g.a1[1]), "z": float(g.a2),
               "roll": float(g.a3[0]), "pitch": float(g.a3[1]), "yaw": float(g.a4)}
     figs["phase"] = figures.phase_portraits(step_logs, slopes, fig_dir / "fig12-17_phase.png")
@@ -251,26 +333,30 @@ def _run_paper(out: Path, settings: PaperSettings,
               ("rectangle", "weight_cm"): "25a", ("rectangle", "weight_offset"): "25b",
               ("figure8", "nominal"): "28", ("figure8", "weight_cm"): "29a",
               ("figure8", "weight_offset"): "29b"}
+
+    def log_of(traj: str, scen: str, ctrl: str, seed: int = s0) -> FlightLog:
+        return logs[Flight(traj, scen, ctrl, seed, gain_set=main[ctrl]).name]
+
     for (traj, scen), num in fig_no.items():
-        pair = {c: logs[f"{traj}_{scen}_{c}_s{s0}"] for c in CONTROLLER_NAMES}
+        pair = {c: log_of(traj, scen, c) for c in CONTROLLER_NAMES}
         figs[f"track_{traj}_{scen}"] = figures.tracking(
             pair, fig_dir / f"fig{num}_{traj}_{scen}.png",
-            f"Fig. {num}: {traj}, {scen} (seed {s0})")
+            f"Fig. {num}: {traj}, {scen} (seed {s0}; SMC `{main['smc']}`, PID "
+            f"`{main['pid']}`)")
     for tid, num in (("table2", "21"), ("table3", "26"), ("table4", "30")):
         traj, scens = TABLES[tid]
         figs[f"dob_{traj}"] = figures.observer_estimates(
-            {s: logs[f"{traj}_{s}_smc_s{s0}"] for s in scens},
+            {s: log_of(traj, s, "smc") for s in scens},
             fig_dir / f"fig{num}_observer_{traj}.png",
             f"Fig. {num}: SMC disturbance-observer estimates, {traj}")
-    figs["polar"] = figures.wind_polar(logs[f"hover_wind_smc_s{s0}"],
-                                       logs[f"hover_nominal_smc_s{s0}"],
+    figs["polar"] = figures.wind_polar(log_of("hover", "wind", "smc"),
+                                       log_of("hover", "nominal", "smc"),
                                        fig_dir / "fig22_wind_polar.png")
     for tid, num in (("table2", "23"), ("table3", "27"), ("table4", "31")):
         traj, scens = TABLES[tid]
         figs[f"scatter_{traj}"] = figures.error_scatter(
-            summary, traj, scens, fig_dir / f"fig{num}_errors_{traj}.png",
+            first["summary"], traj, scens, fig_dir / f"fig{num}_errors_{traj}.png",
             f"Fig. {num}: {traj}, position vs attitude error (mean over seeds)")
-    mix = {(f.scenario_name, f.mixer): logs[f.name] for f in groups["mixer"]}
     figs["mixer"] = figures.mixer_comparison(mix["weight_cm", "simple"],
                                              mix["weight_cm", "improved"],
                                              fig_dir / "fig7_mixer.png")
@@ -282,30 +368,74 @@ def _run_paper(out: Path, settings: PaperSettings,
         after = {f.axis: logs[f.name] for f in groups["tuning"] if f.label == "after"}
         figs["pso"] = figures.step_responses(before, after, fig_dir / "fig8_pso_steps.png",
                                              "Fig. 8: step responses before / after PSO")
+    ft = {f.gain_set: logs[f.name] for f in groups["finetune"] if f.seed == s0}
+    figs["finetune"] = figures.finetune_comparison(ft[ft_sets[0]], ft[ft_sets[1]],
+                                                   fig_dir / "fig9_finetune.png", ft_sets,
+                                                   basis)
 
-    obs = observer_readings(logs, s0, world=settings.world)
+    obs = observer_readings(logs, s0, world=settings.world, gain_set=main["smc"])
     obs5 = observer_readings(logs, s0, OBSERVER_LABEL, settings.world)
     _write_text(out / "tables" / "observer.json", json.dumps(
         {**obs, "paper_observer_gains": obs5}, indent=1))
     # ---- sensitivity studies (quadsmc_gym/paper/sensitivity.py), after the report's flights
     sens = run_sensitivity(settings, out, progress) if settings.sensitivity else None
-    mix_ends = {k: (log.meta.get("termination") or "completed", float(log.t[-1]))
-                for k, log in mix.items()}
-    found = claims(rows, ratios, mix_ends, paper)
     with atomic_write(out / "tables" / "claims.json") as fh:
-        json.dump(json_safe({"claims": [dataclasses.asdict(c) for c in found],
-                             "cells": {"|".join(k): v for k, v in ratios.items()}}), fh, indent=1)
-    extra = [sensitivity_summary(sens)] if sens is not None else []
-    opening = story(ratios, paper, settings.world_name, settings.gains,
-                    len(settings.seed_list()), extra)
-    report = _report(settings, opening, claims_markdown(found, len(settings.seed_list())),
-                     md_tables, figs, obs5, paper, out, wall, command, logs.summary())
+        json.dump(json_safe({
+            "score_basis": basis,
+            "protocols": {name: {"smc": r["smc"], "pid": r["pid"],
+                                 "claims": [dataclasses.asdict(c) for c in r["claims"]],
+                                 "cells": {"|".join(k): v for k, v in r["ratios"].items()}}
+                          for name, r in per.items()},
+            "finetune": {"sets": list(ft_sets),
+                         "claims": [dataclasses.asdict(c) for c in ft_claims]}}), fh, indent=1)
+    on = SCORE_BASES[basis]
+    paras = []
+    for name, r in per.items():  # the question opens the first protocol's paragraph
+        paras.append(("**Does SMC + DOB beat a PID under disturbances, and when?** "
+                      if not paras else "")
+                     + f"*{_title(name)}* (SMC `{r['smc']}`, PID `{r['pid']}`): "
+                     + story(r["ratios"], paper, settings.world_name,
+                             f"the SMC flying `{r['smc']}` and the PID `{r['pid']}`", n_seeds,
+                             basis=on))
+    if sens is not None:
+        paras.append(sensitivity_summary(sens))
+    claim_lines = [f"Scored on {on} (`score_basis = \"{basis}\"`; {_BASIS_NOTE}). "
+                   "Every ratio is PID over SMC (> 1: the SMC is better) with both "
+                   "controllers' crash counts; a seed where either crashed is left out of the "
+                   "ratio, and where they crashed in different numbers of seeds the one that "
+                   "crashed less is ahead in that cell.", ""]
+    for name, r in per.items():
+        claim_lines += [f"### {_title(name)}", "", _protocol_line(name, r["smc"], r["pid"]),
+                        "", *claims_markdown(r["claims"], n_seeds), ""]
+    claim_lines += [f"### Fine-tuning (Figure 9): SMC `{ft_sets[0]}` -> `{ft_sets[1]}`", "",
+                    "The hover (nominal) flown with the SMC's stage-1 set and its fine-tuned "
+                    "set, paired by seed (`figures/fig9_finetune.png`). The chatter's peak is "
+                    "the largest |PWM - its 0.1 s moving average| "
+                    "(`quadsmc_gym.metrics.pwm_chatter_peak`), its RMS beside it.", "",
+                    *claims_markdown(ft_claims, n_seeds)]
+    table_lines: list[str] = []
+    for name, r in per.items():
+        table_lines += [f"### {_title(name)} (SMC `{r['smc']}`, PID `{r['pid']}`)", ""]
+        for tid, text in r["md"].items():
+            t = paper["tables"][tid]
+            table_lines += [f"#### {tid.capitalize()}: {t['title']} (paper section "
+                            f"{t['section']})", "", text, ""]
+    report = _report(settings, "\n\n".join(paras), claim_lines, table_lines, figs, obs5, paper,
+                     out, wall, command, logs.summary(), first["summary"])
     if sens is not None:  # the sensitivity section, after the report's own
         report += "\n" + "\n".join(sensitivity_markdown(sens)) + "\n"
     path = out / "REPORT.md"
     with atomic_write(path) as fh:
         fh.write(report)
     return path
+
+
+_BASIS_NOTE = ("the paper's tables are most likely its onboard estimate: its graphs are "
+               "\"based on the flight logs\" (section 4.3.1; Figures 18-29: \"top: cameras; "
+               "bottom: onboard flight logs\"), \"From the sensors' data, the SMC clearly had "
+               "less variance\", and its external cameras were there \"to validate the data "
+               "from the onboard sensors\" (section 4.1); it names no other source for Tables "
+               "2-4. The tables give the truth-based eq. 16 and the estimate's own error beside")
 
 
 def _observer_table(o: dict) -> list[str]:
@@ -376,12 +506,34 @@ def _observer_remark(gain_set: str) -> str:
     return text
 
 
+def _floor_remark(summary: dict, basis: str) -> str:
+    """One report line: the sensor's floor in numbers, nominal hover of the main protocol."""
+    d = {c: summary.get(("hover", "nominal", c)) for c in ("smc", "pid")}
+    if not all(d.values()):
+        return ""
+    parts = []
+    for c, v in d.items():
+        floor, truth = v["floor_pos_cm"][0], v["truth_pos_total_cm"][0]
+        share = (floor / truth) ** 2 if truth > 0 else float("nan")
+        parts.append(f"{c.upper()} {floor:.2f} cm of its {truth:.2f} cm eq.-16 error on the "
+                     f"truth ({100 * share:.0f} % of the squared error)")
+    return ("- Both controllers track the VIO/IMU estimate, not the truth: the estimate's own "
+            "error against the truth (eq. 16, the tables' \"estimate vs truth\" rows) is a "
+            "floor under every truth-based error, which pulls truth-based ratios towards 1x. "
+            "Nominal hover, main protocol: " + "; ".join(parts) + f". The tables are scored on "
+            f"the {basis}, the other basis beside.")
+
+
 def _report(settings: PaperSettings, opening: str, claim_lines: list[str],
-            md_tables: dict[str, str], figs: dict[str, Path], observer: dict, paper: dict,
-            out: Path, wall: float, command: str | None, flights: str) -> str:
+            table_lines: list[str], figs: dict[str, Path], observer: dict, paper: dict,
+            out: Path, wall: float, command: str | None, flights: str,
+            summary: dict) -> str:
     from quadsmc_gym.control import GAIN_SETS
 
     rel = {k: os.path.relpath(p, out) for k, p in figs.items()}
+    protocols = "; ".join(f"{n}: SMC `{smc}`, PID `{pid}`" for n, smc, pid in settings.protocols)
+    sets = sorted({g for _, smc, pid in settings.protocols for g in (smc, pid)}
+                  | set(settings.finetune))
     lines = [
         "# quadsmc_gym: the paper's section 4 in simulation",
         "",
@@ -390,7 +542,7 @@ def _report(settings: PaperSettings, opening: str, claim_lines: list[str],
         f"Generated {_dt.datetime.now(_dt.timezone.utc).strftime('%Y-%m-%d %H:%M UTC')} by "
         f"`{command or 'quadsmc paper'}`; git revision {_git_revision()}; world "
         f"`{settings.world_name}` (`quadsmc_gym/world/lab.py`); backend "
-        f"{settings.backend}; gain set `{settings.gains}`; "
+        f"{settings.backend}; protocols ({protocols}); scored on the {settings.score_basis}; "
         f"{'quick' if settings.quick else 'full'} flights; seeds "
         f"{settings.seed_list()}; {flights}; {wall:.0f} s wall time on "
         f"{os.cpu_count()} cores ({platform.processor() or platform.machine()}, Python "
@@ -409,11 +561,7 @@ def _report(settings: PaperSettings, opening: str, claim_lines: list[str],
     if observer:
         lines += ["", "## Observer readings with the paper's observer gains", "",
                   *_observer_table(observer)]
-    lines += ["", "## Tables (ours mean ± std over seeds (paper))", ""]
-    for tid, md in md_tables.items():
-        t = paper["tables"][tid]
-        lines += [f"### {tid.capitalize()}: {t['title']} (paper section {t['section']})", "",
-                  md, ""]
+    lines += ["", "## Tables (ours mean ± std over seeds (paper))", "", *table_lines]
     lines += ["## Figures", ""]
     for k, p in rel.items():
         lines += [f"![{k}]({p})", ""]
@@ -421,15 +569,13 @@ def _report(settings: PaperSettings, opening: str, claim_lines: list[str],
               _world_remark(settings.world_name),
               "- The room turbulence and the fan jet are models calibrated to the paper's "
               "description and its observer readings, not measurements of the chamber.",
-              "- Both controllers track the VIO/IMU estimate, not the truth: its slow position "
-              "drift (5 mm std, `world/sensors.py`) and, in the lab world, its attitude bias "
-              "and latency become truth error for both alike, which pulls every ratio towards "
-              "1x.",
-              _observer_remark(settings.gains),
-              f"- Both controllers fly the shipped gain set `{settings.gains}` "
-              f"({GAIN_SETS[settings.gains]}). The PID is a PX4-style cascade, not the authors' "
-              "implementation" + ("." if settings.gains == "baseline" else
-                                  "; its gains were searched in the same stability-constrained "
-                                  "way, with the same objective and budget as the SMC's."),
+              _floor_remark(summary, settings.score_basis),
+              _observer_remark(settings.main_sets["smc"]),
+              "- The gain sets flown: " + "; ".join(f"`{g}`: {GAIN_SETS[g]}" for g in sets)
+              + ". The PID is a PX4-style cascade, not the authors' implementation.",
+              "- Stage 1 (`pso_paper`) is the paper's PSO on the model with one addition: its "
+              "score adds a PWM chatter term (`quadsmc_gym/tune/objective.py`) to the paper's "
+              "\"ITAE (integral time absolute error), overshoot, undershoot, and settling "
+              "time\" (section 3.3), which the paper's score does not have.",
               ""]
-    return "\n".join(lines)
+    return "\n".join(ln for ln in lines if ln is not None)

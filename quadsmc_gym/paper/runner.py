@@ -41,6 +41,7 @@ __all__ = [
     "CONTROLLER_NAMES",
     "OBSERVER_GAIN",
     "OBSERVER_LABEL",
+    "REPRODUCTION",
     "TASK_IDS",
     "Flight",
     "FlightLogs",
@@ -72,6 +73,15 @@ def _default_gain_set() -> str:
     return DEFAULT_GAIN_SET
 
 
+REPRODUCTION = ("pso_hybrid", "pso_paper")
+"""The paper's protocol, as (SMC gain set, PID gain set): the SMC after both stages (the PSO
+on the model, then fine-tuning on the vehicle: "followed by onboard manual fine-tuning",
+abstract) against "a PSO-optimized PID controller" (abstract) of the model-only stage, never
+fine-tuned on the vehicle (the paper fine-tunes only the SMC, section 3.3)."""
+FINETUNE_BEFORE = "pso_paper"
+"""The SMC's set before fine-tuning (stage 1), Figure 9's "before"."""
+
+
 @dataclass(frozen=True)
 class PaperSettings:
     """How long and how often the experiments fly.
@@ -83,8 +93,9 @@ class PaperSettings:
         seeds: seeds per (trajectory, scenario, controller); seed k is ``base_seed + k``.
         base_seed: first seed.
         workers: processes (default: the CPU count).
-        gains: the shipped gain set both controllers fly (``quadsmc_gym.control.GAIN_SETS``;
-            default ``DEFAULT_GAIN_SET``, ``"pso_hybrid"``: the paper's two-stage tuning).
+        gains: the shipped gain set both controllers fly in the symmetric protocol, the
+            ``extension`` of the default :attr:`protocols` (``quadsmc_gym.control.GAIN_SETS``;
+            default ``DEFAULT_GAIN_SET``).
         world: the world every flight flies in (:mod:`quadsmc_gym.world.lab`): ``"lab"``
             (``DEFAULT_WORLD``), ``"ideal"`` or a ``World``; a flight's ``env_kwargs["world"]``
             overrides it.
@@ -92,6 +103,19 @@ class PaperSettings:
             the report's flights.
         sensitivity_seeds: seeds per point of the full sensitivity studies, at least
             ``MIN_SENSITIVITY_SEEDS`` (10); quick settings fly :attr:`seeds` seeds instead.
+        protocols: the comparisons the report flies, each with its own tables, claims and
+            verdicts: name -> (SMC gain set, PID gain set), a mapping or pairs, in report
+            order (normalised to a tuple of ``(name, smc, pid)``). Default:
+            ``reproduction`` = :data:`REPRODUCTION` (the paper's asymmetric protocol) and
+            ``extension`` = (:attr:`gains`, :attr:`gains`) (both fine-tuned: the package's
+            own). The first is the report's main protocol: the steps, mixer, observer,
+            sensitivity and figure flights fly its sets.
+        score_basis: what the tables and claims are scored on
+            (:data:`quadsmc_gym.paper.tables.SCORE_BASES`): ``"estimate"`` (default: the
+            onboard estimate, as the paper's tables come from its "onboard flight logs",
+            section 4.3) or ``"truth"``; the other is shown beside it.
+        finetune: Figure 9's (before, after) SMC gain sets, flown on the same hover;
+            default (:data:`FINETUNE_BEFORE`, the main protocol's SMC set).
     """
 
     quick: bool = False
@@ -103,12 +127,41 @@ class PaperSettings:
     world: str | World = DEFAULT_WORLD
     sensitivity: bool = True
     sensitivity_seeds: int = 10
+    protocols: Any = None
+    score_basis: str = "estimate"
+    finetune: tuple[str, str] | None = None
 
     def __post_init__(self) -> None:
         from quadsmc_gym.control import GAIN_SETS
+        from quadsmc_gym.paper.tables import SCORE_BASES
 
         if self.gains not in GAIN_SETS:
             raise ValueError(f"gains = {self.gains!r}; allowed: {', '.join(GAIN_SETS)}")
+        if self.score_basis not in SCORE_BASES:
+            raise ValueError(f"score_basis = {self.score_basis!r}; allowed: "
+                             f"{', '.join(SCORE_BASES)}")
+        protocols = (self.protocols if self.protocols is not None else
+                     {"reproduction": REPRODUCTION, "extension": (self.gains, self.gains)})
+        items = list(protocols.items() if isinstance(protocols, Mapping) else
+                     ((p[0], tuple(p[1:])) if len(p) == 3 else (p[0], p[1]) for p in protocols))
+        norm = []
+        for name, sets in items:
+            if not isinstance(name, str) or not name.isidentifier():
+                raise ValueError(f"protocols: name {name!r}; allowed: a Python identifier "
+                                 "(it names files)")
+            if (not isinstance(sets, (tuple, list)) or len(sets) != 2
+                    or any(g not in GAIN_SETS for g in sets)):
+                raise ValueError(f"protocols[{name!r}] = {sets!r}; allowed: (SMC set, PID set) "
+                                 f"of {', '.join(GAIN_SETS)}")
+            norm.append((name, str(sets[0]), str(sets[1])))
+        if not norm or len({n for n, _, _ in norm}) != len(norm):
+            raise ValueError(f"protocols = {protocols!r}; allowed: one or more, names unique")
+        object.__setattr__(self, "protocols", tuple(norm))
+        ft = (FINETUNE_BEFORE, norm[0][1]) if self.finetune is None else tuple(self.finetune)
+        if len(ft) != 2 or any(g not in GAIN_SETS for g in ft):
+            raise ValueError(f"finetune = {self.finetune!r}; allowed: (before, after) SMC sets "
+                             f"of {', '.join(GAIN_SETS)}")
+        object.__setattr__(self, "finetune", (str(ft[0]), str(ft[1])))
         get_world(self.world)  # ValueError naming the allowed worlds
         n = self.sensitivity_seeds
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:
@@ -119,6 +172,20 @@ class PaperSettings:
                              f"least {MIN_SENSITIVITY_SEEDS} seeds per point (a 95 % interval "
                              "from fewer is too wide to read); quick=True (--quick) flies "
                              "one point each, sensitivity=False (--no-sensitivity) none")
+
+    @property
+    def main_sets(self) -> dict[str, str]:
+        """controller -> gain set of the main (first) protocol."""
+        _, smc, pid = self.protocols[0]
+        return {"smc": smc, "pid": pid}
+
+    def protocol_sets(self, name: str) -> dict[str, str]:
+        """controller -> gain set of protocol ``name``."""
+        for n, smc, pid in self.protocols:
+            if n == name:
+                return {"smc": smc, "pid": pid}
+        raise ValueError(f"unknown protocol {name!r}; known: "
+                         f"{', '.join(n for n, _, _ in self.protocols)}")
 
     @property
     def world_name(self) -> str:
@@ -144,7 +211,10 @@ class Flight:
 
     ``trajectory_kwargs`` are trajectory builder arguments over the settings' own
     (:func:`flight_trajectory_kwargs`; e.g. ``{"hold_s": 80.0}`` for a longer hover): give such
-    a flight a ``label``, its name does not show them."""
+    a flight a ``label``, its name does not show them. Its gains: ``gains_file`` if given, else
+    the shipped set ``gain_set`` (its name then shows the set's file: ``smc-pso_paper``; two
+    sets made of the same file fly one flight), else the settings' :attr:`PaperSettings.gains`.
+    ``observer=False`` flies an SMC without its disturbance observer (name ``smc-noobs``)."""
 
     task: str
     scenario: str | Scenario  # a registered name, or a Scenario (e.g. custom_scenario's)
@@ -157,11 +227,22 @@ class Flight:
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     policy: str | None = None  # controller "policy": a stable-baselines3 model file (.zip)
     trajectory_kwargs: dict[str, Any] = field(default_factory=dict)
+    gain_set: str | None = None
+    observer: bool = True
 
     def __post_init__(self) -> None:
         if (self.controller == POLICY) != (self.policy is not None):
             raise ValueError(f"controller {self.controller!r} with policy={self.policy!r}: "
                              f"the controller {POLICY!r} flies a policy file, and only it")
+        if self.gain_set is not None:
+            from quadsmc_gym.control import GAIN_SETS
+
+            if self.gain_set not in GAIN_SETS:
+                raise ValueError(f"gain_set = {self.gain_set!r}; allowed: "
+                                 f"{', '.join(GAIN_SETS)}")
+        if not self.observer and self.controller != "smc":
+            raise ValueError(f"observer=False with controller {self.controller!r}: only the "
+                             "SMC has a disturbance observer")
 
     @property
     def scenario_name(self) -> str:
@@ -170,17 +251,31 @@ class Flight:
 
     @property
     def name(self) -> str:
-        parts = [self.task + (f"-{self.axis}" if self.axis else ""), self.scenario_name,
-                 self.controller + ("" if self.mixer == "improved" else f"-{self.mixer}"),
+        ctrl = (self.controller + (f"-{_set_file(self.controller, self.gain_set)}"
+                                   if self.gain_set else "")
+                + ("" if self.observer else "-noobs")
+                + ("" if self.mixer == "improved" else f"-{self.mixer}"))
+        parts = [self.task + (f"-{self.axis}" if self.axis else ""), self.scenario_name, ctrl,
                  f"s{self.seed}"]
         if self.label:
             parts.insert(3, self.label)
         return "_".join(parts)
 
 
+def _set_file(kind: str, gain_set: str) -> str:
+    """The name of the shipped file that ``kind``'s gains of ``gain_set`` live in (a set made
+    of other sets' files names the member's: ``quadsmc_gym.control.gains_path``)."""
+    from quadsmc_gym.control import gains_path
+
+    return Path(gains_path(kind, gain_set)).stem[len(kind) + 1:]
+
+
 def _gain_source(flight: Flight, settings: PaperSettings) -> str:
-    """What a flight's gains are: its own gain file, else the settings' shipped set."""
-    return flight.gains_file if flight.gains_file is not None else f"set:{settings.gains}"
+    """What a flight's gains are: its own gain file, else its shipped set, else the
+    settings'."""
+    if flight.gains_file is not None:
+        return flight.gains_file
+    return f"set:{flight.gain_set or settings.gains}"
 
 
 OBSERVER_GAIN = 5.0
@@ -191,16 +286,19 @@ OBSERVER_LABEL = "obs5"
 
 
 def observer_gains_file(settings: PaperSettings, out: str | Path,
-                        gain: float = OBSERVER_GAIN) -> Path:
-    """The settings' SMC gains with k_f = k_t = ``gain`` (1/s, finite and > 0), written to
-    ``<out>/gains/smc_<set>_observer_k<gain>.json`` (the flights' cache key holds the values)."""
+                        gain: float = OBSERVER_GAIN, gain_set: str | None = None) -> Path:
+    """The SMC set ``gain_set`` (default the settings' main protocol's,
+    :attr:`PaperSettings.main_sets`) with k_f = k_t = ``gain`` (1/s, finite and > 0), written
+    to ``<out>/gains/smc_<set>_observer_k<gain>.json`` (the flights' cache key holds the
+    values)."""
     import numpy as np
 
     from quadsmc_gym.control import load_gains
 
     g = finite_float("observer gain (1/s)", gain, 0.0, low_open=True)
-    gains = load_gains("smc", settings.gains).replace(k_f=np.full(3, g), k_t=np.full(3, g))
-    path = Path(out) / "gains" / f"smc_{settings.gains}_observer_k{g:g}.json"
+    name = gain_set or settings.main_sets["smc"]
+    gains = load_gains("smc", name).replace(k_f=np.full(3, g), k_t=np.full(3, g))
+    path = Path(out) / "gains" / f"smc_{name}_observer_k{g:g}.json"
     gains.save(path)
     return path
 
@@ -246,7 +344,7 @@ def _gains(flight: Flight, settings: PaperSettings) -> Any:
 
     if flight.gains_file is not None:
         return (SMCGains if flight.controller == "smc" else PIDGains).load(flight.gains_file)
-    return load_gains(flight.controller, settings.gains)
+    return load_gains(flight.controller, flight.gain_set or settings.gains)
 
 
 def _key_value(obj: Any) -> Any:
@@ -306,6 +404,8 @@ def cache_key(flight: Flight, settings: PaperSettings) -> dict[str, Any]:
             Path(flight.policy).read_bytes()).hexdigest(),
         "seed": flight.seed,
         "env_kwargs": flight.env_kwargs,
+        # only where it is not the default, so that every other flight keeps its key
+        **({} if flight.observer else {"observer": False}),
     })
 
 
@@ -370,8 +470,10 @@ def _fly(job: _Job) -> FlightLog:
         # the env's own length (its max_steps), never the TimeLimit, so nothing is cut
         warnings.filterwarnings("ignore", message=r".*longer than the id's time limit")
         env = gym.make(TASK_IDS[flight.task], **kw)
+    extra = {} if flight.observer else {"observer": False}
     ctrl = (_policy_controller(flight.policy, env) if flight.policy is not None else
-            make_controller(flight.controller, mixer=flight.mixer, gains=_gains(flight, settings)))
+            make_controller(flight.controller, mixer=flight.mixer, gains=_gains(flight, settings),
+                            **extra))
     log = rollout(env, ctrl, seed=flight.seed)
     traj = env.unwrapped.trajectory
     phase = traj.phase(MANOEUVRE_PHASE[flight.task])

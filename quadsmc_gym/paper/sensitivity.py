@@ -8,15 +8,24 @@ point's number is the geometric mean of the per-seed ratios with a Student-t int
 per-seed log ratios (:func:`ratio_interval`). A seed where either controller crashed, or where a
 total is not a finite positive number (a failed flight), is left out of the ratio and counted.
 Beside the ratios: each controller's mean and t-interval of ``pos_total_cm``,
-``att_total_deg`` and ``pwm_chatter_us`` over its flights that neither crashed nor failed.
+``att_total_deg``, ``pwm_chatter_us`` and ``pwm_peak_us`` (the chatter's RMS and the paper's
+peak measure) over its flights that neither crashed nor failed.
 
 The grids live in one place, :data:`SWEEPS`. A point whose flights are the report's own
 (the sweep's value is the report's: the paper's observer gain 5 /s, the scenario's own fan
 speed, payload mass, jet placement, the report's hover length) flies the report's flights
 (same names, same cache key: :func:`quadsmc_gym.paper.runner.fly_all` loads them); every other
 flight is labelled ``sens-<tag><value>`` so that its name cannot be one of the report's.
-Only the observer sweep changes the SMC's gains (gain files ``<out>/gains/``); every other sweep
-flies the settings' gain set for both controllers, as the report's tables do.
+Every sweep flies the report's main protocol (:attr:`PaperSettings.main_sets`: the first of
+:attr:`PaperSettings.protocols`, the SMC and the PID each its own set, as that protocol's
+tables do); only the observer sweep changes the SMC's gains (gain files ``<out>/gains/``), and
+its value 0 flies the SMC without its observer. The metrics are scored on the settings'
+:attr:`PaperSettings.score_basis`.
+
+**Crashes are counted beside every ratio** (the summaries and lead paragraphs name each
+controller's crashes at every point they quote, and a point where every seed crashed is
+named, not dropped); where the two controllers crashed in different numbers of seeds the one
+that crashed less is ahead at that point (:func:`quadsmc_gym.paper.stats.crash_side`).
 
 Quick settings fly one point per sweep, the report's (:attr:`Sweep.quick_value`), with the
 settings' seeds; the full study flies every value with ``settings.sensitivity_seeds`` seeds.
@@ -52,7 +61,8 @@ from quadsmc_gym.paper.runner import (
 )
 from quadsmc_gym.paper.stats import (
     LEVEL,
-    interval_side,
+    crash_side,
+    crash_text,
     interval_text,
     ratio_interval,
     t_interval,
@@ -71,7 +81,7 @@ __all__ = ["METRICS", "SWEEPS", "Point", "SensitivityResult", "Sweep",
            "sweep_points",
            "world_fan"]
 
-METRICS = ("pos_total_cm", "att_total_deg", "pwm_chatter_us")
+METRICS = ("pos_total_cm", "att_total_deg", "pwm_chatter_us", "pwm_peak_us")
 """The per-controller metrics summarised at each point (:meth:`FlightLog.metrics`)."""
 RATIOS = {"pos": "pos_total_cm", "att": "att_total_deg"}
 """Ratio key -> the eq.-16 total it divides (PID over SMC)."""
@@ -125,10 +135,10 @@ class Sweep:
 
 
 SWEEPS: tuple[Sweep, ...] = (
-    Sweep("observer_gain", "observer gain k_f = k_t", "1/s", (1.0, 2.0, 5.0, 10.0, 20.0),
+    Sweep("observer_gain", "observer gain k_f = k_t", "1/s", (0.0, 1.0, 2.0, 5.0, 10.0, 20.0),
           OBSERVER_GAIN, OBSERVER_GAIN, "wind", "k",
-          "hover in the wind; the SMC's observer gains k_f = k_t = the value, its other gains "
-          "the settings' set, the PID unchanged", log_x=True, minimum_open=True),
+          "hover in the wind; the SMC's observer gains k_f = k_t = the value (0: the SMC "
+          "without its observer), its other gains its set's, the PID unchanged", log_x=True),
     Sweep("fan_speed", "fan speed", "m/s", (0.0, 3.0, 6.0, 9.0, 13.0), _OWN_FAN_SPEED,
           _OWN_FAN_SPEED, "wind", "fan",
           "hover in the wind with the fan's jet speed at its aim point set to the value "
@@ -270,14 +280,19 @@ def make_point(sweep: str, value: float, settings: PaperSettings, out: str | Pat
     traj = {"hold_s": v} if sw.name == "hover_length" and not own else {}
     # a registered scenario with the settings' trajectory is a report flight: its name
     label = "" if isinstance(scen, str) and not traj else tag
-    spec: dict[str, tuple[str, str | None]] = {c: (label, None) for c in CONTROLLER_NAMES}
+    sets = settings.main_sets
+    spec: dict[str, tuple[str, str | None, bool]] = {c: (label, None, True)
+                                                     for c in CONTROLLER_NAMES}
     if sw.name == "observer_gain":  # the PID flies the report's flight; the SMC a gain file
-        gains = str(observer_gains_file(settings, out, v))
-        spec = {"pid": ("", None), "smc": (OBSERVER_LABEL if own else tag, gains)}
+        spec["pid"] = ("", None, True)
+        spec["smc"] = ((tag, None, False) if v == 0.0 else  # no observer: its set's gains
+                       (OBSERVER_LABEL if own else tag,
+                        str(observer_gains_file(settings, out, v)), True))
     flights = {c: tuple(Flight("hover", scen, c, int(s), gains_file=gf, label=lab,
-                               trajectory_kwargs=dict(traj))
+                               trajectory_kwargs=dict(traj),
+                               gain_set=None if gf is not None else sets[c], observer=obs)
                         for s in seeds)
-               for c, (lab, gf) in spec.items()}
+               for c, (lab, gf, obs) in spec.items()}
     return Point(sw.name, v, tuple(int(s) for s in seeds), flights, own)
 
 
@@ -304,14 +319,14 @@ def unique_flights(points: Iterable[Point]) -> list[Flight]:
 
 
 # ====================================================================== evaluation
-def _flight_record(log: FlightLog) -> dict[str, Any]:
-    """One flight's metrics (its manoeuvre window; NaN where it ended before the window),
-    crash and failure flags."""
+def _flight_record(log: FlightLog, basis: str = "truth") -> dict[str, Any]:
+    """One flight's metrics on ``basis`` (its manoeuvre window; NaN where it ended before the
+    window), crash and failure flags."""
     w = log.meta.get("window")
     if w and not time_mask(log.t, *w).any():  # it ended (crashed) before its window
         row: Mapping[str, Any] = {m: math.nan for m in METRICS}
     else:
-        row = metric_rows([log])[0]
+        row = metric_rows([log], basis)[0]
     rec: dict[str, Any] = {"flight": log.meta.get("flight"), "crashed": bool(log.crashed)}
     rec.update({m: float(row[m]) for m in METRICS})
     totals = [rec[m] for m in RATIOS.values()]
@@ -323,13 +338,14 @@ def _usable(rec: Mapping[str, Any]) -> bool:
     return not rec["crashed"] and not rec["failed"]
 
 
-def evaluate_point(point: Point, logs: Mapping[str, FlightLog], out: str | Path
-                   ) -> dict[str, Any]:
-    """The point's numbers (plain data): per seed both flights' metrics and the ratios, the
-    ratios' geometric means with 95 % intervals, each controller's metric intervals, the
-    crashed / failed counts and the seeds left out of the ratios."""
+def evaluate_point(point: Point, logs: Mapping[str, FlightLog], out: str | Path,
+                   basis: str = "truth") -> dict[str, Any]:
+    """The point's numbers (plain data) on ``basis``: per seed both flights' metrics and the
+    ratios, the ratios' geometric means with 95 % intervals, each controller's metric
+    intervals, the crashed / failed counts and the seeds left out of the ratios."""
     sw = get_sweep(point.sweep)
-    recs = {c: [_flight_record(logs[f.name]) for f in point.flights[c]] for c in CONTROLLER_NAMES}
+    recs = {c: [_flight_record(logs[f.name], basis) for f in point.flights[c]]
+            for c in CONTROLLER_NAMES}
     per_seed, kept = [], {k: [] for k in RATIOS}
     for i, seed in enumerate(point.seeds):
         pid, smc = recs["pid"][i], recs["smc"][i]
@@ -393,10 +409,12 @@ class SensitivityResult:
         """Plain data for ``sensitivity.json`` (NaN as null; no timings: the same flights give
         the same file)."""
         s = self.settings
-        about = {"world": s.world_name, "backend": s.backend, "gains": s.gains,
+        about = {"world": s.world_name, "backend": s.backend, "gains": s.main_sets,
+                 "score_basis": s.score_basis,
                  "quick": self.quick, "seeds": self.seeds, "level": LEVEL,
                  "ratio": "PID / SMC per seed (paired), geometric mean, Student-t interval on "
-                          "the log ratios; crashed or failed seeds left out",
+                          "the log ratios; crashed or failed seeds left out of it and counted "
+                          "beside it (crashed, failed)",
                  "controllers": "mean and Student-t interval over the flights that neither "
                                 "crashed nor failed",
                  "sweeps": [{"name": sw.name, "title": sw.title, "unit": sw.unit,
@@ -440,55 +458,77 @@ def _at(values: Sequence[float], unit: str) -> str:
         ", ".join(f"{v:g}" for v in values[:-1]) + " and " + _with_unit(values[-1], unit)
 
 
+def _side(p: Mapping[str, Any], key: str) -> str:
+    """A point's side of 1 with its crashes counted (:func:`~quadsmc_gym.paper.stats.
+    crash_side`: the controller that crashed in fewer seeds is ahead)."""
+    return crash_side(p["ratio"][key], p["crashed"]["pid"], p["crashed"]["smc"])
+
+
+def _troubled(p: Mapping[str, Any]) -> bool:
+    """Whether any flight of the point crashed or failed."""
+    return any(p["crashed"].values()) or any(p["failed"].values())
+
+
+def _point_text(p: Mapping[str, Any], key: str) -> str:
+    """A point's ratio with its crash counts (and failures, if any): ``0.60x [0.41, 0.88]
+    (crashed PID 0, SMC 6 of 10; ratio over the 4 seeds both flew)``, ``no ratio (crashed PID
+    0, SMC 10 of 10)``."""
+    r = p["ratio"][key]
+    text = crash_text(p["crashed"]["pid"], p["crashed"]["smc"], len(p["seeds"]),
+                      (r or {}).get("n", 0))
+    if any(p["failed"].values()):
+        text += f"; failed PID {p['failed']['pid']}, SMC {p['failed']['smc']}"
+    return f"{interval_text(r) if r else 'no ratio'} ({text})"
+
+
+_SIDE_WORDS = {"above": "the SMC is ahead (interval above 1, or the PID crashed more)",
+               "below": "the PID is ahead (interval below 1, or the SMC crashed more)",
+               "across": "the interval spans 1 (no difference shown)",
+               "open": "no interval (fewer than two usable seeds)"}
+
+
 def _ratio_sentence(points: Sequence[Mapping[str, Any]], key: str, what: str, unit: str
                     ) -> str:
-    """One sentence on a ratio across a sweep's points, from the numbers."""
+    """One sentence on a ratio across a sweep's points, from the numbers: every ratio it
+    quotes carries its point's crash counts, and every point is placed (a point without a
+    ratio too)."""
     have = [p for p in points if p["ratio"][key]]
-    if not have:
-        return f"No {what} ratio: every seed crashed or failed."
-    if len(have) == 1:
-        p = have[0]
-        side = {"above": "the SMC is ahead (interval above 1)",
-                "below": "the PID is ahead (interval below 1)",
-                "across": "the interval spans 1 (no difference shown)",
-                "open": "one usable seed, no interval"}[interval_side(p["ratio"][key])]
-        return (f"The {what} ratio is {interval_text(p['ratio'][key])} at "
-                f"{_with_unit(p['value'], unit)}: {side}.")
-    lo = min(have, key=lambda p: p["ratio"][key]["geomean"])
-    hi = max(have, key=lambda p: p["ratio"][key]["geomean"])
-    text = (f"The {what} ratio is lowest, {interval_text(lo['ratio'][key])}, at "
-            f"{_with_unit(lo['value'], unit)} and highest, "
-            f"{interval_text(hi['ratio'][key])}, at {_with_unit(hi['value'], unit)}")
-    own = [p for p in have if p["report_point"]]
-    if own:
-        text += (f" ({interval_text(own[0]['ratio'][key])} at the report's "
-                 f"{_with_unit(own[0]['value'], unit)})")
-    groups = {s: [p["value"] for p in have if interval_side(p["ratio"][key]) == s]
+    if len(points) == 1:
+        p = points[0]
+        return (f"The {what} ratio is {_point_text(p, key)} at "
+                f"{_with_unit(p['value'], unit)}: {_SIDE_WORDS[_side(p, key)]}.")
+    if have:
+        lo = min(have, key=lambda p: p["ratio"][key]["geomean"])
+        hi = max(have, key=lambda p: p["ratio"][key]["geomean"])
+        text = (f"The {what} ratio is lowest, {_point_text(lo, key)}, at "
+                f"{_with_unit(lo['value'], unit)} and highest, {_point_text(hi, key)}, at "
+                f"{_with_unit(hi['value'], unit)}")
+        own = [p for p in have if p["report_point"]]
+        if own:
+            text += (f" ({_point_text(own[0], key)} at the report's "
+                     f"{_with_unit(own[0]['value'], unit)})")
+    else:
+        text = f"No {what} ratio at any point: every seed crashed or failed"
+    groups = {s: [p["value"] for p in points if _side(p, key) == s]
               for s in ("above", "below", "across", "open")}
-    parts = []
-    if groups["above"]:
-        parts.append(f"the SMC is ahead (interval above 1) at {_at(groups['above'], unit)}")
-    if groups["below"]:
-        parts.append(f"the PID is ahead (interval below 1) at {_at(groups['below'], unit)}")
-    if groups["across"]:
-        parts.append(f"the interval spans 1 (no difference shown) at "
-                     f"{_at(groups['across'], unit)}")
-    if groups["open"]:
-        parts.append(f"one usable seed, no interval, at {_at(groups['open'], unit)}")
-    none = [p["value"] for p in points if not p["ratio"][key]]
-    if none:
-        parts.append(f"no ratio at {_at(none, unit)} (no seed where both flights were usable)")
+    parts = [f"{_SIDE_WORDS[s]} at {_at(v, unit)}" for s, v in groups.items() if v]
+    none = [p for p in points if not p["ratio"][key]]
+    if none and have:
+        parts.append("no ratio at " + "; ".join(
+            f"{_with_unit(p['value'], unit)} ({_point_text(p, key).split(' (', 1)[1]}"
+            for p in none))
     return text + ": " + "; ".join(parts) + "."
 
 
 def _crash_sentence(points: Sequence[Mapping[str, Any]], unit: str) -> str:
-    bad = [(p["value"], c, p["crashed"][c], p["failed"][c]) for p in points
+    n = sum(2 * len(p["seeds"]) for p in points)
+    bad = [(p["value"], c, p["crashed"][c], p["failed"][c], len(p["seeds"])) for p in points
            for c in CONTROLLER_NAMES if p["crashed"][c] or p["failed"][c]]
     if not bad:
-        return "No flight crashed or failed."
-    items = [f"{c.upper()} at {_with_unit(v, unit)}: {k} crashed"
-             + (f", {f} failed" if f else "") for v, c, k, f in bad]
-    return "Left out of the ratios (their seeds): " + "; ".join(items) + "."
+        return f"No flight crashed or failed ({n} flights)."
+    items = [f"{c.upper()} at {_with_unit(v, unit)}: {k} of {m} crashed"
+             + (f", {f} failed" if f else "") for v, c, k, f, m in bad]
+    return "Left out of the ratios (their seeds) and counted: " + "; ".join(items) + "."
 
 
 def sweep_lead(result: SensitivityResult, sweep: str) -> str:
@@ -496,9 +536,10 @@ def sweep_lead(result: SensitivityResult, sweep: str) -> str:
     sw = get_sweep(sweep)
     pts = result.points_of(sweep)
     n = len(result.seeds)
-    gains = result.settings.gains
-    who = (f"The SMC's other gains and the PID's: `{gains}`." if sweep == "observer_gain" else
-           f"Both controllers fly `{gains}`.")
+    sets = result.settings.main_sets
+    who = (f"The SMC flies `{sets['smc']}` (its observer gains as the value), the PID "
+           f"`{sets['pid']}`." if sweep == "observer_gain" else
+           f"The SMC flies `{sets['smc']}`, the PID `{sets['pid']}`.")
     return (f"{sw.description[0].upper()}{sw.description[1:]}; {n} seed(s) per point. {who} "
             + _ratio_sentence(pts, "pos", "position (eq.-16 total)", sw.unit) + " "
             + _ratio_sentence(pts, "att", "attitude", sw.unit) + " "
@@ -510,8 +551,9 @@ def sweep_table(result: SensitivityResult, sweep: str) -> list[str]:
     sw = get_sweep(sweep)
     head = (f"| {sw.title} ({sw.unit}) | seeds used | PID/SMC position | PID/SMC attitude | "
             "position PID (cm) | position SMC (cm) | attitude PID (deg) | attitude SMC (deg) | "
-            "chatter PID (us) | chatter SMC (us) | crashed PID / SMC |")
-    rows = [head, "|" + "---|" * 11]
+            "chatter RMS PID (us) | chatter RMS SMC (us) | chatter peak PID (us) | "
+            "chatter peak SMC (us) | crashed PID / SMC |")
+    rows = [head, "|" + "---|" * 13]
     for p in result.points_of(sweep):
         c = p["controllers"]
         value = f"**{p['value']:g}**" if p["report_point"] else f"{p['value']:g}"
@@ -524,7 +566,9 @@ def sweep_table(result: SensitivityResult, sweep: str) -> list[str]:
                     f"{interval_text(c['smc']['att_total_deg'])} | "
                     f"{interval_text(c['pid']['pwm_chatter_us'], nd=1)} | "
                     f"{interval_text(c['smc']['pwm_chatter_us'], nd=1)} | "
-                    f"{p['crashed']['pid']} / {p['crashed']['smc']} |")
+                    f"{interval_text(c['pid']['pwm_peak_us'], nd=0)} | "
+                    f"{interval_text(c['smc']['pwm_peak_us'], nd=0)} | "
+                    f"{p['crashed']['pid']} / {p['crashed']['smc']} of {len(p['seeds'])} |")
     return rows
 
 
@@ -538,24 +582,36 @@ def _sweep_sections(result: SensitivityResult, level: str = "###") -> list[str]:
 
 def sensitivity_summary(result: SensitivityResult) -> str:
     """One sentence for the report's opening: per sweep the range of the PID/SMC position
-    ratio over its grid and where its interval lies above or below 1 (from the numbers)."""
+    ratio over the points where nothing crashed, every point with a crash or failure named
+    with its counts and its ratio over the seeds both flew (or none), and where each controller
+    is ahead (crashes counted: :func:`_side`). No point is dropped."""
     parts = []
     for sw in result.sweeps():
-        have = [p for p in result.points_of(sw.name) if p["ratio"]["pos"]]
-        if not have:
-            parts.append(f"{sw.name.replace('_', ' ')}: no usable seed")
-            continue
-        g = [p["ratio"]["pos"]["geomean"] for p in have]
-        sides = [interval_side(p["ratio"]["pos"]) for p in have]
-        where = ("SMC ahead at " + _at([p["value"] for p, s in zip(have, sides, strict=True)
-                                        if s == "above"], sw.unit)
-                 if "above" in sides else "the SMC ahead nowhere")
-        if len(have) > 1:
-            text = f"{min(g):.2f}-{max(g):.2f}x over {_at([p['value'] for p in have], sw.unit)}"
+        pts = result.points_of(sw.name)
+        clean = [p for p in pts if p["ratio"]["pos"] and not _troubled(p)]
+        bad = [p for p in pts if _troubled(p) or not p["ratio"]["pos"]]
+        name = sw.name.replace("_", " ")
+        if len(clean) > 1:
+            g = [p["ratio"]["pos"]["geomean"] for p in clean]
+            text = (f"{min(g):.2f}-{max(g):.2f}x over "
+                    f"{_at([p['value'] for p in clean], sw.unit)} (no crash)")
+        elif clean:
+            text = (f"{clean[0]['ratio']['pos']['geomean']:.2f}x at "
+                    f"{_with_unit(clean[0]['value'], sw.unit)} (no crash)")
         else:
-            text = f"{g[0]:.2f}x at {_with_unit(have[0]['value'], sw.unit)}"
-        parts.append(f"{sw.name.replace('_', ' ')} {text} ({where})")
-    return (f"Sensitivity (hover, {len(result.seeds)} seed(s) per point; PID/SMC position): "
+            text = "no point without a crash"
+        if bad:
+            text += "; with crashes: " + ", ".join(
+                f"{_with_unit(p['value'], sw.unit)} {_point_text(p, 'pos')}" for p in bad)
+        sides = {s: [p["value"] for p in pts if _side(p, "pos") == s]
+                 for s in ("above", "below")}
+        where = ", ".join(
+            [f"SMC ahead at {_at(sides['above'], sw.unit)}" if sides["above"]
+             else "the SMC ahead nowhere"]
+            + ([f"PID ahead at {_at(sides['below'], sw.unit)}"] if sides["below"] else []))
+        parts.append(f"{name} {text} ({where})")
+    return (f"Sensitivity (hover, {len(result.seeds)} seed(s) per point; PID/SMC position, "
+            "crash counts beside; a controller that crashed in more seeds is behind): "
             + "; ".join(parts) + ".")
 
 
@@ -649,8 +705,13 @@ def _ratio_panel(ax: Any, sw: Sweep, points: Sequence[Mapping[str, Any]], n: int
     if single:
         ax.set_xlim(lo - 1.0, hi + 1.0)
     elif sw.log_x:
-        ax.set_xscale("log")
-        ax.set_xlim(lo / 1.2, hi * 1.2)
+        if lo > 0:
+            ax.set_xscale("log")
+            ax.set_xlim(lo / 1.2, hi * 1.2)
+        else:  # a 0 (the SMC without its observer): linear below the smallest positive value
+            lin = min(v for v in values if v > 0)
+            ax.set_xscale("symlog", linthresh=lin)
+            ax.set_xlim(-0.3 * lin, hi * 1.2)
         ax.set_xticks(values, [f"{v:g}" for v in values])
         ax.xaxis.set_minor_formatter(NullFormatter())
     else:  # every value in view, also one without a ratio (all its seeds crashed)
@@ -665,7 +726,8 @@ def _nudge(x: np.ndarray, side: float, values: Sequence[float], log_x: bool) -> 
     """``x`` moved by ``side`` x 1.2 % of the axis span (a factor on a log axis), so that the
     position and attitude markers of one value sit side by side."""
     if log_x:
-        return x * (max(values) / min(values)) ** (0.012 * side)
+        positive = [v for v in values if v > 0]
+        return x * (max(positive) / min(positive)) ** (0.012 * side)
     span = (max(values) - min(values)) or 2.0
     return x + 0.012 * side * span
 
@@ -710,7 +772,8 @@ def run_sensitivity(settings: PaperSettings, out: str | Path,
     points = sweep_points(settings, out, quick, sweeps)
     logs = fly_all(unique_flights(points), settings, out / "logs", progress=progress)
     result = SensitivityResult(settings, out, quick, study_seeds(settings, quick),
-                               [evaluate_point(p, logs, out) for p in points],
+                               [evaluate_point(p, logs, out, settings.score_basis)
+                                for p in points],
                                flights=logs.summary())
     write_outputs(result)
     result.wall_s = time.perf_counter() - t0

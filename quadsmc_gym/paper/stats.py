@@ -125,8 +125,8 @@ def crash_side(interval: Mapping[str, Any] | None, crashed_pid: int, crashed_smc
 def crash_text(crashed_pid: int, crashed_smc: int, seeds: int, used: int | None = None) -> str:
     """The crash count that goes beside every ratio: ``crashed PID 0, SMC 3 of 10; ratio over
     the 7 seeds both flew``; ``used`` (the seeds in the ratio) is named only where it is not
-    every seed."""
+    every seed and not none (then the ratio itself reads n/a)."""
     text = f"crashed PID {crashed_pid}, SMC {crashed_smc} of {seeds}"
-    if used is not None and used != seeds:
+    if used and used != seeds:
         text += f"; ratio over the {used} seed{'s' if used != 1 else ''} both flew"
     return text
