@@ -175,7 +175,10 @@ def cmd_ship(args: argparse.Namespace) -> None:
                   "change kept only where the paper's trajectories on two noise seeds do not get "
                   "worse (`quadsmc_gym/tune/finetune.py`, TrajectoryGate). The package default.",
                   [f"made by: `{made_by}`", f"git revision: `{common['git_revision']}`",
-                   f"stage-2 cost {ft['start_cost']:.4f} -> {ft['best_cost']:.4f}: {blocks}",
+                   f"stage-2 cost {ft['start_cost']:.4f} -> {ft['best_cost']:.4f}: {blocks}"
+                   + ("; the gate kept no change, so this set is stage 1's (pso_paper) value "
+                      "for value" if not any(b.get("kept", True) and b["cost_after"]
+                                             < b["cost_before"] for b in ft["blocks"]) else ""),
                    f"each axis {st['particles']} particles x {st['iters']} iterations "
                    f"(particle 0: the current set), {st['rounds']} rounds, PSO seed "
                    f"{st['seed']} + block index"],

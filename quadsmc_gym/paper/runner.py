@@ -73,11 +73,12 @@ def _default_gain_set() -> str:
     return DEFAULT_GAIN_SET
 
 
-REPRODUCTION = ("pso_hybrid", "pso_paper")
-"""The paper's protocol, as (SMC gain set, PID gain set): the SMC after both stages (the PSO
-on the model, then fine-tuning on the vehicle: "followed by onboard manual fine-tuning",
-abstract) against "a PSO-optimized PID controller" (abstract) of the model-only stage, never
-fine-tuned on the vehicle (the paper fine-tunes only the SMC, section 3.3)."""
+REPRODUCTION = ("paper", "paper")
+"""The paper's protocol, as (SMC gain set, PID gain set): the shipped ``paper`` set, the SMC
+after both stages (the PSO on the model, then fine-tuning on the vehicle: "followed by onboard
+manual fine-tuning", abstract) against the PID as PX4 ships it ("a commercial PID controller",
+section 1), never tuned on the vehicle (the paper fine-tunes only the SMC, section 3.3;
+``docs/lab/paper-pid.md`` says why PX4's defaults and not a model-only PSO PID)."""
 FINETUNE_BEFORE = "pso_paper"
 """The SMC's set before fine-tuning (stage 1), Figure 9's "before"."""
 
