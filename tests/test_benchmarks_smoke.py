@@ -59,6 +59,7 @@ def _run(script: Path, out: Path) -> dict[str, Any]:
     return json.loads(text)
 
 
+@pytest.mark.slow  # each benchmark script run in its own interpreter
 @pytest.mark.parametrize("script", BENCH, ids=[p.stem for p in BENCH])
 def test_benchmark_quick_run_writes_json(script, tmp_path):
     data = _run(script, tmp_path / "result.json")

@@ -107,6 +107,7 @@ def test_stop_all_holds_the_last_rows_and_stop_any_cuts_the_series():
     assert all_.truth["pos"][-1, 1, 2] > -0.5
 
 
+@pytest.mark.slow  # a fresh interpreter imports the package and flies
 def test_same_seed_same_log_in_a_fresh_process():
     code = ("import gymnasium as gym, hashlib, numpy as np, quadsmc_gym\n"
             "from quadsmc_gym.control import SMCController\n"
@@ -140,6 +141,7 @@ def test_bad_reference_rows_are_refused():
             FlightTask(S500), st, ticks=4, dt=0.004, stop="never")
 
 
+@pytest.mark.slow  # flights under NUMBA_DISABLE_JIT=1 (plain Python)
 @pytest.mark.parametrize("world", ["ideal", "lab"])
 def test_the_debugging_path_runs_the_same_code_to_the_same_numbers(world):
     """``NUMBA_DISABLE_JIT=1`` runs every per-tick function as Python (pdb, coverage): the same
@@ -182,6 +184,7 @@ def test_the_debugging_path_runs_the_same_code_to_the_same_numbers(world):
         np.testing.assert_allclose(runs[0], runs[1], rtol=0.0, atol=1e-12)
 
 
+@pytest.mark.slow  # two fresh interpreters compose and fly
 def test_a_second_process_loads_the_composed_programs_from_the_cache():
     """The driver's compositions are closures over the components' compiled functions; their
     cache key must not change between processes (quadsmc_gym/jit.py), or every process compiles

@@ -41,6 +41,7 @@ def _env() -> dict[str, str]:
     return env
 
 
+@pytest.mark.slow
 def test_docs_build_strict(tmp_path: Path) -> None:
     missing = _missing_docs_tools()
     if missing:
@@ -64,6 +65,7 @@ def test_docs_build_strict(tmp_path: Path) -> None:
     assert ":class:`" not in api and ":func:`" not in api
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("page", HOWTO_PAGES)
 def test_howto_examples_run(page: str, tmp_path: Path) -> None:
     blocks = _python_blocks(HOWTO / f"{page}.md")

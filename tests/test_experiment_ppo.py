@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.slow  # trains a policy and flies it: an end-to-end run
 
 
 def test_ppo_example_trains_writes_its_curve_and_flies_beside_smc_and_pid(tmp_path):

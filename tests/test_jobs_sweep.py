@@ -163,6 +163,7 @@ def _cli(*args: str) -> list[str]:
     return [sys.executable, "-m", "quadsmc_gym.jobs.cli", "sweep", *args]
 
 
+@pytest.mark.slow  # real jobs in a killed and a resumed sweep process
 def test_sigkill_midway_then_resume(tmp_path: Path) -> None:
     out = tmp_path / "store"
     # enough jobs that the kill lands midway however fast one job is (a job here is ~0.1-0.5 s)
@@ -203,6 +204,7 @@ def test_sigkill_midway_then_resume(tmp_path: Path) -> None:
     assert not list(jobs.glob(".*.tmp"))
 
 
+@pytest.mark.slow  # a local Dask cluster's workers start and fly
 def test_dask_local_cluster(tmp_path: Path) -> None:
     distributed = pytest.importorskip("distributed")
     specs = expand_grid(_tiny_grid(seed=[0, 1, 2], controller=["smc", "pid"]))

@@ -42,6 +42,8 @@ def wheel(tmp_path_factory) -> Path:
     return whl
 
 
+@pytest.mark.slow
+@pytest.mark.packaging
 def test_wheel_contains_assets_and_type_marker(wheel: Path):
     names = set(zipfile.ZipFile(wheel).namelist())
     expected = {p.name for p in (ROOT / "assets").glob("*.xml")}
@@ -59,6 +61,8 @@ def _run(cmd: list[str], **kw) -> subprocess.CompletedProcess:
     return out
 
 
+@pytest.mark.slow
+@pytest.mark.packaging
 def test_installed_wheel_loads_scene_outside_checkout(wheel: Path, tmp_path: Path):
     # A plain `pip install .` into a fresh environment, imported from a directory that is not
     # the checkout. The dependencies come from the environment running the tests (a venv or

@@ -18,6 +18,8 @@ from quadsmc_gym.paper.run import run_paper
 from quadsmc_gym.paper.runner import PaperSettings
 from quadsmc_gym.paper.tables import TABLES, load_paper_results
 
+pytestmark = pytest.mark.slow  # `quadsmc paper --quick` and `quadsmc compare` end to end
+
 
 @pytest.fixture(scope="module")
 def paper_dir(tmp_path_factory):

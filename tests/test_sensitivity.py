@@ -196,6 +196,7 @@ def test_hover_length_points_fly_their_hold_and_the_cache_key_sees_it(full_point
                                                   "hold_s": 3.0}
 
 
+@pytest.mark.slow  # a 60 s hover flown whole
 def test_a_flight_longer_than_the_ids_limit_flies_whole_without_a_warning():
     from quadsmc_gym.paper.runner import fly_one
 
@@ -318,6 +319,7 @@ def quick_run(tmp_path_factory):
     return sens.run_sensitivity(PaperSettings(**QUICK), out), out
 
 
+@pytest.mark.slow  # quadsmc sensitivity --quick end to end (its module fixture)
 def test_quick_run_writes_the_four_outputs(quick_run):
     res, out = quick_run
     data = json.loads((out / "tables" / "sensitivity.json").read_text())
@@ -346,6 +348,7 @@ def test_quick_run_writes_the_four_outputs(quick_run):
         in section
 
 
+@pytest.mark.slow  # the quick run again
 def test_same_inputs_give_the_same_json(quick_run, tmp_path):
     _, out = quick_run
     first = (out / "tables" / "sensitivity.json").read_bytes()

@@ -34,6 +34,7 @@ def _start() -> SMCGains:
     return load_gains("smc", "pso_paper").replace(k_f=np.full(3, 5.0), k_t=np.full(3, 5.0))
 
 
+@pytest.mark.slow  # a fine-tuning run: flights per axis block
 def test_each_axis_only_lowers_the_cost_and_moves_only_its_gains(tmp_path) -> None:
     start = _start()
     obj = finetune_objective("smc", fixed_gains={"k_f": 5.0, "k_t": 5.0}, **FAST)

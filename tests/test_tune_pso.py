@@ -64,6 +64,7 @@ def test_history_is_consistent(smc_run: TuneResult) -> None:
     assert np.allclose(smc_run.best_gains.to_free(), smc_run.best_x)
 
 
+@pytest.mark.slow  # PSO runs again in fresh worker pools
 def test_same_seed_same_result_and_independent_of_workers(smc_run: TuneResult) -> None:
     again = run_pso("smc", n_particles=6, iters=4, seed=3, objective_kwargs=FAST)
     assert again.best_cost == smc_run.best_cost
@@ -89,6 +90,7 @@ def test_global_rng_state_is_restored() -> None:
     assert random.getstate() == py_before
 
 
+@pytest.mark.slow  # a PSO run in a fresh interpreter
 def test_no_report_log_and_logging_untouched(tmp_path: Path) -> None:
     # pyswarms' Reporter writes <cwd>/report.log and configures the root logger on import:
     # import and run it in a fresh interpreter, in an empty working directory
