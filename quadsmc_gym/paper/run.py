@@ -250,10 +250,11 @@ PROTOCOL_TITLES = {
 }
 """Headings of the known protocols (another protocol is headed by its name)."""
 PROTOCOL_NOTES = {
-    "reproduction": "the SMC after both stages (the PSO on the model, then fine-tuning: "
-                    "\"followed by onboard manual fine-tuning\", abstract) against \"a "
-                    "PSO-optimized PID controller\" (abstract) of the model-only stage, never "
-                    "fine-tuned on the vehicle: the paper fine-tuned only the SMC (section 3.3)",
+    "reproduction": "the paper's asymmetric protocol: only the SMC is fine-tuned on the "
+                    "vehicle (\"followed by onboard manual fine-tuning\", abstract; section "
+                    "3.3), the PID (\"a PSO-optimized PID controller\", abstract; \"a "
+                    "commercial PID controller\", section 1) is never tuned on it; what each "
+                    "set is: the last section",
     "extension": "both controllers after the same two stages, a symmetric comparison the "
                  "paper did not fly",
 }
