@@ -112,8 +112,11 @@ def test_getting_started_shows_the_readmes_three_commands() -> None:
 
 
 def test_readme_opens_with_the_committed_reports_answer() -> None:
-    # one story: the README's answer is the committed report's opening paragraph, word for word
-    # (both computed from the same flights: docs/paper/tables/claims.json)
+    # one story: the README's answer is the committed report's opening paragraph and its answer
+    # table, word for word (both computed from the same flights: docs/paper/tables/claims.json)
     report = (ROOT / "docs" / "paper" / "REPORT.md").read_text().split("\n\n")
-    opening = next(p for p in report if p.startswith("**Does SMC + DOB beat a PID"))
-    assert opening in (ROOT / "README.md").read_text()
+    at = next(i for i, p in enumerate(report) if p.startswith("**Does SMC + DOB beat a PID"))
+    lead, table = report[at], report[at + 1]
+    assert table.startswith("| protocol |") and "| the paper (real flights) |" in table
+    readme = (ROOT / "README.md").read_text()
+    assert lead in readme and table in readme

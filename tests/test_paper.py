@@ -73,7 +73,7 @@ def test_report_states_every_claim_with_a_verdict(paper_dir):
     sections = claims.split("\n### ")[1:]
     assert [sec.split("\n", 1)[0] for sec in sections] == [
         "Reproduction: the paper's protocol",
-        "Extension: both controllers fine-tuned (the package's own)",
+        "Extension: both controllers tuned the same way (the package's own)",
         f"Fine-tuning (Figure 9): SMC `pso_paper` -> `{PaperSettings().main_sets['smc']}`"]
     for sec, n in zip(sections, (12, 11, 2), strict=True):  # the mixer claim: main only
         sec = sec.split("\n## ", 1)[0]  # (the observer readings follow the last)
@@ -117,7 +117,7 @@ def test_compare_cli_prints_the_table(tmp_path, capsys):
     assert "world lab" in out.splitlines()[0]  # the default world, named in the header
     assert (tmp_path / "hover.csv").exists()
     assert main(["compare", "--scenario", "storm", "--out", str(tmp_path)]) == 2
-    assert "error: unknown scenario 'storm'" in capsys.readouterr().err
+    assert "unknown 'storm'; allowed:" in capsys.readouterr().err
 
 
 def test_the_gain_set_is_flown_recorded_and_part_of_the_cache_key(tmp_path):

@@ -214,3 +214,26 @@ def test_finetune_claims_pair_the_two_sets_by_seed() -> None:
     after[0]["crashed"] = True  # the fine-tuned set crashed once: it is behind
     ft, _ = finetune_claims(before, after, PAPER, ("pso_paper", "paper"))
     assert ft.verdict == "not reproduced" and "(`paper`) 1 of 5" in ft.here
+
+
+def test_the_answer_table_counts_each_protocols_cells_and_sets_the_paper_beside() -> None:
+    from quadsmc_gym.paper.claims import answer_table
+
+    ratios = {c: (3.0 if c[1] in ("wind", "wind_weight") else 1.0 if c[1] == "nominal"
+                  else 0.3) for c in ALL_CELLS}
+    rows = _rows(ratios, seeds=8)
+    # one crash of the SMC in a PID-better cell: still the PID's, and counted in the table
+    for r in rows:
+        if (r["trajectory"], r["scenario"], r["controller"], r["seed"]) == \
+                ("hover", "weight_cm", "smc", 0):
+            r["crashed"] = True
+    cells = cell_ratios(rows)
+    table = answer_table([("Reproduction", "paper", "paper", cells)], PAPER)
+    assert table[0].startswith("| protocol |") and len(table) == 4
+    ours, real = table[2], table[3]
+    assert "| 2 of 11 | 3 | 6 |" in ours            # 2 fan cells, 3 nominal ties, 6 payloads
+    assert "| 0 / 1 of 88 |" in ours                 # 11 cells x 8 seeds, the one SMC crash
+    assert real.startswith("| the paper (real flights) | - | 11 of 11 |")
+    nominal_paper = math.exp(np.mean([math.log(paper_ratio(PAPER, t, "nominal"))
+                                      for t in ("hover", "rectangle", "figure8")]))
+    assert f"| {nominal_paper:.2f}x |" in real

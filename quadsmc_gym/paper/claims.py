@@ -38,8 +38,8 @@ from quadsmc_gym.paper.stats import (
 )
 from quadsmc_gym.paper.tables import SCENARIO_LABELS, TABLES, paper_totals
 
-__all__ = ["RATIO_METRICS", "Claim", "cell_ratios", "cell_side", "cell_text", "claims",
-           "claims_markdown", "finetune_claims", "paper_ratio", "story"]
+__all__ = ["RATIO_METRICS", "Claim", "answer_table", "cell_ratios", "cell_side", "cell_text",
+           "claims", "claims_markdown", "finetune_claims", "paper_ratio", "story"]
 
 DISTURBED = ("weight_cm", "weight_offset", "wind", "wind_weight")
 """The scenarios with a disturbance (payload or fan)."""
@@ -384,8 +384,9 @@ def finetune_claims(before: Sequence[Mapping[str, Any]], after: Sequence[Mapping
     parts = [side(y, FINETUNE_Y), side(yaw_drop, 0.0)]
     ft = Claim("finetune", *text["finetune"],
                "Y position error about 2x smaller; max yaw error +-5 deg -> +-2 deg",
-               f"stage 1 / fine-tuned Y RMS {interval_text(y)} (reproduced above "
-               f"{FINETUNE_Y:g}x); max yaw error {interval_text(yaw_b, ' deg', 1)} -> "
+               f"stage 1 / fine-tuned Y RMS {interval_text(y)} (reproduced where the "
+               f"interval lies above {FINETUNE_Y:g}x); max yaw error "
+               f"{interval_text(yaw_b, ' deg', 1)} -> "
                f"{interval_text(yaw_a, ' deg', 1)} ({crashes})",
                _overall(parts, "above").replace("cells", "parts"))
     pk_b, pk_a = mean(b, "pwm_peak_pct"), mean(a, "pwm_peak_us")
@@ -396,9 +397,11 @@ def finetune_claims(before: Sequence[Mapping[str, Any]], after: Sequence[Mapping
     ch = Claim("chatter_peak", *text["chatter_peak"],
                "peak deviation > 20 % of the 1000 us range before; 50 us after (4x less)",
                f"peak deviation before {interval_text(pk_b, ' %', 1)} of the range (reproduced "
-               f"above {CHATTER_BEFORE_PCT:g} %), after {interval_text(pk_a, ' us', 0)}; "
-               f"stage 1 / fine-tuned peak {interval_text(red)} (reproduced above "
-               f"{CHATTER_REDUCTION:g}x); RMS {interval_text(rms_b, ' us', 1)} -> "
+               f"where it lies above {CHATTER_BEFORE_PCT:g} %), after "
+               f"{interval_text(pk_a, ' us', 0)}; "
+               f"stage 1 / fine-tuned peak {interval_text(red)} (reproduced where "
+               f"it lies above {CHATTER_REDUCTION:g}x); RMS "
+               f"{interval_text(rms_b, ' us', 1)} -> "
                f"{interval_text(rms_a, ' us', 1)} ({crashes})",
                _overall(parts, "above").replace("cells", "parts"))
     return [ft, ch]
@@ -460,3 +463,37 @@ def story(ratios: Mapping[tuple[str, str], Mapping[str, Any]], paper: Mapping[st
                     "a disturbance changes it little."))
     s.extend(extra)
     return " ".join(s)
+
+
+def answer_table(protocols: Sequence[tuple[str, str, str, Mapping[tuple[str, str], Any]]],
+                 paper: Mapping[str, Any]) -> list[str]:
+    """The report's answer at a glance, as markdown lines: per protocol ``(title, SMC set, PID
+    set, cell ratios)`` (:func:`cell_ratios`) how many of the table cells each controller wins
+    (a cell's side counts its crashes, :func:`cell_side`), the crashes, and the geometric-mean
+    PID/SMC eq.-16 position ratio without and with a disturbance; the paper's real flights in
+    the last row."""
+    def gm(v: Sequence[float]) -> str:
+        v = [x for x in v if math.isfinite(x)]
+        return f"{ratio_interval(v)['geomean']:.2f}x" if v else "-"
+
+    head = ["| protocol | SMC / PID gains | SMC better | no difference shown | PID better | "
+            "crashes, PID / SMC | PID/SMC without a disturbance | with a payload or the fan |",
+            "|---|---|---|---|---|---|---|---|"]
+    rows = []
+    cells: Sequence[tuple[str, str]] = ()
+    for title, smc, pid, ratios in protocols:
+        sides = [cell_side(r) for r in ratios.values()]
+        cells = list(ratios)
+        crashed = [sum(r.get(f"crashed_{c}", 0) for r in ratios.values()) for c in ("pid", "smc")]
+        flown = sum(r["seeds"] for r in ratios.values())
+        nominal = gm([r["pos"]["geomean"] for c, r in ratios.items() if c[1] == "nominal"])
+        disturbed = gm([r["pos"]["geomean"] for c, r in ratios.items() if c[1] in DISTURBED])
+        rows.append(f"| {title} | `{smc}` / `{pid}` | {sides.count('above')} of {len(sides)} | "
+                    f"{sides.count('across') + sides.count('open')} | {sides.count('below')} | "
+                    f"{crashed[0]} / {crashed[1]} of {flown} | {nominal} | {disturbed} |")
+    real = {c: paper_ratio(paper, *c) for c in cells}
+    rows.append(f"| the paper (real flights) | - | {sum(v > 1 for v in real.values())} of "
+                f"{len(real)} | - | {sum(v < 1 for v in real.values())} | - | "
+                f"{gm([v for c, v in real.items() if c[1] == 'nominal'])} | "
+                f"{gm([v for c, v in real.items() if c[1] in DISTURBED])} |")
+    return head + rows

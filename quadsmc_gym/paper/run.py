@@ -28,6 +28,7 @@ from quadsmc_gym._io import atomic_write, check_writable_dir, json_safe, locked_
 from quadsmc_gym.flightlog import FlightLog
 from quadsmc_gym.paper import figures
 from quadsmc_gym.paper.claims import (
+    answer_table,
     cell_ratios,
     claims,
     claims_markdown,
@@ -244,9 +245,18 @@ def _write_text(path: Path, text: str) -> None:
         fh.write(text)
 
 
+ANSWER_LEAD = ("**Does SMC + DOB beat a PID under disturbances, and when?** In the `{world}` "
+               "world over {seeds} seeds, scored on {basis}: the table cells (Tables 2-4) each "
+               "controller wins by its PID/SMC eq.-16 position ratio (> 1: the SMC tracks "
+               "better; a cell is won where the 95 % interval lies on one side of 1x, and a "
+               "controller that crashed in more seeds of a cell is behind in it), the crashes, "
+               "and the geometric-mean ratio without and with a disturbance.")
+"""The first paragraph of the report (and of the README): the question and how to read the
+answer table that follows it (:func:`~quadsmc_gym.paper.claims.answer_table`)."""
+
 PROTOCOL_TITLES = {
     "reproduction": "Reproduction: the paper's protocol",
-    "extension": "Extension: both controllers fine-tuned (the package's own)",
+    "extension": "Extension: both controllers tuned the same way (the package's own)",
 }
 """Headings of the known protocols (another protocol is headed by its name)."""
 PROTOCOL_NOTES = {
@@ -255,8 +265,8 @@ PROTOCOL_NOTES = {
                     "3.3), the PID (\"a PSO-optimized PID controller\", abstract; \"a "
                     "commercial PID controller\", section 1) is never tuned on it; what each "
                     "set is: the last section",
-    "extension": "both controllers after the same two stages, a symmetric comparison the "
-                 "paper did not fly",
+    "extension": "both controllers flying the same shipped set, tuned the same way, a "
+                 "symmetric comparison the paper did not fly",
 }
 
 
@@ -390,11 +400,12 @@ def _run_paper(out: Path, settings: PaperSettings,
             "finetune": {"sets": list(ft_sets),
                          "claims": [dataclasses.asdict(c) for c in ft_claims]}}), fh, indent=1)
     on = SCORE_BASES[basis]
-    paras = []
-    for name, r in per.items():  # the question opens the first protocol's paragraph
-        paras.append(("**Does SMC + DOB beat a PID under disturbances, and when?** "
-                      if not paras else "")
-                     + f"*{_title(name)}* (SMC `{r['smc']}`, PID `{r['pid']}`): "
+    paras = [ANSWER_LEAD.format(world=settings.world_name, seeds=n_seeds, basis=on),
+             "\n".join(answer_table([(_title(n), r["smc"], r["pid"], r["ratios"])
+                                      for n, r in per.items()], paper)),
+             "The long form, per protocol and cell:"]
+    for name, r in per.items():
+        paras.append(f"*{_title(name)}* (SMC `{r['smc']}`, PID `{r['pid']}`): "
                      + story(r["ratios"], paper, settings.world_name,
                              f"the SMC flying `{r['smc']}` and the PID `{r['pid']}`", n_seeds,
                              basis=on))
