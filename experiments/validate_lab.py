@@ -6,6 +6,8 @@ writes, under ``--out``:
 * ``ratios.md`` / ``ratios.json``: simulated / real RMS error per cell of Tables 2-4 (the three
   position axes, cm, of every scenario; mean over the seeds), for the SMC and the PID, and the
   geometric mean per table and controller, lab against ideal;
+* ``paper_sets.md``: simulated / real eq.-16 position per table of the shipped ``paper`` sets
+  (the lab ``pso_paper`` run's reproduction protocol), on the estimate and on the truth;
 * ``spread.md``: per scenario, the pos_total (eq. 16, cm) of the four controllers (PX4-default
   PID and baseline SMC from the ``baseline`` runs, PSO PID and PSO SMC from ``pso_paper``),
   and the spread (largest / smallest), lab against ideal.
@@ -35,11 +37,12 @@ WORLDS = ("lab", "ideal")
 
 
 def _flights(path: Path) -> dict[tuple[str, str, str], dict[str, float]]:
-    """(trajectory, scenario, controller) -> mean over seeds of the improved-mixer flights."""
+    """(trajectory, scenario, controller) -> mean over seeds of the improved-mixer flights of
+    the run's ``--gains`` set (its ``extension`` protocol: both controllers fly that set)."""
     acc: dict[tuple[str, str, str], list[dict[str, str]]] = defaultdict(list)
     with open(path / "tables" / "flights.csv", newline="") as f:
         for row in csv.DictReader(f):
-            if row["mixer"] == "improved":
+            if row["mixer"] == "improved" and row.get("protocol", "extension") == "extension":
                 acc[(row["trajectory"], row["scenario"], row["controller"])].append(row)
     out = {}
     for key, rows in acc.items():
@@ -72,6 +75,41 @@ def ratios(runs: Path) -> dict[str, Any]:
     return out
 
 
+def paper_sets(runs: Path) -> dict[str, Any]:
+    """Simulated / real eq.-16 position per table for the shipped ``paper`` sets (the
+    ``reproduction`` protocol of the lab ``pso_paper`` run): the geometric mean over the
+    table's cells of the seeds' mean, on the onboard estimate and on the truth."""
+    paper = load_paper_results()["tables"]
+    acc: dict[tuple[str, str, str], list[tuple[float, float]]] = defaultdict(list)
+    crashed: dict[tuple[str, str, str], int] = defaultdict(int)
+    with open(runs / "lab_pso_paper" / "tables" / "flights.csv", newline="") as f:
+        for row in csv.DictReader(f):
+            if row["mixer"] != "improved" or row.get("protocol") != "reproduction":
+                continue
+            key = (row["trajectory"], row["scenario"], row["controller"])
+            if row["crashed"] == "True":
+                crashed[key] += 1
+                continue
+            acc[key].append((float(row["est_pos_total_cm"]), float(row["truth_pos_total_cm"])))
+    out: dict[str, Any] = {}
+    for table, traj in TABLES.items():
+        for ctrl in ("smc", "pid"):
+            logs: dict[str, list[float]] = {"estimate": [], "truth": []}
+            for scn, vals in paper[table]["values"].items():
+                flown = acc.get((traj, scn, ctrl))
+                if not flown:
+                    continue
+                real = math.sqrt(sum(vals[ctrl][f"{ax}_cm"] ** 2 for ax in AXES))
+                for i, basis in enumerate(("estimate", "truth")):
+                    sim = sum(v[i] for v in flown) / len(flown)
+                    logs[basis].append(math.log(sim / real))
+            out.setdefault(table, {})[ctrl] = {
+                **{b: math.exp(sum(v) / len(v)) for b, v in logs.items()},
+                "cells": len(logs["truth"]),
+                "crashed": sum(crashed[(traj, scn, ctrl)] for scn in paper[table]["values"])}
+    return out
+
+
 def spread(runs: Path) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for world in WORLDS:
@@ -99,7 +137,20 @@ def main(argv: list[str] | None = None) -> int:
     a.out.mkdir(parents=True, exist_ok=True)
     r = ratios(a.runs)
     s = spread(a.runs)
-    (a.out / "ratios.json").write_text(json.dumps({"ratios": r, "spread": s}, indent=2) + "\n")
+    ps = paper_sets(a.runs)
+    (a.out / "ratios.json").write_text(json.dumps({"ratios": r, "spread": s, "paper_sets": ps},
+                                                  indent=2) + "\n")
+    pl = ["Simulated / real eq.-16 position (cm) of the shipped `paper` sets (the two-stage SMC "
+          "against PX4's default PID), lab world, geometric mean over each table's cells of the "
+          "seeds' mean, on the onboard estimate (the report's basis) and on the truth.", "",
+          "| table | controller | cells | crashed flights | estimate | truth |",
+          "|---|---|---|---|---|---|"]
+    for table in TABLES:
+        for ctrl in ("smc", "pid"):
+            v = ps[table][ctrl]
+            pl.append(f"| {table} ({TABLES[table]}) | {ctrl.upper()} | {v['cells']} | "
+                      f"{v['crashed']} | {v['estimate']:.2f} | {v['truth']:.2f} |")
+    (a.out / "paper_sets.md").write_text("\n".join(pl) + "\n")
     lines = ["Simulated / real RMS position error (cm), geometric mean over each table's "
              "position cells (pso_paper gains, improved mixer).", "",
              "| table | controller | cells | lab | ideal |", "|---|---|---|---|---|"]
