@@ -23,6 +23,12 @@ Tolerances:
   2e-3 relative with an absolute floor of 1e-4 (``RTOL``, ``ATOL``) covers both and stays
   hundreds of times below what a sign flip, a factor 2 or a dropped term changes (the loads
   tested are 0.05-3 m/s^2 and rad/s^2).
+
+Mutation spot-check (the commit that added this paragraph has the table): 45 one-line changes
+of these facts in world/lab.py, world/rotors.py and the two plants (sign flips, factors of 2,
+dropped terms, a field ignored in favour of its default) each fail at least one test here;
+among them the three that tests/test_world_*.py let pass (the airspeed's sign in the body
+drag, battery sag that raises the thrust, the attitude bias's sign).
 """
 
 from __future__ import annotations
