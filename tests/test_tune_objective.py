@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from quadsmc_gym.control import PIDGains, SMCGains, default_smc_gains
+from quadsmc_gym.control import PIDGains, SMCGains, default_smc_gains, load_gains
 from quadsmc_gym.tune.evaluation import ParallelObjective
 from quadsmc_gym.tune.objective import CRASH_COST, SUBSCORE_CAP, StepObjective
 from quadsmc_gym.tune.validation import CRASH_POS_CM, TrackingValidation
@@ -55,7 +55,11 @@ def test_parallel_workers_give_identical_costs() -> None:
 
 
 def test_noise_seed_changes_the_cost_but_not_the_determinism() -> None:
-    g = default_smc_gains()
+    # the hand-tuned baseline: the default SMC is stage 1 (the trajectory gate kept none of its
+    # stage-2 changes), whose near-bang-bang attitude law makes these 1.25 s step costs depend
+    # on the noise seed by tens of percent (1.26 vs 0.76), which is its property, not the
+    # objective's; the objective's determinism and its small noise term are what is tested
+    g = load_gains("smc", "baseline")
     a = StepObjective(seed=0, **SHORT).evaluate_gains(g)["cost"]
     b = StepObjective(seed=0, **SHORT).evaluate_gains(g)["cost"]
     c = StepObjective(seed=1, **SHORT).evaluate_gains(g)["cost"]
