@@ -14,7 +14,7 @@ import argparse
 import contextlib
 import json
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -278,24 +278,34 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         settings = _settings(args)
     except ValueError as exc:
         return _error(str(exc))
-    with contextlib.ExitStack() as stack:
-        refused = claim_out(args.out, stack)  # before the warm-up and any flight
-        if refused is not None:
-            return refused
-        from quadsmc_gym.warmup import ensure_warm
-
-        ensure_warm()
-        try:
-            res = compare(args.trajectory, scenarios, controllers, settings, args.out,
-                          progress=_progress_bar("compare"), policy=args.policy)
-        except ValueError as exc:
-            return _error(str(exc))
+    res = _held(args.out, lambda: compare(args.trajectory, scenarios, controllers, settings,
+                                          args.out, progress=_progress_bar("compare"),
+                                          policy=args.policy))
+    if isinstance(res, int):
+        return res
     print(f"RMS error, {args.trajectory} ({args.backend}, world {res['world']}, "
           f"{len(settings.seed_list())} seed(s), mean ± std):")
     print(res["table"])
     print(res["flights"])
     print(f"wrote {args.out}/{args.trajectory}.csv, {args.trajectory}_summary.json and logs/")
     return 0
+
+
+def _held(out: Any, work: Callable[[], Any]) -> Any:
+    """``work()`` with ``out`` claimed for this run (one run per ``--out``; before the warm-up
+    and any flight) and the kernels warm: its result, or the exit status of a refused claim or
+    of the ValueError it raised (one ``error:`` line)."""
+    with contextlib.ExitStack() as stack:
+        refused = claim_out(out, stack)
+        if refused is not None:
+            return refused
+        from quadsmc_gym.warmup import ensure_warm
+
+        ensure_warm()
+        try:
+            return work()
+        except ValueError as exc:
+            return _error(str(exc))
 
 
 def _cmd_paper(args: argparse.Namespace) -> int:
@@ -306,18 +316,11 @@ def _cmd_paper(args: argparse.Namespace) -> int:
         settings = _settings(args)
     except ValueError as exc:
         return _error(str(exc))
-    with contextlib.ExitStack() as stack:
-        refused = claim_out(args.out, stack)  # before the warm-up and any flight
-        if refused is not None:
-            return refused
-        from quadsmc_gym.warmup import ensure_warm
-
-        ensure_warm()
-        try:
-            path = run_paper(args.out, settings, progress=_progress_bar("paper"),
-                             command=cmd or f"quadsmc paper{' --quick' if args.quick else ''}")
-        except ValueError as exc:
-            return _error(str(exc))
+    path = _held(args.out, lambda: run_paper(
+        args.out, settings, progress=_progress_bar("paper"),
+        command=cmd or f"quadsmc paper{' --quick' if args.quick else ''}"))
+    if isinstance(path, int):
+        return path
     print(f"wrote {path}")
     text = path.read_text()
     claims = text.split("## Claims", 1)[1].split("## Tables", 1)[0].strip()
@@ -337,9 +340,11 @@ def _add_run_options(p: argparse.ArgumentParser, seeds: int, quick_help: str) ->
     from quadsmc_gym.control import DEFAULT_GAIN_SET, GAIN_SETS
 
     p.add_argument("--gains", choices=tuple(GAIN_SETS), default=DEFAULT_GAIN_SET,
-                   help="shipped gain set both controllers fly: pso_hybrid (the paper's "
-                        "two-stage tuning), pso_paper (its stage 1 alone), pso (single-stage, "
-                        "tuned with wind and payload), baseline (untuned)")
+                   help="shipped gain set both controllers fly (compare; in paper, the "
+                        "extension protocol beside the paper's own): paper (the two-stage SMC "
+                        "against PX4's default PID), pso_hybrid (both stages for both), "
+                        "pso_paper (stage 1 alone), pso (single-stage, tuned with wind and "
+                        "payload), baseline (untuned)")
     add_world_option(p, DEFAULT_WORLD, "every flight flies")
 
 

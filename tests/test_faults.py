@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import alive, wait_until
 
 from quadsmc_gym.flightlog import CorruptLogError, FlightLog
 from quadsmc_gym.jobs.sweep import expand_grid, job_id, read_job, run_job, run_sweep
@@ -44,21 +45,6 @@ def _corruptions(data: bytes) -> dict[str, bytes]:
     return out
 
 
-def _alive(pid: int) -> bool:
-    try:
-        with open(f"/proc/{pid}/stat") as fh:
-            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
-
-
-def _wait_until(cond, timeout: float, poll: float = 0.02) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if cond():
-            return True
-        time.sleep(poll)
-    return cond()
 
 
 # ---------------------------------------------------------------------- F1: corrupt logs
@@ -266,20 +252,20 @@ def test_killing_the_parent_of_a_pool_ends_its_workers_within_2_s(tmp_path: Path
     pids_dir.mkdir()
     parent = subprocess.Popen([sys.executable, str(script), str(pids_dir), work])
     try:
-        assert _wait_until(lambda: len(list(pids_dir.glob("*.pid"))) == 2, 60), \
+        assert wait_until(lambda: len(list(pids_dir.glob("*.pid"))) == 2, 60), \
             "the workers did not start"
         workers = [int(p.stem) for p in pids_dir.glob("*.pid")]
-        assert all(_alive(w) for w in workers)
+        assert all(alive(w) for w in workers)
         parent.kill()
         parent.wait(timeout=10)
         t0 = time.monotonic()
-        assert _wait_until(lambda: not any(_alive(w) for w in workers), 2.0), \
+        assert wait_until(lambda: not any(alive(w) for w in workers), 2.0), \
             f"workers {workers} outlived their killed parent by 2 s"
         assert time.monotonic() - t0 <= 2.0
     finally:
         parent.kill()
         for p in pids_dir.glob("*.pid"):
-            if _alive(int(p.stem)):
+            if alive(int(p.stem)):
                 os.kill(int(p.stem), signal.SIGKILL)
 
 
@@ -307,13 +293,13 @@ def test_killing_compare_ends_its_flight_workers_within_2_s(tmp_path: Path) -> N
                 return []
 
         # killed mid-run: the first of its 6 flights is written, the others are in flight
-        assert _wait_until(lambda: any((out / "logs").glob("*.npz")), 120)
+        assert wait_until(lambda: any((out / "logs").glob("*.npz")), 120)
         kids = children()
         assert len(kids) >= 2  # the pool's workers (and multiprocessing's resource tracker)
         proc.kill()
         proc.wait(timeout=10)
-        assert _wait_until(lambda: not any(_alive(k) for k in kids), 2.0), \
-            [Path(f"/proc/{k}/cmdline").read_bytes()[:200] for k in kids if _alive(k)]
+        assert wait_until(lambda: not any(alive(k) for k in kids), 2.0), \
+            [Path(f"/proc/{k}/cmdline").read_bytes()[:200] for k in kids if alive(k)]
         written = sorted(p.name for p in (out / "logs").glob("*.npz"))
         assert 1 <= len(written) < 6
     finally:
@@ -341,7 +327,7 @@ def test_a_killed_and_resumed_compare_equals_an_uninterrupted_run(tmp_path: Path
     subprocess.run(cmd(whole), check=True, capture_output=True, timeout=600)
     proc = subprocess.Popen(cmd(resumed), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        assert _wait_until(lambda: len(list((resumed / "logs").glob("*.npz"))) >= kill_after,
+        assert wait_until(lambda: len(list((resumed / "logs").glob("*.npz"))) >= kill_after,
                            300)
         proc.kill()
         proc.wait(timeout=10)

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import alive, wait_until
 
 from quadsmc_gym import _io
 from quadsmc_gym.cli import build_parser
@@ -64,14 +65,6 @@ def no_work(monkeypatch):
     monkeypatch.setattr(pso, "run_pso", started)
 
 
-def _alive(pid: int) -> bool:
-    try:
-        with open(f"/proc/{pid}/stat") as fh:
-            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
-
-
 def _descendants(pid: int) -> list[int]:
     out, todo = [], [pid]
     while todo:
@@ -86,13 +79,6 @@ def _descendants(pid: int) -> list[int]:
     return out
 
 
-def _wait_until(cond, timeout: float, poll: float = 0.02) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if cond():
-            return True
-        time.sleep(poll)
-    return cond()
 
 
 # ---------------------------------------------------------------------- 1: unbounded options
@@ -427,7 +413,7 @@ def test_two_sigints_end_a_pool_and_its_workers_within_seconds(tmp_path: Path,
     proc = subprocess.Popen([sys.executable, str(script), str(pids)], start_new_session=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
-        assert _wait_until(lambda: len(list(pids.glob("*.pid"))) == 2, 60), "no workers"
+        assert wait_until(lambda: len(list(pids.glob("*.pid"))) == 2, 60), "no workers"
         kids = _descendants(proc.pid)
         _interrupt_twice(proc, to_group)
         t0 = time.monotonic()
@@ -436,7 +422,7 @@ def test_two_sigints_end_a_pool_and_its_workers_within_seconds(tmp_path: Path,
         except subprocess.TimeoutExpired:
             rc = None
         assert rc == 130, (rc, time.monotonic() - t0)
-        assert _wait_until(lambda: not any(_alive(k) for k in kids), 2.0), kids
+        assert wait_until(lambda: not any(alive(k) for k in kids), 2.0), kids
     finally:
         with contextlib.suppress(ProcessLookupError):  # the group may be gone already
             os.killpg(proc.pid, signal.SIGKILL)
@@ -454,7 +440,7 @@ def test_ctrl_c_twice_in_compare_exits_130_and_leaves_no_process(tmp_path: Path)
     proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, text=True)
     try:
-        assert _wait_until(lambda: any((out / "logs").glob("*.npz")), 180), "no flight"
+        assert wait_until(lambda: any((out / "logs").glob("*.npz")), 180), "no flight"
         kids = _descendants(proc.pid)
         assert len(kids) >= 2
         _interrupt_twice(proc, to_group=True)
@@ -463,7 +449,7 @@ def test_ctrl_c_twice_in_compare_exits_130_and_leaves_no_process(tmp_path: Path)
         except subprocess.TimeoutExpired:
             rc = None
         assert rc == 130, rc
-        assert _wait_until(lambda: not any(_alive(k) for k in kids), 2.0), kids
+        assert wait_until(lambda: not any(alive(k) for k in kids), 2.0), kids
         err = proc.stderr.read()
         assert "interrupted" in err and "Traceback" not in err, err[-2000:]
     finally:
