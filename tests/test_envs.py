@@ -165,6 +165,7 @@ def _flight_digest(seed: int, backend: str) -> str:
                           check=True).stdout.strip()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_seeded_determinism_across_processes(backend):
     a, b, c = _flight_digest(7, backend), _flight_digest(7, backend), _flight_digest(8, backend)

@@ -414,6 +414,7 @@ def test_a_killed_worker_costs_only_its_own_job_which_is_retried(
         assert _deterministic(got) == _deterministic(want), j
 
 
+@pytest.mark.slow
 def test_a_job_that_always_kills_its_worker_fails_alone_and_is_rerun_later(
         tmp_path: Path, monkeypatch) -> None:
     specs = expand_grid({**TINY, "seed": list(range(6))})

@@ -401,6 +401,7 @@ def _interrupt_twice(proc: subprocess.Popen, to_group: bool) -> None:
         time.sleep(0.1)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("to_group", [True, False], ids=["ctrl_c", "kill_int_parent"])
 def test_two_sigints_end_a_pool_and_its_workers_within_seconds(tmp_path: Path,
                                                                to_group: bool) -> None:

@@ -202,6 +202,7 @@ def probe(x):
 """
 
 
+@pytest.mark.slow
 def test_editing_a_called_module_recompiles_its_callers(tmp_path: Path) -> None:
     """A kernel inlines a function of another module and reads its constant; editing that
     module (not the caller's file) must give the new numbers in a new process, not the cached

@@ -40,6 +40,7 @@ def test_tune_writes_a_result(tmp_path: Path, capsys) -> None:
     assert json.loads((tmp_path / "rnd" / "result.json").read_text())["evaluations"] == 5
 
 
+@pytest.mark.slow
 def test_tune_stage2_fine_tunes_the_best_gains_with_the_observer_fixed(tmp_path: Path,
                                                                        capsys) -> None:
     # the paper's protocol end to end, smoke-sized: stage 1 with k_f = k_t = 5 held, then the

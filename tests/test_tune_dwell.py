@@ -67,6 +67,7 @@ def test_one_mode_needs_no_dwell_and_identical_modes_give_mu_one() -> None:
     assert all(v.tau_d_s == 0.0 and v.mu == 1.0 for v in b.values())
 
 
+@pytest.mark.slow
 def test_lyapunov_function_drops_across_every_dwell_interval() -> None:
     """The theorem's step, checked on trajectories: with switches tau_d apart, the active
     mode's V at each switch is below its value at the previous one (V_j(x+) <= mu e^(-lambda_0
@@ -109,6 +110,7 @@ def test_bound_grows_with_the_schedules_reach() -> None:
         assert lo < small[axis].a_range[0] and small[axis].a_range[1] < hi
 
 
+@pytest.mark.slow
 def test_certified_scale_meets_its_dwell() -> None:
     g = default_smc_gains()
     m = scheduled_mask()

@@ -195,6 +195,7 @@ def test_custom_scenario_names_every_change_and_refuses_bad_values():
         custom_scenario("windy")
 
 
+@pytest.mark.slow
 def test_render_cli_flies_a_custom_scenario_quick_with_progress(tmp_path, capsys):
     """``quadsmc render --quick`` with the scenario options (issue 16): the 300 g ball and the
     12 m/s fan on the analytic backend, 10 s flown, a PNG and an mp4 written, progress shown."""
