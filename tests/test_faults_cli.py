@@ -392,6 +392,13 @@ _POOL_SCRIPT = textwrap.dedent("""
 """)
 
 
+def _sigint_default() -> None:
+    """``preexec_fn`` of an interrupted child: SIGINT at its default, so that Python installs
+    its KeyboardInterrupt handler even when this test runs with SIGINT ignored (a background
+    job of a non-interactive shell ignores it, and exec keeps an ignored signal ignored)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _interrupt_twice(proc: subprocess.Popen, to_group: bool) -> None:
     for _ in range(2):
         if to_group:  # a terminal's Ctrl-C: the whole foreground process group
@@ -412,7 +419,8 @@ def test_two_sigints_end_a_pool_and_its_workers_within_seconds(tmp_path: Path,
     pids = tmp_path / "pids"
     pids.mkdir()
     proc = subprocess.Popen([sys.executable, str(script), str(pids)], start_new_session=True,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            preexec_fn=_sigint_default)
     try:
         assert wait_until(lambda: len(list(pids.glob("*.pid"))) == 2, 60), "no workers"
         kids = _descendants(proc.pid)
@@ -439,7 +447,7 @@ def test_ctrl_c_twice_in_compare_exits_130_and_leaves_no_process(tmp_path: Path)
            "analytic", "--workers", "2", "--seeds", "4", "--scenario", "nominal,wind,weight_cm",
            "--out", str(out)]
     proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True, preexec_fn=_sigint_default)
     try:
         assert wait_until(lambda: any((out / "logs").glob("*.npz")), 180), "no flight"
         kids = _descendants(proc.pid)
